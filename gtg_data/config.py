@@ -1,0 +1,77 @@
+"""Config dataclasses <-> TOML dictionaries, and the stable config hash written into every output."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, TypeVar
+
+from gtg_data.errors import SchemaError
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+T = TypeVar("T")
+
+
+def to_dict(obj) -> dict[str, Any]:
+    """Plain dict of a (nested) dataclass; tuples become lists so the result is JSON/TOML friendly."""
+    def conv(v):
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        if isinstance(v, Path):
+            return str(v)
+        return v
+
+    return conv(obj)
+
+
+def from_dict(cls: type[T], data: dict[str, Any] | None, source: str = "config") -> T:
+    """Build dataclass `cls` from a dict, refusing unknown keys (named in the error) and converting nested dataclasses."""
+    data = dict(data or {})
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise SchemaError(source, f"unknown key(s) {unknown} for {cls.__name__}; known: {sorted(fields)}")
+    kwargs = {}
+    for name, value in data.items():
+        ftype = fields[name].type
+        default = fields[name].default_factory if fields[name].default_factory is not dataclasses.MISSING else None
+        sub = default() if default is not None else None
+        if sub is not None and dataclasses.is_dataclass(sub) and isinstance(value, dict):
+            kwargs[name] = from_dict(type(sub), value, f"{source}.{name}")
+        elif isinstance(value, list) and isinstance(fields[name].default, tuple):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+        del ftype
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise SchemaError(source, str(exc)) from exc
+
+
+def config_hash(obj) -> str:
+    """Short, stable hash of a config (dataclass or dict): sha256 of its canonical JSON, 16 hex digits."""
+    d = to_dict(obj) if dataclasses.is_dataclass(obj) else obj
+    blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise SchemaError(path, "file not found") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SchemaError(path, f"not valid TOML: {exc}") from exc
