@@ -1,0 +1,72 @@
+"""Dual-cloud sampling (paper sub:m1): GPG on the raw and on the inpainted cloud, merged, then NMS.
+
+Merge order: raw-cloud candidates first, then inpainted ones, each in sample draw order then
+orientation. All candidates are unscored (score 0), so the stable NMS sort keeps this order and a
+raw candidate wins over an inpainted near-duplicate.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gtg_data.candidates.candidate_set import SOURCE_INPAINTED, SOURCE_RAW, CandidateSet
+from gtg_data.candidates.cloud import CloudConfig, cloud_from_depth, prepare_cloud
+from gtg_data.candidates.gpg import GPG_EXTRA, GPGConfig, generate_gpg
+from gtg_data.candidates.inpaint import InpaintConfig, inpaint_depth
+from gtg_data.candidates.nms import grasp_nms
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DualCloudConfig:
+    """Dual-cloud candidate generation; NMS thresholds from the paper (5 mm, 1 deg)."""
+
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    gpg: GPGConfig = field(default_factory=GPGConfig)
+    inpaint: InpaintConfig = field(default_factory=InpaintConfig)
+    use_inpainted: bool = True  # False: GPG on the raw cloud only (no inpainting, no merge)
+    nms_translation: float = 0.005  # paper: delta pos = 5 mm
+    nms_rotation_deg: float = 1.0  # paper: delta angle = 1 deg
+
+    def __post_init__(self):
+        if not (np.isfinite(self.nms_translation) and self.nms_translation >= 0):
+            raise ValueError(f"DualCloudConfig.nms_translation must be >= 0, got {self.nms_translation}")
+        if not (np.isfinite(self.nms_rotation_deg) and 0 <= self.nms_rotation_deg <= 180):
+            raise ValueError(f"DualCloudConfig.nms_rotation_deg must be in [0, 180], got {self.nms_rotation_deg}")
+
+
+def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np.ndarray | None,
+                          config: DualCloudConfig = DualCloudConfig(), seed=0) -> CandidateSet:
+    """Candidates of one depth frame: GPG(raw) + GPG(inpainted), NMS-merged; provenance `source` 0/1.
+
+    The two GPG runs draw their samples from independent streams spawned from `seed`.
+    """
+    depth = np.asarray(depth_m)
+    if depth.ndim != 2:
+        raise ValueError(f"depth must be a 2-D image, got shape {depth.shape}")
+    if workspace_mask is not None and np.shape(workspace_mask) != depth.shape:
+        raise ValueError(f"workspace_mask shape {np.shape(workspace_mask)} does not match depth shape {depth.shape}")
+    if not np.any(np.isfinite(depth) & (depth > 0)):
+        log.warning("dual_cloud_candidates: depth has no valid pixel; no candidates")
+        return CandidateSet.empty(GPG_EXTRA)
+    rng_raw, rng_inp = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    raw = prepare_cloud(cloud_from_depth(depth, K, workspace_mask), config.cloud)
+    sets = [generate_gpg(raw, config.gpg, rng_raw, source=SOURCE_RAW)]
+    if config.use_inpainted:
+        filled, filled_mask = inpaint_depth(depth, workspace_mask, config.inpaint)
+        if filled_mask.any():
+            inp = prepare_cloud(cloud_from_depth(filled, K, workspace_mask), config.cloud)
+            sets.append(generate_gpg(inp, config.gpg, rng_inp, source=SOURCE_INPAINTED))
+        else:
+            log.info("dual_cloud_candidates: no missing depth inside the workspace; inpainted cloud = raw cloud")
+    merged = CandidateSet.concat(sets)
+    if len(sets) == 1 or len(merged) == 0:
+        return merged
+    keep = grasp_nms(merged.grasps, config.nms_translation, np.deg2rad(config.nms_rotation_deg))
+    log.debug("dual_cloud_candidates: %d raw + %d inpainted -> %d after NMS", len(sets[0]),
+              len(merged) - len(sets[0]), len(keep))
+    return merged.take(keep)

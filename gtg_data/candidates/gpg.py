@@ -1,0 +1,389 @@
+"""Faithful, batched numpy GPG (ten Pas et al. 2016; `atenpas/gpg` as used by pygpg), gpg.md §3-§9.
+
+Per sample: Darboux frame from the normals within 1 cm (§3), K orientations about the curvature axis
+(§4), the finger-placement search with the middle free placement pushed forward in 5 mm steps
+(§5), rejection when the closing region is empty, antipodal flags (§6), and the GraspNet 17-column
+pose (§9). All samples of a chunk and all orientations are processed together: neighbourhoods are
+flattened to CSR arrays and every test is a vectorised (orientation, point) operation followed by a
+segment reduction per (orientation, sample).
+
+GraspNet translation convention: t = top - graspnet_depth * approach, where `top` is the fingertip
+centre on the mid-plane between the fingers (gpg.md §9). With depth = hd - 0.02 = 0.04 the GraspNet
+evaluator's fingers span exactly GPG's (bottom, top) and its palm sits on GPG's base.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
+from gtg_data.candidates.cloud import PreparedCloud
+from gtg_data.grasp import GraspArray
+
+log = logging.getLogger(__name__)
+
+WIDTH_MODES = ("gap", "object", "gpg_raw")
+# Extra provenance columns GPG adds beyond the contract.
+GPG_EXTRA = {"placement_index": np.int8, "top": np.float32, "surface": np.float32}
+
+
+@dataclass
+class GPGConfig:
+    """GPG parameters; defaults = GPG cfg / pygpg values used by the paper (gpg.md §1-§6)."""
+
+    num_samples: int = 1000  # GPG CLI fallback (pygpg: caller's argument)
+    num_orientations: int = 8  # GPG CLI fallback and pygpg: 8 (22.5 deg steps)
+    finger_width: float = 0.01  # fw, finger thickness along the closing axis
+    hand_outer_diameter: float = 0.12  # hod, max aperture + 2 fw
+    hand_depth: float = 0.06  # hd, finger length base -> tip
+    hand_height: float = 0.02  # hh, HALF extent along the hand axis (hand occupies +-hh)
+    init_bite: float = 0.01  # min depth the fingertips reach past the sample
+    num_finger_placements: int = 10  # placements per side (GPG's n)
+    deepen_step: float = 0.005  # deepenHand step (GPG hard-codes 5 mm)
+    frame_radius: float = 0.01  # nn_radius of the Darboux frame estimation
+    min_frame_neighbors: int = 3  # [design choice] fewer normals give a rank-deficient M -> sample skipped
+    friction_cone_deg: float = 5.0  # antipodal friction cone (GPG; GPD uses 20)
+    extremal_thresh: float = 0.003  # antipodal extremal band (m)
+    min_viable: int = 12  # antipodal min viable points per side (GPG; GPD uses 6)
+    # GraspNet output (gpg.md §9)
+    graspnet_depth: float = 0.04  # [design choice] hd - 0.02: evaluator palm = GPG base; 0.02 is the alternative
+    graspnet_height: float = 0.02  # GraspNet/evaluator convention (GPG checked +-hh)
+    width_mode: str = "gap"  # "gap" = hod - 2 fw (GPG's checked aperture); "object" = object_width + margin;
+    #                          "gpg_raw" = GPG's raw width (quirk 1, bug-compatible)
+    width_margin: float = 0.01  # added to object_width in width_mode "object" (result clipped to the gap)
+    # GPG quirks (gpg.md §8), False = fixed
+    quirk_surface_lateral: bool = False  # quirk 2: surface = min lateral coordinate of all cropped points
+    quirk_duplicate_first_neighbor: bool = False  # quirk 3: the sample point is repeated in the crop list
+    chunk_samples: int = 128  # samples batched together (memory/speed trade-off only)
+
+    def __post_init__(self):
+        def positive(name):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"GPGConfig.{name} must be > 0, got {v}")
+
+        for name in ("finger_width", "hand_outer_diameter", "hand_depth", "hand_height", "deepen_step",
+                     "frame_radius", "graspnet_height"):
+            positive(name)
+        for name in ("num_samples", "num_orientations", "num_finger_placements", "chunk_samples", "min_viable"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"GPGConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.hand_outer_diameter <= 2 * self.finger_width:
+            raise ValueError(f"GPGConfig.hand_outer_diameter ({self.hand_outer_diameter}) must exceed 2 * finger_width")
+        if not (0 <= self.init_bite < self.hand_depth):
+            raise ValueError(f"GPGConfig.init_bite must be in [0, hand_depth), got {self.init_bite}")
+        if not (np.isfinite(self.graspnet_depth) and self.graspnet_depth >= 0):
+            raise ValueError(f"GPGConfig.graspnet_depth must be >= 0, got {self.graspnet_depth}")
+        if not (0 < self.friction_cone_deg < 90):
+            raise ValueError(f"GPGConfig.friction_cone_deg must be in (0, 90), got {self.friction_cone_deg}")
+        if not self.extremal_thresh >= 0:
+            raise ValueError(f"GPGConfig.extremal_thresh must be >= 0, got {self.extremal_thresh}")
+        if self.width_mode not in WIDTH_MODES:
+            raise ValueError(f"GPGConfig.width_mode must be one of {WIDTH_MODES}, got {self.width_mode!r}")
+        if not self.width_margin >= 0:
+            raise ValueError(f"GPGConfig.width_margin must be >= 0, got {self.width_margin}")
+        if self.min_frame_neighbors < 3:
+            raise ValueError(f"GPGConfig.min_frame_neighbors must be >= 3, got {self.min_frame_neighbors}")
+
+    @property
+    def gap(self) -> float:
+        """Finger gap hod - 2 fw (0.10 by default)."""
+        return self.hand_outer_diameter - 2 * self.finger_width
+
+    @property
+    def hand_radius(self) -> float:
+        """Neighbourhood radius of the hand search, max(hod - fw, hd, hh/2) (0.11)."""
+        return max(self.hand_outer_diameter - self.finger_width, self.hand_depth, self.hand_height / 2)
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Orientation angles: the first K of linspace(-pi/2, pi/2, K+1)."""
+        k = int(self.num_orientations)
+        return np.linspace(-np.pi / 2, np.pi / 2, k + 1)[:k]
+
+    def finger_offsets(self) -> np.ndarray:
+        """(2n,) lateral finger offsets s_j: left n then right n; finger j covers y in (s_j, s_j + fw)."""
+        n = int(self.num_finger_placements)
+        span = self.hand_outer_diameter - self.finger_width
+        base = np.linspace(0.0, span, n)
+        return np.concatenate([base - span, base])
+
+    def deepen_tops(self) -> np.ndarray:
+        """Fingertip positions tried: init_bite, then + k * step while <= hand_depth (float tolerance 1e-9)."""
+        steps = int(np.floor((self.hand_depth - self.init_bite) / self.deepen_step + 1e-9))
+        return self.init_bite + self.deepen_step * np.arange(steps + 1)
+
+
+def _flatten(lists) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour lists -> (flat indices, CSR pointer)."""
+    lengths = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+    ptr = np.zeros(len(lists) + 1, np.int64)
+    np.cumsum(lengths, out=ptr[1:])
+    if ptr[-1] == 0:
+        return np.zeros(0, np.int64), ptr
+    return np.concatenate([np.asarray(x, np.int64) for x in lists]), ptr
+
+
+def _seg_reduce(ufunc, values: np.ndarray, ptr: np.ndarray, fill) -> np.ndarray:
+    """ufunc.reduceat over the CSR segments along the last axis; empty segments get `fill`."""
+    nseg = len(ptr) - 1
+    out = np.full(values.shape[:-1] + (nseg,), fill, dtype=values.dtype)
+    nonempty = ptr[1:] > ptr[:-1]
+    if values.shape[-1] == 0 or not nonempty.any():
+        return out
+    out[..., nonempty] = ufunc.reduceat(values, ptr[:-1][nonempty], axis=-1)
+    return out
+
+
+def _finger_bits(qy, in_c, side_offs, fw, bit0) -> np.ndarray:
+    """Bit (bit0 + j) set where a point of C lies strictly inside finger j of one side: y in (s_j, s_j + fw).
+
+    The equally spaced fingers are found by arithmetic (candidate j and j+1 cover float rounding), then
+    confirmed with the exact strict comparisons, so the result equals testing every finger.
+    """
+    n = len(side_offs)
+    step = (side_offs[-1] - side_offs[0]) / (n - 1) if n > 1 else np.inf
+    j0 = np.floor((qy - side_offs[0]) / step) if n > 1 else np.zeros_like(qy)
+    j0 = np.clip(np.nan_to_num(j0, nan=0.0), -1, n - 1).astype(np.int64)
+    bits = np.zeros(qy.shape, np.int32)
+    for cand in (j0, j0 + 1):
+        okj = (cand >= 0) & (cand < n)
+        cj = np.clip(cand, 0, n - 1)
+        s_j = side_offs[cj]
+        hit = in_c & okj & (qy > s_j) & (qy < s_j + fw)
+        bits |= hit.astype(np.int32) << (cj + bit0).astype(np.int32)
+    return bits
+
+
+def local_frames(cloud: PreparedCloud, sample_idx: np.ndarray, tree: cKDTree, config: GPGConfig):
+    """Darboux frames (gpg.md §3): returns (normal, binormal, axis) each (S,3) and an ok mask (S,)."""
+    pts, nrm = cloud.points, cloud.normals
+    lists = tree.query_ball_point(pts[sample_idx], config.frame_radius)
+    flat, ptr = _flatten(lists)
+    counts = np.diff(ptr)
+    n = nrm[flat]
+    outer = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)
+    M = _seg_reduce(np.add, outer.T, ptr, 0.0).T.reshape(-1, 3, 3)
+    nsum = _seg_reduce(np.add, n.T, ptr, 0.0).T
+    ok = counts >= config.min_frame_neighbors
+    M[~ok] = np.eye(3)
+    _, vecs = np.linalg.eigh(M)
+    axis = vecs[:, :, 0]  # smallest eigenvalue: curvature axis
+    normal = vecs[:, :, 2]  # largest eigenvalue: normal, sign towards sum n
+    flip = np.einsum("ij,ij->i", normal, nsum) < 0
+    normal[flip] *= -1.0
+    binormal = np.cross(axis, normal)
+    return normal, binormal, axis, ok
+
+
+def hand_frames(normal, binormal, axis, angles, paired: bool = False) -> np.ndarray:
+    """Hand frames H = F diag(-1,1,-1) Rz(theta); columns approach, binormal (closing), axis.
+
+    (S,K,3,3) for every sample x angle, or (S,3,3) with `paired=True` (one angle per sample).
+    """
+    if paired:
+        c = np.cos(angles)[:, None]
+        s = np.sin(angles)[:, None]
+        approach = -c * normal + s * binormal
+        closing = s * normal + c * binormal
+        return np.stack([approach, closing, -axis], axis=-1)
+    c = np.cos(angles)[None, :, None]
+    s = np.sin(angles)[None, :, None]
+    approach = -c * normal[:, None] + s * binormal[:, None]
+    closing = s * normal[:, None] + c * binormal[:, None]
+    hax = np.broadcast_to(-axis[:, None], approach.shape)
+    return np.stack([approach, closing, hax], axis=-1)
+
+
+def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfig):
+    """Hand search for one chunk of samples, all orientations at once. Returns a dict of (K,S) arrays."""
+    pts, nrm = cloud.points, cloud.normals
+    S = len(samples)
+    angles = config.angles
+    K = len(angles)
+    fw, hd, hh = config.finger_width, config.hand_depth, config.hand_height
+    n_pl = int(config.num_finger_placements)
+    offs = config.finger_offsets()
+    centres = pts[samples]
+
+    flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius))
+    seg = np.repeat(np.arange(S), np.diff(ptr_all))
+    d = pts[flat] - centres[seg]
+    dn = np.einsum("ij,ij->i", d, normal[seg])
+    db = np.einsum("ij,ij->i", d, binormal[seg])
+    qz = -np.einsum("ij,ij->i", d, axis[seg])
+    keep = np.abs(qz) < hh  # crop to the slab |q_z| < hh (independent of theta)
+    flat, seg, dn, db, qz = flat[keep], seg[keep], dn[keep], db[keep], qz[keep]
+    ptr = np.zeros(S + 1, np.int64)
+    np.cumsum(np.bincount(seg, minlength=S), out=ptr[1:])
+
+    c = np.cos(angles)[:, None]
+    s = np.sin(angles)[:, None]
+    qx = -c * dn + s * db  # (K, m) approach coordinate
+    qy = s * dn + c * db  # (K, m) closing coordinate
+
+    minx = _seg_reduce(np.minimum, qx, ptr, np.inf)  # (K, S)
+    tops = config.deepen_tops()
+    top0 = tops[0]
+    feasible0 = (minx >= top0 - hd) & (minx < top0)  # nothing behind the base; closing set C non-empty
+
+    # Finger occupancy at top0 as a bit mask per point, OR-reduced per (orientation, sample).
+    in_c = qx < top0
+    bits = np.zeros(qx.shape, np.int32)
+    for side in range(2):
+        side_offs = offs[side * n_pl:(side + 1) * n_pl]
+        bits |= _finger_bits(qy, in_c, side_offs, fw, side * n_pl)
+    occ = _seg_reduce(np.bitwise_or, bits, ptr, np.int32(0))
+    free = ((occ[..., None] >> np.arange(2 * n_pl)) & 1) == 0  # (K, S, 2n)
+    placement = free[..., :n_pl] & free[..., n_pl:] & feasible0[..., None]
+    count = placement.sum(axis=-1)
+    valid = count > 0
+    rank = np.ceil(count / 2.0).astype(np.int64)  # middle placement: list[ceil(len/2) - 1]
+    cums = np.cumsum(placement, axis=-1)
+    idx = np.argmax(placement & (cums == rank[..., None]), axis=-1)  # (K, S)
+
+    # deepenHand: the two fingers of placement idx are pushed while nothing lies behind the base and no
+    # point with q_x < top enters them. Both conditions are monotone in top, so the deepest feasible top
+    # follows from two per-(orientation, sample) minima.
+    idx_p = idx[:, seg]  # (K, m)
+    sl, sr = offs[idx_p], offs[n_pl + idx_p]
+    in_fingers = ((qy > sl) & (qy < sl + fw)) | ((qy > sr) & (qy < sr + fw))
+    min_fx = _seg_reduce(np.minimum, np.where(in_fingers, qx, np.inf), ptr, np.inf)
+    ok_steps = (minx[None] >= (tops[1:, None, None] - hd)) & (min_fx[None] >= tops[1:, None, None])
+    depth_steps = np.logical_and.accumulate(ok_steps, axis=0).sum(axis=0) if len(tops) > 1 else np.zeros_like(idx)
+    top = tops[depth_steps]  # (K, S)
+    bottom = top - hd
+
+    # Closing region of placement idx at the final top.
+    left = offs[idx] + fw
+    right = offs[n_pl + idx]
+    top_p, bottom_p = top[:, seg], bottom[:, seg]
+    left_p, right_p = left[:, seg], right[:, seg]
+    close = (qx > bottom_p) & (qx < top_p) & (qy > left_p) & (qy < right_p)
+    n_close = _seg_reduce(np.add, close.astype(np.int64), ptr, 0)
+    valid &= n_close > 0
+
+    def cmin(v):
+        return _seg_reduce(np.minimum, np.where(close, v, np.inf), ptr, np.inf)
+
+    def cmax(v):
+        return _seg_reduce(np.maximum, np.where(close, v, -np.inf), ptr, -np.inf)
+
+    min_cx, max_cx, min_cy, max_cy = cmin(qx), cmax(qx), cmin(qy), cmax(qy)
+    if config.quirk_surface_lateral:
+        surface = _seg_reduce(np.minimum, qy, ptr, np.inf)  # quirk 2: lateral minimum of all cropped points
+    else:
+        surface = min_cx
+
+    # Antipodal labelling on the closing points (normals in the hand frame).
+    pn = nrm[flat]
+    nn = np.einsum("ij,ij->i", pn, normal[seg])
+    nb = np.einsum("ij,ij->i", pn, binormal[seg])
+    ny = s * nn + c * nb
+    cos_fc = np.cos(np.deg2rad(config.friction_cone_deg))
+    ext = config.extremal_thresh
+    lv = close & (-ny > cos_fc) & (qy < min_cy[:, seg] + ext)
+    rv = close & (ny > cos_fc) & (qy > max_cy[:, seg] - ext)
+    weight = np.ones(len(flat), np.int64)
+    if config.quirk_duplicate_first_neighbor:
+        n_all, n_crop = np.diff(ptr_all), np.diff(ptr)
+        own = flat == samples[seg]
+        weight[own] += (n_all - n_crop)[seg[own]]
+    any_l = _seg_reduce(np.logical_or, lv, ptr, False)
+    any_r = _seg_reduce(np.logical_or, rv, ptr, False)
+    half = any_l | any_r
+
+    def vmin(mask, v):
+        return _seg_reduce(np.minimum, np.where(mask, v, np.inf), ptr, np.inf)
+
+    def vmax(mask, v):
+        return _seg_reduce(np.maximum, np.where(mask, v, -np.inf), ptr, -np.inf)
+
+    qz_k = np.broadcast_to(qz, qx.shape)
+    x_hi = np.minimum(vmax(lv, qx), vmax(rv, qx))
+    x_lo = np.maximum(vmin(lv, qx), vmin(rv, qx))
+    z_hi = np.minimum(vmax(lv, qz_k), vmax(rv, qz_k))
+    z_lo = np.maximum(vmin(lv, qz_k), vmin(rv, qz_k))
+    in_box = ((qx >= x_lo[:, seg]) & (qx <= x_hi[:, seg]) & (qz_k >= z_lo[:, seg]) & (qz_k <= z_hi[:, seg]))
+    n_l = _seg_reduce(np.add, np.where(lv & in_box, weight, 0), ptr, 0)
+    n_r = _seg_reduce(np.add, np.where(rv & in_box, weight, 0), ptr, 0)
+    full = any_l & any_r & (n_l >= config.min_viable) & (n_r >= config.min_viable)
+
+    return dict(valid=valid, idx=idx, top=top, center=(left + right) / 2, surface=surface,
+                gpg_width_raw=max_cx - min_cx, object_width=max_cy - min_cy, half=half, full=full)
+
+
+def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
+                 source: int = SOURCE_RAW, sample_indices: np.ndarray | None = None) -> CandidateSet:
+    """GPG candidates on a prepared cloud, in GraspNet form (score 0, object id -1) with provenance.
+
+    Samples are `num_samples` indices drawn uniformly without replacement (all points if fewer), seeded by
+    `seed` (int or numpy Generator), unless `sample_indices` are given. Order: sample draw order, then
+    orientation.
+    """
+    extra = dict(GPG_EXTRA)
+    if not isinstance(cloud, PreparedCloud):
+        raise ValueError("generate_gpg expects a PreparedCloud (use prepare_cloud first)")
+    n_pts = len(cloud)
+    if n_pts < config.min_frame_neighbors:
+        log.warning("generate_gpg: cloud has %d points, fewer than min_frame_neighbors=%d; no candidates",
+                    n_pts, config.min_frame_neighbors)
+        return CandidateSet.empty(extra)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if sample_indices is None:
+        samples = rng.choice(n_pts, size=min(int(config.num_samples), n_pts), replace=False)
+    else:
+        samples = np.asarray(sample_indices, np.int64).reshape(-1)
+        if samples.size and (samples.min() < 0 or samples.max() >= n_pts):
+            raise ValueError(f"sample_indices must lie in [0, {n_pts}), got range [{samples.min()}, {samples.max()}]")
+    tree = cKDTree(cloud.points)
+    normal, binormal, axis, ok = local_frames(cloud, samples, tree, config)
+    if not ok.all():
+        log.debug("generate_gpg: %d samples with < %d frame neighbours skipped", int((~ok).sum()),
+                  config.min_frame_neighbors)
+    samples, normal, binormal, axis = samples[ok], normal[ok], binormal[ok], axis[ok]
+    if len(samples) == 0:
+        log.warning("generate_gpg: no sample has enough neighbours for a local frame; no candidates")
+        return CandidateSet.empty(extra)
+
+    parts = []
+    cs = int(config.chunk_samples)
+    for a in range(0, len(samples), cs):
+        sl = slice(a, a + cs)
+        r = _search_chunk(cloud, tree, samples[sl], normal[sl], binormal[sl], axis[sl], config)
+        # (K, S) -> (S, K) so the output is sample-major
+        r = {k: np.asarray(v).T for k, v in r.items()}
+        s_i, k_i = np.nonzero(r["valid"])
+        H = hand_frames(normal[sl][s_i], binormal[sl][s_i], axis[sl][s_i], config.angles[k_i], paired=True)
+        parts.append(dict(sample=samples[sl][s_i], k=k_i, H=H, **{k: v[s_i, k_i] for k, v in r.items()}))
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    if len(cat["sample"]) == 0:
+        log.info("generate_gpg: no feasible candidate among %d samples", len(samples))
+        return CandidateSet.empty(extra)
+
+    H = cat["H"]
+    approach = H[:, :, 0]
+    local_top = np.stack([cat["top"], cat["center"], np.zeros_like(cat["top"])], axis=1)
+    top_world = cloud.points[cat["sample"]] + np.einsum("nij,nj->ni", H, local_top)
+    t = top_world - config.graspnet_depth * approach
+    if config.width_mode == "gap":
+        width = np.full(len(t), config.gap)
+    elif config.width_mode == "object":
+        width = np.minimum(cat["object_width"] + config.width_margin, config.gap)
+    else:
+        width = cat["gpg_width_raw"]
+    grasps = GraspArray.from_components(H, t, width, depths=config.graspnet_depth,
+                                        heights=config.graspnet_height, scores=0.0, object_ids=-1)
+    prov = empty_provenance(extra)
+    prov.update(
+        sample_index=cat["sample"], orientation_index=cat["k"], source=np.full(len(t), source),
+        antipodal_half=cat["half"], antipodal_full=cat["full"], gpg_width_raw=cat["gpg_width_raw"],
+        object_width=cat["object_width"], placement_index=cat["idx"], top=cat["top"], surface=cat["surface"],
+    )
+    for k, dt in extra.items():
+        prov[k] = np.asarray(prov[k]).astype(dt)
+    return CandidateSet(grasps, prov)

@@ -1,0 +1,92 @@
+"""`gtg-data evaluate`: GraspNet-1Billion AP of a prediction dump folder (graspnet.md §c)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DESCRIPTION = """Evaluate predictions in the graspnet-baseline dump layout (DUMP/scene_XXXX/<camera>/NNNN.npy,
+(N,17) GraspGroup arrays) with the GraspNet-1Billion protocol: width clip, NMS 3 cm / 30 deg, nearest-object
+assignment, top 10 per object, top-50 cut, collision/empty with the evaluator's gripper, force closure on
+mu = 0.2..1.2, Precision@k for k = 1..50, AP, AP0.8, AP0.4 per frame, scene and split. The evaluator's
+quirks are mirrored unless switched off. Prints a table; --out writes every per-frame number as JSON."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("evaluate", help="GraspNet AP of a prediction dump folder", description=DESCRIPTION,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dump", type=Path, help="dump folder holding scene_XXXX/<camera>/NNNN.npy")
+    p.add_argument("--root", type=Path, required=True, help="GraspNet root (real or synthesized)")
+    p.add_argument("--camera", choices=("realsense", "kinect"), required=True)
+    sel = p.add_mutually_exclusive_group()
+    sel.add_argument("--scenes", help="scene ids, e.g. '100-102,110' (default: every scene of the dump)")
+    sel.add_argument("--split", choices=("test_seen", "test_similar", "test_novel", "test", "train"),
+                     help="a GraspNet split (scenes of the split found in the root)")
+    p.add_argument("--frames", help="frame ids, e.g. '0-3' (default: every frame of the camera on disk)")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--out", type=Path, help="write the full results as JSON here")
+    p.add_argument("--skip-invalid", action="store_true",
+                   help="drop malformed rows with a warning instead of stopping with an error")
+    p.add_argument("--gripper", default="evaluator", help="gripper model name or TOML path (default evaluator)")
+    p.add_argument("--no-ties", action="store_true", help="cut exactly 50 grasps (switch quirk 6 off)")
+    p.add_argument("--drop-collided", action="store_true",
+                   help="remove collided/empty grasps from the ranking (switch quirk 2 off)")
+    p.add_argument("--empty-own-object", action="store_true",
+                   help="count only the assigned object's points for the empty test (switch quirk 5 off)")
+    p.add_argument("--contact-at-grasp-point", action="store_true",
+                   help="close the jaws at the grasp point, not the fingertips (switch quirk 7 off)")
+    p.add_argument("--max-assign-distance", type=float,
+                   help="grasps farther than this (m) from every object count as unassigned (quirk 4 off)")
+    p.set_defaults(func=run)
+
+
+def _scene_ids(args) -> list[int]:
+    from gtg_data.evaluation import parse_ranges
+    from gtg_data.graspnet import SPLITS, GraspNetRoot
+
+    on_disk = set(GraspNetRoot(args.root).scene_ids)
+    if args.scenes:
+        return parse_ranges(args.scenes)
+    if args.split:
+        ids = [s for s in SPLITS[args.split] if s in on_disk]
+        if not ids:
+            raise ValueError(f"no scene of split {args.split} in {args.root}")
+        return ids
+    dumped = sorted(int(p.name[6:]) for p in Path(args.dump).glob("scene_*") if (p / args.camera).is_dir()
+                    and p.name[6:].isdigit())
+    if not dumped:
+        raise ValueError(f"{args.dump}: no scene_XXXX/{args.camera}/ folders")
+    return dumped
+
+
+def run(args) -> int:
+    from gtg_data.evaluation import EvalConfig, evaluate_dump, parse_ranges
+
+    config = EvalConfig(
+        gripper=args.gripper,
+        keep_ties=not args.no_ties,
+        collided_in_ranking=not args.drop_collided,
+        empty_points="object" if args.empty_own_object else "all",
+        contact_at_fingertip=not args.contact_at_grasp_point,
+        assign_max_distance=args.max_assign_distance,
+    )
+    res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ranges(args.frames),
+                        workers=args.workers, config=config,
+                        on_invalid="skip" if args.skip_invalid else "error")
+    print(f"{'scene':>8} {'frames':>6} {'AP':>8} {'AP0.8':>8} {'AP0.4':>8}")
+    for sid, s in res["scenes"].items():
+        print(f"{sid:>8} {s['num_frames']:>6} {100 * s['ap']:8.2f} {100 * s['ap_0.8']:8.2f} {100 * s['ap_0.4']:8.2f}")
+    for name, s in res["splits"].items():
+        print(f"{name:>12} ({s['num_scenes']} scenes) AP {100 * s['ap']:.2f}  AP0.8 {100 * s['ap_0.8']:.2f}  "
+              f"AP0.4 {100 * s['ap_0.4']:.2f}")
+    o = res["overall"]
+    print(f"overall ({len(res['frames'])} frames): AP {100 * o['ap']:.2f}  AP0.8 {100 * o['ap_0.8']:.2f}  "
+          f"AP0.4 {100 * o['ap_0.4']:.2f}")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
+        tmp.write_text(json.dumps(res, indent=1))
+        tmp.replace(args.out)
+        print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,94 @@
+"""`gtg-data mismatch`: GraspNet's original dense labels against labels recomputed with a gripper model."""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+_RANGE = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
+
+
+def parse_ids(value: str, what: str) -> list[int]:
+    """Ids from "0-99", "0-9,20" or "5"; sorted, duplicates removed; ValueError naming `what` otherwise."""
+    out: set[int] = set()
+    for item in (p for p in str(value).split(",") if p.strip()):
+        m = _RANGE.match(item)
+        if not m:
+            raise ValueError(f"--{what}: {item!r} is not an id or an 'a-b' range")
+        a, b = int(m.group(1)), int(m.group(2) or m.group(1))
+        if b < a:
+            raise ValueError(f"--{what}: range {item!r} is empty (end before start)")
+        out.update(range(a, b + 1))
+    if not out:
+        raise ValueError(f"--{what}: no ids in {value!r}")
+    return sorted(out)
+
+
+def register(subparsers) -> None:
+    from gtg_data.analysis.config import SAMPLING_MODES, X_AXES, MismatchConfig
+
+    d = MismatchConfig()
+    p = subparsers.add_parser(
+        "mismatch",
+        help="compare GraspNet's dense labels with labels recomputed by a gripper model (paper fig. mismatch)",
+        description=(
+            "Sample GraspNet-1Billion dense grasp labels per scene (streamed one object at a time), expand them "
+            "into camera-frame grasps of the chosen frames, recompute each with a gripper model (evaluator, "
+            "baseline, full_body or a gripper TOML) and write OUT/mismatch.parquet (one row per grasp and frame), "
+            "OUT/summary.json (confusion matrices, share of originally valid grasps found colliding per object "
+            "and gripper part, skipped objects) and the figures OUT/mismatch.png and OUT/label_histogram.png. "
+            "Units (scene x camera x frames) run in parallel with dask."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--root", required=True, help="GraspNet root (scenes/, models/, grasp_label/, collision_label/)")
+    p.add_argument("--scenes", required=True, help="scene ids, e.g. 0-9 or 0,5,100-102")
+    p.add_argument("--camera", default="kinect", help="camera(s): kinect, realsense or kinect,realsense")
+    p.add_argument("--frames", default="0", help="frame (annotation) ids, e.g. 0 or 0-255")
+    p.add_argument("--gripper", default="full_body", help="evaluator | baseline | full_body | path to a gripper TOML")
+    p.add_argument("--sample", type=int, default=d.sample, help="grasps drawn per scene (0 = every entry)")
+    p.add_argument("--sampling", choices=SAMPLING_MODES, default=d.sampling,
+                   help="stratified: --valid-fraction of the sample from originally valid entries; uniform: over "
+                        "all entries; valid: originally valid entries only")
+    p.add_argument("--valid-fraction", type=float, default=d.valid_fraction, help="valid share of a stratified sample")
+    p.add_argument("--seed", type=int, default=d.seed, help="sampling seed (scene s uses [seed, s])")
+    p.add_argument("--fric-thresh", type=float, default=d.fric_thresh,
+                   help="mu threshold of the 'valid at mu <= thresh' variant (graspnetAPI loadGrasp)")
+    p.add_argument("--x-axis", choices=X_AXES, default=d.x_axis, help="mismatch figure x: GraspNet score or raw mu")
+    p.add_argument("--frames-per-unit", type=int, default=d.frames_per_unit,
+                   help="frames per dask task (more = fewer label reads, less parallelism)")
+    p.add_argument("--chunk", type=int, default=d.chunk, help="grasps per relabel call")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=0, help="LocalCluster worker processes (0 = CPU cores)")
+    p.add_argument("--scheduler", help="address of an existing dask scheduler, e.g. tcp://HOST:8786 "
+                                       "(default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
+    p.add_argument("--no-dask", action="store_true", help="run the units one after another in this process")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from gtg_data.analysis import MismatchConfig, run_mismatch
+
+    cameras = [c.strip() for c in args.camera.split(",") if c.strip()]
+    if not cameras:
+        raise ValueError("--camera: no camera given")
+    config = MismatchConfig(sample=args.sample, sampling=args.sampling, valid_fraction=args.valid_fraction,
+                            seed=args.seed, fric_thresh=args.fric_thresh, chunk=args.chunk,
+                            frames_per_unit=args.frames_per_unit, x_axis=args.x_axis)
+    if args.workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    s = run_mismatch(args.root, parse_ids(args.scenes, "scenes"), args.out, cameras=cameras,
+                     frames=parse_ids(args.frames, "frames"), gripper=args.gripper, config=config,
+                     workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
+    ov = s["originally_valid"]
+    share = ov["share_colliding"]
+    print(f"{s['grasps']} grasps ({s['units']} units, {s['wall_seconds']:.1f} s, "
+          f"{s['grasps_per_second'] or 0:.0f} grasps/s) -> {args.out}")
+    print(f"originally valid: {ov['grasps']}, found colliding: {ov['colliding']}"
+          + (f" ({100 * share:.1f} %)" if share is not None else "")
+          + f", empty: {ov['empty']}, feasible: {ov['share_feasible'] if ov['share_feasible'] is not None else '-'}")
+    if ov["colliding_by_part"]:
+        print("colliding part: " + ", ".join(f"{k} {v}" for k, v in ov["colliding_by_part"].items()))
+    if s["skipped"]:
+        print(f"skipped {len(s['skipped'])} object(s); see summary.json")
+    return 0

@@ -1,0 +1,164 @@
+"""evaluate_dump: the GraspNet protocol over many frames of a dump folder, in parallel, with scene/split AP."""
+
+from __future__ import annotations
+
+import logging
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.config import to_dict
+from gtg_data.evaluation.ap import ap_summary
+from gtg_data.evaluation.dump import dump_path, read_dump_file
+from gtg_data.evaluation.protocol import EvalConfig, evaluate_frame
+from gtg_data.progress import progress
+
+log = logging.getLogger(__name__)
+RESULT_FORMAT = "gtg-data-eval/1"
+
+_WORKER: dict = {}  # per process: root path -> (GraspNetRoot, model cache)
+
+
+@dataclass(frozen=True)
+class FrameTask:
+    dump: str
+    root: str
+    camera: str
+    scene_id: int
+    frame_id: int
+    on_invalid: str
+    config: EvalConfig
+
+
+def _root(path: str):
+    from gtg_data.graspnet import GraspNetRoot
+
+    if path not in _WORKER:
+        _WORKER[path] = (GraspNetRoot(path), {})
+    return _WORKER[path]
+
+
+def run_task(task: FrameTask) -> dict:
+    """Evaluate one (scene, frame) of a dump; returns the JSON-ready per-frame record."""
+    from gtg_data.labels.scene import SceneModel
+
+    root, cache = _root(task.root)
+    frame = root.scene(task.scene_id).camera(task.camera).frame(task.frame_id)
+    path = dump_path(task.dump, task.scene_id, task.camera, task.frame_id)
+    grasps, warnings = read_dump_file(path, frame.object_ids, task.on_invalid)
+    for w in warnings:
+        log.warning(w)
+    scene = SceneModel.from_frame(frame, root, voxel_size=task.config.voxel_size,
+                                  cache=cache.setdefault(task.scene_id, {}))
+    res = evaluate_frame(grasps, scene, task.config, name=str(path))
+    res.warnings[:0] = warnings
+    return {"scene": task.scene_id, "frame": task.frame_id, **res.to_dict()}
+
+
+def parse_ranges(text: str | None) -> list[int] | None:
+    """ "0-3,7" -> [0, 1, 2, 3, 7]; None -> None. ValueError on a malformed item."""
+    if text is None:
+        return None
+    out: list[int] = []
+    for item in str(text).split(","):
+        item = item.strip()
+        if not item:
+            continue
+        try:
+            if "-" in item:
+                a, b = item.split("-", 1)
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                out.extend(range(lo, hi + 1))
+            else:
+                out.append(int(item))
+        except ValueError:
+            raise ValueError(f"bad range item {item!r} in {text!r}; expected e.g. '0-3,7'") from None
+    return sorted(set(out))
+
+
+def summarise(frames: list[dict], config: EvalConfig) -> dict:
+    """Scene, split and overall AP from per-frame records (plain means of the precision matrices)."""
+    from gtg_data.graspnet import SPLITS
+
+    mats: dict[int, list[np.ndarray]] = {}
+    for f in frames:
+        mats.setdefault(f["scene"], []).append(np.asarray(f["precision"]))
+    scenes = {}
+    scene_mat = {}
+    for sid in sorted(mats):
+        m = np.stack(mats[sid])
+        scene_mat[sid] = m.mean(axis=0)
+        scenes[str(sid)] = {**ap_summary(m, config.mu_list, config.ap_mu), "num_frames": len(m)}
+    splits = {}
+    for name, ids in SPLITS.items():
+        have = [sid for sid in ids if sid in scene_mat]
+        if have:
+            m = np.stack([scene_mat[s] for s in have])
+            splits[name] = {**ap_summary(m, config.mu_list, config.ap_mu), "num_scenes": len(have)}
+    overall = ap_summary(np.stack([np.asarray(f["precision"]) for f in frames]), config.mu_list,
+                         config.ap_mu) if frames else {}
+    return {"scenes": scenes, "splits": splits, "overall": overall}
+
+
+def evaluate_dump(
+    dump: str | Path,
+    root: str | Path,
+    camera: str,
+    scene_ids: list[int],
+    frame_ids: list[int] | None = None,
+    *,
+    workers: int = 1,
+    config: EvalConfig = EvalConfig(),
+    on_invalid: str = "error",
+) -> dict:
+    """Evaluate DUMP/scene_XXXX/<camera>/NNNN.npy for the given scenes (all frames on disk unless given).
+
+    Returns {"format", "camera", "config", "mu_list", "frames": [...], "scenes", "splits", "overall"}.
+    """
+    from gtg_data.graspnet import CAMERAS, GraspNetRoot
+
+    if camera not in CAMERAS:
+        raise ValueError(f"unknown camera {camera!r}; expected one of {CAMERAS}")
+    if not Path(dump).is_dir():
+        raise ValueError(f"dump folder {dump} does not exist")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    groot = GraspNetRoot(root)
+    tasks = []
+    for sid in scene_ids:
+        cam = groot.scene(sid).camera(camera)
+        ids = cam.frame_ids if frame_ids is None else frame_ids
+        missing = sorted(set(ids) - set(cam.frame_ids))
+        if missing:
+            raise ValueError(f"scene {sid} {camera}: frame(s) {missing} not in the dataset root")
+        for fid in ids:
+            p = dump_path(dump, sid, camera, fid)
+            if not p.is_file():
+                from gtg_data.errors import DumpFormatError
+
+                raise DumpFormatError(p, f"missing prediction file for scene {sid}, {camera}, frame {fid}")
+            tasks.append(FrameTask(str(dump), str(root), camera, int(sid), int(fid), on_invalid, config))
+    frames: list[dict] = []
+    if workers == 1:
+        for t in progress(tasks, total=len(tasks), desc="evaluate", unit="frame"):
+            frames.append(run_task(t))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run_task, t) for t in tasks]
+            for fut in progress(as_completed(futures), total=len(futures), desc="evaluate", unit="frame"):
+                frames.append(fut.result())
+    frames.sort(key=lambda f: (f["scene"], f["frame"]))
+    return {
+        "format": RESULT_FORMAT,
+        "dump": str(dump),
+        "root": str(root),
+        "camera": camera,
+        "config": to_dict(config),
+        "mu_list": list(config.mu_list),
+        "frames": frames,
+        **summarise(frames, config),
+    }

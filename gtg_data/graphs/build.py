@@ -1,0 +1,185 @@
+"""Candidate graphs (paper subsec:m2): gripper-frame crop -> inside/outside -> FPS 70+70 -> kNN 5 -> CSRGraphs.
+
+build_graphs is the batched implementation used by the pipeline; build_graph_single is the plain
+per-candidate reference it is tested (and benchmarked) against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from gtg_data.graphs.config import GraphConfig
+from gtg_data.graphs.csr import REGION_INSIDE, REGION_OUTSIDE, CSRGraphs
+from gtg_data.graphs.regions import classify_points, crop_regions, region_boxes, to_gripper_frame
+from gtg_data.graphs.sampling import fps_padded, knn_padded, pad_groups
+from gtg_data.grasp import GraspArray
+
+
+def _check_inputs(points, grasps) -> tuple[np.ndarray, GraspArray]:
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"build_graphs: points must have shape (P, 3), got {pts.shape}")
+    pts = pts[np.isfinite(pts).all(axis=1)].astype(np.float32)  # depth holes may arrive as NaN: dropped
+    if not isinstance(grasps, GraspArray):
+        grasps = GraspArray(np.asarray(grasps))
+    ok = grasps.validate()
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        raise ValueError(
+            f"build_graphs: {len(bad)} grasp row(s) are not finite or have no proper rotation (first: row {bad[0]})"
+        )
+    return pts, grasps
+
+
+def _fps_region(crop_q: np.ndarray, group: np.ndarray, num_groups: int, m: int, config: GraphConfig) -> np.ndarray:
+    """FPS of up to m points per grasp of one region; returns (G, m) flat row indices into crop_q, -1 unused.
+
+    Grasps are sorted by point count and processed in sub-batches, so padding stays small and the
+    padded batch never exceeds config.max_batch_points.
+    """
+    out = np.full((num_groups, m), -1, np.int64)
+    if m == 0 or len(crop_q) == 0:
+        return out
+    counts = np.bincount(group, minlength=num_groups).astype(np.int64)
+    starts = np.cumsum(counts) - counts
+    order = np.argsort(counts, kind="stable")
+    order = order[counts[order] > 0]
+    pos = 0
+    while pos < len(order):  # one iteration per sub-batch of grasps, not per grasp
+        width = int(counts[order[min(pos + config.batch_size, len(order)) - 1]])
+        size = max(1, min(config.batch_size, config.max_batch_points // max(width, 1)))
+        batch = order[pos:pos + size]
+        width = int(counts[batch[-1]])
+        xyz, valid, flat = pad_groups(crop_q, group, batch, counts, starts, width)
+        sel, keep = fps_padded(torch.from_numpy(xyz), torch.from_numpy(valid), m)
+        sel, keep = sel.numpy(), keep.numpy()
+        picked = np.take_along_axis(flat, np.minimum(sel, width - 1), axis=1)
+        out[batch] = np.where(keep, picked, -1)
+        pos += size
+    return out
+
+
+def _assemble(q: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: int, batch_size: int) -> CSRGraphs:
+    """Union (inside first, then outside) of the FPS picks of each grasp, kNN over it, flattened to CSR."""
+    g, mi = sel_in.shape
+    mo = sel_out.shape[1]
+    n_in = (sel_in >= 0).sum(1)
+    n_out = (sel_out >= 0).sum(1)
+    width = mi + mo
+    # union slot of every pick: inside s -> s, outside s -> n_in + s (picks are left-aligned)
+    slot_idx = np.concatenate([np.broadcast_to(np.arange(mi), (g, mi)), n_in[:, None] + np.arange(mo)[None, :]], 1)
+    picks = np.concatenate([sel_in, sel_out], axis=1)
+    regions = np.concatenate([np.full((g, mi), REGION_INSIDE, np.uint8), np.full((g, mo), REGION_OUTSIDE, np.uint8)], 1)
+    used = picks >= 0
+    rows = np.broadcast_to(np.arange(g)[:, None], picks.shape)
+    union = np.zeros((g, width, 3), np.float32)
+    region = np.zeros((g, width), np.uint8)
+    union[rows[used], slot_idx[used]] = q[picks[used]]
+    region[rows[used], slot_idx[used]] = regions[used]
+    num = n_in + n_out
+    nbr = np.zeros((g, width, k), np.int64)
+    for a in range(0, g, batch_size):  # one padded kNN per batch of graphs
+        b = min(a + batch_size, g)
+        nbr[a:b] = knn_padded(torch.from_numpy(union[a:b]), torch.from_numpy(num[a:b]), k).numpy()
+    valid = np.arange(width)[None, :] < num[:, None]
+    ptr = np.zeros(g + 1, np.int64)
+    np.cumsum(num, out=ptr[1:])
+    return CSRGraphs(union[valid], region[valid], nbr[valid].astype(np.uint8), ptr, n_in.astype(np.int16))
+
+
+def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig()) -> CSRGraphs:
+    """One graph per candidate grasp from a camera-frame scene cloud (P, 3), batched over candidates.
+
+    Graph i belongs to grasps[i]; its nodes are gripper-frame points (q = R^T (p - t)): up to
+    config.max_inside FPS-sampled inside points, then up to config.max_outside outside points, with a
+    kNN (k = config.k) graph over their union. A candidate with no points in either region gets a
+    graph with zero nodes (kept, so rows stay aligned with the candidates).
+    """
+    pts, grasps = _check_inputs(points, grasps)
+    n = len(grasps)
+    if n == 0:
+        return CSRGraphs.empty(config.k)
+    if len(pts) == 0:
+        return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
+    tree = cKDTree(pts)
+    parts = []
+    for a in range(0, n, config.crop_chunk):  # one KD-tree crop per chunk of candidates
+        chunk = grasps[a:a + config.crop_chunk]
+        crop = crop_regions(tree, pts, chunk, config)
+        g = len(chunk)
+        idx_in = np.flatnonzero(crop.inside)
+        idx_out = np.flatnonzero(crop.outside)
+        sel_in = _fps_region(crop.q[idx_in], crop.group[idx_in], g, config.max_inside, config)
+        sel_out = _fps_region(crop.q[idx_out], crop.group[idx_out], g, config.max_outside, config)
+        sel_in = np.where(sel_in >= 0, idx_in[np.maximum(sel_in, 0)] if len(idx_in) else -1, -1)
+        sel_out = np.where(sel_out >= 0, idx_out[np.maximum(sel_out, 0)] if len(idx_out) else -1, -1)
+        parts.append(_assemble(crop.q, sel_in, sel_out, config.k, config.batch_size))
+    return CSRGraphs.concat(parts)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Plain per-candidate reference (tests and the benchmark baseline): no KD-tree, no batching.
+
+
+def _fps_single(xyz: np.ndarray, m: int) -> np.ndarray:
+    """Farthest point sampling of one point set (n, 3) float32; same start and tie rules as fps_padded."""
+    n = len(xyz)
+    if n == 0 or m == 0:
+        return np.zeros(0, np.int64)
+
+    def sq(a, p):
+        d = a - p
+        return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+
+    centroid = (xyz.sum(0, dtype=np.float32) / np.float32(n)).astype(np.float32)
+    cur = int(np.argmin(sq(xyz, centroid)))
+    mind = np.full(n, np.inf, np.float32)
+    out = []
+    for _ in range(min(m, n)):
+        out.append(cur)
+        mind = np.minimum(mind, sq(xyz, xyz[cur]))
+        mind[cur] = -1.0
+        cur = int(np.argmax(mind))
+    return np.asarray(out, np.int64)
+
+
+def _knn_single(xyz: np.ndarray, k: int) -> np.ndarray:
+    n = len(xyz)
+    if n == 0:
+        return np.zeros((0, k), np.int64)
+    d = xyz[:, None, :] - xyz[None, :, :]
+    d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+    np.fill_diagonal(d2, np.inf)
+    order = np.argsort(d2, axis=1, kind="stable")[:, : min(k, n - 1)]
+    if n == 1:
+        return np.zeros((1, k), np.int64)
+    if order.shape[1] < k:
+        order = np.concatenate([order, np.repeat(order[:, :1], k - order.shape[1], axis=1)], axis=1)
+    return order
+
+
+def build_graph_single(points: np.ndarray, grasp, config: GraphConfig = GraphConfig()) -> CSRGraphs:
+    """Reference graph of ONE candidate (a (17,) row or a one-row GraspArray), as a one-graph CSRGraphs."""
+    pts, grasps = _check_inputs(points, GraspArray(np.asarray(getattr(grasp, "array", grasp)).reshape(-1, 17)))
+    if len(grasps) != 1:
+        raise ValueError(f"build_graph_single takes one grasp, got {len(grasps)}")
+    boxes = region_boxes(grasps, config)
+    R = grasps.rotations[0].astype(np.float64)
+    q = to_gripper_frame(pts.astype(np.float64) - grasps.translations[0].astype(np.float64), R)
+    inside, outside = classify_points(q, boxes.take(np.zeros(len(q), np.int64)))
+    q32 = q.astype(np.float32)
+    qi, qo = q32[inside], q32[outside]
+    xi = qi[_fps_single(qi, config.max_inside)]
+    xo = qo[_fps_single(qo, config.max_outside)]
+    xyz = np.concatenate([xi, xo])
+    region = np.concatenate([np.zeros(len(xi), np.uint8), np.ones(len(xo), np.uint8)])
+    nbr = _knn_single(xyz, config.k)
+    return CSRGraphs(xyz, region, nbr.astype(np.uint8), np.array([0, len(xyz)]), np.array([len(xi)]))
+
+
+def build_graphs_reference(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig()) -> CSRGraphs:
+    """build_graphs done one candidate at a time with build_graph_single (slow; for tests and benchmarks)."""
+    grasps = grasps if isinstance(grasps, GraspArray) else GraspArray(grasps)
+    return CSRGraphs.concat([build_graph_single(points, grasps.array[i], config) for i in range(len(grasps))])

@@ -1,0 +1,56 @@
+"""GraphConfig: every number of the candidate-graph construction (paper subsec:m2, gpg.md §10-§11)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Region bounds, sampling counts and batching of the gripper-frame candidate graphs.
+
+    Inside box (gpg.md §10, GPG's closing region in the GraspNet t-frame):
+        x in (depth - hand_depth, depth), |y| < width/2, |z| < height/2  (all strict).
+    Outside box (gpg.md §11, design choice: margins are not published):
+        x in (depth - hand_depth - margin_back, depth + margin_front),
+        |y| < width/2 + finger_width + margin_side, |z| < height/2 + margin_z,  minus the inside box.
+    """
+
+    hand_depth: float = 0.06  # m, finger length base->tip (GPG hand_depth, gpg.md §1); inside box x extent
+    finger_width: float = 0.01  # m, finger thickness along the closing axis (GPG finger_width, gpg.md §1)
+    margin_back: float = 0.02  # m, outside box reaches this far behind the finger bases (design choice)
+    margin_front: float = 0.02  # m, outside box reaches this far beyond the fingertips (design choice)
+    margin_side: float = 0.02  # m, outside box beyond the outer finger faces along y (design choice)
+    margin_z: float = 0.02  # m, outside box above/below the hand slab along z (design choice)
+    max_inside: int = 70  # FPS keeps at most this many inside points (paper subsec:m2: 70)
+    max_outside: int = 70  # FPS keeps at most this many outside points (paper subsec:m2: 70)
+    k: int = 5  # neighbours per node of the kNN graph (paper subsec:m2: k = 5)
+    batch_size: int = 256  # candidates processed together in one padded FPS/kNN batch (memory/speed)
+    max_batch_points: int = 4_000_000  # cap on padded points (batch x region size) per FPS batch (memory)
+    crop_chunk: int = 1024  # candidates per KD-tree crop pass (bounds the memory of the flattened crops)
+
+    def __post_init__(self):
+        for name in ("hand_depth", "finger_width"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"GraphConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("margin_back", "margin_front", "margin_side", "margin_z"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"GraphConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.max_inside < 0 or self.max_outside < 0 or self.max_inside + self.max_outside < 1:
+            raise ValueError(
+                f"GraphConfig.max_inside/max_outside must be >= 0 with a positive sum, got "
+                f"{self.max_inside}/{self.max_outside}"
+            )
+        if self.max_nodes > 256:
+            raise ValueError(
+                f"GraphConfig.max_inside + max_outside = {self.max_nodes} > 256: neighbour indices are uint8"
+            )
+        if not 1 <= self.k < 256:
+            raise ValueError(f"GraphConfig.k must be in 1..255, got {self.k}")
+        if self.batch_size < 1 or self.max_batch_points < 1 or self.crop_chunk < 1:
+            raise ValueError("GraphConfig.batch_size, max_batch_points and crop_chunk must be >= 1")
+
+    @property
+    def max_nodes(self) -> int:
+        """Most nodes one graph can have (140 with the paper's values)."""
+        return self.max_inside + self.max_outside

@@ -1,0 +1,246 @@
+"""GraspNet-format dense grasp labels for synthesized roots (graspnet.md §a.6, §a.7, §b.3, §b.4, §d.1).
+
+grasp_label/XXX_labels.npz per object of models/: points (Np,3) surface points, offsets (Np,300,12,4,3)
+[angle, depth, width], collision (Np,300,12,4) object self-collision with the gripper, scores (Np,300,12,4)
+the smallest friction coefficient on GraspNet's 0.1..1.0 grid at which the grasp is force closure (-1 none).
+collision_label/scene_XXXX/collision_labels.npz: arr_i per object in object_id_list order, True = the grasp
+collides with the table or another object in that scene.
+
+Width per grasp: the jaw opening needed, 2 * max |y| of the object's voxelised points inside the finger
+slab (the gripper's inner x/z range at that depth) plus `width_margin`, clipped to `max_width`; a slab with
+no object point gets max_width. Table collisions in collision_labels use the exact slab geometry
+(boxes_hit_table) instead of the evaluator's 8 mm table lattice (deviation, for speed).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from gtg_data.geometry import voxel_downsample_mean
+from gtg_data.graspnet.views import (
+    NUM_ANGLES,
+    NUM_DEPTHS,
+    NUM_VIEWS,
+    fibonacci_views,
+    label_angles,
+    label_depths,
+    viewpoint_to_matrix,
+)
+from gtg_data.labels.collision import _inside, boxes_hit_table, count_points
+from gtg_data.labels.contacts import cast_jaws, min_friction, quantize_mu
+from gtg_data.labels.gripper import Gripper, load_gripper
+from gtg_data.progress import progress
+
+log = logging.getLogger(__name__)
+
+
+def _label_grid() -> tuple[float, ...]:
+    return tuple(round(0.1 * i, 1) for i in range(1, 11))
+
+
+@dataclass(frozen=True)
+class DenseLabelConfig:
+    """Numbers of the dense-label writer."""
+
+    mu_grid: tuple[float, ...] = field(default_factory=_label_grid)  # GraspNet's label grid 0.1..1.0 (§d.1)
+    voxel_size: float = 0.008  # model points voxelised as the evaluator does (§c.1)
+    width_margin: float = 0.01  # jaw clearance added to the object extent along the closing axis (metres)
+    max_width: float = 0.1  # widths clipped here (the baseline treats > 0.1 as invalid, §a.6)
+    height: float = 0.02  # grasp height written/used (GraspNet's fixed 0.02, §b.1)
+    camera: str = "kinect"  # camera whose frame-0 poses place the objects for collision_labels
+    chunk: int = 512  # grasps per block in the scene-collision point test
+
+
+def _frames() -> tuple[np.ndarray, np.ndarray]:
+    """Object-frame rotations of the 300 x 12 (view, angle) pairs, (3600,3,3), and their angles (3600,)."""
+    views = fibonacci_views()
+    ang = label_angles()
+    v = np.repeat(np.arange(NUM_VIEWS), NUM_ANGLES)
+    a = np.tile(ang, NUM_VIEWS)
+    return viewpoint_to_matrix(-views[v], a).astype(np.float64), a
+
+
+def sample_label_points(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
+    """n seeded surface points of the mesh (object frame), the grasp points of the labels."""
+    pts, _ = trimesh.sample.sample_surface(mesh, int(n), seed=seed)
+    return np.asarray(pts, np.float64)
+
+
+def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_points: int, gripper: Gripper,
+                        seed: int = 0, config: DenseLabelConfig = DenseLabelConfig(), raycaster=None) -> dict:
+    """Dense labels of one object in its own frame: dict(points, offsets, collision, scores)."""
+    if raycaster is None:
+        import open3d as o3d
+
+        raycaster = o3d.t.geometry.RaycastingScene()
+        raycaster.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+                                o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    vox = voxel_downsample_mean(np.asarray(model_points, np.float64), config.voxel_size).astype(np.float32)
+    pts = sample_label_points(mesh, num_points, seed)
+    Rf, angles = _frames()
+    F, D = len(Rf), NUM_DEPTHS
+    depths = label_depths()
+    dd = np.broadcast_to(depths, (F, D)).ravel()
+    hh = np.full(F * D, config.height)
+    # x/z range of the inner region (independent of w for the shipped grippers) and the reach of any box
+    inner_b = gripper.inner.bounds(np.full(D, config.max_width), depths, np.full(D, config.height))  # (D, 6)
+    reach = float(gripper.reach([config.max_width], [depths.max()], [config.height])[0])
+    nb = len(gripper.boxes)
+    closed = gripper.closed_flags()
+    # q = R^T (m - p) as three GEMMs with contiguous (M, F) results (x approach, y closing, z height)
+    Rx, Ry, Rz = (np.ascontiguousarray(Rf[:, :, k].T).astype(np.float32) for k in range(3))
+    widths = np.empty((len(pts), F, D), np.float32)
+    collision = np.zeros((len(pts), F, D), bool)
+    for i, p in enumerate(pts):  # one label point at a time: its 14,400 grasps are vectorised
+        near = vox[np.linalg.norm(vox - p, axis=1) <= reach]
+        if len(near) == 0:
+            widths[i] = config.max_width
+            continue
+        dlt = near - p.astype(np.float32)
+        qx, qy, qz = dlt @ Rx, dlt @ Ry, dlt @ Rz
+        ay = np.abs(qy)
+        for j in range(D):
+            ib = inner_b[j]
+            slab = (qx > ib[0]) & (qx < ib[1]) & (qz > ib[4]) & (qz < ib[5])
+            ymax = np.where(slab, ay, np.float32(-1)).max(axis=0)
+            widths[i, :, j] = np.where(ymax >= 0, np.minimum(2 * ymax + config.width_margin, config.max_width),
+                                       config.max_width)
+        b = gripper.all_bounds(widths[i].ravel(), dd, hh).reshape(F, D, nb + 1, 6).astype(np.float32)
+        env_lo = b[..., :nb, 0::2].min(axis=(1, 2))  # (F, 3) envelope of all boxes over the depths
+        env_hi = b[..., :nb, 1::2].max(axis=(1, 2))
+        cand = ((qx >= env_lo[:, 0]) & (qx <= env_hi[:, 0]) & (qz >= env_lo[:, 2]) & (qz <= env_hi[:, 2])
+                & (qy >= env_lo[:, 1]) & (qy <= env_hi[:, 1]))  # (M, F)
+        m_idx, f_idx = np.nonzero(cand)
+        if len(f_idx) == 0:
+            continue
+        qc = np.stack([qx[m_idx, f_idx], qy[m_idx, f_idx], qz[m_idx, f_idx]], axis=1)[:, None, :]  # (K, 1, 3)
+        hit = np.zeros((len(f_idx), D), bool)
+        for j in range(D):
+            bj = b[f_idx, j]  # (K, B+1, 6)
+            for bi in range(nb):
+                hit[:, j] |= _inside(qc, bj[:, bi], closed[bi])[:, 0]
+        kk, jj = np.nonzero(hit)
+        collision[i, f_idx[kk], jj] = True
+    # contacts along the fingertip line for every grasp at once
+    n = len(pts)
+    Rg = np.broadcast_to(Rf[None, :, None], (n, F, D, 3, 3)).reshape(-1, 3, 3)
+    centers = (pts[:, None, None, :] + depths[None, None, :, None] * Rf[None, :, None, :, 0]).reshape(-1, 3)
+    mu = min_friction(cast_jaws(raycaster, centers, Rg[:, :, 1], widths.reshape(-1).astype(np.float64)))
+    scores = quantize_mu(mu, config.mu_grid).reshape(n, NUM_VIEWS, NUM_ANGLES, D).astype(np.float32)
+    offsets = np.empty((n, NUM_VIEWS, NUM_ANGLES, D, 3), np.float32)
+    offsets[..., 0] = angles.reshape(NUM_VIEWS, NUM_ANGLES)[None, :, :, None]
+    offsets[..., 1] = depths[None, None, None, :]
+    offsets[..., 2] = widths.reshape(n, NUM_VIEWS, NUM_ANGLES, D)
+    return {
+        "points": pts.astype(np.float32),
+        "offsets": offsets,
+        "collision": collision.reshape(n, NUM_VIEWS, NUM_ANGLES, D),
+        "scores": scores,
+    }
+
+
+def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], object_points: list[np.ndarray],
+                           camera_to_table: np.ndarray | None, gripper: Gripper,
+                           config: DenseLabelConfig = DenseLabelConfig()) -> list[np.ndarray]:
+    """arr_i per object: (Np,300,12,4) True where the grasp hits the table or another object of the scene.
+
+    labels: each object's dense labels (object frame); poses: T_cam<-obj; object_points: voxelised camera-frame
+    model points per object.
+    """
+    Rf, _ = _frames()
+    depths = label_depths()
+    out = []
+    for i, (lab, T) in enumerate(zip(labels, poses)):
+        n = len(lab["points"])
+        F, D = len(Rf), NUM_DEPTHS
+        R = np.broadcast_to((T[:3, :3] @ Rf)[None, :, None], (n, F, D, 3, 3)).reshape(-1, 3, 3)
+        t = np.broadcast_to((lab["points"].astype(np.float64) @ T[:3, :3].T + T[:3, 3])[:, None, None, :],
+                            (n, F, D, 3)).reshape(-1, 3)
+        w = lab["offsets"][..., 2].reshape(-1).astype(np.float64)
+        d = np.broadcast_to(depths, (n, F, D)).reshape(-1)
+        h = np.full(len(w), config.height)
+        hit = np.zeros(len(w), bool)
+        if camera_to_table is not None:
+            b = gripper.all_bounds(w, d, h)[:, : len(gripper.boxes)]
+            hit |= boxes_hit_table(R, t, b, camera_to_table).any(axis=1)
+        others = [p for k, p in enumerate(object_points) if k != i]
+        if others:
+            pts = np.concatenate(others)
+            reach = gripper.reach(w, d, h)
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            near = np.all((t + reach[:, None] > lo) & (t - reach[:, None] < hi), axis=1) & ~hit
+            sel = np.nonzero(near)[0]
+            if len(sel):
+                c = count_points(R[sel], t[sel], w[sel], d[sel], h[sel], pts, gripper, chunk=config.chunk)
+                col, _ = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
+                hit[sel] |= col
+        out.append(hit.reshape(n, NUM_VIEWS, NUM_ANGLES, D))
+    return out
+
+
+def _atomic_savez(path: Path, arrays: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_dense_labels(root, scene_ids, *, points_per_object: int = 64, gripper: str | Gripper = "evaluator",
+                       seed: int = 0, config: DenseLabelConfig = DenseLabelConfig(),
+                       overwrite: bool = False) -> list[Path]:
+    """Write grasp_label/XXX_labels.npz for every model of `root` and collision_label/ for `scene_ids`.
+
+    Deterministic for a seed (object o uses seed + o); existing label files are kept unless overwrite=True,
+    so reruns are idempotent. Files are written to a temporary name and renamed into place.
+    """
+    from gtg_data.graspnet import GraspNetRoot
+
+    if int(points_per_object) < 1:
+        raise ValueError(f"points_per_object must be >= 1, got {points_per_object}")
+    groot = root if isinstance(root, GraspNetRoot) else GraspNetRoot(root)
+    grip = load_gripper(gripper)
+    written: list[Path] = []
+    labels: dict[int, dict] = {}
+    for oid in progress(groot.model_ids, desc="dense labels", unit="object"):
+        path = groot.path / "grasp_label" / f"{oid:03d}_labels.npz"
+        if path.is_file() and not overwrite:
+            continue
+        model = groot.model(oid)
+        lab = object_dense_labels(model.mesh, model.points, points_per_object, grip, seed + oid, config)
+        _atomic_savez(path, lab)
+        labels[oid] = lab
+        written.append(path)
+    for sid in scene_ids:
+        path = groot.path / "collision_label" / f"scene_{int(sid):04d}" / "collision_labels.npz"
+        if path.is_file() and not overwrite:
+            continue
+        scene = groot.scene(sid)
+        cam = scene.camera(config.camera) if config.camera in scene.cameras else scene.camera(scene.cameras[0])
+        frame = cam.frame(cam.frame_ids[0])
+        ids = scene.object_ids
+        labs, poses, opts = [], [], []
+        for oid in ids:
+            if oid not in labels:
+                g = groot.grasp_label(oid)
+                labels[oid] = {"points": g.points, "offsets": np.asarray(g.offsets)}
+            labs.append(labels[oid])
+            poses.append(np.asarray(frame.object_poses[oid], np.float64))
+            vox = voxel_downsample_mean(np.asarray(groot.model(oid).points, np.float64), config.voxel_size)
+            opts.append(vox @ poses[-1][:3, :3].T + poses[-1][:3, 3])
+        camera_to_table = np.asarray(frame.camera_pose_table, np.float64)  # T_table<-cam
+        masks = scene_collision_labels(labs, poses, opts, camera_to_table, grip, config)
+        _atomic_savez(path, {f"arr_{i}": m for i, m in enumerate(masks)})
+        written.append(path)
+    return written

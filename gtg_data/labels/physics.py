@@ -1,0 +1,150 @@
+"""The evaluator's per-grasp physics on a SceneModel: object assignment, collision/empty, contacts, mu_min.
+
+Shared by relabel() (GtG 2.0 labels) and the GraspNet AP evaluator, so both apply the same model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from gtg_data.grasp import GraspArray
+from gtg_data.labels.collision import count_points
+from gtg_data.labels.contacts import cast_jaws, min_friction
+from gtg_data.labels.gripper import Gripper
+from gtg_data.labels.scene import SceneModel
+
+
+@dataclass
+class Physics:
+    """Per grasp: object index into the scene (-1 none), collision, empty, first colliding part, exact mu_min."""
+
+    object_index: np.ndarray  # int64
+    collision: np.ndarray  # bool
+    empty: np.ndarray  # bool
+    part: np.ndarray  # int8
+    mu_min: np.ndarray  # float64, inf when no force closure is possible
+
+
+def assign_objects(translations: np.ndarray, scene: SceneModel) -> np.ndarray:
+    """Index of the object owning the model point nearest to each grasp point (no distance limit, §c.1 step 3)."""
+    if len(scene) == 0:
+        return np.full(len(translations), -1, np.int64)
+    pts = np.concatenate(scene.object_points)
+    owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(scene.object_points)])
+    _, nn = cKDTree(pts).query(np.asarray(translations, np.float64), k=1)
+    return owner[nn].astype(np.int64)
+
+
+def _index_from_column(grasps: GraspArray, scene: SceneModel) -> np.ndarray:
+    """Scene index of each grasp's own object id column (ValueError naming unknown ids)."""
+    ids = np.rint(grasps.object_ids).astype(np.int64)
+    order = np.argsort(scene.object_ids)
+    sorted_ids = scene.object_ids[order]
+    pos = np.clip(np.searchsorted(sorted_ids, ids), 0, max(len(sorted_ids) - 1, 0))
+    known = (sorted_ids[pos] == ids) if len(sorted_ids) else np.zeros(len(ids), bool)
+    if not known.all():
+        unknown = sorted(int(i) for i in np.unique(ids[~known]))
+        raise ValueError(f"grasp object id(s) {unknown} are not in the scene {scene.object_ids.tolist()}")
+    return order[pos].astype(np.int64)
+
+
+def collision_and_empty(
+    grasps: GraspArray,
+    scene: SceneModel,
+    gripper: Gripper,
+    object_index: np.ndarray,
+    *,
+    empty_points: str = "all",
+    chunk: int = 128,
+):
+    """(collision, empty, part) of each grasp against all object points plus the table points.
+
+    With the evaluator's workspace rule ("object_aabb") the points tested for a grasp of object i are those
+    strictly inside object i's AABB grown by the gripper's margin; "reach" keeps every scene point.
+    empty_points="object" counts only the assigned object's points between the jaws (switches quirk §c.8.5 off).
+    """
+    n = len(grasps)
+    collision = np.zeros(n, bool)
+    empty = np.ones(n, bool)
+    part = np.full(n, -1, np.int8)
+    if n == 0:
+        return collision, empty, part
+    pts, owner = scene.scene_points()
+    aabbs = scene.object_aabbs() if len(scene) else None
+    R, t = grasps.rotations, grasps.translations
+    w, d, h = grasps.widths, grasps.depths, grasps.heights
+    for k in np.unique(object_index):
+        sel = np.nonzero(object_index == k)[0]
+        if k < 0:  # no object at all in the scene: nothing to grasp
+            continue
+        if gripper.workspace_rule == "object_aabb":
+            lo = aabbs[k, 0] - gripper.workspace_margin
+            hi = aabbs[k, 1] + gripper.workspace_margin
+            ws = np.all((pts > lo) & (pts < hi), axis=1)
+        else:
+            ws = np.ones(len(pts), bool)
+        inner_pts = None if empty_points == "all" else (owner[ws] == k)
+        c = count_points(R[sel], t[sel], w[sel], d[sel], h[sel], pts[ws], gripper, inner_pts, chunk)
+        col, emp = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
+        collision[sel] = col
+        empty[sel] = emp
+        part[sel] = np.where(col, c.part, -1)
+    return collision, empty, part
+
+
+def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, todo: np.ndarray,
+             contact_at_fingertip: bool = True) -> np.ndarray:
+    """Exact mu_min of the grasps in `todo` (bool) on their assigned object's mesh; inf elsewhere."""
+    mu = np.full(len(grasps), np.inf)
+    R, t = grasps.rotations.astype(np.float64), grasps.translations.astype(np.float64)
+    off = grasps.depths.astype(np.float64) if contact_at_fingertip else np.zeros(len(grasps))
+    centers = t + off[:, None] * R[:, :, 0]
+    for k in np.unique(object_index[todo]):
+        if k < 0:
+            continue
+        rc = scene.raycaster(int(k))
+        if rc is None:
+            continue
+        sel = np.nonzero(todo & (object_index == k))[0]
+        T = scene.poses[k]
+        c_obj = (centers[sel] - T[:3, 3]) @ T[:3, :3]
+        axis_obj = R[sel, :, 1] @ T[:3, :3]
+        mu[sel] = min_friction(cast_jaws(rc, c_obj, axis_obj, grasps.widths[sel].astype(np.float64)))
+    return mu
+
+
+def grasp_physics(
+    grasps: GraspArray,
+    scene: SceneModel,
+    gripper: Gripper,
+    *,
+    assign: str = "nearest",
+    empty_points: str = "all",
+    contact_at_fingertip: bool = True,
+    collision_mode: str = "points",
+    friction_for_collided: bool = True,
+    chunk: int = 128,
+) -> Physics:
+    """Assignment, collision/empty and exact mu_min for every grasp (contacts are skipped for empty grasps)."""
+    if assign == "nearest":
+        obj = assign_objects(grasps.translations, scene)
+    elif assign == "column":
+        obj = _index_from_column(grasps, scene)
+    else:
+        raise ValueError(f"assign must be 'nearest' or 'column', got {assign!r}")
+    if empty_points not in ("all", "object"):
+        raise ValueError(f"empty_points must be 'all' or 'object', got {empty_points!r}")
+    collision, empty, part = collision_and_empty(grasps, scene, gripper, obj, empty_points=empty_points,
+                                                 chunk=chunk)
+    if collision_mode == "exact":
+        from gtg_data.labels.exact import exact_collision
+
+        collision, part = exact_collision(grasps, scene, gripper)
+    elif collision_mode != "points":
+        raise ValueError(f"collision_mode must be 'points' or 'exact', got {collision_mode!r}")
+    todo = ~empty if friction_for_collided else (~empty & ~collision)
+    mu = friction(grasps, scene, obj, todo & (obj >= 0), contact_at_fingertip)
+    return Physics(obj, collision, empty, part, mu)

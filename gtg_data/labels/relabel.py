@@ -1,0 +1,133 @@
+"""GtG 2.0 relabelling (paper sub:m4) with the GraspNet evaluator's physics.
+
+collision or empty -> -1.0 (CLASS_COLLISION); collision-free but not force closure within mu <= mu_max ->
+-0.5 (CLASS_LOW_QUALITY); otherwise a score in [0, 1]: 1 at the smallest grid friction, falling linearly to
+0 at mu_max. With quantize=True, mu_q = smallest grid value >= mu_min and
+score = (mu_max - mu_q) / (mu_max - mu_grid[0]); with quantize=False mu_min itself is used (clipped to [0,1]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gtg_data.config import to_dict
+from gtg_data.grasp import COL_WIDTH, GraspArray
+from gtg_data.label_classes import (
+    CLASS_COLLISION,
+    CLASS_FEASIBLE,
+    CLASS_LOW_QUALITY,
+    SCORE_COLLISION,
+    SCORE_LOW_QUALITY,
+)
+from gtg_data.labels.contacts import quantize_mu
+from gtg_data.labels.gripper import Gripper, load_gripper
+from gtg_data.labels.physics import grasp_physics
+from gtg_data.labels.scene import SceneModel
+
+
+def _default_grid() -> tuple[float, ...]:
+    return tuple(round(0.1 * i, 1) for i in range(1, 13))
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """Every number of the relabelling; written into output metadata via to_dict()."""
+
+    mu_grid: tuple[float, ...] = field(default_factory=_default_grid)  # 0.1..1.2 step 0.1 (GraspNet's 0.1 grid, up to the evaluator's 1.2)
+    mu_max: float = 1.2  # largest friction still "feasible" (the evaluator's largest mu); score 0 there
+    quantize: bool = True  # score from the grid value mu_q (True) or from the exact mu_min (False)
+    max_width: float | None = 0.1  # widths clipped to [0, max_width] as the evaluator does (§c.1 step 1); None keeps them
+    voxel_size: float = 0.008  # model-point voxel size (evaluator §c.1); used by SceneModel.from_frame callers
+    assign: str = "nearest"  # "nearest": evaluator's nearest model point (§c.1 step 3); "column": the grasp's object id
+    empty_points: str = "all"  # "all": empty counts all objects + table (§c.8.5); "object": assigned object only
+    contact_at_fingertip: bool = True  # contact line at t + depth * approach (§c.4, §c.8.7); False: at t
+    collision_mode: str = "points"  # "points": evaluator point test; "exact": python-fcl boxes vs meshes + table box
+    chunk: int = 128  # grasps per vectorised block (memory ~ chunk x local points x 12 bytes)
+
+    def __post_init__(self):
+        g = np.asarray(self.mu_grid, np.float64)
+        if g.ndim != 1 or len(g) < 2 or np.any(np.diff(g) <= 0) or g[0] <= 0:
+            raise ValueError(f"LabelConfig.mu_grid must be >= 2 increasing positive values, got {self.mu_grid}")
+        if not np.isclose(g[-1], self.mu_max):
+            raise ValueError(f"LabelConfig.mu_max ({self.mu_max}) must equal the last mu_grid value ({g[-1]})")
+
+
+@dataclass
+class LabelResult:
+    """Labels of N grasps (numpy, length N)."""
+
+    score: np.ndarray  # float32: -1, -0.5 or [0, 1]
+    cls: np.ndarray  # int8: CLASS_COLLISION / CLASS_LOW_QUALITY / CLASS_FEASIBLE
+    mu_min: np.ndarray  # float32: exact minimum friction for force closure, inf when none (or empty)
+    collision: np.ndarray  # bool: a gripper box holds a scene point (or exact mesh collision)
+    empty: np.ndarray  # bool: too few points between the jaws
+    object_id: np.ndarray  # int32: assigned object id, -1 when the scene has none
+    part: np.ndarray  # int8: index of the first colliding gripper box, -1 none
+
+    def __len__(self) -> int:
+        return len(self.score)
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in ("score", "cls", "mu_min", "collision", "empty", "object_id", "part")}
+
+
+def scores_from_mu(mu_min: np.ndarray, config: LabelConfig) -> np.ndarray:
+    """Feasible score in [0, 1] or SCORE_LOW_QUALITY for collision-free grasps with exact mu_min."""
+    grid = np.asarray(config.mu_grid, np.float64)
+    span = config.mu_max - grid[0]
+    mu_q = quantize_mu(mu_min, grid)
+    feasible = mu_q > 0
+    if config.quantize:
+        s = (config.mu_max - mu_q) / span
+    else:
+        s = np.clip((config.mu_max - np.asarray(mu_min, np.float64)) / span, 0.0, 1.0)
+    return np.where(feasible, s, SCORE_LOW_QUALITY)
+
+
+def clip_widths(grasps: GraspArray, max_width: float | None) -> GraspArray:
+    if max_width is None:
+        return grasps
+    a = grasps.array.copy()
+    a[:, COL_WIDTH] = np.clip(a[:, COL_WIDTH], 0.0, max_width)
+    return GraspArray(a)
+
+
+def relabel(
+    grasps: GraspArray,
+    scene: SceneModel,
+    config: LabelConfig = LabelConfig(),
+    gripper: str | Gripper = "evaluator",
+) -> LabelResult:
+    """GtG 2.0 labels of `grasps` (camera frame of `scene`) with the given gripper model."""
+    grip = load_gripper(gripper)
+    g = clip_widths(grasps if isinstance(grasps, GraspArray) else GraspArray(grasps), config.max_width)
+    ph = grasp_physics(
+        g, scene, grip,
+        assign=config.assign,
+        empty_points=config.empty_points,
+        contact_at_fingertip=config.contact_at_fingertip,
+        collision_mode=config.collision_mode,
+        chunk=config.chunk,
+    )
+    bad = ph.collision | ph.empty
+    score = np.where(bad, SCORE_COLLISION, scores_from_mu(ph.mu_min, config))
+    cls = np.where(bad, CLASS_COLLISION, np.where(score < 0, CLASS_LOW_QUALITY, CLASS_FEASIBLE)).astype(np.int8)
+    mu = np.where(ph.empty, np.inf, ph.mu_min)
+    obj = np.where(ph.object_index >= 0, scene.object_ids[np.maximum(ph.object_index, 0)] if len(scene) else -1, -1)
+    return LabelResult(
+        score=score.astype(np.float32),
+        cls=cls,
+        mu_min=mu.astype(np.float32),
+        collision=ph.collision,
+        empty=ph.empty,
+        object_id=obj.astype(np.int32),
+        part=ph.part.astype(np.int8),
+    )
+
+
+def label_metadata(config: LabelConfig, gripper: str | Gripper = "evaluator") -> dict:
+    """Metadata to store beside labels: the resolved config and the gripper's name and source file."""
+    grip = load_gripper(gripper)
+    return {"label_config": to_dict(config), "gripper": {"name": grip.name, "source": grip.source}}

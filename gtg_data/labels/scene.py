@@ -1,0 +1,148 @@
+"""SceneModel: the evaluator's view of one frame in its camera frame (graspnet.md §c.1).
+
+Object ids and poses (T_cam<-obj), each object's model vertices voxel-down-sampled at 0.008 (Open3D
+semantics) and posed, the object meshes (object frame; rays are cast in the object frame, which equals
+casting on the posed mesh), and the table: a 125 x 125 x 6 point grid over x, y in [-0.5, 0.5],
+z in [-0.05, 0] of the table frame, moved into the camera with inv(cam0_wrt_table @ camera_poses[N]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gtg_data.geometry import invert_transform, transform_points, voxel_downsample_mean
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """The evaluator's table cloud (graspnet.md §c.1)."""
+
+    num_xy: int = 125  # grid values per axis over [-half_size, half_size]
+    half_size: float = 0.5  # table spans x, y in [-0.5, 0.5] (table frame)
+    num_z: int = 6  # z layers -0.05, -0.04, ..., 0.0
+    thickness: float = 0.05  # slab z in [-0.05, 0]
+
+
+def table_points(config: TableConfig = TableConfig()) -> np.ndarray:
+    """(num_xy^2 * num_z, 3) table-frame grid points of the evaluator's table slab."""
+    xy = np.linspace(-config.half_size, config.half_size, config.num_xy)
+    z = np.linspace(-config.thickness, 0.0, config.num_z)
+    X, Y, Z = np.meshgrid(xy, xy, z, indexing="ij")
+    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+
+class SceneModel:
+    """Objects (ids, poses, voxelised points, meshes) and table of one frame, in the camera frame.
+
+    object_ids: K ids; poses: (K,4,4) or {id: (4,4)} T_cam<-obj; model_points: K arrays of object-frame
+    points (voxelised here at `voxel_size`; None keeps them as given); meshes: K trimesh.Trimesh in the
+    object frame (or None: no force closure possible); table_to_camera: T_cam<-table (None: no table).
+    """
+
+    def __init__(
+        self,
+        object_ids,
+        poses,
+        model_points,
+        meshes=None,
+        table_to_camera: np.ndarray | None = None,
+        *,
+        voxel_size: float | None = 0.008,
+        table: TableConfig = TableConfig(),
+    ):
+        self.object_ids = np.asarray(object_ids, np.int64).reshape(-1)
+        K = len(self.object_ids)
+        if isinstance(poses, dict):
+            missing = [int(i) for i in self.object_ids if int(i) not in poses]
+            if missing:
+                raise ValueError(f"SceneModel: no pose for object id(s) {missing}")
+            poses = [poses[int(i)] for i in self.object_ids]
+        self.poses = np.asarray(poses, np.float64).reshape(K, 4, 4)
+        if len(model_points) != K:
+            raise ValueError(f"SceneModel: {len(model_points)} model point arrays for {K} objects")
+        self.meshes = list(meshes) if meshes is not None else [None] * K
+        if len(self.meshes) != K:
+            raise ValueError(f"SceneModel: {len(self.meshes)} meshes for {K} objects")
+        self.voxel_size = voxel_size
+        pts = []
+        for i, p in enumerate(model_points):
+            p = np.asarray(p, np.float64).reshape(-1, 3)
+            if len(p) == 0:
+                raise ValueError(f"SceneModel: object {self.object_ids[i]} has no model points")
+            pts.append(voxel_downsample_mean(p, voxel_size) if voxel_size else p)
+        self.model_points = pts  # object frame, voxelised
+        self.object_points = [transform_points(T, p) for T, p in zip(self.poses, pts)]  # camera frame
+        self.table_to_camera = None if table_to_camera is None else np.asarray(table_to_camera, np.float64)
+        self.table_config = table
+        if self.table_to_camera is None:
+            self.table_points = np.zeros((0, 3))
+        else:
+            self.table_points = transform_points(self.table_to_camera, table_points(table))
+        self._raycasters: dict[int, object] = {}
+
+    @classmethod
+    def from_frame(cls, frame, root, *, voxel_size: float = 0.008, table: TableConfig = TableConfig(),
+                   cache: dict | None = None) -> SceneModel:
+        """The scene of a reader Frame (gtg_data.graspnet) with models from `root`.
+
+        `cache` (a dict kept by the caller) reuses the voxelised points and meshes across frames of a scene.
+        """
+        ids = [int(i) for i in np.asarray(frame.object_ids).reshape(-1)]
+        cache = {} if cache is None else cache
+        pts, meshes = [], []
+        for i in ids:
+            key = (i, voxel_size)
+            if key not in cache:
+                model = root.model(i)
+                p = np.asarray(model.points, np.float64)
+                cache[key] = (voxel_downsample_mean(p, voxel_size) if voxel_size else p, model.mesh)
+            pts.append(cache[key][0])
+            meshes.append(cache[key][1])
+        table_to_camera = invert_transform(np.asarray(frame.camera_pose_table, np.float64))
+        return cls(ids, frame.object_poses, pts, meshes, table_to_camera, voxel_size=None, table=table)
+
+    def __len__(self) -> int:
+        return len(self.object_ids)
+
+    def index_of(self, object_id: int) -> int:
+        hits = np.nonzero(self.object_ids == object_id)[0]
+        if len(hits) == 0:
+            raise ValueError(f"object id {object_id} is not in this scene ({self.object_ids.tolist()})")
+        return int(hits[0])
+
+    def scene_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """All voxelised object points plus the table points (camera frame) and their owner index (-1 table)."""
+        parts = [*self.object_points, self.table_points]
+        owner = np.concatenate(
+            [np.full(len(p), i, np.int32) for i, p in enumerate(self.object_points)]
+            + [np.full(len(self.table_points), -1, np.int32)]
+        )
+        return np.concatenate(parts, axis=0), owner
+
+    def object_aabbs(self) -> np.ndarray:
+        """(K, 2, 3) camera-frame AABBs (min, max) of the voxelised posed models."""
+        return np.stack([np.stack([p.min(axis=0), p.max(axis=0)]) for p in self.object_points])
+
+    def raycaster(self, index: int):
+        """Open3D RaycastingScene of object `index` (object frame), built once."""
+        if index not in self._raycasters:
+            import open3d as o3d
+
+            mesh = self.meshes[index]
+            if mesh is None:
+                self._raycasters[index] = None
+            else:
+                rc = o3d.t.geometry.RaycastingScene()
+                rc.add_triangles(
+                    o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+                    o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
+                )
+                self._raycasters[index] = rc
+        return self._raycasters[index]
+
+    def __getstate__(self):  # RaycastingScene is not picklable; rebuild lazily in the worker
+        state = self.__dict__.copy()
+        state["_raycasters"] = {}
+        return state

@@ -1,0 +1,29 @@
+"""Configuration of the rebalanced sampler and the streaming loader (paper, sub:m5 "Dynamic Data Sampling")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class LoaderConfig:
+    """Every number of the sampler/loader; paper values as defaults, design choices documented per field."""
+
+    resample_every: int = 10  # epochs between redraws of the epoch set (paper: "re-sampled every 10 epochs")
+    num_collision: int = 50_000  # collision graphs (score -1) per epoch set (paper: 50,000)
+    num_low_quality: int = 50_000  # low-quality graphs (score -0.5) per epoch set (paper: 50,000)
+    batch_size: int = 256  # graphs per batch (paper does not state it; design.md measured PyG at 256)
+    block_graphs: int = 8192  # graphs per read block, rounded down to whole storage chunks (design.md: read whole chunks)
+    shuffle_buffer: int = 32768  # graphs held in memory per shuffle window (bounded memory; a multiple of blocks)
+    max_nodes: int = 140  # dense node slots per graph: 70 inside + 70 outside (paper, subsec:m2)
+    k: int = 5  # kNN degree, used when inside_only rebuilds the neighbour lists (paper: k = 5)
+    inside_only: bool = False  # drop outside nodes and rebuild kNN among inside nodes (ablation "inside points only")
+    drop_last: bool = False  # drop the last, short batch of each shard
+
+    def __post_init__(self):
+        for name in ("resample_every", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"LoaderConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("num_collision", "num_low_quality"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"LoaderConfig.{name} must be >= 0, got {getattr(self, name)}")

@@ -1,0 +1,124 @@
+"""Vectorised CSR graph-block helpers: select graphs from a block, concatenate blocks, densify to (B, 140, .).
+
+The helpers are duck-typed on the CSR layout of docs/ARCHITECTURE.md (node_xyz (M,3), node_region (M,),
+nbr (M,k) local index, node_ptr (N+1,)), so they accept gtg_data.graphs.CSRGraphs as well as CSRBlock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class CSRBlock:
+    """A run of graphs in CSR layout (the same fields as gtg_data.graphs.CSRGraphs)."""
+
+    node_xyz: np.ndarray  # (M, 3) float32, gripper frame
+    node_region: np.ndarray  # (M,) uint8, 0 inside / 1 outside
+    nbr: np.ndarray  # (M, k) uint8, local neighbour index within the graph
+    node_ptr: np.ndarray  # (N + 1,) int64
+
+    def __len__(self) -> int:
+        return len(self.node_ptr) - 1
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenation of arange(s, s + c) for each (s, c), without a Python loop."""
+    counts = counts.astype(np.int64)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    offs = np.repeat(np.cumsum(counts) - counts, counts)
+    return np.repeat(starts.astype(np.int64), counts) + (np.arange(total, dtype=np.int64) - offs)
+
+
+def take_graphs(csr, idx: np.ndarray) -> CSRBlock:
+    """The graphs `idx` (positions within `csr`) as a new compact CSRBlock, in the order given."""
+    idx = np.asarray(idx, dtype=np.int64)
+    ptr = np.asarray(csr.node_ptr, dtype=np.int64)
+    starts = ptr[idx]
+    counts = ptr[idx + 1] - starts
+    nodes = _ranges(starts, counts)
+    new_ptr = np.zeros(len(idx) + 1, dtype=np.int64)
+    np.cumsum(counts, out=new_ptr[1:])
+    return CSRBlock(
+        node_xyz=np.asarray(csr.node_xyz)[nodes],
+        node_region=np.asarray(csr.node_region)[nodes],
+        nbr=np.asarray(csr.nbr)[nodes],
+        node_ptr=new_ptr,
+    )
+
+
+def concat_blocks(blocks: list) -> CSRBlock:
+    """Concatenate CSR blocks end to end (node pointers shifted)."""
+    if not blocks:
+        return CSRBlock(np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros((0, 5), np.uint8),
+                        np.zeros(1, np.int64))
+    ptrs, shift = [np.zeros(1, dtype=np.int64)], 0
+    for b in blocks:
+        p = np.asarray(b.node_ptr, dtype=np.int64)
+        ptrs.append(p[1:] - p[0] + shift)
+        shift += int(p[-1] - p[0])
+    return CSRBlock(
+        node_xyz=np.concatenate([np.asarray(b.node_xyz)[b.node_ptr[0]:b.node_ptr[-1]] for b in blocks]),
+        node_region=np.concatenate([np.asarray(b.node_region)[b.node_ptr[0]:b.node_ptr[-1]] for b in blocks]),
+        nbr=np.concatenate([np.asarray(b.nbr)[b.node_ptr[0]:b.node_ptr[-1]] for b in blocks]),
+        node_ptr=np.concatenate(ptrs),
+    )
+
+
+def _knn_real(xyz: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
+    """kNN among the first counts[i] slots of each dense graph, with the graph builder's semantics (B, N, k)."""
+    import torch
+
+    from gtg_data.graphs.sampling import knn_padded
+
+    return knn_padded(torch.from_numpy(xyz), torch.from_numpy(counts.astype(np.int64)), k).numpy()
+
+
+def densify(csr, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict[str, np.ndarray]:
+    """Dense arrays of all graphs in `csr`: x (B,N,5) float32 [x,y,z,inside,outside], nbr (B,N,k) int64, mask (B,N).
+
+    Padding slots are zero features, neighbours pointing to themselves and mask False (as
+    gtg_data.graphs.csr_to_dense); real nodes only ever point at real nodes, so padding never reaches them. With `inside_only`, outside nodes are dropped and the kNN
+    graph is rebuilt among the inside nodes (the ablation's "inside points only" input).
+    """
+    ptr = np.asarray(csr.node_ptr, dtype=np.int64)
+    b = len(ptr) - 1
+    counts = np.diff(ptr)
+    region = np.asarray(csr.node_region)
+    nbr_src = np.asarray(csr.nbr)
+    kk = nbr_src.shape[1] if k is None else k
+    start = ptr[0]
+    if inside_only:
+        keep = np.flatnonzero(region[start:ptr[-1]] == 0) + start
+        gid = np.searchsorted(ptr, keep, side="right") - 1
+        counts = np.bincount(gid, minlength=b).astype(np.int64)
+        nodes = keep
+    else:
+        gid = np.repeat(np.arange(b, dtype=np.int64), counts)
+        nodes = np.arange(start, ptr[-1], dtype=np.int64)
+    if counts.size and counts.max(initial=0) > max_nodes:
+        raise ValueError(f"a graph has {int(counts.max())} nodes, more than max_nodes={max_nodes}")
+    local = np.arange(len(nodes), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+    flat = gid * max_nodes + local
+    x = np.zeros((b * max_nodes, 5), dtype=np.float32)
+    x[flat, :3] = np.asarray(csr.node_xyz)[nodes]
+    reg = region[nodes]
+    x[flat, 3] = reg == 0
+    x[flat, 4] = reg != 0
+    mask = np.zeros(b * max_nodes, dtype=bool)
+    mask[flat] = True
+    x = x.reshape(b, max_nodes, 5)
+    mask = mask.reshape(b, max_nodes)
+    if inside_only:
+        nbr = _knn_real(np.ascontiguousarray(x[:, :, :3]), counts, kk)
+    else:
+        nbr = np.empty((b, max_nodes, kk), dtype=np.int64)
+        nbr[:] = np.arange(max_nodes, dtype=np.int64)[None, :, None]
+        nbr = nbr.reshape(b * max_nodes, kk)
+        nbr[flat] = nbr_src[nodes]
+        nbr = nbr.reshape(b, max_nodes, kk)
+    return {"x": x, "nbr": nbr, "mask": mask}

@@ -1,0 +1,94 @@
+"""An in-memory graph store with the read interface of gtg_data.store.Store (units, columns, read_rows).
+
+Useful for small experiments, for graphs built on the fly (inference, tests) and as the reference the
+streaming loader is tested against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gtg_data.errors import StoreError
+from gtg_data.label_classes import class_of_score
+from gtg_data.loader.csr import CSRBlock, take_graphs
+
+
+@dataclass(frozen=True)
+class MemoryUnit:
+    """One unit (scene x camera x frame) of an in-memory store, like gtg_data.store's UnitInfo."""
+
+    key: str
+    scene: int
+    camera: str
+    frame: int
+    num_graphs: int
+    row_start: int
+
+
+class InMemoryStore:
+    """Graphs (CSR arrays) and per-graph columns held in memory, read through the Store interface.
+
+    `columns` must hold "score" (float) and may hold "scene", "frame", "camera", "cls" (derived from the
+    score when absent). Units are the runs of equal (scene, camera, frame), which must be contiguous.
+    """
+
+    def __init__(self, csr, columns: dict[str, np.ndarray], chunk_graphs: int = 1024):
+        n = len(csr.node_ptr) - 1
+        if "score" not in columns:
+            raise StoreError("InMemoryStore: columns must include 'score'")
+        cols = {name: np.asarray(v) for name, v in columns.items()}
+        for name, v in cols.items():
+            if v.shape[:1] != (n,):
+                raise StoreError(f"InMemoryStore: column {name!r} has {v.shape[0]} rows, expected {n} graphs")
+        cols.setdefault("cls", class_of_score(cols["score"]))
+        cols.setdefault("scene", np.zeros(n, dtype=np.int32))
+        cols.setdefault("frame", np.zeros(n, dtype=np.int32))
+        cols.setdefault("camera", np.full(n, "kinect"))
+        if chunk_graphs < 1:
+            raise ValueError(f"chunk_graphs must be >= 1, got {chunk_graphs}")
+        self._csr = CSRBlock(np.asarray(csr.node_xyz, np.float32), np.asarray(csr.node_region, np.uint8),
+                             np.asarray(csr.nbr, np.uint8), np.asarray(csr.node_ptr, np.int64))
+        self._cols = cols
+        self.chunk_graphs = int(chunk_graphs)
+        self.units = self._make_units()
+
+    def _make_units(self) -> list[MemoryUnit]:
+        n = self.num_graphs
+        if n == 0:
+            return []
+        sc, fr, cam = self._cols["scene"], self._cols["frame"], self._cols["camera"]
+        change = np.flatnonzero((sc[1:] != sc[:-1]) | (fr[1:] != fr[:-1]) | (cam[1:] != cam[:-1])) + 1
+        starts = np.concatenate([[0], change])
+        stops = np.concatenate([change, [n]])
+        units = [MemoryUnit(f"scene_{int(sc[a]):04d}/{cam[a]}/{int(fr[a]):04d}", int(sc[a]), str(cam[a]),
+                            int(fr[a]), int(b - a), int(a)) for a, b in zip(starts, stops)]
+        if len({u.key for u in units}) != len(units):
+            raise StoreError("InMemoryStore: graphs of one (scene, camera, frame) unit are not contiguous")
+        return units
+
+    @property
+    def num_graphs(self) -> int:
+        return len(self._csr.node_ptr) - 1
+
+    def column(self, name: str) -> np.ndarray:
+        """Per-graph column `name` over all graphs."""
+        if name not in self._cols:
+            raise StoreError(f"InMemoryStore: no column {name!r}; columns: {sorted(self._cols)}")
+        return self._cols[name]
+
+    def read_rows(self, start: int, stop: int) -> CSRBlock:
+        """Graphs [start, stop) by global id, as a compact CSRBlock."""
+        if not 0 <= start <= stop <= self.num_graphs:
+            raise StoreError(f"InMemoryStore: rows [{start}, {stop}) outside [0, {self.num_graphs})")
+        return take_graphs(self._csr, np.arange(start, stop))
+
+    def read_graphs(self, unit_key: str, start: int, stop: int) -> CSRBlock:
+        """Graphs [start, stop) of one unit."""
+        for u in self.units:
+            if u.key == unit_key:
+                if not 0 <= start <= stop <= u.num_graphs:
+                    raise StoreError(f"InMemoryStore: rows [{start}, {stop}) outside unit {unit_key} of {u.num_graphs}")
+                return self.read_rows(u.row_start + start, u.row_start + stop)
+        raise StoreError(f"InMemoryStore: no unit {unit_key!r}")

@@ -1,0 +1,208 @@
+"""Read a cell session back: a streaming (non-seeking) pass, so a truncated or partly corrupt file still
+yields everything up to its last intact chunk, with a note saying where reading stopped."""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging as _logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import InvalidMagic
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap_protobuf.decoder import DecoderFactory
+
+from gtg_data.capture.base import Capture
+from gtg_data.errors import GtgDataError
+from gtg_data.grasp import GraspArray
+from gtg_data.logging import foxglove as fx
+from gtg_data.logging import topics
+
+log = _logging.getLogger(__name__)
+
+
+class SessionLogError(GtgDataError):
+    """An MCAP session file is missing, not MCAP, or lacks what a command needs."""
+
+    def __init__(self, path, problem: str):
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"{path}: {problem}")
+
+
+@dataclass
+class LoggedMessage:
+    topic: str
+    schema: str
+    log_time: int
+    data: object  # decoded protobuf message or JSON dict
+
+
+@dataclass
+class LoggedCandidates:
+    """A decoded gtg.GraspCandidates message."""
+
+    log_time: int
+    scene: int
+    attempt: int
+    capture_index: int
+    grasps: GraspArray
+    scores: np.ndarray
+    executable: np.ndarray
+    scorer: str
+    chosen_index: int
+
+
+@dataclass
+class SessionLog:
+    path: Path
+    metadata: dict[str, dict] = field(default_factory=dict)
+    messages: list[LoggedMessage] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    complete: bool = False  # the footer was reached
+    stopped_at: int | None = None  # byte offset where reading stopped early, None when complete
+    file_size: int = 0
+
+    def topic(self, name: str) -> list[LoggedMessage]:
+        return [m for m in self.messages if m.topic == name]
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for m in self.messages:
+            out[m.topic] = out.get(m.topic, 0) + 1
+        return out
+
+    def captures(self) -> list[Capture]:
+        """Captures rebuilt from depth + (color, label, camera_info, tf) messages of the same log time."""
+        by_time: dict[str, dict[int, object]] = {t: {} for t in (topics.COLOR, topics.LABEL, topics.CAMERA_INFO, topics.TF)}
+        for m in self.messages:
+            if m.topic in by_time:
+                by_time[m.topic][m.log_time] = m.data
+        caps = []
+        for i, m in enumerate(self.topic(topics.DEPTH)):
+            info = by_time[topics.CAMERA_INFO].get(m.log_time)
+            if info is None:
+                self.notes.append(f"depth image at t={m.log_time} ns has no camera_info; skipped")
+                continue
+            depth = fx.decode_image(m.data)
+            if m.data.encoding == "16UC1":
+                depth = depth.astype(np.float32) / 1000.0
+            rgb = by_time[topics.COLOR].get(m.log_time)
+            lab = by_time[topics.LABEL].get(m.log_time)
+            tf = by_time[topics.TF].get(m.log_time)
+            caps.append(Capture(
+                depth=depth, rgb=None if rgb is None else fx.decode_image(rgb),
+                intrinsics=np.asarray(info.K, np.float64).reshape(3, 3), timestamp_ns=m.log_time,
+                frame_id=m.data.frame_id, camera_to_base=None if tf is None else fx.transform_matrix(tf), index=i,
+                label=None if lab is None else fx.decode_image(lab).astype(np.int32)))
+        return caps
+
+    def candidates(self) -> list[LoggedCandidates]:
+        out = []
+        for m in self.topic(topics.CANDIDATES):
+            d = m.data
+            n = int(d["count"])
+            rows = np.frombuffer(base64.b64decode(d["rows"]), "<f4").reshape(n, 17)
+            out.append(LoggedCandidates(
+                log_time=m.log_time, scene=int(d.get("scene", 0)), attempt=int(d.get("attempt", 0)),
+                capture_index=int(d.get("capture_index", -1)), grasps=GraspArray(rows.copy()),
+                scores=np.frombuffer(base64.b64decode(d["scores"]), "<f4").copy(),
+                executable=np.frombuffer(base64.b64decode(d["executable"]), "u1").astype(bool),
+                scorer=str(d.get("scorer", "")), chosen_index=int(d["chosen_index"])))
+        return out
+
+    def outcomes(self) -> list[dict]:
+        return [m.data for m in self.topic(topics.OUTCOME)]
+
+    def scene_summaries(self) -> list[dict]:
+        return [m.data for m in self.topic(topics.SCENE_SUMMARY)]
+
+
+def _decode_metadata(rec: Metadata) -> dict:
+    out = {}
+    for k, v in rec.metadata.items():
+        try:
+            out[k] = json.loads(v)
+        except (json.JSONDecodeError, TypeError):
+            out[k] = v
+    return out
+
+
+def read_session(path: str | Path, topics_wanted: set[str] | None = None) -> SessionLog:
+    """Decode every message (protobuf via mcap_protobuf, JSON via json) of a session file.
+
+    Unknown schema/message encodings are skipped with a note; a truncated or corrupt tail stops the
+    read with a note naming the byte offset, keeping everything decoded before it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SessionLogError(path, "session file not found")
+    out = SessionLog(path=path, file_size=os.path.getsize(path))
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    decoders: dict[int, object] = {}
+    skipped: dict[str, int] = {}
+    proto = DecoderFactory()
+    with open(path, "rb") as fh:
+        reader = StreamReader(fh, record_size_limit=1 << 31)
+        it = reader.records
+        while True:
+            try:
+                rec = next(it)
+            except StopIteration:
+                break
+            except InvalidMagic as exc:
+                raise SessionLogError(path, f"not an MCAP file ({exc})") from exc
+            except Exception as exc:  # noqa: BLE001 - any decoding failure of the tail: keep what was read
+                out.stopped_at = fh.tell()
+                out.notes.append(f"reading stopped at byte {out.stopped_at} of {out.file_size} "
+                                 f"({type(exc).__name__}: {exc or 'unexpected end of file'}); "
+                                 f"{len(out.messages)} messages before it were read")
+                break
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Metadata):
+                out.metadata[rec.name] = _decode_metadata(rec)
+            elif isinstance(rec, Footer):
+                out.complete = True
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    skipped["<unknown channel>"] = skipped.get("<unknown channel>", 0) + 1
+                    continue
+                if topics_wanted is not None and ch.topic not in topics_wanted:
+                    continue
+                schema = schemas.get(ch.schema_id)
+                name = schema.name if schema else ""
+                try:
+                    if ch.message_encoding == "json":
+                        data = json.loads(rec.data)
+                    else:
+                        if rec.channel_id not in decoders:
+                            decoders[rec.channel_id] = proto.decoder_for(ch.message_encoding, schema)
+                        dec = decoders[rec.channel_id]
+                        if dec is None:
+                            raise ValueError(f"no decoder for message encoding {ch.message_encoding!r}, "
+                                             f"schema {name!r} ({schema.encoding if schema else 'none'})")
+                        data = dec(rec.data)
+                except Exception as exc:  # noqa: BLE001 - an undecodable channel is skipped, not fatal
+                    key = f"{ch.topic} [{name}]"
+                    if key not in skipped:
+                        out.notes.append(f"skipping topic {key}: {exc}")
+                    skipped[key] = skipped.get(key, 0) + 1
+                    continue
+                out.messages.append(LoggedMessage(ch.topic, name, rec.log_time, data))
+    for key, n in skipped.items():
+        if n > 1:
+            out.notes.append(f"{n} messages of {key} skipped")
+    if not out.complete and out.stopped_at is None:
+        out.notes.append("file ends without a footer (recording was cut off)")
+    for note in out.notes:
+        log.info("%s: %s", path.name, note)
+    return out

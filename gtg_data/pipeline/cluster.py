@@ -1,0 +1,58 @@
+"""Dask client for a run: a process-based LocalCluster, or an existing scheduler by address."""
+
+from __future__ import annotations
+
+import logging
+import os
+from contextlib import contextmanager
+
+import dask
+
+from gtg_data.errors import GtgDataError
+
+log = logging.getLogger(__name__)
+
+
+def scheduler_address(explicit: str | None) -> str | None:
+    """The scheduler to use: the explicit address, else $DASK_SCHEDULER_ADDRESS, else None (LocalCluster)."""
+    return explicit or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+
+
+@contextmanager
+def dask_client(workers: int = 0, scheduler: str | None = None, memory_limit: str = "auto",
+                allowed_failures: int = 1, connect_timeout_s: float = 30.0):
+    """Yield a distributed Client; closes it (and the LocalCluster it started) on exit.
+
+    Worker logs are silenced: a failing unit is reported once, by the runner, and recorded in the manifest.
+    LocalCluster: `workers` processes (0 = CPU cores), one thread each (numpy/fcl work holds the GIL), so a
+    worker holds one unit at a time; `memory_limit` per worker (the nanny restarts a worker above it).
+    """
+    from distributed import Client, LocalCluster
+
+    address = scheduler_address(scheduler)
+    # allowed-failures is read by the scheduler at start: effective for LocalCluster only (a remote
+    # scheduler keeps its own setting).
+    # worker-saturation 1.0: a worker is given exactly as many tasks as it has threads (one unit at a time),
+    # so a crashing unit never takes a queued, innocent unit down with it.
+    with dask.config.set({"distributed.scheduler.allowed-failures": int(allowed_failures),
+                          "distributed.scheduler.worker-saturation": 1.0,
+                          "distributed.worker.daemon": False}):
+        if address:
+            try:
+                client = Client(address, timeout=connect_timeout_s)
+            except (OSError, TimeoutError) as exc:
+                raise GtgDataError(f"cannot reach the dask scheduler at {address}: {exc}") from exc
+            cluster = None
+            log.info("using dask scheduler %s", address)
+        else:
+            n = int(workers) or (os.cpu_count() or 1)
+            cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1, memory_limit=memory_limit,
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
+            client = Client(cluster)
+            log.info("started a LocalCluster with %d worker process(es)", n)
+        try:
+            yield client
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()

@@ -1,0 +1,233 @@
+"""PipelineConfig: the recipe (pipelines/*.toml) as one dataclass composed of the stage configs.
+
+A recipe has one table per stage (`[load]`, `[candidates]`, `[label]`, `[graph]`, `[store]`, `[run]`,
+optionally `[synth]`) and a few top-level keys (`name`, `seed`, `root`, `store`). Unknown keys are refused
+with a SchemaError naming the key. Two hashes decide what a rerun must redo:
+
+- candidate_hash: everything that changes the candidates or the graphs (cloud mask, candidate and graph
+  configs, recipe seed). A unit stored with another candidate_hash is rebuilt.
+- label_hash: the labelling settings (LabelConfig and the gripper, by content). A unit whose
+  candidate_hash matches but whose label_hash differs is only relabelled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gtg_data.candidates import DualCloudConfig
+from gtg_data.config import config_hash, from_dict, load_toml, to_dict
+from gtg_data.errors import SchemaError
+from gtg_data.graphs import GraphConfig
+from gtg_data.labels import LabelConfig
+from gtg_data.store.layout import StoreLayout
+from gtg_data.pipeline.units import Unit, enumerate_units, parse_id_list
+
+CAMERAS = ("kinect", "realsense")
+CLOUD_MASKS = ("workspace", "objects", "none")
+
+
+@dataclass
+class LoadConfig:
+    """Which units to build and which cloud the graphs are cut from."""
+
+    scenes: Any = "0-99"  # paper: the 100 GraspNet-1Billion training scenes; "a-b,c" string or list of ints
+    cameras: tuple[str, ...] = ("kinect", "realsense")  # paper: both cameras
+    frames: Any = "0"  # paper: annotation id 0 only
+    cloud_mask: str = "workspace"  # scene cloud the graphs are cut from: workspace | objects | none (all valid depth)
+    # Voxel grid (mean per cell) of that cloud before graphs are cut: GPG's own 3 mm grid (gpg.md §2), so a
+    # graph sees the surface density GPG sampled from and the crop works on ~10x fewer points (design
+    # choice; the paper does not say). 0 = the full-resolution cloud.
+    cloud_voxel_size: float = 0.003
+
+    def __post_init__(self):
+        self.scenes = parse_id_list(self.scenes, "load.scenes")
+        self.frames = parse_id_list(self.frames, "load.frames")
+        if isinstance(self.cameras, str):
+            self.cameras = tuple(c for c in self.cameras.replace(",", " ").split() if c)
+        self.cameras = tuple(sorted(set(self.cameras)))
+        bad = [c for c in self.cameras if c not in CAMERAS]
+        if bad or not self.cameras:
+            raise ValueError(f"load.cameras: {bad or 'empty'} not among {list(CAMERAS)}")
+        if any(s > 189 for s in self.scenes):
+            raise ValueError(f"load.scenes: GraspNet scene ids are 0..189, got {max(self.scenes)}")
+        if any(f > 255 for f in self.frames):
+            raise ValueError(f"load.frames: GraspNet frame ids are 0..255, got {max(self.frames)}")
+        if not float(self.cloud_voxel_size) >= 0:
+            raise ValueError(f"load.cloud_voxel_size must be >= 0, got {self.cloud_voxel_size}")
+        if self.cloud_mask not in CLOUD_MASKS:
+            raise ValueError(f"load.cloud_mask: {self.cloud_mask!r} not among {list(CLOUD_MASKS)}")
+
+    def units(self) -> list[Unit]:
+        return enumerate_units(self.scenes, self.cameras, self.frames)
+
+
+@dataclass
+class RunConfig:
+    """How the units are executed (does not change content)."""
+
+    workers: int = 0  # LocalCluster worker processes; 0 = one per CPU core
+    retries: int = 1  # extra tries of a failed task (transient errors, a lost worker) before it is recorded
+    allowed_failures: int = 1  # worker deaths one task may cause before the scheduler gives up (KilledWorker)
+    memory_limit: str = "auto"  # per worker process; "auto" = system memory / workers; e.g. "4GiB"
+    heartbeat_s: float = 10.0  # how often the store lock's heartbeat is refreshed while running
+    stale_lock_s: float = 300.0  # a lock of another host without heartbeat for this long is taken over
+    scheduler: str = ""  # tcp://HOST:8786 of an existing cluster; "" = LocalCluster (or DASK_SCHEDULER_ADDRESS)
+
+    def __post_init__(self):
+        if int(self.workers) < 0 or int(self.retries) < 0 or int(self.allowed_failures) < 0:
+            raise ValueError("run.workers, run.retries and run.allowed_failures must be >= 0")
+        if float(self.heartbeat_s) <= 0 or float(self.stale_lock_s) <= float(self.heartbeat_s):
+            raise ValueError("run.heartbeat_s must be > 0 and run.stale_lock_s > run.heartbeat_s")
+
+
+@dataclass
+class SynthStageConfig:
+    """Optional [synth] table: synthesize a GraspNet-layout root before building (the demo)."""
+
+    enabled: bool = False  # write synthetic scenes into `root` first (skipped for scenes already there)
+    num_scenes: int = 3  # scenes 0..num_scenes-1
+    frames: int = 1  # frames per camera
+    seed: int = 0  # synthesis seed (independent of the recipe seed)
+    noise: bool = True  # simulate sensor noise and holes in the depth images
+
+    def __post_init__(self):
+        if int(self.num_scenes) < 1 or int(self.frames) < 1:
+            raise ValueError("synth.num_scenes and synth.frames must be >= 1")
+
+
+@dataclass
+class PipelineConfig:
+    """A whole recipe: paths, seed and one config per stage."""
+
+    name: str = "graspnet-gtg2"  # recipe name, written into the store metadata
+    seed: int = 0  # recipe seed; every random choice of a unit is seeded from (seed, scene, camera, frame)
+    root: str = ""  # GraspNet root (real or synthesized); CLI --root overrides
+    store: str = ""  # output store path or URL (zarr/fsspec); CLI --store overrides
+    gripper: str = "evaluator"  # gripper used by the labels: evaluator | baseline | full_body | path to a TOML
+    load: LoadConfig = field(default_factory=LoadConfig)
+    candidates: DualCloudConfig = field(default_factory=DualCloudConfig)
+    label: LabelConfig = field(default_factory=LabelConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)
+    store_layout: StoreLayout = field(default_factory=StoreLayout)  # the [store] table: chunk/shard sizes, codec
+    run: RunConfig = field(default_factory=RunConfig)
+    synth: SynthStageConfig = field(default_factory=SynthStageConfig)
+
+    # -- hashes -------------------------------------------------------------------------------------
+    def candidate_hash(self) -> str:
+        """Hash of everything that changes candidates or graphs."""
+        return config_hash({
+            "seed": int(self.seed),
+            "cloud_mask": self.load.cloud_mask,
+            "cloud_voxel_size": float(self.load.cloud_voxel_size),
+            "candidates": _content_fields(to_dict(self.candidates)),
+            "graph": _content_fields(to_dict(self.graph)),
+        })
+
+    def label_hash(self) -> str:
+        """Hash of the labelling settings; a gripper TOML file is hashed by content, not by path."""
+        return config_hash({"label": _content_fields(to_dict(self.label)),
+                            "gripper": gripper_identity(self.gripper)})
+
+    def to_recipe_dict(self) -> dict[str, Any]:
+        """The resolved recipe as a TOML-shaped dict (the store path sits in the [store] table as `path`)."""
+        d = to_dict(self)
+        layout = d.pop("store_layout")
+        d["store"] = {"path": d["store"], **layout}
+        return d
+
+
+# Fields that only trade memory for speed (batch sizes); results do not depend on them, so they are left
+# out of the hashes and changing them never forces a rebuild.
+NON_CONTENT_FIELDS = frozenset({"chunk_samples", "batch_size", "max_batch_points", "chunk"})
+
+
+def _content_fields(d):
+    if isinstance(d, dict):
+        return {k: _content_fields(v) for k, v in d.items() if k not in NON_CONTENT_FIELDS}
+    return d
+
+
+def gripper_identity(gripper: str) -> str:
+    """A built-in gripper name as is; a gripper file as `file:<sha256 of its bytes>` (renames don't matter)."""
+    p = Path(gripper)
+    if gripper.endswith(".toml") or p.is_file():
+        try:
+            return "file:" + hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        except OSError as exc:
+            raise SchemaError(gripper, f"gripper file unreadable: {exc}") from exc
+    return gripper
+
+
+_TABLES = {"load", "candidates", "label", "graph", "store", "run", "synth"}
+_TOP = {"name", "seed", "root", "store", "gripper"}
+
+
+def config_from_recipe_dict(data: dict[str, Any], source: str = "recipe") -> PipelineConfig:
+    """PipelineConfig from a TOML-shaped dict. `store` is the path when a string, the [store] table when a table."""
+    data = dict(data)
+    unknown = sorted(set(data) - _TABLES - _TOP)
+    if unknown:
+        raise SchemaError(source, f"unknown key(s) or table(s) {unknown}; known tables {sorted(_TABLES)}, "
+                                  f"top-level keys {sorted(_TOP)}")
+    kwargs: dict[str, Any] = {k: data[k] for k in ("name", "seed", "root") if k in data}
+    store = data.get("store")
+    if isinstance(store, dict):
+        store = dict(store)
+        if "path" in store:
+            kwargs["store"] = str(store.pop("path"))
+        kwargs["store_layout"] = from_dict(StoreLayout, store, f"{source}[store]")
+    elif store is not None:
+        kwargs["store"] = str(store)
+    label = dict(data.get("label") or {})
+    if "gripper" in label and "gripper" not in {f.name for f in dataclasses.fields(LabelConfig)}:
+        kwargs["gripper"] = str(label.pop("gripper"))
+    if "gripper" in data:
+        kwargs["gripper"] = str(data["gripper"])
+    kwargs["label"] = from_dict(LabelConfig, label, f"{source}[label]")
+    try:
+        kwargs["load"] = from_dict(LoadConfig, data.get("load"), f"{source}[load]")
+        kwargs["run"] = from_dict(RunConfig, data.get("run"), f"{source}[run]")
+        kwargs["synth"] = from_dict(SynthStageConfig, data.get("synth"), f"{source}[synth]")
+    except ValueError as exc:
+        raise SchemaError(source, str(exc)) from exc
+    kwargs["candidates"] = from_dict(DualCloudConfig, data.get("candidates"), f"{source}[candidates]")
+    kwargs["graph"] = from_dict(GraphConfig, data.get("graph"), f"{source}[graph]")
+    for key in ("seed",):
+        if key in kwargs and (not isinstance(kwargs[key], int) or isinstance(kwargs[key], bool)):
+            raise SchemaError(source, f"{key} must be an integer, got {kwargs[key]!r}")
+    return PipelineConfig(**kwargs)
+
+
+def load_recipe(path: str | Path) -> PipelineConfig:
+    """Read a recipe TOML file into a PipelineConfig (SchemaError naming the file and the bad key)."""
+    path = Path(path)
+    return config_from_recipe_dict(load_toml(path), str(path))
+
+
+def with_overrides(cfg: PipelineConfig, *, root=None, store=None, scenes=None, cameras=None, frames=None,
+                   workers=None, scheduler=None) -> PipelineConfig:
+    """A copy of `cfg` with the CLI's overrides applied (None = keep the recipe's value)."""
+    load = cfg.load
+    if scenes is not None or cameras is not None or frames is not None:
+        load = LoadConfig(
+            scenes=load.scenes if scenes is None else scenes,
+            cameras=load.cameras if cameras is None else cameras,
+            frames=load.frames if frames is None else frames,
+            cloud_mask=load.cloud_mask,
+            cloud_voxel_size=load.cloud_voxel_size,
+        )
+    run = cfg.run
+    if workers is not None or scheduler is not None:
+        run = dataclasses.replace(run, workers=run.workers if workers is None else int(workers),
+                                  scheduler=run.scheduler if scheduler is None else str(scheduler))
+    return dataclasses.replace(
+        cfg,
+        root=cfg.root if root is None else str(root),
+        store=cfg.store if store is None else str(store),
+        load=load,
+        run=run,
+    )

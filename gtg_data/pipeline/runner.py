@@ -1,0 +1,163 @@
+"""run_pipeline: plan the units of a recipe against the store, run them as dask tasks, record the outcome."""
+
+from __future__ import annotations
+
+import logging
+import traceback
+import uuid
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from time import perf_counter
+
+from gtg_data.errors import GtgDataError, StoreError
+from gtg_data.pipeline import sink
+from gtg_data.pipeline.cluster import dask_client
+from gtg_data.pipeline.config import PipelineConfig
+from gtg_data.pipeline.stages import DEFAULT_STAGES, StageFunctions
+from gtg_data.pipeline.summary import RunSummary
+from gtg_data.pipeline.tasks import UnitJob, UnitReport, build_unit, relabel_unit
+from gtg_data.pipeline.units import Unit
+from gtg_data.progress import progress
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Plan:
+    """What a run does with each unit of the recipe."""
+
+    build: list[Unit] = field(default_factory=list)  # not stored, failed before, or other candidate_hash
+    relabel: list[Unit] = field(default_factory=list)  # same candidate_hash, other label_hash
+    skip: list[Unit] = field(default_factory=list)  # committed with both hashes equal
+
+
+def plan_units(units: list[Unit], entries: dict[str, sink.Entry], candidate_hash: str, label_hash: str,
+               force: bool = False) -> Plan:
+    """Split `units` by comparing the store's committed manifest entries with this run's two hashes."""
+    plan = Plan()
+    for u in units:
+        e = entries.get(u.key)
+        if force or e is None or not e.committed or e.candidate_hash != candidate_hash:
+            plan.build.append(u)
+        elif e.label_hash != label_hash:
+            plan.relabel.append(u)
+        else:
+            plan.skip.append(u)
+    return plan
+
+
+def describe_failure(exc: BaseException) -> str:
+    """One line naming what went wrong in a task; a worker crash (KilledWorker) says so plainly."""
+    name = type(exc).__name__
+    if name == "KilledWorker":
+        return f"KilledWorker: the worker process died while running this unit ({exc})"
+    text = str(exc).strip().splitlines()
+    return f"{name}: {text[0] if text else '(no message)'}"
+
+
+@contextmanager
+def _held_lock(writer):
+    """Hold the store lock for the body (the writer refreshes its heartbeat in a thread); always release."""
+    writer.acquire_lock(heartbeat=True)
+    try:
+        yield writer.run_id
+    finally:
+        writer.release_lock()
+
+
+def _synthesize_if_needed(cfg: PipelineConfig) -> None:
+    """The [synth] table: write the synthetic scenes into cfg.root unless they are all already there."""
+    from pathlib import Path
+
+    from gtg_data.synth import synthesize
+
+    s = cfg.synth
+    root = Path(cfg.root)
+    wanted = [root / "scenes" / f"scene_{i:04d}" for i in range(int(s.num_scenes))]
+    if all(p.is_dir() for p in wanted):
+        log.info("synthetic root %s already has scenes 0..%d; not re-synthesized", root, s.num_scenes - 1)
+        return
+    log.info("synthesizing %d scene(s) x %d frame(s) into %s", s.num_scenes, s.frames, root)
+    synthesize(root, num_scenes=int(s.num_scenes), frames=int(s.frames), seed=int(s.seed),
+               cameras=tuple(cfg.load.cameras), noise=bool(s.noise))
+
+
+def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunctions = DEFAULT_STAGES,
+                 show_progress: bool | None = None) -> RunSummary:
+    """Build (or complete, or relabel) the store `cfg.store` from the GraspNet root `cfg.root`.
+
+    One dask task per unit; a unit that fails (exception, or a worker crash -> KilledWorker) after
+    `run.retries` retries is recorded in the manifest with its error and the others go on. Returns the
+    summary; `summary.ok` is False when any unit failed.
+    """
+    if not cfg.root:
+        raise ValueError("no GraspNet root: set `root` in the recipe or pass --root")
+    if not cfg.store:
+        raise ValueError("no output store: set `store` in the recipe or pass --store")
+    t_start = perf_counter()
+    if cfg.synth.enabled:
+        _synthesize_if_needed(cfg)
+    units = cfg.load.units()
+    ch, lh = cfg.candidate_hash(), cfg.label_hash()
+    writer = sink.open_writer(cfg.store, cfg)
+    reports: list[UnitReport] = []
+    failures: dict[str, str] = {}
+    with _held_lock(writer) as run_id:
+        plan = plan_units(units, sink.entries(writer), ch, lh, force)
+        log.info("%d unit(s): %d to build, %d to relabel, %d already committed",
+                 len(units), len(plan.build), len(plan.relabel), len(plan.skip))
+        todo = [(u, build_unit) for u in plan.build] + [(u, relabel_unit) for u in plan.relabel]
+        if todo:
+            job = UnitJob(cfg=cfg, root=str(cfg.root), store=str(cfg.store), candidate_hash=ch, label_hash=lh,
+                          run_id=run_id, stages=stages)
+            token = uuid.uuid4().hex[:8]
+            with dask_client(workers=cfg.run.workers, scheduler=cfg.run.scheduler or None,
+                             memory_limit=cfg.run.memory_limit,
+                             allowed_failures=cfg.run.allowed_failures) as client:
+                reports, failures = _execute(client, writer, todo, job, token, int(cfg.run.retries), show_progress)
+        sink.finalize(writer, show_progress)
+    return RunSummary(
+        store=str(cfg.store), units=len(units), reports=reports, failures=failures,
+        skipped=[u.key for u in plan.skip], wall_s=perf_counter() - t_start,
+        dataset=sink.dataset_counts(cfg.store),
+    )
+
+
+def _execute(client, writer, todo, job: UnitJob, token: str, retries: int, show_progress):
+    from distributed import as_completed
+
+    futures = {}
+    for fn in (build_unit, relabel_unit):
+        units = [u for u, f in todo if f is fn]
+        if not units:
+            continue
+        # one task group per kind (key prefix gtg_build_unit / gtg_relabel_unit): the scheduler then queues
+        # the tasks centrally and hands a worker a new unit only when it is free
+        keys = [f"gtg_{fn.__name__}-{token}-{i}" for i in range(len(units))]
+        for u, fut in zip(units, client.map(fn, units, job=job, key=keys, retries=retries, pure=False)):
+            futures[fut] = u
+    reports: list[UnitReport] = []
+    failures: dict[str, str] = {}
+    bar = progress(total=len(futures), desc="units", unit="unit", disable=None if show_progress is None
+                   else not show_progress)
+    try:
+        for fut in as_completed(list(futures)):
+            unit = futures[fut]
+            try:
+                reports.append(fut.result())
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as exc:  # noqa: BLE001 - any task failure is recorded, the run goes on
+                message = describe_failure(exc)
+                tb = "".join(traceback.format_exception(exc))
+                failures[unit.key] = message
+                log.warning("unit %s failed: %s", unit.key, message)
+                try:
+                    sink.record_failure(writer, unit, message, tb)
+                except (StoreError, GtgDataError, OSError) as rec_exc:
+                    log.error("could not record the failure of %s in the manifest: %s", unit.key, rec_exc)
+            bar.update(1)
+            fut.release()
+    finally:
+        bar.close()
+    return reports, failures

@@ -1,0 +1,92 @@
+"""The stage functions one unit runs through: load -> candidates -> labels -> graphs.
+
+Each is a thin call into its package (graspnet, candidates, labels, graphs). They are grouped in
+`StageFunctions` so the runner can be given other implementations (tests inject faults this way); every
+function must be importable by the workers (module-level functions, picklable by reference).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from gtg_data.errors import GraspNetFormatError
+
+
+@lru_cache(maxsize=4)
+def _root(path: str):
+    """One GraspNetRoot per worker process and root path (its lazy caches are then shared by units)."""
+    from gtg_data.graspnet import GraspNetRoot
+
+    return GraspNetRoot(path)
+
+
+def load_frame(root: str, scene: int, camera: str, frame: int):
+    """The Frame of one unit; GraspNetFormatError when a file is missing/corrupt or no depth is valid."""
+    fr = _root(root).scene(scene).camera(camera).frame(frame)
+    depth = fr.depth
+    mask = fr.workspace_mask
+    valid = np.isfinite(depth) & (depth > 0) & mask
+    if not valid.any():
+        raise GraspNetFormatError(
+            f"{root}/scenes/scene_{scene:04d}/{camera}/depth/{frame:04d}.png",
+            "no valid depth inside the workspace mask (every pixel is 0 or masked out)",
+        )
+    return fr
+
+
+def make_candidates(frame, cfg, seed: int):
+    """Dual-cloud GPG + NMS on the frame's depth (paper sub:m1) -> CandidateSet."""
+    from gtg_data.candidates import dual_cloud_candidates
+
+    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg.candidates, seed)
+
+
+_MODEL_CACHE: dict = {}  # per worker process: (root, object id, voxel) -> voxelised points and mesh
+_MODEL_CACHE_MAX = 48  # objects kept (a GraspNet scene has <= 20 objects); bounds worker memory
+
+
+def make_labels(grasps, frame, root: str, cfg):
+    """Relabel the candidates with the evaluator's collision and force-closure tests -> LabelResult."""
+    from gtg_data.labels import SceneModel, relabel
+
+    cache = _MODEL_CACHE.setdefault(str(root), {})
+    if len(cache) > _MODEL_CACHE_MAX:
+        cache.clear()
+    scene = SceneModel.from_frame(frame, _root(root), voxel_size=cfg.label.voxel_size, cache=cache)
+    return relabel(grasps, scene, cfg.label, gripper=cfg.gripper)
+
+
+def scene_points(frame, cfg) -> np.ndarray:
+    """Camera-frame scene cloud the graphs are cut from (load.cloud_mask, then load.cloud_voxel_size)."""
+    from gtg_data.geometry import voxel_downsample_mean
+
+    mask = None if cfg.load.cloud_mask == "none" else cfg.load.cloud_mask
+    points = np.asarray(frame.point_cloud(mask=mask).points, dtype=np.float32)
+    if cfg.load.cloud_voxel_size > 0 and len(points):
+        points = voxel_downsample_mean(points, float(cfg.load.cloud_voxel_size))
+    return np.ascontiguousarray(points, dtype=np.float32)
+
+
+def make_graphs(points, grasps, cfg):
+    """Inside/outside FPS 70+70 + kNN 5 graphs of every candidate (paper subsec:m2) -> CSRGraphs."""
+    from gtg_data.graphs import build_graphs
+
+    return build_graphs(points, grasps, cfg.graph)
+
+
+@dataclass(frozen=True)
+class StageFunctions:
+    """The per-unit stage implementations used by the runner (defaults: the real packages)."""
+
+    load: Callable = load_frame  # (root, scene, camera, frame) -> Frame
+    candidates: Callable = make_candidates  # (frame, cfg, seed) -> CandidateSet
+    labels: Callable = make_labels  # (grasps, frame, root, cfg) -> LabelResult
+    points: Callable = scene_points  # (frame, cfg) -> (P, 3) float32
+    graphs: Callable = make_graphs  # (points, grasps, cfg) -> CSRGraphs
+
+
+DEFAULT_STAGES = StageFunctions()

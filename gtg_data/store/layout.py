@@ -1,0 +1,117 @@
+"""Store layout: unit keys, the column schema of every per-candidate array, chunking config (schemas/store.md)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+FORMAT_NAME = "gtg-data-store"  # magic in gtg_meta.json and the root group's attributes
+FORMAT_VERSION = "1.0"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md)
+META_FILE = "gtg_meta.json"
+LOCK_FILE = "lock.json"
+INDEX_FILE = "index.parquet"
+STATS_FILE = "stats.json"
+MANIFEST_DIR = "manifest"
+UNITS_GROUP = "units"
+
+CAMERAS = ("kinect", "realsense")  # camera code = position (0 kinect, 1 realsense)
+SOURCES = ("raw", "inpainted")  # source code = position (candidate cloud, gpg.md §11)
+
+# per-candidate columns: name -> (dtype, fill value used when a provenance key is absent)
+CANDIDATE_COLUMNS: dict[str, tuple[str, object]] = {
+    "scene": ("int16", None),
+    "frame": ("int16", None),
+    "camera": ("uint8", None),
+    "source": ("uint8", 0),
+    "sample_index": ("int32", -1),
+    "orientation_index": ("int16", -1),
+    "antipodal_half": ("bool", False),
+    "antipodal_full": ("bool", False),
+    "gpg_width_raw": ("float32", np.nan),
+    "object_width": ("float32", np.nan),
+}
+PROVENANCE_COLUMNS = tuple(k for k in CANDIDATE_COLUMNS if k not in ("scene", "frame", "camera"))
+LABEL_COLUMNS: dict[str, str] = {
+    "score": "float32",
+    "cls": "int8",
+    "mu_min": "float32",
+    "object_id": "int32",
+    "collision": "bool",
+    "empty": "bool",
+    "part": "int8",
+}
+RESERVED_NAMES = frozenset({"grasp", *CANDIDATE_COLUMNS, *LABEL_COLUMNS, "num_nodes", "n_inside", "node_ptr",
+                            "node_xyz", "node_region", "nbr"})
+GRAPH_NODE_ARRAYS = ("node_xyz", "node_region", "nbr")
+GRAPH_ROW_ARRAYS = ("n_inside",)  # plus node_ptr (N + 1 rows)
+
+_KEY_RE = re.compile(r"^s(\d{4})_(kinect|realsense)_f(\d{4})$")
+
+
+@dataclass(frozen=True, order=True)
+class UnitSpec:
+    """One unit of work and storage: a scene x camera x frame. Orders canonically (scene, camera, frame)."""
+
+    scene: int
+    camera: str
+    frame: int
+
+    def __post_init__(self):
+        if self.camera not in CAMERAS:
+            raise ValueError(f"unit camera must be one of {CAMERAS}, got {self.camera!r}")
+        if not (0 <= int(self.scene) <= 9999 and 0 <= int(self.frame) <= 9999):
+            raise ValueError(f"unit scene/frame must be in 0..9999, got scene {self.scene}, frame {self.frame}")
+
+    @property
+    def key(self) -> str:
+        return f"s{int(self.scene):04d}_{self.camera}_f{int(self.frame):04d}"
+
+    @property
+    def camera_code(self) -> int:
+        return CAMERAS.index(self.camera)
+
+    @classmethod
+    def parse(cls, unit) -> UnitSpec:
+        """A UnitSpec from a key 's0000_kinect_f0000', a (scene, camera, frame) tuple or a UnitSpec."""
+        if isinstance(unit, UnitSpec):
+            return unit
+        if isinstance(unit, str):
+            m = _KEY_RE.match(unit)
+            if not m:
+                raise ValueError(f"unit key {unit!r} is not of the form s0000_kinect_f0000")
+            return cls(int(m.group(1)), m.group(2), int(m.group(3)))
+        if isinstance(unit, (tuple, list)) and len(unit) == 3:
+            return cls(int(unit[0]), str(unit[1]), int(unit[2]))
+        raise ValueError(f"cannot read a unit from {unit!r}: give a key, a (scene, camera, frame) tuple or a UnitSpec")
+
+
+def unit_key(scene: int, camera: str, frame: int) -> str:
+    """Canonical key of a unit, e.g. s0100_kinect_f0007."""
+    return UnitSpec(scene, camera, frame).key
+
+
+@dataclass(frozen=True)
+class StoreLayout:
+    """Chunking and compression of a new store (recorded in gtg_meta.json; readers follow the file)."""
+
+    node_chunk: int = 8192  # nodes per chunk of node arrays (~58 graphs of 140; design.md measurement)
+    node_shard: int = 1_048_576  # nodes per shard file (128 chunks; design.md: ~1M nodes per shard)
+    graph_chunk: int = 1024  # rows per chunk of per-candidate arrays = the natural read block (Store.chunk_graphs)
+    graph_shard: int = 65_536  # rows per shard of per-candidate arrays (64 chunks)
+    codec: str = "zstd"  # Blosc inner compressor
+    clevel: int = 3  # Blosc compression level (zstd 3: good ratio at streaming speed)
+    shuffle: str = "shuffle"  # Blosc byte shuffle; helps float32 coordinates
+
+    def __post_init__(self):
+        for name in ("node_chunk", "node_shard", "graph_chunk", "graph_shard"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"StoreLayout.{name} must be >= 1, got {getattr(self, name)}")
+        if self.node_shard % self.node_chunk or self.graph_shard % self.graph_chunk:
+            raise ValueError(
+                "StoreLayout shard sizes must be multiples of the chunk sizes (zarr sharding), got "
+                f"nodes {self.node_shard}/{self.node_chunk}, graphs {self.graph_shard}/{self.graph_chunk}"
+            )
+        if self.shuffle not in ("noshuffle", "shuffle", "bitshuffle"):
+            raise ValueError(f"StoreLayout.shuffle must be noshuffle/shuffle/bitshuffle, got {self.shuffle!r}")

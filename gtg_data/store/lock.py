@@ -1,0 +1,147 @@
+"""lock.json: one live writer run per store, with heartbeat, stale-lock detection and take-over."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass
+
+from gtg_data.errors import StoreError
+from gtg_data.store.fs import StoreFS
+from gtg_data.store.layout import LOCK_FILE
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LockInfo:
+    """Contents of lock.json (times are UNIX seconds so staleness needs no time-zone parsing)."""
+
+    host: str
+    pid: int
+    run_id: str
+    started: float
+    heartbeat: float
+
+    def describe(self) -> str:
+        age = time.time() - self.heartbeat
+        return (f"run {self.run_id} (host {self.host}, pid {self.pid}, started "
+                f"{time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(self.started))} UTC, last heartbeat {age:.0f} s ago)")
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def read_lock(fs: StoreFS) -> LockInfo | None:
+    """The current lock, or None; an unreadable lock file counts as a lock of an unknown run."""
+    if not fs.exists(LOCK_FILE):
+        return None
+    try:
+        d = json.loads(fs.read_bytes(LOCK_FILE))
+        return LockInfo(str(d["host"]), int(d["pid"]), str(d["run_id"]), float(d["started"]), float(d["heartbeat"]))
+    except FileNotFoundError:
+        return None
+    except (ValueError, KeyError, TypeError):
+        return LockInfo("?", -1, "unreadable-lock", 0.0, 0.0)
+
+
+def is_stale(lock: LockInfo, stale_after_s: float) -> tuple[bool, str]:
+    """Stale when its process is gone (same host) or its heartbeat is older than stale_after_s."""
+    if lock.host == socket.gethostname() and lock.pid > 0 and not pid_alive(lock.pid):
+        return True, f"process {lock.pid} on this host is gone"
+    age = time.time() - lock.heartbeat
+    if age > stale_after_s:
+        return True, f"no heartbeat for {age:.0f} s (> {stale_after_s:.0f} s)"
+    return False, ""
+
+
+class StoreLock:
+    """The lock of one writer run: acquire (refuse a live holder, take over a stale one), heartbeat, release."""
+
+    def __init__(self, fs: StoreFS, run_id: str | None = None, stale_after_s: float = 300.0,
+                 heartbeat_s: float = 30.0):
+        self.fs = fs
+        self.run_id = run_id or uuid.uuid4().hex[:12]
+        self.stale_after_s = stale_after_s
+        self.heartbeat_s = heartbeat_s
+        self.info: LockInfo | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _payload(self) -> bytes:
+        return json.dumps(asdict(self.info), indent=2).encode()
+
+    def acquire(self, heartbeat: bool = True) -> LockInfo:
+        now = time.time()
+        self.info = LockInfo(socket.gethostname(), os.getpid(), self.run_id, now, now)
+        for _ in range(3):
+            if self.fs.create_exclusive(LOCK_FILE, self._payload()):
+                break
+            held = read_lock(self.fs)
+            if held is None:
+                continue  # released meanwhile: retry the exclusive create
+            if held.run_id == self.run_id:
+                break
+            stale, why = is_stale(held, self.stale_after_s)
+            if not stale:
+                raise StoreError(f"store {self.fs.url} is locked by a live writer: {held.describe()}; wait for it "
+                                 f"to finish, or if it is dead run `gtg-data info {self.fs.url} --break-lock`")
+            log.warning("taking over the stale lock of %s on %s: %s", held.describe(), self.fs.url, why)
+            self.fs.write_bytes(LOCK_FILE, self._payload())
+            break
+        else:
+            raise StoreError(f"could not acquire the lock of {self.fs.url} (contended)")
+        held = read_lock(self.fs)
+        if held is None or held.run_id != self.run_id:  # lost a take-over race
+            raise StoreError(f"store {self.fs.url} was locked by another writer meanwhile: "
+                             f"{held.describe() if held else 'unknown'}")
+        if heartbeat and self.heartbeat_s > 0:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._beat, name="gtg-store-heartbeat", daemon=True)
+            self._thread.start()
+        return self.info
+
+    def _beat(self):
+        while not self._stop.wait(self.heartbeat_s):
+            try:
+                self.heartbeat()
+            except Exception as exc:  # a failed heartbeat must not kill the run; staleness will tell
+                log.warning("lock heartbeat on %s failed: %s", self.fs.url, exc)
+
+    def heartbeat(self) -> None:
+        """Refresh the heartbeat; StoreError if another run has taken the lock."""
+        held = read_lock(self.fs)
+        if held is None or held.run_id != self.run_id:
+            raise StoreError(f"lost the lock of {self.fs.url}: now held by {held.describe() if held else 'nobody'}")
+        self.info.heartbeat = time.time()
+        self.fs.write_bytes(LOCK_FILE, self._payload())
+
+    def release(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        held = read_lock(self.fs)
+        if held is not None and held.run_id == self.run_id:
+            self.fs.delete(LOCK_FILE)
+        self.info = None
+
+
+def break_lock(fs: StoreFS) -> LockInfo | None:
+    """Remove lock.json whoever holds it (for a dead writer on another host); returns what was removed."""
+    held = read_lock(fs)
+    if held is not None:
+        fs.delete(LOCK_FILE)
+    return held

@@ -1,0 +1,219 @@
+"""Store: read a gtg-data store (committed units only, canonical order, global graph ids)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import zarr
+
+from gtg_data.errors import StoreError
+from gtg_data.graphs.csr import CSRGraphs
+from gtg_data.store.fs import StoreFS
+from gtg_data.store.layout import (
+    CANDIDATE_COLUMNS,
+    INDEX_FILE,
+    LABEL_COLUMNS,
+    META_FILE,
+    STATS_FILE,
+    UNITS_GROUP,
+    UnitSpec,
+)
+from gtg_data.store.manifest import read_manifest
+from gtg_data.store.meta import StoreMeta
+
+GRAPH_COLUMNS = ("num_nodes", "n_inside")
+
+
+@dataclass(frozen=True)
+class UnitInfo:
+    """A committed unit: its key and position in the global graph order."""
+
+    key: str
+    scene: int
+    camera: str
+    frame: int
+    num_graphs: int
+    row_start: int  # global id of its first graph
+    num_nodes: int = 0
+    label_hash: str | None = None
+
+
+class Store:
+    """Read access to a store at url (local path or fsspec URL). StoreError if it is no store."""
+
+    def __init__(self, url):
+        self.url = str(url)
+        self.fs = StoreFS(url)
+        if not self.fs.exists(META_FILE):
+            what = "does not exist" if not self.fs.exists() else f"has no {META_FILE}"
+            raise StoreError(f"{self.url} is not a gtg-data store: it {what}")
+        self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
+        self._arrays: dict[str, zarr.Array] = {}
+        self._ptr: dict[str, np.ndarray] = {}
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Re-read the manifest (units committed since opening become visible)."""
+        self._manifest = read_manifest(self.fs)
+        units, start = [], 0
+        for key, e in self._manifest.items():
+            if e["status"] != "committed":
+                continue
+            units.append(UnitInfo(key, e["scene"], e["camera"], e["frame"], e["num_graphs"], start,
+                                  e["num_nodes"], e["label_hash"]))
+            start += e["num_graphs"]
+        self._units = units
+        self._by_key = {u.key: u for u in units}
+        self._starts = np.array([u.row_start for u in units] + [start], np.int64)
+        self._arrays.clear()
+        self._ptr.clear()
+
+    # ---------------------------------------------------------------- catalogue
+    @property
+    def units(self) -> list[UnitInfo]:
+        return list(self._units)
+
+    @property
+    def num_graphs(self) -> int:
+        return int(self._starts[-1])
+
+    @property
+    def chunk_graphs(self) -> int:
+        """Rows per storage chunk of the per-candidate arrays: read blocks of this size, in storage order."""
+        return int(self.meta.layout["graph_chunk"])
+
+    def manifest(self) -> dict[str, dict]:
+        """All manifest entries, committed and failed, keyed by unit."""
+        return dict(self._manifest)
+
+    def unit(self, key) -> UnitInfo:
+        key = UnitSpec.parse(key).key
+        if key not in self._by_key:
+            raise StoreError(f"unit {key} is not committed in {self.url}")
+        return self._by_key[key]
+
+    # ---------------------------------------------------------------- arrays
+    def _array(self, path: str) -> zarr.Array:
+        arr = self._arrays.get(path)
+        if arr is None:
+            try:
+                arr = zarr.open_array(store=self.fs.zarr_store, path=path, mode="r")
+            except (FileNotFoundError, KeyError, zarr.errors.NodeTypeValidationError) as exc:
+                raise StoreError(f"{self.url}: array {path} is missing (store damaged?)") from exc
+            self._arrays[path] = arr
+        return arr
+
+    def _column_path(self, u: UnitInfo, name: str) -> str:
+        base = f"{UNITS_GROUP}/{u.key}"
+        if name in LABEL_COLUMNS:
+            return f"{base}/labels/{u.label_hash}/{name}"
+        if name in CANDIDATE_COLUMNS or name == "grasp" or name in self._manifest[u.key]["extra_columns"]:
+            return f"{base}/candidates/{name}"
+        if name == "n_inside":
+            return f"{base}/graphs/n_inside"
+        raise StoreError(f"unknown column {name!r}; known: {self.column_names()}")
+
+    def column_names(self) -> list[str]:
+        """Standard columns plus extra provenance columns present in every committed unit."""
+        extra = None
+        for u in self._units:
+            names = set(self._manifest[u.key]["extra_columns"])
+            extra = names if extra is None else extra & names
+        return ["grasp", *CANDIDATE_COLUMNS, *LABEL_COLUMNS, *GRAPH_COLUMNS, *sorted(extra or ())]
+
+    def node_ptr(self, key) -> np.ndarray:
+        """(N+1,) node offsets of a unit (cached: small, and needed for every graph read)."""
+        u = self.unit(key)
+        if u.key not in self._ptr:
+            self._ptr[u.key] = self._array(f"{UNITS_GROUP}/{u.key}/graphs/node_ptr")[...]
+        return self._ptr[u.key]
+
+    def read_columns(self, key, names, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
+        """Per-candidate columns of rows start:stop of one unit."""
+        u = self.unit(key)
+        stop = u.num_graphs if stop is None else stop
+        out = {}
+        for name in names:
+            if name == "num_nodes":
+                out[name] = np.diff(self.node_ptr(u.key)[start:stop + 1])
+            else:
+                out[name] = self._array(self._column_path(u, name))[start:stop]
+        return out
+
+    def column(self, name: str) -> np.ndarray:
+        """One per-candidate column over all graphs in global order (e.g. "score", "cls", "camera")."""
+        if name not in self.column_names():
+            raise StoreError(f"unknown column {name!r}; known: {self.column_names()}")
+        parts = [self.read_columns(u.key, [name])[name] for u in self._units if u.num_graphs]
+        if not parts:
+            dtype = {**{k: v[0] for k, v in CANDIDATE_COLUMNS.items()}, **LABEL_COLUMNS,
+                     "grasp": "float32", "num_nodes": "int64", "n_inside": "int16"}.get(name, "float32")
+            return np.zeros((0, 17) if name == "grasp" else 0, dtype)
+        return np.concatenate(parts)
+
+    def read_graphs(self, key, start: int = 0, stop: int | None = None) -> CSRGraphs:
+        """Graphs start:stop of one unit as CSRGraphs (one contiguous read per node array)."""
+        u = self.unit(key)
+        stop = u.num_graphs if stop is None else stop
+        if not 0 <= start <= stop <= u.num_graphs:
+            raise ValueError(f"rows {start}:{stop} out of range for unit {u.key} with {u.num_graphs} graphs")
+        ptr = self.node_ptr(u.key)[start:stop + 1]
+        a, b = int(ptr[0]), int(ptr[-1])
+        base = f"{UNITS_GROUP}/{u.key}/graphs"
+        return CSRGraphs(
+            self._array(f"{base}/node_xyz")[a:b], self._array(f"{base}/node_region")[a:b],
+            self._array(f"{base}/nbr")[a:b], ptr - a, self._array(f"{base}/n_inside")[start:stop],
+        )
+
+    def locate(self, global_id: int) -> tuple[UnitInfo, int]:
+        """(unit, row) of a global graph id."""
+        if not 0 <= global_id < self.num_graphs:
+            raise ValueError(f"graph id {global_id} out of range 0..{self.num_graphs - 1}")
+        i = int(np.searchsorted(self._starts, global_id, side="right") - 1)
+        return self._units[i], int(global_id - self._starts[i])
+
+    def _spans(self, global_start: int, global_stop: int):
+        if not 0 <= global_start <= global_stop <= self.num_graphs:
+            raise ValueError(f"rows {global_start}:{global_stop} out of range 0..{self.num_graphs}")
+        first = int(np.searchsorted(self._starts, global_start, side="right") - 1)
+        for i in range(max(first, 0), len(self._units)):  # one step per unit touched, not per graph
+            u = self._units[i]
+            a, b = max(global_start, u.row_start), min(global_stop, u.row_start + u.num_graphs)
+            if a >= global_stop:
+                break
+            if b > a:
+                yield u, a - u.row_start, b - u.row_start
+
+    def read_rows(self, global_start: int, global_stop: int) -> CSRGraphs:
+        """Graphs with global ids global_start:global_stop, across unit boundaries."""
+        parts = [self.read_graphs(u.key, a, b) for u, a, b in self._spans(global_start, global_stop)]
+        return CSRGraphs.concat(parts) if parts else CSRGraphs.empty(self.meta.graph["k"])
+
+    def read_rows_columns(self, global_start: int, global_stop: int, names) -> dict[str, np.ndarray]:
+        """Per-candidate columns of global rows global_start:global_stop."""
+        parts = [self.read_columns(u.key, names, a, b) for u, a, b in self._spans(global_start, global_stop)]
+        return {n: np.concatenate([p[n] for p in parts]) if parts else np.zeros(0) for n in names}
+
+    # ---------------------------------------------------------------- derived files
+    def index(self):
+        """index.parquet as a pyarrow Table (StoreError before the first finalize)."""
+        import pyarrow.parquet as pq
+
+        if not self.fs.exists(INDEX_FILE):
+            raise StoreError(f"{self.url} has no {INDEX_FILE}: run StoreWriter.finalize() first")
+        with self.fs.open(INDEX_FILE, "rb") as fh:
+            return pq.read_table(fh)
+
+    def stats(self) -> dict:
+        if not self.fs.exists(STATS_FILE):
+            raise StoreError(f"{self.url} has no {STATS_FILE}: run StoreWriter.finalize() first")
+        return self.fs.read_json(STATS_FILE)
+
+    def size_bytes(self) -> int:
+        return self.fs.size_bytes()
+
+
+def open_store(url) -> Store:
+    """Open a store for reading (StoreError if url is no store or of another major format version)."""
+    return Store(url)

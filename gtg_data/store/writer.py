@@ -1,0 +1,326 @@
+"""StoreWriter: create a store, write/commit units (safe from parallel dask tasks), relabel, lock, finalize."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import re
+import socket
+import traceback as tb_module
+
+import numpy as np
+import zarr
+
+import gtg_data
+from gtg_data.config import config_hash, to_dict
+from gtg_data.errors import StoreError
+from gtg_data.graphs.csr import CSRGraphs
+from gtg_data.grasp import GraspArray
+from gtg_data.label_classes import CLASS_NAMES
+from gtg_data.store.arrays import content_hash, write_array
+from gtg_data.store.fs import StoreFS
+from gtg_data.store.layout import (
+    CANDIDATE_COLUMNS,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    LABEL_COLUMNS,
+    META_FILE,
+    PROVENANCE_COLUMNS,
+    RESERVED_NAMES,
+    UNITS_GROUP,
+    StoreLayout,
+    UnitSpec,
+)
+from gtg_data.store.lock import StoreLock, read_lock
+from gtg_data.store.manifest import manifest_path, read_manifest
+from gtg_data.store.meta import StoreMeta, now_iso
+
+log = logging.getLogger(__name__)
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")
+
+
+def _as_dict(obj) -> dict:
+    if obj is None:
+        return {}
+    if hasattr(obj, "to_dict"):
+        return dict(obj.to_dict())
+    if dataclasses.is_dataclass(obj):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    return dict(obj)
+
+
+def _class_counts(cls: np.ndarray) -> dict[str, int]:
+    counts = np.bincount(np.asarray(cls, np.int64).clip(0), minlength=len(CLASS_NAMES))
+    return {name: int(counts[code]) for code, name in CLASS_NAMES.items()}
+
+
+def normalize_labels(labels, n: int, source: str = "labels") -> dict[str, np.ndarray]:
+    """The seven label columns (LABEL_COLUMNS) cast to their dtypes; ValueError naming what is wrong."""
+    d = _as_dict(labels)
+    missing = sorted(set(LABEL_COLUMNS) - set(d))
+    unknown = sorted(set(d) - set(LABEL_COLUMNS))
+    if missing or unknown:
+        raise ValueError(f"{source}: missing {missing} / unknown {unknown} label column(s); expected {list(LABEL_COLUMNS)}")
+    out = {}
+    for name, dtype in LABEL_COLUMNS.items():
+        a = np.asarray(d[name]).reshape(-1)
+        if len(a) != n:
+            raise ValueError(f"{source}.{name} has {len(a)} rows for {n} candidates")
+        out[name] = a.astype(dtype)
+    return out
+
+
+class StoreWriter:
+    """Writes a gtg-data store at url (local path or fsspec URL).
+
+    The driver creates the store (pipeline_config, source, gripper go into gtg_meta.json) and holds
+    the lock; dask tasks open the same url (optionally with the driver's run_id) and call write_unit
+    for their own unit only. finalize() is for the driver once all units are done.
+    """
+
+    def __init__(self, url, *, pipeline_config=None, source: dict | None = None, gripper=None,
+                 layout: StoreLayout | None = None, graph_k: int = 5, graph_max_nodes: int = 140,
+                 run_id: str | None = None, allow_config_change: bool = False,
+                 stale_after_s: float = 300.0, heartbeat_s: float = 30.0):
+        self.url = str(url)
+        self.fs = StoreFS(url)
+        self.run_id = run_id
+        self._lock = StoreLock(self.fs, run_id, stale_after_s, heartbeat_s)
+        self._init_args = dict(stale_after_s=stale_after_s, heartbeat_s=heartbeat_s)
+        cfg = {} if pipeline_config is None else (
+            to_dict(pipeline_config) if dataclasses.is_dataclass(pipeline_config) else dict(pipeline_config))
+        if self.fs.exists(META_FILE):
+            self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
+            if pipeline_config is not None and config_hash(cfg) != self.meta.config_hash:
+                if not allow_config_change:
+                    raise StoreError(
+                        f"store {self.url} was written with pipeline config hash {self.meta.config_hash}, this run "
+                        f"has {config_hash(cfg)}: write to a new store, or pass allow_config_change=True")
+                self.meta.pipeline_config, self.meta.config_hash = cfg, config_hash(cfg)
+                self._write_meta()
+        else:
+            if not self.fs.is_empty_or_missing():
+                raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}); refusing to write into it")
+            src = dict(source or {"root": "", "kind": "unknown"})
+            src = {"root": str(src.get("root", "")), "kind": src.get("kind", "unknown")}
+            self.meta = StoreMeta(
+                source=src, pipeline_config=cfg, config_hash=config_hash(cfg),
+                gripper=gripper if isinstance(gripper, (str, dict)) else (
+                    "evaluator" if gripper is None else to_dict(gripper)),
+                layout=dataclasses.asdict(layout or StoreLayout()),
+                graph={"k": int(graph_k), "max_nodes": int(graph_max_nodes)},
+            )
+            root = zarr.open_group(store=self.fs.zarr_store, mode="a")
+            root.attrs.update({"gtg_format": FORMAT_NAME, "format_version": FORMAT_VERSION})
+            zarr.open_group(store=self.fs.zarr_store, path=UNITS_GROUP, mode="a")
+            self._write_meta()
+        self.layout = self.meta.store_layout
+
+    # ---------------------------------------------------------------- pickling for dask tasks
+    def __reduce__(self):
+        return (_reopen_writer, (self.url, self.run_id, self._init_args))
+
+    # ---------------------------------------------------------------- lock
+    def acquire_lock(self, heartbeat: bool = True):
+        """Take lock.json for this run (StoreError if a live run holds it; a stale lock is taken over)."""
+        info = self._lock.acquire(heartbeat=heartbeat)
+        self.run_id = self._lock.run_id
+        return info
+
+    def release_lock(self) -> None:
+        self._lock.release()
+
+    def heartbeat(self) -> None:
+        self._lock.heartbeat()
+
+    def __enter__(self) -> StoreWriter:
+        self.acquire_lock()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release_lock()
+
+    def _check_run(self):
+        if self.run_id is None:
+            return
+        held = read_lock(self.fs)
+        if held is not None and held.run_id != self.run_id:
+            raise StoreError(f"store {self.url} is now locked by {held.describe()}, not by this run {self.run_id}")
+
+    # ---------------------------------------------------------------- units
+    def _unit_group(self, key: str) -> str:
+        return f"{UNITS_GROUP}/{key}"
+
+    def _entry(self, spec: UnitSpec, status: str, **fields) -> dict:
+        entry = {
+            "key": spec.key, "scene": int(spec.scene), "camera": spec.camera, "frame": int(spec.frame),
+            "status": status, "format_version": FORMAT_VERSION, "num_graphs": 0, "num_nodes": 0,
+            "candidate_hash": None, "label_hash": None, "config_hashes": {}, "timings": {},
+            "class_counts": _class_counts(np.zeros(0)), "error": None, "traceback": None, "written": now_iso(),
+            "relabelled": None, "host": socket.gethostname(), "pid": os.getpid(), "run_id": self.run_id,
+            "code_version": gtg_data.__version__, "extra_columns": {},
+        }
+        entry.update(fields)
+        return entry
+
+    def is_committed(self, unit) -> bool:
+        """True when the unit has a committed manifest entry (a rerun may skip it)."""
+        key = UnitSpec.parse(unit).key
+        if not self.fs.exists(manifest_path(key)):
+            return False
+        return self.fs.read_json(manifest_path(key)).get("status") == "committed"
+
+    def write_unit(self, unit, grasps, provenance, labels, graphs: CSRGraphs, config_hashes: dict | None = None,
+                   timings: dict | None = None) -> dict:
+        """Write one unit's graphs, candidate columns and labels, then commit its manifest entry (last).
+
+        unit: key, (scene, camera, frame) or UnitSpec. grasps: GraspArray / (N,17) array / CandidateSet
+        (then provenance=None takes its provenance). provenance: dict of PROVENANCE_COLUMNS arrays
+        (absent ones are filled: -1 / False / NaN; source defaults to 0 raw). labels: LabelResult or dict
+        of LABEL_COLUMNS. Returns the manifest entry.
+        """
+        spec = UnitSpec.parse(unit)
+        if hasattr(grasps, "grasps") and hasattr(grasps, "provenance"):
+            provenance = grasps.provenance if provenance is None else provenance
+            grasps = grasps.grasps
+        g = grasps if isinstance(grasps, GraspArray) else GraspArray(np.asarray(grasps))
+        n = len(g)
+        if not isinstance(graphs, CSRGraphs):
+            raise ValueError(f"unit {spec.key}: graphs must be CSRGraphs, got {type(graphs).__name__}")
+        if graphs.num_graphs != n:
+            raise ValueError(f"unit {spec.key}: {graphs.num_graphs} graphs for {n} candidates")
+        if graphs.k != self.meta.graph["k"]:
+            raise ValueError(f"unit {spec.key}: graphs have k={graphs.k}, the store holds k={self.meta.graph['k']}")
+        if n and graphs.num_nodes.max() > self.meta.graph["max_nodes"]:
+            raise ValueError(f"unit {spec.key}: a graph has {graphs.num_nodes.max()} nodes > "
+                             f"max_nodes={self.meta.graph['max_nodes']}")
+        lab = normalize_labels(labels, n, f"unit {spec.key} labels")
+        cand, extras = self._candidate_columns(spec, n, provenance)
+        self._check_run()
+
+        key = spec.key
+        self.fs.delete(manifest_path(key))  # a rewritten unit is invisible until its new commit
+        self.fs.delete(self._unit_group(key))  # leftovers of a crashed attempt
+        graph_arrays = {"node_xyz": graphs.node_xyz, "node_region": graphs.node_region, "nbr": graphs.nbr,
+                        "node_ptr": graphs.node_ptr, "n_inside": graphs.n_inside}
+        lay = self.layout
+        base = self._unit_group(key)
+        for name in ("node_xyz", "node_region", "nbr"):
+            write_array(self.fs.zarr_store, f"{base}/graphs/{name}", graph_arrays[name], lay.node_chunk, lay.node_shard, lay)
+        write_array(self.fs.zarr_store, f"{base}/graphs/node_ptr", graphs.node_ptr, lay.graph_chunk, lay.graph_shard, lay)
+        write_array(self.fs.zarr_store, f"{base}/graphs/n_inside", graphs.n_inside, lay.graph_chunk, lay.graph_shard, lay)
+        cand_arrays = {"grasp": g.array, **cand}
+        for name, a in cand_arrays.items():
+            write_array(self.fs.zarr_store, f"{base}/candidates/{name}", a, lay.graph_chunk, lay.graph_shard, lay)
+        label_hash = self._write_labels(key, lab)
+        entry = self._entry(
+            spec, "committed", num_graphs=n, num_nodes=int(graphs.node_ptr[-1]),
+            candidate_hash=content_hash({**graph_arrays, **{f"c_{k}": v for k, v in cand_arrays.items()}}),
+            label_hash=label_hash, config_hashes=dict(config_hashes or {}), extra_columns=extras,
+            timings={k: float(v) for k, v in (timings or {}).items()}, class_counts=_class_counts(lab["cls"]),
+        )
+        self.fs.write_json(manifest_path(key), entry)  # the commit
+        return entry
+
+    def _candidate_columns(self, spec: UnitSpec, n: int, provenance) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+        """The standard candidate columns (absent provenance filled) and the extra provenance columns.
+
+        Extra provenance (e.g. GPG's placement_index, top, surface) is kept as further 1-D candidate
+        arrays; returns (columns, {extra name: dtype}).
+        """
+        prov = _as_dict(provenance)
+        out = {
+            "scene": np.full(n, spec.scene, np.int16), "frame": np.full(n, spec.frame, np.int16),
+            "camera": np.full(n, spec.camera_code, np.uint8),
+        }
+        extras = {}
+        for name, values in prov.items():
+            a = np.asarray(values)
+            if a.ndim != 1 or len(a) != n:
+                raise ValueError(f"unit {spec.key}: provenance {name!r} has shape {a.shape}, expected ({n},)")
+            if name in PROVENANCE_COLUMNS:
+                out[name] = a.astype(CANDIDATE_COLUMNS[name][0])
+            elif name in RESERVED_NAMES or not _NAME_RE.match(name) or a.dtype.kind not in "biuf":
+                raise ValueError(f"unit {spec.key}: provenance column {name!r} ({a.dtype}) cannot be stored: names "
+                                 f"must be identifiers other than {sorted(RESERVED_NAMES)}, values bool/int/float")
+            else:
+                out[name] = a
+                extras[name] = a.dtype.str
+        for name in PROVENANCE_COLUMNS:
+            if name not in out:
+                dtype, fill = CANDIDATE_COLUMNS[name]
+                out[name] = np.full(n, fill, dtype)
+        return out, extras
+
+    def _write_labels(self, key: str, lab: dict[str, np.ndarray]) -> str:
+        """Write labels into units/<key>/labels/<label_hash>/ (versioned, so a relabel commit is atomic)."""
+        h = content_hash(lab)
+        lay = self.layout
+        for name, a in lab.items():
+            write_array(self.fs.zarr_store, f"{self._unit_group(key)}/labels/{h}/{name}", a, lay.graph_chunk,
+                        lay.graph_shard, lay)
+        return h
+
+    def write_labels(self, unit, labels, config_hashes: dict | None = None) -> dict:
+        """Relabel a committed unit: new labels version, manifest re-commit, old version removed; graphs untouched."""
+        key = UnitSpec.parse(unit).key
+        if not self.is_committed(key):
+            raise StoreError(f"unit {key} of {self.url} is not committed; cannot relabel it")
+        entry = self.fs.read_json(manifest_path(key))
+        lab = normalize_labels(labels, entry["num_graphs"], f"unit {key} labels")
+        self._check_run()
+        old = entry["label_hash"]
+        new = self._write_labels(key, lab)
+        entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id)
+        if config_hashes:
+            entry["config_hashes"] = {**entry["config_hashes"], **config_hashes}
+        self.fs.write_json(manifest_path(key), entry)  # the commit
+        if old and old != new:
+            self.fs.delete(f"{self._unit_group(key)}/labels/{old}")
+        return entry
+
+    def write_failure(self, unit, error, traceback: str | None = None, timings: dict | None = None) -> dict:
+        """Record a failed unit (status "failed", error text and traceback); its data, if any, is removed."""
+        spec = UnitSpec.parse(unit)
+        if isinstance(error, BaseException) and traceback is None:
+            traceback = "".join(tb_module.format_exception(type(error), error, error.__traceback__))
+        text = f"{type(error).__name__}: {error}" if isinstance(error, BaseException) else str(error)
+        self.fs.delete(manifest_path(spec.key))
+        self.fs.delete(self._unit_group(spec.key))
+        entry = self._entry(spec, "failed", error=text, traceback=traceback,
+                            timings={k: float(v) for k, v in (timings or {}).items()})
+        self.fs.write_json(manifest_path(spec.key), entry)
+        return entry
+
+    # ---------------------------------------------------------------- metadata, index, stats
+    def _write_meta(self) -> None:
+        self.meta.updated = now_iso()
+        self.meta.code_version = gtg_data.__version__
+        self.fs.write_bytes(META_FILE, self.meta.to_json().encode())
+
+    def manifest(self) -> dict[str, dict]:
+        return read_manifest(self.fs)
+
+    def finalize(self, show_progress: bool = True) -> dict:
+        """Build index.parquet and stats.json from the committed units and update gtg_meta.json counts."""
+        from gtg_data.store.index import build_index, build_stats, write_index
+        from gtg_data.store.reader import Store
+
+        store = Store(self.url)
+        table = build_index(store, show_progress=show_progress)
+        write_index(self.fs, table)
+        stats = build_stats(store, table)
+        self.fs.write_json("stats.json", stats)
+        self.meta.counts = {
+            "units_committed": stats["units"]["committed"], "units_failed": stats["units"]["failed"],
+            "graphs": int(table.num_rows), "nodes": int(stats["nodes_per_graph"]["total"]),
+        }
+        self.meta.class_counts = {k: int(v) for k, v in stats["class_counts"]["all"].items()}
+        self.meta.finalized = now_iso()
+        self._write_meta()
+        return stats
+
+
+def _reopen_writer(url, run_id, init_args):
+    return StoreWriter(url, run_id=run_id, **init_args)

@@ -1,0 +1,164 @@
+"""`synthesize`: write GraspNet-layout scenes (images, meta, XML, poses, models) that the reader reads
+like the real dataset. Each scene is built in a hidden temporary folder and renamed into place."""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.errors import GtgDataError
+from gtg_data.geometry import invert_transform
+from gtg_data.graspnet.constants import CAMERAS, FACTOR_DEPTH, NUM_SCENES, check_camera, intrinsic_matrix
+from gtg_data.progress import progress
+from gtg_data.synth.cameras import frame_indices, rs_wrt_kn, trajectory
+from gtg_data.synth.config import SensorConfig, SynthConfig
+from gtg_data.synth.placement import CollisionModel, place_objects
+from gtg_data.synth.render import SceneRenderer, apply_sensor
+from gtg_data.synth.shapes import list_mesh_files, load_user_mesh, make_model
+from gtg_data.synth.writer import (
+    FRAME_FOLDERS,
+    depth_to_png,
+    label_to_png,
+    write_annotation_xml,
+    write_meta,
+    write_model,
+    write_png,
+)
+
+log = logging.getLogger(__name__)
+_CAMERA_STREAM = {"kinect": 1, "realsense": 2}
+
+
+class Catalogue:
+    """Object models by id, built (procedural) or loaded (objects_dir) on first use and cached."""
+
+    def __init__(self, config: SynthConfig, seed: int, objects_dir: str | Path | None = None):
+        self.config = config
+        self.seed = seed
+        self.files = list_mesh_files(objects_dir) if objects_dir is not None else None
+        self.size = len(self.files) if self.files is not None else config.num_models
+        self._cache: dict[int, tuple[str, object, CollisionModel]] = {}
+
+    def get(self, obj_id: int):
+        """(name, trimesh, CollisionModel) of object `obj_id`."""
+        if obj_id not in self._cache:
+            if self.files is not None:
+                stem, mesh = load_user_mesh(self.files[obj_id], self.config)
+                name = f"{stem}_{obj_id:03d}"
+            else:
+                family, mesh = make_model(obj_id, self.seed, self.config)
+                name = f"synth_{family}_{obj_id:03d}"
+            self._cache[obj_id] = (name, mesh, CollisionModel(mesh))
+        return self._cache[obj_id]
+
+
+def _check_args(num_scenes, frames, cameras, first_scene, config):
+    if int(num_scenes) < 1:
+        raise ValueError(f"num_scenes must be >= 1, got {num_scenes}")
+    if not 0 <= int(first_scene) or int(first_scene) + int(num_scenes) > NUM_SCENES:
+        raise ValueError(f"scenes {first_scene}..{first_scene + num_scenes - 1} exceed GraspNet's ids 0..{NUM_SCENES - 1}")
+    cams = tuple(cameras)
+    if not cams:
+        raise ValueError("at least one camera is needed")
+    for c in cams:
+        check_camera(c)
+    if len(set(cams)) != len(cams):
+        raise ValueError(f"duplicate cameras in {cams}")
+    frame_indices(frames, config)
+    return cams
+
+
+def synthesize(out_root, num_scenes: int = 2, frames: int = 4, seed: int = 0, cameras=CAMERAS, objects_dir=None,
+               noise: bool = True, dense_labels: bool = False, config: SynthConfig | None = None,
+               first_scene: int = 0) -> list[int]:
+    """Write scenes first_scene .. first_scene+num_scenes-1 under out_root (GraspNet layout, §a.1) and return
+    their ids. Deterministic for a seed. A scene folder that already exists is an error (nothing is
+    overwritten). dense_labels=True then runs gtg_data.labels.dense.write_dense_labels(root, scene_ids)."""
+    config = config or SynthConfig()
+    cams = _check_args(num_scenes, frames, cameras, first_scene, config)
+    out_root = Path(out_root)
+    scenes_dir = out_root / "scenes"
+    ids = list(range(int(first_scene), int(first_scene) + int(num_scenes)))
+    clash = [scenes_dir / f"scene_{s:04d}" for s in ids if (scenes_dir / f"scene_{s:04d}").exists()]
+    if clash:
+        raise ValueError(f"{clash[0]} already exists; choose other scenes (--first-scene) or remove it")
+    scenes_dir.mkdir(parents=True, exist_ok=True)
+    catalogue = Catalogue(config, seed, objects_dir)
+    for sid in progress(ids, total=len(ids), desc="synth scenes", unit="scene"):
+        write_scene(out_root, sid, catalogue, frames, cams, noise, seed, config)
+    if dense_labels:
+        try:
+            from gtg_data.labels.dense import write_dense_labels
+        except ImportError as exc:
+            raise GtgDataError(f"dense labels need gtg_data.labels.dense, which is not available: {exc}") from exc
+        write_dense_labels(out_root, ids)
+    return ids
+
+
+def write_scene(out_root: Path, scene_id: int, catalogue: Catalogue, frames: int, cameras, noise: bool, seed: int,
+                config: SynthConfig) -> Path:
+    """Place objects, render every frame of every camera and write scene_XXXX atomically (temp + rename)."""
+    rng = np.random.default_rng([seed, scene_id])
+    n = min(int(rng.integers(config.min_objects, config.max_objects + 1)), catalogue.size)
+    chosen = [int(i) for i in rng.choice(catalogue.size, n, replace=False)]
+    models = {oid: catalogue.get(oid)[2] for oid in chosen}
+    placed = place_objects(models, chosen, rng, config)
+    obj_ids = [p.obj_id for p in placed]
+    poses_table = {p.obj_id: p.pose for p in placed}
+    names = [catalogue.get(o)[0] for o in obj_ids]
+    for oid in obj_ids:
+        write_model(out_root / "models", oid, catalogue.get(oid)[1])
+    path_kn = trajectory(config, rng)[frame_indices(frames, config)]
+    rig = rs_wrt_kn(config)
+    renderer = SceneRenderer({o: catalogue.get(o)[1] for o in obj_ids}, poses_table, config)
+
+    final = out_root / "scenes" / f"scene_{scene_id:04d}"
+    tmp = out_root / "scenes" / f".scene_{scene_id:04d}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        (tmp / "object_id_list.txt").write_text("".join(f"{o}\n" for o in obj_ids))
+        np.save(tmp / "rs_wrt_kn.npy", rig)
+        for cam in cameras:
+            T_table_cam = path_kn if cam == "kinect" else path_kn @ rig
+            _write_camera(tmp / cam, cam, T_table_cam, renderer, obj_ids, names, poses_table,
+                          _sensor(config, cam, noise), seed, scene_id)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def _sensor(config: SynthConfig, camera: str, noise: bool) -> SensorConfig:
+    s = config.sensor(camera)
+    return s if noise else SensorConfig(noise=False)
+
+
+def _write_camera(folder: Path, cam: str, T_table_cam: np.ndarray, renderer: SceneRenderer, obj_ids, names,
+                  poses_table, sensor: SensorConfig, seed: int, scene_id: int) -> None:
+    for sub in FRAME_FOLDERS:
+        (folder / sub).mkdir(parents=True)
+    K = intrinsic_matrix(cam)
+    cam0 = T_table_cam[0]
+    camera_poses = np.stack([invert_transform(cam0) @ T for T in T_table_cam])
+    camera_poses[0] = np.eye(4)
+    np.save(folder / "camK.npy", K)
+    np.save(folder / "cam0_wrt_table.npy", cam0)
+    np.save(folder / "camera_poses.npy", camera_poses)
+    for i, T in enumerate(T_table_cam):
+        res = renderer.render(T, K)
+        rng = np.random.default_rng([seed, scene_id, _CAMERA_STREAM[cam], i])
+        depth, rgb = apply_sensor(res, sensor, rng)
+        T_cam_table = invert_transform(T)
+        poses_cam = [T_cam_table @ poses_table[o] for o in obj_ids]
+        name = f"{i:04d}"
+        write_png(folder / "rgb" / f"{name}.png", rgb)
+        write_png(folder / "depth" / f"{name}.png", depth_to_png(depth, FACTOR_DEPTH))
+        write_png(folder / "label" / f"{name}.png", label_to_png(res.label))
+        write_meta(folder / "meta" / f"{name}.mat", K, FACTOR_DEPTH, obj_ids, poses_cam)
+        write_annotation_xml(folder / "annotations" / f"{name}.xml", obj_ids, names, poses_cam)

@@ -1,0 +1,55 @@
+"""Per-epoch training metrics: CSV rows and the loss-curve PNG."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+FIELDS = ("epoch", "train_mse", "val_mse", "best_val_mse", "train_graphs", "val_graphs", "lr", "seconds")
+
+
+def write_metrics_csv(path: Path, rows: list[dict]) -> None:
+    """Rewrite the metrics CSV (one row per finished epoch)."""
+    tmp = Path(path).with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in FIELDS})
+    tmp.replace(path)
+
+
+def read_metrics_csv(path: Path) -> list[dict]:
+    """Rows of a metrics CSV as dicts of numbers (empty when absent)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        return [{k: (int(v) if k in ("epoch", "train_graphs", "val_graphs") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
+    """PNG of train/validation MSE per epoch for each member (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    for i, (name, rows) in enumerate(curves.items()):
+        if not rows:
+            continue
+        ep = [r["epoch"] for r in rows]
+        color = f"C{i % 10}"
+        ax.plot(ep, [r["train_mse"] for r in rows], color=color, lw=1.0, alpha=0.6, label=f"{name} train")
+        ax.plot(ep, [r["val_mse"] for r in rows], color=color, lw=1.6, ls="--", label=f"{name} val")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("GtG 2.0 ensemble training")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

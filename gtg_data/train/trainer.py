@@ -1,0 +1,232 @@
+"""Ensemble training (paper, sub:m5): per member its own seed and scene fold, Adam + MSE on the score,
+rebalanced streaming batches, the checkpoint with the lowest validation MSE kept, exact resume."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gtg_data.config import config_hash, to_dict
+from gtg_data.errors import GtgDataError
+from gtg_data.loader import GraphStream, RebalancedSampler
+from gtg_data.model import GtGNet, load_model, read_checkpoint, save_checkpoint
+from gtg_data.model.checkpoint import CheckpointError
+from gtg_data.progress import progress
+from gtg_data.train.config import TrainConfig
+from gtg_data.train.folds import Fold, scene_folds
+from gtg_data.train.metrics import plot_loss_curves, read_metrics_csv, write_metrics_csv
+
+log = logging.getLogger(__name__)
+
+MANIFEST_FORMAT = "gtg-data/ensemble"
+MANIFEST_VERSION = 1
+MANIFEST_FILE = "ensemble.json"
+
+
+def resolve_device(device: str) -> torch.device:
+    """"auto" -> CUDA when available, else CPU; "cuda" without a GPU is an error."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} requested but CUDA is not available")
+    return torch.device(device)
+
+
+def store_hash(store) -> str:
+    """Identity of a store's training data: units, their graph counts and label versions (16 hex digits)."""
+    h = hashlib.sha256()
+    for u in store.units:
+        h.update(f"{u.key}|{u.num_graphs}|{getattr(u, 'label_hash', None)}\n".encode())
+    meta = getattr(store, "meta", None)
+    if meta is not None and getattr(meta, "config_hash", None):
+        h.update(str(meta.config_hash).encode())
+    if not store.units:
+        h.update(np.ascontiguousarray(store.column("score")).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _run_epoch(model, batches, device, opt=None) -> tuple[float, int]:
+    """One pass; trains when `opt` is given. Returns (MSE over graphs, graphs seen)."""
+    sse, n = 0.0, 0
+    model.train(opt is not None)
+    with torch.set_grad_enabled(opt is not None):
+        for b in batches:
+            if opt is not None and len(b["y"]) < 2:
+                continue  # BatchNorm cannot train on a single graph; the next epoch reorders anyway
+            x, nbr, mask = b["x"].to(device, non_blocking=True), b["nbr"].to(device), b["mask"].to(device)
+            y = b["y"].to(device)
+            pred = model(x, nbr, mask)
+            loss = torch.nn.functional.mse_loss(pred, y)
+            if opt is not None:
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+            sse += float(loss.detach()) * len(y)
+            n += len(y)
+    return (sse / n if n else math.nan), n
+
+
+def _loader(stream: GraphStream, workers: int):
+    if workers == 0:
+        return stream
+    return torch.utils.data.DataLoader(stream, batch_size=None, num_workers=workers, persistent_workers=False)
+
+
+def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: bool = False,
+                 show_progress: bool = True) -> dict:
+    """Train one member on its fold; returns its manifest entry. Files in out_dir/member_<i>/."""
+    mdir = Path(out_dir) / f"member_{fold.index}"
+    mdir.mkdir(parents=True, exist_ok=True)
+    last_path, best_path, csv_path = mdir / "last.pt", mdir / "best.pt", mdir / "metrics.csv"
+    device = resolve_device(config.device)
+    seed = config.seed + 1000 * fold.index
+    torch.manual_seed(seed)
+    model = GtGNet(config.model).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    train = GraphStream(store, config=config.loader, seed=seed, scenes=fold.train_scenes)
+    val_sampler = RebalancedSampler.from_store(store, config.loader, seed=seed, scenes=fold.val_scenes,
+                                               require_feasible=False)
+    val = GraphStream(store, sampler=val_sampler, config=config.loader)
+    val.set_epoch(0)  # a fixed validation draw: every epoch is scored on the same graphs
+    start, best, best_epoch, rows = 0, math.inf, -1, []
+    if resume and last_path.is_file():
+        blob = read_checkpoint(last_path, map_location=device)
+        if blob.get("arch") != model.arch():
+            raise CheckpointError(last_path, f"architecture {blob.get('arch')} differs from the configured {model.arch()}")
+        model.load_state_dict(blob["state_dict"])
+        opt.load_state_dict(blob["optimizer"])
+        train.load_state_dict(blob["loader"])
+        torch.set_rng_state(blob["torch_rng"])
+        start, best, best_epoch = int(blob["epoch"]) + 1, float(blob["best_val_mse"]), int(blob["best_epoch"])
+        rows = [r for r in read_metrics_csv(csv_path) if r["epoch"] < start]
+        log.info("member %d: resuming at epoch %d (best val MSE %.5f at epoch %d)", fold.index, start, best, best_epoch)
+    bar = progress(range(start, config.epochs), total=config.epochs - start, desc=f"member {fold.index}",
+                   disable=None if show_progress else True, unit="epoch")
+    for epoch in bar:
+        t0 = time.perf_counter()
+        train.set_epoch(epoch)
+        train_mse, n_train = _run_epoch(model, _loader(train, config.num_workers), device, opt)
+        val_mse, n_val = _run_epoch(model, val, device)
+        improved = n_val > 0 and val_mse < best
+        if improved:
+            best, best_epoch = val_mse, epoch
+            save_checkpoint(best_path, model, epoch=epoch, val_mse=val_mse, seed=seed,
+                            train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
+        rows.append({"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse, "best_val_mse": best,
+                     "train_graphs": n_train, "val_graphs": n_val, "lr": config.lr,
+                     "seconds": time.perf_counter() - t0})
+        write_metrics_csv(csv_path, rows)
+        save_checkpoint(last_path, model, optimizer=opt.state_dict(), loader=train.state_dict(), epoch=epoch,
+                        best_val_mse=best, best_epoch=best_epoch, torch_rng=torch.get_rng_state(), seed=seed)
+        if (epoch + 1) % config.plot_every == 0 or epoch + 1 == config.epochs:
+            plot_loss_curves(mdir / "loss_curve.png", {f"member {fold.index}": rows})
+        if hasattr(bar, "set_postfix"):
+            bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val_mse:.4f}", best=f"{best:.4f}")
+    if not best_path.is_file():  # no validation graph at all: keep the last weights
+        save_checkpoint(best_path, model, epoch=config.epochs - 1, val_mse=math.nan, seed=seed,
+                        train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
+    final = rows[-1] if rows else {}
+    return {"index": fold.index, "seed": seed, "train_scenes": list(fold.train_scenes),
+            "val_scenes": list(fold.val_scenes), "checkpoint": f"member_{fold.index}/best.pt",
+            "best_epoch": best_epoch, "best_val_mse": None if math.isinf(best) else best,
+            "final_train_mse": final.get("train_mse"), "epochs_done": len(rows),
+            "num_parameters": model.num_parameters(), "metrics": f"member_{fold.index}/metrics.csv"}
+
+
+def _check_out_dir(out: Path, resume: bool, manifest_base: dict) -> None:
+    mpath = out / MANIFEST_FILE
+    existing = mpath.is_file() or any(out.glob("member_*/last.pt"))
+    if existing and not resume:
+        raise GtgDataError(f"{out} already holds a training run; pass --resume to continue it or choose another --out")
+    if resume and mpath.is_file():
+        old = json.loads(mpath.read_text())
+        if old.get("store_hash") != manifest_base["store_hash"]:
+            raise GtgDataError(f"{mpath}: run was trained on store {old.get('store_hash')}, "
+                               f"this store is {manifest_base['store_hash']}")
+        oc, nc = dict(old.get("config", {})), dict(manifest_base["config"])
+        oc.pop("epochs", None), nc.pop("epochs", None)  # extending a run's epochs is allowed
+        oc.pop("device", None), nc.pop("device", None)
+        oc.pop("num_workers", None), nc.pop("num_workers", None)
+        if oc != nc:
+            diff = sorted(k for k in set(oc) | set(nc) if oc.get(k) != nc.get(k))
+            raise GtgDataError(f"{mpath}: cannot resume with a different config (differs in {diff})")
+
+
+def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bool = False,
+                   scenes=None, show_progress: bool = True) -> dict:
+    """Train the ensemble on `store` (optionally only on `scenes`) into out_dir; returns the manifest dict."""
+    config = config or TrainConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    all_scenes = np.unique(store.column("scene")) if scenes is None else np.unique(np.asarray(list(scenes)))
+    folds = scene_folds(all_scenes, config.ensemble, config.val_fraction, config.seed)
+    base = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "config": to_dict(config),
+            "config_hash": config_hash({k: v for k, v in to_dict(config).items()
+                                        if k not in ("epochs", "device", "num_workers")}),
+            "store": str(getattr(store, "url", "in-memory")), "store_hash": store_hash(store),
+            "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
+            "scenes": [int(s) for s in all_scenes]}
+    _check_out_dir(out, resume, base)
+    device = resolve_device(config.device)
+    members = []
+    for fold in folds:
+        log.info("member %d/%d on %s: %d training scenes, validation scenes %s", fold.index + 1, len(folds),
+                 device, len(fold.train_scenes), list(fold.val_scenes))
+        members.append(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
+        manifest = {**base, "device": str(device), "members": members,
+                    "num_parameters_total": int(sum(m["num_parameters"] for m in members)),
+                    "complete": len(members) == len(folds)}
+        _write_json(out / MANIFEST_FILE, manifest)
+    curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
+    plot_loss_curves(out / "loss_curves.png", curves)
+    return manifest
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=str))
+    tmp.replace(path)
+
+
+def read_manifest(path) -> dict:
+    """An ensemble manifest (the run folder or its ensemble.json), format-checked."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / MANIFEST_FILE
+    if not path.is_file():
+        raise GtgDataError(f"{path}: no ensemble manifest (train with `gtg-data train STORE --out DIR`)")
+    try:
+        m = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise GtgDataError(f"{path}: not valid JSON ({exc})") from exc
+    if m.get("format") != MANIFEST_FORMAT:
+        raise GtgDataError(f"{path}: format {m.get('format')!r} is not {MANIFEST_FORMAT!r}")
+    if m.get("version") != MANIFEST_VERSION:
+        raise GtgDataError(f"{path}: manifest version {m.get('version')} is not {MANIFEST_VERSION}")
+    m["_dir"] = str(path.parent)
+    return m
+
+
+def load_trained_ensemble(path, map_location="cpu", members=None):
+    """The Ensemble of a training run (best checkpoint of every member, or of the listed member indices)."""
+    from gtg_data.model import Ensemble
+
+    m = read_manifest(path)
+    base = Path(m["_dir"])
+    entries = [e for e in m["members"] if members is None or e["index"] in set(members)]
+    if not entries:
+        raise GtgDataError(f"{base}: no member {members} in the manifest (has {[e['index'] for e in m['members']]})")
+    arch = m["architecture"]
+    models = [load_model(base / e["checkpoint"], expect_arch=arch, map_location=map_location) for e in entries]
+    return Ensemble(models).eval()
+
+
+__all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "read_manifest", "resolve_device",
+           "store_hash"]

@@ -1,0 +1,45 @@
+"""Shared session fixtures (owned by the graspnet/synth area; keep them stable and fast).
+
+- ``shared_dir``: Path of the ``shared/`` folder beside the checkout
+  (``Path(__file__).resolve().parents[2] / "shared"``); the test is skipped when it is absent.
+- ``graspnet_example_dir``: ``shared/data/graspnet_example`` (the real lone Kinect frame); skips when absent.
+- ``synth_root``: Path of a small synthesized GraspNet root, built once per session with
+  ``synthesize(root, num_scenes=2, frames=2, seed=0, cameras=("kinect", "realsense"), noise=False,
+  config=SYNTH_FIXTURE_CONFIG)``: scenes 0 and 1, both cameras, frames 0 and 1, exact depth (no sensor
+  noise), 5-6 objects per scene, models under models/XXX/. Treat it as read-only: copy it
+  (``shutil.copytree``) before writing into it. Built in about 10 s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gtg_data.synth import SynthConfig, synthesize
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+SYNTH_FIXTURE_CONFIG = SynthConfig(min_objects=5, max_objects=6)  # 5-6 objects per scene
+SYNTH_FIXTURE_KWARGS = dict(num_scenes=2, frames=2, seed=0, cameras=("kinect", "realsense"), noise=False)
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    if not SHARED.is_dir():
+        pytest.skip(f"shared folder {SHARED} not present")
+    return SHARED
+
+
+@pytest.fixture(scope="session")
+def graspnet_example_dir(shared_dir) -> Path:
+    d = shared_dir / "data" / "graspnet_example"
+    if not (d / "meta.mat").is_file():
+        pytest.skip(f"example frame {d} not present")
+    return d
+
+
+@pytest.fixture(scope="session")
+def synth_root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("synth_root")
+    synthesize(root, config=SYNTH_FIXTURE_CONFIG, **SYNTH_FIXTURE_KWARGS)
+    return root

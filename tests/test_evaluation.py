@@ -1,0 +1,193 @@
+"""GraspNet AP evaluator: AP maths, NMS as used, top-k cuts, protocol on a hand-made scene, dump validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_labels_helpers import box_on_table_scene, grasp_rotation, grasps
+
+from gtg_data.errors import DumpFormatError
+from gtg_data.evaluation import (
+    EvalConfig,
+    ap_summary,
+    cut_top_k,
+    evaluate_frame,
+    precision_matrix,
+    read_dump_file,
+    top_per_group,
+)
+from gtg_data.grasp import GraspArray
+
+MU = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+DOWN = (0, 0, -1)
+TOP = 0.101
+
+try:
+    from gtg_data.candidates.nms import grasp_nms
+except ImportError:  # pragma: no cover - private fallback until the candidates package exists
+    def grasp_nms(a, translation_thresh=0.03, rotation_thresh=np.deg2rad(30)):
+        a = np.asarray(a, np.float64)
+        order = np.argsort(-a[:, 0], kind="stable")
+        keep = []
+        for i in order:
+            ok = True
+            for j in keep:
+                dt = np.linalg.norm(a[i, 13:16] - a[j, 13:16])
+                tr = np.sum(a[i, 4:13].reshape(3, 3) * a[j, 4:13].reshape(3, 3))
+                if dt < translation_thresh and np.arccos(np.clip((tr - 1) / 2, -1, 1)) < rotation_thresh:
+                    ok = False
+                    break
+            if ok:
+                keep.append(i)
+        return np.array(keep, np.int64)
+
+
+# ---------------------------------------------------------------- AP maths
+
+
+def test_precision_matrix_by_hand():
+    # ranking (by confidence) with friction scores 0.2, -1, 0.6, 1.2
+    P = precision_matrix([0.2, -1.0, 0.6, 1.2], MU, top_k=50)
+    assert P.shape == (50, 6)
+    # k = 1: only mu >= 0.2 -> every column 1
+    np.testing.assert_allclose(P[0], [1, 1, 1, 1, 1, 1])
+    # k = 2: the -1 grasp fails everywhere -> 1/2
+    np.testing.assert_allclose(P[1], [0.5] * 6)
+    # k = 3: mu = 0.2, 0.4 count one; 0.6.. count two
+    np.testing.assert_allclose(P[2], [1 / 3, 1 / 3, 2 / 3, 2 / 3, 2 / 3, 2 / 3])
+    # k = 4: 1.2 counts only in the last column
+    np.testing.assert_allclose(P[3], [1 / 4, 1 / 4, 2 / 4, 2 / 4, 2 / 4, 3 / 4])
+    # k = 50: denominator stays k although only 4 grasps exist
+    np.testing.assert_allclose(P[49], [1 / 50, 1 / 50, 2 / 50, 2 / 50, 2 / 50, 3 / 50])
+    s = ap_summary(P, MU)
+    assert s["ap"] == pytest.approx(P.mean())
+    hits = np.array([1, 1, 1] + [1] * 47)  # column mu=0.4: cumulative hits 1,1,1,1,...
+    assert s["ap_0.4"] == pytest.approx(np.mean(hits / np.arange(1, 51)))
+    assert s["ap_0.8"] == pytest.approx(np.mean(np.r_[1, 1, 2, 2, [2] * 46] / np.arange(1, 51)))
+
+
+def test_precision_matrix_empty_and_full():
+    assert np.all(precision_matrix([], MU) == 0)
+    assert np.all(precision_matrix([0.2] * 60, MU) == 1)
+
+
+# ---------------------------------------------------------------- NMS as the evaluator uses it
+
+
+def _pose_rows(ts, Rs, scores):
+    return GraspArray.from_components(np.stack(Rs), np.array(ts), 0.05, 0.02, 0.02, np.array(scores)).array
+
+
+def test_nms_thresholds_are_strict_and_order_descending():
+    eye = np.eye(3)
+    def rz(deg):
+        return grasp_rotation((1, 0, 0), (0, np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))))
+    a = _pose_rows(
+        [(0, 0, 0), (0.029, 0, 0), (0.2, 0, 0), (0.2, 0.031, 0), (0.5, 0, 0), (0.5, 0, 0), (0.9, 0, 0), (0.9, 0, 0)],
+        [eye, eye, eye, eye, eye, rz(29.0), eye, rz(180.0)],
+        [0.9, 0.95, 0.5, 0.6, 0.3, 0.2, 0.8, 0.1],
+    )
+    keep = grasp_nms(a, 0.03, np.deg2rad(30))
+    # 2.9 cm apart -> suppressed (higher score wins); 3.1 cm -> both; 29 deg -> suppressed; 180 deg -> kept
+    assert keep.tolist() == [1, 6, 3, 2, 4, 7]
+    assert np.all(np.diff(a[keep, 0]) <= 0)
+
+
+def test_top_per_group_and_ties():
+    groups = np.array([0, 0, 0, 1, 1, 0])
+    scores = np.array([0.1, 0.9, 0.5, 0.3, 0.7, 0.8])
+    assert top_per_group(groups, scores, 2).tolist() == [1, 5, 4, 3]
+    s = np.array([0.9, 0.5, 0.5, 0.5, 0.1])
+    assert cut_top_k(s, 2, keep_ties=True).tolist() == [0, 1, 2, 3]
+    assert cut_top_k(s, 2, keep_ties=False).tolist() == [0, 1]
+    assert cut_top_k(s, 10, keep_ties=True).tolist() == [0, 1, 2, 3, 4]
+
+
+# ---------------------------------------------------------------- protocol on a hand-made scene
+
+
+def test_evaluate_frame_by_hand():
+    scene = box_on_table_scene()
+    th = np.deg2rad(35)
+    g = grasps([
+        (DOWN, (1, 0, 0), (0, 0, TOP), 0.06, 0.02),                          # mu ~0 -> 0.2
+        (DOWN, (1, 0, 0), (0, 0.035, TOP - 0.025), 0.06, 0.02),              # palm collision -> -1
+        (DOWN, (np.cos(th), np.sin(th), 0), (0.0, 0.0, TOP), 0.1, 0.02),     # tan 35 = 0.70 -> 0.8
+        (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),                          # empty -> -1
+    ])
+    # confidences 1.0 > 0.83 > 0.67 > 0.5; rows 0 and 2 share a translation but differ by 35 deg (> 30)
+    res = evaluate_frame(g, scene)
+    assert res.num_input == 4 and res.num_after_nms == 4 and res.num_evaluated == 4
+    np.testing.assert_allclose(res.mu_scores, [0.2, -1, 0.8, -1])
+    assert res.num_collision == 1 and res.num_empty == 1
+    expected = precision_matrix([0.2, -1, 0.8, -1], MU)
+    np.testing.assert_allclose(res.precision, expected)
+    assert res.summary["ap_0.4"] == pytest.approx(np.mean(1 / np.arange(1, 51)))
+    # quirk 2 off: the failures leave the ranking
+    res2 = evaluate_frame(g, scene, EvalConfig(collided_in_ranking=False))
+    np.testing.assert_allclose(res2.precision, precision_matrix([0.2, 0.8], MU))
+    # quirk 7 off: jaws close at the grasp point, on the box top edge plane -> still found on the faces
+    assert set(res.to_dict()) >= {"ap", "ap_0.8", "ap_0.4", "precision", "mu_scores", "warnings"}
+
+
+def test_evaluate_frame_nms_and_top10_per_object():
+    scene = box_on_table_scene()
+    # 12 identical good grasps -> NMS keeps one
+    g = grasps([(DOWN, (1, 0, 0), (0, 0, TOP), 0.06, 0.02)] * 12)
+    res = evaluate_frame(g, scene)
+    assert res.num_after_nms == 1 and res.num_evaluated == 1
+    # 12 grasps spread 4 cm apart along y over the box top: NMS keeps all, top-10 per object keeps 10
+    rows = [(DOWN, (1, 0, 0), (0, y, TOP), 0.06, 0.02) for y in np.linspace(-0.5, 0.5, 12)]
+    res = evaluate_frame(grasps(rows), scene)
+    assert res.num_after_nms == 12 and res.num_evaluated == 10
+
+
+def test_empty_frame_scores_zero_with_warning(caplog):
+    res = evaluate_frame(GraspArray.empty(), box_on_table_scene())
+    assert res.summary["ap"] == 0 and res.warnings and "no grasps" in res.warnings[0]
+    with pytest.raises(ValueError, match="no grasps"):
+        evaluate_frame(GraspArray.empty(), box_on_table_scene(), EvalConfig(empty_frame="error"))
+
+
+# ---------------------------------------------------------------- dump validation
+
+
+def _good(n=3):
+    return grasps([(DOWN, (1, 0, 0), (0, 0.05 * i, TOP), 0.06, 0.02) for i in range(n)]).array
+
+
+def test_dump_validation_errors_name_file_and_row(tmp_path):
+    p = tmp_path / "0000.npy"
+    np.save(p, _good())
+    g, w = read_dump_file(p, [5])
+    assert len(g) == 3 and w == []
+    cases = {
+        "shape": (np.zeros((3, 16), np.float32), r"shape \(N, 17\)"),
+        "dtype": (np.zeros((3, 17), np.int64), "floating dtype"),
+    }
+    for arr, msg in cases.values():
+        np.save(p, arr)
+        with pytest.raises(DumpFormatError, match=msg):
+            read_dump_file(p, [5])
+    a = _good()
+    a[1, 5] = np.nan
+    np.save(p, a)
+    with pytest.raises(DumpFormatError, match=r"0000.npy, row 1: NaN"):
+        read_dump_file(p, [5])
+    a = _good()
+    a[2, 4:13] *= 1.5
+    np.save(p, a)
+    with pytest.raises(DumpFormatError, match=r"row 2: rotation .* not orthonormal"):
+        read_dump_file(p, [5])
+    a = _good()
+    a[0, 16] = 42
+    np.save(p, a)
+    with pytest.raises(DumpFormatError, match=r"row 0: object id"):
+        read_dump_file(p, [5])
+    g, w = read_dump_file(p, [5], on_invalid="skip")
+    assert len(g) == 2 and "skipped 1 row" in w[0]
+    np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(DumpFormatError, match="pickle"):
+        read_dump_file(p, [5])
+    with pytest.raises(DumpFormatError, match="missing"):
+        read_dump_file(tmp_path / "nope.npy", [5])

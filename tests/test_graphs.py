@@ -1,0 +1,188 @@
+"""Candidate graph construction: region membership, FPS, kNN, features, batched == per-candidate reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from gtg_data.graphs import (
+    CSRGraphs,
+    GraphConfig,
+    build_graph_single,
+    build_graphs,
+    build_graphs_reference,
+    csr_to_dense,
+)
+from gtg_data.graphs.sampling import fps_padded, knn_padded
+from gtg_data.grasp import GraspArray
+
+
+def _random_rotations(rng, n):
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+
+
+def _identity_grasp(width=0.08, depth=0.02, height=0.02):
+    return GraspArray.from_components(np.eye(3)[None], np.zeros((1, 3)), widths=width, depths=depth, heights=height)
+
+
+def test_region_membership_at_box_edges():
+    cfg = GraphConfig()
+    eps = 1e-4
+    # identity grasp at the origin: gripper frame == camera frame. inside x in (-0.04, 0.02), |y|<0.04, |z|<0.01
+    pts = np.array([
+        [0.0, 0.0, 0.0],                 # centre: inside
+        [0.02 - eps, 0.04 - eps, 0.01 - eps],  # just inside the corner
+        [0.02 + eps, 0.0, 0.0],          # just past the fingertips: outside region
+        [-0.04 - eps, 0.0, 0.0],         # just behind the finger base: outside region
+        [0.0, 0.04 + eps, 0.0],          # just beyond the jaw: outside region
+        [0.0, 0.0, 0.01 + eps],          # just above the slab: outside region
+        [0.0, 0.04 + 0.01 + 0.02 - eps, 0.0],  # last bit of the outside box along y
+        [0.0, 0.04 + 0.01 + 0.02 + eps, 0.0],  # beyond the outside box: dropped
+        [0.02 + 0.02 + eps, 0.0, 0.0],   # beyond front margin: dropped
+        [-0.04 - 0.02 + eps, 0.0, 0.0],  # inside back margin: outside region
+        [0.0, 0.0, 0.01 + 0.02 + eps],   # beyond z margin: dropped
+    ], np.float32)
+    g = build_graphs(pts, _identity_grasp(), cfg)
+    assert g.num_graphs == 1 and g.n_inside[0] == 2
+    view = g.graph(0)
+    inside = {tuple(np.round(p, 5)) for p in view.xyz[view.region == 0]}
+    outside = {tuple(np.round(p, 5)) for p in view.xyz[view.region == 1]}
+    assert inside == {tuple(np.round(pts[i], 5)) for i in (0, 1)}
+    assert outside == {tuple(np.round(pts[i], 5)) for i in (2, 3, 4, 5, 6, 9)}
+
+
+def test_points_move_into_the_gripper_frame():
+    rng = np.random.default_rng(3)
+    R = _random_rotations(rng, 1)[0]
+    t = np.array([0.1, -0.2, 0.6])
+    local = np.array([[0.0, 0.01, 0.0], [0.01, -0.02, 0.005]])  # inside the closing region
+    pts = (local @ R.T + t).astype(np.float32)
+    g = build_graphs(pts, GraspArray.from_components(R[None], t[None], widths=0.08), GraphConfig())
+    np.testing.assert_allclose(np.sort(g.node_xyz, axis=0), np.sort(local, axis=0), atol=1e-6)
+    assert (g.node_region == 0).all()
+
+
+def test_fps_counts_and_spread():
+    rng = np.random.default_rng(0)
+    cfg = GraphConfig()
+    pts = rng.uniform([-0.04, -0.04, -0.01], [0.02, 0.04, 0.01], (3000, 3)).astype(np.float32)
+    g = build_graphs(pts, _identity_grasp(), cfg)
+    assert g.n_inside[0] == 70 and g.num_nodes[0] == 70  # all points inside: only the inside set
+    xyz = g.graph(0).xyz
+    assert len(np.unique(xyz, axis=0)) == 70
+    d = np.linalg.norm(xyz[:, None] - xyz[None], axis=-1) + np.eye(70)
+    rand = pts[rng.choice(len(pts), 70, replace=False)]
+    dr = np.linalg.norm(rand[:, None] - rand[None], axis=-1) + np.eye(70)
+    assert d.min() > 2 * dr.min()  # FPS picks are spread out
+
+
+def test_fps_small_sets_keep_all_points_and_duplicates():
+    xyz = torch.tensor([[[0.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0], [9.0, 9, 9]]])
+    valid = torch.tensor([[True, True, True, False]])
+    sel, keep = fps_padded(xyz, valid, 5)
+    assert keep[0].tolist() == [True, True, True, False, False]
+    assert sorted(sel[0, :3].tolist()) == [0, 1, 2]  # each point once, padding never picked
+
+
+def test_knn_true_nearest_and_small_graph_fill():
+    rng = np.random.default_rng(1)
+    xyz = rng.normal(size=(2, 140, 3)).astype(np.float32)
+    num = torch.tensor([140, 3])
+    nbr = knn_padded(torch.from_numpy(xyz), num, 5).numpy()
+    d = np.linalg.norm(xyz[0][:, None] - xyz[0][None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    np.testing.assert_array_equal(nbr[0], np.argsort(d, axis=1)[:, :5])
+    assert not (nbr[0] == np.arange(140)[:, None]).any()  # no self loops
+    # 3 nodes: 2 real neighbours, the rest repeat the nearest; padding slots point to themselves
+    d1 = np.linalg.norm(xyz[1, :3][:, None] - xyz[1, :3][None], axis=-1)
+    np.fill_diagonal(d1, np.inf)
+    nearest = np.argsort(d1, axis=1)
+    np.testing.assert_array_equal(nbr[1, :3, :2], nearest[:, :2])
+    np.testing.assert_array_equal(nbr[1, :3, 2:], np.repeat(nearest[:, :1], 3, axis=1))
+    np.testing.assert_array_equal(nbr[1, 3:], np.repeat(np.arange(3, 140)[:, None], 5, axis=1))
+    lone = knn_padded(torch.zeros(1, 4, 3), torch.tensor([1]), 5).numpy()
+    assert (lone[0, 0] == 0).all()
+
+
+def _scene(rng, n_points=8000, n_grasps=60):
+    pts = rng.uniform([-0.15, -0.15, 0.5], [0.15, 0.15, 0.65], (n_points, 3)).astype(np.float32)
+    R = _random_rotations(rng, n_grasps)
+    t = pts[rng.integers(0, n_points, n_grasps)]
+    grasps = GraspArray.from_components(R, t, widths=rng.uniform(0.01, 0.1, n_grasps),
+                                        depths=rng.choice([0.01, 0.02, 0.04], n_grasps), heights=0.02)
+    return pts, grasps
+
+
+def test_batched_equals_single_reference():
+    rng = np.random.default_rng(7)
+    pts, grasps = _scene(rng, 20000, 60)
+    cfg = GraphConfig(batch_size=7, crop_chunk=25, max_batch_points=3000)  # force many sub-batches
+    batched = build_graphs(pts, grasps, cfg)
+    ref = build_graphs_reference(pts, grasps, cfg)
+    assert batched.num_graphs == len(grasps)
+    for f in ("node_xyz", "node_region", "nbr", "node_ptr", "n_inside"):
+        np.testing.assert_array_equal(getattr(batched, f), getattr(ref, f), err_msg=f)
+    assert (batched.n_inside == 70).any() and (batched.n_inside < 70).any()  # both saturated and short sets
+    assert (batched.num_nodes > 0).all()
+    one = build_graph_single(pts, grasps.array[5], cfg)
+    assert one.equals(batched.take([5]))
+
+
+def test_graph_invariants_and_features():
+    rng = np.random.default_rng(11)
+    pts, grasps = _scene(rng, 4000, 40)
+    g = build_graphs(pts, grasps)
+    for i in range(g.num_graphs):
+        v = g.graph(i)
+        n = v.num_nodes
+        assert (v.region[: v.n_inside] == 0).all() and (v.region[v.n_inside:] == 1).all()
+        assert v.n_inside <= 70 and n - v.n_inside <= 70
+        if n > 5:
+            assert (v.nbr < n).all() and not (v.nbr == np.arange(n)[:, None]).any()
+            assert all(len(set(row)) == 5 for row in v.nbr.tolist())
+        f = v.features()
+        np.testing.assert_array_equal(f[:, 3], v.region == 0)
+        np.testing.assert_array_equal(f[:, 3] + f[:, 4], np.ones(n))
+
+
+def test_empty_inputs_and_bad_input():
+    cfg = GraphConfig()
+    g = build_graphs(np.zeros((0, 3), np.float32), _identity_grasp(), cfg)
+    assert g.num_graphs == 1 and g.num_nodes[0] == 0
+    assert build_graphs(np.ones((5, 3)), GraspArray.empty(), cfg).num_graphs == 0
+    with pytest.raises(ValueError, match="points"):
+        build_graphs(np.ones((5, 2)), _identity_grasp(), cfg)
+    bad = _identity_grasp().array.copy()
+    bad[0, 4] = 3.0
+    with pytest.raises(ValueError, match="row 0"):
+        build_graphs(np.ones((5, 3)), GraspArray(bad), cfg)
+    with pytest.raises(ValueError, match="max_inside"):
+        GraphConfig(max_inside=200, max_outside=100)
+
+
+def test_csr_take_concat_and_dense():
+    rng = np.random.default_rng(5)
+    pts, grasps = _scene(rng, 3000, 12)
+    g = build_graphs(pts, grasps)
+    sub = g.take([3, 0, 7])
+    assert sub.graph(1).xyz.tobytes() == g.graph(0).xyz.tobytes()
+    both = CSRGraphs.concat([g.take(slice(0, 5)), g.take(slice(5, 12))])
+    assert both.equals(g)
+    dense = csr_to_dense(g, max_nodes=140)
+    n = g.num_nodes
+    assert dense["x"].shape == (12, 140, 5) and dense["nbr"].dtype == np.int64
+    np.testing.assert_array_equal(dense["mask"].sum(1), n)
+    i = int(np.argmin(n))
+    np.testing.assert_array_equal(dense["x"][i, : n[i]], g.graph(i).features())
+    assert (dense["x"][i, n[i]:] == 0).all()
+    np.testing.assert_array_equal(dense["nbr"][i, n[i]:, 0], np.arange(n[i], 140))
+    with pytest.raises(ValueError, match="max_nodes"):
+        csr_to_dense(g, max_nodes=10)

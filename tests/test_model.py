@@ -1,0 +1,156 @@
+"""GtGNet: parameter count, equivalence with PyG SAGEConv(max), masking, checkpoints, a tiny overfit run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from test_loader_helpers import random_csr
+
+from gtg_data.loader import densify, to_pyg_batch, to_torch
+from gtg_data.model import (
+    CheckpointError,
+    Ensemble,
+    GtGNet,
+    GtGNetConfig,
+    load_ensemble,
+    load_model,
+    save_checkpoint,
+)
+from gtg_data.model.net import DenseSAGEMax
+
+
+def _batch(n=12, seed=0, **kw):
+    return to_torch(densify(random_csr(n, seed, **kw), 140))
+
+
+def test_parameter_count_matches_paper():
+    m = GtGNet()
+    assert m.num_parameters() == 114_279  # "0.11 M" per model
+    assert round(Ensemble([GtGNet() for _ in range(5)]).num_parameters() / 1e6, 2) == 0.57  # paper: 0.57 M
+
+
+def test_sage_layer_equals_pyg_sageconv():
+    pyg = pytest.importorskip("torch_geometric.nn")
+    torch.manual_seed(0)
+    b = _batch(6, seed=1)
+    d = 16
+    h = torch.randn(6, 140, d, requires_grad=True)
+    ours = DenseSAGEMax(d, d)
+    ref = pyg.SAGEConv(d, d, aggr="max")
+    ref.load_state_dict(ours.state_dict())  # same parameter names: lin_l (with bias), lin_r (no bias)
+    out = ours(h, b["nbr"])
+    pb = to_pyg_batch({**b, "x": h.detach()})
+    hr = h.detach().reshape(-1, d)[b["mask"].reshape(-1)].requires_grad_(True)
+    out_ref = ref(hr, pb.edge_index)
+    torch.testing.assert_close(out[b["mask"]], out_ref, rtol=0, atol=1e-6)
+    out[b["mask"]].sum().backward()
+    out_ref.sum().backward()
+    torch.testing.assert_close(h.grad[b["mask"]], hr.grad, rtol=1e-5, atol=1e-6)
+
+
+def test_whole_model_equals_pyg_model_forward_and_backward():
+    pytest.importorskip("torch_geometric")
+    from gtg_data.model.pyg import PygGtGNet
+
+    torch.manual_seed(1)
+    m = GtGNet()
+    ref = PygGtGNet(m)
+    b = _batch(16, seed=2)
+    pb = to_pyg_batch(b)
+    m.train()
+    out = m(b["x"], b["nbr"], b["mask"])
+    m.zero_grad()
+    out.square().sum().backward()
+    g1 = [p.grad.clone() for p in m.parameters()]
+    m.zero_grad()
+    out_ref = ref(pb.x, pb.edge_index, pb.batch, 16)
+    out_ref.square().sum().backward()
+    g2 = [p.grad.clone() for p in m.parameters()]
+    torch.testing.assert_close(out, out_ref, rtol=1e-5, atol=1e-5)
+    # float32 summation order differs; biases feeding a BN have ~0 true gradient, so compare on the global scale
+    scale = max(g.abs().max().item() for g in g1)
+    for a, c in zip(g1, g2):
+        torch.testing.assert_close(a, c, rtol=1e-4, atol=2e-6 * scale)
+
+
+def test_padding_changes_nothing():
+    torch.manual_seed(2)
+    m = GtGNet()
+    b = _batch(10, seed=3)
+    x2 = b["x"].clone()
+    x2[~b["mask"]] = torch.randn(int((~b["mask"]).sum()), 5) * 100
+    nbr2 = b["nbr"].clone()
+    nbr2[~b["mask"]] = 0
+    for mode in (True, False):
+        m.train(mode)
+        torch.testing.assert_close(m(b["x"], b["nbr"], b["mask"]), m(x2, nbr2, b["mask"]))
+    # the same graphs padded to a larger node budget score identically
+    m.eval()
+    big = to_torch(densify(random_csr(10, 3), 160))
+    torch.testing.assert_close(m(b["x"], b["nbr"], b["mask"]), m(big["x"], big["nbr"], big["mask"]))
+
+
+def test_graph_score_depends_on_graph_only():
+    m = GtGNet().eval()
+    b = _batch(8, seed=4)
+    full = m(b["x"], b["nbr"], b["mask"])
+    part = m(b["x"][2:5], b["nbr"][2:5], b["mask"][2:5])
+    torch.testing.assert_close(full[2:5], part)
+
+
+def test_tiny_overfit_drives_mse_down():
+    torch.manual_seed(3)
+    b = _batch(64, seed=5)
+    y = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, 64).astype(np.float32))
+    m = GtGNet(GtGNetConfig(hidden=32))
+    opt = torch.optim.Adam(m.parameters(), lr=0.01)
+    losses = []
+    for _ in range(100):
+        opt.zero_grad()
+        loss = torch.nn.functional.mse_loss(m(b["x"], b["nbr"], b["mask"]), y)
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.01 * losses[0]
+    m.eval()  # BN running statistics have caught up: the eval-mode fit is good too
+    with torch.no_grad():
+        final = torch.nn.functional.mse_loss(m(b["x"], b["nbr"], b["mask"]), y).item()
+    assert final < 0.1 * losses[0]
+
+
+def test_ensemble_is_mean_of_members():
+    torch.manual_seed(4)
+    models = [GtGNet().eval() for _ in range(3)]
+    e = Ensemble(models).eval()
+    b = _batch(5, seed=6)
+    members = torch.stack([mm(b["x"], b["nbr"], b["mask"]) for mm in models])
+    torch.testing.assert_close(e(b["x"], b["nbr"], b["mask"]), members.mean(0))
+
+
+def test_checkpoint_roundtrip_and_mismatches(tmp_path):
+    torch.manual_seed(5)
+    m = GtGNet().eval()
+    save_checkpoint(tmp_path / "a.pt", m, epoch=3)
+    m2 = load_model(tmp_path / "a.pt")
+    b = _batch(4, seed=7)
+    torch.testing.assert_close(m(b["x"], b["nbr"], b["mask"]), m2(b["x"], b["nbr"], b["mask"]))
+    small = GtGNet(GtGNetConfig(hidden=32))
+    save_checkpoint(tmp_path / "b.pt", small)
+    with pytest.raises(CheckpointError, match="hidden: checkpoint 32 vs expected 71"):
+        load_ensemble([tmp_path / "a.pt", tmp_path / "b.pt"])
+    blob = torch.load(tmp_path / "a.pt", weights_only=True)
+    blob["version"] = 99
+    torch.save(blob, tmp_path / "c.pt")
+    with pytest.raises(CheckpointError, match="format version 99"):
+        load_model(tmp_path / "c.pt")
+    blob["version"] = 1
+    blob["arch"] = {**blob["arch"], "name": "PointNetGPD"}
+    torch.save(blob, tmp_path / "d.pt")
+    with pytest.raises(CheckpointError, match="PointNetGPD"):
+        load_model(tmp_path / "d.pt")
+    torch.save({"state_dict": m.state_dict()}, tmp_path / "e.pt")
+    with pytest.raises(CheckpointError, match="format None"):
+        load_model(tmp_path / "e.pt")
+    with pytest.raises(CheckpointError, match="not found"):
+        load_model(tmp_path / "missing.pt")

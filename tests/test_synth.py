@@ -1,0 +1,299 @@
+"""Synthesizer: round trip through the reader, pose bookkeeping, catalogue, clutter, noise, determinism,
+atomic scene writing, user meshes, CLI."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import fcl
+import numpy as np
+import open3d as o3d
+import pytest
+import trimesh
+
+from gtg_data.errors import GraspNetFormatError, GtgDataError
+from gtg_data.geometry import invert_transform, transform_points
+from gtg_data.graspnet import CAMERA_INTRINSICS, GraspNetRoot
+from gtg_data.synth import FAMILIES, SensorConfig, SynthConfig, make_model, synthesize
+from gtg_data.synth.render import RenderResult, apply_sensor
+from gtg_data.synth.shapes import load_user_mesh
+
+
+class _MeshDistance:
+    """Unsigned point-to-surface distance to object models, one open3d scene per model (object frame)."""
+
+    def __init__(self):
+        self._scenes = {}
+
+    def __call__(self, root, oid, T, pts):
+        if oid not in self._scenes:
+            mesh = root.model(oid).mesh
+            m = o3d.t.geometry.TriangleMesh()
+            m.vertex.positions = o3d.core.Tensor(np.asarray(mesh.vertices, np.float32))
+            m.triangle.indices = o3d.core.Tensor(np.asarray(mesh.faces, np.int32))
+            self._scenes[oid] = o3d.t.geometry.RaycastingScene()
+            self._scenes[oid].add_triangles(m)
+        q = transform_points(invert_transform(T), pts).astype(np.float32)
+        return self._scenes[oid].compute_distance(o3d.core.Tensor(q)).numpy()
+
+
+def _frames(root):
+    r = GraspNetRoot(root)
+    for sid in r.scene_ids:
+        for cam in ("kinect", "realsense"):
+            c = r.scene(sid).camera(cam)
+            for fid in c.frame_ids:
+                yield r, c, c.frame(fid)
+
+
+def test_layout_and_formats(synth_root):
+    r = GraspNetRoot(synth_root)
+    assert r.scene_ids == [0, 1]
+    for sid in r.scene_ids:
+        s = r.scene(sid)
+        assert 5 <= len(s.object_ids) <= 6 and len(set(s.object_ids)) == len(s.object_ids)
+        assert (s.path / "rs_wrt_kn.npy").is_file()
+        assert s.cameras == ["kinect", "realsense"]
+        for oid in s.object_ids:
+            assert (synth_root / "models" / f"{oid:03d}" / "nontextured.ply").is_file()
+            assert (synth_root / "models" / f"{oid:03d}" / "textured.obj").is_file()
+    for _, cam, f in _frames(synth_root):
+        assert cam.frame_ids == [0, 1]
+        assert f.depth_raw.dtype == np.uint16 and f.depth_raw.shape == (720, 1280)
+        assert f.rgb.shape == (720, 1280, 3) and f.label.shape == (720, 1280)
+        fx, fy, cx, cy = CAMERA_INTRINSICS[f.camera]
+        np.testing.assert_allclose(f.intrinsics, [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+        np.testing.assert_allclose(cam.camK, f.intrinsics)
+        assert f.factor_depth == 1000.0
+        assert f.object_ids.tolist() == cam.scene.object_ids
+        assert f.meta["cls_indexes"].tolist() == [o + 1 for o in cam.scene.object_ids]
+        assert f.meta["poses"].dtype == np.float32
+        np.testing.assert_array_equal(f.meta["poses"][:, 3, :], np.round(f.meta["poses"][:, 3, :], 4))
+        assert set(np.unique(f.label)) <= {0, *[o + 1 for o in f.object_ids]}
+        np.testing.assert_array_equal(cam.camera_poses[0], np.eye(4))
+        assert cam.camera_poses.shape == (2, 4, 4)
+
+
+def test_round_trip_points_on_meshes(synth_root):
+    """Depth back-projected pixels labelled k lie on object k's mesh posed by the reader (noise off)."""
+    checked = 0
+    dist = _MeshDistance()
+    rng = np.random.default_rng(0)
+    for r, _, f in _frames(synth_root):
+        pc = f.point_cloud(mask=None)
+        for oid in f.object_ids.tolist():
+            pts = pc.points[pc.labels == oid]
+            if len(pts) < 20:
+                continue
+            d = dist(r, oid, f.object_poses[oid], pts[rng.choice(len(pts), min(len(pts), 1500), replace=False)])
+            assert np.median(d) < 1e-3, (f, oid, np.median(d))
+            assert np.percentile(d, 95) < 2e-3
+            checked += 1
+        # table pixels land on the table plane z = 0 of the table frame
+        table = transform_points(f.camera_pose_table, pc.points[pc.labels == -1])
+        assert len(table) > 10000
+        assert np.median(np.abs(table[:, 2])) < 1e-3
+    assert checked >= 30
+
+
+def test_table_and_camera_poses_agree(synth_root):
+    """T_table<-obj = cam0_wrt_table @ camera_poses[N] @ T_camN<-obj is the same in every frame and camera;
+    meta and XML poses agree; rs_wrt_kn links the two cameras."""
+    r = GraspNetRoot(synth_root)
+    for sid in r.scene_ids:
+        s = r.scene(sid)
+        ref = None
+        for cam in ("kinect", "realsense"):
+            c = s.camera(cam)
+            for fid in c.frame_ids:
+                f = c.frame(fid)
+                np.testing.assert_allclose(f.camera_pose_table, c.cam0_wrt_table @ c.camera_poses[fid])
+                for oid, T in f.object_poses.items():
+                    np.testing.assert_allclose(T, f.meta_poses[oid], atol=3e-4)
+                tab = f.object_poses_table
+                if ref is None:
+                    ref = tab
+                for oid in s.object_ids:
+                    np.testing.assert_allclose(tab[oid], ref[oid], atol=5e-4)
+        rig = np.load(s.path / "rs_wrt_kn.npy")
+        kn, rs = s.camera("kinect").frame(1), s.camera("realsense").frame(1)
+        np.testing.assert_allclose(invert_transform(kn.camera_pose_table) @ rs.camera_pose_table, rig, atol=1e-9)
+        # cameras on the cap: 0.4-0.7 m from the look-at point, elevation 30-80 deg
+        for f in (kn, s.camera("kinect").frame(0)):
+            eye = f.camera_pose_table[:3, 3] - np.array([0, 0, 0.03])
+            dist = np.linalg.norm(eye)
+            assert 0.4 - 1e-9 <= dist <= 0.7 + 1e-9
+            assert 30 - 1e-6 <= np.degrees(np.arcsin(eye[2] / dist)) <= 80 + 1e-6
+
+
+def test_clutter_rests_without_interpenetration(synth_root):
+    r = GraspNetRoot(synth_root)
+    for sid in r.scene_ids:
+        s = r.scene(sid)
+        poses = s.camera("kinect").frame(0).object_poses_table
+        objs, gaps = [], []
+        for oid in s.object_ids:
+            mesh = r.model(oid).mesh
+            v = transform_points(poses[oid], mesh.vertices)
+            assert abs(v[:, 2].min()) < 1e-3  # resting on the table top
+            bvh = fcl.BVHModel()
+            bvh.beginModel(len(mesh.vertices), len(mesh.faces))
+            bvh.addSubModel(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32))
+            bvh.endModel()
+            objs.append(fcl.CollisionObject(bvh, fcl.Transform(poses[oid][:3, :3], poses[oid][:3, 3])))
+        for i in range(len(objs)):
+            for j in range(i + 1, len(objs)):
+                res = fcl.DistanceResult()
+                dist = fcl.distance(objs[i], objs[j], fcl.DistanceRequest(), res)
+                # the 4-decimal pose rounding moves surfaces by < 0.3 mm
+                assert dist > -3e-4 or not fcl.collide(objs[i], objs[j], fcl.CollisionRequest(), fcl.CollisionResult())
+                gaps.append(dist)
+        assert min(gaps) < 0.01  # some objects touch or nearly touch
+
+
+@pytest.mark.parametrize("family_index", range(len(FAMILIES)))
+def test_catalogue_watertight_and_dense(family_index):
+    names = list(FAMILIES)
+    assert len(names) >= 10
+    c = SynthConfig()
+    for k in range(2):
+        family, mesh = make_model(family_index + k * len(names), seed=1, config=c)
+        assert family == names[family_index]
+        assert mesh.is_watertight and mesh.volume > 0
+        assert 0.015 <= mesh.extents.max() <= 0.155
+        np.testing.assert_allclose(mesh.center_mass, 0, atol=1e-9)
+        # scanned-model density: median edge 1-3.5 mm
+        med = np.median(mesh.edges_unique_length)
+        assert 0.0008 < med < 0.0035, (family, med)
+    # deterministic per (seed, id)
+    a, b = make_model(family_index, 5, c)[1], make_model(family_index, 5, c)[1]
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+
+
+def test_sensor_model():
+    H, W = 720, 1280
+    rng = np.random.default_rng(0)
+    depth = np.full((H, W), 0.6)
+    depth[:, 700:] = 0.8  # a depth discontinuity at column 700
+    cos = np.full((H, W), 1.0)
+    cos[:50] = np.cos(np.deg2rad(80))  # grazing rows
+    res = RenderResult(depth=depth, label=np.zeros((H, W), np.int32), rgb=np.zeros((H, W, 3), np.uint8), cos_incidence=cos)
+    s = SensorConfig(depth_sigma_coeff=0.003, edge_jump=0.01, edge_dilation_px=1, hole_rate=20, rgb_noise_std=0)
+    out, rgb = apply_sensor(res, s, rng)
+    assert (out[:50] == 0).all()
+    assert (out[60:, 698:702] == 0).all() and (out[60:, 690] > 0).mean() > 0.9
+    flat = out[100:, 100:600]
+    flat = flat[flat > 0]
+    np.testing.assert_allclose(flat.std(), 0.003 * 0.36, rtol=0.05)
+    assert 0.0005 < (out[60:] == 0).mean() - 6 * (H - 60) / ((H - 60) * W) < 0.05  # random holes
+    exact, _ = apply_sensor(res, SensorConfig(noise=False), rng)
+    np.testing.assert_array_equal(exact, depth)
+
+
+def test_determinism_and_noise(tmp_path):
+    kw = dict(num_scenes=1, frames=1, cameras=("realsense",), config=SynthConfig(min_objects=3, max_objects=3))
+    synthesize(tmp_path / "a", seed=4, **kw)
+    synthesize(tmp_path / "b", seed=4, **kw)
+    synthesize(tmp_path / "c", seed=5, **kw)
+    synthesize(tmp_path / "d", seed=4, noise=False, **kw)
+    f = {k: GraspNetRoot(tmp_path / k).scene(0).camera("realsense").frame(0) for k in "abcd"}
+    np.testing.assert_array_equal(f["a"].depth_raw, f["b"].depth_raw)
+    np.testing.assert_array_equal(f["a"].rgb, f["b"].rgb)
+    np.testing.assert_array_equal(f["a"].label, f["b"].label)
+    assert f["a"].paths.annotation.read_text() == f["b"].paths.annotation.read_text()
+    assert not np.array_equal(f["a"].depth_raw, f["c"].depth_raw)
+    # same scene without noise: same labels, exact depth differs where noise acted, and has fewer holes
+    np.testing.assert_array_equal(f["a"].label, f["d"].label)
+    valid = (f["a"].depth_raw > 0) & (f["d"].depth_raw > 0)
+    diff = f["a"].depth[valid] - f["d"].depth[valid]
+    assert 0.0003 < diff.std() < 0.003
+    assert (f["a"].depth_raw == 0).sum() > (f["d"].depth_raw == 0).sum()
+
+
+def test_interrupted_synth_leaves_no_scene(tmp_path, monkeypatch):
+    import gtg_data.synth.synthesize as mod
+
+    real = mod._write_camera
+    calls = []
+
+    def flaky(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # interrupted while writing the second camera
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mod, "_write_camera", flaky)
+    kw = dict(num_scenes=1, frames=1, config=SynthConfig(min_objects=2, max_objects=2))
+    with pytest.raises(KeyboardInterrupt):
+        synthesize(tmp_path, **kw)
+    assert not (tmp_path / "scenes" / "scene_0000").exists()
+    assert list((tmp_path / "scenes").iterdir()) == []
+    assert GraspNetRoot(tmp_path).scene_ids == []
+    monkeypatch.setattr(mod, "_write_camera", real)
+    assert synthesize(tmp_path, **kw) == [0]
+    assert GraspNetRoot(tmp_path).scene_ids == [0]
+    with pytest.raises(ValueError, match="already exists"):
+        synthesize(tmp_path, **kw)
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="camera"):
+        synthesize(tmp_path, cameras=("kinect", "zed"))
+    with pytest.raises(ValueError, match="frames"):
+        synthesize(tmp_path, frames=0)
+    with pytest.raises(ValueError, match="exceed"):
+        synthesize(tmp_path, num_scenes=3, first_scene=188)
+    with pytest.raises(ValueError, match="min_objects"):
+        SynthConfig(min_objects=6, max_objects=5)
+
+
+def test_user_objects_folder(tmp_path):
+    d = tmp_path / "meshes"
+    d.mkdir()
+    trimesh.creation.box((0.05, 0.04, 0.03)).export(d / "block.stl")
+    trimesh.creation.icosphere(2, radius=0.03).export(d / "ball.ply")
+    name, mesh = load_user_mesh(d / "block.stl", SynthConfig())
+    assert name == "block" and mesh.is_watertight and np.median(mesh.edges_unique_length) < 0.003
+    ids = synthesize(tmp_path / "out", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
+                     config=SynthConfig(min_objects=2, max_objects=2))
+    r = GraspNetRoot(tmp_path / "out")
+    assert ids == [0] and sorted(r.scene(0).object_ids) == [0, 1]  # sorted file order: ball.ply = 0
+    np.testing.assert_allclose(r.model(0).mesh.extents, [0.06, 0.06, 0.06], atol=2e-3)
+    open_box = trimesh.creation.box((0.05, 0.05, 0.05))
+    open_box.update_faces(np.arange(len(open_box.faces)) > 0)
+    open_box.export(d / "open.stl")
+    with pytest.raises(GraspNetFormatError, match=r"open.stl: mesh is not watertight"):
+        synthesize(tmp_path / "out2", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
+                   config=SynthConfig(min_objects=3, max_objects=3))
+    with pytest.raises(GraspNetFormatError, match="objects folder not found"):
+        synthesize(tmp_path / "out3", objects_dir=tmp_path / "nope")
+
+
+def test_dense_labels_wiring(tmp_path, monkeypatch):
+    calls = []
+    fake = types.ModuleType("gtg_data.labels.dense")
+    fake.write_dense_labels = lambda root, scene_ids: calls.append((root, list(scene_ids)))
+    monkeypatch.setitem(sys.modules, "gtg_data.labels.dense", fake)
+    synthesize(tmp_path, num_scenes=1, frames=1, cameras=("kinect",), noise=False, dense_labels=True,
+               first_scene=7, config=SynthConfig(min_objects=1, max_objects=1))
+    assert calls == [(tmp_path, [7])]
+    monkeypatch.setitem(sys.modules, "gtg_data.labels.dense", None)  # module missing -> clear error
+    with pytest.raises(GtgDataError, match="gtg_data.labels.dense"):
+        synthesize(tmp_path, num_scenes=1, frames=1, cameras=("kinect",), noise=False, dense_labels=True,
+                   first_scene=8, config=SynthConfig(min_objects=1, max_objects=1))
+
+
+def test_cli(tmp_path, capsys):
+    from gtg_data.cli.main import main
+
+    out = tmp_path / "cli"
+    args = ["synth", str(out), "--scenes", "1", "--frames", "2", "--seed", "3", "--cameras", "kinect",
+            "--no-noise", "--first-scene", "4"]
+    assert main(args) == 0
+    c = GraspNetRoot(out).scene(4).camera("kinect")
+    assert c.frame_ids == [0, 1]
+    assert "wrote scenes 4..4" in capsys.readouterr().out
+    assert main(args) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert main(["synth", str(out), "--cameras", "kinect,zed"]) == 2

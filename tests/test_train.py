@@ -1,0 +1,105 @@
+"""Ensemble training: scene folds, best-checkpoint selection, manifest, exact resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from test_loader_helpers import random_store
+
+from gtg_data.errors import GtgDataError
+from gtg_data.loader import LoaderConfig
+from gtg_data.model import GtGNetConfig, read_checkpoint
+from gtg_data.train import TrainConfig, load_trained_ensemble, scene_folds, train_ensemble
+
+
+def _cfg(**kw):
+    base = dict(epochs=3, ensemble=2, lr=0.01, device="cpu", plot_every=2,
+                loader=LoaderConfig(num_collision=150, num_low_quality=150, batch_size=64, block_graphs=128,
+                                    shuffle_buffer=256, resample_every=2),
+                model=GtGNetConfig(hidden=16))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_scene_folds_paper_proportions_and_rotation():
+    folds = scene_folds(range(100), 5, 0.1, seed=0)
+    vals = [set(f.val_scenes) for f in folds]
+    assert all(len(v) == 10 and len(f.train_scenes) == 90 for v, f in zip(vals, folds))
+    assert len(set().union(*vals)) == 50  # five disjoint held-out sets
+    for f in folds:
+        assert not set(f.train_scenes) & set(f.val_scenes)
+    small = scene_folds([3, 5, 7], 5, 0.1, seed=1)
+    assert all(len(f.val_scenes) == 1 and len(f.train_scenes) == 2 for f in small)
+    assert len({f.val_scenes for f in small}) == 3  # rotation covers every scene
+    with pytest.raises(ValueError, match="at least 2 scenes"):
+        scene_folds([4], 5)
+
+
+@pytest.fixture(scope="module")
+def store():
+    return random_store(1500, seed=21, n_scenes=5, frames_per_scene=2, feasible=0.25, min_nodes=20, max_nodes=60)
+
+
+def test_train_ensemble_outputs_and_best_checkpoint(store, tmp_path):
+    man = train_ensemble(store, tmp_path, _cfg(), show_progress=False)
+    saved = json.loads((tmp_path / "ensemble.json").read_text())
+    assert saved["complete"] and len(saved["members"]) == 2
+    assert saved["num_parameters_total"] == 2 * saved["members"][0]["num_parameters"]
+    assert saved["store_hash"] == man["store_hash"]
+    assert (tmp_path / "loss_curves.png").stat().st_size > 0
+    for m in saved["members"]:
+        assert not set(m["train_scenes"]) & set(m["val_scenes"])
+        with open(tmp_path / m["metrics"]) as fh:
+            rows = list(csv.DictReader(fh))
+        assert [int(r["epoch"]) for r in rows] == [0, 1, 2]
+        vals = [float(r["val_mse"]) for r in rows]
+        best = read_checkpoint(tmp_path / m["checkpoint"])
+        assert best["epoch"] == int(np.argmin(vals)) == m["best_epoch"]
+        assert best["val_mse"] == pytest.approx(min(vals))
+        assert (tmp_path / f"member_{m['index']}" / "loss_curve.png").is_file()
+    assert saved["members"][0]["val_scenes"] != saved["members"][1]["val_scenes"]
+    ens = load_trained_ensemble(tmp_path)
+    assert len(ens.models) == 2
+    with pytest.raises(GtgDataError, match="--resume"):
+        train_ensemble(store, tmp_path, _cfg(), show_progress=False)
+
+
+def test_resume_continues_exactly(store, tmp_path):
+    cfg4 = _cfg(epochs=4, ensemble=1)
+    train_ensemble(store, tmp_path / "full", cfg4, show_progress=False)
+    train_ensemble(store, tmp_path / "part", _cfg(epochs=2, ensemble=1), show_progress=False)
+    train_ensemble(store, tmp_path / "part", cfg4, resume=True, show_progress=False)
+    a = read_checkpoint(tmp_path / "full" / "member_0" / "last.pt")
+    b = read_checkpoint(tmp_path / "part" / "member_0" / "last.pt")
+    assert a["epoch"] == b["epoch"] == 3
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    with open(tmp_path / "part" / "member_0" / "metrics.csv") as fh:
+        assert [int(r["epoch"]) for r in csv.DictReader(fh)] == [0, 1, 2, 3]
+    with pytest.raises(GtgDataError, match="different config"):
+        train_ensemble(store, tmp_path / "part", _cfg(epochs=5, ensemble=1, lr=0.1), resume=True, show_progress=False)
+
+
+def test_training_reduces_validation_error(tmp_path):
+    # graphs whose score is a simple function of geometry: the model must learn it
+    from test_loader_helpers import random_csr
+
+    from gtg_data.loader import InMemoryStore
+
+    csr = random_csr(1200, seed=5, min_nodes=20, max_nodes=40)
+    g = np.repeat(np.arange(1200), np.diff(csr.node_ptr))
+    frac_in = np.bincount(g, weights=csr.node_region == 0) / np.diff(csr.node_ptr)
+    score = np.clip(2 * frac_in - 0.8, 0, 1).astype(np.float32)
+    score[frac_in < 0.3] = -1.0
+    scene = np.repeat(np.arange(4), 300).astype(np.int32)
+    st = InMemoryStore(csr, {"score": score, "scene": scene}, chunk_graphs=64)
+    man = train_ensemble(st, tmp_path, _cfg(epochs=6, ensemble=1), show_progress=False)
+    with open(tmp_path / "member_0" / "metrics.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    baseline = float(np.var(score[np.isin(scene, man["members"][0]["val_scenes"])]))
+    assert man["members"][0]["best_val_mse"] < 0.5 * baseline
+    assert float(rows[-1]["train_mse"]) < float(rows[0]["train_mse"])
