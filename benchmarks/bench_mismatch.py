@@ -79,8 +79,12 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=60, help="dense-label points per object")
     args = ap.parse_args()
 
+    import os
+
     from gtg_data.analysis import MismatchConfig, run_mismatch
     from gtg_data.synth import SynthConfig, synthesize
+
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (other load skews the worker scaling)")
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "root"
@@ -99,8 +103,9 @@ def main() -> None:
                              config=cfg, workers=workers)
             wall = time.perf_counter() - t0
             rates[name] = s["grasps"] / wall
-            print(f"{name:24s}: {s['grasps']} grasps in {wall:6.2f} s = {rates[name]:8.0f} grasps/s "
-                  f"(originally valid found colliding: {100 * (s['originally_valid']['share_colliding'] or 0):.1f} %)")
+            print(f"{name:24s}: {s['grasps']} grasps in {wall:6.2f} s = {rates[name]:7.0f} grasps/s wall "
+                  f"(incl. cluster start-up), {s['grasps'] / s['task_seconds']:7.0f} grasps/task-second; "
+                  f"originally valid found colliding: {100 * (s['originally_valid']['share_colliding'] or 0):.1f} %")
         base = rates["in-process (baseline)"]
         for name, r in rates.items():
             print(f"ratio {name:24s} / baseline: {r / base:5.2f}")

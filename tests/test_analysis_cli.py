@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from test_analysis_scene import build_root
 
 from gtg_data.cli.main import main
 from gtg_data.cli.mismatch import parse_ids
-from test_analysis_scene import build_root
 
 
 def test_parse_ids():

@@ -235,7 +235,7 @@ def _table_columns(rng, n):
         "scene": np.full(n, 3), "camera": np.full(n, "kinect", dtype=object), "frame": np.zeros(n),
         "object_id": c["object_id"], "point": np.arange(n), "view": np.arange(n) % 300, "angle": np.arange(n) % 12,
         "depth": np.arange(n) % 4, "width": np.full(n, 0.05), "grasp_depth": np.full(n, 0.02),
-        "orig_mu": c["orig_mu"], "orig_collision": c["orig_collision"],
+        "orig_mu": c["orig_mu"], "orig_collision": c["orig_collision"], "orig_self_collision": np.zeros(n, bool),
         "orig_valid": (c["orig_mu"] > 0) & ~c["orig_collision"],
         "orig_valid_thresh": (c["orig_mu"] > 0) & (c["orig_mu"] <= 0.4) & ~c["orig_collision"],
         "orig_score": original_score(c["orig_mu"], c["orig_collision"]), "cls": c["cls"], "score": c["score"],

@@ -243,11 +243,14 @@ def test_cloud_preparation():
     # crop: strict box
     c2 = prepare_cloud(pts, CloudConfig(workspace_min=(0, -1, -1), workspace_max=(1, 1, 1)))
     assert c2.points[:, 0].min() > 0
-    # outlier removal: off by default, removes an isolated point when on
-    pts_out = np.vstack([pts, [[0.0, 0.0, 0.9]]])
-    assert not remove_statistical_outliers(pts_out)[-1]
+    # outlier removal: off by default (GtG 2.0), removes a small far cluster when on
+    far = np.array([0.0, 0.0, 0.7]) + rng.normal(0, 0.002, (6, 3))
+    pts_out = np.vstack([pts, far])
+    assert not remove_statistical_outliers(pts_out)[-6:].any()
     kept = prepare_cloud(pts_out, CloudConfig(voxelize=False))
-    assert np.any(np.all(np.isclose(kept.points, [0.0, 0.0, 0.9]), axis=1)) or len(kept) == len(pts_out) - 1
+    removed = prepare_cloud(pts_out, CloudConfig(voxelize=False, remove_outliers=True))
+    assert (kept.points[:, 2] > 0.6).sum() == 6
+    assert (removed.points[:, 2] > 0.6).sum() == 0
 
 
 def test_quirk_options():

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from gtg_data.graphs import (
     CSRGraphs,
@@ -85,8 +84,8 @@ def test_fps_counts_and_spread():
 
 
 def test_fps_small_sets_keep_all_points_and_duplicates():
-    xyz = torch.tensor([[[0.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0], [9.0, 9, 9]]])
-    valid = torch.tensor([[True, True, True, False]])
+    xyz = np.array([[[0.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0], [9.0, 9, 9]]], np.float32)
+    valid = np.array([[True, True, True, False]])
     sel, keep = fps_padded(xyz, valid, 5)
     assert keep[0].tolist() == [True, True, True, False, False]
     assert sorted(sel[0, :3].tolist()) == [0, 1, 2]  # each point once, padding never picked
@@ -95,8 +94,8 @@ def test_fps_small_sets_keep_all_points_and_duplicates():
 def test_knn_true_nearest_and_small_graph_fill():
     rng = np.random.default_rng(1)
     xyz = rng.normal(size=(2, 140, 3)).astype(np.float32)
-    num = torch.tensor([140, 3])
-    nbr = knn_padded(torch.from_numpy(xyz), num, 5).numpy()
+    num = np.array([140, 3])
+    nbr = knn_padded(xyz, num, 5)
     d = np.linalg.norm(xyz[0][:, None] - xyz[0][None], axis=-1)
     np.fill_diagonal(d, np.inf)
     np.testing.assert_array_equal(nbr[0], np.argsort(d, axis=1)[:, :5])
@@ -108,7 +107,7 @@ def test_knn_true_nearest_and_small_graph_fill():
     np.testing.assert_array_equal(nbr[1, :3, :2], nearest[:, :2])
     np.testing.assert_array_equal(nbr[1, :3, 2:], np.repeat(nearest[:, :1], 3, axis=1))
     np.testing.assert_array_equal(nbr[1, 3:], np.repeat(np.arange(3, 140)[:, None], 5, axis=1))
-    lone = knn_padded(torch.zeros(1, 4, 3), torch.tensor([1]), 5).numpy()
+    lone = knn_padded(np.zeros((1, 4, 3), np.float32), np.array([1]), 5)
     assert (lone[0, 0] == 0).all()
 
 

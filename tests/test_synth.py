@@ -192,7 +192,7 @@ def test_sensor_model():
 
 
 def test_determinism_and_noise(tmp_path):
-    kw = dict(num_scenes=1, frames=1, cameras=("realsense",), config=SynthConfig(min_objects=3, max_objects=3))
+    kw = dict(num_scenes=1, frames=1, cameras=("realsense",), config=SynthConfig(min_objects=2, max_objects=2))
     synthesize(tmp_path / "a", seed=4, **kw)
     synthesize(tmp_path / "b", seed=4, **kw)
     synthesize(tmp_path / "c", seed=5, **kw)
@@ -212,7 +212,7 @@ def test_determinism_and_noise(tmp_path):
 
 
 def test_interrupted_synth_leaves_no_scene(tmp_path, monkeypatch):
-    import gtg_data.synth.synthesize as mod
+    import gtg_data.synth.dataset as mod
 
     real = mod._write_camera
     calls = []
@@ -284,16 +284,60 @@ def test_dense_labels_wiring(tmp_path, monkeypatch):
                    first_scene=8, config=SynthConfig(min_objects=1, max_objects=1))
 
 
-def test_cli(tmp_path, capsys):
-    from gtg_data.cli.main import main
+def _synth_cli(argv):
+    import argparse
 
+    from gtg_data.cli import synth as verb
+
+    parser = argparse.ArgumentParser(prog="gtg-data")
+    verb.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_cli(tmp_path, capsys):
     out = tmp_path / "cli"
     args = ["synth", str(out), "--scenes", "1", "--frames", "2", "--seed", "3", "--cameras", "kinect",
             "--no-noise", "--first-scene", "4"]
-    assert main(args) == 0
+    toml = tmp_path / "synth.toml"
+    toml.write_text("[synth]\nmin_objects = 2\nmax_objects = 2\n")
+    assert _synth_cli(args + ["--config", str(toml)]) == 0
     c = GraspNetRoot(out).scene(4).camera("kinect")
-    assert c.frame_ids == [0, 1]
+    assert c.frame_ids == [0, 1] and len(c.scene.object_ids) == 2
     assert "wrote scenes 4..4" in capsys.readouterr().out
-    assert main(args) == 2
-    assert "already exists" in capsys.readouterr().err
-    assert main(["synth", str(out), "--cameras", "kinect,zed"]) == 2
+    with pytest.raises(ValueError, match="already exists"):
+        _synth_cli(args)
+    with pytest.raises(ValueError, match="camera"):
+        _synth_cli(["synth", str(out), "--cameras", "kinect,zed"])
+    toml.write_text("[synth]\nmin_objectz = 2\n")
+    with pytest.raises(GtgDataError, match="min_objectz"):
+        _synth_cli(args + ["--config", str(toml)])
+
+
+def test_cli_help():
+    from gtg_data.cli.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--help"])
+    assert exc.value.code == 0
+
+
+def test_stable_poses_rule():
+    from gtg_data.synth.placement import rotations_to_down, stable_poses
+
+    box = trimesh.creation.box((0.10, 0.06, 0.04))
+    poses, prob = stable_poses(box)
+    assert len(poses) == 6 and np.isclose(prob.sum(), 1)
+    heights = np.array([np.ptp(trimesh.transform_points(box.vertices, T)[:, 2]) for T in poses])
+    np.testing.assert_allclose(sorted(heights), [0.04, 0.04, 0.06, 0.06, 0.10, 0.10], atol=1e-9)
+    # lying on the big 10x6 cm faces (height 4 cm) is the most likely, standing on the 6x4 end the least
+    assert prob[np.argmin(heights)] > prob[np.argmax(heights)] * 2
+    # a cone with a broad base cannot rest on its tip: every pose puts a wide face down
+    cone = trimesh.creation.cone(0.05, 0.04, sections=32)
+    for T in stable_poses(cone)[0]:
+        v = trimesh.transform_points(cone.vertices, T)
+        assert (np.abs(v[:, 2] - v[:, 2].min()) < 1e-9).sum() >= 2
+    n = np.array([[0, 0, 1.0], [0, 0, -1.0], [0.6, 0, 0.8]])
+    R = rotations_to_down(n)[:, :3, :3]
+    np.testing.assert_allclose(np.einsum("pij,pj->pi", R, n), [[0, 0, -1]] * 3, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1, atol=1e-12)

@@ -48,6 +48,8 @@ class MismatchStats:
     hist2d: np.ndarray = None  # (hist_bins_x, hist_bins_y) counts of (figure x, recomputed score)
     label_hist: dict = field(default_factory=dict)  # camera -> (label_bins,) counts of the recomputed score
     skipped: list = field(default_factory=list)  # {"scene", "object_id", "reason"} (and "camera"/"frame")
+    valid_self_collision: int = 0  # originally valid grasps whose object-level 'collision' flag is set
+    valid_self_collision_recomputed: int = 0  # ... and recomputed as colliding
     rows: int = 0
     units: int = 0
     seconds: float = 0.0
@@ -77,7 +79,8 @@ class MismatchStats:
         return self._edges(self.config.label_bins)
 
     def update(self, camera: str, columns: dict[str, np.ndarray]) -> None:
-        """Add grasps given as table columns (orig_mu, orig_collision, cls, score, collision, empty, part, object_id)."""
+        """Add grasps given as table columns (orig_mu, orig_collision, cls, score, collision, empty, part, object_id,
+        optionally orig_self_collision)."""
         mu = np.asarray(columns["orig_mu"])
         coll = np.asarray(columns["orig_collision"], bool)
         cls = np.asarray(columns["cls"]).astype(np.int64)
@@ -86,12 +89,15 @@ class MismatchStats:
         empty = np.asarray(columns["empty"], bool)
         part = np.asarray(columns["part"], object)
         obj = np.asarray(columns["object_id"]).astype(np.int64)
+        self_coll = np.asarray(columns.get("orig_self_collision", np.zeros(len(mu), bool)), bool)
         n = len(mu)
         if n == 0:
             return
         row = original_row(mu, coll).astype(np.int64)
         np.add.at(self.confusion, (row, cls), 1)
         valid = row == 2
+        self.valid_self_collision += int(np.count_nonzero(valid & self_coll))
+        self.valid_self_collision_recomputed += int(np.count_nonzero(valid & self_coll & collision))
         valid_t = valid & (mu <= self.config.fric_thresh)
         np.add.at(self.confusion_thresh, (valid_t.astype(np.int64), cls), 1)
         per = np.stack(
@@ -127,6 +133,8 @@ class MismatchStats:
             self.label_hist[cam] = self.label_hist.get(cam, np.zeros_like(v)) + v
         seen = {_skip_key(s) for s in self.skipped}
         self.skipped.extend(s for s in other.skipped if _skip_key(s) not in seen)
+        self.valid_self_collision += other.valid_self_collision
+        self.valid_self_collision_recomputed += other.valid_self_collision_recomputed
         self.rows += other.rows
         self.units += other.units
         self.seconds += other.seconds
@@ -183,6 +191,8 @@ class MismatchStats:
                 "share_feasible": share(valid_row[CLASS_FEASIBLE], n_valid),
                 "colliding_by_part": dict(sorted(self.part_of_valid.items())),
                 "share_colliding_by_part": {k: share(v, n_valid) for k, v in sorted(self.part_of_valid.items())},
+                "self_collision_flag": int(self.valid_self_collision),
+                "self_collision_flag_recomputed_colliding": int(self.valid_self_collision_recomputed),
             },
             "collisions_by_part": dict(sorted(self.part_all.items())),
             "per_object": per_object,

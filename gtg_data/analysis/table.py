@@ -25,6 +25,8 @@ SCHEMA = pa.schema(
         pa.field("grasp_depth", pa.float32()),  # label depth, metres
         pa.field("orig_mu", pa.float32()),  # GraspNet friction score mu (lower better, -1 no force closure)
         pa.field("orig_collision", pa.bool_()),  # GraspNet scene collision label
+        pa.field("orig_self_collision", pa.bool_()),  # grasp_label 'collision' (gripper vs the object itself;
+        #   ignored by graspnetAPI and the baseline, so not part of orig_valid; False when the key is absent)
         pa.field("orig_valid", pa.bool_()),  # 0 < mu and not collided
         pa.field("orig_valid_thresh", pa.bool_()),  # 0 < mu <= fric_thresh and not collided (loadGrasp)
         pa.field("orig_score", pa.float32()),  # 1.1 - mu if valid, 0 if collided, -1 if mu <= 0

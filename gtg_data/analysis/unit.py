@@ -52,7 +52,7 @@ def label_paths(root_path: Path, scene_id: int, object_id: int) -> tuple[Path, P
     )
 
 
-def _collision_keys(path: Path) -> set[str]:
+def _npz_keys(path: Path) -> set[str]:
     with np.load(str(path), allow_pickle=False) as npz:
         return set(npz.files)
 
@@ -72,7 +72,7 @@ def _usable_objects(root, scene, scene_id: int) -> tuple[list[tuple[int, int]], 
         else:
             if coll_keys is None:
                 try:
-                    coll_keys = _collision_keys(coll_path)
+                    coll_keys = _npz_keys(coll_path)
                 except Exception as exc:
                     raise GraspNetFormatError(coll_path, f"unreadable .npz file: {exc}") from exc
             if f"arr_{pos}" not in coll_keys:
@@ -161,7 +161,11 @@ def run_unit(task: MismatchTask) -> MismatchStats:
             p, v, a, d = entries
             mu = scores[p, v, a, d].astype(np.float32)
             coll = collision[p, v, a, d]
-            del label, scores, collision, points, offsets
+            del scores, collision, points, offsets
+            self_coll = np.zeros(len(p), bool)
+            if "collision" in _npz_keys(label_path):  # optional object-level key (§a.6)
+                self_coll = np.asarray(label.collision, bool)[p, v, a, d]
+            del label
             base = {
                 "object_id": np.full(len(p), oid, np.int16),
                 "point": p,
@@ -172,6 +176,7 @@ def run_unit(task: MismatchTask) -> MismatchStats:
                 "grasp_depth": grasps_obj.depths.copy(),
                 "orig_mu": mu,
                 "orig_collision": coll,
+                "orig_self_collision": self_coll,
                 "orig_valid": (mu > 0) & ~coll,
                 "orig_valid_thresh": (mu > 0) & (mu <= cfg.fric_thresh) & ~coll,
                 "orig_score": original_score(mu, coll),

@@ -126,16 +126,25 @@ def crop_box(points: np.ndarray, lo, hi) -> np.ndarray:
 
 
 def voxel_grid(points: np.ndarray, cell: float, output: str = "centroid") -> np.ndarray:
-    """GPG voxel grid: index = floor((p - min)/cell); one point per voxel at its lower corner or centroid."""
+    """GPG voxel grid: index = floor((p - min)/cell); one point per voxel at its lower corner or centroid.
+
+    Output order: voxels sorted by (ix, iy, iz).
+    """
     if len(points) == 0:
         return points.reshape(0, 3)
     origin = points.min(axis=0)
     idx = np.floor((points - origin) / cell).astype(np.int64)
-    uniq, inverse, counts = np.unique(idx, axis=0, return_inverse=True, return_counts=True)
+    dims = idx.max(axis=0) + 1
+    if float(dims[0]) * dims[1] * dims[2] < 2**62:
+        key = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+        ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        uniq = np.stack([ukey // (dims[1] * dims[2]), (ukey // dims[2]) % dims[1], ukey % dims[2]], axis=1)
+    else:  # astronomically large extent: fall back to row-wise unique
+        uniq, inverse, counts = np.unique(idx, axis=0, return_inverse=True, return_counts=True)
     if output == "corner":
         return origin + uniq * cell
-    sums = np.zeros((len(uniq), 3))
-    np.add.at(sums, inverse.reshape(-1), points)
+    inverse = inverse.reshape(-1)
+    sums = np.stack([np.bincount(inverse, weights=points[:, a], minlength=len(uniq)) for a in range(3)], axis=1)
     return sums / counts[:, None]
 
 
@@ -164,8 +173,9 @@ def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, min_
     normals = np.asarray(pcd.normals).copy()
     from scipy.spatial import cKDTree
 
-    counts = cKDTree(points).query_ball_point(points, radius, return_length=True)
-    ok = (counts >= min_neighbors) & np.isfinite(normals).all(axis=1)
+    # >= min_neighbors points (itself included) within the radius <=> the min_neighbors-th NN is inside it
+    kth, _ = cKDTree(points).query(points, k=[min_neighbors])
+    ok = (kth[:, 0] <= radius) & np.isfinite(normals).all(axis=1)
     norm = np.linalg.norm(normals, axis=1)
     ok &= norm > 0.5
     normals[ok] /= norm[ok, None]

@@ -139,24 +139,23 @@ def _seg_reduce(ufunc, values: np.ndarray, ptr: np.ndarray, fill) -> np.ndarray:
     return out
 
 
-def _finger_bits(qy, in_c, side_offs, fw, bit0) -> np.ndarray:
-    """Bit (bit0 + j) set where a point of C lies strictly inside finger j of one side: y in (s_j, s_j + fw).
+def _finger_hits(qy, in_c, side_offs, fw):
+    """Finger index per point and side: j where a point of C lies strictly inside y in (s_j, s_j + fw), else -1.
 
-    The equally spaced fingers are found by arithmetic (candidate j and j+1 cover float rounding), then
-    confirmed with the exact strict comparisons, so the result equals testing every finger.
+    The equally spaced fingers are found by arithmetic (candidates j and j+1 cover float rounding), then
+    confirmed with the exact strict comparisons, so the result equals testing every finger. Fingers of
+    one side never overlap (spacing > fw), so each point hits at most one per side.
     """
     n = len(side_offs)
-    step = (side_offs[-1] - side_offs[0]) / (n - 1) if n > 1 else np.inf
-    j0 = np.floor((qy - side_offs[0]) / step) if n > 1 else np.zeros_like(qy)
-    j0 = np.clip(np.nan_to_num(j0, nan=0.0), -1, n - 1).astype(np.int64)
-    bits = np.zeros(qy.shape, np.int32)
+    step = (side_offs[-1] - side_offs[0]) / (n - 1) if n > 1 else 1.0
+    j0 = np.floor((qy - side_offs[0]) / step).astype(np.int64)
+    hit_j = np.full(qy.shape, -1, np.int64)
     for cand in (j0, j0 + 1):
-        okj = (cand >= 0) & (cand < n)
         cj = np.clip(cand, 0, n - 1)
         s_j = side_offs[cj]
-        hit = in_c & okj & (qy > s_j) & (qy < s_j + fw)
-        bits |= hit.astype(np.int32) << (cj + bit0).astype(np.int32)
-    return bits
+        hit = in_c & (cand >= 0) & (cand < n) & (qy > s_j) & (qy < s_j + fw)
+        hit_j[hit] = cj[hit]
+    return hit_j
 
 
 def local_frames(cloud: PreparedCloud, sample_idx: np.ndarray, tree: cKDTree, config: GPGConfig):
@@ -173,6 +172,10 @@ def local_frames(cloud: PreparedCloud, sample_idx: np.ndarray, tree: cKDTree, co
     M[~ok] = np.eye(3)
     _, vecs = np.linalg.eigh(M)
     axis = vecs[:, :, 0]  # smallest eigenvalue: curvature axis
+    # [design choice] the eigenvector sign is arbitrary (Eigen's too); fix it (largest |component| > 0)
+    # so results do not depend on the LAPACK path. A flip maps theta to -theta.
+    big = np.take_along_axis(axis, np.abs(axis).argmax(axis=1)[:, None], axis=1)[:, 0]
+    axis[big < 0] *= -1.0
     normal = vecs[:, :, 2]  # largest eigenvalue: normal, sign towards sum n
     flip = np.einsum("ij,ij->i", normal, nsum) < 0
     normal[flip] *= -1.0
@@ -200,7 +203,14 @@ def hand_frames(normal, binormal, axis, angles, paired: bool = False) -> np.ndar
 
 
 def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfig):
-    """Hand search for one chunk of samples, all orientations at once. Returns a dict of (K,S) arrays."""
+    """Hand search for one chunk of samples and all orientations. Returns a dict of (K, S) arrays.
+
+    Stage 1 runs on every (orientation, point): the approach coordinate and its minimum per
+    (orientation, sample), which decides GPG's first test (nothing behind the base, C non-empty) for
+    most hypotheses. Stage 2 gathers only the points of the surviving (orientation, sample) pairs,
+    without the points at q_x >= hand_depth (in front of the deepest fingertip, never tested), and runs
+    the finger, deepen, closing-region and antipodal tests on these 1-D CSR arrays.
+    """
     pts, nrm = cloud.points, cloud.normals
     S = len(samples)
     angles = config.angles
@@ -208,7 +218,12 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     fw, hd, hh = config.finger_width, config.hand_depth, config.hand_height
     n_pl = int(config.num_finger_placements)
     offs = config.finger_offsets()
+    tops = config.deepen_tops()
+    top0 = tops[0]
     centres = pts[samples]
+    res = dict(valid=np.zeros((K, S), bool), idx=np.zeros((K, S), np.int64), top=np.zeros((K, S)),
+               center=np.zeros((K, S)), surface=np.zeros((K, S)), gpg_width_raw=np.zeros((K, S)),
+               object_width=np.zeros((K, S)), half=np.zeros((K, S), bool), full=np.zeros((K, S), bool))
 
     flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius))
     seg = np.repeat(np.arange(S), np.diff(ptr_all))
@@ -217,104 +232,114 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     db = np.einsum("ij,ij->i", d, binormal[seg])
     qz = -np.einsum("ij,ij->i", d, axis[seg])
     keep = np.abs(qz) < hh  # crop to the slab |q_z| < hh (independent of theta)
+    n_crop = np.bincount(seg[keep], minlength=S)
+    n_all = np.diff(ptr_all)
     flat, seg, dn, db, qz = flat[keep], seg[keep], dn[keep], db[keep], qz[keep]
     ptr = np.zeros(S + 1, np.int64)
-    np.cumsum(np.bincount(seg, minlength=S), out=ptr[1:])
+    np.cumsum(n_crop, out=ptr[1:])
+    cos_t, sin_t = np.cos(angles), np.sin(angles)
 
-    c = np.cos(angles)[:, None]
-    s = np.sin(angles)[:, None]
-    qx = -c * dn + s * db  # (K, m) approach coordinate
-    qy = s * dn + c * db  # (K, m) closing coordinate
+    # Stage 1: first evaluateFingers test at top0 for every hypothesis.
+    qx_all = -cos_t[:, None] * dn + sin_t[:, None] * db  # (K, m) approach coordinate
+    minx = _seg_reduce(np.minimum, qx_all, ptr, np.inf)  # (K, S)
+    feasible0 = (minx >= top0 - hd) & (minx < top0)  # nothing behind the base; C non-empty
+    pk, ps = np.nonzero(feasible0)
+    if len(pk) == 0:
+        return res
 
-    minx = _seg_reduce(np.minimum, qx, ptr, np.inf)  # (K, S)
-    tops = config.deepen_tops()
-    top0 = tops[0]
-    feasible0 = (minx >= top0 - hd) & (minx < top0)  # nothing behind the base; closing set C non-empty
+    # Stage 2: gather the points of the surviving pairs (pair-major CSR).
+    cnt = n_crop[ps]
+    pair = np.repeat(np.arange(len(pk)), cnt)
+    pt = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(ptr[ps], cnt)
+    kk = pk[pair]
+    qx = qx_all[kk, pt]
+    rel = qx < hd
+    pair, pt, kk, qx = pair[rel], pt[rel], kk[rel], qx[rel]
+    qy = sin_t[kk] * dn[pt] + cos_t[kk] * db[pt]
+    P = len(pk)
+    pptr = np.zeros(P + 1, np.int64)
+    np.cumsum(np.bincount(pair, minlength=P), out=pptr[1:])
 
-    # Finger occupancy at top0 as a bit mask per point, OR-reduced per (orientation, sample).
+    # Finger occupancy at top0: points of C inside each finger, per pair.
     in_c = qx < top0
-    bits = np.zeros(qx.shape, np.int32)
+    occ = np.zeros(P * 2 * n_pl, np.int64)
     for side in range(2):
-        side_offs = offs[side * n_pl:(side + 1) * n_pl]
-        bits |= _finger_bits(qy, in_c, side_offs, fw, side * n_pl)
-    occ = _seg_reduce(np.bitwise_or, bits, ptr, np.int32(0))
-    free = ((occ[..., None] >> np.arange(2 * n_pl)) & 1) == 0  # (K, S, 2n)
-    placement = free[..., :n_pl] & free[..., n_pl:] & feasible0[..., None]
-    count = placement.sum(axis=-1)
+        hit_j = _finger_hits(qy, in_c, offs[side * n_pl:(side + 1) * n_pl], fw)
+        h = hit_j >= 0
+        occ += np.bincount(pair[h] * 2 * n_pl + side * n_pl + hit_j[h], minlength=occ.size)
+    free = occ.reshape(P, 2 * n_pl) == 0
+    placement = free[:, :n_pl] & free[:, n_pl:]
+    count = placement.sum(axis=1)
     valid = count > 0
     rank = np.ceil(count / 2.0).astype(np.int64)  # middle placement: list[ceil(len/2) - 1]
-    cums = np.cumsum(placement, axis=-1)
-    idx = np.argmax(placement & (cums == rank[..., None]), axis=-1)  # (K, S)
+    cums = np.cumsum(placement, axis=1)
+    idx = np.argmax(placement & (cums == rank[:, None]), axis=1)  # (P,)
 
-    # deepenHand: the two fingers of placement idx are pushed while nothing lies behind the base and no
-    # point with q_x < top enters them. Both conditions are monotone in top, so the deepest feasible top
-    # follows from two per-(orientation, sample) minima.
-    idx_p = idx[:, seg]  # (K, m)
-    sl, sr = offs[idx_p], offs[n_pl + idx_p]
+    # deepenHand: the two fingers of placement idx move forward while nothing lies behind the base and
+    # no point with q_x < top enters them; both conditions are monotone in top, so the deepest feasible
+    # top follows from the per-pair minima of q_x over all points and over the points inside the fingers.
+    sl, sr = offs[idx][pair], offs[n_pl + idx][pair]
     in_fingers = ((qy > sl) & (qy < sl + fw)) | ((qy > sr) & (qy < sr + fw))
-    min_fx = _seg_reduce(np.minimum, np.where(in_fingers, qx, np.inf), ptr, np.inf)
-    ok_steps = (minx[None] >= (tops[1:, None, None] - hd)) & (min_fx[None] >= tops[1:, None, None])
-    depth_steps = np.logical_and.accumulate(ok_steps, axis=0).sum(axis=0) if len(tops) > 1 else np.zeros_like(idx)
-    top = tops[depth_steps]  # (K, S)
+    min_fx = _seg_reduce(np.minimum, np.where(in_fingers, qx, np.inf), pptr, np.inf)
+    minx_p = minx[pk, ps]
+    if len(tops) > 1:
+        ok_steps = (minx_p[None] >= (tops[1:, None] - hd)) & (min_fx[None] >= tops[1:, None])
+        steps = np.logical_and.accumulate(ok_steps, axis=0).sum(axis=0)
+    else:
+        steps = np.zeros(P, np.int64)
+    top = tops[steps]
     bottom = top - hd
 
     # Closing region of placement idx at the final top.
-    left = offs[idx] + fw
-    right = offs[n_pl + idx]
-    top_p, bottom_p = top[:, seg], bottom[:, seg]
-    left_p, right_p = left[:, seg], right[:, seg]
-    close = (qx > bottom_p) & (qx < top_p) & (qy > left_p) & (qy < right_p)
-    n_close = _seg_reduce(np.add, close.astype(np.int64), ptr, 0)
+    left, right = offs[idx] + fw, offs[n_pl + idx]
+    close = (qx > bottom[pair]) & (qx < top[pair]) & (qy > left[pair]) & (qy < right[pair])
+    n_close = np.bincount(pair[close], minlength=P)
     valid &= n_close > 0
 
-    def cmin(v):
-        return _seg_reduce(np.minimum, np.where(close, v, np.inf), ptr, np.inf)
+    def smin(mask, v):
+        return _seg_reduce(np.minimum, np.where(mask, v, np.inf), pptr, np.inf)
 
-    def cmax(v):
-        return _seg_reduce(np.maximum, np.where(close, v, -np.inf), ptr, -np.inf)
+    def smax(mask, v):
+        return _seg_reduce(np.maximum, np.where(mask, v, -np.inf), pptr, -np.inf)
 
-    min_cx, max_cx, min_cy, max_cy = cmin(qx), cmax(qx), cmin(qy), cmax(qy)
+    min_cx, max_cx, min_cy, max_cy = smin(close, qx), smax(close, qx), smin(close, qy), smax(close, qy)
     if config.quirk_surface_lateral:
-        surface = _seg_reduce(np.minimum, qy, ptr, np.inf)  # quirk 2: lateral minimum of all cropped points
+        # quirk 2: lateral minimum over all cropped points (incl. those beyond hand_depth, dropped above)
+        qy_all = sin_t[:, None] * dn + cos_t[:, None] * db
+        surface = _seg_reduce(np.minimum, qy_all, ptr, np.inf)[pk, ps]
     else:
         surface = min_cx
 
     # Antipodal labelling on the closing points (normals in the hand frame).
-    pn = nrm[flat]
-    nn = np.einsum("ij,ij->i", pn, normal[seg])
-    nb = np.einsum("ij,ij->i", pn, binormal[seg])
-    ny = s * nn + c * nb
+    pn = nrm[flat[pt]]
+    s_p = seg[pt]
+    ny = sin_t[kk] * np.einsum("ij,ij->i", pn, normal[s_p]) + cos_t[kk] * np.einsum("ij,ij->i", pn, binormal[s_p])
     cos_fc = np.cos(np.deg2rad(config.friction_cone_deg))
     ext = config.extremal_thresh
-    lv = close & (-ny > cos_fc) & (qy < min_cy[:, seg] + ext)
-    rv = close & (ny > cos_fc) & (qy > max_cy[:, seg] - ext)
-    weight = np.ones(len(flat), np.int64)
+    lv = close & (-ny > cos_fc) & (qy < min_cy[pair] + ext)
+    rv = close & (ny > cos_fc) & (qy > max_cy[pair] - ext)
+    weight = np.ones(len(pt), np.int64)
     if config.quirk_duplicate_first_neighbor:
-        n_all, n_crop = np.diff(ptr_all), np.diff(ptr)
-        own = flat == samples[seg]
-        weight[own] += (n_all - n_crop)[seg[own]]
-    any_l = _seg_reduce(np.logical_or, lv, ptr, False)
-    any_r = _seg_reduce(np.logical_or, rv, ptr, False)
+        own = flat[pt] == samples[s_p]
+        weight[own] += (n_all - n_crop)[s_p[own]]
+    any_l = np.bincount(pair[lv], minlength=P) > 0
+    any_r = np.bincount(pair[rv], minlength=P) > 0
     half = any_l | any_r
-
-    def vmin(mask, v):
-        return _seg_reduce(np.minimum, np.where(mask, v, np.inf), ptr, np.inf)
-
-    def vmax(mask, v):
-        return _seg_reduce(np.maximum, np.where(mask, v, -np.inf), ptr, -np.inf)
-
-    qz_k = np.broadcast_to(qz, qx.shape)
-    x_hi = np.minimum(vmax(lv, qx), vmax(rv, qx))
-    x_lo = np.maximum(vmin(lv, qx), vmin(rv, qx))
-    z_hi = np.minimum(vmax(lv, qz_k), vmax(rv, qz_k))
-    z_lo = np.maximum(vmin(lv, qz_k), vmin(rv, qz_k))
-    in_box = ((qx >= x_lo[:, seg]) & (qx <= x_hi[:, seg]) & (qz_k >= z_lo[:, seg]) & (qz_k <= z_hi[:, seg]))
-    n_l = _seg_reduce(np.add, np.where(lv & in_box, weight, 0), ptr, 0)
-    n_r = _seg_reduce(np.add, np.where(rv & in_box, weight, 0), ptr, 0)
+    qz_p = qz[pt]
+    x_hi = np.minimum(smax(lv, qx), smax(rv, qx))
+    x_lo = np.maximum(smin(lv, qx), smin(rv, qx))
+    z_hi = np.minimum(smax(lv, qz_p), smax(rv, qz_p))
+    z_lo = np.maximum(smin(lv, qz_p), smin(rv, qz_p))
+    in_box = (qx >= x_lo[pair]) & (qx <= x_hi[pair]) & (qz_p >= z_lo[pair]) & (qz_p <= z_hi[pair])
+    n_l = np.bincount(pair[lv & in_box], weights=weight[lv & in_box], minlength=P)
+    n_r = np.bincount(pair[rv & in_box], weights=weight[rv & in_box], minlength=P)
     full = any_l & any_r & (n_l >= config.min_viable) & (n_r >= config.min_viable)
 
-    return dict(valid=valid, idx=idx, top=top, center=(left + right) / 2, surface=surface,
-                gpg_width_raw=max_cx - min_cx, object_width=max_cy - min_cy, half=half, full=full)
+    for key, val in (("valid", valid), ("idx", idx), ("top", top), ("center", (left + right) / 2),
+                     ("surface", surface), ("gpg_width_raw", max_cx - min_cx), ("object_width", max_cy - min_cy),
+                     ("half", half), ("full", full)):
+        res[key][pk, ps] = val
+    return res
 
 
 def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,

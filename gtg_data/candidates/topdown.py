@@ -114,10 +114,12 @@ def generate_topdown(points: np.ndarray, T_table_from_cloud: np.ndarray,
     xyz = seeds[seed_of] * g
     xyz = xyz.astype(np.float64)
     xyz[:, 2] = z_seed[seed_of] - level * config.level_step
-    # deduplicate positions (a replica may coincide with another seed); keep the first (seed-major) one
-    qkey = np.round(xyz / (1e-6)).astype(np.int64)
-    _, first = np.unique(qkey, axis=0, return_index=True)
-    first = np.sort(first)
+    # deduplicate positions (a replica may coincide with another seed or replica): keep the copy with the
+    # lowest level (closest to an observed point), then restore the seed-major order
+    qkey = np.round(xyz / 1e-6).astype(np.int64)  # micrometre key: replicas of equal height coincide
+    by_level = np.argsort(level, kind="stable")
+    _, first = np.unique(qkey[by_level], axis=0, return_index=True)
+    first = np.sort(by_level[first])
     xyz, seed_of, level = xyz[first], seed_of[first], level[first]
 
     yaws = config.yaws

@@ -7,13 +7,11 @@ per-candidate reference it is tested (and benchmarked) against.
 from __future__ import annotations
 
 import numpy as np
-import torch
-from scipy.spatial import cKDTree
 
 from gtg_data.graphs.config import GraphConfig
 from gtg_data.graphs.csr import REGION_INSIDE, REGION_OUTSIDE, CSRGraphs
-from gtg_data.graphs.regions import classify_points, crop_regions, region_boxes, to_gripper_frame
-from gtg_data.graphs.sampling import fps_padded, knn_padded, pad_groups
+from gtg_data.graphs.regions import PointIndex, classify_points, crop_regions, region_boxes, to_gripper_frame
+from gtg_data.graphs.sampling import fps_padded, knn_padded, pad_groups, sq_dist
 from gtg_data.grasp import GraspArray
 
 
@@ -52,9 +50,8 @@ def _fps_region(crop_q: np.ndarray, group: np.ndarray, num_groups: int, m: int, 
         size = max(1, min(config.batch_size, config.max_batch_points // max(width, 1)))
         batch = order[pos:pos + size]
         width = int(counts[batch[-1]])
-        xyz, valid, flat = pad_groups(crop_q, group, batch, counts, starts, width)
-        sel, keep = fps_padded(torch.from_numpy(xyz), torch.from_numpy(valid), m)
-        sel, keep = sel.numpy(), keep.numpy()
+        xyz, valid, flat = pad_groups(crop_q, batch, counts, starts, width)
+        sel, keep = fps_padded(xyz, valid, m)
         picked = np.take_along_axis(flat, np.minimum(sel, width - 1), axis=1)
         out[batch] = np.where(keep, picked, -1)
         pos += size
@@ -82,7 +79,7 @@ def _assemble(q: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: int, ba
     nbr = np.zeros((g, width, k), np.int64)
     for a in range(0, g, batch_size):  # one padded kNN per batch of graphs
         b = min(a + batch_size, g)
-        nbr[a:b] = knn_padded(torch.from_numpy(union[a:b]), torch.from_numpy(num[a:b]), k).numpy()
+        nbr[a:b] = knn_padded(union[a:b], num[a:b], k)
     valid = np.arange(width)[None, :] < num[:, None]
     ptr = np.zeros(g + 1, np.int64)
     np.cumsum(num, out=ptr[1:])
@@ -103,11 +100,11 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         return CSRGraphs.empty(config.k)
     if len(pts) == 0:
         return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
-    tree = cKDTree(pts)
+    index = PointIndex(pts)
     parts = []
     for a in range(0, n, config.crop_chunk):  # one KD-tree crop per chunk of candidates
         chunk = grasps[a:a + config.crop_chunk]
-        crop = crop_regions(tree, pts, chunk, config)
+        crop = crop_regions(index, chunk, config)
         g = len(chunk)
         idx_in = np.flatnonzero(crop.inside)
         idx_out = np.flatnonzero(crop.outside)
@@ -128,18 +125,13 @@ def _fps_single(xyz: np.ndarray, m: int) -> np.ndarray:
     n = len(xyz)
     if n == 0 or m == 0:
         return np.zeros(0, np.int64)
-
-    def sq(a, p):
-        d = a - p
-        return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
-
-    centroid = (xyz.sum(0, dtype=np.float32) / np.float32(n)).astype(np.float32)
-    cur = int(np.argmin(sq(xyz, centroid)))
+    centroid = (xyz.sum(0, dtype=np.float64) / n).astype(np.float32)
+    cur = int(np.argmin(sq_dist(xyz, centroid)))
     mind = np.full(n, np.inf, np.float32)
     out = []
     for _ in range(min(m, n)):
         out.append(cur)
-        mind = np.minimum(mind, sq(xyz, xyz[cur]))
+        mind = np.minimum(mind, sq_dist(xyz, xyz[cur]))
         mind[cur] = -1.0
         cur = int(np.argmax(mind))
     return np.asarray(out, np.int64)
@@ -149,8 +141,7 @@ def _knn_single(xyz: np.ndarray, k: int) -> np.ndarray:
     n = len(xyz)
     if n == 0:
         return np.zeros((0, k), np.int64)
-    d = xyz[:, None, :] - xyz[None, :, :]
-    d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+    d2 = sq_dist(xyz[:, None, :], xyz[None, :, :])
     np.fill_diagonal(d2, np.inf)
     order = np.argsort(d2, axis=1, kind="stable")[:, : min(k, n - 1)]
     if n == 1:
@@ -166,10 +157,8 @@ def build_graph_single(points: np.ndarray, grasp, config: GraphConfig = GraphCon
     if len(grasps) != 1:
         raise ValueError(f"build_graph_single takes one grasp, got {len(grasps)}")
     boxes = region_boxes(grasps, config)
-    R = grasps.rotations[0].astype(np.float64)
-    q = to_gripper_frame(pts.astype(np.float64) - grasps.translations[0].astype(np.float64), R)
-    inside, outside = classify_points(q, boxes.take(np.zeros(len(q), np.int64)))
-    q32 = q.astype(np.float32)
+    q32 = to_gripper_frame(pts, grasps.rotations[0], grasps.translations[0])
+    inside, outside = classify_points(q32, boxes.take(np.zeros(len(q32), np.int64)))
     qi, qo = q32[inside], q32[outside]
     xi = qi[_fps_single(qi, config.max_inside)]
     xo = qo[_fps_single(qo, config.max_outside)]

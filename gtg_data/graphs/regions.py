@@ -12,20 +12,32 @@ from gtg_data.graphs.config import GraphConfig
 from gtg_data.grasp import GraspArray
 
 
-def to_gripper_frame(d: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """q = R^T d for offsets d (n,3) and rotations R (n,3,3) or (3,3), float64, one fixed summation order.
+def gripper_axis(p: np.ndarray, r: np.ndarray, c) -> np.ndarray:
+    """One gripper-frame coordinate q_a = p . R[:, a] - t . R[:, a] of points p (n, 3), float32.
 
-    Written out term by term so the batched builder and the per-candidate reference produce
-    bit-identical coordinates.
+    r (3,) or (n, 3) is the column R[:, a], c the matching t . R[:, a]. One fixed operation order, so
+    the batched builder and the per-candidate reference give bit-identical coordinates.
     """
-    if R.ndim == 2:
-        R = R[None]
-    return d[:, 0:1] * R[:, 0, :] + d[:, 1:2] * R[:, 1, :] + d[:, 2:3] * R[:, 2, :]
+    r = np.asarray(r, np.float32)
+    if r.ndim == 1:
+        r = r[None, :]
+    q = p[:, 0] * r[:, 0]
+    q += p[:, 1] * r[:, 1]
+    q += p[:, 2] * r[:, 2]
+    q -= c
+    return q
+
+
+def to_gripper_frame(p: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """q = R^T (p - t) for points p (n, 3) of one grasp (R (3,3), t (3,)), float32, via gripper_axis."""
+    R = np.asarray(R, np.float32)
+    c = (np.asarray(t, np.float32) @ R).astype(np.float32)
+    return np.stack([gripper_axis(p, R[:, a], c[a]) for a in range(3)], axis=1)
 
 
 @dataclass
 class RegionBoxes:
-    """Per-grasp axis-aligned boxes in the gripper frame, (N, 3) lower/upper corners (float64)."""
+    """Per-grasp axis-aligned boxes in the gripper frame, (N, 3) lower/upper corners (float32)."""
 
     inner_lo: np.ndarray
     inner_hi: np.ndarray
@@ -48,7 +60,8 @@ def region_boxes(grasps: GraspArray, config: GraphConfig) -> RegionBoxes:
     zs = h + config.margin_z
     outer_lo = np.stack([d - hd - config.margin_back, -ys, -zs], axis=1)
     outer_hi = np.stack([d + config.margin_front, ys, zs], axis=1)
-    return RegionBoxes(inner_lo, inner_hi, outer_lo, outer_hi)
+    # float32 like the coordinates they are compared with (one rounding for every test)
+    return RegionBoxes(*(b.astype(np.float32) for b in (inner_lo, inner_hi, outer_lo, outer_hi)))
 
 
 def classify_points(q: np.ndarray, boxes: RegionBoxes, g: np.ndarray | None = None):
@@ -61,7 +74,7 @@ def classify_points(q: np.ndarray, boxes: RegionBoxes, g: np.ndarray | None = No
 
 @dataclass
 class CropResult:
-    """Points of a chunk of grasps, flattened and sorted by grasp: coordinates, grasp of each, region masks."""
+    """Points of a chunk of grasps, flattened and sorted by (grasp, scene index): coordinates, grasp, regions."""
 
     q: np.ndarray  # (F, 3) float32 gripper-frame coordinates
     group: np.ndarray  # (F,) int64 grasp index within the chunk (ascending)
@@ -69,23 +82,67 @@ class CropResult:
     outside: np.ndarray  # (F,) bool
 
 
-def crop_regions(tree: cKDTree, points: np.ndarray, grasps: GraspArray, config: GraphConfig) -> CropResult:
-    """KD-tree ball query around each grasp's outside box, then vectorised box tests in the gripper frame.
+class PointIndex:
+    """Radius search over the scene cloud: Open3D's multi-threaded fixed-radius search returning flat
+    arrays (about 3x faster than scipy's cKDTree, which builds Python lists), cKDTree as fallback."""
 
-    The ball (centre of the outside box, radius its half diagonal) contains the whole box, so no
-    point of either region is lost; points keep ascending scene-index order within each grasp.
+    def __init__(self, points: np.ndarray):
+        self.points = np.ascontiguousarray(points, np.float32)
+        self._radius = None
+        try:
+            import open3d as o3d
+
+            self._o3d = o3d
+            self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(self.points))
+        except (ImportError, OSError, RuntimeError):  # pragma: no cover - open3d is a dependency
+            self._o3d = None
+            self._tree = cKDTree(self.points)
+
+    def ball(self, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """(group, index) of every scene point within radius of each centre; groups ascending, any order within."""
+        if self._o3d is None:  # pragma: no cover
+            lists = self._tree.query_ball_point(centres, radius)
+            counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+            flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
+        else:
+            if self._radius is None or radius > self._radius:
+                self._radius = float(radius)
+                self._nns.fixed_radius_index(self._radius)
+            idx, _dist, splits = self._nns.fixed_radius_search(
+                self._o3d.core.Tensor(np.ascontiguousarray(centres, np.float32)), float(radius), sort=False)
+            flat = idx.numpy().astype(np.int64)
+            counts = np.diff(splits.numpy().astype(np.int64))
+        return np.repeat(np.arange(len(centres), dtype=np.int64), counts), flat
+
+
+def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
+    """Radius search around each grasp's outside box, then vectorised box tests in the gripper frame.
+
+    The ball (centre of the outside box, radius the largest half diagonal in the chunk) contains every
+    box, so no point of either region is lost. The gripper-frame coordinates are computed one axis at a
+    time and candidates outside the slab are dropped before the next axis (most of the ball is not in
+    the box). Survivors are sorted by (grasp, scene index), which makes ties independent of the search.
     """
     boxes = region_boxes(grasps, config)
-    R = grasps.rotations.astype(np.float64)
-    t = grasps.translations.astype(np.float64)
-    centre_local = (boxes.outer_lo + boxes.outer_hi) / 2
-    radius = np.linalg.norm((boxes.outer_hi - boxes.outer_lo) / 2, axis=1) * (1 + 1e-9) + 1e-9
-    centre = t + np.einsum("nij,nj->ni", R, centre_local)
-    lists = tree.query_ball_point(centre, radius, return_sorted=True)
-    counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-    flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
-    group = np.repeat(np.arange(len(grasps), dtype=np.int64), counts)
-    q = to_gripper_frame(points[flat].astype(np.float64) - t[group], R[group])
+    R = grasps.rotations.astype(np.float32)
+    t = grasps.translations.astype(np.float32)
+    c = np.einsum("ni,nia->na", t, R).astype(np.float32)  # t . R[:, a] per grasp
+    centre_local = (boxes.outer_lo.astype(np.float64) + boxes.outer_hi) / 2
+    half = (boxes.outer_hi.astype(np.float64) - boxes.outer_lo) / 2
+    radius = float(np.linalg.norm(half, axis=1).max()) * (1 + 1e-5) + 1e-6  # slack for float32 rounding
+    centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R.astype(np.float64), centre_local)
+    group, flat = index.ball(centre, radius)
+    pf = index.points[flat]
+    lo, hi = boxes.outer_lo, boxes.outer_hi
+    q = []
+    for axis in range(3):  # one axis at a time; points outside the slab are dropped before the next axis
+        counts = np.bincount(group, minlength=len(grasps))
+        qa = gripper_axis(pf, np.repeat(R[:, :, axis], counts, axis=0), np.repeat(c[:, axis], counts))
+        ok = (qa > np.repeat(lo[:, axis], counts)) & (qa < np.repeat(hi[:, axis], counts))
+        q = [x[ok] for x in q] + [qa[ok]]
+        group, flat, pf = group[ok], flat[ok], pf[ok]
+    q = np.stack(q, axis=1)
+    order = np.argsort(group * len(index.points) + flat, kind="stable")
+    group, q = group[order], q[order]
     inside, outside = classify_points(q, boxes, group)
-    keep = inside | outside
-    return CropResult(q[keep].astype(np.float32), group[keep], inside[keep], outside[keep])
+    return CropResult(q, group, inside, outside)

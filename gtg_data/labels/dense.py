@@ -33,7 +33,7 @@ from gtg_data.graspnet.views import (
     label_depths,
     viewpoint_to_matrix,
 )
-from gtg_data.labels.collision import _inside, boxes_hit_table, count_points
+from gtg_data.labels.collision import boxes_hit_table, count_points
 from gtg_data.labels.contacts import cast_jaws, min_friction, quantize_mu
 from gtg_data.labels.gripper import Gripper, load_gripper
 from gtg_data.progress import progress
@@ -94,7 +94,7 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
     reach = float(gripper.reach([config.max_width], [depths.max()], [config.height])[0])
     nb = len(gripper.boxes)
     closed = gripper.closed_flags()
-    # q = R^T (m - p) as three GEMMs with contiguous (M, F) results (x approach, y closing, z height)
+    # q = R^T (m - p) as three products with contiguous (M, F) results (x approach, y closing, z height)
     Rx, Ry, Rz = (np.ascontiguousarray(Rf[:, :, k].T).astype(np.float32) for k in range(3))
     widths = np.empty((len(pts), F, D), np.float32)
     collision = np.zeros((len(pts), F, D), bool)
@@ -104,11 +104,17 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
             widths[i] = config.max_width
             continue
         dlt = near - p.astype(np.float32)
-        qx, qy, qz = dlt @ Rx, dlt @ Ry, dlt @ Rz
+        # einsum, not BLAS: a (M,3)x(3,F) product gains nothing from threads and suffers from oversubscription
+        qx, qy, qz = (np.einsum("mi,if->mf", dlt, Rk) for Rk in (Rx, Ry, Rz))
         ay = np.abs(qy)
+        same_xz = np.allclose(inner_b[:, [0, 4, 5]], inner_b[0, [0, 4, 5]])
+        base = (qx > inner_b[0, 0]) & (qz > inner_b[0, 4]) & (qz < inner_b[0, 5]) if same_xz else None
         for j in range(D):
             ib = inner_b[j]
-            slab = (qx > ib[0]) & (qx < ib[1]) & (qz > ib[4]) & (qz < ib[5])
+            if same_xz:  # only the far x bound (the depth) changes between the depth bins
+                slab = base & (qx < ib[1])
+            else:
+                slab = (qx > ib[0]) & (qx < ib[1]) & (qz > ib[4]) & (qz < ib[5])
             ymax = np.where(slab, ay, np.float32(-1)).max(axis=0)
             widths[i, :, j] = np.where(ymax >= 0, np.minimum(2 * ymax + config.width_margin, config.max_width),
                                        config.max_width)
@@ -122,10 +128,25 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
             continue
         qc = np.stack([qx[m_idx, f_idx], qy[m_idx, f_idx], qz[m_idx, f_idx]], axis=1)[:, None, :]  # (K, 1, 3)
         hit = np.zeros((len(f_idx), D), bool)
+        cache: dict = {}  # bound comparisons shared between boxes and depth bins are computed once
+
+        def test(j, bi, col):
+            coef = gripper.boxes[bi].coef[col]
+            key = (None if not coef[1:].any() else j, tuple(coef), col, bool(closed[bi, col]))
+            if key not in cache:
+                v, bound = qc[:, 0, col // 2], b[f_idx, j, bi, col]
+                if col % 2 == 0:
+                    cache[key] = (v >= bound) if closed[bi, col] else (v > bound)
+                else:
+                    cache[key] = (v <= bound) if closed[bi, col] else (v < bound)
+            return cache[key]
+
         for j in range(D):
-            bj = b[f_idx, j]  # (K, B+1, 6)
             for bi in range(nb):
-                hit[:, j] |= _inside(qc, bj[:, bi], closed[bi])[:, 0]
+                m = test(j, bi, 0)
+                for col in range(1, 6):
+                    m = m & test(j, bi, col)
+                hit[:, j] |= m
         kk, jj = np.nonzero(hit)
         collision[i, f_idx[kk], jj] = True
     # contacts along the fingertip line for every grasp at once

@@ -71,11 +71,9 @@ def concat_blocks(blocks: list) -> CSRBlock:
 
 def _knn_real(xyz: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
     """kNN among the first counts[i] slots of each dense graph, with the graph builder's semantics (B, N, k)."""
-    import torch
-
     from gtg_data.graphs.sampling import knn_padded
 
-    return knn_padded(torch.from_numpy(xyz), torch.from_numpy(counts.astype(np.int64)), k).numpy()
+    return np.asarray(knn_padded(xyz, counts.astype(np.int64), k), dtype=np.int64)
 
 
 def densify(csr, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict[str, np.ndarray]:

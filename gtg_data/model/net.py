@@ -52,14 +52,23 @@ class DenseSAGEMax(nn.Module):
 
     @staticmethod
     def aggregate_max(h: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
-        """max_j h_j over each node's neighbours: argmax found without gradient, then one differentiable gather."""
+        """max_j h_j over each node's neighbours: the argmax found without gradient, then one differentiable gather.
+
+        The argmax runs as k - 1 element-wise comparisons (first maximum wins, as torch.argmax), which on CPU
+        is far faster than argmax over a middle dimension; the backward pass is a single scatter of (B*N, C).
+        """
         b, n, c = h.shape
         k = nbr.shape[-1]
         flat = h.reshape(b * n, c)
         idx = (nbr.long() + (torch.arange(b, device=h.device) * n)[:, None, None]).reshape(b * n, k)
         with torch.no_grad():
-            arg = flat[idx.reshape(-1)].reshape(b * n, k, c).argmax(dim=1)  # (B*N, C) neighbour slot
-            src = idx.gather(1, arg)  # (B*N, C) flat node index per channel
+            best = flat[idx[:, 0]]
+            src = idx[:, :1].expand(b * n, c)
+            for j in range(1, k):
+                v = flat[idx[:, j]]
+                better = v > best
+                best = torch.where(better, v, best)
+                src = torch.where(better, idx[:, j:j + 1], src)
         return flat.gather(0, src).reshape(b, n, c)
 
     def forward(self, h: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:

@@ -18,6 +18,15 @@ def scheduler_address(explicit: str | None) -> str | None:
     return explicit or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
 
 
+def _quiet_distributed_logs():
+    """Lower distributed's client-side chatter (start/stop INFO lines) to errors; returns the undo function."""
+    logger = logging.getLogger("distributed")
+    old = logger.level
+    if not log.isEnabledFor(logging.DEBUG):
+        logger.setLevel(logging.ERROR)
+    return lambda: logger.setLevel(old)
+
+
 @contextmanager
 def dask_client(workers: int = 0, scheduler: str | None = None, memory_limit: str = "auto",
                 allowed_failures: int = 1, connect_timeout_s: float = 30.0):
@@ -31,28 +40,31 @@ def dask_client(workers: int = 0, scheduler: str | None = None, memory_limit: st
 
     address = scheduler_address(scheduler)
     # allowed-failures is read by the scheduler at start: effective for LocalCluster only (a remote
-    # scheduler keeps its own setting).
-    # worker-saturation 1.0: a worker is given exactly as many tasks as it has threads (one unit at a time),
-    # so a crashing unit never takes a queued, innocent unit down with it.
-    with dask.config.set({"distributed.scheduler.allowed-failures": int(allowed_failures),
-                          "distributed.scheduler.worker-saturation": 1.0,
-                          "distributed.worker.daemon": False}):
-        if address:
-            try:
-                client = Client(address, timeout=connect_timeout_s)
-            except (OSError, TimeoutError) as exc:
-                raise GtgDataError(f"cannot reach the dask scheduler at {address}: {exc}") from exc
-            cluster = None
-            log.info("using dask scheduler %s", address)
-        else:
-            n = int(workers) or (os.cpu_count() or 1)
-            cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1, memory_limit=memory_limit,
-                                   dashboard_address=None, silence_logs=logging.CRITICAL)
-            client = Client(cluster)
-            log.info("started a LocalCluster with %d worker process(es)", n)
-        try:
+    # scheduler keeps its own setting). worker-saturation 1.0: a worker is given exactly as many tasks as
+    # it has threads (one unit at a time), so a crashing unit rarely takes a queued, innocent unit with it.
+    settings = {"distributed.scheduler.allowed-failures": int(allowed_failures),
+                "distributed.scheduler.worker-saturation": 1.0}
+    quiet = _quiet_distributed_logs()
+    client = cluster = None
+    try:
+        with dask.config.set(settings):
+            if address:
+                try:
+                    client = Client(address, timeout=connect_timeout_s)
+                except (OSError, TimeoutError) as exc:
+                    raise GtgDataError(f"cannot reach the dask scheduler at {address}: {exc}") from exc
+                log.info("using dask scheduler %s", address)
+            else:
+                n = int(workers) or (os.cpu_count() or 1)
+                cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1,
+                                       memory_limit=memory_limit, dashboard_address=None,
+                                       silence_logs=logging.CRITICAL)
+                client = Client(cluster)
+                log.info("started a LocalCluster with %d worker process(es)", n)
             yield client
-        finally:
+    finally:
+        if client is not None:
             client.close()
-            if cluster is not None:
-                cluster.close()
+        if cluster is not None:
+            cluster.close()
+        quiet()

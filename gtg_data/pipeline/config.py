@@ -23,8 +23,8 @@ from gtg_data.config import config_hash, from_dict, load_toml, to_dict
 from gtg_data.errors import SchemaError
 from gtg_data.graphs import GraphConfig
 from gtg_data.labels import LabelConfig
-from gtg_data.store.layout import StoreLayout
 from gtg_data.pipeline.units import Unit, enumerate_units, parse_id_list
+from gtg_data.store.layout import StoreLayout
 
 CAMERAS = ("kinect", "realsense")
 CLOUD_MASKS = ("workspace", "objects", "none")

@@ -66,20 +66,31 @@ def _held_lock(writer):
 
 
 def _synthesize_if_needed(cfg: PipelineConfig) -> None:
-    """The [synth] table: write the synthetic scenes into cfg.root unless they are all already there."""
+    """The [synth] table: write synthetic scenes 0..num_scenes-1 into cfg.root, only those not there yet.
+
+    The synthesizer seeds each scene from (synth seed, scene id), so scenes written in separate calls equal
+    scenes written together.
+    """
     from pathlib import Path
 
     from gtg_data.synth import synthesize
 
     s = cfg.synth
-    root = Path(cfg.root)
-    wanted = [root / "scenes" / f"scene_{i:04d}" for i in range(int(s.num_scenes))]
-    if all(p.is_dir() for p in wanted):
-        log.info("synthetic root %s already has scenes 0..%d; not re-synthesized", root, s.num_scenes - 1)
+    scenes_dir = Path(cfg.root) / "scenes"
+    missing = [i for i in range(int(s.num_scenes)) if not (scenes_dir / f"scene_{i:04d}").is_dir()]
+    if not missing:
+        log.info("synthetic root %s already has scenes 0..%d", cfg.root, s.num_scenes - 1)
         return
-    log.info("synthesizing %d scene(s) x %d frame(s) into %s", s.num_scenes, s.frames, root)
-    synthesize(root, num_scenes=int(s.num_scenes), frames=int(s.frames), seed=int(s.seed),
-               cameras=tuple(cfg.load.cameras), noise=bool(s.noise))
+    log.info("synthesizing scene(s) %s (%d frame(s)) into %s", missing, s.frames, cfg.root)
+    runs: list[list[int]] = []
+    for i in missing:  # contiguous runs of missing ids, one synthesize call each
+        if runs and runs[-1][-1] == i - 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    for run in runs:
+        synthesize(cfg.root, num_scenes=len(run), frames=int(s.frames), seed=int(s.seed),
+                   cameras=tuple(cfg.load.cameras), noise=bool(s.noise), first_scene=run[0])
 
 
 def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunctions = DEFAULT_STAGES,
@@ -95,8 +106,10 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     if not cfg.store:
         raise ValueError("no output store: set `store` in the recipe or pass --store")
     t_start = perf_counter()
+    phases: dict[str, float] = {}
     if cfg.synth.enabled:
         _synthesize_if_needed(cfg)
+        phases["synth"] = perf_counter() - t_start
     units = cfg.load.units()
     ch, lh = cfg.candidate_hash(), cfg.label_hash()
     writer = sink.open_writer(cfg.store, cfg)
@@ -108,18 +121,26 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
                  len(units), len(plan.build), len(plan.relabel), len(plan.skip))
         todo = [(u, build_unit) for u in plan.build] + [(u, relabel_unit) for u in plan.relabel]
         if todo:
+            t = perf_counter()
             job = UnitJob(cfg=cfg, root=str(cfg.root), store=str(cfg.store), candidate_hash=ch, label_hash=lh,
                           run_id=run_id, stages=stages)
             token = uuid.uuid4().hex[:8]
             with dask_client(workers=cfg.run.workers, scheduler=cfg.run.scheduler or None,
                              memory_limit=cfg.run.memory_limit,
                              allowed_failures=cfg.run.allowed_failures) as client:
+                phases["cluster start"] = perf_counter() - t
+                t = perf_counter()
                 reports, failures = _execute(client, writer, todo, job, token, int(cfg.run.retries), show_progress)
+                phases["units"] = perf_counter() - t
+                t = perf_counter()
+            phases["cluster stop"] = perf_counter() - t
+        t = perf_counter()
         sink.finalize(writer, show_progress)
+        phases["finalize"] = perf_counter() - t
     return RunSummary(
         store=str(cfg.store), units=len(units), reports=reports, failures=failures,
         skipped=[u.key for u in plan.skip], wall_s=perf_counter() - t_start,
-        dataset=sink.dataset_counts(cfg.store),
+        dataset=sink.dataset_counts(cfg.store), phases=phases,
     )
 
 

@@ -17,6 +17,7 @@ class RunSummary:
     skipped: list[str] = field(default_factory=list)  # unit keys already committed with both hashes
     wall_s: float = 0.0
     dataset: dict = field(default_factory=dict)  # whole-store counts: {camera: [n_collision, n_low, n_feasible]}
+    phases: dict[str, float] = field(default_factory=dict)  # driver wall seconds: synth, cluster start, units, ...
 
     @property
     def ok(self) -> bool:
@@ -57,6 +58,8 @@ class RunSummary:
         secs = self.stage_seconds()
         if secs:
             lines.append("worker seconds per stage: " + ", ".join(f"{k} {v:.1f}" for k, v in secs.items()))
+        if self.phases:
+            lines.append("driver seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in self.phases.items()))
         done = len(self.reports)
         rate = 60.0 * done / self.wall_s if self.wall_s > 0 and done else 0.0
         lines.append(f"wall time: {self.wall_s:.1f} s ({rate:.1f} units/min)")

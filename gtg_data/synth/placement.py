@@ -77,12 +77,25 @@ def stable_poses(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     keep = np.nonzero(g_stable & (g_omega > 0))[0]
     if len(keep) == 0:  # numerical corner case: rest on the largest-solid-angle facet
         keep = np.array([int(np.argmax(g_omega))])
-    poses = []
-    for k in keep:
-        nk = g_normal[k] / np.linalg.norm(g_normal[k])
-        poses.append(trimesh.geometry.align_vectors(nk, [0.0, 0.0, -1.0]))
+    normals = g_normal[keep] / np.linalg.norm(g_normal[keep], axis=1, keepdims=True)
     prob = g_omega[keep] / g_omega[keep].sum()
-    return np.asarray(poses), prob
+    return rotations_to_down(normals), prob
+
+
+def rotations_to_down(normals: np.ndarray) -> np.ndarray:
+    """(P,4,4) rotations taking each unit normal to -z (Rodrigues, vectorised; 180 deg about x for +z)."""
+    n = np.asarray(normals, np.float64)
+    v = np.stack([-n[:, 1], n[:, 0], np.zeros(len(n))], axis=1)  # n x (0, 0, -1)
+    c = -n[:, 2]
+    V = np.zeros((len(n), 3, 3))
+    V[:, 0, 1], V[:, 0, 2], V[:, 1, 0] = -v[:, 2], v[:, 1], v[:, 2]
+    V[:, 1, 2], V[:, 2, 0], V[:, 2, 1] = -v[:, 0], -v[:, 1], v[:, 0]
+    flip = c < -1 + 1e-9
+    scale = np.where(flip, 0.0, 1.0 / np.where(flip, 1.0, 1.0 + c))
+    T = np.tile(np.eye(4), (len(n), 1, 1))
+    T[:, :3, :3] = np.eye(3) + V + (V @ V) * scale[:, None, None]
+    T[flip, :3, :3] = np.diag([1.0, -1.0, -1.0])
+    return T
 
 
 def _collides(obj: fcl.CollisionObject, others: list[fcl.CollisionObject]) -> bool:

@@ -49,7 +49,8 @@ class SceneRenderer:
             geom_label.append(oid + 1)
             geom_color.append(object_color(oid))
         self.geom_label = np.asarray(geom_label + [0], np.int32)  # last entry: no hit
-        self.geom_color = np.vstack(geom_color + [BACKGROUND_RGB])
+        self.geom_color = np.vstack(geom_color + [BACKGROUND_RGB]).astype(np.float32)
+        self._ray_cache: dict = {}
 
     @staticmethod
     def _o3d(v, f):
@@ -58,32 +59,41 @@ class SceneRenderer:
         m.triangle.indices = o3d.core.Tensor(np.asarray(f, np.int32))
         return m
 
+    def _pixel_rays(self, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera-frame ray directions (z = 1) through every pixel (u, v), and their lengths (cached per K)."""
+        key = tuple(np.round(np.asarray(K, np.float64).ravel(), 9))
+        if key not in self._ray_cache:
+            W, H = IMAGE_SIZE
+            u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+            d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1).reshape(-1, 3)
+            self._ray_cache[key] = (d.astype(np.float32), np.linalg.norm(d, axis=1).astype(np.float32))
+        return self._ray_cache[key]
+
     def render(self, T_table_cam: np.ndarray, K: np.ndarray) -> RenderResult:
         """Exact depth (z along the optical axis), labels and Lambert-shaded colour for one view.
 
         Rays go through the pixel coordinates (u, v) used by the back-projection (§a.2), so a rendered
         depth back-projects exactly onto the surface."""
         W, H = IMAGE_SIZE
-        u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1).reshape(-1, 3)
-        R, t = T_table_cam[:3, :3], T_table_cam[:3, 3]
-        d_tab = d_cam @ R.T
-        rays = np.hstack([np.broadcast_to(t, d_tab.shape), d_tab]).astype(np.float32)
+        d_cam, d_len = self._pixel_rays(K)
+        rays = np.empty((len(d_cam), 6), np.float32)
+        rays[:, :3] = T_table_cam[:3, 3]
+        R = T_table_cam[:3, :3].astype(np.float32)
+        for k in range(3):  # per-axis multiply-add: avoids BLAS thread start-up on a (N,3)x(3,3) product
+            rays[:, 3 + k] = d_cam[:, 0] * R[k, 0] + d_cam[:, 1] * R[k, 1] + d_cam[:, 2] * R[k, 2]
         hit = self.scene.cast_rays(o3d.core.Tensor(rays))
-        t_hit = hit["t_hit"].numpy().astype(np.float64)  # in units of the direction, whose camera z is 1
-        gid = hit["geometry_ids"].numpy().astype(np.int64)
-        normals = hit["primitive_normals"].numpy().astype(np.float64)
+        t_hit = hit["t_hit"].numpy()  # in units of the direction, whose camera z is 1: t_hit = depth
         ok = np.isfinite(t_hit)
-        gid = np.where(ok, gid, len(self.geom_label) - 1)
-        depth = np.where(ok, t_hit, 0.0)
-        dn = d_tab / np.linalg.norm(d_tab, axis=1, keepdims=True)
-        cos = np.where(ok, np.abs(np.einsum("ij,ij->i", dn, normals)), 0.0)
-        shade = np.where(ok, AMBIENT + (1 - AMBIENT) * cos, 1.0)
-        rgb = self.geom_color[gid] * shade[:, None]
+        gid = np.where(ok, hit["geometry_ids"].numpy(), len(self.geom_label) - 1).astype(np.int64)
+        normals = hit["primitive_normals"].numpy()
+        cos = np.abs(np.einsum("ij,ij->i", rays[:, 3:], normals)) / d_len
+        cos[~ok] = 0.0
+        shade = np.where(ok, AMBIENT + (1 - AMBIENT) * cos, 1.0).astype(np.float32)
+        rgb = self.geom_color[gid] * (255.0 * shade)[:, None] + 0.5
         return RenderResult(
-            depth=depth.reshape(H, W),
+            depth=np.where(ok, t_hit, 0.0).astype(np.float64).reshape(H, W),
             label=self.geom_label[gid].reshape(H, W),
-            rgb=np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3),
+            rgb=np.clip(rgb, 0, 255).astype(np.uint8).reshape(H, W, 3),
             cos_incidence=cos.reshape(H, W),
         )
 
@@ -113,9 +123,10 @@ def apply_sensor(res: RenderResult, sensor: SensorConfig, rng: np.random.Generat
     radii = rng.integers(sensor.hole_radius_px[0], sensor.hole_radius_px[1] + 1, n_holes)
     for (cx, cy), r in zip(centres, radii):  # a handful of holes per image, not per pixel
         cv2.circle(holes, (int(cx), int(cy)), int(r), 1, -1)
-    noisy = depth + rng.standard_normal(depth.shape) * sensor.depth_sigma_coeff * depth**2
+    noisy = depth + rng.standard_normal(depth.shape, dtype=np.float32) * (sensor.depth_sigma_coeff * depth**2)
     drop = ~valid | jump | grazing | (holes > 0) | (noisy <= 0)
     noisy[drop] = 0.0
     if sensor.rgb_noise_std > 0:
-        rgb = np.clip(rgb + rng.standard_normal(rgb.shape) * sensor.rgb_noise_std + 0.5, 0, 255).astype(np.uint8)
+        rgb = np.clip(rgb + rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(sensor.rgb_noise_std) + 0.5,
+                      0, 255).astype(np.uint8)
     return noisy, rgb

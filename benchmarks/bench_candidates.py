@@ -1,0 +1,210 @@
+"""Benchmark of gtg_data.candidates: batched GPG vs a plain per-candidate loop, and grasp NMS vs O(n^2).
+
+Scene: a synthetic 1280x720 frame (Kinect intrinsics of the GraspNet example) of 8 primitives on a table,
+ray cast with Open3D. The baseline GPG below follows gpg.md §3-§6 one sample and one orientation at a
+time (numpy per candidate, Python loops over fingers and deepen steps), as a straightforward port of
+GPG's C++ loops would; it runs on the same samples and its candidates are compared with the batched ones.
+
+Run: python benchmarks/bench_candidates.py [--samples 1000] [--baseline-samples 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from gtg_data.candidates import CloudConfig, GPGConfig, cloud_from_depth, generate_gpg, grasp_nms, prepare_cloud
+from gtg_data.candidates.gpg import local_frames
+from gtg_data.candidates.nms import grasp_nms_reference
+from gtg_data.candidates.raycast import render_depth
+
+K = np.array([[631.55, 0, 638.44], [0, 631.21, 366.50], [0, 0, 1]])
+H, W = 720, 1280
+
+
+def scene_meshes(seed=0):
+    rng = np.random.default_rng(seed)
+    table = trimesh.creation.box((0.8, 0.6, 0.02))
+    table.apply_translation((0, 0, 0.61))
+    meshes = [table]
+    for i in range(8):
+        kind = i % 4
+        if kind == 0:
+            m = trimesh.creation.box(rng.uniform(0.03, 0.08, 3))
+        elif kind == 1:
+            m = trimesh.creation.cylinder(radius=rng.uniform(0.02, 0.04), height=rng.uniform(0.06, 0.14))
+        elif kind == 2:
+            m = trimesh.creation.icosphere(subdivisions=3, radius=rng.uniform(0.025, 0.045))
+        else:
+            m = trimesh.creation.capsule(height=rng.uniform(0.04, 0.1), radius=rng.uniform(0.015, 0.03))
+        R = np.eye(4)
+        R[:3, :3] = Rotation.random(random_state=seed + i).as_matrix()
+        m.apply_transform(R)
+        xy = rng.uniform([-0.22, -0.14], [0.22, 0.14])
+        m.apply_translation((xy[0], xy[1], 0.60 - m.bounds[1][2] + 0.0))
+        meshes.append(m)
+    return meshes
+
+
+def baseline_gpg(cloud, samples, cfg: GPGConfig, frames=None):
+    """Plain per-candidate GPG (same algorithm, no batching): list of (sample, k, top, idx, half, full).
+
+    `frames` (sample -> (normal, binormal, axis)) replaces the local frame estimation: on planar patches
+    the curvature axis is a degenerate eigenvector, so two correct implementations may pick different
+    ones; the agreement check injects the library's frames to compare the hand search itself.
+    """
+    pts, nrm = cloud.points, cloud.normals
+    tree = cKDTree(pts)
+    offs = cfg.finger_offsets()
+    n = cfg.num_finger_placements
+    fw, hd, hh = cfg.finger_width, cfg.hand_depth, cfg.hand_height
+    tops = cfg.deepen_tops()
+    cos_fc = math.cos(math.radians(cfg.friction_cone_deg))
+    out = []
+    for s in samples:
+        nb = tree.query_ball_point(pts[s], cfg.frame_radius)
+        if len(nb) < cfg.min_frame_neighbors:
+            continue
+        N = nrm[nb]
+        M = N.T @ N
+        _, V = np.linalg.eigh(M)
+        axis, normal = V[:, 0], V[:, 2]
+        if axis[np.argmax(np.abs(axis))] < 0:  # the same sign convention as gtg_data
+            axis = -axis
+        if normal @ N.sum(axis=0) < 0:
+            normal = -normal
+        binormal = np.cross(axis, normal)
+        if frames is not None:
+            normal, binormal, axis = frames[int(s)]
+        F = np.stack([normal, binormal, axis], axis=1)
+        hood = tree.query_ball_point(pts[s], cfg.hand_radius)
+        P = pts[hood] - pts[s]
+        PN = nrm[hood]
+        for k, th in enumerate(cfg.angles):
+            Rz = np.array([[math.cos(th), -math.sin(th), 0], [math.sin(th), math.cos(th), 0], [0, 0, 1]])
+            Hm = F @ np.diag([-1.0, 1.0, -1.0]) @ Rz
+            q = P @ Hm
+            crop = np.abs(q[:, 2]) < hh
+            q, qn = q[crop], PN[crop] @ Hm
+            if len(q) == 0:
+                continue
+            top = tops[0]
+            if np.any(q[:, 0] < top - hd):
+                continue
+            C = q[q[:, 0] < top]
+            if len(C) == 0:
+                continue
+            free = [not np.any((C[:, 1] > offs[j]) & (C[:, 1] < offs[j] + fw)) for j in range(2 * n)]
+            feas = [i for i in range(n) if free[i] and free[n + i]]
+            if not feas:
+                continue
+            idx = feas[math.ceil(len(feas) / 2) - 1]
+            for t_new in tops[1:]:
+                if np.any(q[:, 0] < t_new - hd):
+                    break
+                Cn = q[q[:, 0] < t_new]
+                inl = np.any((Cn[:, 1] > offs[idx]) & (Cn[:, 1] < offs[idx] + fw))
+                inr = np.any((Cn[:, 1] > offs[n + idx]) & (Cn[:, 1] < offs[n + idx] + fw))
+                if inl or inr:
+                    break
+                top = t_new
+            left, right = offs[idx] + fw, offs[n + idx]
+            close = (q[:, 0] > top - hd) & (q[:, 0] < top) & (q[:, 1] > left) & (q[:, 1] < right)
+            if not close.any():
+                continue
+            cq, cn = q[close], qn[close]
+            lv = (-cn[:, 1] > cos_fc) & (cq[:, 1] < cq[:, 1].min() + cfg.extremal_thresh)
+            rv = (cn[:, 1] > cos_fc) & (cq[:, 1] > cq[:, 1].max() - cfg.extremal_thresh)
+            half = bool(lv.any() or rv.any())
+            full = False
+            if lv.any() and rv.any():
+                L, R = cq[lv], cq[rv]
+                xh, xl = min(L[:, 0].max(), R[:, 0].max()), max(L[:, 0].min(), R[:, 0].min())
+                zh, zl = min(L[:, 2].max(), R[:, 2].max()), max(L[:, 2].min(), R[:, 2].min())
+
+                def inside(A, xl=xl, xh=xh, zl=zl, zh=zh):
+                    return int(np.sum((A[:, 0] >= xl) & (A[:, 0] <= xh) & (A[:, 2] >= zl) & (A[:, 2] <= zh)))
+
+                full = inside(L) >= cfg.min_viable and inside(R) >= cfg.min_viable
+            out.append((int(s), k, top, idx, half, full))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--samples", type=int, default=1000)
+    ap.add_argument("--baseline-samples", type=int, default=100)
+    ap.add_argument("--nms", type=int, default=20000)
+    ap.add_argument("--nms-ref", type=int, default=2000)
+    args = ap.parse_args()
+
+    t0 = time.perf_counter()
+    depth = render_depth(scene_meshes(), K, H, W)
+    pts = cloud_from_depth(depth, K)
+    t1 = time.perf_counter()
+    cloud = prepare_cloud(pts, CloudConfig())
+    t2 = time.perf_counter()
+    print(f"scene: {W}x{H}, {len(pts)} points -> {len(cloud)} after 3 mm voxel grid "
+          f"(render {t1 - t0:.2f} s, prepare_cloud incl. normals {t2 - t1:.2f} s)")
+
+    cfg = GPGConfig(num_samples=args.samples)
+    rng = np.random.default_rng(0)
+    samples = rng.choice(len(cloud), args.samples, replace=False)
+    generate_gpg(cloud, cfg, sample_indices=samples[:50])  # warm-up
+    t = time.perf_counter()
+    cs = generate_gpg(cloud, cfg, sample_indices=samples)
+    dt_fast = time.perf_counter() - t
+    hyp = args.samples * cfg.num_orientations
+    print(f"batched GPG : {args.samples} samples x {cfg.num_orientations} orientations = {hyp} hypotheses -> "
+          f"{len(cs)} candidates in {dt_fast:.2f} s = {hyp / dt_fast:,.0f} hypotheses/s, {len(cs) / dt_fast:,.0f} candidates/s")
+
+    sub = samples[: args.baseline_samples]
+    t = time.perf_counter()
+    ref = baseline_gpg(cloud, sub, cfg)
+    dt_base = time.perf_counter() - t
+    hyp_b = len(sub) * cfg.num_orientations
+    print(f"loop GPG    : {len(sub)} samples -> {len(ref)} candidates in {dt_base:.2f} s = {hyp_b / dt_base:,.0f} hypotheses/s, "
+          f"{len(ref) / dt_base:,.0f} candidates/s")
+    print(f"speed-up (hypotheses/s): {(hyp / dt_fast) / (hyp_b / dt_base):.1f}x")
+    fast_sub = generate_gpg(cloud, cfg, sample_indices=sub)
+    fn, fb, fa, _ = local_frames(cloud, sub, cKDTree(cloud.points), cfg)
+    ref = baseline_gpg(cloud, sub, cfg, frames={int(s): (fn[i], fb[i], fa[i]) for i, s in enumerate(sub)})
+    p = fast_sub.provenance
+    mine = set(zip(p["sample_index"].tolist(), p["orientation_index"].tolist(),
+                   np.round(p["top"].astype(np.float64) * 1e4).astype(int).tolist(), p["placement_index"].tolist(),
+                   p["antipodal_half"].tolist(), p["antipodal_full"].tolist()))
+    theirs = {(s, k, int(round(top * 1e4)), i, h, f) for s, k, top, i, h, f in ref}
+    print(f"agreement with the loop baseline on {len(sub)} samples: {len(mine & theirs)} identical, "
+          f"{len(mine ^ theirs)} differing candidates")
+
+    rng = np.random.default_rng(1)
+    n = args.nms
+    a = np.zeros((n, 17), np.float32)
+    a[:, 0] = rng.random(n)
+    a[:, 13:16] = rng.uniform([-0.25, -0.15, 0.45], [0.25, 0.15, 0.6], (n, 3))
+    a[:, 4:13] = Rotation.random(n, random_state=2).as_matrix().reshape(n, 9)
+    for tt, rr in ((0.03, 30.0), (0.005, 1.0)):
+        t = time.perf_counter()
+        kept = grasp_nms(a, tt, np.deg2rad(rr))
+        dt = time.perf_counter() - t
+        print(f"grasp_nms   : {n} grasps ({tt * 1000:g} mm, {rr:g} deg) -> {len(kept)} kept in {dt * 1000:.0f} ms")
+    m = args.nms_ref
+    t = time.perf_counter()
+    kept_ref = grasp_nms_reference(a[:m], 0.03, np.deg2rad(30))
+    dt_ref = time.perf_counter() - t
+    t = time.perf_counter()
+    kept_fast = grasp_nms(a[:m], 0.03, np.deg2rad(30))
+    dt_f = time.perf_counter() - t
+    assert np.array_equal(kept_ref, kept_fast)
+    print(f"NMS on {m}: brute force {dt_ref:.2f} s, grid {dt_f * 1000:.1f} ms, ratio {dt_ref / dt_f:.0f}x (identical result); "
+          f"brute force at {n} extrapolated (n^2): {dt_ref * (n / m) ** 2:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

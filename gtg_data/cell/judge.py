@@ -1,0 +1,53 @@
+"""The simulated outcome of a grasp: the relabeller's physics (gtg_data.labels) on the TRUE meshes.
+Success = collision-free, not empty, and force closure within the feasible friction range (class feasible)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gtg_data.geometry import transform_points
+from gtg_data.grasp import GraspArray
+from gtg_data.label_classes import CLASS_FEASIBLE
+
+
+@dataclass
+class Judgement:
+    success: bool
+    reason: str
+    object_id: int  # object the grasp acts on (-1 none)
+    contact_width: float  # where the jaws stop: the object's extent along the closing axis (0 = nothing)
+    label: dict  # cls, score, mu_min, collision, empty, part
+
+
+def judge_grasp(grasp: GraspArray, scene, label_config=None, gripper: str = "evaluator") -> Judgement:
+    """Relabel one grasp against the true scene (base frame) and turn it into an outcome."""
+    from gtg_data.labels import LabelConfig, load_gripper, relabel
+
+    if len(grasp) != 1:
+        raise ValueError(f"judge_grasp expects one grasp, got {len(grasp)}")
+    if len(scene) == 0:
+        return Judgement(False, "empty scene", -1, 0.0, {})
+    cfg = label_config or LabelConfig()
+    r = relabel(grasp, scene.scene_model(), cfg, gripper)
+    cls, coll, empty = int(r.cls[0]), bool(r.collision[0]), bool(r.empty[0])
+    mu = float(r.mu_min[0])
+    oid = int(r.object_id[0])
+    part = int(r.part[0])
+    label = {"cls": cls, "score": float(r.score[0]), "mu_min": mu if np.isfinite(mu) else None,
+             "collision": coll, "empty": empty, "part": part}
+    if coll:
+        names = load_gripper(gripper).part_names
+        where = names[part] if 0 <= part < len(names) else "gripper"
+        return Judgement(False, f"collision ({where})", oid, 0.0, label)
+    if empty:
+        return Judgement(False, "empty (no object between the jaws)", oid, 0.0, label)
+    if cls != CLASS_FEASIBLE:
+        return Judgement(False, f"no force closure (mu_min {mu:.2f})" if np.isfinite(mu) else "no force closure", oid,
+                         0.0, label)
+    obj = next(o for o in scene.objects if o.object_id == oid)
+    y = grasp.rotations[0][:, 1].astype(np.float64)
+    v = transform_points(obj.pose, obj.mesh.vertices) @ y
+    width = float(min(v.max() - v.min(), float(grasp.widths[0])))
+    return Judgement(True, "success", oid, width, label)

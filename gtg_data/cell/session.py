@@ -1,0 +1,236 @@
+"""The clearing session of the 4-DoF cell (paper sec:realworld_pipeline): per scene, repeat
+capture -> candidates -> scores -> best reachable grasp -> execution -> outcome until the table is clear
+or a limit is hit; everything is logged to one MCAP file; the result is table:robotics_experiments."""
+
+from __future__ import annotations
+
+import json
+import logging as _logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import gtg_data
+from gtg_data.capture.cloud import CloudProcessConfig
+from gtg_data.capture.kinect import KinectV1Config
+from gtg_data.capture.simulated import SimulatedKinect, look_at
+from gtg_data.cell.judge import judge_grasp
+from gtg_data.cell.pipeline import PolicyConfig, plan_attempt
+from gtg_data.cell.scene import Catalogue, CellSceneConfig
+from gtg_data.config import config_hash, to_dict
+from gtg_data.logging.writer import SessionWriter
+from gtg_data.progress import progress
+from gtg_data.robot.delta import DeltaGeometry
+from gtg_data.robot.driver import SimulatedDeltaDriver, execute_plan
+from gtg_data.robot.plan import ToolConfig, plan_topdown_grasp
+
+log = _logging.getLogger(__name__)
+
+CELL_ROBOT_SCALE = 2.0  # [design choice] the tutorial Delta of robot.md §4 scaled x2 reaches a 0.19 m radius at table height
+
+
+def _default_topdown():
+    from gtg_data.candidates import TopDownConfig
+
+    return TopDownConfig()
+
+
+@dataclass
+class CellConfig:
+    """Everything that defines a simulated cell session (logged as metadata, hashed)."""
+
+    scene: CellSceneConfig = field(default_factory=CellSceneConfig)
+    camera: KinectV1Config = field(default_factory=lambda: KinectV1Config(near_m=0.5))  # cell camera ~0.55-0.8 m
+    cloud: CloudProcessConfig = field(default_factory=CloudProcessConfig)
+    topdown: object = field(default_factory=_default_topdown)  # gtg_data.candidates.TopDownConfig
+    geometry: DeltaGeometry = field(default_factory=lambda: DeltaGeometry().scaled(CELL_ROBOT_SCALE))
+    tool: ToolConfig = field(default_factory=ToolConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    gripper: str = "evaluator"  # gripper model of the outcome physics (and of the heuristic scorer)
+    max_attempts: int | None = None  # per scene; None = 2 x the number of objects [design choice]
+
+
+@dataclass
+class SceneResult:
+    scene: int
+    objects: int
+    successes: int
+    attempts: int
+    cleared: bool
+    stop_reason: str
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class CellReport:
+    scenes: list[SceneResult]
+    attempts: list[dict]  # one row per attempt
+    mcap_path: Path | None = None
+    scorer: str = ""
+
+    @property
+    def successes(self) -> int:
+        return sum(s.successes for s in self.scenes)
+
+    @property
+    def total_attempts(self) -> int:
+        return sum(s.attempts for s in self.scenes)
+
+    @property
+    def cleared(self) -> int:
+        return sum(s.cleared for s in self.scenes)
+
+
+def format_table(scenes: list[SceneResult], title: str = "table:robotics_experiments") -> str:
+    """The paper's table: per scene #objects, successes, attempts; success rate; completion rate."""
+    succ = sum(s.successes for s in scenes)
+    att = sum(s.attempts for s in scenes)
+    clr = sum(s.cleared for s in scenes)
+    lines = [title, f"{'Scene':>5}  {'#Objects':>8}  {'Success':>7}  {'Attempts':>8}"]
+    lines += [f"{s.scene:>5}  {s.objects:>8}  {s.successes:>7}  {s.attempts:>8}" for s in scenes]
+    sr = f"{succ} / {att} = {100.0 * succ / att:.0f}%" if att else "0 / 0 = n/a"
+    cr = f"{clr} / {len(scenes)} = {100.0 * clr / len(scenes):.0f}%" if scenes else "0 / 0 = n/a"
+    lines += [f"Success Rate     {sr}", f"Completion Rate  {cr}"]
+    return "\n".join(lines)
+
+
+class _Clock:
+    """Strictly increasing nanosecond clock (wall time, bumped so no two log events share a stamp)."""
+
+    def __init__(self):
+        self.last = 0
+
+    def __call__(self) -> int:
+        self.last = max(time.time_ns(), self.last + 1000)
+        return self.last
+
+
+def session_metadata(config: CellConfig, scorer, seed: int, num_scenes: int, objects) -> dict[str, dict]:
+    cfg = to_dict(config)
+    return {
+        "gtg.session": {"software": f"gtg-data {gtg_data.__version__}", "seed": seed, "scenes": num_scenes,
+                        "objects": list(objects), "config_hash": config_hash(cfg), "config": cfg,
+                        "created_unix": time.time()},
+        "gtg.robot": {"geometry": to_dict(config.geometry), "tool": to_dict(config.tool), "kind": "simulated Delta"},
+        "gtg.calibration": {"camera_to_base": look_at(config.scene.camera_eye, config.scene.camera_target).tolist(),
+                            "table_z": config.scene.table_z},
+        "gtg.model": scorer.describe(),
+    }
+
+
+def run_cell(out_dir: str | Path, num_scenes: int = 5, seed: int = 0, objects: tuple[int, int] = (5, 8),
+             scorer=None, config: CellConfig | None = None, show_progress: bool = True) -> CellReport:
+    """Run a simulated clearing session of `num_scenes` scenes; writes OUT/session.mcap and OUT/attempts.parquet."""
+    from dataclasses import replace
+
+    from gtg_data.cell.scoring import HeuristicConfig, HeuristicScorer
+
+    config = config or CellConfig()
+    lo, hi = int(objects[0]), int(objects[1])
+    if num_scenes < 1:
+        raise ValueError(f"--scenes must be >= 1, got {num_scenes}")
+    config.scene = replace(config.scene, min_objects=lo, max_objects=hi)  # validates the range
+    scorer = scorer or HeuristicScorer(HeuristicConfig(gripper=config.gripper))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    catalogue = Catalogue(config.scene)
+    clock = _Clock()
+    T_cam = look_at(config.scene.camera_eye, config.scene.camera_target)
+    camera = SimulatedKinect(T_cam, config.camera, seed=seed, clock=clock)
+    driver = SimulatedDeltaDriver(config.geometry, config.tool, clock=clock)
+    results: list[SceneResult] = []
+    rows: list[dict] = []
+    mcap_path = out / "session.mcap"
+    with SessionWriter(mcap_path) as writer:
+        for name, md in session_metadata(config, scorer, seed, num_scenes, (lo, hi)).items():
+            writer.metadata(name, md)
+        writer.flush()
+        for scene_no in progress(range(1, num_scenes + 1), total=num_scenes, desc="cell scenes", disable=not show_progress or None):
+            scene = catalogue.make_scene(rng)
+            writer.metadata(f"gtg.scene.{scene_no}", {"objects": scene.summary()})
+            res = _run_scene(scene_no, scene, camera, driver, scorer, writer, config, clock, seed, rows)
+            results.append(res)
+            writer.log_scene_summary(clock(), res.to_dict())
+            writer.flush()
+            log.info("scene %d: %d objects, %d/%d successes, %s", scene_no, res.objects, res.successes,
+                     res.attempts, res.stop_reason)
+    _write_attempts(out / "attempts.parquet", rows)
+    report = CellReport(results, rows, mcap_path, scorer.name)
+    (out / "table.txt").write_text(format_table(results) + f"\nscorer: {scorer.name}\n")
+    return report
+
+
+def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, config: CellConfig, clock, seed, rows):
+    n_objects = len(scene)
+    limit = config.max_attempts if config.max_attempts is not None else 2 * n_objects
+    attempts = successes = 0
+    failed: list[np.ndarray] = []
+    stop = "attempt limit reached"
+    while len(scene) > 0 and attempts < limit:
+        camera.set_scene(*scene.render_inputs())
+        cap = camera.capture()
+        writer.log_capture(cap)
+        plan = plan_attempt(cap, scorer=scorer, table_z=config.scene.table_z, cloud_config=config.cloud,
+                            topdown_config=config.topdown, geometry=config.geometry, tool=config.tool,
+                            policy=config.policy, failed=np.array(failed).reshape(-1, 17),
+                            seed=_attempt_seed(seed, scene_no, attempts + 1))
+        ns = clock()
+        writer.log_cloud(plan.cloud, ns)
+        writer.log_candidates(plan.grasps, plan.scores, plan.executable, ns, scene=scene_no, attempt=attempts + 1,
+                              capture_index=cap.index, scorer=scorer.name, chosen_index=plan.chosen_index)
+        if plan.chosen_index < 0:
+            stop = "no executable candidate"
+            writer.flush()
+            break
+        attempts += 1
+        grasp = plan.chosen
+        motion = plan_topdown_grasp(grasp, config.geometry, config.tool)
+        verdict = judge_grasp(grasp, scene, gripper=config.gripper)
+
+        def before_close(v=verdict):
+            driver.contact_width = v.contact_width
+
+        def on_command(name, theta, yaw, m=motion, a=attempts):
+            writer.log_joint_command(clock(), a, name, theta, yaw, m.xyz[list(m.names).index(name)])
+
+        execute_plan(driver, motion, on_command=on_command, on_state=lambda st, a=attempts: writer.log_joint_state(st, a),
+                     on_gripper=lambda st, a=attempts: writer.log_gripper(st, a), before_close=before_close)
+        before = len(scene)
+        if verdict.success:
+            successes += 1
+            scene.remove(verdict.object_id)
+        else:
+            failed.append(grasp.array[0].copy())
+        payload = {"scene": scene_no, "attempt": attempts, "capture_index": cap.index,
+                   "chosen_index": plan.chosen_index, "grasp": grasp.array[0].astype(float).tolist(),
+                   "score": float(plan.scores[plan.chosen_index]), "success": verdict.success,
+                   "reason": verdict.reason, "object_id": verdict.object_id, "objects_before": before,
+                   "objects_remaining": len(scene), "label": verdict.label}
+        writer.log_outcome(clock(), payload)
+        rows.append({k: v for k, v in payload.items() if k not in ("grasp", "label")} | {
+            "generated": plan.meta["generated"], "executable": plan.meta["executable"], "scored": plan.meta["scored"],
+            "label": json.dumps(verdict.label)})
+        writer.flush()
+    if len(scene) == 0:
+        stop = "cleared"
+    return SceneResult(scene_no, n_objects, successes, attempts, len(scene) == 0, stop)
+
+
+def _attempt_seed(seed: int, scene: int, attempt: int) -> int:
+    """Seed of the candidate subsample of one attempt (the replay recomputes it from the log)."""
+    return int(np.random.SeedSequence([seed, scene, attempt]).generate_state(1)[0])
+
+
+def _write_attempts(path: Path, rows: list[dict]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = ["scene", "attempt", "capture_index", "chosen_index", "score", "success", "reason", "object_id",
+            "objects_before", "objects_remaining", "generated", "executable", "scored", "label"]
+    table = pa.table({c: [r[c] for r in rows] for c in cols}) if rows else pa.table({c: pa.array([], pa.string()) for c in cols})
+    pq.write_table(table, path)

@@ -1,0 +1,153 @@
+"""`gtg-data candidates`: grasp candidates for one frame or cloud (a thin layer over gtg_data.candidates)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.errors import GraspNetFormatError
+
+log = logging.getLogger(__name__)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "candidates",
+        help="generate grasp candidates (GPG dual-cloud or 4-DoF top-down) for one frame or cloud",
+        description=(
+            "Generate grasp candidates for one GraspNet frame (--root/--scene/--camera/--frame), a lone frame "
+            "folder (--frame-dir, graspnet-baseline demo layout) or a point cloud file (--cloud .npy/.ply, camera "
+            "frame). Mode gpg: GPG on the raw and on the Navier-Stokes inpainted cloud, merged with NMS "
+            "(5 mm, 1 deg); mode topdown: the heuristic 4-DoF generator. Writes OUT/candidates.npy ((N,17) "
+            "float32, GraspNet layout), OUT/provenance.parquet, OUT/candidates.png and OUT/config.json."
+        ),
+    )
+    src = p.add_argument_group("input (one of)")
+    src.add_argument("--root", help="GraspNet(-layout) dataset root")
+    src.add_argument("--scene", type=int, help="scene id (with --root)")
+    src.add_argument("--camera", default="kinect", help="kinect | realsense (default kinect)")
+    src.add_argument("--frame", type=int, default=0, help="frame id (default 0)")
+    src.add_argument("--frame-dir", help="lone frame folder: color.png, depth.png, meta.mat[, workspace_mask.png]")
+    src.add_argument("--cloud", help=".npy (N,3) or .ply point cloud in the camera frame")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--mode", choices=("gpg", "topdown"), default="gpg", help="generator (default gpg)")
+    p.add_argument("--num-samples", type=int, default=None, help="GPG samples per cloud (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--no-inpaint", action="store_true", help="GPG on the raw cloud only (no inpainting / merge)")
+    p.add_argument("--graspnet-depth", type=float, default=None, help="GraspNet depth column of GPG grasps (default 0.04)")
+    p.add_argument("--table-pose", help="topdown: .npy (4,4) T_table<-camera; default: the frame's table pose, "
+                                        "else a RANSAC fit of the dominant plane")
+    p.add_argument("--config", metavar="TOML", help="TOML with [candidates] (DualCloudConfig: nested [candidates.gpg], "
+                                                    "[candidates.cloud], [candidates.inpaint]) and [topdown] tables")
+    p.add_argument("--max-plot", type=int, default=80, help="grasps drawn in the PNG (default 80)")
+    p.set_defaults(func=run)
+
+
+def _load_cloud(path: Path) -> np.ndarray:
+    if not path.is_file():
+        raise GraspNetFormatError(path, "cloud file not found")
+    if path.suffix.lower() == ".npy":
+        pts = np.load(path, allow_pickle=False)
+    elif path.suffix.lower() == ".ply":
+        import open3d as o3d
+
+        pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)
+    else:
+        raise ValueError(f"--cloud {path}: expected a .npy or .ply file")
+    pts = np.asarray(pts, np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise GraspNetFormatError(path, f"expected an (N, 3) point array, got shape {pts.shape}")
+    return pts
+
+
+def _load_frame(args):
+    if args.frame_dir:
+        from gtg_data.graspnet import load_frame_dir
+
+        return load_frame_dir(args.frame_dir, args.camera)
+    try:
+        from gtg_data.graspnet import GraspNetRoot
+    except ImportError as exc:  # pragma: no cover - the reader is part of the package
+        raise ValueError(f"the GraspNet reader is unavailable: {exc}") from exc
+    if args.scene is None:
+        raise ValueError("--root needs --scene")
+    return GraspNetRoot(args.root).scene(args.scene).camera(args.camera).frame(args.frame)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gtg_data.candidates import (
+        CandidateSet,
+        DualCloudConfig,
+        TopDownConfig,
+        cloud_from_depth,
+        dual_cloud_candidates,
+        generate_gpg,
+        generate_topdown,
+        prepare_cloud,
+        table_frame_from_plane,
+    )
+    from gtg_data.candidates.plot import plot_candidates
+    from gtg_data.config import config_hash, from_dict, load_toml, to_dict
+
+    sources = [bool(args.root), bool(args.frame_dir), bool(args.cloud)]
+    if sum(sources) != 1:
+        raise ValueError("give exactly one input: --root (with --scene), --frame-dir or --cloud")
+    dual = DualCloudConfig()
+    topdown = TopDownConfig()
+    if args.config:
+        doc = load_toml(args.config)
+        dual = from_dict(DualCloudConfig, doc.get("candidates", {}), f"{args.config}[candidates]")
+        topdown = from_dict(TopDownConfig, doc.get("topdown", {}), f"{args.config}[topdown]")
+    gpg_over = {}
+    if args.num_samples is not None:
+        gpg_over["num_samples"] = args.num_samples
+    if args.graspnet_depth is not None:
+        gpg_over["graspnet_depth"] = args.graspnet_depth
+    if gpg_over:
+        dual = from_dict(DualCloudConfig, {**to_dict(dual), "gpg": {**to_dict(dual.gpg), **gpg_over}}, "command line")
+    if args.no_inpaint:
+        dual.use_inpainted = False
+
+    frame = None
+    if args.cloud:
+        points = _load_cloud(Path(args.cloud))
+    else:
+        frame = _load_frame(args)
+        points = cloud_from_depth(frame.depth, frame.intrinsics, frame.workspace_mask)
+
+    if args.mode == "topdown":
+        if args.table_pose:
+            T = np.load(args.table_pose, allow_pickle=False)
+        elif frame is not None and frame.scene_id is not None:
+            T = frame.camera_pose_table
+        else:
+            log.info("no table pose given: fitting the dominant plane")
+            T = table_frame_from_plane(points)
+        cs = generate_topdown(points, T, topdown)
+        used = {"topdown": to_dict(topdown)}
+    elif frame is not None:
+        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, dual, seed=args.seed)
+        used = {"candidates": to_dict(dual)}
+    else:
+        cs = generate_gpg(prepare_cloud(points, dual.cloud), dual.gpg, seed=args.seed)
+        used = {"candidates": to_dict(dual)}
+    assert isinstance(cs, CandidateSet)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "candidates.npy", cs.grasps.array.astype(np.float32))
+    import pyarrow.parquet as pq
+
+    pq.write_table(cs.to_arrow(include_grasps=False), out / "provenance.parquet")
+    used["seed"] = args.seed
+    used["mode"] = args.mode
+    (out / "config.json").write_text(json.dumps({"config": used, "config_hash": config_hash(used)}, indent=2))
+    plot_candidates(points, cs.grasps, out / "candidates.png", max_grasps=args.max_plot, seed=args.seed,
+                    title=f"{len(cs)} {args.mode} candidates")
+    n_inp = int((cs.provenance["source"] == 1).sum())
+    print(f"wrote {len(cs)} candidates ({len(cs) - n_inp} raw, {n_inp} inpainted) to {out}")
+    return 0

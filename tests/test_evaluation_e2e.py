@@ -1,0 +1,103 @@
+"""End to end on a synthesized root: relabel GPG candidates, evaluate a dump folder (library and CLI)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gtg_data.errors import DumpFormatError
+from gtg_data.evaluation import dump_path, evaluate_dump
+from gtg_data.grasp import GraspArray
+from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_LOW_QUALITY
+from gtg_data.labels import LabelConfig, SceneModel, relabel
+
+
+def _candidates(frame, seed=0) -> GraspArray:
+    """GPG candidates of the frame (gtg_data.candidates), or seeded grasps around the visible points."""
+    try:
+        from gtg_data.candidates import DualCloudConfig, GPGConfig, dual_cloud_candidates
+    except ImportError:  # pragma: no cover - until the candidates package exists
+        pc = frame.point_cloud("objects")
+        rng = np.random.default_rng(seed)
+        idx = rng.choice(len(pc.points), 400)
+        from scipy.spatial.transform import Rotation
+
+        R = Rotation.random(400, random_state=seed).as_matrix()
+        return GraspArray.from_components(R, pc.points[idx], rng.uniform(0.02, 0.1, 400), 0.02, 0.02,
+                                          rng.random(400))
+    cfg = DualCloudConfig(gpg=GPGConfig(num_samples=150), use_inpainted=False)
+    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg, seed=seed).grasps
+
+
+@pytest.fixture(scope="module")
+def frame_and_scene(synth_root):
+    from gtg_data.graspnet import GraspNetRoot
+
+    root = GraspNetRoot(synth_root)
+    frame = root.scene(0).camera("kinect").frame(0)
+    return root, frame, SceneModel.from_frame(frame, root)
+
+
+def test_relabel_gpg_candidates_has_all_three_classes(frame_and_scene):
+    _, frame, scene = frame_and_scene
+    g = _candidates(frame)
+    assert len(g) > 50
+    r = relabel(g, scene)
+    counts = np.bincount(r.cls, minlength=3)
+    assert counts[CLASS_COLLISION] > 0 and counts[CLASS_LOW_QUALITY] > 0 and counts[CLASS_FEASIBLE] > 0
+    assert set(np.unique(r.object_id)) <= set(scene.object_ids.tolist())
+    feas = r.cls == CLASS_FEASIBLE
+    assert np.all((r.score[feas] >= 0) & (r.score[feas] <= 1))
+    # the exact (fcl) mode finds every point-test collision, plus grazing contacts (mostly with the table
+    # slab) that fall between the 8 mm lattice/voxel points (measured: ~80 % agreement, ~96 % without table)
+    re = relabel(g, scene, LabelConfig(collision_mode="exact"))
+    assert np.mean(r.collision & ~re.collision) <= 0.02
+    assert np.mean(re.collision == r.collision) > 0.7
+
+
+def _write_dump(dump, root, scene_ids, camera="kinect"):
+    from gtg_data.graspnet import GraspNetRoot
+
+    groot = GraspNetRoot(root)
+    for sid in scene_ids:
+        cam = groot.scene(sid).camera(camera)
+        for fid in cam.frame_ids:
+            g = _candidates(cam.frame(fid), seed=fid).array.copy()
+            g[:, 0] = np.random.default_rng(fid).random(len(g))
+            g[:, 16] = -1
+            p = dump_path(dump, sid, camera, fid)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            np.save(p, g)
+
+
+def test_evaluate_dump_and_cli(synth_root, tmp_path):
+    from gtg_data.cli.main import main
+
+    dump = tmp_path / "dump"
+    _write_dump(dump, synth_root, [0])
+    res = evaluate_dump(dump, synth_root, "kinect", [0], workers=2)
+    assert res["format"] == "gtg-data-eval/1" and len(res["frames"]) == 2
+    f0 = res["frames"][0]
+    assert np.asarray(f0["precision"]).shape == (50, 6)
+    assert 0 <= f0["ap"] <= 1 and f0["num_evaluated"] <= 60
+    assert res["scenes"]["0"]["ap"] == pytest.approx(np.mean([f["ap"] for f in res["frames"]]))
+    assert "train" in res["splits"] and res["overall"]["ap"] == pytest.approx(res["scenes"]["0"]["ap"])
+    serial = evaluate_dump(dump, synth_root, "kinect", [0], workers=1)
+    assert [f["ap"] for f in serial["frames"]] == [f["ap"] for f in res["frames"]]
+
+    out = tmp_path / "res.json"
+    rc = main(["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0",
+               "--frames", "0-1", "--out", str(out)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["overall"]["ap"] == pytest.approx(res["overall"]["ap"])
+
+    # a missing frame file and a malformed file: clear errors naming the file
+    dump_path(dump, 0, "kinect", 1).unlink()
+    with pytest.raises(DumpFormatError, match="0001.npy"):
+        evaluate_dump(dump, synth_root, "kinect", [0])
+    np.save(dump_path(dump, 0, "kinect", 1), np.zeros((4, 12), np.float32))
+    rc = main(["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0"])
+    assert rc == 2

@@ -1,0 +1,152 @@
+"""Recipe parsing, hashes, unit enumeration/seeding and rerun planning of gtg_data.pipeline (no dask)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from gtg_data.config import tomllib
+from gtg_data.errors import SchemaError
+from gtg_data.pipeline import (
+    PipelineConfig,
+    Unit,
+    config_from_recipe_dict,
+    load_recipe,
+    parse_id_list,
+    plan_units,
+    unit_seed,
+    with_overrides,
+)
+from gtg_data.pipeline.demo import DEMO_RECIPE_TOML, demo_config, pipelines_dir
+from gtg_data.pipeline.sink import Entry
+
+PIPELINES = Path(__file__).resolve().parents[1] / "pipelines"
+
+
+def test_paper_recipe_has_the_paper_settings():
+    cfg = load_recipe(PIPELINES / "graspnet-gtg2.toml")
+    assert cfg.load.scenes == tuple(range(100))
+    assert cfg.load.frames == (0,)
+    assert cfg.load.cameras == ("kinect", "realsense")
+    assert len(cfg.load.units()) == 200
+    assert cfg.candidates.nms_translation == pytest.approx(0.005)
+    assert cfg.candidates.nms_rotation_deg == pytest.approx(1.0)
+    assert cfg.candidates.use_inpainted and not cfg.candidates.cloud.remove_outliers
+    assert (cfg.graph.max_inside, cfg.graph.max_outside, cfg.graph.k) == (70, 70, 5)
+    assert cfg.gripper == "evaluator"
+    # every value written out in the recipe is the dataclass default
+    assert cfg.candidate_hash() == PipelineConfig().candidate_hash()
+    assert cfg.label_hash() == PipelineConfig().label_hash()
+
+
+def test_demo_recipe_file_equals_embedded_copy():
+    assert pipelines_dir() == PIPELINES
+    with open(PIPELINES / "demo.toml", "rb") as fh:
+        assert tomllib.load(fh) == tomllib.loads(DEMO_RECIPE_TOML)
+    cfg = demo_config("/tmp/x", num_scenes=2, cameras="kinect")
+    assert cfg.synth.enabled and cfg.synth.num_scenes == 2
+    assert cfg.load.scenes == (0, 1) and cfg.load.cameras == ("kinect",)
+    assert cfg.root == "/tmp/x/graspnet" and cfg.store == "/tmp/x/store.zarr"
+
+
+def test_demo_recipe_falls_back_to_embedded(monkeypatch, tmp_path):
+    import gtg_data.pipeline.demo as demo
+
+    monkeypatch.setattr(demo, "pipelines_dir", lambda: tmp_path / "missing")
+    cfg, source = demo.demo_recipe()
+    assert source == "embedded"
+    assert cfg.candidates.gpg.num_samples == 60 and cfg.synth.enabled
+
+
+@pytest.mark.parametrize("recipe, needle", [
+    ({"load": {"scene": "0-3"}}, "scene"),
+    ({"candidates": {"gpg": {"num_sample": 10}}}, "num_sample"),
+    ({"graph": {"kk": 3}}, "kk"),
+    ({"label": {"mu": 1}}, "mu"),
+    ({"stores": {}}, "stores"),
+    ({"run": {"workers": -1}}, "workers"),
+    ({"load": {"cameras": ["zed"]}}, "zed"),
+    ({"load": {"scenes": "5-2"}}, "5-2"),
+    ({"seed": "x"}, "seed"),
+])
+def test_bad_recipe_is_refused_naming_the_key(recipe, needle):
+    with pytest.raises(SchemaError, match=needle):
+        config_from_recipe_dict(recipe, "r.toml")
+
+
+def test_missing_and_invalid_recipe_files(tmp_path):
+    with pytest.raises(SchemaError, match="not found"):
+        load_recipe(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[load\n")
+    with pytest.raises(SchemaError, match="bad.toml"):
+        load_recipe(bad)
+
+
+def test_parse_id_list():
+    assert parse_id_list("0-3,7,5-5") == (0, 1, 2, 3, 5, 7)
+    assert parse_id_list([3, "1-2", 3]) == (1, 2, 3)
+    assert parse_id_list(4) == (4,)
+    for bad in ("a", "3-1", "", [], [-1], True, 1.5):
+        with pytest.raises(ValueError):
+            parse_id_list(bad)
+
+
+def test_units_are_canonically_ordered_and_seeds_are_per_unit():
+    cfg = config_from_recipe_dict({"load": {"scenes": [3, 1], "cameras": ["realsense", "kinect"], "frames": "1,0"}})
+    units = cfg.load.units()
+    assert [u.key for u in units[:3]] == ["s0001_kinect_f0000", "s0001_kinect_f0001", "s0001_realsense_f0000"]
+    assert units == sorted(units) and len(units) == 8
+    seeds = {unit_seed(0, u) for u in units}
+    assert len(seeds) == 8  # distinct per unit
+    assert unit_seed(0, units[2]) == unit_seed(0, Unit(1, "realsense", 0))  # a pure function of its inputs
+    assert unit_seed(1, units[2]) != unit_seed(0, units[2])
+
+
+def test_hashes_split_candidate_and_label_settings(tmp_path):
+    base = config_from_recipe_dict({})
+    relabel = config_from_recipe_dict({"label": {"quantize": False}})
+    regen = config_from_recipe_dict({"candidates": {"gpg": {"num_samples": 10}}})
+    regraph = config_from_recipe_dict({"graph": {"k": 4}})
+    grip = config_from_recipe_dict({"label": {"gripper": "full_body"}})
+    noop = config_from_recipe_dict({"run": {"workers": 3}, "graph": {"batch_size": 7}, "load": {"scenes": "0-1"},
+                                    "store": {"graph_chunk": 512, "graph_shard": 1024}})
+    assert relabel.candidate_hash() == base.candidate_hash() != regen.candidate_hash()
+    assert relabel.label_hash() != base.label_hash() == regen.label_hash()
+    assert regraph.candidate_hash() != base.candidate_hash()
+    assert grip.gripper == "full_body" and grip.label_hash() != base.label_hash()
+    assert (noop.candidate_hash(), noop.label_hash()) == (base.candidate_hash(), base.label_hash())
+    # a gripper file is hashed by content: same bytes under another name -> same hash
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text("name = 'x'\n")
+    b.write_text("name = 'x'\n")
+    ha = config_from_recipe_dict({"gripper": str(a)}).label_hash()
+    assert ha == config_from_recipe_dict({"gripper": str(b)}).label_hash()
+    b.write_text("name = 'y'\n")
+    assert ha != config_from_recipe_dict({"gripper": str(b)}).label_hash()
+
+
+def test_overrides():
+    cfg = with_overrides(PipelineConfig(), root="R", store="memory://s", scenes="4-5", cameras="kinect",
+                         frames="2", workers=3, scheduler="tcp://127.0.0.1:1")
+    assert (cfg.root, cfg.store) == ("R", "memory://s")
+    assert [u.key for u in cfg.load.units()] == ["s0004_kinect_f0002", "s0005_kinect_f0002"]
+    assert (cfg.run.workers, cfg.run.scheduler) == (3, "tcp://127.0.0.1:1")
+    assert dataclasses.replace(cfg).candidate_hash() == PipelineConfig().candidate_hash()
+
+
+def test_plan_units():
+    units = [Unit(0, "kinect", 0), Unit(1, "kinect", 0), Unit(2, "kinect", 0), Unit(3, "kinect", 0), Unit(4, "kinect", 0)]
+    entries = {
+        units[0].key: Entry(True, "C", "L"),  # same -> skip
+        units[1].key: Entry(True, "C", "L2"),  # labels changed -> relabel
+        units[2].key: Entry(True, "C2", "L"),  # candidates changed -> build
+        units[3].key: Entry(False, "C", "L"),  # failed before -> build
+    }
+    plan = plan_units(units, entries, "C", "L")
+    assert plan.skip == [units[0]] and plan.relabel == [units[1]]
+    assert plan.build == [units[2], units[3], units[4]]
+    forced = plan_units(units, entries, "C", "L", force=True)
+    assert forced.build == units and not forced.skip and not forced.relabel

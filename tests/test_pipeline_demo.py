@@ -1,0 +1,91 @@
+"""End to end with the real stages: `gtg-data demo` on tiny settings, and `gtg-data run` with broken inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from gtg_data.cli.main import main
+from gtg_data.pipeline import demo as demo_mod
+from gtg_data.store import open_store
+
+
+def _tiny_demo(out) -> int:
+    """`gtg-data demo --no-train` on 1 scene x kinect with 20 GPG samples (the recipe's 60 is for `make demo`)."""
+    original = demo_mod.demo_config
+
+    def tiny(*args, **kwargs):
+        cfg = original(*args, **kwargs)
+        gpg = dataclasses.replace(cfg.candidates.gpg, num_samples=20)
+        return dataclasses.replace(cfg, candidates=dataclasses.replace(cfg.candidates, gpg=gpg))
+
+    demo_mod.demo_config = tiny
+    try:
+        rc = main(["demo", "--out", str(out), "--scenes", "1", "--cameras", "kinect", "--workers", "1", "--no-train"])
+    finally:
+        demo_mod.demo_config = original
+    return rc
+
+
+@pytest.fixture(scope="module")
+def demo_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    return out, _tiny_demo(out)
+
+
+def test_demo_builds_a_store(demo_out, capsys):
+    out, rc = demo_out
+    assert rc == 0
+    store = open_store(out / "store.zarr")
+    assert [u.key for u in store.units] == ["s0000_kinect_f0000"]
+    n = store.num_graphs
+    assert n > 0
+    cls = store.column("cls")
+    assert set(np.unique(cls)) <= {0, 1, 2} and len(cls) == n
+    g = store.read_graphs("s0000_kinect_f0000", 0, min(n, 16))
+    nodes = np.diff(g.node_ptr)
+    assert np.all(nodes <= 140) and g.nbr.shape[1] == 5
+    assert np.all(g.nbr < np.repeat(nodes, nodes)[:, None])  # neighbour indices are local to their graph
+    assert (out / "score_histogram.png").stat().st_size > 0
+    assert store.meta.source["kind"] == "synthetic"
+    # a second demo run reuses the synthesized root and the committed unit
+    rc2 = _tiny_demo(out)
+    text = capsys.readouterr().out
+    assert rc2 == 0 and "1 skipped" in text and "units        1 committed" in text
+    assert open_store(out / "store.zarr").num_graphs == n
+
+
+def test_run_records_broken_frames_and_exits_nonzero(demo_out, tmp_path, capsys):
+    out, _ = demo_out
+    root = tmp_path / "graspnet"
+    import shutil
+
+    shutil.copytree(out / "graspnet", root)
+    scene = root / "scenes" / "scene_0000"
+    depth = scene / "kinect" / "depth" / "0000.png"
+    cv2.imwrite(str(depth), np.zeros(cv2.imread(str(depth), cv2.IMREAD_UNCHANGED).shape, np.uint16))
+    recipe = tmp_path / "r.toml"
+    recipe.write_text('name = "broken"\n[load]\nscenes = "0-1"\ncameras = ["kinect"]\n'
+                      '[candidates.gpg]\nnum_samples = 20\n[run]\nretries = 0\n')
+    store = tmp_path / "s.zarr"
+    rc = main(["run", str(recipe), "--root", str(root), "--store", str(store), "--workers", "1"])
+    text = capsys.readouterr().out
+    assert rc == 1
+    manifest = open_store(store).manifest()
+    assert manifest["s0000_kinect_f0000"]["status"] == "failed"
+    assert "no valid depth" in manifest["s0000_kinect_f0000"]["error"]
+    assert manifest["s0001_kinect_f0000"]["status"] == "failed"  # scene 1 is not in the root
+    assert "scene_0001" in manifest["s0001_kinect_f0000"]["error"]
+    assert "2 failed" in text
+
+
+def test_run_cli_rejects_bad_arguments(tmp_path, capsys):
+    recipe = Path(__file__).resolve().parents[1] / "pipelines" / "demo.toml"
+    assert main(["run", str(recipe), "--root", str(tmp_path), "--store", str(tmp_path / "s"),
+                 "--scenes", "9-3"]) == 2
+    assert "9-3" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "none.toml")]) == 2
