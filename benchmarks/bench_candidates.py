@@ -19,7 +19,14 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from gtg_data.candidates import CloudConfig, GPGConfig, cloud_from_depth, generate_gpg, grasp_nms, prepare_cloud
+from gtg_data.candidates import (
+    CloudConfig,
+    GPGConfig,
+    cloud_from_depth,
+    generate_gpg,
+    grasp_nms,
+    prepare_cloud,
+)
 from gtg_data.candidates.gpg import local_frames
 from gtg_data.candidates.nms import grasp_nms_reference
 from gtg_data.candidates.raycast import render_depth

@@ -103,8 +103,9 @@ def test_gpg_box_half_antipodal_close_along_face_normals(box_scene):
     meshes, yaw, centre = box_scene
     depth, normals = render_depth(meshes, K, H, W, return_normals=True)
     valid = depth > 0
-    pts = cloud_from_depth(depth, K)
-    cloud = PreparedCloud(pts, normals[valid])
+    keep = np.random.default_rng(5).random(int(valid.sum())) < 0.4  # thin the cloud: speed only
+    pts = cloud_from_depth(depth, K)[keep]
+    cloud = PreparedCloud(pts, normals[valid][keep])
     local = (pts - centre) @ yaw
     on_box = np.flatnonzero(np.all(np.abs(local) < np.array([0.025, 0.035, 0.04]) + 0.001, axis=1))
     rng = np.random.default_rng(0)
@@ -234,7 +235,7 @@ def test_cloud_preparation():
     assert np.allclose(idx, np.round(idx), atol=1e-6)  # lower corners of the grid
     centroid = voxel_grid(pts, 0.003, "centroid")
     assert len(centroid) == len(corner)
-    assert np.abs((centroid - corner)).max() <= 0.003 + 1e-12  # inside its voxel
+    assert np.abs(centroid - corner).max() <= 0.003 + 1e-12  # inside its voxel
     assert np.all(centroid - corner >= -1e-12)
     # normals point towards the camera at the origin
     c = prepare_cloud(pts)

@@ -62,10 +62,15 @@ def test_cli_bad_input(tmp_path, capsys):
 @pytest.mark.skipif(not (SHARED / "data" / "graspnet_example" / "depth.png").is_file(), reason="shared data absent")
 def test_cli_example_frame(tmp_path):
     out = tmp_path / "ex"
+    cfg = tmp_path / "crop.toml"  # crop to the middle of the table (speed) and exercise --config
+    cfg.write_text("[candidates.cloud]\nworkspace_min = [-0.12, -0.12, 0.3]\nworkspace_max = [0.12, 0.12, 0.7]\n")
     args = ["candidates", "--frame-dir", str(SHARED / "data" / "graspnet_example"), "--out", str(out),
-            "--num-samples", "40"]
+            "--num-samples", "40", "--config", str(cfg)]
     assert main(args) == 0
     grasps = np.load(out / "candidates.npy")
     src = pq.read_table(out / "provenance.parquet").column("source").to_numpy()
     assert len(grasps) > 0 and set(np.unique(src)) <= {0, 1}
     assert (src == 1).any()  # the real frame has missing depth inside the workspace
+    t = grasps[:, 13:16]
+    assert np.all(np.abs(t[:, :2]) < 0.12 + 0.12)  # candidates near the cropped cloud
+    assert "workspace_min" in (out / "config.json").read_text()

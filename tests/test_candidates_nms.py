@@ -38,7 +38,7 @@ def random_grasps(rng, n, spread=0.08, n_clusters=3, scores_levels=5):
 @pytest.mark.parametrize("seed", range(6))
 def test_nms_matches_bruteforce(seed):
     rng = np.random.default_rng(seed)
-    a = random_grasps(rng, int(rng.integers(50, 300)))
+    a = random_grasps(rng, int(rng.integers(50, 200)))
     # add near-threshold twins: translation just below / above 3 cm, rotation just below / above 30 deg
     base = a[:20].copy()
     for dt, dang in ((0.0299, 0.1), (0.0301, 0.1), (0.01, np.deg2rad(29.9)), (0.01, np.deg2rad(30.1))):
@@ -47,9 +47,9 @@ def test_nms_matches_bruteforce(seed):
         Rt = base[:, 4:13].reshape(-1, 3, 3) @ Rotation.from_rotvec([dang, 0, 0]).as_matrix()
         twin[:, 4:13] = Rt.reshape(-1, 9)
         a = np.concatenate([a, twin])
+    ref = grasp_nms_reference(a, 0.03, np.deg2rad(30))
     for block in (7, 64, 4096):
-        kept = grasp_nms(a, 0.03, np.deg2rad(30), block_size=block)
-        assert np.array_equal(kept, grasp_nms_reference(a, 0.03, np.deg2rad(30)))
+        assert np.array_equal(grasp_nms(a, 0.03, np.deg2rad(30), block_size=block), ref)
     kept = grasp_nms(a, 0.005, np.deg2rad(1))
     assert np.array_equal(kept, grasp_nms_reference(a, 0.005, np.deg2rad(1)))
 

@@ -193,3 +193,20 @@ def test_exact_fcl_mode_agrees_on_clear_cases():
     assert r.collision.tolist() == [False, True, True, True, True, False]
     assert r.part.tolist() == [-1, 0, 1, 2, 0, -1]
     assert r.empty[5] and r.cls[5] == CLASS_COLLISION
+
+
+def test_baseline_gripper_density_rule():
+    # the baseline detector's density thresholds assume a cloud voxelised at its 0.005 voxel size
+    mesh = box_mesh()
+    pose = np.eye(4)
+    pose[2, 3] = 0.051
+    scene = SceneModel([5], [pose], [surface_points(mesh, 60000)], [mesh], np.eye(4), voxel_size=0.005)
+    g = grasps([
+        (DOWN, (1, 0, 0), (0, 0, TOP - 0.02), 0.06, 0.02),   # fingertips 4 cm down the sides: clean
+        (DOWN, (1, 0, 0), (0, 0, TOP - 0.06), 0.06, 0.02),   # palm (d-0.07..d-0.06) inside the box top
+        (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),          # free space: empty
+    ])
+    r = relabel(g, scene, gripper="baseline")
+    assert r.collision.tolist() == [False, True, False]
+    assert r.part[1] == 2 and r.empty.tolist() == [False, False, True]
+    assert r.cls[0] == CLASS_FEASIBLE

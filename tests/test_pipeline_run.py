@@ -66,7 +66,9 @@ def test_failure_isolation_then_repair(tmp_path):
     (root / "scenes" / "scene_0001" / "CORRUPT").touch()
     (root / "scenes" / "scene_0002" / "CRASH_kinect_1").touch()
     store = tmp_path / "store.zarr"
-    summary = run_pipeline(_cfg(root, store), stages=FAKE_STAGES, show_progress=False)
+    # allowed_failures=0: the crashing unit is given up after one worker death (the scheduler queues the
+    # units centrally, so the worker held no other unit that could be blamed)
+    summary = run_pipeline(_cfg(root, store, run={"allowed_failures": 0}), stages=FAKE_STAGES, show_progress=False)
     failed = {k for k in ALL_KEYS if k.startswith("s0001")} | {"s0002_kinect_f0001"}
     assert not summary.ok
     assert set(summary.failures) == failed
@@ -140,12 +142,12 @@ def test_relabel_only_when_label_settings_change(reference, tmp_path):
 
 def _run_in_subprocess(root: Path, store: Path) -> subprocess.Popen:
     code = (
-        "import sys; sys.path.insert(0, %r)\n"
+        f"import sys; sys.path.insert(0, {str(TESTS)!r})\n"
         "from test_pipeline_support import FAKE_STAGES, fake_recipe\n"
         "from gtg_data.pipeline import config_from_recipe_dict, run_pipeline\n"
         "from pathlib import Path\n"
-        "run_pipeline(config_from_recipe_dict(fake_recipe(Path(%r), Path(%r))), stages=FAKE_STAGES,"
-        " show_progress=False)\n" % (str(TESTS), str(root), str(store))
+        f"run_pipeline(config_from_recipe_dict(fake_recipe(Path({str(root)!r}), Path({str(store)!r}))),"
+        " stages=FAKE_STAGES, show_progress=False)\n"
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
     return subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,

@@ -231,7 +231,9 @@ def test_interrupted_synth_leaves_no_scene(tmp_path, monkeypatch):
     assert list((tmp_path / "scenes").iterdir()) == []
     assert GraspNetRoot(tmp_path).scene_ids == []
     monkeypatch.setattr(mod, "_write_camera", real)
+    (tmp_path / "scenes" / ".scene_0000.partial-1").mkdir()  # as left by a killed (SIGKILL) run
     assert synthesize(tmp_path, **kw) == [0]
+    assert sorted(p.name for p in (tmp_path / "scenes").iterdir()) == ["scene_0000"]
     assert GraspNetRoot(tmp_path).scene_ids == [0]
     with pytest.raises(ValueError, match="already exists"):
         synthesize(tmp_path, **kw)
@@ -341,3 +343,20 @@ def test_stable_poses_rule():
     R = rotations_to_down(n)[:, :3, :3]
     np.testing.assert_allclose(np.einsum("pij,pj->pi", R, n), [[0, 0, -1]] * 3, atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(R), 1, atol=1e-12)
+
+
+def test_workspace_mask_and_clouds_on_synth(synth_root):
+    """Without a mask file the baseline's table-frame box rule applies: it holds every object pixel with
+    depth, only pixels with depth, and some table around the objects but not the far table."""
+    f = GraspNetRoot(synth_root).scene(0).camera("kinect").frame(0)
+    ws = f.workspace_mask
+    objects = (f.label > 0) & (f.depth > 0)
+    assert ws[objects].all() and not ws[f.depth == 0].any()
+    table_in = ws & (f.label == 0)
+    assert table_in.sum() > 1000 and table_in.sum() < ((f.label == 0) & (f.depth > 0)).sum() / 2
+    tab = transform_points(f.camera_pose_table, f.point_cloud("workspace").points)
+    obj = transform_points(f.camera_pose_table, f.point_cloud("objects").points)
+    assert np.all(tab.min(0) > obj.min(0) - 0.02 - 1e-6) and np.all(tab.max(0) < obj.max(0) + 0.02 + 1e-6)
+    pc = f.point_cloud("objects")
+    assert len(pc) == objects.sum() and (pc.labels >= 0).all()
+    assert set(np.unique(pc.labels)) <= set(f.object_ids.tolist())

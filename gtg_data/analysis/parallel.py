@@ -40,6 +40,7 @@ def dask_client(workers: int = 0, scheduler: str | None = None, connect_timeout_
         else:
             n = int(workers) or (os.cpu_count() or 1)
             cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1, dashboard_address=None,
+                                   scheduler_kwargs={"dashboard": False},  # no web server (port clashes)
                                    silence_logs=logging.ERROR)
             client = Client(cluster)
             log.info("started a LocalCluster with %d worker process(es)", n)

@@ -225,7 +225,7 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
                center=np.zeros((K, S)), surface=np.zeros((K, S)), gpg_width_raw=np.zeros((K, S)),
                object_width=np.zeros((K, S)), half=np.zeros((K, S), bool), full=np.zeros((K, S), bool))
 
-    flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius))
+    flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius, workers=-1))
     seg = np.repeat(np.arange(S), np.diff(ptr_all))
     d = pts[flat] - centres[seg]
     dn = np.einsum("ij,ij->i", d, normal[seg])
@@ -310,29 +310,42 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     else:
         surface = min_cx
 
-    # Antipodal labelling on the closing points (normals in the hand frame).
-    pn = nrm[flat[pt]]
-    s_p = seg[pt]
-    ny = sin_t[kk] * np.einsum("ij,ij->i", pn, normal[s_p]) + cos_t[kk] * np.einsum("ij,ij->i", pn, binormal[s_p])
+    # Antipodal labelling on the closing points only (normals in the hand frame).
+    ci = np.flatnonzero(close)
+    c_pair, c_pt, c_k = pair[ci], pt[ci], kk[ci]
+    c_qx, c_qy, c_qz = qx[ci], qy[ci], qz[pt[ci]]
+    pn = nrm[flat[c_pt]]
+    s_p = seg[c_pt]
+    ny = sin_t[c_k] * np.einsum("ij,ij->i", pn, normal[s_p]) + cos_t[c_k] * np.einsum("ij,ij->i", pn, binormal[s_p])
     cos_fc = np.cos(np.deg2rad(config.friction_cone_deg))
     ext = config.extremal_thresh
-    lv = close & (-ny > cos_fc) & (qy < min_cy[pair] + ext)
-    rv = close & (ny > cos_fc) & (qy > max_cy[pair] - ext)
-    weight = np.ones(len(pt), np.int64)
+    lv = (-ny > cos_fc) & (c_qy < min_cy[c_pair] + ext)
+    rv = (ny > cos_fc) & (c_qy > max_cy[c_pair] - ext)
+    weight = np.ones(len(ci), np.int64)
     if config.quirk_duplicate_first_neighbor:
-        own = flat[pt] == samples[s_p]
+        own = flat[c_pt] == samples[s_p]
         weight[own] += (n_all - n_crop)[s_p[own]]
-    any_l = np.bincount(pair[lv], minlength=P) > 0
-    any_r = np.bincount(pair[rv], minlength=P) > 0
+    any_l = np.bincount(c_pair[lv], minlength=P) > 0
+    any_r = np.bincount(c_pair[rv], minlength=P) > 0
     half = any_l | any_r
-    qz_p = qz[pt]
-    x_hi = np.minimum(smax(lv, qx), smax(rv, qx))
-    x_lo = np.maximum(smin(lv, qx), smin(rv, qx))
-    z_hi = np.minimum(smax(lv, qz_p), smax(rv, qz_p))
-    z_lo = np.maximum(smin(lv, qz_p), smin(rv, qz_p))
-    in_box = (qx >= x_lo[pair]) & (qx <= x_hi[pair]) & (qz_p >= z_lo[pair]) & (qz_p <= z_hi[pair])
-    n_l = np.bincount(pair[lv & in_box], weights=weight[lv & in_box], minlength=P)
-    n_r = np.bincount(pair[rv & in_box], weights=weight[rv & in_box], minlength=P)
+
+    def pmin(mask, v):
+        out = np.full(P, np.inf)
+        np.minimum.at(out, c_pair[mask], v[mask])
+        return out
+
+    def pmax(mask, v):
+        out = np.full(P, -np.inf)
+        np.maximum.at(out, c_pair[mask], v[mask])
+        return out
+
+    x_hi = np.minimum(pmax(lv, c_qx), pmax(rv, c_qx))
+    x_lo = np.maximum(pmin(lv, c_qx), pmin(rv, c_qx))
+    z_hi = np.minimum(pmax(lv, c_qz), pmax(rv, c_qz))
+    z_lo = np.maximum(pmin(lv, c_qz), pmin(rv, c_qz))
+    in_box = ((c_qx >= x_lo[c_pair]) & (c_qx <= x_hi[c_pair]) & (c_qz >= z_lo[c_pair]) & (c_qz <= z_hi[c_pair]))
+    n_l = np.bincount(c_pair[lv & in_box], weights=weight[lv & in_box], minlength=P)
+    n_r = np.bincount(c_pair[rv & in_box], weights=weight[rv & in_box], minlength=P)
     full = any_l & any_r & (n_l >= config.min_viable) & (n_r >= config.min_viable)
 
     for key, val in (("valid", valid), ("idx", idx), ("top", top), ("center", (left + right) / 2),

@@ -34,8 +34,12 @@ class HeuristicConfig:
 
     gripper: str = "evaluator"  # gripper model (labels.load_gripper) whose boxes are tested
     empty_min_points: int = 10  # fewer observed points between the jaws -> rejected (evaluator's empty rule)
-    full_points: int = 60  # this many points between the jaws count as a full grasp (score saturates)
+    full_points: int = 200  # this many points between the jaws count as a full grasp (score saturates)
+    tip_band: float = 0.01  # m: slab behind the fingertips (where the evaluator puts the contact line)
+    full_tip_points: int = 40  # points in that slab for a full tip term
+    tip_weight: float = 0.5  # weight of the tip term against the whole-jaw term
     balance_weight: float = 0.5  # penalty weight of an off-centre object along the closing axis
+    collision_margin: float = 0.005  # m: fingers/palm grown by this for the test (the cloud misses hidden sides)
     chunk: int = 256  # grasps per vectorised block (memory), generic path
     cell: float = 0.002  # m, integral-volume cell of the top-down fast path (the cloud's 2 mm voxels)
 
@@ -44,8 +48,10 @@ class HeuristicScorer(Scorer):
     """Rank by the number of observed points between the jaws, after rejecting candidates whose fingers or
     palm contain observed points (collision) or whose jaws enclose too few (empty):
 
-        score = min(n_inner / full_points, 1) - balance_weight * |mean y of inner points| / (w / 2)
-        score = -1 for collision or empty.
+        score = (1 - tip_weight) min(n_inner / full_points, 1) + tip_weight min(n_tip / full_tip_points, 1)
+                - balance_weight |mean y of inner points| / (w / 2)
+        score = -1 for collision (boxes grown by collision_margin) or empty;
+    n_tip counts the inner points within tip_band of the fingertips (where the contact line is).
     """
 
     name = "heuristic"
@@ -84,13 +90,26 @@ class HeuristicScorer(Scorer):
                 out[idx] = self._score_chunk(tree, pts, grasps[idx])
         return out
 
+    def _bounds(self, w, d, h) -> np.ndarray:
+        """(G, B+2, 6): collision boxes grown by the margin, the fingertip slab, then the inner region."""
+        c = self.config
+        b = self.gripper.all_bounds(w, d, h).copy()
+        m = c.collision_margin
+        b[:, :-1, 0::2] -= m
+        b[:, :-1, 1::2] += m
+        tip = b[:, -1:].copy()
+        tip[:, 0, 0] = np.maximum(tip[:, 0, 0], tip[:, 0, 1] - c.tip_band)
+        return np.concatenate([b[:, :-1], tip, b[:, -1:]], axis=1)
+
     def _combine(self, per_box: np.ndarray, y_sum: np.ndarray, w: np.ndarray) -> np.ndarray:
         c = self.config
-        n_inner = per_box[:, -1]
-        collided = per_box[:, :-1].sum(axis=1) > 0
+        n_inner, n_tip = per_box[:, -1], per_box[:, -2]
+        collided = per_box[:, :-2].sum(axis=1) > 0
         empty = n_inner < c.empty_min_points
         mean_y = y_sum / np.maximum(n_inner, 1)
-        score = np.minimum(n_inner / c.full_points, 1.0) - c.balance_weight * np.abs(mean_y) / np.maximum(w / 2, 1e-6)
+        score = ((1 - c.tip_weight) * np.minimum(n_inner / c.full_points, 1.0)
+                 + c.tip_weight * np.minimum(n_tip / c.full_tip_points, 1.0)
+                 - c.balance_weight * np.abs(mean_y) / np.maximum(w / 2, 1e-6))
         return np.where(collided | empty, -1.0, score).astype(np.float32)
 
     def _score_topdown(self, pts: np.ndarray, g: GraspArray, yaw: float) -> np.ndarray:
@@ -102,11 +121,12 @@ class HeuristicScorer(Scorer):
         q_pts = pts @ M.T
         q_t = g.translations.astype(np.float64) @ M.T
         w, d, h = (g.widths.astype(np.float64), g.depths.astype(np.float64), g.heights.astype(np.float64))
-        bounds = self.gripper.all_bounds(w, d, h)  # (G, B+1, 6) in gripper coordinates
+        bounds = self._bounds(w, d, h)  # (G, B+2, 6) in gripper coordinates
         lo = bounds[..., 0::2] + q_t[:, None, :]  # (G, B+1, 3) absolute in the rotated frame
         hi = bounds[..., 1::2] + q_t[:, None, :]
         cell = self.config.cell
-        origin = lo.min(axis=(0, 1)) - cell
+        # grid anchored on multiples of the cell, so a grasp's score does not depend on the other candidates
+        origin = (np.floor(lo.min(axis=(0, 1)) / cell) - 1) * cell
         top = hi.max(axis=(0, 1)) + cell
         keep = np.all((q_pts > origin) & (q_pts < top), axis=1)
         qp = q_pts[keep]
@@ -129,8 +149,8 @@ class HeuristicScorer(Scorer):
     def _score_chunk(self, tree, pts, g: GraspArray) -> np.ndarray:
         c = self.config
         w, d, h = (g.widths.astype(np.float64), g.depths.astype(np.float64), g.heights.astype(np.float64))
-        bounds = self.gripper.all_bounds(w, d, h)  # (G, B+1, 6): collision boxes, then the inner region
-        reach = self.gripper.reach(w, d, h)
+        bounds = self._bounds(w, d, h)  # (G, B+2, 6): collision boxes, tip slab, inner region
+        reach = self.gripper.reach(w, d, h) + self.config.collision_margin * np.sqrt(3.0)
         t = g.translations.astype(np.float64)
         R = g.rotations.astype(np.float64)
         lists = tree.query_ball_point(t, reach)

@@ -80,7 +80,6 @@ def _load_frame(args):
 
 def run(args: argparse.Namespace) -> int:
     from gtg_data.candidates import (
-        CandidateSet,
         DualCloudConfig,
         TopDownConfig,
         cloud_from_depth,
@@ -135,7 +134,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         cs = generate_gpg(prepare_cloud(points, dual.cloud), dual.gpg, seed=args.seed)
         used = {"candidates": to_dict(dual)}
-    assert isinstance(cs, CandidateSet)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

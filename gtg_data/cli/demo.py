@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 from pathlib import Path
 
@@ -17,7 +16,6 @@ def register(subparsers) -> None:
             "DIR/store.zarr with dask, prints the `gtg-data info` summary and writes DIR/score_histogram.png. "
             "Rerunning reuses what is already there."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--out", required=True, help="output folder (created)")
     p.add_argument("--scenes", type=int, help="number of synthetic scenes (default: the recipe's, 3)")

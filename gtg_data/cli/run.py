@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -15,7 +13,6 @@ def register(subparsers) -> None:
             "units whose candidates match but whose label settings changed are only relabelled. Failed "
             "units are recorded in the store manifest and make the exit status 1."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("recipe", help="recipe TOML, e.g. pipelines/graspnet-gtg2.toml")
     p.add_argument("--root", help="GraspNet root (overrides the recipe's `root`)")

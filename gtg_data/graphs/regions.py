@@ -12,27 +12,36 @@ from gtg_data.graphs.config import GraphConfig
 from gtg_data.grasp import GraspArray
 
 
-def gripper_axis(p: np.ndarray, r: np.ndarray, c) -> np.ndarray:
-    """One gripper-frame coordinate q_a = p . R[:, a] - t . R[:, a] of points p (n, 3), float32.
+def gripper_axis(px, py, pz, r0, r1, r2, c) -> np.ndarray:
+    """One gripper-frame coordinate q_a = p . R[:, a] - t . R[:, a], float32, one fixed operation order.
 
-    r (3,) or (n, 3) is the column R[:, a], c the matching t . R[:, a]. One fixed operation order, so
-    the batched builder and the per-candidate reference give bit-identical coordinates.
+    px, py, pz: point coordinates (n,); r0, r1, r2: R[0, a], R[1, a], R[2, a] (scalars or (n,));
+    c: t . R[:, a]. The batched builder and the per-candidate reference both use this, so their
+    coordinates are bit-identical.
     """
-    r = np.asarray(r, np.float32)
-    if r.ndim == 1:
-        r = r[None, :]
-    q = p[:, 0] * r[:, 0]
-    q += p[:, 1] * r[:, 1]
-    q += p[:, 2] * r[:, 2]
+    q = px * r0
+    q += py * r1
+    q += pz * r2
     q -= c
     return q
+
+
+def axis_offsets(t: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """c[:, a] = t . R[:, a] for translations t (n, 3) and rotations R (n, 3, 3), float32, fixed order."""
+    t = np.asarray(t, np.float32).reshape(-1, 3)
+    R = np.asarray(R, np.float32).reshape(-1, 3, 3)
+    c = t[:, 0:1] * R[:, 0, :]
+    c += t[:, 1:2] * R[:, 1, :]
+    c += t[:, 2:3] * R[:, 2, :]
+    return c
 
 
 def to_gripper_frame(p: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """q = R^T (p - t) for points p (n, 3) of one grasp (R (3,3), t (3,)), float32, via gripper_axis."""
     R = np.asarray(R, np.float32)
-    c = (np.asarray(t, np.float32) @ R).astype(np.float32)
-    return np.stack([gripper_axis(p, R[:, a], c[a]) for a in range(3)], axis=1)
+    c = axis_offsets(t, R)[0]
+    p = np.asarray(p, np.float32)
+    return np.stack([gripper_axis(p[:, 0], p[:, 1], p[:, 2], R[0, a], R[1, a], R[2, a], c[a]) for a in range(3)], axis=1)
 
 
 @dataclass
@@ -88,6 +97,7 @@ class PointIndex:
 
     def __init__(self, points: np.ndarray):
         self.points = np.ascontiguousarray(points, np.float32)
+        self.planes = [np.ascontiguousarray(self.points[:, i]) for i in range(3)]  # fast 1-D gathers
         self._radius = None
         try:
             import open3d as o3d
@@ -126,22 +136,26 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     boxes = region_boxes(grasps, config)
     R = grasps.rotations.astype(np.float32)
     t = grasps.translations.astype(np.float32)
-    c = np.einsum("ni,nia->na", t, R).astype(np.float32)  # t . R[:, a] per grasp
+    c = axis_offsets(t, R)  # t . R[:, a] per grasp
     centre_local = (boxes.outer_lo.astype(np.float64) + boxes.outer_hi) / 2
     half = (boxes.outer_hi.astype(np.float64) - boxes.outer_lo) / 2
     radius = float(np.linalg.norm(half, axis=1).max()) * (1 + 1e-5) + 1e-6  # slack for float32 rounding
     centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R.astype(np.float64), centre_local)
     group, flat = index.ball(centre, radius)
-    pf = index.points[flat]
+    px, py, pz = (plane[flat] for plane in index.planes)
     lo, hi = boxes.outer_lo, boxes.outer_hi
     q = []
-    for axis in range(3):  # one axis at a time; points outside the slab are dropped before the next axis
+    # one axis at a time, thinnest slab first (z: height, then x: approach, then y: closing); points outside
+    # a slab are dropped before the next axis, so later axes see a fraction of the ball
+    for axis in (2, 0, 1):
         counts = np.bincount(group, minlength=len(grasps))
-        qa = gripper_axis(pf, np.repeat(R[:, :, axis], counts, axis=0), np.repeat(c[:, axis], counts))
-        ok = (qa > np.repeat(lo[:, axis], counts)) & (qa < np.repeat(hi[:, axis], counts))
+        rep = [np.repeat(np.ascontiguousarray(a), counts) for a in (R[:, 0, axis], R[:, 1, axis], R[:, 2, axis],
+                                                                      c[:, axis], lo[:, axis], hi[:, axis])]
+        qa = gripper_axis(px, py, pz, *rep[:4])
+        ok = (qa > rep[4]) & (qa < rep[5])
         q = [x[ok] for x in q] + [qa[ok]]
-        group, flat, pf = group[ok], flat[ok], pf[ok]
-    q = np.stack(q, axis=1)
+        group, flat, px, py, pz = group[ok], flat[ok], px[ok], py[ok], pz[ok]
+    q = np.stack([q[1], q[2], q[0]], axis=1)  # back to (x, y, z)
     order = np.argsort(group * len(index.points) + flat, kind="stable")
     group, q = group[order], q[order]
     inside, outside = classify_points(q, boxes, group)

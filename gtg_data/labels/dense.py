@@ -73,6 +73,33 @@ def sample_label_points(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
     return np.asarray(pts, np.float64)
 
 
+
+def _pair_hits(qc: np.ndarray, b: np.ndarray, f_idx: np.ndarray, gripper: Gripper, closed: np.ndarray,
+               D: int) -> np.ndarray:
+    """(K, D) bool: candidate pair k (point qc[k] in frame f_idx[k]) lies in a collision box at depth bin j.
+
+    Bound comparisons shared by several boxes or depth bins (same coefficients) are computed once.
+    """
+    nb = len(gripper.boxes)
+    hit = np.zeros((len(f_idx), D), bool)
+    cache: dict = {}
+    for j in range(D):
+        for bi in range(nb):
+            m = None
+            for col in range(6):
+                coef = gripper.boxes[bi].coef[col]
+                key = (None if not coef[1:].any() else j, tuple(coef), col, bool(closed[bi, col]))
+                if key not in cache:
+                    v, bound = qc[:, col // 2], b[f_idx, j, bi, col]
+                    if col % 2 == 0:
+                        cache[key] = (v >= bound) if closed[bi, col] else (v > bound)
+                    else:
+                        cache[key] = (v <= bound) if closed[bi, col] else (v < bound)
+                m = cache[key] if m is None else (m & cache[key])
+            hit[:, j] |= m
+    return hit
+
+
 def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_points: int, gripper: Gripper,
                         seed: int = 0, config: DenseLabelConfig = DenseLabelConfig(), raycaster=None) -> dict:
     """Dense labels of one object in its own frame: dict(points, offsets, collision, scores)."""
@@ -94,6 +121,7 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
     reach = float(gripper.reach([config.max_width], [depths.max()], [config.height])[0])
     nb = len(gripper.boxes)
     closed = gripper.closed_flags()
+    same_xz = np.allclose(inner_b[:, [0, 4, 5]], inner_b[0, [0, 4, 5]])  # only x_max (= depth) varies
     # q = R^T (m - p) as three products with contiguous (M, F) results (x approach, y closing, z height)
     Rx, Ry, Rz = (np.ascontiguousarray(Rf[:, :, k].T).astype(np.float32) for k in range(3))
     widths = np.empty((len(pts), F, D), np.float32)
@@ -107,7 +135,6 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
         # einsum, not BLAS: a (M,3)x(3,F) product gains nothing from threads and suffers from oversubscription
         qx, qy, qz = (np.einsum("mi,if->mf", dlt, Rk) for Rk in (Rx, Ry, Rz))
         ay = np.abs(qy)
-        same_xz = np.allclose(inner_b[:, [0, 4, 5]], inner_b[0, [0, 4, 5]])
         base = (qx > inner_b[0, 0]) & (qz > inner_b[0, 4]) & (qz < inner_b[0, 5]) if same_xz else None
         for j in range(D):
             ib = inner_b[j]
@@ -126,34 +153,15 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
         m_idx, f_idx = np.nonzero(cand)
         if len(f_idx) == 0:
             continue
-        qc = np.stack([qx[m_idx, f_idx], qy[m_idx, f_idx], qz[m_idx, f_idx]], axis=1)[:, None, :]  # (K, 1, 3)
-        hit = np.zeros((len(f_idx), D), bool)
-        cache: dict = {}  # bound comparisons shared between boxes and depth bins are computed once
-
-        def test(j, bi, col):
-            coef = gripper.boxes[bi].coef[col]
-            key = (None if not coef[1:].any() else j, tuple(coef), col, bool(closed[bi, col]))
-            if key not in cache:
-                v, bound = qc[:, 0, col // 2], b[f_idx, j, bi, col]
-                if col % 2 == 0:
-                    cache[key] = (v >= bound) if closed[bi, col] else (v > bound)
-                else:
-                    cache[key] = (v <= bound) if closed[bi, col] else (v < bound)
-            return cache[key]
-
-        for j in range(D):
-            for bi in range(nb):
-                m = test(j, bi, 0)
-                for col in range(1, 6):
-                    m = m & test(j, bi, col)
-                hit[:, j] |= m
+        qc = np.stack([qx[m_idx, f_idx], qy[m_idx, f_idx], qz[m_idx, f_idx]], axis=1)  # (K, 3)
+        hit = _pair_hits(qc, b, f_idx, gripper, closed, D)
         kk, jj = np.nonzero(hit)
         collision[i, f_idx[kk], jj] = True
     # contacts along the fingertip line for every grasp at once
     n = len(pts)
-    Rg = np.broadcast_to(Rf[None, :, None], (n, F, D, 3, 3)).reshape(-1, 3, 3)
+    axes = np.broadcast_to(Rf[None, :, None, :, 1], (n, F, D, 3)).reshape(-1, 3)
     centers = (pts[:, None, None, :] + depths[None, None, :, None] * Rf[None, :, None, :, 0]).reshape(-1, 3)
-    mu = min_friction(cast_jaws(raycaster, centers, Rg[:, :, 1], widths.reshape(-1).astype(np.float64)))
+    mu = min_friction(cast_jaws(raycaster, centers, axes, widths.reshape(-1).astype(np.float64)))
     scores = quantize_mu(mu, config.mu_grid).reshape(n, NUM_VIEWS, NUM_ANGLES, D).astype(np.float32)
     offsets = np.empty((n, NUM_VIEWS, NUM_ANGLES, D, 3), np.float32)
     offsets[..., 0] = angles.reshape(NUM_VIEWS, NUM_ANGLES)[None, :, :, None]
@@ -195,9 +203,11 @@ def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], object_p
         if others:
             pts = np.concatenate(others)
             reach = gripper.reach(w, d, h)
-            lo, hi = pts.min(axis=0), pts.max(axis=0)
-            near = np.all((t + reach[:, None] > lo) & (t - reach[:, None] < hi), axis=1) & ~hit
-            sel = np.nonzero(near)[0]
+            near = np.zeros(len(t), bool)
+            for o in others:  # only grasps whose bounding sphere reaches a neighbour's box are tested
+                lo, hi = o.min(axis=0), o.max(axis=0)
+                near |= np.all((t + reach[:, None] > lo) & (t - reach[:, None] < hi), axis=1)
+            sel = np.nonzero(near & ~hit)[0]
             if len(sel):
                 c = count_points(R[sel], t[sel], w[sel], d[sel], h[sel], pts, gripper, chunk=config.chunk)
                 col, _ = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])

@@ -56,8 +56,10 @@ def dask_client(workers: int = 0, scheduler: str | None = None, memory_limit: st
                 log.info("using dask scheduler %s", address)
             else:
                 n = int(workers) or (os.cpu_count() or 1)
+                # loopback only; the scheduler's HTTP endpoint on a free port (":0"), so concurrent runs
+                # never fight over 8787
                 cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1,
-                                       memory_limit=memory_limit, dashboard_address=None,
+                                       memory_limit=memory_limit, host="127.0.0.1", dashboard_address=":0",
                                        silence_logs=logging.CRITICAL)
                 client = Client(cluster)
                 log.info("started a LocalCluster with %d worker process(es)", n)

@@ -93,6 +93,17 @@ def _synthesize_if_needed(cfg: PipelineConfig) -> None:
                    cameras=tuple(cfg.load.cameras), noise=bool(s.noise), first_scene=run[0])
 
 
+def _absolute_paths(cfg: PipelineConfig) -> PipelineConfig:
+    """Local root/store paths made absolute, so workers with another working directory find them."""
+    import dataclasses
+    from pathlib import Path
+
+    def fix(p: str) -> str:
+        return p if "://" in p else str(Path(p).expanduser().resolve())
+
+    return dataclasses.replace(cfg, root=fix(str(cfg.root)), store=fix(str(cfg.store)))
+
+
 def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunctions = DEFAULT_STAGES,
                  show_progress: bool | None = None) -> RunSummary:
     """Build (or complete, or relabel) the store `cfg.store` from the GraspNet root `cfg.root`.
@@ -105,6 +116,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
         raise ValueError("no GraspNet root: set `root` in the recipe or pass --root")
     if not cfg.store:
         raise ValueError("no output store: set `store` in the recipe or pass --store")
+    cfg = _absolute_paths(cfg)
     t_start = perf_counter()
     phases: dict[str, float] = {}
     if cfg.synth.enabled:
@@ -116,7 +128,13 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     reports: list[UnitReport] = []
     failures: dict[str, str] = {}
     with _held_lock(writer) as run_id:
-        plan = plan_units(units, sink.entries(writer), ch, lh, force)
+        entries = sink.entries(writer)
+        plan = plan_units(units, entries, ch, lh, force)
+        wanted = {u.key for u in units}
+        other = sorted(k for k, e in entries.items() if e.committed and k not in wanted and e.candidate_hash != ch)
+        if other:
+            log.warning("store %s holds %d committed unit(s) outside this recipe built with other candidate/graph "
+                        "settings (e.g. %s); they stay as they are", cfg.store, len(other), other[0])
         log.info("%d unit(s): %d to build, %d to relabel, %d already committed",
                  len(units), len(plan.build), len(plan.relabel), len(plan.skip))
         todo = [(u, build_unit) for u in plan.build] + [(u, relabel_unit) for u in plan.relabel]

@@ -42,8 +42,10 @@ class SynthConfig:
     distance_cycles: float = 3.0  # distance oscillations along the path
     look_at_height: float = 0.03  # look-at point above the table origin
     rs_wrt_kn_offset: tuple[float, float, float] = (0.06, 0.0, 0.0)  # RealSense origin in the Kinect frame
+    # Per-camera sensor models. Both start from the SensorConfig defaults, so a partial [synth.realsense] TOML
+    # table (which config.from_dict fills from those class defaults) means the same as in Python.
     kinect: SensorConfig = field(default_factory=SensorConfig)
-    realsense: SensorConfig = field(default_factory=lambda: SensorConfig(depth_sigma_coeff=0.004, hole_rate=25.0))
+    realsense: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self):
         if not 1 <= self.min_objects <= self.max_objects:

@@ -118,7 +118,8 @@ def write_scene(out_root: Path, scene_id: int, catalogue: Catalogue, frames: int
 
     final = out_root / "scenes" / f"scene_{scene_id:04d}"
     tmp = out_root / "scenes" / f".scene_{scene_id:04d}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
+    for stale in tmp.parent.glob(f".scene_{scene_id:04d}.partial-*"):  # left by a killed run of this scene
+        shutil.rmtree(stale, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
         (tmp / "object_id_list.txt").write_text("".join(f"{o}\n" for o in obj_ids))

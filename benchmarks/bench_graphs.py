@@ -1,0 +1,86 @@
+"""Graph stage throughput: batched build_graphs vs the per-candidate loop (build_graph_single), same run.
+
+Synthetic scene: ~50k points (a table plane with boxes and cylinders on it), 2,000 grasps at surface
+points with random orientations. The baseline runs on the first --baseline-n candidates (it is slow)
+and its rate is compared per graph; both outputs are checked equal on that subset.
+
+    python benchmarks/bench_graphs.py [--points 50000] [--grasps 2000] [--baseline-n 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from gtg_data.graphs import GraphConfig, build_graphs, build_graphs_reference
+from gtg_data.grasp import GraspArray
+
+
+def synthetic_scene(n_points: int, rng) -> np.ndarray:
+    """Camera-frame cloud: a table plane at z ~ 0.7 m plus a few boxes and cylinders, ~n_points points."""
+    n_table = n_points // 2
+    table = np.c_[rng.uniform(-0.35, 0.35, n_table), rng.uniform(-0.25, 0.25, n_table), np.full(n_table, 0.7)]
+    objs = []
+    per = (n_points - n_table) // 8
+    for _ in range(8):
+        cx, cy = rng.uniform(-0.25, 0.25), rng.uniform(-0.18, 0.18)
+        h = rng.uniform(0.03, 0.12)
+        if rng.random() < 0.5:  # box top and front faces
+            sx, sy = rng.uniform(0.03, 0.08, 2)
+            top = np.c_[cx + rng.uniform(-sx, sx, per // 2), cy + rng.uniform(-sy, sy, per // 2), np.full(per // 2, 0.7 - h)]
+            front = np.c_[cx + rng.uniform(-sx, sx, per - per // 2), np.full(per - per // 2, cy - sy),
+                          0.7 - rng.uniform(0, h, per - per // 2)]
+            objs += [top, front]
+        else:  # cylinder side facing the camera
+            r = rng.uniform(0.02, 0.05)
+            a = rng.uniform(np.pi, 2 * np.pi, per)
+            objs.append(np.c_[cx + r * np.cos(a), cy + r * np.sin(a), 0.7 - rng.uniform(0, h, per)])
+    pts = np.concatenate([table, *objs]) + rng.normal(scale=0.001, size=(n_table + sum(map(len, objs)), 3))
+    return pts.astype(np.float32)
+
+
+def random_grasps(points: np.ndarray, n: int, rng) -> GraspArray:
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+    t = points[rng.integers(0, len(points), n)]
+    return GraspArray.from_components(R, t, widths=rng.uniform(0.02, 0.1, n), depths=0.02, heights=0.02)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--points", type=int, default=50_000)
+    ap.add_argument("--grasps", type=int, default=2_000)
+    ap.add_argument("--baseline-n", type=int, default=200, help="candidates for the slow per-candidate baseline")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    pts = synthetic_scene(args.points, rng)
+    grasps = random_grasps(pts, args.grasps, rng)
+    cfg = GraphConfig()
+    build_graphs(pts, grasps[:50], cfg)  # warm-up (imports, Open3D index)
+    t0 = time.perf_counter()
+    batched = build_graphs(pts, grasps, cfg)
+    t_batched = time.perf_counter() - t0
+    nb = min(args.baseline_n, args.grasps)
+    t0 = time.perf_counter()
+    ref = build_graphs_reference(pts, grasps[:nb], cfg)
+    t_ref = time.perf_counter() - t0
+    same = batched.take(np.arange(nb)).equals(ref)
+    rate_b, rate_r = args.grasps / t_batched, nb / t_ref
+    print(f"scene: {len(pts):,} points, {args.grasps:,} candidates; mean nodes/graph {batched.num_nodes.mean():.1f} "
+          f"(inside {batched.n_inside.mean():.1f})")
+    print(f"batched build_graphs:        {t_batched:8.2f} s  {rate_b:10.1f} graphs/s")
+    print(f"per-candidate loop ({nb:>5}):  {t_ref:8.2f} s  {rate_r:10.1f} graphs/s")
+    print(f"speed-up: {rate_b / rate_r:.1f}x   outputs identical on the baseline subset: {same}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""Store write and read rates: write MB/s; random-batch reads as whole chunks in shuffled order vs per-graph slices.
+
+Writes --units units of --graphs-per-unit random graphs (~100k graphs by default, 40..140 nodes) into a
+fresh local store, then reads (a) every storage chunk (Store.chunk_graphs rows) of every unit in a
+shuffled order and (b) --slices random single graphs with one read_graphs call each (the naive random
+access a loader must avoid). Prints figures and the ratio.
+
+    python benchmarks/bench_store.py [--out /tmp/gtg_bench_store] [--units 50] [--graphs-per-unit 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.graphs import CSRGraphs
+from gtg_data.grasp import GraspArray
+from gtg_data.store import Store, StoreWriter
+
+
+def random_unit(rng, n):
+    sizes = rng.integers(40, 141, n)
+    n_in = np.minimum(sizes, rng.integers(10, 71, n))
+    ptr = np.concatenate([[0], np.cumsum(sizes)])
+    m = int(ptr[-1])
+    local = np.arange(m) - np.repeat(ptr[:-1], sizes)
+    graphs = CSRGraphs(rng.normal(scale=0.03, size=(m, 3)).astype(np.float32),
+                       (local >= np.repeat(n_in, sizes)).astype(np.uint8),
+                       (local[:, None] + rng.integers(1, 6, (m, 5))) % np.repeat(sizes, sizes)[:, None], ptr, n_in)
+    score = rng.choice([-1.0, -0.5, 0.5], n).astype(np.float32)
+    labels = {"score": score, "cls": np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2)),
+              "mu_min": rng.uniform(0.1, 1, n), "object_id": rng.integers(0, 88, n), "collision": score == -1,
+              "empty": np.zeros(n, bool), "part": np.full(n, -1)}
+    grasps = GraspArray(rng.normal(size=(n, 17)).astype(np.float32))
+    return grasps, {"source": rng.integers(0, 2, n)}, labels, graphs
+
+
+def nbytes(grasps, labels, graphs) -> int:
+    return (grasps.array.nbytes + sum(np.asarray(v).nbytes for v in labels.values()) + graphs.node_xyz.nbytes
+            + graphs.node_region.nbytes + graphs.nbr.nbytes + graphs.node_ptr.nbytes + graphs.n_inside.nbytes)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=None, help="store folder (default: a temporary folder, removed afterwards)")
+    ap.add_argument("--units", type=int, default=50)
+    ap.add_argument("--graphs-per-unit", type=int, default=2000)
+    ap.add_argument("--slices", type=int, default=1000, help="random single-graph reads for the baseline")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    tmp = None
+    if args.out is None:
+        tmp = tempfile.mkdtemp(prefix="gtg_bench_store_")
+        url = str(Path(tmp) / "store")
+    else:
+        url = args.out
+        shutil.rmtree(url, ignore_errors=True)
+    rng = np.random.default_rng(args.seed)
+    try:
+        w = StoreWriter(url)
+        raw, t_write = 0, 0.0
+        for i in range(args.units):
+            data = random_unit(rng, args.graphs_per_unit)
+            raw += nbytes(data[0], data[2], data[3])
+            t0 = time.perf_counter()
+            w.write_unit((i // 2, ("kinect", "realsense")[i % 2], 0), *data)
+            t_write += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        w.finalize(show_progress=False)
+        t_final = time.perf_counter() - t0
+        s = Store(url)
+        disk = s.size_bytes()
+        print(f"store: {s.num_graphs:,} graphs in {len(s.units)} units, {s.meta.counts['nodes']:,} nodes; "
+              f"raw {raw / 2**20:.1f} MiB, on disk {disk / 2**20:.1f} MiB (ratio {raw / disk:.2f})")
+        print(f"write: {raw / 2**20 / t_write:8.1f} MB/s raw ({t_write:.2f} s, {args.units / t_write:.1f} units/s); "
+              f"finalize {t_final:.2f} s")
+        cg = s.chunk_graphs
+        blocks = [(u.key, a, min(a + cg, u.num_graphs)) for u in s.units for a in range(0, u.num_graphs, cg)]
+        order = rng.permutation(len(blocks))
+        s = Store(url)  # cold caches
+        t0 = time.perf_counter()
+        n_read = 0
+        for j in order:  # one read per storage chunk (block shuffle)
+            key, a, b = blocks[j]
+            n_read += s.read_graphs(key, a, b).num_graphs
+            s.read_columns(key, ["score", "cls"], a, b)
+        t_chunks = time.perf_counter() - t0
+        s = Store(url)
+        gids = rng.integers(0, s.num_graphs, args.slices)
+        t0 = time.perf_counter()
+        for gid in gids:  # naive: one slice per graph
+            u, row = s.locate(int(gid))
+            s.read_graphs(u.key, row, row + 1)
+            s.read_columns(u.key, ["score", "cls"], row, row + 1)
+        t_slices = time.perf_counter() - t0
+        r_chunks, r_slices = n_read / t_chunks, args.slices / t_slices
+        print(f"read, whole chunks of {cg} graphs in shuffled order: {r_chunks:10.0f} graphs/s ({len(blocks)} chunks)")
+        print(f"read, one slice per random graph:                {r_slices:10.0f} graphs/s")
+        print(f"chunk reads / per-graph reads: {r_chunks / r_slices:.0f}x")
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

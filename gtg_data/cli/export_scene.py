@@ -1,0 +1,25 @@
+"""`gtg-data export-scene`: captures of an MCAP session as GraspNet-layout frames."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "export-scene", help="write the captures of an MCAP session as frames in the GraspNet layout",
+        description="Writes OUT/scenes/scene_XXXX/kinect/{depth,rgb,label,meta}/NNNN.* plus camK.npy, "
+                    "camera_poses.npy and cam0_wrt_table.npy (one scene per session scene), readable by "
+                    "gtg_data.graspnet. --fit graspnet (default) resamples into the 1280x720 frame the reader "
+                    "requires (nearest neighbour, intrinsics adjusted); --fit native keeps the capture size.")
+    p.add_argument("session", help="session .mcap")
+    p.add_argument("out", help="output GraspNet root folder")
+    p.add_argument("--fit", choices=("graspnet", "native"), default="graspnet", help="image size policy")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from gtg_data.cell.export import export_scene
+
+    folders = export_scene(args.session, args.out, args.fit)
+    for f in folders:
+        print(f)
+    return 0

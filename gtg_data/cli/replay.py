@@ -1,0 +1,32 @@
+"""`gtg-data replay`: re-run candidates and scoring on a logged session and compare the choices."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "replay", help="replay an MCAP cell session: re-score every capture and compare with the logged choices",
+        description="Reads SESSION.mcap with a streaming reader (a truncated file replays its intact part), "
+                    "re-runs cloud processing, 4-DoF candidate generation and scoring on every logged capture "
+                    "(with the logged scorer, or --ensemble DIR), and reports per attempt the logged choice "
+                    "against the new one (same grasp within 5 mm / 1 deg, score change), then the logged "
+                    "outcomes as table:robotics_experiments.")
+    p.add_argument("session", help="session .mcap written by `gtg-data cell`")
+    p.add_argument("--ensemble", default=None, help="score with this ensemble folder instead of the logged scorer")
+    p.add_argument("--summary-only", action="store_true", help="only read the log and print the outcome table")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from gtg_data.cell.replay import format_replay, replay_session, summarise_outcomes
+    from gtg_data.cell.session import format_table
+    from gtg_data.logging import read_session
+
+    if args.summary_only:
+        log = read_session(args.session)
+        print(format_table(summarise_outcomes(log)))
+        for n in log.notes:
+            print(f"note: {n}")
+        return 0
+    print(format_replay(replay_session(args.session, args.ensemble)))
+    return 0
