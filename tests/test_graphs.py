@@ -185,3 +185,23 @@ def test_csr_take_concat_and_dense():
     np.testing.assert_array_equal(dense["nbr"][i, n[i]:, 0], np.arange(n[i], 140))
     with pytest.raises(ValueError, match="max_nodes"):
         csr_to_dense(g, max_nodes=10)
+
+
+def test_real_frame_batched_equals_reference(graspnet_example_dir):
+    """On the real GraspNet frame (shared/, skipped when absent): batched == reference, boxes respected."""
+    from gtg_data.geometry import voxel_downsample_mean
+    from gtg_data.graspnet import load_frame_dir
+
+    frame = load_frame_dir(graspnet_example_dir)
+    pts = voxel_downsample_mean(frame.point_cloud(mask="workspace").points, 0.005).astype(np.float32)
+    rng = np.random.default_rng(2)
+    n = 24
+    t = pts[rng.integers(0, len(pts), n)]
+    grasps = GraspArray.from_components(_random_rotations(rng, n), t, widths=0.1, depths=0.02, heights=0.02)
+    cfg = GraphConfig(batch_size=5)
+    batched = build_graphs(pts, grasps, cfg)
+    assert batched.equals(build_graphs_reference(pts, grasps, cfg))
+    assert (batched.num_nodes > 0).all()
+    inside = batched.node_xyz[batched.node_region == 0]
+    assert (inside[:, 0] > -0.04).all() and (inside[:, 0] < 0.02).all()
+    assert (np.abs(inside[:, 1]) < 0.05).all() and (np.abs(inside[:, 2]) < 0.01).all()

@@ -210,3 +210,45 @@ def test_baseline_gripper_density_rule():
     assert r.collision.tolist() == [False, True, False]
     assert r.part[1] == 2 and r.empty.tolist() == [False, False, True]
     assert r.cls[0] == CLASS_FEASIBLE
+
+
+def test_count_points_matches_a_per_grasp_loop():
+    from scipy.spatial.transform import Rotation
+
+    from gtg_data.labels.collision import count_points
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.1, 0.1, (3000, 3))
+    n = 300
+    R = Rotation.random(n, random_state=3).as_matrix()
+    t = rng.uniform(-0.1, 0.1, (n, 3))
+    w, d, h = rng.uniform(0.0, 0.1, n), rng.choice([0.01, 0.04], n), np.full(n, 0.02)
+    grip = load_gripper("full_body")
+    c = count_points(R, t, w, d, h, pts, grip, chunk=37)
+    b = grip.all_bounds(w, d, h)
+    for i in rng.choice(n, 40, replace=False):
+        q = (pts - t[i]) @ R[i]
+        inside = [np.all((q > b[i, k, 0::2]) & (q < b[i, k, 1::2]), axis=1) for k in range(len(grip.boxes) + 1)]
+        first = next((k for k in range(len(grip.boxes)) if inside[k].any()), -1)
+        assert c.part[i] == first
+        assert c.n_collision[i] == np.any(inside[:-1], axis=0).sum()
+        assert c.n_inner[i] == inside[-1].sum()  # closed inner bounds: ties have probability 0 here
+
+
+def test_table_points_and_scene_from_frame(synth_root):
+    from gtg_data.graspnet import GraspNetRoot
+    from gtg_data.labels import table_points
+
+    tp = table_points()
+    assert tp.shape == (125 * 125 * 6, 3)
+    np.testing.assert_allclose(np.unique(tp[:, 2]), [-0.05, -0.04, -0.03, -0.02, -0.01, 0.0], atol=1e-12)
+    root = GraspNetRoot(synth_root)
+    frame = root.scene(0).camera("realsense").frame(1)
+    scene = SceneModel.from_frame(frame, root)
+    assert scene.object_ids.tolist() == [int(i) for i in frame.object_ids]
+    # back in the table frame the table points are the grid again and the objects stand on z >= 0
+    T = np.asarray(frame.camera_pose_table)
+    back = scene.table_points @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(back, tp, atol=1e-6)
+    z = np.concatenate(scene.object_points) @ T[2, :3] + T[2, 3]
+    assert z.min() > -0.01

@@ -7,11 +7,16 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import random_csr, random_store
+from test_loader_helpers import random_csr, random_store, torch_single_thread
 
 from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_LOW_QUALITY
 from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, RebalancedSampler, densify, take_graphs
 
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_single_thread():
+        yield
 
 def _cfg(**kw):
     base = dict(num_collision=300, num_low_quality=200, batch_size=50, block_graphs=128, shuffle_buffer=512)

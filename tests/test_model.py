@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import random_csr
+from test_loader_helpers import random_csr, torch_single_thread
 
 from gtg_data.loader import densify, to_pyg_batch, to_torch
 from gtg_data.model import (
@@ -19,6 +19,11 @@ from gtg_data.model import (
 )
 from gtg_data.model.net import DenseSAGEMax
 
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_single_thread():
+        yield
 
 def _batch(n=12, seed=0, **kw):
     return to_torch(densify(random_csr(n, seed, **kw), 140))
@@ -101,8 +106,8 @@ def test_graph_score_depends_on_graph_only():
 
 def test_tiny_overfit_drives_mse_down():
     torch.manual_seed(3)
-    b = _batch(64, seed=5)
-    y = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, 64).astype(np.float32))
+    b = _batch(48, seed=5, max_nodes=40)
+    y = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, 48).astype(np.float32))
     m = GtGNet(GtGNetConfig(hidden=32))
     opt = torch.optim.Adam(m.parameters(), lr=0.01)
     losses = []

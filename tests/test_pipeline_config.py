@@ -150,3 +150,14 @@ def test_plan_units():
     assert plan.build == [units[2], units[3], units[4]]
     forced = plan_units(units, entries, "C", "L", force=True)
     assert forced.build == units and not forced.skip and not forced.relabel
+
+
+def test_failure_descriptions():
+    from gtg_data.pipeline.runner import describe_failure
+
+    class KilledWorker(Exception):
+        pass
+
+    assert describe_failure(ValueError("bad\nmore")) == "ValueError: bad"
+    assert describe_failure(RuntimeError()) == "RuntimeError: (no message)"
+    assert "worker process died" in describe_failure(KilledWorker("task x"))

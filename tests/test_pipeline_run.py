@@ -42,6 +42,13 @@ def reference(tmp_path_factory):
     store = d / "store.zarr"
     summary = run_pipeline(_cfg(root, store), stages=FAKE_STAGES, show_progress=False)
     assert summary.ok and len(summary.built) == 12, summary.format()
+    s = open_store(store)
+    counts = summary.dataset  # graphs per camera and class, from the store's columns
+    assert sum(map(sum, counts.values())) == s.num_graphs
+    cam, cls = s.column("camera"), s.column("cls")
+    assert counts["kinect"] == [int(np.sum((cam == 0) & (cls == c))) for c in range(3)]
+    text = summary.format()
+    assert "12 built" in text and f"total {s.num_graphs}" in text
     return root, store, store_content_hash(store)
 
 

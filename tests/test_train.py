@@ -8,13 +8,18 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import random_store
+from test_loader_helpers import random_store, torch_single_thread
 
 from gtg_data.errors import GtgDataError
 from gtg_data.loader import LoaderConfig
 from gtg_data.model import GtGNetConfig, read_checkpoint
 from gtg_data.train import TrainConfig, load_trained_ensemble, scene_folds, train_ensemble
 
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_single_thread():
+        yield
 
 def _cfg(**kw):
     base = dict(epochs=3, ensemble=2, lr=0.01, device="cpu", plot_every=2,

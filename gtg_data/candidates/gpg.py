@@ -225,12 +225,12 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
                center=np.zeros((K, S)), surface=np.zeros((K, S)), gpg_width_raw=np.zeros((K, S)),
                object_width=np.zeros((K, S)), half=np.zeros((K, S), bool), full=np.zeros((K, S), bool))
 
-    flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius, workers=-1))
+    # unsorted lists: every later use is an order-independent reduction (min, max, count)
+    flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius, workers=-1, return_sorted=False))
     seg = np.repeat(np.arange(S), np.diff(ptr_all))
-    d = pts[flat] - centres[seg]
-    dn = np.einsum("ij,ij->i", d, normal[seg])
-    db = np.einsum("ij,ij->i", d, binormal[seg])
-    qz = -np.einsum("ij,ij->i", d, axis[seg])
+    frames = np.stack([normal, binormal, axis], axis=2)  # (S, 3, 3), columns n, b, a
+    proj = np.einsum("ij,ijk->ik", pts[flat] - centres[seg], frames[seg])  # (m, 3): d.n, d.b, d.a
+    dn, db, qz = proj[:, 0], proj[:, 1], -proj[:, 2]
     keep = np.abs(qz) < hh  # crop to the slab |q_z| < hh (independent of theta)
     n_crop = np.bincount(seg[keep], minlength=S)
     n_all = np.diff(ptr_all)

@@ -66,8 +66,9 @@ class CaptureSource(ABC):
     def capture(self) -> Capture:
         """Grab one frame (blocking)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, sources without a device keep the default
         """Release the device (no-op for simulated sources)."""
+        return None
 
     def __iter__(self) -> Iterator[Capture]:
         while True:

@@ -24,18 +24,28 @@ class CellSceneConfig:
     min_size: float = 0.03  # smallest object dimension [design choice: graspable by a 10 cm gripper]
     max_size: float = 0.08  # largest sampled dimension of box-like families [design choice]
     max_size_tall: float = 0.14  # largest dimension for bottle/cup/cone (synth needs >= 0.135 for bottles)
-    placement_radius: float = 0.10  # object centres within this disc around the workspace centre
+    placement_radius: float = 0.12  # object centres within this disc around the workspace centre
     table_z: float = -0.58  # table top height in the base frame (the Delta reaches it, see docs/robot.md)
     table_size: tuple[float, float] = (1.0, 1.0)  # table slab x, y extent
     table_thickness: float = 0.05  # slab below the top
     camera_eye: tuple[float, float, float] = (0.0, -0.32, 0.0)  # Kinect position in the base frame
     camera_target: tuple[float, float, float] = (0.0, 0.0, -0.58)  # point the Kinect looks at
+    camera_to_base: tuple[float, ...] | None = None  # 16 values (row-major 4x4) from a calibration file;
+    #   overrides camera_eye/camera_target when given
 
     def __post_init__(self):
         if not 1 <= self.min_objects <= self.max_objects:
             raise ValueError(f"CellSceneConfig: need 1 <= min_objects <= max_objects, got {self.min_objects}-{self.max_objects}")
         if len(self.catalogue_models) < self.max_objects:
             raise ValueError(f"CellSceneConfig: {len(self.catalogue_models)} catalogue models < max_objects {self.max_objects}")
+
+    def camera_pose(self) -> np.ndarray:
+        """T_base<-camera optical frame: the calibration when given, else look-at from eye to target."""
+        if self.camera_to_base is not None:
+            return np.asarray(self.camera_to_base, np.float64).reshape(4, 4)
+        from gtg_data.capture.simulated import look_at
+
+        return look_at(self.camera_eye, self.camera_target)
 
     @property
     def table_to_base(self) -> np.ndarray:

@@ -147,7 +147,6 @@ class HeuristicScorer(Scorer):
         return self._combine(per_box, y_sum, w)
 
     def _score_chunk(self, tree, pts, g: GraspArray) -> np.ndarray:
-        c = self.config
         w, d, h = (g.widths.astype(np.float64), g.depths.astype(np.float64), g.heights.astype(np.float64))
         bounds = self._bounds(w, d, h)  # (G, B+2, 6): collision boxes, tip slab, inner region
         reach = self.gripper.reach(w, d, h) + self.config.collision_margin * np.sqrt(3.0)
@@ -180,7 +179,7 @@ def _integral(vol: np.ndarray) -> np.ndarray:
     return out
 
 
-def _box_sums(I: np.ndarray, i_lo: np.ndarray, i_hi: np.ndarray) -> np.ndarray:
+def _box_sums(integral: np.ndarray, i_lo: np.ndarray, i_hi: np.ndarray) -> np.ndarray:
     """Sums over inclusive cell ranges [i_lo, i_hi] (..., 3) from an integral volume; empty ranges give 0."""
     a, b = i_lo, i_hi + 1
     total = np.zeros(a.shape[:-1])
@@ -191,7 +190,7 @@ def _box_sums(I: np.ndarray, i_lo: np.ndarray, i_hi: np.ndarray) -> np.ndarray:
                 x = b[..., 0] if cx else a[..., 0]
                 y = b[..., 1] if cy else a[..., 1]
                 z = b[..., 2] if cz else a[..., 2]
-                total += sign * I[x, y, z]
+                total += sign * integral[x, y, z]
     return np.round(total, 9)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import gtg_data
 from gtg_data.capture.cloud import CloudProcessConfig
 from gtg_data.capture.kinect import KinectV1Config
-from gtg_data.capture.simulated import SimulatedKinect, look_at
+from gtg_data.capture.simulated import SimulatedKinect
 from gtg_data.cell.judge import judge_grasp
 from gtg_data.cell.pipeline import PolicyConfig, plan_attempt
 from gtg_data.cell.scene import Catalogue, CellSceneConfig
@@ -116,7 +116,7 @@ def session_metadata(config: CellConfig, scorer, seed: int, num_scenes: int, obj
                         "objects": list(objects), "config_hash": config_hash(cfg), "config": cfg,
                         "created_unix": time.time()},
         "gtg.robot": {"geometry": to_dict(config.geometry), "tool": to_dict(config.tool), "kind": "simulated Delta"},
-        "gtg.calibration": {"camera_to_base": look_at(config.scene.camera_eye, config.scene.camera_target).tolist(),
+        "gtg.calibration": {"camera_to_base": config.scene.camera_pose().tolist(),
                             "table_z": config.scene.table_z},
         "gtg.model": scorer.describe(),
     }
@@ -140,7 +140,7 @@ def run_cell(out_dir: str | Path, num_scenes: int = 5, seed: int = 0, objects: t
     rng = np.random.default_rng(seed)
     catalogue = Catalogue(config.scene)
     clock = _Clock()
-    T_cam = look_at(config.scene.camera_eye, config.scene.camera_target)
+    T_cam = config.scene.camera_pose()
     camera = SimulatedKinect(T_cam, config.camera, seed=seed, clock=clock)
     driver = SimulatedDeltaDriver(config.geometry, config.tool, clock=clock)
     results: list[SceneResult] = []

@@ -35,6 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", default="cell_session", help="output folder (default ./cell_session)")
     p.add_argument("--max-attempts", type=int, default=None, help="attempt limit per scene (default 2 x objects)")
     p.add_argument("--gripper", default="evaluator", help="gripper model of the outcome physics (default evaluator)")
+    p.add_argument("--calibration", default=None,
+                   help="TOML/JSON with the 4x4 'camera_to_base' of the Kinect (default: the built-in cell layout)")
     p.add_argument("--image-scale", type=float, default=1.0, help="scale the 640x480 Kinect image (e.g. 0.5 for speed)")
     p.set_defaults(func=run)
 
@@ -50,6 +52,11 @@ def run(args) -> int:
     if not 0.1 <= args.image_scale <= 1.0:
         raise ValueError(f"--image-scale must be in [0.1, 1], got {args.image_scale}")
     config = CellConfig(gripper=args.gripper, max_attempts=args.max_attempts)
+    if args.calibration:
+        from gtg_data.capture import load_calibration
+
+        T = load_calibration(args.calibration).camera_to_base
+        config = replace(config, scene=replace(config.scene, camera_to_base=tuple(T.ravel().tolist())))
     if args.image_scale != 1.0:
         config = replace(config, camera=config.camera.scaled(args.image_scale))
     scorer = make_scorer(args.scorer, args.ensemble, HeuristicConfig(gripper=args.gripper))

@@ -116,8 +116,8 @@ def boxes_hit_table(
     centre = 0.5 * (lo + hi)
     half = 0.5 * np.clip(hi - lo, 0, None)
     Rt = camera_to_table[:3, :3] @ np.asarray(R, np.float64)  # (G, 3, 3) gripper -> table
-    c = np.einsum("gij,gbj->gbi", Rt, centre) + (np.asarray(t, np.float64) @ camera_to_table[:3, :3].T
-                                                 + camera_to_table[:3, 3])[:, None, :]
+    t_tab = np.einsum("ij,gj->gi", camera_to_table[:3, :3], np.asarray(t, np.float64)) + camera_to_table[:3, 3]
+    c = np.einsum("gij,gbj->gbi", Rt, centre) + t_tab[:, None, :]
     r = np.einsum("gij,gbj->gbi", np.abs(Rt), half)  # (G, B, 3) half extent along table axes
     s_lo = np.array([-half_size, -half_size, -thickness])
     s_hi = np.array([half_size, half_size, 0.0])

@@ -4,7 +4,8 @@ grasp_label/XXX_labels.npz per object of models/: points (Np,3) surface points, 
 [angle, depth, width], collision (Np,300,12,4) object self-collision with the gripper, scores (Np,300,12,4)
 the smallest friction coefficient on GraspNet's 0.1..1.0 grid at which the grasp is force closure (-1 none).
 collision_label/scene_XXXX/collision_labels.npz: arr_i per object in object_id_list order, True = the grasp
-collides with the table or another object in that scene.
+collides with the table, another object or the object itself in that scene (self-collision included because
+graspnetAPI's loadGrasp and the baseline read only this mask).
 
 Width per grasp: the jaw opening needed, 2 * max |y| of the object's voxelised points inside the finger
 slab (the gripper's inner x/z range at that depth) plus `width_margin`, clipped to `max_width`; a slab with
@@ -35,7 +36,7 @@ from gtg_data.graspnet.views import (
 )
 from gtg_data.labels.collision import boxes_hit_table, count_points
 from gtg_data.labels.contacts import cast_jaws, min_friction, quantize_mu
-from gtg_data.labels.gripper import Gripper, load_gripper
+from gtg_data.labels.gripper import Gripper, load_gripper, reach_of_bounds
 from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
@@ -178,7 +179,7 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
 def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], object_points: list[np.ndarray],
                            camera_to_table: np.ndarray | None, gripper: Gripper,
                            config: DenseLabelConfig = DenseLabelConfig()) -> list[np.ndarray]:
-    """arr_i per object: (Np,300,12,4) True where the grasp hits the table or another object of the scene.
+    """arr_i per object: (Np,300,12,4) True where the grasp hits the table, another object or itself.
 
     labels: each object's dense labels (object frame); poses: T_cam<-obj; object_points: voxelised camera-frame
     model points per object.
@@ -195,14 +196,16 @@ def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], object_p
         w = lab["offsets"][..., 2].reshape(-1).astype(np.float64)
         d = np.broadcast_to(depths, (n, F, D)).reshape(-1)
         h = np.full(len(w), config.height)
-        hit = np.zeros(len(w), bool)
+        # the object's own self-collision is part of "collides with the scene": graspnetAPI's loadGrasp and
+        # the baseline read only this mask, never the per-object `collision` key (graspnet.md §d.2)
+        hit = np.asarray(lab["collision"], bool).reshape(-1).copy()
+        b = gripper.all_bounds(w, d, h)
         if camera_to_table is not None:
-            b = gripper.all_bounds(w, d, h)[:, : len(gripper.boxes)]
-            hit |= boxes_hit_table(R, t, b, camera_to_table).any(axis=1)
+            hit |= boxes_hit_table(R, t, b[:, : len(gripper.boxes)], camera_to_table).any(axis=1)
         others = [p for k, p in enumerate(object_points) if k != i]
         if others:
             pts = np.concatenate(others)
-            reach = gripper.reach(w, d, h)
+            reach = reach_of_bounds(b)
             near = np.zeros(len(t), bool)
             for o in others:  # only grasps whose bounding sphere reaches a neighbour's box are tested
                 lo, hi = o.min(axis=0), o.max(axis=0)
@@ -265,7 +268,7 @@ def write_dense_labels(root, scene_ids, *, points_per_object: int = 64, gripper:
         for oid in ids:
             if oid not in labels:
                 g = groot.grasp_label(oid)
-                labels[oid] = {"points": g.points, "offsets": np.asarray(g.offsets)}
+                labels[oid] = {"points": g.points, "offsets": np.asarray(g.offsets), "collision": g.collision}
             labs.append(labels[oid])
             poses.append(np.asarray(frame.object_poses[oid], np.float64))
             vox = voxel_downsample_mean(np.asarray(groot.model(oid).points, np.float64), config.voxel_size)

@@ -32,8 +32,10 @@ class Box:
 
     def bounds(self, w, d, h) -> np.ndarray:
         """(G, 6) bounds of this box for G grasps."""
-        wdh = np.stack([np.ones_like(w), w, d, h], axis=1).astype(np.float64)
-        return wdh @ self.coef.T
+        w, d, h = (np.asarray(v, np.float64).reshape(-1, 1) for v in (w, d, h))
+        c = self.coef
+        # explicit affine sum, not a BLAS product: (G,4)x(4,6) gains nothing from threads
+        return c[:, 0] + w * c[:, 1] + d * c[:, 2] + h * c[:, 3]
 
     def volume(self, w, d, h) -> np.ndarray:
         b = self.bounds(w, d, h)
@@ -76,9 +78,7 @@ class Gripper:
 
     def reach(self, w, d, h) -> np.ndarray:
         """(G,) largest distance of any box corner from the grasp point (bounding sphere radius)."""
-        b = self.all_bounds(w, d, h)
-        ext = np.maximum(np.abs(b[..., 0::2]), np.abs(b[..., 1::2]))  # (G, B+1, 3)
-        return np.linalg.norm(ext, axis=2).max(axis=1)
+        return reach_of_bounds(self.all_bounds(w, d, h))
 
     def collision_volume(self, w, d, h) -> np.ndarray:
         w, d, h = (np.asarray(v, np.float64).reshape(-1) for v in (w, d, h))
@@ -103,6 +103,12 @@ class Gripper:
             vol = self.inner_volume(w, d, h) / self.empty.voxel_size**3
             empty = n_inner / np.maximum(vol, 1e-12) < self.empty.threshold
         return collided, empty
+
+
+def reach_of_bounds(b: np.ndarray) -> np.ndarray:
+    """(G,) largest corner distance from the origin of boxes b (G, B, 6)."""
+    ext = np.maximum(np.abs(b[..., 0::2]), np.abs(b[..., 1::2]))  # (G, B, 3)
+    return np.sqrt((ext * ext).sum(axis=2)).max(axis=1)
 
 
 def _box(doc: dict) -> Box:

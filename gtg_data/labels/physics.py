@@ -110,8 +110,8 @@ def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, to
             continue
         sel = np.nonzero(todo & (object_index == k))[0]
         T = scene.poses[k]
-        c_obj = (centers[sel] - T[:3, 3]) @ T[:3, :3]
-        axis_obj = R[sel, :, 1] @ T[:3, :3]
+        c_obj = np.einsum("ni,ij->nj", centers[sel] - T[:3, 3], T[:3, :3])  # R_obj^T (c - t_obj)
+        axis_obj = np.einsum("ni,ij->nj", R[sel, :, 1], T[:3, :3])
         mu[sel] = min_friction(cast_jaws(rc, c_obj, axis_obj, grasps.widths[sel].astype(np.float64)))
     return mu
 

@@ -148,7 +148,7 @@ def read_session(path: str | Path, topics_wanted: set[str] | None = None) -> Ses
     skipped: dict[str, int] = {}
     proto = DecoderFactory()
     with open(path, "rb") as fh:
-        reader = StreamReader(fh, record_size_limit=1 << 31)
+        reader = StreamReader(fh, validate_crcs=True, record_size_limit=1 << 31)  # chunk CRCs catch corruption
         it = reader.records
         while True:
             try:

@@ -9,16 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
 
 
-@lru_cache(maxsize=4)
 def _root(path: str):
-    """One GraspNetRoot per worker process and root path (its lazy caches are then shared by units)."""
+    """A fresh GraspNetRoot per task: its model cache is unbounded, so it must not outlive the task on a
+    long-lived worker (the bounded _MODEL_CACHE below keeps the voxelised models across units instead)."""
     from gtg_data.graspnet import GraspNetRoot
 
     return GraspNetRoot(path)

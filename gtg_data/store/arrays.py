@@ -2,34 +2,40 @@
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 
 import numpy as np
-import zarr
+import zarr.api.asynchronous as zasync
 from zarr.codecs import BloscCodec
+from zarr.core.sync import sync
 
 from gtg_data.store.layout import StoreLayout
 
 
-def write_array(zstore, name: str, data: np.ndarray, chunk_rows: int, shard_rows: int, layout: StoreLayout):
+async def _write_one(zstore, name, data, chunk_rows, shard_rows, layout):
     """Create (overwrite) array `name` holding data, chunked along axis 0; the shard never exceeds the data."""
     data = np.ascontiguousarray(data)
     n = data.shape[0]
     shard = min(shard_rows, max(chunk_rows, -(-n // chunk_rows) * chunk_rows))
     tail = tuple(data.shape[1:])
-    arr = zarr.create_array(
-        store=zstore,
-        name=name,
-        shape=data.shape,
-        dtype=data.dtype,
-        chunks=(chunk_rows, *tail),
-        shards=(shard, *tail),
-        compressors=BloscCodec(cname=layout.codec, clevel=layout.clevel, shuffle=layout.shuffle),
+    arr = await zasync.create_array(
+        store=zstore, name=name, shape=data.shape, dtype=data.dtype, chunks=(chunk_rows, *tail),
+        shards=(shard, *tail), compressors=BloscCodec(cname=layout.codec, clevel=layout.clevel, shuffle=layout.shuffle),
         overwrite=True,
     )
     if n:
-        arr[...] = data
-    return arr
+        await arr.setitem(Ellipsis, data)
+
+
+def write_arrays(zstore, specs, layout: StoreLayout) -> None:
+    """Write many arrays concurrently: specs = [(name, data, chunk_rows, shard_rows)]; one event-loop round trip,
+    so metadata I/O and Blosc encoding of different arrays overlap."""
+
+    async def run():
+        await asyncio.gather(*(_write_one(zstore, n, d, c, s, layout) for n, d, c, s in specs))
+
+    sync(run())
 
 
 def content_hash(arrays: dict[str, np.ndarray]) -> str:

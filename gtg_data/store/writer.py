@@ -18,7 +18,7 @@ from gtg_data.errors import StoreError
 from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.arrays import content_hash, write_array
+from gtg_data.store.arrays import content_hash, write_arrays
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.layout import (
     CANDIDATE_COLUMNS,
@@ -115,6 +115,9 @@ class StoreWriter:
             root.attrs.update({"gtg_format": FORMAT_NAME, "format_version": FORMAT_VERSION})
             zarr.open_group(store=self.fs.zarr_store, path=UNITS_GROUP, mode="a")
             self._write_meta()
+        if layout is not None and dataclasses.asdict(layout) != self.meta.layout:
+            log.warning("store %s keeps its recorded layout %s; the requested layout %s is ignored",
+                        self.url, self.meta.layout, dataclasses.asdict(layout))
         self.layout = self.meta.store_layout
 
     # ---------------------------------------------------------------- pickling for dask tasks
@@ -206,13 +209,13 @@ class StoreWriter:
                         "node_ptr": graphs.node_ptr, "n_inside": graphs.n_inside}
         lay = self.layout
         base = self._unit_group(key)
-        for name in ("node_xyz", "node_region", "nbr"):
-            write_array(self.fs.zarr_store, f"{base}/graphs/{name}", graph_arrays[name], lay.node_chunk, lay.node_shard, lay)
-        write_array(self.fs.zarr_store, f"{base}/graphs/node_ptr", graphs.node_ptr, lay.graph_chunk, lay.graph_shard, lay)
-        write_array(self.fs.zarr_store, f"{base}/graphs/n_inside", graphs.n_inside, lay.graph_chunk, lay.graph_shard, lay)
         cand_arrays = {"grasp": g.array, **cand}
-        for name, a in cand_arrays.items():
-            write_array(self.fs.zarr_store, f"{base}/candidates/{name}", a, lay.graph_chunk, lay.graph_shard, lay)
+        specs = [(f"{base}/graphs/{name}", graph_arrays[name], lay.node_chunk, lay.node_shard)
+                 for name in ("node_xyz", "node_region", "nbr")]
+        specs += [(f"{base}/graphs/{name}", graph_arrays[name], lay.graph_chunk, lay.graph_shard)
+                  for name in ("node_ptr", "n_inside")]
+        specs += [(f"{base}/candidates/{name}", a, lay.graph_chunk, lay.graph_shard) for name, a in cand_arrays.items()]
+        write_arrays(self.fs.zarr_store, specs, lay)
         label_hash = self._write_labels(key, lab)
         entry = self._entry(
             spec, "committed", num_graphs=n, num_nodes=int(graphs.node_ptr[-1]),
@@ -257,9 +260,8 @@ class StoreWriter:
         """Write labels into units/<key>/labels/<label_hash>/ (versioned, so a relabel commit is atomic)."""
         h = content_hash(lab)
         lay = self.layout
-        for name, a in lab.items():
-            write_array(self.fs.zarr_store, f"{self._unit_group(key)}/labels/{h}/{name}", a, lay.graph_chunk,
-                        lay.graph_shard, lay)
+        write_arrays(self.fs.zarr_store, [(f"{self._unit_group(key)}/labels/{h}/{name}", a, lay.graph_chunk,
+                                           lay.graph_shard) for name, a in lab.items()], lay)
         return h
 
     def write_labels(self, unit, labels, config_hashes: dict | None = None) -> dict:

@@ -172,7 +172,9 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
                                         if k not in ("epochs", "device", "num_workers")}),
             "store": str(getattr(store, "url", "in-memory")), "store_hash": store_hash(store),
             "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
-            "scenes": [int(s) for s in all_scenes]}
+            "scenes": [int(s) for s in all_scenes],
+            # the recipe the store was built with: inference rebuilds candidates and graphs the same way
+            "pipeline_config": getattr(getattr(store, "meta", None), "pipeline_config", None)}
     _check_out_dir(out, resume, base)
     device = resolve_device(config.device)
     members = []

@@ -1,0 +1,114 @@
+"""`gtg-data predict`: score grasp candidates with a trained ensemble and write graspnet-baseline dumps."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DESCRIPTION = """Predict grasps with a trained ensemble (the run folder of `gtg-data train`). Inputs, one of:
+  a dataset frame        --root ROOT --scene S --camera C --frame F   (or --scenes/--frames for many frames)
+  a depth image          --depth depth.png --intrinsics K.npy [--mask mask.png] [--factor-depth 1000]
+  a point cloud          --cloud cloud.npy|cloud.ply                  (GPG on the cloud only, no inpainting)
+Candidates: dual-cloud GPG + NMS (depth inputs); graphs: inside/outside FPS 70+70, kNN 5, as the store's
+recipe (recorded in the ensemble manifest; --recipe overrides); score: mean of the ensemble. Writes
+DUMP/scene_XXXX/<camera>/NNNN.npy ((N,17) float32, sorted by score, score column = ensemble score) that
+`gtg-data evaluate` and the official evaluator read, and a PNG of the top grasps beside each."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("predict", help="score grasps with a trained ensemble into a dump folder",
+                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", type=Path, required=True, help="training run folder (holding ensemble.json)")
+    p.add_argument("--dump", type=Path, required=True, help="output dump folder")
+    p.add_argument("--root", type=Path, help="GraspNet root (real or synthesized)")
+    p.add_argument("--camera", choices=("realsense", "kinect"), default="realsense")
+    p.add_argument("--scene", type=int, help="scene id (with --root)")
+    p.add_argument("--frame", type=int, help="frame id (with --root and --scene)")
+    p.add_argument("--scenes", help="many scenes, e.g. '100-109' (with --root)")
+    p.add_argument("--frames", help="frame ids, e.g. '0-3' or '0,10,20' (default: every frame on disk)")
+    p.add_argument("--depth", type=Path, help="depth PNG (uint16)")
+    p.add_argument("--intrinsics", type=Path, help="(3,3) camera matrix .npy (with --depth)")
+    p.add_argument("--mask", type=Path, help="workspace mask PNG (with --depth; default: every valid pixel)")
+    p.add_argument("--factor-depth", type=float, default=1000.0, help="depth PNG units per metre (default 1000)")
+    p.add_argument("--cloud", type=Path, help="camera-frame point cloud .npy (P,3) or .ply")
+    p.add_argument("--recipe", type=Path, help="pipeline recipe TOML for candidates/graphs (default: recorded)")
+    p.add_argument("--batch-size", type=int, default=2048, help="graphs per scoring batch (default 2048)")
+    p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--plot-top", type=int, default=30, help="grasps drawn in the PNG (0: no PNG; default 30)")
+    p.add_argument("--members", help="use only these ensemble members, e.g. '0' (default: all)")
+    p.set_defaults(func=run)
+
+
+def _single_out(args, grasps, points, scene: int, frame: int, camera: str) -> dict:
+    from gtg_data.predict import plot_top_grasps, write_dump
+
+    path = write_dump(args.dump, scene, camera, frame, grasps)
+    if args.plot_top:
+        plot_top_grasps(path.with_suffix(".png"), points, grasps, args.plot_top, f"{path.parent.parent.name} {camera}")
+    return {"path": str(path), "num_grasps": len(grasps),
+            "top_scores": [round(float(s), 4) for s in grasps.scores[:5]]}
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from gtg_data.evaluation import parse_ranges
+    from gtg_data.predict import (
+        PredictConfig,
+        load_cloud_file,
+        predict_cloud,
+        predict_depth,
+        predict_frames,
+        resolve_pipeline_config,
+    )
+    from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
+
+    modes = [bool(args.root), bool(args.depth), bool(args.cloud)]
+    if sum(modes) != 1:
+        raise ValueError("give exactly one input: --root (dataset frames), --depth (+ --intrinsics) or --cloud")
+    device = resolve_device(args.device)
+    manifest = read_manifest(args.model)
+    members = parse_ranges(args.members) if args.members else None
+    ens = load_trained_ensemble(args.model, map_location=device, members=members).to(device)
+    inside_only = bool(manifest["config"]["loader"].get("inside_only", False))
+    cfg = PredictConfig(batch_size=args.batch_size, seed=args.seed, device=args.device, inside_only=inside_only,
+                        plot_top=args.plot_top)
+    pcfg = resolve_pipeline_config(args.recipe, manifest)
+    if args.root:
+        if args.scenes:
+            scenes = parse_ranges(args.scenes)
+        elif args.scene is not None:
+            scenes = [args.scene]
+        else:
+            raise ValueError("--root needs --scene (and --frame) or --scenes")
+        frames = parse_ranges(args.frames) if args.frames else ([args.frame] if args.frame is not None else None)
+        out = predict_frames(args.root, scenes, args.camera, frames, ens, pcfg, args.dump, cfg,
+                             plots_dir=args.dump / "plots" if args.plot_top else None, device=device)
+        print(json.dumps({"dump": str(args.dump), "frames": out}, indent=2))
+        return 0
+    if args.depth:
+        import cv2
+
+        if not args.intrinsics:
+            raise ValueError("--depth needs --intrinsics K.npy")
+        raw = cv2.imread(str(args.depth), cv2.IMREAD_UNCHANGED)
+        if raw is None or raw.ndim != 2:
+            raise ValueError(f"--depth {args.depth}: not a single-channel PNG")
+        K = np.load(args.intrinsics, allow_pickle=False)
+        if K.shape != (3, 3):
+            raise ValueError(f"--intrinsics {args.intrinsics}: expected a (3,3) matrix, got {K.shape}")
+        mask = None
+        if args.mask:
+            m = cv2.imread(str(args.mask), cv2.IMREAD_UNCHANGED)
+            if m is None or m.shape[:2] != raw.shape:
+                raise ValueError(f"--mask {args.mask}: unreadable or not the depth image's size {raw.shape}")
+            mask = (m if m.ndim == 2 else m[..., 0]) > 0
+        grasps, points = predict_depth(raw.astype(np.float32) / args.factor_depth, K, mask, ens, pcfg, cfg, device=device)
+    else:
+        grasps, points = predict_cloud(load_cloud_file(args.cloud), ens, pcfg, cfg, device=device)
+    scene = args.scene if args.scene is not None else 0
+    frame = args.frame if args.frame is not None else 0
+    print(json.dumps(_single_out(args, grasps, points, scene, frame, args.camera), indent=2))
+    return 0

@@ -1,0 +1,75 @@
+"""`gtg-data train`: train the GtG 2.0 ensemble on a graph store (paper, sub:m5)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DESCRIPTION = """Train the ensemble of GtG 2.0 scorers on a gtg-data store. Each member has its own seed and
+scene-level fold (about 10 % of the training scenes held out, at least one; the folds rotate), is trained with
+Adam and an MSE loss on the score, on rebalanced epoch sets redrawn every --resample-every epochs (all feasible
+graphs + 50,000 collision + 50,000 low-quality), and keeps the checkpoint of lowest validation MSE.
+Writes DIR/member_<i>/{best.pt,last.pt,metrics.csv,loss_curve.png}, DIR/loss_curves.png and DIR/ensemble.json.
+--resume continues an interrupted run from each member's last checkpoint (model, optimizer, sampler, epoch)."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train the GNN ensemble on a graph store", description=DESCRIPTION,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("store", help="graph store path or URL (written by `gtg-data run`)")
+    p.add_argument("--out", type=Path, required=True, help="output folder of the training run")
+    p.add_argument("--config", type=Path, help="TOML with a [train] table (and [train.loader], [train.model])")
+    p.add_argument("--epochs", type=int, help="epochs per model (default 500, the paper's)")
+    p.add_argument("--ensemble", type=int, help="number of models (default 5)")
+    p.add_argument("--batch-size", type=int, help="graphs per batch (default 256)")
+    p.add_argument("--lr", type=float, help="Adam learning rate (default 0.01)")
+    p.add_argument("--resample-every", type=int, help="epochs between redraws of the epoch set (default 10)")
+    p.add_argument("--num-collision", type=int, help="collision graphs per epoch set (default 50000)")
+    p.add_argument("--num-low-quality", type=int, help="low-quality graphs per epoch set (default 50000)")
+    p.add_argument("--scenes", help="train only on these scenes, e.g. '0-89' (default: every scene of the store)")
+    p.add_argument("--inside-only", action="store_true", help="drop outside nodes (ablation: inside points only)")
+    p.add_argument("--hidden", type=int, help="hidden width d_h (default 71: 0.11 M parameters per model)")
+    p.add_argument("--seed", type=int, help="base seed (default 0)")
+    p.add_argument("--workers", type=int, help="DataLoader worker processes (default 0)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto: CUDA when present")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoints")
+    p.set_defaults(func=run)
+
+
+def build_config(args):
+    """TrainConfig from --config and the flags (flags win)."""
+    import dataclasses
+
+    from gtg_data.config import from_dict, load_toml
+    from gtg_data.train import TrainConfig
+
+    cfg = TrainConfig()
+    if args.config:
+        cfg = from_dict(TrainConfig, load_toml(args.config).get("train", {}), f"{args.config}[train]")
+    top = {k: v for k, v in {"epochs": args.epochs, "ensemble": args.ensemble, "lr": args.lr, "seed": args.seed,
+                             "num_workers": args.workers, "device": args.device}.items() if v is not None}
+    loader = {k: v for k, v in {"batch_size": args.batch_size, "resample_every": args.resample_every,
+                                "num_collision": args.num_collision,
+                                "num_low_quality": args.num_low_quality}.items() if v is not None}
+    if args.inside_only:
+        loader["inside_only"] = True
+    model = {"hidden": args.hidden} if args.hidden is not None else {}
+    return dataclasses.replace(cfg, **top, loader=dataclasses.replace(cfg.loader, **loader),
+                               model=dataclasses.replace(cfg.model, **model))
+
+
+def run(args) -> int:
+    from gtg_data.evaluation import parse_ranges
+    from gtg_data.store import open_store
+    from gtg_data.train import train_ensemble
+
+    cfg = build_config(args)
+    store = open_store(args.store)
+    scenes = parse_ranges(args.scenes) if args.scenes else None
+    man = train_ensemble(store, args.out, cfg, resume=args.resume, scenes=scenes)
+    rows = [{"member": m["index"], "val_scenes": m["val_scenes"], "best_epoch": m["best_epoch"],
+             "best_val_mse": m["best_val_mse"]} for m in man["members"]]
+    print(json.dumps({"out": str(args.out), "device": man["device"], "num_parameters_total": man["num_parameters_total"],
+                      "members": rows}, indent=2))
+    return 0

@@ -1,0 +1,17 @@
+"""Inference: dual-cloud GPG + NMS -> graphs -> ensemble mean -> graspnet-baseline dump files + PNG."""
+
+from gtg_data.predict.config import PredictConfig
+from gtg_data.predict.infer import (
+    load_cloud_file,
+    plot_top_grasps,
+    predict_candidates,
+    predict_cloud,
+    predict_depth,
+    predict_frame,
+    score_graphs,
+    write_dump,
+)
+from gtg_data.predict.runner import predict_frames, resolve_pipeline_config
+
+__all__ = ["PredictConfig", "score_graphs", "predict_candidates", "predict_depth", "predict_frame", "predict_cloud",
+           "write_dump", "load_cloud_file", "plot_top_grasps", "predict_frames", "resolve_pipeline_config"]

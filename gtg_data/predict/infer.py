@@ -1,0 +1,159 @@
+"""Inference: candidates (dual-cloud GPG + NMS) -> graphs -> ensemble mean -> grasps sorted by score.
+
+The candidate and graph stages are the dataset pipeline's own (gtg_data.pipeline.stages), so a model sees
+at inference exactly the kind of graphs it was trained on.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.grasp import GraspArray
+from gtg_data.loader.stream import dense_batches
+from gtg_data.predict.config import PredictConfig
+
+log = logging.getLogger(__name__)
+
+
+def score_graphs(ensemble, csr, config: PredictConfig = PredictConfig(), device=None) -> np.ndarray:
+    """Ensemble mean score of every graph of `csr` (batched), float32 (N,)."""
+    n = len(csr.node_ptr) - 1
+    if n == 0:
+        return np.zeros(0, np.float32)
+    device = device or next(ensemble.parameters()).device
+    k = np.asarray(csr.nbr).shape[1]
+    batches = dense_batches(csr, config.batch_size, config.max_nodes, inside_only=config.inside_only, k=k)
+    return ensemble.score_batches(batches, device).numpy().astype(np.float32)
+
+
+def _sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:
+    arr = grasps.array.copy()
+    arr[:, 0] = scores
+    order = np.argsort(-scores, kind="stable")
+    return GraspArray(arr[order])
+
+
+def predict_candidates(points: np.ndarray, grasps: GraspArray, ensemble, pipeline_cfg,
+                       config: PredictConfig = PredictConfig(), device=None) -> GraspArray:
+    """Score given candidates on a camera-frame cloud; (N, 17) sorted by ensemble score (column 0)."""
+    from gtg_data.pipeline.stages import make_graphs
+
+    if len(grasps) == 0:
+        warnings.warn("no grasp candidates: the prediction is empty (0, 17)", stacklevel=2)
+        return GraspArray.empty()
+    csr = make_graphs(np.asarray(points, np.float32), grasps, pipeline_cfg)
+    return _sorted_with_scores(grasps, score_graphs(ensemble, csr, config, device))
+
+
+def predict_depth(depth_m: np.ndarray, K: np.ndarray, workspace_mask, ensemble, pipeline_cfg,
+                  config: PredictConfig = PredictConfig(), seed: int | None = None, device=None):
+    """Dual-cloud candidates of a metric depth image, scored; returns (sorted GraspArray, graph cloud)."""
+    from gtg_data.candidates import dual_cloud_candidates
+    from gtg_data.geometry import backproject, voxel_downsample_mean
+
+    cands = dual_cloud_candidates(depth_m, K, workspace_mask, pipeline_cfg.candidates,
+                                  config.seed if seed is None else seed)
+    points, _ = backproject(depth_m, K, workspace_mask)
+    if pipeline_cfg.load.cloud_voxel_size > 0 and len(points):
+        points = voxel_downsample_mean(points, float(pipeline_cfg.load.cloud_voxel_size))
+    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device), points
+
+
+def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None):
+    """A dataset Frame through the pipeline's own stages; returns (sorted GraspArray, graph cloud)."""
+    from gtg_data.pipeline.stages import make_candidates, scene_points
+    from gtg_data.pipeline.units import Unit, unit_seed
+
+    seed = unit_seed(config.seed, Unit(int(frame.scene_id), frame.camera, int(frame.frame_id)))
+    cands = make_candidates(frame, pipeline_cfg, seed)
+    points = scene_points(frame, pipeline_cfg)
+    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device), points
+
+
+def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None):
+    """A bare camera-frame cloud: GPG on it (no depth image, so no inpainted second cloud), scored."""
+    from gtg_data.candidates import generate_gpg, prepare_cloud
+
+    pts = np.asarray(points, np.float32)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"point cloud must be (P, 3), got shape {pts.shape}")
+    cands = generate_gpg(prepare_cloud(pts, pipeline_cfg.candidates.cloud), pipeline_cfg.candidates.gpg, config.seed)
+    graph_pts = pts
+    if pipeline_cfg.load.cloud_voxel_size > 0 and len(pts):
+        from gtg_data.geometry import voxel_downsample_mean
+
+        graph_pts = voxel_downsample_mean(pts, float(pipeline_cfg.load.cloud_voxel_size))
+    return predict_candidates(graph_pts, cands.grasps, ensemble, pipeline_cfg, config, device), graph_pts
+
+
+def write_dump(dump, scene: int, camera: str, frame: int, grasps: GraspArray) -> Path:
+    """DUMP/scene_XXXX/<camera>/NNNN.npy, (N, 17) float32 (graspnet-baseline layout)."""
+    from gtg_data.evaluation import dump_path
+
+    path = dump_path(dump, scene, camera, frame)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arr = np.ascontiguousarray(grasps.array if len(grasps) else np.zeros((0, 17)), dtype=np.float32)
+    np.save(path, arr, allow_pickle=False)
+    return path
+
+
+def load_cloud_file(path) -> np.ndarray:
+    """(P, 3) float32 points from a .npy (no pickle) or .ply file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"--cloud {path}: file not found")
+    if path.suffix == ".npy":
+        pts = np.load(path, allow_pickle=False)
+    elif path.suffix == ".ply":
+        import open3d as o3d
+
+        pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)
+    else:
+        raise ValueError(f"--cloud {path}: expected a .npy or .ply file")
+    pts = np.asarray(pts, np.float32)
+    if pts.ndim != 2 or pts.shape[1] < 3 or len(pts) == 0:
+        raise ValueError(f"--cloud {path}: expected a non-empty (P, 3) array, got shape {pts.shape}")
+    return pts[:, :3]
+
+
+def plot_top_grasps(path, points: np.ndarray, grasps: GraspArray, top: int = 30, title: str = "") -> None:
+    """PNG: the cloud (x-y, coloured by depth) and the top grasps (approach arrows + jaw segments, colour = score)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
+    pts = np.asarray(points)
+    if len(pts):
+        sub = pts[np.random.default_rng(0).permutation(len(pts))[:20000]]
+        ax.scatter(sub[:, 0], sub[:, 1], c=sub[:, 2], s=0.5, cmap="gray", alpha=0.5)
+    g = grasps[: min(top, len(grasps))] if len(grasps) else grasps
+    if len(g):
+        t, R, w = g.translations, g.rotations, g.widths
+        closing = R[:, :, 1]
+        approach = R[:, :, 0]
+        a = t - closing * (w[:, None] / 2)
+        b = t + closing * (w[:, None] / 2)
+        cmap = plt.get_cmap("viridis")
+        s = g.scores
+        norm = (s - s.min()) / (np.ptp(s) + 1e-9)
+        for i in range(len(g)):  # drawing only: one line per plotted grasp (at most `top`)
+            c = cmap(norm[i])
+            ax.plot([a[i, 0], b[i, 0]], [a[i, 1], b[i, 1]], color=c, lw=1.5)
+            ax.arrow(t[i, 0] - approach[i, 0] * 0.03, t[i, 1] - approach[i, 1] * 0.03, approach[i, 0] * 0.03,
+                     approach[i, 1] * 0.03, color=c, width=0.0004, length_includes_head=True)
+        sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(float(s.min()), float(s.max())))
+        fig.colorbar(sm, ax=ax, label="ensemble score")
+    ax.set_aspect("equal")
+    ax.invert_yaxis()  # camera frame: y down
+    ax.set_xlabel("x [m] (camera)")
+    ax.set_ylabel("y [m] (camera)")
+    ax.set_title(title or f"top {len(g)} grasps")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,64 @@
+"""Predict many frames of a dataset root into one dump folder, and resolve the recipe/ensemble to use."""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.predict.config import PredictConfig
+from gtg_data.predict.infer import plot_top_grasps, predict_frame, write_dump
+from gtg_data.progress import progress
+
+log = logging.getLogger(__name__)
+
+
+def resolve_pipeline_config(recipe=None, manifest: dict | None = None, store=None):
+    """PipelineConfig for inference: an explicit recipe, else the store's recorded recipe, else the defaults."""
+    from gtg_data.pipeline import PipelineConfig, config_from_recipe_dict, load_recipe
+
+    if recipe:
+        return load_recipe(recipe)
+    if store is not None and getattr(getattr(store, "meta", None), "pipeline_config", None):
+        return config_from_recipe_dict(store.meta.pipeline_config, f"{store.url} metadata")
+    if manifest and manifest.get("pipeline_config"):
+        return config_from_recipe_dict(manifest["pipeline_config"], f"{manifest.get('_dir')}/ensemble.json")
+    log.info("no recipe recorded: using the default pipeline configuration for candidates and graphs")
+    return PipelineConfig()
+
+
+def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, dump,
+                   config: PredictConfig = PredictConfig(), plots_dir=None, device=None) -> list[dict]:
+    """Predict every (scene, frame) of a GraspNet root into DUMP/scene_XXXX/<camera>/NNNN.npy.
+
+    `frames` None means every frame on disk of each scene. Returns one summary dict per frame.
+    """
+    from gtg_data.graspnet import GraspNetRoot
+
+    groot = GraspNetRoot(root)
+    jobs = []
+    for sid in scenes:
+        cam = groot.scene(int(sid)).camera(camera)
+        ids = cam.frame_ids if frames is None else list(frames)
+        missing = sorted(set(ids) - set(cam.frame_ids))
+        if missing:
+            raise ValueError(f"scene {sid} {camera}: frame(s) {missing} not in {root}")
+        jobs += [(int(sid), int(f)) for f in ids]
+    out = []
+    for sid, fid in progress(jobs, total=len(jobs), desc="predict", unit="frame"):
+        frame = groot.scene(sid).camera(camera).frame(fid)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            grasps, points = predict_frame(frame, ensemble, pipeline_cfg, config, device)
+        for w in caught:
+            log.warning("scene %d %s frame %d: %s", sid, camera, fid, w.message)
+        path = write_dump(dump, sid, camera, fid, grasps)
+        if plots_dir is not None and config.plot_top:
+            Path(plots_dir).mkdir(parents=True, exist_ok=True)
+            plot_top_grasps(Path(plots_dir) / f"scene_{sid:04d}_{camera}_{fid:04d}.png", points, grasps,
+                            config.plot_top, f"scene {sid} {camera} frame {fid}")
+        out.append({"scene": sid, "camera": camera, "frame": fid, "num_grasps": len(grasps), "path": str(path),
+                    "top_score": float(grasps.scores[0]) if len(grasps) else float(np.nan)})
+    return out

@@ -1,0 +1,54 @@
+"""The streaming loader on the real zarr Store (gtg_data.store): same batches as the in-memory reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from test_loader_helpers import torch_single_thread, write_zarr_store
+
+from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, densify
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_single_thread():
+        yield
+
+
+@pytest.fixture(scope="module")
+def zstore(tmp_path_factory):
+    pytest.importorskip("gtg_data.store")
+    from gtg_data.store import StoreLayout
+
+    layout = StoreLayout(graph_chunk=128, graph_shard=512, node_chunk=8192, node_shard=65536)
+    return write_zarr_store(tmp_path_factory.mktemp("zs") / "s.zarr", units=3, per_unit=400, layout=layout)
+
+
+def test_stream_on_zarr_store_matches_in_memory(zstore):
+    cfg = LoaderConfig(num_collision=200, num_low_quality=150, batch_size=64, block_graphs=256, shuffle_buffer=512)
+    st = GraphStream(zstore, config=cfg, seed=4, scenes=[0, 2])
+    st.set_epoch(1)
+    batches = list(st)
+    ids = torch.cat([b["ids"] for b in batches]).numpy()
+    assert np.array_equal(np.sort(ids), st.sampler.epoch_set(1))
+    assert set(np.unique(zstore.column("scene")[ids])) <= {0, 2}
+    full = zstore.read_rows(0, zstore.num_graphs)
+    ref = densify(full, 140)
+    x = torch.cat([b["x"] for b in batches]).numpy()
+    assert np.array_equal(x, ref["x"][ids])
+    assert np.array_equal(torch.cat([b["y"] for b in batches]).numpy(), zstore.column("score")[ids])
+    # the in-memory store over the same arrays yields the same stream
+    mem = InMemoryStore(full, {k: zstore.column(k) for k in ("score", "scene", "frame", "camera")},
+                        chunk_graphs=zstore.chunk_graphs)
+    st2 = GraphStream(mem, config=cfg, seed=4, scenes=[0, 2])
+    st2.set_epoch(1)
+    assert np.array_equal(torch.cat([b["ids"] for b in st2]).numpy(), ids)
+
+
+def test_blocks_respect_store_chunks(zstore):
+    st = GraphStream(zstore, config=LoaderConfig(block_graphs=300), seed=0)
+    s = st.sampler
+    assert ((s.block_stops - s.block_starts) <= 256).all()  # 300 rounds down to two 128-graph chunks
+    starts = {u.row_start for u in zstore.units}
+    assert all(any((a - r) % 128 == 0 and a >= r for r in starts) for a in s.block_starts)

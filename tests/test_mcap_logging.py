@@ -1,0 +1,210 @@
+"""MCAP session logging: every schema decodes with the standard readers, counts match, truncated and
+corrupt files are read up to where they break, unknown schemas are skipped with a note."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from mcap_protobuf.decoder import DecoderFactory
+
+from gtg_data.capture import Capture
+from gtg_data.grasp import GraspArray
+from gtg_data.logging import SCHEMAS, SessionLogError, SessionWriter, read_session, topics, write_schema_files
+from gtg_data.logging import foxglove as fx
+from gtg_data.robot import DeltaGeometry, SimulatedDeltaDriver
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _capture(i: int, rng) -> Capture:
+    depth = rng.uniform(0.6, 0.9, (24, 32)).astype(np.float32)
+    depth[0, :5] = 0
+    rgb = rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)
+    T = np.eye(4)
+    T[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]
+    T[:3, 3] = [0.01 * i, 0.0, 0.1]
+    K = np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]])
+    return Capture(depth, rgb, K, 1_000_000_000 + i * 50_000_000, "kinect_depth_optical_frame", T, index=i,
+                   label=(depth > 0.8).astype(np.int32) * 3)
+
+
+def _grasps(n: int, rng) -> GraspArray:
+    yaw = rng.uniform(0, np.pi, n)
+    x = np.tile([0.0, 0.0, -1.0], (n, 1))
+    y = np.stack([np.cos(yaw), np.sin(yaw), np.zeros(n)], 1)
+    R = np.stack([x, y, np.cross(x, y)], axis=2)
+    return GraspArray.from_components(R, rng.uniform(-0.1, 0.1, (n, 3)), 0.1)
+
+
+def write_session(path: Path, attempts: int = 4, flush_each: bool = True) -> dict:
+    rng = np.random.default_rng(0)
+    driver = SimulatedDeltaDriver(DeltaGeometry().scaled(2.0), clock=iter(range(2_000_000_000, 3_000_000_000, 1000)).__next__)
+    expected = {}
+    with SessionWriter(path, chunk_size=4096) as w:
+        w.metadata("gtg.session", {"software": "test", "seed": 0, "config": {"a": 1}})
+        for i in range(attempts):
+            cap = _capture(i, rng)
+            w.log_capture(cap)
+            g = _grasps(30, rng)
+            scores = rng.uniform(-1, 1, 30).astype(np.float32)
+            ns = cap.timestamp_ns + 1000
+            w.log_cloud(rng.normal(size=(100, 3)).astype(np.float32), ns)
+            w.log_candidates(g, scores, np.ones(30, bool), ns, scene=1, attempt=i + 1, capture_index=i,
+                             scorer="test", chosen_index=int(np.argmax(scores)), markers=5)
+            st = driver.move_joints(np.deg2rad([30.0, 40.0, 50.0]))
+            w.log_joint_command(ns + 1, i + 1, "above", st.theta, 0.1, st.xyz)
+            w.log_joint_state(st, i + 1)
+            w.log_gripper(driver.close_gripper(), i + 1)
+            w.log_outcome(ns + 5, {"scene": 1, "attempt": i + 1, "success": bool(i % 2), "reason": "x",
+                                   "objects_remaining": 3})
+            if flush_each:
+                w.flush()
+        expected = dict(w.counts)
+    return expected
+
+
+def test_every_schema_decodes_with_standard_reader(tmp_path):
+    p = tmp_path / "s.mcap"
+    counts = write_session(p)
+    seen: dict[str, int] = {}
+    schemas = set()
+    with open(p, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for schema, channel, message in reader.iter_messages():
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            schemas.add((schema.name, schema.encoding))
+            if schema.encoding == "jsonschema":
+                body = json.loads(message.data)
+                assert "timestamp" in body
+                assert json.loads(schema.data)["title"] == schema.name
+        decoded = list(make_reader(open(p, "rb"), decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=[topics.DEPTH, topics.CAMERA_INFO, topics.POINTS, topics.TF, topics.CHOSEN]))
+    assert seen == counts
+    assert {("foxglove.RawImage", "protobuf"), ("foxglove.CameraCalibration", "protobuf"),
+            ("foxglove.PointCloud", "protobuf"), ("foxglove.FrameTransform", "protobuf"),
+            ("foxglove.SceneUpdate", "protobuf"), ("gtg.GraspCandidates", "jsonschema"),
+            ("gtg.DeltaJointCommand", "jsonschema"), ("gtg.DeltaJointState", "jsonschema"),
+            ("gtg.GripperState", "jsonschema"), ("gtg.GraspOutcome", "jsonschema")} <= schemas
+    kinds = {type(d.decoded_message).__name__ for d in decoded}
+    assert {"RawImage", "CameraCalibration", "PointCloud", "FrameTransform", "SceneUpdate"} <= kinds
+    chosen = [d.decoded_message for d in decoded if d.channel.topic == topics.CHOSEN][0]
+    assert len(chosen.entities[0].cubes) == 3  # two fingers and the palm
+
+
+def test_session_round_trip_is_exact(tmp_path):
+    p = tmp_path / "s.mcap"
+    counts = write_session(p)
+    log = read_session(p)
+    assert log.complete and not log.notes
+    assert log.counts() == counts
+    caps = log.captures()
+    rng = np.random.default_rng(0)
+    ref = _capture(0, rng)
+    np.testing.assert_array_equal(caps[0].depth, ref.depth)
+    np.testing.assert_array_equal(caps[0].rgb, ref.rgb)
+    np.testing.assert_array_equal(caps[0].label, ref.label)
+    np.testing.assert_allclose(caps[0].camera_to_base, ref.camera_to_base, atol=1e-12)
+    np.testing.assert_array_equal(caps[0].intrinsics, ref.intrinsics)
+    cands = log.candidates()
+    assert len(cands) == 4 and cands[0].grasps.array.shape == (30, 17)
+    assert GraspArray(cands[0].grasps.array).validate().all()
+    assert cands[0].chosen_index == int(np.argmax(cands[0].scores))
+    assert log.metadata["gtg.session"]["config"] == {"a": 1}
+    assert [o["success"] for o in log.outcomes()] == [False, True, False, True]
+
+
+def test_candidates_round_trip_bit_exact(tmp_path):
+    rng = np.random.default_rng(3)
+    g = _grasps(50, rng)
+    s = rng.normal(size=50).astype(np.float32)
+    with SessionWriter(tmp_path / "c.mcap") as w:
+        w.log_candidates(g, s, s > 0, 5, scene=2, attempt=1, capture_index=0, scorer="x", chosen_index=7)
+    c = read_session(tmp_path / "c.mcap").candidates()[0]
+    np.testing.assert_array_equal(c.grasps.array, g.array)
+    np.testing.assert_array_equal(c.scores, s)
+    np.testing.assert_array_equal(c.executable, s > 0)
+    assert (c.scene, c.chosen_index) == (2, 7)
+
+
+@pytest.mark.parametrize("keep", [0.35, 0.7, 0.95])
+def test_truncated_file_reads_intact_chunks(tmp_path, keep):
+    full = tmp_path / "s.mcap"
+    write_session(full, attempts=6)
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * keep)])
+    log = read_session(cut)
+    assert not log.complete
+    assert any("stopped at byte" in n or "without a footer" in n for n in log.notes)
+    n_full = len(read_session(full).captures())
+    caps = log.captures()
+    assert 1 <= len(caps) <= n_full
+    ref = read_session(full).captures()
+    for a, b in zip(caps, ref):
+        np.testing.assert_array_equal(a.depth, b.depth)
+    assert len(log.outcomes()) >= len(caps) - 1  # flushed per attempt: at most the last one is lost
+
+
+def test_corrupt_and_missing_files(tmp_path):
+    with pytest.raises(SessionLogError, match="not found"):
+        read_session(tmp_path / "none.mcap")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"this is not an mcap file at all")
+    with pytest.raises(SessionLogError, match="not an MCAP file"):
+        read_session(bad)
+    # a corrupt byte in the middle: the part before it is kept
+    full = tmp_path / "s.mcap"
+    write_session(full, attempts=6)
+    data = bytearray(full.read_bytes())
+    mid = len(data) // 2
+    data[mid: mid + 64] = b"\xff" * 64
+    (tmp_path / "corrupt.mcap").write_bytes(bytes(data))
+    log = read_session(tmp_path / "corrupt.mcap")
+    assert log.notes and len(log.captures()) >= 1
+
+
+def test_unknown_schema_is_skipped_with_note(tmp_path):
+    p = tmp_path / "u.mcap"
+    with open(p, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema("pkg/Weird", "ros2msg", b"int32 x")
+        ch = w.register_channel("/weird", "cdr", sid)
+        w.add_message(ch, log_time=1, data=b"\x00\x01\x00\x00\x05\x00\x00\x00", publish_time=1)
+        w.finish()
+    log = read_session(p)
+    assert log.messages == []
+    assert any("/weird" in n for n in log.notes)
+
+
+def test_foxglove_helpers_round_trip():
+    rng = np.random.default_rng(1)
+    d = rng.uniform(0.5, 2.0, (6, 8)).astype(np.float32)
+    np.testing.assert_array_equal(fx.decode_image(fx.depth_image(d, 1, "f")), d)
+    mm = fx.decode_image(fx.depth_image(d, 1, "f", "16UC1"))
+    np.testing.assert_allclose(mm / 1000.0, d, atol=5e-4)
+    pts = rng.normal(size=(20, 3)).astype(np.float32)
+    np.testing.assert_array_equal(fx.decode_point_cloud(fx.point_cloud(pts, 1, "b")), pts)
+    T = np.eye(4)
+    T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    T[:3, 3] = [1, 2, 3]
+    np.testing.assert_allclose(fx.transform_matrix(fx.frame_transform(T, 1, "a", "b")), T, atol=1e-12)
+    with pytest.raises(ValueError, match="depth encoding"):
+        fx.depth_image(d, 1, "f", "8UC1")
+
+
+def test_schema_files_in_repository_match_code(tmp_path):
+    written = write_schema_files(tmp_path)
+    assert len(written) == len(SCHEMAS)
+    repo_schemas = REPO / "schemas"
+    if not repo_schemas.is_dir():
+        pytest.skip("schemas/ folder not present")
+    for p in written:
+        assert (repo_schemas / p.name).read_bytes() == p.read_bytes(), f"schemas/{p.name} is out of date"
+    shutil.rmtree(tmp_path)

@@ -1,0 +1,144 @@
+"""Inference and the ablation end to end on a small synthetic root: candidates -> graphs -> ensemble -> dump ->
+GraspNet AP; plus the empty-candidate and bad-checkpoint paths."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from test_loader_helpers import torch_single_thread
+
+from gtg_data.grasp import GraspArray
+from gtg_data.loader import LoaderConfig
+from gtg_data.model import GtGNetConfig
+from gtg_data.train import TrainConfig
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_single_thread():
+        yield
+
+
+def _tiny_train(**kw):
+    base = dict(epochs=2, ensemble=2, device="cpu", plot_every=5,
+                loader=LoaderConfig(batch_size=64, num_collision=500, num_low_quality=500),
+                model=GtGNetConfig(hidden=16))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def synth_store(tmp_path_factory):
+    """A 3-scene synthetic RealSense root (frame 0) and the store the pipeline stages build from it."""
+    from gtg_data.pipeline import config_from_recipe_dict, stages
+    from gtg_data.pipeline.units import Unit, unit_seed
+    from gtg_data.store import StoreWriter, open_store
+    from gtg_data.synth import SynthConfig, synthesize
+
+    d = tmp_path_factory.mktemp("e2e")
+    root, url = d / "root", str(d / "store.zarr")
+    synthesize(root, num_scenes=3, frames=1, seed=0, cameras=("realsense",), noise=False,
+               config=SynthConfig(min_objects=4, max_objects=5))
+    cfg = config_from_recipe_dict({"root": str(root), "store": url, "candidates": {"gpg": {"num_samples": 60}},
+                                   "load": {"scenes": "0-2", "cameras": ["realsense"], "frames": "0"}})
+    recipe = cfg.to_recipe_dict()
+    recipe.pop("run", None)
+    w = StoreWriter(url, pipeline_config=recipe, source={"root": str(root), "kind": "synthetic"})
+    for s in range(3):
+        u = Unit(s, "realsense", 0)
+        fr = stages.load_frame(str(root), s, "realsense", 0)
+        cands = stages.make_candidates(fr, cfg, unit_seed(cfg.seed, u))
+        labels = stages.make_labels(cands.grasps, fr, str(root), cfg)
+        graphs = stages.make_graphs(stages.scene_points(fr, cfg), cands.grasps, cfg)
+        w.write_unit(u.key, cands, None, labels, graphs)
+    w.finalize(show_progress=False)
+    return root, open_store(url), cfg
+
+
+def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
+    from gtg_data.evaluation import evaluate_dump, read_dump_file
+    from gtg_data.predict import PredictConfig, predict_frames, resolve_pipeline_config
+    from gtg_data.train import load_trained_ensemble, read_manifest, train_ensemble
+
+    root, store, cfg = synth_store
+    train_ensemble(store, tmp_path / "run", _tiny_train(), scenes=[0, 1], show_progress=False)
+    manifest = read_manifest(tmp_path / "run")
+    pcfg = resolve_pipeline_config(manifest=manifest)
+    assert pcfg.candidates.gpg.num_samples == 60  # the store's recipe travels with the ensemble
+    ens = load_trained_ensemble(tmp_path / "run")
+    out = predict_frames(root, [2], "realsense", [0], ens, pcfg, tmp_path / "dump",
+                         PredictConfig(plot_top=10), plots_dir=tmp_path / "plots")
+    arr = np.load(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy", allow_pickle=False)
+    assert arr.dtype == np.float32 and arr.shape == (out[0]["num_grasps"], 17) and len(arr) > 0
+    assert (np.diff(arr[:, 0]) <= 0).all()  # sorted by ensemble score
+    unit = next(u for u in store.units if u.scene == 2)
+    assert len(arr) == unit.num_graphs  # same candidates as the pipeline built for the store
+    stored = np.sort(store.read_rows_columns(unit.row_start, unit.row_start + unit.num_graphs, ["grasp"])["grasp"][:, 13:16], axis=0)
+    assert np.allclose(np.sort(arr[:, 13:16], axis=0), stored, atol=1e-6)
+    assert (tmp_path / "plots" / "scene_0002_realsense_0000.png").stat().st_size > 0
+    read_dump_file(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy")
+    res = evaluate_dump(tmp_path / "dump", root, "realsense", [2], [0])
+    assert 0.0 <= res["overall"]["ap"] <= 1.0 and len(res["frames"]) == 1
+
+
+def test_predict_cli_cloud_and_depth(synth_store, tmp_path):
+    import cv2
+
+    from gtg_data.cli.main import main
+    from gtg_data.graspnet import GraspNetRoot
+    from gtg_data.train import train_ensemble
+
+    root, store, _ = synth_store
+    train_ensemble(store, tmp_path / "run", _tiny_train(ensemble=1), scenes=[0, 1], show_progress=False)
+    fr = GraspNetRoot(root).scene(2).camera("realsense").frame(0)
+    np.save(tmp_path / "cloud.npy", fr.point_cloud(mask="workspace").points)
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d1"),
+                 "--cloud", str(tmp_path / "cloud.npy"), "--scene", "2", "--plot-top", "5"]) == 0
+    a = np.load(tmp_path / "d1" / "scene_0002" / "realsense" / "0000.npy")
+    assert a.shape[1] == 17 and len(a) > 0 and (np.diff(a[:, 0]) <= 0).all()
+    cv2.imwrite(str(tmp_path / "depth.png"), fr.depth_raw)
+    np.save(tmp_path / "K.npy", fr.intrinsics)
+    cv2.imwrite(str(tmp_path / "mask.png"), fr.workspace_mask.astype(np.uint8) * 255)
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d2"),
+                 "--depth", str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K.npy"),
+                 "--mask", str(tmp_path / "mask.png"), "--factor-depth", str(fr.factor_depth),
+                 "--plot-top", "0"]) == 0
+    b = np.load(tmp_path / "d2" / "scene_0000" / "realsense" / "0000.npy")
+    assert b.shape[1] == 17 and len(b) > 0
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d3")]) == 2  # no input
+
+
+def test_empty_candidates_give_empty_output(synth_store, tmp_path):
+    from gtg_data.model import Ensemble, GtGNet
+    from gtg_data.predict import predict_candidates, write_dump
+
+    _, _, cfg = synth_store
+    with pytest.warns(UserWarning, match="no grasp candidates"):
+        g = predict_candidates(np.zeros((10, 3), np.float32), GraspArray.empty(), Ensemble([GtGNet()]), cfg)
+    assert g.array.shape == (0, 17)
+    p = write_dump(tmp_path, 1, "kinect", 3, g)
+    assert np.load(p).shape == (0, 17)
+
+
+def test_ablation_end_to_end(synth_store, tmp_path):
+    from gtg_data.ablate import AblationConfig, format_table, run_ablation
+
+    root, store, _ = synth_store
+    cfg = AblationConfig(frame_step=1, train=_tiny_train())
+    res = run_ablation(store, root, tmp_path, cfg, show_progress=False)
+    assert res["test_scenes"] == [2] and res["train_scenes"] == [0, 1]
+    assert [r["variant"] for r in res["rows"]] == ["inside_only", "inside_outside", "ensemble"]
+    assert [r["num_models"] for r in res["rows"]] == [1, 1, 2]
+    for r in res["rows"]:
+        assert 0.0 <= r["ap"] <= 100.0
+    saved = json.loads((tmp_path / "ablation.json").read_text())
+    assert saved["rows"] == json.loads(json.dumps(res["rows"]))
+    assert "synthetic" in format_table(res)
+    # the inside-only run really trained with outside nodes dropped
+    man = json.loads((tmp_path / "inside_only" / "ensemble.json").read_text())
+    assert man["config"]["loader"]["inside_only"] is True
+    with pytest.raises(ValueError, match="at least 2 training scenes"):
+        run_ablation(store, root, tmp_path / "x", dataclasses.replace(cfg, test_scenes=(1, 2)), show_progress=False)
