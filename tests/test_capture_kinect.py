@@ -167,3 +167,23 @@ def test_process_capture_in_base_frame():
     assert abs(np.median(cloud[:, 2]) + 0.58) < 0.002  # table top at z = -0.58 in the base frame
     vox = np.floor((cloud - cloud.min(0)) / 0.002)
     assert len(np.unique(vox, axis=0)) >= 0.9 * len(cloud)  # ~one point per 2 mm voxel
+
+
+def test_graspnet_frame_as_source():
+    from pathlib import Path
+
+    from gtg_data.capture import GraspNetFrameSource
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "graspnet_example"
+    if not shared.is_dir():
+        pytest.skip("shared GraspNet example frame not present")
+    from gtg_data.graspnet import load_frame_dir
+
+    frame = load_frame_dir(shared)
+    caps = list(GraspNetFrameSource([frame], camera_to_base=np.eye(4)))
+    assert len(caps) == 1
+    cap = caps[0]
+    assert cap.depth.shape == (720, 1280) and cap.rgb.shape == (720, 1280, 3)
+    np.testing.assert_allclose(cap.intrinsics, frame.intrinsics)
+    cloud = process_capture(cap, CloudProcessConfig(crop=False, voxel_size=0.004))
+    assert len(cloud) > 1000 and np.isfinite(cloud).all()

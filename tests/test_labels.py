@@ -147,6 +147,11 @@ def test_width_is_clipped_and_config_checked():
         LabelConfig(mu_max=1.0)
     with pytest.raises(ValueError, match="mu_grid"):
         LabelConfig(mu_grid=(0.5, 0.2))
+    with pytest.raises(ValueError, match="collision_mode"):
+        LabelConfig(collision_mode="mesh")
+    from gtg_data.config import from_dict, to_dict
+
+    assert from_dict(LabelConfig, to_dict(LabelConfig())) == LabelConfig()  # metadata round trip
     scene = box_on_table_scene(table=False)
     g = grasps([(DOWN, (1, 0, 0), (0, 0, TOP), 0.3, 0.02)])  # 0.3 clipped to 0.1: still clean
     r = relabel(g, scene)

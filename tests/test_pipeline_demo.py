@@ -89,3 +89,24 @@ def test_run_cli_rejects_bad_arguments(tmp_path, capsys):
                  "--scenes", "9-3"]) == 2
     assert "9-3" in capsys.readouterr().err
     assert main(["run", str(tmp_path / "none.toml")]) == 2
+
+
+def test_demo_train_step_wiring(demo_out, monkeypatch):
+    """The train -> predict -> evaluate step calls the three verbs on the demo's store, root and frames."""
+    import gtg_data.cli.main as cli_main_mod
+    from gtg_data.cli.demo import DemoTrainConfig, train_predict_evaluate
+
+    out, _ = demo_out
+    calls = []
+    monkeypatch.setattr(cli_main_mod, "main", lambda argv: calls.append(list(argv)) or 0)
+    cfg = demo_mod.demo_config(out, num_scenes=1, cameras="kinect")
+    assert train_predict_evaluate(cfg, out, DemoTrainConfig(epochs=1, camera="kinect")) == 0
+    assert [c[0] for c in calls] == ["train", "predict", "evaluate"]
+    train, predict, evaluate = calls
+    assert train[1] == str(cfg.store) and train[train.index("--epochs") + 1] == "1"
+    assert predict[predict.index("--root") + 1] == str(cfg.root) and predict[predict.index("--scenes") + 1] == "0"
+    assert evaluate[1] == predict[predict.index("--dump") + 1]
+    # a failing step stops the demo with its exit status
+    calls.clear()
+    monkeypatch.setattr(cli_main_mod, "main", lambda argv: calls.append(list(argv)) or (3 if argv[0] == "predict" else 0))
+    assert train_predict_evaluate(cfg, out) == 3 and [c[0] for c in calls] == ["train", "predict"]

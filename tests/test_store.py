@@ -19,7 +19,7 @@ from gtg_data.errors import SchemaError, StoreError
 from gtg_data.graphs import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.store import Store, StoreLayout, StoreMeta, StoreWriter, break_lock, open_store, read_lock
-from gtg_data.store.meta import MANIFEST_FIELDS
+from gtg_data.store.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
 SMALL = StoreLayout(node_chunk=256, node_shard=1024, graph_chunk=16, graph_shard=64)  # many chunks and shards
@@ -311,5 +311,5 @@ def test_json_schemas_match_the_code():
 
     assert set(meta_schema["required"]) == {f.name for f in dataclasses.fields(StoreMeta)}
     assert set(meta_schema["properties"]) == {f.name for f in dataclasses.fields(StoreMeta)}
-    assert set(entry_schema["required"]) == set(MANIFEST_FIELDS)
+    assert set(entry_schema["required"]) == set(MANIFEST_FIELDS) - set(OPTIONAL_MANIFEST_FIELDS)
     assert set(entry_schema["properties"]) == set(MANIFEST_FIELDS)

@@ -29,6 +29,9 @@ def dask_client(workers: int = 0, scheduler: str | None = None, connect_timeout_
     from distributed import Client, LocalCluster
 
     address = scheduler_address(scheduler)
+    dlog = logging.getLogger("distributed")  # the in-process scheduler's INFO chatter stays out of reports
+    if not log.isEnabledFor(logging.DEBUG):
+        dlog.setLevel(logging.WARNING)
     with dask.config.set({"distributed.worker.daemon": False}):
         if address:
             try:

@@ -17,11 +17,7 @@ def capture_from_frame(frame, camera_to_base: np.ndarray | None = None, index: i
     T = camera_to_base
     if T is None:
         T = getattr(frame, "camera_pose_table", None)
-    label = None
-    try:
-        label = np.asarray(frame.label, np.int32)
-    except Exception:  # noqa: BLE001 - the lone-frame layout has no label image
-        label = None
+    label = np.asarray(frame.label, np.int32) if getattr(frame, "has_label", False) else None
     camera = getattr(frame, "camera", "kinect")
     return Capture(depth=np.asarray(frame.depth, np.float32), rgb=getattr(frame, "rgb", None),
                    intrinsics=np.asarray(frame.intrinsics, np.float64), timestamp_ns=int(index) * 33_333_333,

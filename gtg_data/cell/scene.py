@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from gtg_data.geometry import make_transform, transform_points
+from gtg_data.geometry import make_transform
 
 
 @dataclass(frozen=True)
@@ -156,8 +156,3 @@ class Catalogue:
                           self.colors[p.obj_id]) for p in placed]
         return CellScene(c, objs)
 
-
-def object_top_heights(scene: CellScene) -> dict[int, float]:
-    """Highest point of each object above the table (for reports)."""
-    return {o.object_id: float(transform_points(o.pose, o.mesh.vertices)[:, 2].max() - scene.config.table_z)
-            for o in scene.objects}

@@ -47,6 +47,21 @@ class EvalConfig:
     assign_max_distance: float | None = None  # quirk 4: None = no limit; else farther grasps get no object (-1)
     empty_frame: str = "zero"  # quirk 9: a frame with no grasps scores 0 with a warning ("error": raise)
 
+    def __post_init__(self):
+        object.__setattr__(self, "mu_list", tuple(float(x) for x in self.mu_list))
+        object.__setattr__(self, "ap_mu", tuple(float(x) for x in self.ap_mu))
+        if not self.mu_list or any(m <= 0 for m in self.mu_list):
+            raise ValueError(f"EvalConfig.mu_list must hold positive values, got {self.mu_list}")
+        for name in ("top_k", "top_per_object"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"EvalConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.max_width > 0:
+            raise ValueError(f"EvalConfig.max_width must be > 0, got {self.max_width}")
+        if self.empty_points not in ("all", "object"):
+            raise ValueError(f"EvalConfig.empty_points must be 'all' or 'object', got {self.empty_points!r}")
+        if self.empty_frame not in ("zero", "error"):
+            raise ValueError(f"EvalConfig.empty_frame must be 'zero' or 'error', got {self.empty_frame!r}")
+
 
 @dataclass
 class FrameResult:

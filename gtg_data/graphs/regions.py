@@ -158,5 +158,10 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     q = np.stack([q[1], q[2], q[0]], axis=1)  # back to (x, y, z)
     order = np.argsort(group * len(index.points) + flat, kind="stable")
     group, q = group[order], q[order]
-    inside, outside = classify_points(q, boxes, group)
-    return CropResult(q, group, inside, outside)
+    # every survivor is in the outside box; the inside test uses per-grasp bounds repeated over sorted groups
+    counts = np.bincount(group, minlength=len(grasps))
+    inside = np.ones(len(q), bool)
+    for axis in range(3):
+        inside &= q[:, axis] > np.repeat(boxes.inner_lo[:, axis], counts)
+        inside &= q[:, axis] < np.repeat(boxes.inner_hi[:, axis], counts)
+    return CropResult(q, group, inside, ~inside)

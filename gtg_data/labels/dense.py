@@ -58,6 +58,13 @@ class DenseLabelConfig:
     camera: str = "kinect"  # camera whose frame-0 poses place the objects for collision_labels
     chunk: int = 512  # grasps per block in the scene-collision point test
 
+    def __post_init__(self):
+        object.__setattr__(self, "mu_grid", tuple(float(x) for x in self.mu_grid))
+        if any(m <= 0 for m in self.mu_grid) or list(self.mu_grid) != sorted(self.mu_grid):
+            raise ValueError(f"DenseLabelConfig.mu_grid must be increasing positive values, got {self.mu_grid}")
+        if not 0 < self.max_width or self.width_margin < 0:
+            raise ValueError("DenseLabelConfig: max_width must be > 0 and width_margin >= 0")
+
 
 def _frames() -> tuple[np.ndarray, np.ndarray]:
     """Object-frame rotations of the 300 x 12 (view, angle) pairs, (3600,3,3), and their angles (3600,)."""

@@ -47,6 +47,15 @@ class LabelConfig:
     chunk: int = 128  # grasps per vectorised block (memory ~ chunk x local points x 12 bytes)
 
     def __post_init__(self):
+        object.__setattr__(self, "mu_grid", tuple(float(x) for x in self.mu_grid))  # lists from TOML/JSON
+        for name, allowed in (("assign", ("nearest", "column")), ("empty_points", ("all", "object")),
+                              ("collision_mode", ("points", "exact"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"LabelConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.max_width is not None and not self.max_width > 0:
+            raise ValueError(f"LabelConfig.max_width must be > 0 or None, got {self.max_width}")
+        if int(self.chunk) < 1:
+            raise ValueError(f"LabelConfig.chunk must be >= 1, got {self.chunk}")
         g = np.asarray(self.mu_grid, np.float64)
         if g.ndim != 1 or len(g) < 2 or np.any(np.diff(g) <= 0) or g[0] <= 0:
             raise ValueError(f"LabelConfig.mu_grid must be >= 2 increasing positive values, got {self.mu_grid}")

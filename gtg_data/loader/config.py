@@ -19,6 +19,7 @@ class LoaderConfig:
     k: int = 5  # kNN degree, used when inside_only rebuilds the neighbour lists (paper: k = 5)
     inside_only: bool = False  # drop outside nodes and rebuild kNN among inside nodes (ablation "inside points only")
     drop_last: bool = False  # drop the last, short batch of each shard
+    prefetch: bool = True  # read the next window in a background thread while the current one is batched
 
     def __post_init__(self):
         for name in ("resample_every", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):

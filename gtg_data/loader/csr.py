@@ -76,47 +76,57 @@ def _knn_real(xyz: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
     return np.asarray(knn_padded(xyz, counts.astype(np.int64), k), dtype=np.int64)
 
 
+def slice_graphs(csr, start: int, stop: int) -> CSRBlock:
+    """Graphs [start, stop) of `csr` as a view (no copy): same node arrays, a slice of node_ptr."""
+    return CSRBlock(csr.node_xyz, csr.node_region, csr.nbr, np.asarray(csr.node_ptr)[start:stop + 1])
+
+
 def densify(csr, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict[str, np.ndarray]:
     """Dense arrays of all graphs in `csr`: x (B,N,5) float32 [x,y,z,inside,outside], nbr (B,N,k) int64, mask (B,N).
 
     Padding slots are zero features, neighbours pointing to themselves and mask False (as
-    gtg_data.graphs.csr_to_dense); real nodes only ever point at real nodes, so padding never reaches them. With `inside_only`, outside nodes are dropped and the kNN
-    graph is rebuilt among the inside nodes (the ablation's "inside points only" input).
+    gtg_data.graphs.csr_to_dense); real nodes only ever point at real nodes, so padding never reaches them.
+    With `inside_only`, outside nodes are dropped and the kNN graph is rebuilt among the inside nodes
+    (the ablation's "inside points only" input). Built as one row gather per array (np.take), which is
+    several times faster than scattering into the padded arrays.
     """
     ptr = np.asarray(csr.node_ptr, dtype=np.int64)
     b = len(ptr) - 1
-    counts = np.diff(ptr)
     region = np.asarray(csr.node_region)
     nbr_src = np.asarray(csr.nbr)
     kk = nbr_src.shape[1] if k is None else k
-    start = ptr[0]
+    a0, a1 = int(ptr[0]), int(ptr[-1])
+    reg = region[a0:a1]
     if inside_only:
-        keep = np.flatnonzero(region[start:ptr[-1]] == 0) + start
-        gid = np.searchsorted(ptr, keep, side="right") - 1
+        keep = np.flatnonzero(reg == 0)
+        gid = np.searchsorted(ptr, keep + a0, side="right") - 1
         counts = np.bincount(gid, minlength=b).astype(np.int64)
-        nodes = keep
+        first = np.zeros(b, np.int64)
+        np.cumsum(counts[:-1], out=first[1:])
     else:
-        gid = np.repeat(np.arange(b, dtype=np.int64), counts)
-        nodes = np.arange(start, ptr[-1], dtype=np.int64)
-    if counts.size and counts.max(initial=0) > max_nodes:
+        keep = None
+        counts = np.diff(ptr)
+        first = ptr[:-1] - a0
+    if b and counts.max(initial=0) > max_nodes:
         raise ValueError(f"a graph has {int(counts.max())} nodes, more than max_nodes={max_nodes}")
-    local = np.arange(len(nodes), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
-    flat = gid * max_nodes + local
-    x = np.zeros((b * max_nodes, 5), dtype=np.float32)
-    x[flat, :3] = np.asarray(csr.node_xyz)[nodes]
-    reg = region[nodes]
-    x[flat, 3] = reg == 0
-    x[flat, 4] = reg != 0
-    mask = np.zeros(b * max_nodes, dtype=bool)
-    mask[flat] = True
-    x = x.reshape(b, max_nodes, 5)
-    mask = mask.reshape(b, max_nodes)
+    slot = np.arange(max_nodes, dtype=np.int64)
+    mask = slot[None, :] < counts[:, None]  # (B, N): real nodes fill the first `count` slots
+    m = len(reg) if keep is None else len(keep)
+    src = np.where(mask, first[:, None] + slot[None, :], m).reshape(-1)  # row m = the zero padding row
+    feats = np.zeros((m + 1, 5), np.float32)
+    xyz = np.asarray(csr.node_xyz)[a0:a1]
+    r = reg if keep is None else reg[keep]
+    feats[:m, :3] = xyz if keep is None else xyz[keep]
+    feats[:m, 3] = r == 0
+    feats[:m, 4] = r != 0
+    x = feats.take(src, axis=0).reshape(b, max_nodes, 5)
     if inside_only:
         nbr = _knn_real(np.ascontiguousarray(x[:, :, :3]), counts, kk)
     else:
-        nbr = np.empty((b, max_nodes, kk), dtype=np.int64)
-        nbr[:] = np.arange(max_nodes, dtype=np.int64)[None, :, None]
-        nbr = nbr.reshape(b * max_nodes, kk)
-        nbr[flat] = nbr_src[nodes]
-        nbr = nbr.reshape(b, max_nodes, kk)
+        nb = np.empty((m + 1, kk), np.int64)
+        nb[:m] = nbr_src[a0:a1]
+        nb[m] = 0
+        nbr = nb.take(src, axis=0).reshape(b, max_nodes, kk)
+        pad = ~mask
+        nbr[pad] = np.broadcast_to(slot[None, :], (b, max_nodes))[pad][:, None]
     return {"x": x, "nbr": nbr, "mask": mask}

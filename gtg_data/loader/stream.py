@@ -9,11 +9,13 @@ once across all ranks and DataLoader workers.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import torch
 
 from gtg_data.loader.config import LoaderConfig
-from gtg_data.loader.csr import concat_blocks, densify, take_graphs
+from gtg_data.loader.csr import concat_blocks, densify, slice_graphs, take_graphs
 from gtg_data.loader.sampler import RebalancedSampler
 
 STATE_VERSION = 1
@@ -102,17 +104,13 @@ class GraphStream(torch.utils.data.IterableDataset):
     # -- reading ---------------------------------------------------------------------------------------
     def _read_window(self, blocks: np.ndarray, ids: np.ndarray, plan):
         """CSR of the graphs `ids` (in that order), reading each block of the window once, whole."""
-        pieces, piece_ids = [], []
-        for b in blocks:
-            a, z = int(plan.block_starts[b]), int(plan.block_stops[b])
-            csr = self.store.read_rows(a, z)
-            sel = np.sort(ids[(ids >= a) & (ids < z)])
-            pieces.append(take_graphs(csr, sel - a))
-            piece_ids.append(sel)
-        win = concat_blocks(pieces)
-        have = np.concatenate(piece_ids) if piece_ids else np.zeros(0, np.int64)
-        # have is sorted (blocks ascending, ids sorted inside): map the emission order onto it
-        return take_graphs(win, np.searchsorted(have, ids))
+        parts = [self.store.read_rows(int(plan.block_starts[b]), int(plan.block_stops[b])) for b in blocks]
+        raw = parts[0] if len(parts) == 1 else concat_blocks(parts)
+        starts = plan.block_starts[blocks]
+        sizes = plan.block_stops[blocks] - starts
+        offs = np.cumsum(sizes) - sizes  # first row of each block inside `raw`
+        which = np.searchsorted(starts, ids, side="right") - 1
+        return take_graphs(raw, offs[which] + (ids - starts[which]))
 
     def _make_batch(self, csr, ids: np.ndarray) -> dict[str, torch.Tensor]:
         d = densify(csr, self.config.max_nodes, inside_only=self.config.inside_only, k=self.config.k)
@@ -120,31 +118,48 @@ class GraphStream(torch.utils.data.IterableDataset):
         d["ids"] = ids.astype(np.int64)
         return to_torch(d)
 
-    def __iter__(self):
-        wins, plan = self.shard_windows()
-        skip = self._offset
-        bs = self.config.batch_size
-        carry_csr, carry_ids = None, np.zeros(0, np.int64)
+    def _todo(self, wins, plan):
+        """Windows still to stream (after the resume offset), each with only the blocks it still needs."""
+        skip, todo = self._offset, []
         for blocks, ids in wins:
             if skip >= len(ids):
                 skip -= len(ids)
                 continue
             ids = ids[skip:]
             skip = 0
-            # only the blocks that still hold graphs of this window are read
             blocks = blocks[np.isin(blocks, np.searchsorted(plan.block_starts, ids, side="right") - 1)]
-            csr = self._read_window(blocks, ids, plan)
-            if carry_csr is not None:
-                csr = concat_blocks([carry_csr, csr])
-                ids = np.concatenate([carry_ids, ids])
-            nfull = len(ids) // bs
-            for i in range(nfull):
-                sl = np.arange(i * bs, (i + 1) * bs)
-                batch = self._make_batch(take_graphs(csr, sl), ids[sl])
-                self._delivered += bs
-                yield batch
-            rest = np.arange(nfull * bs, len(ids))
-            carry_csr, carry_ids = (take_graphs(csr, rest), ids[rest]) if len(rest) else (None, np.zeros(0, np.int64))
+            todo.append((blocks, ids))
+        return todo
+
+    def __iter__(self):
+        wins, plan = self.shard_windows()
+        todo = self._todo(wins, plan)
+        bs = self.config.batch_size
+        carry_csr, carry_ids = None, np.zeros(0, np.int64)
+        # the next window is read in a background thread (zarr decodes without the GIL) while this one is
+        # densified: at most two windows in memory
+        pool = ThreadPoolExecutor(max_workers=1) if self.config.prefetch and len(todo) > 1 else None
+        try:
+            nxt = None
+            for w, (blocks, ids) in enumerate(todo):
+                if nxt is not None:
+                    csr = nxt.result()
+                else:
+                    csr = self._read_window(blocks, ids, plan)
+                nxt = pool.submit(self._read_window, *todo[w + 1], plan) if pool and w + 1 < len(todo) else None
+                if carry_csr is not None:
+                    csr = concat_blocks([carry_csr, csr])
+                    ids = np.concatenate([carry_ids, ids])
+                nfull = len(ids) // bs
+                for i in range(nfull):
+                    batch = self._make_batch(slice_graphs(csr, i * bs, (i + 1) * bs), ids[i * bs:(i + 1) * bs])
+                    self._delivered += bs
+                    yield batch
+                rest = np.arange(nfull * bs, len(ids))
+                carry_csr, carry_ids = (take_graphs(csr, rest), ids[rest]) if len(rest) else (None, np.zeros(0, np.int64))
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
         if carry_csr is not None and len(carry_ids) and not self.config.drop_last:
             batch = self._make_batch(carry_csr, carry_ids)
             self._delivered += len(carry_ids)
@@ -155,8 +170,7 @@ def dense_batches(csr, batch_size: int = 1024, max_nodes: int = 140, inside_only
     """Dense torch batches of all graphs of a CSR block, in order (inference; no sampling)."""
     n = len(csr.node_ptr) - 1
     for a in range(0, n, batch_size):
-        sl = np.arange(a, min(n, a + batch_size))
-        yield to_torch(densify(take_graphs(csr, sl), max_nodes, inside_only=inside_only, k=k))
+        yield to_torch(densify(slice_graphs(csr, a, min(n, a + batch_size)), max_nodes, inside_only=inside_only, k=k))
 
 
 def to_pyg_batch(batch: dict):

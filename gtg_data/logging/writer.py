@@ -110,8 +110,9 @@ class SessionWriter:
             "scores": b64(scores, "<f4"), "executable": b64(np.asarray(executable, bool), "u1"),
             "scorer": scorer, "chosen_index": int(chosen_index),
         }, ns)
-        if markers and len(grasps):
-            order = np.argsort(-np.where(executable, scores, -np.inf), kind="stable")[:markers]
+        if markers and len(grasps) and np.isfinite(scores).any():
+            rank = np.where(np.asarray(executable, bool) & np.isfinite(scores), scores, -np.inf)
+            order = np.argsort(-rank, kind="stable")[:min(markers, int(np.isfinite(rank).sum()))]
             shown = GraspArray(grasps.array[order].copy())
             shown.array[:, 0] = scores[order]
             self.proto(topics.CANDIDATE_MARKERS, fx.grasp_scene_update(shown, ns, frame_id, "candidate_",

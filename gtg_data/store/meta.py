@@ -136,10 +136,16 @@ MANIFEST_FIELDS: dict[str, type | tuple] = {
 }
 
 
+# fields added in a MINOR version: absent in older entries, filled with these defaults on load
+OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}}
+
+
 def validate_manifest_entry(entry: dict, source: str) -> dict:
     """Check a manifest/<key>.json document against schemas/manifest_entry.schema.json."""
     if not isinstance(entry, dict):
         raise SchemaError(source, "manifest entry must be a JSON object")
+    for name, default in OPTIONAL_MANIFEST_FIELDS.items():
+        entry.setdefault(name, type(default)(default) if isinstance(default, dict) else default)
     missing = sorted(set(MANIFEST_FIELDS) - set(entry))
     if missing:
         raise SchemaError(source, f"manifest entry misses field(s) {missing}")

@@ -1,0 +1,127 @@
+"""Loader throughput: rebalanced dense training batches streamed from a zarr store of >= 500,000 graphs,
+against a PyG DataLoader over the same graphs held in memory as Data objects (a subset, rate extrapolated).
+
+Prints graphs/s of both, their ratio, and peak memory while streaming (tracemalloc of Python allocations
+and the process's max RSS). Usage: python benchmarks/bench_loader.py [--graphs 500000] [--epochs 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def write_store(path: Path, n_graphs: int, per_unit: int, seed: int = 0):
+    """Random CSR graphs (10..140 nodes, k = 5) with paper-like class shares, written unit by unit."""
+    from gtg_data.graphs import CSRGraphs
+    from gtg_data.label_classes import class_of_score
+    from gtg_data.store import StoreWriter, open_store
+
+    rng = np.random.default_rng(seed)
+    w = StoreWriter(str(path), source={"root": "", "kind": "synthetic"})
+    n_units = -(-n_graphs // per_unit)
+    for s in range(n_units):
+        n = min(per_unit, n_graphs - s * per_unit)
+        counts = rng.integers(10, 141, n)
+        ptr = np.zeros(n + 1, np.int64)
+        np.cumsum(counts, out=ptr[1:])
+        m = int(ptr[-1])
+        gid = np.repeat(np.arange(n), counts)
+        local = np.arange(m) - ptr[gid]
+        n_in = (counts * 0.5).astype(np.int64)
+        region = (local >= n_in[gid]).astype(np.uint8)
+        nbr = ((local[:, None] + rng.integers(1, 1 << 20, (m, 5))) % counts[gid][:, None]).astype(np.uint8)
+        g = CSRGraphs(rng.normal(0, 0.03, (m, 3)).astype(np.float32), region, nbr, ptr, n_in)
+        u = rng.random(n)  # ~5 % feasible, 25 % low quality, 70 % collision (a strongly imbalanced store)
+        score = np.where(u < 0.05, rng.uniform(0, 1, n), np.where(u < 0.30, -0.5, -1.0)).astype(np.float32)
+        labels = {"score": score, "cls": class_of_score(score), "mu_min": np.full(n, np.inf, np.float32),
+                  "object_id": np.zeros(n, np.int32), "collision": score == -1.0, "empty": np.zeros(n, bool),
+                  "part": np.full(n, -1, np.int8)}
+        grasps = np.zeros((n, 17), np.float32)
+        grasps[:, [4, 8, 12]] = 1
+        w.write_unit((s % 190, "kinect" if s // 190 % 2 == 0 else "realsense", s // 380), grasps, None, labels, g)
+    w.finalize(show_progress=False)
+    return open_store(str(path))
+
+
+def bench_stream(store, cfg, epochs: int) -> tuple[float, int, float]:
+    from gtg_data.loader import GraphStream
+
+    stream = GraphStream(store, config=cfg, seed=0)
+    n, t0 = 0, time.perf_counter()
+    tracemalloc.start()
+    for e in range(epochs):
+        stream.set_epoch(e)
+        for b in stream:
+            n += len(b["ids"])
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return n / (time.perf_counter() - t0), n, peak / 2**20
+
+
+def bench_pyg(store, n_graphs: int, batch_size: int) -> float:
+    """PyG DataLoader (shuffle) over in-memory Data objects of the first n_graphs graphs; graphs/s of batching."""
+    from torch_geometric.data import Data
+    from torch_geometric.loader import DataLoader
+
+    csr = store.read_rows(0, n_graphs)
+    y = store.column("score")[:n_graphs]
+    ptr = csr.node_ptr
+    data = []
+    for i in range(n_graphs):  # building the baseline's Data list (not timed)
+        a, b = ptr[i], ptr[i + 1]
+        n = b - a
+        x = np.zeros((n, 5), np.float32)
+        x[:, :3] = csr.node_xyz[a:b]
+        x[:, 3] = csr.node_region[a:b] == 0
+        x[:, 4] = csr.node_region[a:b] != 0
+        nb = csr.nbr[a:b].astype(np.int64)
+        ei = np.stack([nb.reshape(-1), np.repeat(np.arange(n), nb.shape[1])])
+        data.append(Data(x=torch.from_numpy(x), edge_index=torch.from_numpy(ei), y=torch.tensor([y[i]])))
+    loader = DataLoader(data, batch_size=batch_size, shuffle=True)
+    t0 = time.perf_counter()
+    seen = sum(b.num_graphs for b in loader)
+    return seen / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--graphs", type=int, default=500_000, help="graphs in the benchmark store (default 500000)")
+    ap.add_argument("--per-unit", type=int, default=5_000, help="graphs per unit (default 5000)")
+    ap.add_argument("--pyg-graphs", type=int, default=20_000, help="Data objects of the PyG baseline (default 20000)")
+    ap.add_argument("--epochs", type=int, default=1)
+    ap.add_argument("--batch-size", type=int, default=256)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    from gtg_data.loader import LoaderConfig
+
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        store = write_store(Path(d) / "bench.zarr", args.graphs, args.per_unit)
+        print(f"store: {store.num_graphs} graphs, {store.size_bytes() / 2**20:.0f} MiB on disk, "
+              f"chunk_graphs {store.chunk_graphs}, written in {time.perf_counter() - t0:.1f} s")
+        cfg = LoaderConfig(batch_size=args.batch_size)
+        rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rate, n, peak = bench_stream(store, cfg, args.epochs)
+        rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"GraphStream (zarr, rebalanced, dense batches of {args.batch_size}): {rate:,.0f} graphs/s "
+              f"over {n} graphs ({args.epochs} epoch(s) of the rebalanced set)")
+        print(f"  peak Python allocations while streaming: {peak:.0f} MiB; max RSS {rss0:.0f} -> {rss1:.0f} MiB")
+        pyg = bench_pyg(store, min(args.pyg_graphs, store.num_graphs), args.batch_size)
+        print(f"PyG DataLoader over {min(args.pyg_graphs, store.num_graphs)} in-memory Data objects: {pyg:,.0f} graphs/s "
+              "(rate extrapolates to any size; the Data list itself needs all graphs in memory)")
+        print(f"ratio GraphStream / PyG DataLoader: {rate / pyg:.2f}x (target: >= 100,000 graphs/s streamed)")
+
+
+if __name__ == "__main__":
+    main()
