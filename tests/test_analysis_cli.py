@@ -58,3 +58,20 @@ def test_cli_bad_gripper_and_camera(tmp_path, capsys):
     assert main(["mismatch", "--root", str(root), "--scenes", "0", "--out", str(tmp_path / "o"),
                  "--camera", "webcam", "--no-dask"]) == 2
     assert "webcam" in capsys.readouterr().err
+
+
+def test_runs_on_an_existing_scheduler_from_the_environment(tmp_path, monkeypatch):
+    import logging
+
+    from distributed import LocalCluster
+
+    from gtg_data.analysis import MismatchConfig, run_mismatch
+
+    root = build_root(tmp_path)
+    with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=None,
+                      scheduler_kwargs={"dashboard": False}, silence_logs=logging.ERROR) as cluster:
+        monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
+        # workers=None would mean "in this process", but a scheduler in the environment takes precedence
+        s = run_mismatch(root, [0], tmp_path / "out", gripper="full_body",
+                         config=MismatchConfig(sample=0, sampling="valid"), workers=None)
+    assert s["grasps"] == 2 and s["originally_valid"]["colliding_by_part"] == {"stem": 1}

@@ -145,6 +145,10 @@ def test_relabel_only_when_label_settings_change(reference, tmp_path):
     assert np.all(score_after[feasible] >= 0)
     again = run_pipeline(cfg, stages=FAKE_STAGES, show_progress=False)
     assert again.ok and len(again.skipped) == 12
+    # relabelling back to the original settings from the stored candidates restores the original store
+    back = run_pipeline(_cfg(root, store), stages=FAKE_STAGES, show_progress=False)
+    assert back.ok and len(back.relabelled) == 12
+    assert store_content_hash(store) == digest
 
 
 def _run_in_subprocess(root: Path, store: Path) -> subprocess.Popen:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from gtg_data.candidates._hood import CellGrid
 from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
 from gtg_data.candidates.cloud import PreparedCloud
 from gtg_data.grasp import GraspArray
@@ -59,6 +60,7 @@ class GPGConfig:
     quirk_surface_lateral: bool = False  # quirk 2: surface = min lateral coordinate of all cropped points
     quirk_duplicate_first_neighbor: bool = False  # quirk 3: the sample point is repeated in the crop list
     chunk_samples: int = 128  # samples batched together (memory/speed trade-off only)
+    hood_cell: float = 0.01  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
 
     def __post_init__(self):
         def positive(name):
@@ -67,7 +69,7 @@ class GPGConfig:
                 raise ValueError(f"GPGConfig.{name} must be > 0, got {v}")
 
         for name in ("finger_width", "hand_outer_diameter", "hand_depth", "hand_height", "deepen_step",
-                     "frame_radius", "graspnet_height"):
+                     "frame_radius", "graspnet_height", "hood_cell"):
             positive(name)
         for name in ("num_samples", "num_orientations", "num_finger_placements", "chunk_samples", "min_viable"):
             if int(getattr(self, name)) < 1:
@@ -139,23 +141,35 @@ def _seg_reduce(ufunc, values: np.ndarray, ptr: np.ndarray, fill) -> np.ndarray:
     return out
 
 
-def _finger_hits(qy, in_c, side_offs, fw):
-    """Finger index per point and side: j where a point of C lies strictly inside y in (s_j, s_j + fw), else -1.
+def _finger_hits(qy, side_offs, fw):
+    """Finger index per point for one side: j where y lies strictly inside (s_j, s_j + fw), else -1.
 
-    The equally spaced fingers are found by arithmetic (candidates j and j+1 cover float rounding), then
-    confirmed with the exact strict comparisons, so the result equals testing every finger. Fingers of
-    one side never overlap (spacing > fw), so each point hits at most one per side.
+    The equally spaced fingers are found by arithmetic and confirmed with the exact strict comparisons;
+    finger j+1 is also tried where float rounding may have put y just below its start, so the result
+    equals testing every finger. Fingers of one side never overlap (spacing > fw): one hit at most.
     """
     n = len(side_offs)
     step = (side_offs[-1] - side_offs[0]) / (n - 1) if n > 1 else 1.0
-    j0 = np.floor((qy - side_offs[0]) / step).astype(np.int64)
-    hit_j = np.full(qy.shape, -1, np.int64)
-    for cand in (j0, j0 + 1):
-        cj = np.clip(cand, 0, n - 1)
-        s_j = side_offs[cj]
-        hit = in_c & (cand >= 0) & (cand < n) & (qy > s_j) & (qy < s_j + fw)
-        hit_j[hit] = cj[hit]
-    return hit_j
+    u = (qy - side_offs[0]) / step
+    jf = np.floor(u)
+    j = np.clip(jf, 0, n - 1).astype(np.int64)
+    s_j = side_offs[j]
+    hit = (jf >= 0) & (jf < n) & (qy > s_j) & (qy < s_j + fw)
+    out = np.where(hit, j, -1)
+    near = np.flatnonzero((u - jf > 1 - 1e-6) & (jf >= -1) & (jf < n - 1))  # rare: u just below an integer
+    if len(near):
+        j1 = jf[near].astype(np.int64) + 1
+        s1 = side_offs[j1]
+        h1 = (qy[near] > s1) & (qy[near] < s1 + fw)
+        out[near[h1]] = j1[h1]
+    return out
+
+
+def _group_ptr(keys_sorted: np.ndarray, n: int) -> np.ndarray:
+    """CSR pointer of n groups from non-decreasing group keys."""
+    ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(keys_sorted, minlength=n), out=ptr[1:])
+    return ptr
 
 
 def local_frames(cloud: PreparedCloud, sample_idx: np.ndarray, tree: cKDTree, config: GPGConfig):
@@ -202,16 +216,18 @@ def hand_frames(normal, binormal, axis, angles, paired: bool = False) -> np.ndar
     return np.stack([approach, closing, hax], axis=-1)
 
 
-def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfig):
+def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config: GPGConfig):
     """Hand search for one chunk of samples and all orientations. Returns a dict of (K, S) arrays.
 
+    Stage 0 crops every sample's neighbourhood to the slab |q_z| < hh (CellGrid.crop) and projects the
+    points on the sample frame once: (d.n, d.b) give every orientation's coordinates by a 2-D rotation.
     Stage 1 runs on every (orientation, point): the approach coordinate and its minimum per
     (orientation, sample), which decides GPG's first test (nothing behind the base, C non-empty) for
-    most hypotheses. Stage 2 gathers only the points of the surviving (orientation, sample) pairs,
-    without the points at q_x >= hand_depth (in front of the deepest fingertip, never tested), and runs
-    the finger, deepen, closing-region and antipodal tests on these 1-D CSR arrays.
+    most hypotheses. Stage 2 keeps only the points of the surviving (orientation, sample) pairs with
+    q_x < hand_depth (points in front of the deepest fingertip are never tested) as one pair-major
+    1-D array and runs the finger, deepen, closing-region and antipodal tests on it, with one segment
+    reduction per pair for each quantity. `n_all` (uncropped neighbourhood sizes) is only needed by quirk 3.
     """
-    pts, nrm = cloud.points, cloud.normals
     S = len(samples)
     angles = config.angles
     K = len(angles)
@@ -220,23 +236,17 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     offs = config.finger_offsets()
     tops = config.deepen_tops()
     top0 = tops[0]
-    centres = pts[samples]
     res = dict(valid=np.zeros((K, S), bool), idx=np.zeros((K, S), np.int64), top=np.zeros((K, S)),
                center=np.zeros((K, S)), surface=np.zeros((K, S)), gpg_width_raw=np.zeros((K, S)),
                object_width=np.zeros((K, S)), half=np.zeros((K, S), bool), full=np.zeros((K, S), bool))
 
-    # unsorted lists: every later use is an order-independent reduction (min, max, count)
-    flat, ptr_all = _flatten(tree.query_ball_point(centres, config.hand_radius, workers=-1, return_sorted=False))
-    seg = np.repeat(np.arange(S), np.diff(ptr_all))
-    frames = np.stack([normal, binormal, axis], axis=2)  # (S, 3, 3), columns n, b, a
-    proj = np.einsum("ij,ijk->ik", pts[flat] - centres[seg], frames[seg])  # (m, 3): d.n, d.b, d.a
-    dn, db, qz = proj[:, 0], proj[:, 1], -proj[:, 2]
-    keep = np.abs(qz) < hh  # crop to the slab |q_z| < hh (independent of theta)
-    n_crop = np.bincount(seg[keep], minlength=S)
-    n_all = np.diff(ptr_all)
-    flat, seg, dn, db, qz = flat[keep], seg[keep], dn[keep], db[keep], qz[keep]
-    ptr = np.zeros(S + 1, np.int64)
-    np.cumsum(n_crop, out=ptr[1:])
+    # Stage 0: cropped neighbourhoods (sample-major), projected on (normal, binormal, axis).
+    pos, seg, d, qa = grid.crop(grid.points[grid.inverse[samples]], axis, config.hand_radius, hh)
+    ns, bs = normal[seg], binormal[seg]
+    dn = d[:, 0] * ns[:, 0] + d[:, 1] * ns[:, 1] + d[:, 2] * ns[:, 2]
+    db = d[:, 0] * bs[:, 0] + d[:, 1] * bs[:, 1] + d[:, 2] * bs[:, 2]
+    qz = -qa
+    ptr = _group_ptr(seg, S)
     cos_t, sin_t = np.cos(angles), np.sin(angles)
 
     # Stage 1: first evaluateFingers test at top0 for every hypothesis.
@@ -244,30 +254,29 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     minx = _seg_reduce(np.minimum, qx_all, ptr, np.inf)  # (K, S)
     feasible0 = (minx >= top0 - hd) & (minx < top0)  # nothing behind the base; C non-empty
     pk, ps = np.nonzero(feasible0)
-    if len(pk) == 0:
+    P = len(pk)
+    if P == 0:
         return res
 
-    # Stage 2: gather the points of the surviving pairs (pair-major CSR).
-    cnt = n_crop[ps]
-    pair = np.repeat(np.arange(len(pk)), cnt)
-    pt = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(ptr[ps], cnt)
-    kk = pk[pair]
+    # Stage 2: the points of the surviving pairs with q_x < hd, pair-major ((k, s) order as pk, ps).
+    pair_of = np.full((K, S), -1, np.int64)
+    pair_of[pk, ps] = np.arange(P)
+    kk, pt = np.nonzero(feasible0[:, seg] & (qx_all < hd))
+    pair = pair_of[kk, seg[pt]]
     qx = qx_all[kk, pt]
-    rel = qx < hd
-    pair, pt, kk, qx = pair[rel], pt[rel], kk[rel], qx[rel]
     qy = sin_t[kk] * dn[pt] + cos_t[kk] * db[pt]
-    P = len(pk)
-    pptr = np.zeros(P + 1, np.int64)
-    np.cumsum(np.bincount(pair, minlength=P), out=pptr[1:])
+    pptr = _group_ptr(pair, P)
 
     # Finger occupancy at top0: points of C inside each finger, per pair.
+    j_left = _finger_hits(qy, offs[:n_pl], fw)
+    j_right = _finger_hits(qy, offs[n_pl:], fw)
     in_c = qx < top0
-    occ = np.zeros(P * 2 * n_pl, np.int64)
-    for side in range(2):
-        hit_j = _finger_hits(qy, in_c, offs[side * n_pl:(side + 1) * n_pl], fw)
-        h = hit_j >= 0
-        occ += np.bincount(pair[h] * 2 * n_pl + side * n_pl + hit_j[h], minlength=occ.size)
-    free = occ.reshape(P, 2 * n_pl) == 0
+    occ = np.zeros(P * 2 * n_pl, bool)
+    h = in_c & (j_left >= 0)
+    occ[pair[h] * (2 * n_pl) + j_left[h]] = True
+    h = in_c & (j_right >= 0)
+    occ[pair[h] * (2 * n_pl) + n_pl + j_right[h]] = True
+    free = ~occ.reshape(P, 2 * n_pl)
     placement = free[:, :n_pl] & free[:, n_pl:]
     count = placement.sum(axis=1)
     valid = count > 0
@@ -278,8 +287,8 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     # deepenHand: the two fingers of placement idx move forward while nothing lies behind the base and
     # no point with q_x < top enters them; both conditions are monotone in top, so the deepest feasible
     # top follows from the per-pair minima of q_x over all points and over the points inside the fingers.
-    sl, sr = offs[idx][pair], offs[n_pl + idx][pair]
-    in_fingers = ((qy > sl) & (qy < sl + fw)) | ((qy > sr) & (qy < sr + fw))
+    idx_p = idx[pair]
+    in_fingers = (j_left == idx_p) | (j_right == idx_p)
     min_fx = _seg_reduce(np.minimum, np.where(in_fingers, qx, np.inf), pptr, np.inf)
     minx_p = minx[pk, ps]
     if len(tops) > 1:
@@ -293,16 +302,16 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
     # Closing region of placement idx at the final top.
     left, right = offs[idx] + fw, offs[n_pl + idx]
     close = (qx > bottom[pair]) & (qx < top[pair]) & (qy > left[pair]) & (qy < right[pair])
-    n_close = np.bincount(pair[close], minlength=P)
-    valid &= n_close > 0
-
-    def smin(mask, v):
-        return _seg_reduce(np.minimum, np.where(mask, v, np.inf), pptr, np.inf)
-
-    def smax(mask, v):
-        return _seg_reduce(np.maximum, np.where(mask, v, -np.inf), pptr, -np.inf)
-
-    min_cx, max_cx, min_cy, max_cy = smin(close, qx), smax(close, qx), smin(close, qy), smax(close, qy)
+    ci = np.flatnonzero(close)
+    c_pair = pair[ci]
+    cptr = _group_ptr(c_pair, P)
+    valid &= cptr[1:] > cptr[:-1]
+    c_qx, c_qy, c_pt, c_k = qx[ci], qy[ci], pt[ci], kk[ci]
+    c_qz = qz[c_pt]
+    min_cx = _seg_reduce(np.minimum, c_qx, cptr, np.inf)
+    max_cx = _seg_reduce(np.maximum, c_qx, cptr, -np.inf)
+    min_cy = _seg_reduce(np.minimum, c_qy, cptr, np.inf)
+    max_cy = _seg_reduce(np.maximum, c_qy, cptr, -np.inf)
     if config.quirk_surface_lateral:
         # quirk 2: lateral minimum over all cropped points (incl. those beyond hand_depth, dropped above)
         qy_all = sin_t[:, None] * dn + cos_t[:, None] * db
@@ -311,39 +320,32 @@ def _search_chunk(cloud, tree, samples, normal, binormal, axis, config: GPGConfi
         surface = min_cx
 
     # Antipodal labelling on the closing points only (normals in the hand frame).
-    ci = np.flatnonzero(close)
-    c_pair, c_pt, c_k = pair[ci], pt[ci], kk[ci]
-    c_qx, c_qy, c_qz = qx[ci], qy[ci], qz[pt[ci]]
-    pn = nrm[flat[c_pt]]
-    s_p = seg[c_pt]
-    ny = sin_t[c_k] * np.einsum("ij,ij->i", pn, normal[s_p]) + cos_t[c_k] * np.einsum("ij,ij->i", pn, binormal[s_p])
+    c_seg = seg[c_pt]
+    pn = grid.normals[pos[c_pt]]
+    nn = pn[:, 0] * normal[c_seg, 0] + pn[:, 1] * normal[c_seg, 1] + pn[:, 2] * normal[c_seg, 2]
+    nb = pn[:, 0] * binormal[c_seg, 0] + pn[:, 1] * binormal[c_seg, 1] + pn[:, 2] * binormal[c_seg, 2]
+    ny = sin_t[c_k] * nn + cos_t[c_k] * nb
     cos_fc = np.cos(np.deg2rad(config.friction_cone_deg))
     ext = config.extremal_thresh
     lv = (-ny > cos_fc) & (c_qy < min_cy[c_pair] + ext)
     rv = (ny > cos_fc) & (c_qy > max_cy[c_pair] - ext)
     weight = np.ones(len(ci), np.int64)
     if config.quirk_duplicate_first_neighbor:
-        own = flat[c_pt] == samples[s_p]
-        weight[own] += (n_all - n_crop)[s_p[own]]
-    any_l = np.bincount(c_pair[lv], minlength=P) > 0
-    any_r = np.bincount(c_pair[rv], minlength=P) > 0
+        own = pos[c_pt] == grid.inverse[samples][c_seg]
+        weight[own] += (n_all - np.diff(ptr))[c_seg[own]]
+    lptr, rptr = _group_ptr(c_pair[lv], P), _group_ptr(c_pair[rv], P)
+    any_l, any_r = lptr[1:] > lptr[:-1], rptr[1:] > rptr[:-1]
     half = any_l | any_r
 
-    def pmin(mask, v):
-        out = np.full(P, np.inf)
-        np.minimum.at(out, c_pair[mask], v[mask])
-        return out
+    def box(v):
+        vl, vr = v[lv], v[rv]
+        hi = np.minimum(_seg_reduce(np.maximum, vl, lptr, -np.inf), _seg_reduce(np.maximum, vr, rptr, -np.inf))
+        lo = np.maximum(_seg_reduce(np.minimum, vl, lptr, np.inf), _seg_reduce(np.minimum, vr, rptr, np.inf))
+        return lo[c_pair], hi[c_pair]
 
-    def pmax(mask, v):
-        out = np.full(P, -np.inf)
-        np.maximum.at(out, c_pair[mask], v[mask])
-        return out
-
-    x_hi = np.minimum(pmax(lv, c_qx), pmax(rv, c_qx))
-    x_lo = np.maximum(pmin(lv, c_qx), pmin(rv, c_qx))
-    z_hi = np.minimum(pmax(lv, c_qz), pmax(rv, c_qz))
-    z_lo = np.maximum(pmin(lv, c_qz), pmin(rv, c_qz))
-    in_box = ((c_qx >= x_lo[c_pair]) & (c_qx <= x_hi[c_pair]) & (c_qz >= z_lo[c_pair]) & (c_qz <= z_hi[c_pair]))
+    x_lo, x_hi = box(c_qx)
+    z_lo, z_hi = box(c_qz)
+    in_box = (c_qx >= x_lo) & (c_qx <= x_hi) & (c_qz >= z_lo) & (c_qz <= z_hi)
     n_l = np.bincount(c_pair[lv & in_box], weights=weight[lv & in_box], minlength=P)
     n_r = np.bincount(c_pair[rv & in_box], weights=weight[rv & in_box], minlength=P)
     full = any_l & any_r & (n_l >= config.min_viable) & (n_r >= config.min_viable)
@@ -388,11 +390,16 @@ def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
         log.warning("generate_gpg: no sample has enough neighbours for a local frame; no candidates")
         return CandidateSet.empty(extra)
 
+    grid = CellGrid(cloud.points, cloud.normals, config.hood_cell)
+    if config.quirk_duplicate_first_neighbor:  # quirk 3 weighs the sample by its uncropped neighbourhood size
+        n_all = tree.query_ball_point(cloud.points[samples], config.hand_radius, return_length=True)
+    else:
+        n_all = np.zeros(len(samples), np.int64)
     parts = []
     cs = int(config.chunk_samples)
     for a in range(0, len(samples), cs):
         sl = slice(a, a + cs)
-        r = _search_chunk(cloud, tree, samples[sl], normal[sl], binormal[sl], axis[sl], config)
+        r = _search_chunk(grid, samples[sl], normal[sl], binormal[sl], axis[sl], n_all[sl], config)
         # (K, S) -> (S, K) so the output is sample-major
         r = {k: np.asarray(v).T for k, v in r.items()}
         s_i, k_i = np.nonzero(r["valid"])

@@ -102,7 +102,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
     index = PointIndex(pts)
     parts = []
-    for a in range(0, n, config.crop_chunk):  # one KD-tree crop per chunk of candidates
+    for a in range(0, n, config.crop_chunk):  # one radius-search crop per chunk of candidates
         chunk = grasps[a:a + config.crop_chunk]
         crop = crop_regions(index, chunk, config)
         g = len(chunk)
@@ -117,7 +117,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Plain per-candidate reference (tests and the benchmark baseline): no KD-tree, no batching.
+# Plain per-candidate reference (tests and the benchmark baseline): no spatial index, no batching.
 
 
 def _fps_single(xyz: np.ndarray, m: int) -> np.ndarray:
