@@ -17,6 +17,9 @@ class GraspNetFormatError(GtgDataError):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}" if self.path is not None else problem)
 
+    def __reduce__(self):  # picklable, so dask workers can send it back to the client
+        return (type(self), (self.path, self.problem))
+
 
 class SchemaError(GtgDataError):
     """A document (gripper TOML, recipe, metadata) does not follow its schema in schemas/."""
@@ -25,6 +28,9 @@ class SchemaError(GtgDataError):
         self.source = str(source)
         self.problem = problem
         super().__init__(f"{source}: {problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.source, self.problem))
 
 
 class StoreError(GtgDataError):
@@ -40,3 +46,6 @@ class DumpFormatError(GtgDataError):
         self.problem = problem
         where = f"{path}" + (f", row {row}" if row is not None else "")
         super().__init__(f"{where}: {problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.problem, self.row))

@@ -60,7 +60,7 @@ class GPGConfig:
     quirk_surface_lateral: bool = False  # quirk 2: surface = min lateral coordinate of all cropped points
     quirk_duplicate_first_neighbor: bool = False  # quirk 3: the sample point is repeated in the crop list
     chunk_samples: int = 128  # samples batched together (memory/speed trade-off only)
-    hood_cell: float = 0.01  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
+    hood_cell: float = 0.02  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
 
     def __post_init__(self):
         def positive(name):
