@@ -108,3 +108,22 @@ def test_training_reduces_validation_error(tmp_path):
     baseline = float(np.var(score[np.isin(scene, man["members"][0]["val_scenes"])]))
     assert man["members"][0]["best_val_mse"] < 0.5 * baseline
     assert float(rows[-1]["train_mse"]) < float(rows[0]["train_mse"])
+
+
+def test_train_cli_on_zarr_store(tmp_path, capsys):
+    from test_loader_helpers import write_zarr_store
+
+    from gtg_data.cli.main import main
+
+    write_zarr_store(tmp_path / "s.zarr", units=3, per_unit=150, seed=3)
+    argv = ["train", str(tmp_path / "s.zarr"), "--out", str(tmp_path / "run"), "--epochs", "1", "--ensemble", "2",
+            "--hidden", "16", "--batch-size", "64", "--num-collision", "80", "--num-low-quality", "80",
+            "--device", "cpu"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["members"]) == 2 and out["device"] == "cpu"
+    assert main(argv) == 2  # refuses to overwrite without --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main(argv[:5] + ["2"] + argv[6:] + ["--resume"]) == 0  # extend to 2 epochs
+    man = json.loads((tmp_path / "run" / "ensemble.json").read_text())
+    assert [m["epochs_done"] for m in man["members"]] == [2, 2]
