@@ -149,6 +149,7 @@ def main():
     ap.add_argument("--baseline-samples", type=int, default=100)
     ap.add_argument("--nms", type=int, default=20000)
     ap.add_argument("--nms-ref", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=3, help="timing runs of each GPG implementation (best is kept)")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -163,32 +164,39 @@ def main():
     cfg = GPGConfig(num_samples=args.samples)
     rng = np.random.default_rng(0)
     samples = rng.choice(len(cloud), args.samples, replace=False)
+    sub = samples[: args.baseline_samples]
     generate_gpg(cloud, cfg, sample_indices=samples[:50])  # warm-up
-    t = time.perf_counter()
-    cs = generate_gpg(cloud, cfg, sample_indices=samples)
-    dt_fast = time.perf_counter() - t
+    # The machine may be shared: both implementations run --repeats times, interleaved, and the best
+    # time of each is reported (the ratio is taken between figures of the same run).
+    dt_fast = dt_base = np.inf
+    for _ in range(args.repeats):
+        t = time.perf_counter()
+        cs = generate_gpg(cloud, cfg, sample_indices=samples)
+        dt_fast = min(dt_fast, time.perf_counter() - t)
+        t = time.perf_counter()
+        ref = baseline_gpg(cloud, sub, cfg)
+        dt_base = min(dt_base, time.perf_counter() - t)
     hyp = args.samples * cfg.num_orientations
     print(f"batched GPG : {args.samples} samples x {cfg.num_orientations} orientations = {hyp} hypotheses -> "
-          f"{len(cs)} candidates in {dt_fast:.2f} s = {hyp / dt_fast:,.0f} hypotheses/s, {len(cs) / dt_fast:,.0f} candidates/s")
-
-    sub = samples[: args.baseline_samples]
-    t = time.perf_counter()
-    ref = baseline_gpg(cloud, sub, cfg)
-    dt_base = time.perf_counter() - t
+          f"{len(cs)} candidates in {dt_fast:.3f} s = {hyp / dt_fast:,.0f} hypotheses/s, {len(cs) / dt_fast:,.0f} candidates/s")
     hyp_b = len(sub) * cfg.num_orientations
-    print(f"loop GPG    : {len(sub)} samples -> {len(ref)} candidates in {dt_base:.2f} s = {hyp_b / dt_base:,.0f} hypotheses/s, "
+    print(f"loop GPG    : {len(sub)} samples -> {len(ref)} candidates in {dt_base:.3f} s = {hyp_b / dt_base:,.0f} hypotheses/s, "
           f"{len(ref) / dt_base:,.0f} candidates/s")
-    print(f"speed-up (hypotheses/s): {(hyp / dt_fast) / (hyp_b / dt_base):.1f}x")
-    fast_sub = generate_gpg(cloud, cfg, sample_indices=sub)
-    fn, fb, fa, _ = local_frames(cloud, sub, cKDTree(cloud.points), cfg)
-    ref = baseline_gpg(cloud, sub, cfg, frames={int(s): (fn[i], fb[i], fa[i]) for i, s in enumerate(sub)})
-    p = fast_sub.provenance
-    mine = set(zip(p["sample_index"].tolist(), p["orientation_index"].tolist(),
-                   np.round(p["top"].astype(np.float64) * 1e4).astype(int).tolist(), p["placement_index"].tolist(),
-                   p["antipodal_half"].tolist(), p["antipodal_full"].tolist()))
-    theirs = {(s, k, int(round(top * 1e4)), i, h, f) for s, k, top, i, h, f in ref}
-    print(f"agreement with the loop baseline on {len(sub)} samples: {len(mine & theirs)} identical, "
-          f"{len(mine ^ theirs)} differing candidates")
+    print(f"speed-up (hypotheses/s): {(hyp / dt_fast) / (hyp_b / dt_base):.1f}x  (best of {args.repeats})")
+    # Agreement: the defaults, and 20 placements per side (overlapping fingers, the general finger test).
+    differing = 0
+    for check in (cfg, GPGConfig(num_samples=args.samples, num_finger_placements=20)):
+        fast_sub = generate_gpg(cloud, check, sample_indices=sub)
+        fn, fb, fa, _ = local_frames(cloud, sub, cKDTree(cloud.points), check)
+        ref = baseline_gpg(cloud, sub, check, frames={int(s): (fn[i], fb[i], fa[i]) for i, s in enumerate(sub)})
+        p = fast_sub.provenance
+        mine = set(zip(p["sample_index"].tolist(), p["orientation_index"].tolist(),
+                       np.round(p["top"].astype(np.float64) * 1e4).astype(int).tolist(), p["placement_index"].tolist(),
+                       p["antipodal_half"].tolist(), p["antipodal_full"].tolist()))
+        theirs = {(s, k, int(round(top * 1e4)), i, h, f) for s, k, top, i, h, f in ref}
+        differing += len(mine ^ theirs) + (len(mine) != len(fast_sub))
+        print(f"agreement with the loop baseline on {len(sub)} samples ({check.num_finger_placements} placements/side): "
+              f"{len(mine & theirs)} identical, {len(mine ^ theirs)} differing candidates")
 
     rng = np.random.default_rng(1)
     n = args.nms
@@ -211,6 +219,8 @@ def main():
     assert np.array_equal(kept_ref, kept_fast)
     print(f"NMS on {m}: brute force {dt_ref:.2f} s, grid {dt_f * 1000:.1f} ms, ratio {dt_ref / dt_f:.0f}x (identical result); "
           f"brute force at {n} extrapolated (n^2): {dt_ref * (n / m) ** 2:.0f} s")
+    if differing:
+        raise SystemExit(f"FAILED: {differing} candidates differ between the batched GPG and the loop baseline")
 
 
 if __name__ == "__main__":

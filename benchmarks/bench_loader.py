@@ -54,19 +54,23 @@ def write_store(path: Path, n_graphs: int, per_unit: int, seed: int = 0):
     return open_store(str(path))
 
 
-def bench_stream(store, cfg, epochs: int) -> tuple[float, int, float]:
+def bench_stream(store, cfg, epochs: int) -> tuple[list[float], int, float]:
+    """graphs/s of each epoch (epoch 0 builds the round cache from the store, later epochs of the round read
+    the cache), graphs per epoch, peak traced Python allocations (MiB)."""
     from gtg_data.loader import GraphStream
 
     stream = GraphStream(store, config=cfg, seed=0)
-    n, t0 = 0, time.perf_counter()
+    rates, n = [], 0
     tracemalloc.start()
     for e in range(epochs):
         stream.set_epoch(e)
+        n, t0 = 0, time.perf_counter()
         for b in stream:
             n += len(b["ids"])
+        rates.append(n / (time.perf_counter() - t0))
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    return n / (time.perf_counter() - t0), n, peak / 2**20
+    return rates, n, peak / 2**20
 
 
 def bench_pyg(store, n_graphs: int, batch_size: int) -> float:
@@ -99,7 +103,7 @@ def main() -> None:
     ap.add_argument("--graphs", type=int, default=500_000, help="graphs in the benchmark store (default 500000)")
     ap.add_argument("--per-unit", type=int, default=5_000, help="graphs per unit (default 5000)")
     ap.add_argument("--pyg-graphs", type=int, default=20_000, help="Data objects of the PyG baseline (default 20000)")
-    ap.add_argument("--epochs", type=int, default=1)
+    ap.add_argument("--epochs", type=int, default=3, help="epochs streamed (one redraw round; default 3)")
     ap.add_argument("--batch-size", type=int, default=256)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -112,10 +116,16 @@ def main() -> None:
               f"chunk_graphs {store.chunk_graphs}, written in {time.perf_counter() - t0:.1f} s")
         cfg = LoaderConfig(batch_size=args.batch_size)
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        rate, n, peak = bench_stream(store, cfg, args.epochs)
+        rates, n, peak = bench_stream(store, cfg, args.epochs)
         rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(f"GraphStream (zarr, rebalanced, dense batches of {args.batch_size}): {rate:,.0f} graphs/s "
-              f"over {n} graphs ({args.epochs} epoch(s) of the rebalanced set)")
+        rate = float(np.mean(rates[1:])) if len(rates) > 1 else rates[0]
+        print(f"GraphStream (zarr, rebalanced set of {n} graphs per epoch, dense batches of {args.batch_size}):")
+        print(f"  epoch 0 (reads the store, builds the round cache): {rates[0]:,.0f} graphs/s")
+        if len(rates) > 1:
+            print(f"  epochs 1..{len(rates) - 1} of the round (cache):      {rate:,.0f} graphs/s")
+        print(f"  mean over the {len(rates)}-epoch run: {len(rates) / sum(1 / r for r in rates):,.0f} graphs/s; "
+              f"a full {cfg.resample_every}-epoch round: "
+              f"{cfg.resample_every / (1 / rates[0] + (cfg.resample_every - 1) / rate):,.0f} graphs/s")
         print(f"  peak Python allocations while streaming: {peak:.0f} MiB; max RSS {rss0:.0f} -> {rss1:.0f} MiB")
         pyg = bench_pyg(store, min(args.pyg_graphs, store.num_graphs), args.batch_size)
         print(f"PyG DataLoader over {min(args.pyg_graphs, store.num_graphs)} in-memory Data objects: {pyg:,.0f} graphs/s "

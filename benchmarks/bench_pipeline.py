@@ -153,7 +153,7 @@ def bench_store(tmp: Path, quick: bool) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", type=int, default=2, help="synthetic scenes (x 2 cameras = units)")
+    p.add_argument("--scenes", type=int, default=3, help="synthetic scenes (x 2 cameras = units)")
     p.add_argument("--samples", type=int, default=60, help="GPG samples per cloud")
     p.add_argument("--quick", action="store_true", help="smaller store and reference runs")
     args = p.parse_args()

@@ -99,13 +99,16 @@ def _collect(stream):
     return {k: torch.cat(v) for k, v in out.items()}
 
 
-def test_stream_delivers_epoch_set_once_with_correct_content():
+@pytest.mark.parametrize("cache", [True, False])
+def test_stream_delivers_epoch_set_once_with_correct_content(cache):
     store = random_store(2500, seed=7)
-    stream = GraphStream(store, config=_cfg(), seed=3)
+    stream = GraphStream(store, config=_cfg(round_cache=cache), seed=3)
     stream.set_epoch(2)
     got = _collect(stream)
     ids = got["ids"].numpy()
-    assert np.array_equal(ids, stream.sampler.order(2))
+    assert np.array_equal(ids, stream.epoch_order(2))
+    if not cache:
+        assert np.array_equal(ids, stream.sampler.order(2))
     assert np.array_equal(np.sort(ids), stream.sampler.epoch_set(2))
     assert torch.equal(got["y"], torch.from_numpy(store.column("score")[ids]))
     ref = densify(store.read_rows(0, store.num_graphs), 140)
@@ -113,17 +116,18 @@ def test_stream_delivers_epoch_set_once_with_correct_content():
     assert torch.equal(got["mask"], torch.from_numpy(ref["mask"][ids]))
 
 
-def test_resume_mid_epoch_is_exact():
+@pytest.mark.parametrize("cache", [True, False])
+def test_resume_mid_epoch_is_exact(cache):
     store = random_store(2500, seed=8)
-    full = GraphStream(store, config=_cfg(), seed=5)
+    full = GraphStream(store, config=_cfg(round_cache=cache), seed=5)
     full.set_epoch(1)
     ref = [b["ids"] for b in full]
-    s1 = GraphStream(store, config=_cfg(), seed=5)
+    s1 = GraphStream(store, config=_cfg(round_cache=cache), seed=5)
     s1.set_epoch(1)
     it = iter(s1)
     first = [next(it)["ids"] for _ in range(7)]
     state = s1.state_dict()
-    s2 = GraphStream(store, config=_cfg(), seed=999)  # seed comes from the state
+    s2 = GraphStream(store, config=_cfg(round_cache=cache), seed=999)  # seed comes from the state
     s2.load_state_dict(state)
     rest = [b["ids"] for b in s2]
     assert torch.equal(torch.cat(first + rest), torch.cat(ref))
@@ -136,9 +140,10 @@ def test_load_state_from_other_store_is_refused():
         other.load_state_dict(s.state_dict())
 
 
-def test_rank_splits_are_disjoint_and_complete():
+@pytest.mark.parametrize("cache", [True, False])
+def test_rank_splits_are_disjoint_and_complete(cache):
     store = random_store(3000, seed=10)
-    cfg = _cfg(shuffle_buffer=256)
+    cfg = _cfg(shuffle_buffer=256, round_cache=cache)
     parts = []
     for r in range(3):
         st = GraphStream(store, config=cfg, seed=1, rank=r, world_size=3)
@@ -150,9 +155,10 @@ def test_rank_splits_are_disjoint_and_complete():
     assert all(len(p) > 0 for p in parts)
 
 
-def test_dataloader_two_workers_yields_each_id_once():
+@pytest.mark.parametrize("cache", [True, False])
+def test_dataloader_two_workers_yields_each_id_once(cache):
     store = random_store(2000, seed=11)
-    cfg = _cfg(shuffle_buffer=256)
+    cfg = _cfg(shuffle_buffer=256, round_cache=cache)
     stream = GraphStream(store, config=cfg, seed=2)
     stream.set_epoch(3)
     dl = torch.utils.data.DataLoader(stream, batch_size=None, num_workers=2)
@@ -179,17 +185,33 @@ class GuardedStore(InMemoryStore):
         raise AssertionError("unexpected read_graphs")
 
 
-def test_stream_memory_is_bounded_to_blocks():
+@pytest.mark.parametrize("cache", [True, False])
+def test_stream_memory_is_bounded_to_blocks(cache, tmp_path):
     base = random_store(4000, seed=12, chunk_graphs=32)
     store = GuardedStore(base._csr, {k: base.column(k) for k in ("score", "scene", "frame")}, chunk_graphs=32,
                          limit=128)
-    cfg = _cfg(block_graphs=128, shuffle_buffer=256)
+    cfg = _cfg(block_graphs=128, shuffle_buffer=256, round_cache=cache, cache_dir=str(tmp_path), resample_every=2)
     st = GraphStream(store, config=cfg, seed=0)
     st.set_epoch(0)
     n = sum(len(b["ids"]) for b in st)
     assert n == len(st.sampler.epoch_set(0))
     assert store.max_read <= 128
     assert store.rows_read <= store.num_graphs  # every block read at most once per epoch
+    first = store.rows_read
+    st.set_epoch(1)  # same round: the cache serves it without touching the store
+    assert sum(len(b["ids"]) for b in st) == n
+    assert store.rows_read == (first if cache else 2 * first)
+    st.set_epoch(2)  # new round: read again, the old round's cache files are replaced
+    list(st)
+    assert store.rows_read > (first if cache else 2 * first)
+    if cache:
+        assert len(list(st._cache_root.iterdir())) == 1
+        root = st._cache_root
+        del st
+        import gc
+
+        gc.collect()
+        assert not root.exists()  # the cache folder goes with the stream
 
 
 def test_inside_only_drops_outside_nodes_and_rebuilds_knn():

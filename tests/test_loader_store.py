@@ -52,3 +52,13 @@ def test_blocks_respect_store_chunks(zstore):
     assert ((s.block_stops - s.block_starts) <= 256).all()  # 300 rounds down to two 128-graph chunks
     starts = {u.row_start for u in zstore.units}
     assert all(any((a - r) % 128 == 0 and a >= r for r in starts) for a in s.block_starts)
+
+
+def test_dataloader_workers_on_zarr_store(zstore):
+    cfg = LoaderConfig(num_collision=200, num_low_quality=150, batch_size=64, block_graphs=128, shuffle_buffer=256)
+    st = GraphStream(zstore, config=cfg, seed=1)
+    st.set_epoch(0)
+    dl = torch.utils.data.DataLoader(st, batch_size=None, num_workers=2)
+    ids = torch.cat([b["ids"] for b in dl]).numpy()
+    assert len(ids) == len(np.unique(ids))
+    assert np.array_equal(np.sort(ids), st.sampler.epoch_set(0))

@@ -161,3 +161,13 @@ def test_failure_descriptions():
     assert describe_failure(ValueError("bad\nmore")) == "ValueError: bad"
     assert describe_failure(RuntimeError()) == "RuntimeError: (no message)"
     assert "worker process died" in describe_failure(KilledWorker("task x"))
+
+
+def test_unknown_gripper_is_refused_before_any_work(tmp_path):
+    from gtg_data.pipeline import run_pipeline
+
+    cfg = config_from_recipe_dict({"root": str(tmp_path), "store": {"path": str(tmp_path / "s.zarr")},
+                                   "gripper": "no_such_gripper"})
+    with pytest.raises((SchemaError, ValueError), match="no_such_gripper"):
+        run_pipeline(cfg)
+    assert not (tmp_path / "s.zarr").exists()

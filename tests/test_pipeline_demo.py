@@ -14,21 +14,21 @@ from gtg_data.pipeline import demo as demo_mod
 from gtg_data.store import open_store
 
 
+def _tiny(cfg):
+    """The demo recipe with 20 GPG samples per cloud (the recipe's 60 is for `make demo`)."""
+    gpg = dataclasses.replace(cfg.candidates.gpg, num_samples=20)
+    return dataclasses.replace(cfg, candidates=dataclasses.replace(cfg.candidates, gpg=gpg))
+
+
 def _tiny_demo(out) -> int:
-    """`gtg-data demo --no-train` on 1 scene x kinect with 20 GPG samples (the recipe's 60 is for `make demo`)."""
+    """`gtg-data demo --no-train` on 1 scene x kinect with the tiny recipe."""
     original = demo_mod.demo_config
-
-    def tiny(*args, **kwargs):
-        cfg = original(*args, **kwargs)
-        gpg = dataclasses.replace(cfg.candidates.gpg, num_samples=20)
-        return dataclasses.replace(cfg, candidates=dataclasses.replace(cfg.candidates, gpg=gpg))
-
-    demo_mod.demo_config = tiny
+    demo_mod.demo_config = lambda *a, **k: _tiny(original(*a, **k))
     try:
-        rc = main(["demo", "--out", str(out), "--scenes", "1", "--cameras", "kinect", "--workers", "1", "--no-train"])
+        return main(["demo", "--out", str(out), "--scenes", "1", "--cameras", "kinect", "--workers", "1",
+                     "--no-train"])
     finally:
         demo_mod.demo_config = original
-    return rc
 
 
 @pytest.fixture(scope="module")
@@ -110,3 +110,29 @@ def test_demo_train_step_wiring(demo_out, monkeypatch):
     calls.clear()
     monkeypatch.setattr(cli_main_mod, "main", lambda argv: calls.append(list(argv)) or (3 if argv[0] == "predict" else 0))
     assert train_predict_evaluate(cfg, out) == 3 and [c[0] for c in calls] == ["train", "predict"]
+
+
+def test_real_relabel_only_rerun(demo_out, tmp_path):
+    """Real stages: a label-only change relabels the stored candidates; graphs stay, labels follow the setting."""
+    import shutil
+
+    from gtg_data.pipeline import run_pipeline
+
+    out, _ = demo_out
+    store = shutil.copytree(out / "store.zarr", tmp_path / "store.zarr")
+    cfg = _tiny(demo_mod.demo_config(out, num_scenes=1, cameras="kinect", workers=1))
+    before = open_store(store)
+    g0, s0, c0 = before.read_graphs("s0000_kinect_f0000"), before.column("score"), before.column("cls")
+    exact = dataclasses.replace(cfg, store=str(store), label=dataclasses.replace(cfg.label, quantize=False))
+    summary = run_pipeline(exact, show_progress=False)
+    assert summary.ok and len(summary.relabelled) == 1 and not summary.built
+    after = open_store(store)
+    g1, s1, c1 = after.read_graphs("s0000_kinect_f0000"), after.column("score"), after.column("cls")
+    assert np.array_equal(g0.node_xyz, g1.node_xyz) and np.array_equal(g0.nbr, g1.nbr)
+    assert np.array_equal(c0, c1)  # the class does not depend on quantisation
+    assert np.array_equal(s0[c0 != 2], s1[c1 != 2])  # collision / low-quality scores are fixed values
+    grid = np.round(s0[c0 == 2] * 11) / 11  # quantised feasible scores sit on the 0.1-mu grid: (1.2 - mu) / 1.1
+    assert np.allclose(s0[c0 == 2], grid, atol=1e-5)
+    assert np.all(s1[c1 == 2] >= s0[c0 == 2] - 1e-6)  # exact mu_min <= its grid value -> score >= quantised
+    assert (c0 == 2).any() and not np.array_equal(s0, s1)  # there were feasible grasps, and they changed
+    assert after.manifest()["s0000_kinect_f0000"]["config_hashes"]["label"] == exact.label_hash()

@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
-# Slack of the conservative float32 box tests, in metres: far above their rounding error
-# (~1e-6 m for a cloud 10 m across).
+# Slack of the conservative float32 box tests, in metres, or 1e-6 of the cloud's extent if larger: far
+# above their rounding error (float32 relative coordinates: ~1e-7 of the extent).
 _BOX_MARGIN = 1e-4
+# Most (samples x cells) entries of one dense box test (float32 temporaries of 16 MB each).
+_DENSE_BUDGET = 1 << 22
 
 
 class CellGrid:
@@ -35,6 +37,7 @@ class CellGrid:
         key = key[self.order]
         self.points = np.ascontiguousarray(points[self.order])
         self.normals = np.ascontiguousarray(normals[self.order])
+        self.xyz = [np.ascontiguousarray(self.points[:, i]) for i in range(3)]  # columns gather faster
         first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         self.start = first
         self.count = np.diff(np.r_[first, len(key)])
@@ -42,6 +45,7 @@ class CellGrid:
         bmax = np.maximum.reduceat(self.points, first, axis=0)
         # float32 copies for the dense box tests (coordinates relative to the cloud's corner keep them small)
         self.lo = lo
+        self.margin = max(_BOX_MARGIN, 1e-6 * float(np.max(points.max(axis=0) - lo)))
         self.box_c32 = np.ascontiguousarray(((bmin + bmax) / 2 - lo).T, dtype=np.float32)
         self.box_h32 = np.ascontiguousarray(((bmax - bmin) / 2).T, dtype=np.float32)
         self.box_r32 = np.linalg.norm(self.box_h32, axis=0)
@@ -52,6 +56,13 @@ class CellGrid:
         A dense (samples, cells) test in float32 with a margin that covers its rounding; plain
         element-wise arithmetic (inner dimension 3) rather than BLAS, whose threads stall on a busy machine.
         """
+        n_cells = len(self.start)
+        block = max(1, _DENSE_BUDGET // max(n_cells, 1))  # bounds the (samples, cells) temporaries
+        if len(centres) > block:
+            parts = [self.candidate_cells(centres[i:i + block], axes[i:i + block], radius, half_height)
+                     for i in range(0, len(centres), block)]
+            return (np.concatenate([p[0] + i for p, i in zip(parts, range(0, len(centres), block))]),
+                    np.concatenate([p[1] for p in parts]))
         f = np.float32
         bx, by, bz = self.box_c32
         hx, hy, hz = self.box_h32
@@ -61,20 +72,20 @@ class CellGrid:
         dy = by[None, :] - c[:, 1:2]
         dz = bz[None, :] - c[:, 2:3]
         # sphere: |b - c| <= radius + box radius
-        reach = (self.box_r32 + f(radius + _BOX_MARGIN)) ** 2
+        reach = (self.box_r32 + f(radius + self.margin)) ** 2
         ok = dx * dx + dy * dy + dz * dz <= reach[None, :]
         # slab: the box's projection on the axis, |(b - c).a| <= hh + sum_i half_i |a_i|
         proj = np.abs(dx * a[:, 0:1] + dy * a[:, 1:2] + dz * a[:, 2:3])
         aa = np.abs(a)
         ok &= proj <= hx[None, :] * aa[:, 0:1] + hy[None, :] * aa[:, 1:2] + hz[None, :] * aa[:, 2:3] \
-            + f(half_height + _BOX_MARGIN)
+            + f(half_height + self.margin)
         return np.nonzero(ok)
 
     def crop(self, centres: np.ndarray, axes: np.ndarray, radius: float, half_height: float):
         """Points of each sample's sphere (|d|^2 <= R^2) with |d.axis| < hh, grouped by sample.
 
-        Returns (pos, seg, d, qa): sorted-cloud positions, sample index per point (non-decreasing), the
-        offsets d = point - centre (m, 3) and their axis coordinates d.axis (m,).
+        Returns (pos, seg, dx, dy, dz, qa): sorted-cloud positions, sample index per point
+        (non-decreasing), the offsets d = point - centre by component and their axis coordinates d.axis.
         """
         s_idx, c_idx = self.candidate_cells(centres, axes, radius, half_height)
         cnt = self.count[c_idx]
@@ -82,11 +93,13 @@ class CellGrid:
         ends = np.cumsum(cnt)
         pos = np.arange(total, dtype=np.int64) + np.repeat(self.start[c_idx] - (ends - cnt), cnt)
         seg = np.repeat(s_idx, cnt)
-        d = self.points[pos] - centres[seg]
-        a = axes[seg]
-        qa = d[:, 0] * a[:, 0] + d[:, 1] * a[:, 1] + d[:, 2] * a[:, 2]
-        keep = np.abs(qa) < half_height
-        d, seg, pos, qa = d[keep], seg[keep], pos[keep], qa[keep]
+        d = [self.xyz[i][pos] - np.repeat(centres[s_idx, i], cnt) for i in range(3)]
+        qa = d[0] * np.repeat(axes[s_idx, 0], cnt)
+        qa += d[1] * np.repeat(axes[s_idx, 1], cnt)
+        qa += d[2] * np.repeat(axes[s_idx, 2], cnt)
+        keep = np.flatnonzero(np.abs(qa) < half_height)
+        d = [v[keep] for v in d]
         # the KD-tree's own test: sum of squared differences <= R^2
-        keep = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2] <= radius * radius
-        return pos[keep], seg[keep], d[keep], qa[keep]
+        inside = (d[0] * d[0] + d[1] * d[1]) + d[2] * d[2] <= radius * radius
+        keep = keep[inside]
+        return (pos[keep], seg[keep], d[0][inside], d[1][inside], d[2][inside], qa[keep])

@@ -141,28 +141,49 @@ def _seg_reduce(ufunc, values: np.ndarray, ptr: np.ndarray, fill) -> np.ndarray:
     return out
 
 
-def _finger_hits(qy, side_offs, fw):
-    """Finger index per point for one side: j where y lies strictly inside (s_j, s_j + fw), else -1.
+def _finger_occupancy(qy, in_c, pair, P, offs, n, fw):
+    """(P, 2n) finger occupancy (a point of C strictly inside y in (s_j, s_j + fw)) and a finger-test helper.
 
-    The equally spaced fingers are found by arithmetic and confirmed with the exact strict comparisons;
-    finger j+1 is also tried where float rounding may have put y just below its start, so the result
-    equals testing every finger. Fingers of one side never overlap (spacing > fw): one hit at most.
+    When the fingers of one side are disjoint with a gap (the defaults: spacing 12.2 mm > fw = 10 mm),
+    each point can lie in at most one finger per side: j = floor((y - s_0) / spacing + 1e-9), confirmed
+    with the exact strict comparisons. The 1e-9 shift absorbs float rounding at a finger's start and can
+    only move a point of the gap before finger j+1 onto j+1, where the exact test rejects it, so this
+    equals testing every finger. Otherwise every finger is tested. Returns (occupied, in_fingers) where
+    in_fingers(idx_p) tells per point whether it lies in the left or right finger of placement idx_p.
     """
-    n = len(side_offs)
-    step = (side_offs[-1] - side_offs[0]) / (n - 1) if n > 1 else 1.0
-    u = (qy - side_offs[0]) / step
-    jf = np.floor(u)
-    j = np.clip(jf, 0, n - 1).astype(np.int64)
-    s_j = side_offs[j]
-    hit = (jf >= 0) & (jf < n) & (qy > s_j) & (qy < s_j + fw)
-    out = np.where(hit, j, -1)
-    near = np.flatnonzero((u - jf > 1 - 1e-6) & (jf >= -1) & (jf < n - 1))  # rare: u just below an integer
-    if len(near):
-        j1 = jf[near].astype(np.int64) + 1
-        s1 = side_offs[j1]
-        h1 = (qy[near] > s1) & (qy[near] < s1 + fw)
-        out[near[h1]] = j1[h1]
-    return out
+    step = (offs[n - 1] - offs[0]) / (n - 1) if n > 1 else np.inf
+    if step - fw > 1e-6 * step:
+        hits = []
+        # right fingers start at s_0 = 0, the left ones n - 1 spacings lower
+        # (|y| <= R_hand, so the spacing index fits int32 easily)
+        u = np.floor((qy - offs[n]) * (1.0 / step) + 1e-9).astype(np.int32)
+        for side in range(2):
+            so = offs[side * n:(side + 1) * n]
+            j = u + np.int32((n - 1) * (1 - side))
+            np.maximum(j, 0, out=j)
+            np.minimum(j, n - 1, out=j)
+            s_j = so[j]
+            j[~((qy > s_j) & (qy < s_j + fw))] = -1
+            hits.append(j)
+        occ = np.zeros(P * 2 * n, bool)
+        for side, j in enumerate(hits):
+            h = in_c & (j >= 0)
+            occ[pair[h] * (2 * n) + side * n + j[h]] = True
+
+        def in_fingers(idx_p):
+            return (hits[0] == idx_p) | (hits[1] == idx_p)
+
+        return occ.reshape(P, 2 * n), in_fingers
+    occ = np.zeros((P, 2 * n), bool)
+    qc, pc = qy[in_c], pair[in_c]
+    for j in range(2 * n):
+        occ[pc[(qc > offs[j]) & (qc < offs[j] + fw)], j] = True
+
+    def in_fingers(idx_p):
+        sl, sr = offs[idx_p], offs[n + idx_p]
+        return ((qy > sl) & (qy < sl + fw)) | ((qy > sr) & (qy < sr + fw))
+
+    return occ, in_fingers
 
 
 def _group_ptr(keys_sorted: np.ndarray, n: int) -> np.ndarray:
@@ -241,12 +262,21 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
                object_width=np.zeros((K, S)), half=np.zeros((K, S), bool), full=np.zeros((K, S), bool))
 
     # Stage 0: cropped neighbourhoods (sample-major), projected on (normal, binormal, axis).
-    pos, seg, d, qa = grid.crop(grid.points[grid.inverse[samples]], axis, config.hand_radius, hh)
-    ns, bs = normal[seg], binormal[seg]
-    dn = d[:, 0] * ns[:, 0] + d[:, 1] * ns[:, 1] + d[:, 2] * ns[:, 2]
-    db = d[:, 0] * bs[:, 0] + d[:, 1] * bs[:, 1] + d[:, 2] * bs[:, 2]
+    pos, seg, dx, dy, dz, qa = grid.crop(grid.points[grid.inverse[samples]], axis, config.hand_radius, hh)
     qz = -qa
     ptr = _group_ptr(seg, S)
+    n_crop = np.diff(ptr)
+
+    def per_point(v):  # per-sample value -> per cropped point
+        return np.repeat(v, n_crop)
+
+    dn = dx * per_point(normal[:, 0]) + dy * per_point(normal[:, 1]) + dz * per_point(normal[:, 2])
+    db = dx * per_point(binormal[:, 0]) + dy * per_point(binormal[:, 1]) + dz * per_point(binormal[:, 2])
+    # normals in the sample frame, for the antipodal test
+    pn = grid.normals[pos]
+    nn = pn[:, 0] * per_point(normal[:, 0]) + pn[:, 1] * per_point(normal[:, 1]) + pn[:, 2] * per_point(normal[:, 2])
+    nb = (pn[:, 0] * per_point(binormal[:, 0]) + pn[:, 1] * per_point(binormal[:, 1])
+          + pn[:, 2] * per_point(binormal[:, 2]))
     cos_t, sin_t = np.cos(angles), np.sin(angles)
 
     # Stage 1: first evaluateFingers test at top0 for every hypothesis.
@@ -259,24 +289,25 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
         return res
 
     # Stage 2: the points of the surviving pairs with q_x < hd, pair-major ((k, s) order as pk, ps).
-    pair_of = np.full((K, S), -1, np.int64)
-    pair_of[pk, ps] = np.arange(P)
-    kk, pt = np.nonzero(feasible0[:, seg] & (qx_all < hd))
-    pair = pair_of[kk, seg[pt]]
-    qx = qx_all[kk, pt]
-    qy = sin_t[kk] * dn[pt] + cos_t[kk] * db[pt]
-    pptr = _group_ptr(pair, P)
+    pts_k, qx_k, qy_k, cnt_k = [], [], [], []
+    for k in range(K):
+        i = np.flatnonzero(feasible0[k, seg] & (qx_all[k] < hd))  # sorted, so grouped by sample
+        pts_k.append(i)
+        qx_k.append(qx_all[k, i])
+        qy_k.append(sin_t[k] * dn[i] + cos_t[k] * db[i])
+        cnt_k.append(np.diff(np.searchsorted(i, ptr)))
+    pt, qx, qy = np.concatenate(pts_k), np.concatenate(qx_k), np.concatenate(qy_k)
+    pcnt = np.stack(cnt_k)[pk, ps]  # points per pair
+    pair = np.repeat(np.arange(P), pcnt)
+    pptr = np.zeros(P + 1, np.int64)
+    np.cumsum(pcnt, out=pptr[1:])
+
+    def rep(v):  # per-pair value -> per point
+        return np.repeat(v, pcnt)
 
     # Finger occupancy at top0: points of C inside each finger, per pair.
-    j_left = _finger_hits(qy, offs[:n_pl], fw)
-    j_right = _finger_hits(qy, offs[n_pl:], fw)
-    in_c = qx < top0
-    occ = np.zeros(P * 2 * n_pl, bool)
-    h = in_c & (j_left >= 0)
-    occ[pair[h] * (2 * n_pl) + j_left[h]] = True
-    h = in_c & (j_right >= 0)
-    occ[pair[h] * (2 * n_pl) + n_pl + j_right[h]] = True
-    free = ~occ.reshape(P, 2 * n_pl)
+    occ, in_fingers = _finger_occupancy(qy, qx < top0, pair, P, offs, n_pl, fw)
+    free = ~occ
     placement = free[:, :n_pl] & free[:, n_pl:]
     count = placement.sum(axis=1)
     valid = count > 0
@@ -287,9 +318,7 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
     # deepenHand: the two fingers of placement idx move forward while nothing lies behind the base and
     # no point with q_x < top enters them; both conditions are monotone in top, so the deepest feasible
     # top follows from the per-pair minima of q_x over all points and over the points inside the fingers.
-    idx_p = idx[pair]
-    in_fingers = (j_left == idx_p) | (j_right == idx_p)
-    min_fx = _seg_reduce(np.minimum, np.where(in_fingers, qx, np.inf), pptr, np.inf)
+    min_fx = _seg_reduce(np.minimum, np.where(in_fingers(rep(idx)), qx, np.inf), pptr, np.inf)
     minx_p = minx[pk, ps]
     if len(tops) > 1:
         ok_steps = (minx_p[None] >= (tops[1:, None] - hd)) & (min_fx[None] >= tops[1:, None])
@@ -301,12 +330,12 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
 
     # Closing region of placement idx at the final top.
     left, right = offs[idx] + fw, offs[n_pl + idx]
-    close = (qx > bottom[pair]) & (qx < top[pair]) & (qy > left[pair]) & (qy < right[pair])
+    close = (qx > rep(bottom)) & (qx < rep(top)) & (qy > rep(left)) & (qy < rep(right))
     ci = np.flatnonzero(close)
     c_pair = pair[ci]
     cptr = _group_ptr(c_pair, P)
     valid &= cptr[1:] > cptr[:-1]
-    c_qx, c_qy, c_pt, c_k = qx[ci], qy[ci], pt[ci], kk[ci]
+    c_qx, c_qy, c_pt, c_k = qx[ci], qy[ci], pt[ci], pk[c_pair]
     c_qz = qz[c_pt]
     min_cx = _seg_reduce(np.minimum, c_qx, cptr, np.inf)
     max_cx = _seg_reduce(np.maximum, c_qx, cptr, -np.inf)
@@ -321,10 +350,7 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
 
     # Antipodal labelling on the closing points only (normals in the hand frame).
     c_seg = seg[c_pt]
-    pn = grid.normals[pos[c_pt]]
-    nn = pn[:, 0] * normal[c_seg, 0] + pn[:, 1] * normal[c_seg, 1] + pn[:, 2] * normal[c_seg, 2]
-    nb = pn[:, 0] * binormal[c_seg, 0] + pn[:, 1] * binormal[c_seg, 1] + pn[:, 2] * binormal[c_seg, 2]
-    ny = sin_t[c_k] * nn + cos_t[c_k] * nb
+    ny = sin_t[c_k] * nn[c_pt] + cos_t[c_k] * nb[c_pt]
     cos_fc = np.cos(np.deg2rad(config.friction_cone_deg))
     ext = config.extremal_thresh
     lv = (-ny > cos_fc) & (c_qy < min_cy[c_pair] + ext)
@@ -332,7 +358,7 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
     weight = np.ones(len(ci), np.int64)
     if config.quirk_duplicate_first_neighbor:
         own = pos[c_pt] == grid.inverse[samples][c_seg]
-        weight[own] += (n_all - np.diff(ptr))[c_seg[own]]
+        weight[own] += (n_all - n_crop)[c_seg[own]]
     lptr, rptr = _group_ptr(c_pair[lv], P), _group_ptr(c_pair[rv], P)
     any_l, any_r = lptr[1:] > lptr[:-1], rptr[1:] > rptr[:-1]
     half = any_l | any_r

@@ -100,7 +100,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         return CSRGraphs.empty(config.k)
     if len(pts) == 0:
         return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
-    index = PointIndex(pts)
+    index = PointIndex(pts, config.crop_cell)
     parts = []
     for a in range(0, n, config.crop_chunk):  # one radius-search crop per chunk of candidates
         chunk = grasps[a:a + config.crop_chunk]
@@ -112,7 +112,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         sel_out = _fps_region(crop.q[idx_out], crop.group[idx_out], g, config.max_outside, config)
         sel_in = np.where(sel_in >= 0, idx_in[np.maximum(sel_in, 0)] if len(idx_in) else -1, -1)
         sel_out = np.where(sel_out >= 0, idx_out[np.maximum(sel_out, 0)] if len(idx_out) else -1, -1)
-        parts.append(_assemble(crop.q, sel_in, sel_out, config.k, config.batch_size))
+        parts.append(_assemble(crop.q, sel_in, sel_out, config.k, config.knn_batch))
     return CSRGraphs.concat(parts)
 
 

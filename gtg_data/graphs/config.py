@@ -26,13 +26,17 @@ class GraphConfig:
     max_outside: int = 70  # FPS keeps at most this many outside points (paper subsec:m2: 70)
     k: int = 5  # neighbours per node of the kNN graph (paper subsec:m2: k = 5)
     batch_size: int = 256  # candidates processed together in one padded FPS/kNN batch (memory/speed)
-    max_batch_points: int = 4_000_000  # cap on padded points (batch x region size) per FPS batch (memory)
+    max_batch_points: int = 32_768  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
+    crop_cell: float = 0.01  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
+    knn_batch: int = 32  # graphs per batched kNN distance matrix (32 x 140 x 140 floats stay in L2)
     crop_chunk: int = 1024  # candidates per KD-tree crop pass (bounds the memory of the flattened crops)
 
     def __post_init__(self):
         for name in ("hand_depth", "finger_width"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"GraphConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not self.crop_cell > 0:
+            raise ValueError(f"GraphConfig.crop_cell must be > 0, got {self.crop_cell}")
         for name in ("margin_back", "margin_front", "margin_side", "margin_z"):
             if getattr(self, name) < 0:
                 raise ValueError(f"GraphConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -47,8 +51,8 @@ class GraphConfig:
             )
         if not 1 <= self.k < 256:
             raise ValueError(f"GraphConfig.k must be in 1..255, got {self.k}")
-        if self.batch_size < 1 or self.max_batch_points < 1 or self.crop_chunk < 1:
-            raise ValueError("GraphConfig.batch_size, max_batch_points and crop_chunk must be >= 1")
+        if min(self.batch_size, self.max_batch_points, self.crop_chunk, self.knn_batch) < 1:
+            raise ValueError("GraphConfig.batch_size, max_batch_points, crop_chunk and knn_batch must be >= 1")
 
     @property
     def max_nodes(self) -> int:

@@ -9,6 +9,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gtg_data.graphs.config import GraphConfig
+from gtg_data.graphs.csr import ragged_arange
 from gtg_data.grasp import GraspArray
 
 
@@ -92,24 +93,42 @@ class CropResult:
 
 
 class PointIndex:
-    """Radius search over the scene cloud: Open3D's multi-threaded fixed-radius search returning flat
-    arrays (about 3x faster than scipy's cKDTree, which builds Python lists), cKDTree as fallback."""
+    """The scene cloud bucketed into a cubic grid (cell edge `cell`), with a radius search over the cell
+    centres (Open3D's multi-threaded fixed-radius search; scipy's cKDTree as fallback).
 
-    def __init__(self, points: np.ndarray):
+    Crops first select the grid cells that can touch a grasp's outside box, then test only the points of
+    those cells: a much tighter prefilter than a ball around the box (about 2x fewer points to test).
+    """
+
+    def __init__(self, points: np.ndarray, cell: float = 0.01):
+        if not cell > 0:
+            raise ValueError(f"PointIndex: cell must be > 0, got {cell}")
         self.points = np.ascontiguousarray(points, np.float32)
         self.planes = [np.ascontiguousarray(self.points[:, i]) for i in range(3)]  # fast 1-D gathers
+        self.cell = float(cell)
+        ijk = np.floor(self.points.astype(np.float64) / self.cell).astype(np.int64)
+        ijk -= ijk.min(0) if len(ijk) else 0
+        dims = ijk.max(0) + 1 if len(ijk) else np.ones(3, np.int64)
+        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+        self.perm = np.argsort(key, kind="stable")  # scene indices grouped by cell, ascending within a cell
+        ukey, first, counts = np.unique(key[self.perm], return_index=True, return_counts=True)
+        self.cell_start = first.astype(np.int64)
+        self.cell_count = counts.astype(np.int64)
+        cell_ijk = ijk[self.perm[first]]
+        base = np.floor(self.points.astype(np.float64).min(0) / self.cell) if len(ijk) else np.zeros(3)
+        self.cell_centres = ((cell_ijk + base + 0.5) * self.cell).astype(np.float64)
         self._radius = None
         try:
             import open3d as o3d
 
             self._o3d = o3d
-            self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(self.points))
+            self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(self.cell_centres.astype(np.float32)))
         except (ImportError, OSError, RuntimeError):  # pragma: no cover - open3d is a dependency
             self._o3d = None
-            self._tree = cKDTree(self.points)
+            self._tree = cKDTree(self.cell_centres)
 
     def ball(self, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-        """(group, index) of every scene point within radius of each centre; groups ascending, any order within."""
+        """(group, cell) of every grid cell whose centre is within radius of each centre; groups ascending."""
         if self._o3d is None:  # pragma: no cover
             lists = self._tree.query_ball_point(centres, radius)
             counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
@@ -125,13 +144,35 @@ class PointIndex:
         return np.repeat(np.arange(len(centres), dtype=np.int64), counts), flat
 
 
-def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
-    """Radius search around each grasp's outside box, then vectorised box tests in the gripper frame.
+def _candidate_points(index: PointIndex, R64: np.ndarray, centre: np.ndarray, half: np.ndarray):
+    """(group, scene index) of the points of every grid cell that may overlap each grasp's outside box.
 
-    The ball (centre of the outside box, radius the largest half diagonal in the chunk) contains every
-    box, so no point of either region is lost. The gripper-frame coordinates are computed one axis at a
-    time and candidates outside the slab are dropped before the next axis (most of the ball is not in
-    the box). Survivors are sorted by (grasp, scene index), which makes ties independent of the search.
+    A cell (cube of edge h, centre c) spans at most (h/2) * sum_i |R[i, a]| around q_a(c) along gripper
+    axis a, so a cell whose centre's box-relative coordinates exceed half + that span on some axis holds
+    no point of the box. A relative slack (and the ball radius bound) covers float rounding.
+    """
+    h = index.cell
+    radius = float(np.linalg.norm(half, axis=1).max() + h * np.sqrt(3) / 2) * (1 + 1e-5) + 1e-6
+    group, cell = index.ball(centre, radius)
+    rel = index.cell_centres[cell] - centre[group]  # (pairs, 3) float64
+    ok = np.ones(len(cell), bool)
+    for axis in range(3):
+        ra = R64[:, :, axis]  # (G, 3): column a of each rotation
+        qa = rel[:, 0] * ra[group, 0] + rel[:, 1] * ra[group, 1] + rel[:, 2] * ra[group, 2]
+        span = (h / 2) * np.abs(ra).sum(1)
+        ok &= np.abs(qa) <= (half[:, axis] + span)[group] * (1 + 1e-5) + 1e-6
+    group, cell = group[ok], cell[ok]
+    counts = index.cell_count[cell]
+    rows = ragged_arange(index.cell_start[cell], counts)
+    return np.repeat(group, counts), index.perm[rows]
+
+
+def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
+    """Grid-cell prefilter around each grasp's outside box, then vectorised box tests in the gripper frame.
+
+    The prefilter keeps every point of the box (see _candidate_points). The gripper-frame coordinates
+    are computed one axis at a time and candidates outside the slab are dropped before the next axis.
+    Survivors are sorted by (grasp, scene index), which makes ties independent of the search.
     """
     boxes = region_boxes(grasps, config)
     R = grasps.rotations.astype(np.float32)
@@ -139,29 +180,29 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     c = axis_offsets(t, R)  # t . R[:, a] per grasp
     centre_local = (boxes.outer_lo.astype(np.float64) + boxes.outer_hi) / 2
     half = (boxes.outer_hi.astype(np.float64) - boxes.outer_lo) / 2
-    radius = float(np.linalg.norm(half, axis=1).max()) * (1 + 1e-5) + 1e-6  # slack for float32 rounding
-    centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R.astype(np.float64), centre_local)
-    group, flat = index.ball(centre, radius)
+    R64 = R.astype(np.float64)
+    centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R64, centre_local)
+    group, flat = _candidate_points(index, R64, centre, half)
     px, py, pz = (plane[flat] for plane in index.planes)
     lo, hi = boxes.outer_lo, boxes.outer_hi
     q = []
     # one axis at a time, thinnest slab first (z: height, then x: approach, then y: closing); points outside
-    # a slab are dropped before the next axis, so later axes see a fraction of the ball
+    # a slab are dropped before the next axis, so later axes see a fraction of the candidates
     for axis in (2, 0, 1):
-        counts = np.bincount(group, minlength=len(grasps))
-        rep = [np.repeat(np.ascontiguousarray(a), counts) for a in (R[:, 0, axis], R[:, 1, axis], R[:, 2, axis],
-                                                                      c[:, axis], lo[:, axis], hi[:, axis])]
+        table = np.stack([R[:, 0, axis], R[:, 1, axis], R[:, 2, axis], c[:, axis], lo[:, axis], hi[:, axis]])
+        rep = table[:, group]  # per-point copies of the grasp's scalars, one gather
         qa = gripper_axis(px, py, pz, *rep[:4])
         ok = (qa > rep[4]) & (qa < rep[5])
         q = [x[ok] for x in q] + [qa[ok]]
         group, flat, px, py, pz = group[ok], flat[ok], px[ok], py[ok], pz[ok]
     q = np.stack([q[1], q[2], q[0]], axis=1)  # back to (x, y, z)
-    order = np.argsort(group * len(index.points) + flat, kind="stable")
+    npts = len(index.points)
+    key_type = np.int32 if len(grasps) * npts < 2**31 else np.int64
+    order = np.argsort(group.astype(key_type) * key_type(npts) + flat.astype(key_type))
     group, q = group[order], q[order]
-    # every survivor is in the outside box; the inside test uses per-grasp bounds repeated over sorted groups
-    counts = np.bincount(group, minlength=len(grasps))
+    # every survivor is in the outside box; the inside test uses per-grasp bounds gathered per point
     inside = np.ones(len(q), bool)
     for axis in range(3):
-        inside &= q[:, axis] > np.repeat(boxes.inner_lo[:, axis], counts)
-        inside &= q[:, axis] < np.repeat(boxes.inner_hi[:, axis], counts)
+        inside &= q[:, axis] > boxes.inner_lo[group, axis]
+        inside &= q[:, axis] < boxes.inner_hi[group, axis]
     return CropResult(q, group, inside, ~inside)

@@ -1,13 +1,12 @@
 """Batched farthest point sampling and kNN over padded (B, n, 3) arrays: all graphs advance together.
 
-numpy for the elementwise passes (on this class of 2-core machine it beat torch's threaded kernels
-by 5-10x for these sizes), torch.topk for the neighbour selection.
+numpy only: for these sizes its in-place SIMD passes beat torch's kernels (threaded or not), and
+kk rounds of argmin beat torch.topk / np.argpartition for the neighbour selection.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 
 def _plane_sq_dist(X, Y, Z, px, py, pz, out, tmp):
@@ -41,7 +40,8 @@ def fps_padded(xyz: np.ndarray, valid: np.ndarray, m: int) -> tuple[np.ndarray, 
     (deterministic; exact ties go to the lower index). Each step picks the point farthest from those
     already picked (first index on ties). Returns sel (B, m) int64 indices into n and keep (B, m)
     bool (False past the row's point count). Coordinates are kept as three contiguous (B, n) planes
-    updated in place, so one step is a few passes over B x n floats.
+    and every step is a few in-place passes over preallocated buffers: callers size B x n so those
+    buffers stay in the CPU's L2 cache (GraphConfig.max_batch_points).
     """
     xyz = np.asarray(xyz, np.float32)
     valid = np.asarray(valid, bool)
@@ -52,7 +52,9 @@ def fps_padded(xyz: np.ndarray, valid: np.ndarray, m: int) -> tuple[np.ndarray, 
     keep = np.arange(m)[None, :] < np.minimum(counts, m)[:, None]
     if b == 0 or steps == 0:
         return sel, keep
-    X, Y, Z = (np.ascontiguousarray(xyz[..., c]) for c in range(3))
+    planes = np.ascontiguousarray(np.moveaxis(xyz, 2, 0))  # (3, B, n)
+    X, Y, Z = planes
+    flat = planes.reshape(3, -1)
     cnt = np.maximum(counts, 1)
     # centroid summed in float64 (insensitive to padding and summation order), then float32
     centroid = [(np.where(valid, P, 0).sum(1, dtype=np.float64) / cnt).astype(np.float32)[:, None] for P in (X, Y, Z)]
@@ -61,33 +63,56 @@ def fps_padded(xyz: np.ndarray, valid: np.ndarray, m: int) -> tuple[np.ndarray, 
     d0[~valid] = np.inf
     cur = d0.argmin(1)
     mind = np.where(valid, np.float32(np.inf), np.float32(-1.0)).astype(np.float32)
-    rows = np.arange(b)
+    mflat = mind.reshape(-1)
+    base = np.arange(b) * n
+    minimum = np.minimum
     for s in range(steps):  # one step for all graphs at once
         sel[:, s] = cur
-        d = _plane_sq_dist(X, Y, Z, X[rows, cur][:, None], Y[rows, cur][:, None], Z[rows, cur][:, None], buf, tmp)
-        np.minimum(mind, d, out=mind)
-        mind[rows, cur] = -1.0  # never pick a point twice, even among exact duplicates
+        at = base + cur
+        px, py, pz = flat[:, at][:, :, None]
+        d = _plane_sq_dist(X, Y, Z, px, py, pz, buf, tmp)
+        minimum(mind, d, out=mind)
+        mflat[at] = -1.0  # never pick a point twice, even among exact duplicates
         cur = mind.argmax(1)
     return sel, keep
+
+
+def pair_sq_dist(X: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """(B, n, n) squared distances between the points of each row, from (B, n) coordinate planes.
+
+    Same per-element operation order as sq_dist (dx*dx + dy*dy, then + dz*dz), so bit-identical to it.
+    """
+    d = np.subtract(X[:, :, None], X[:, None, :])
+    np.multiply(d, d, out=d)
+    tmp = np.subtract(Y[:, :, None], Y[:, None, :])
+    np.multiply(tmp, tmp, out=tmp)
+    np.add(d, tmp, out=d)
+    np.subtract(Z[:, :, None], Z[:, None, :], out=tmp)
+    np.multiply(tmp, tmp, out=tmp)
+    np.add(d, tmp, out=d)
+    return d
 
 
 def knn_padded(xyz: np.ndarray, num_nodes: np.ndarray, k: int) -> np.ndarray:
     """k nearest neighbours (no self) of every slot of a padded batch, as local indices (B, n, k) int64.
 
-    Neighbours are the true nearest by Euclidean distance, nearest first. A node with fewer than k
-    other nodes repeats its nearest real neighbour in the missing slots, and a lone node points to
-    itself: both are neutral under max aggregation. Padding slots point to themselves.
+    Neighbours are the true nearest by Euclidean distance, nearest first, ties to the lower index. A
+    node with fewer than k other nodes repeats its nearest real neighbour in the missing slots, and a
+    lone node points to itself: both are neutral under max aggregation. Padding slots point to themselves.
     """
     xyz = np.asarray(xyz, np.float32)
     num_nodes = np.asarray(num_nodes, np.int64)
     b, n, _ = xyz.shape
     idx = np.arange(n)
     valid = idx[None, :] < num_nodes[:, None]
-    d = sq_dist(xyz[:, :, None, :], xyz[:, None, :, :])
+    if b == 0 or n == 0:
+        return np.broadcast_to(idx[None, :, None], (b, n, k)).copy()
+    X, Y, Z = np.ascontiguousarray(np.moveaxis(xyz, 2, 0))
+    d = pair_sq_dist(X, Y, Z)
     d[~np.broadcast_to(valid[:, None, :], d.shape)] = np.inf
     d[:, idx, idx] = np.inf
     kk = min(k, max(n - 1, 1))
-    order = _smallest_stable(d, kk)
+    order = _smallest_stable(d.reshape(b * n, n), kk).reshape(b, n, kk)
     if kk < k:
         order = np.concatenate([order, np.repeat(order[:, :, :1], k - kk, axis=2)], axis=2)
     real = np.arange(k)[None, None, :] < np.maximum(num_nodes - 1, 0)[:, None, None]  # real neighbour slots
@@ -97,20 +122,22 @@ def knn_padded(xyz: np.ndarray, num_nodes: np.ndarray, k: int) -> np.ndarray:
 
 
 def _smallest_stable(d: np.ndarray, kk: int) -> np.ndarray:
-    """Indices of the kk smallest entries of each row of d (B, n, n), ordered by (value, index).
+    """Indices of the kk smallest entries of each row of d (R, n), ordered by (value, index); d is consumed.
 
-    The same result as a stable argsort truncated to kk, at the cost of a top-k: ties with the kk-th
-    value are resolved towards the lower index, so the output does not depend on the top-k algorithm.
+    The same result as a stable argsort truncated to kk: kk rounds of argmin (which returns the first
+    index among equal minima) each followed by masking the chosen entry with +inf. Exact for every
+    finite entry; once a row runs out of finite entries the remaining picks are unspecified (knn_padded
+    overwrites those slots). kk passes of a SIMD argmin beat a top-k (torch or argpartition) here.
     """
-    b, n, _ = d.shape
-    thr = torch.topk(torch.from_numpy(d), kk, dim=2, largest=False, sorted=True).values.numpy()[..., -1:]
-    lt = d < thr
-    eq = d == thr
-    need = kk - lt.sum(-1, keepdims=True)
-    chosen = lt | (eq & (np.cumsum(eq, axis=-1, dtype=np.int32) <= need))
-    cols = np.nonzero(chosen.reshape(-1, n))[1].reshape(b, n, kk)  # ascending index within each row
-    dsel = np.take_along_axis(d, cols, axis=2)
-    return np.take_along_axis(cols, np.argsort(dsel, axis=2, kind="stable"), axis=2)
+    r, n = d.shape
+    out = np.empty((r, kk), np.int64)
+    flat = d.reshape(-1)
+    base = np.arange(r, dtype=np.int64) * n
+    for j in range(kk):
+        a = d.argmin(1)
+        out[:, j] = a
+        flat[base + a] = np.inf
+    return out
 
 
 def pad_groups(values: np.ndarray, groups: np.ndarray, counts: np.ndarray, starts: np.ndarray,

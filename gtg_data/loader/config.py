@@ -19,7 +19,9 @@ class LoaderConfig:
     k: int = 5  # kNN degree, used when inside_only rebuilds the neighbour lists (paper: k = 5)
     inside_only: bool = False  # drop outside nodes and rebuild kNN among inside nodes (ablation "inside points only")
     drop_last: bool = False  # drop the last, short batch of each shard
-    prefetch: bool = True  # read the next window in a background thread while the current one is batched
+    prefetch: bool = True  # read the next store block in a background thread while the current one is used
+    round_cache: bool = True  # read each redraw round's graphs once into a compact on-disk cache (cache.py)
+    cache_dir: str = ""  # parent folder of the round cache ("" = the system temporary folder)
 
     def __post_init__(self):
         for name in ("resample_every", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):

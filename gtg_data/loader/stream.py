@@ -1,24 +1,32 @@
 """GraphStream: a torch IterableDataset that streams rebalanced dense batches from a graph store.
 
-Reads follow the sampler's plan: each window's chunk-aligned blocks are read whole (in ascending storage
-order) with Store.read_rows, only the selected graphs are kept (CSR), and batches are densified from the
-in-memory permutation. Memory is bounded by one window (about `shuffle_buffer` rows of CSR) plus a batch.
-Windows are dealt round-robin to the (rank, worker) shards, so every graph of an epoch is delivered exactly
-once across all ranks and DataLoader workers.
+Default (round_cache): once per redraw round each (rank, worker) shard reads its store blocks (chunk-aligned,
+dealt round-robin) whole and in storage order, keeps the selected graphs in a compact memory-mapped cache
+(loader/cache.py), and every epoch streams that cache in shuffled blocks with a bounded in-memory shuffle.
+Without the cache, the sampler's per-epoch plan is streamed straight from the store (windows of shuffled
+blocks dealt round-robin to the shards). Either way every graph of an epoch is delivered exactly once across
+all ranks and DataLoader workers, and memory is bounded by about two windows of CSR plus a batch.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+import weakref
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from gtg_data.loader.cache import RoundCache, window_rows
 from gtg_data.loader.config import LoaderConfig
 from gtg_data.loader.csr import concat_blocks, densify, slice_graphs, take_graphs
 from gtg_data.loader.sampler import RebalancedSampler
 
 STATE_VERSION = 1
+_SALT_CACHE_ORDER = 0xCAC
 
 
 def _dist_rank_world() -> tuple[int, int]:
@@ -57,6 +65,15 @@ class GraphStream(torch.utils.data.IterableDataset):
         self.epoch = 0
         self._offset = 0  # graphs of this epoch already delivered (resume point)
         self._delivered = 0
+        self._cache, self._cache_key = None, None
+        self._k = int(getattr(getattr(store, "meta", None), "graph", {}).get("k", self.config.k)) \
+            if getattr(store, "meta", None) is not None else self.config.k
+        self._cache_root = None
+        if self.config.round_cache:
+            base = Path(self.config.cache_dir) if self.config.cache_dir else Path(tempfile.gettempdir())
+            base.mkdir(parents=True, exist_ok=True)
+            self._cache_root = Path(tempfile.mkdtemp(prefix="gtg-loader-", dir=base))
+            weakref.finalize(self, _remove_cache, self._cache_root, os.getpid())
 
     # -- epoch / state ---------------------------------------------------------------------------------
     def set_epoch(self, epoch: int) -> None:
@@ -98,8 +115,7 @@ class GraphStream(torch.utils.data.IterableDataset):
 
     def num_graphs(self, epoch: int | None = None) -> int:
         """Graphs this shard delivers in `epoch`."""
-        wins, _ = self.shard_windows(epoch)
-        return int(sum(len(ids) for _, ids in wins))
+        return len(self.epoch_order(epoch))
 
     # -- reading ---------------------------------------------------------------------------------------
     def _read_window(self, blocks: np.ndarray, ids: np.ndarray, plan):
@@ -131,39 +147,106 @@ class GraphStream(torch.utils.data.IterableDataset):
             todo.append((blocks, ids))
         return todo
 
-    def __iter__(self):
+    # -- round cache -----------------------------------------------------------------------------------
+    def _shard_ids(self, epoch: int) -> np.ndarray:
+        """Sorted ids of this shard in the round of `epoch`: the store blocks holding the set, dealt round-robin."""
+        s, n = self.shard()
+        ids = self.sampler.epoch_set(epoch)
+        blk = np.searchsorted(self.sampler.block_starts, ids, side="right") - 1
+        used = np.unique(blk)
+        return ids[np.isin(blk, used[s::n])]
+
+    def _cache_windows(self, epoch: int, n_rows: int) -> list[np.ndarray]:
+        s, n = self.shard()
+        rng = np.random.default_rng([self.sampler.seed, _SALT_CACHE_ORDER, int(epoch), s, n])
+        return window_rows(n_rows, self.config.block_graphs, self.config.shuffle_buffer, rng)
+
+    def _round_cache(self, epoch: int) -> RoundCache:
+        s, n = self.shard()
+        rnd = self.sampler.round_of(epoch)
+        key = (rnd, s, n, self.sampler.seed)
+        if self._cache is not None and self._cache_key == key:
+            return self._cache
+        ids = self._shard_ids(epoch)
+        d = self._cache_root / f"seed{self.sampler.seed}_r{rnd}_s{s}of{n}"
+        cache = None
+        if (d / "meta.json").is_file():  # built by an earlier worker process of this stream
+            try:
+                cache = RoundCache(d)
+                if not np.array_equal(cache.ids, ids):
+                    cache = None
+            except (OSError, ValueError, KeyError):
+                cache = None
+        if cache is None:
+            for old in self._cache_root.glob(f"seed*_r*_s{s}of{n}"):
+                if old != d:
+                    shutil.rmtree(old, ignore_errors=True)
+            cache = RoundCache.build(self.store, ids, self.sampler.block_starts, self.sampler.block_stops, d,
+                                     k=self._k, prefetch=self.config.prefetch)
+        self._cache, self._cache_key = cache, key
+        return cache
+
+    def epoch_order(self, epoch: int | None = None) -> np.ndarray:
+        """Graph ids in the order this shard delivers them in `epoch` (computed without reading node data)."""
+        epoch = self.epoch if epoch is None else epoch
+        if self.config.round_cache:
+            ids = self._shard_ids(epoch)
+            wins = self._cache_windows(epoch, len(ids))
+            return ids[np.concatenate(wins)] if wins else np.zeros(0, np.int64)
+        wins, _ = self.shard_windows(epoch)
+        return np.concatenate([w for _, w in wins]) if wins else np.zeros(0, np.int64)
+
+    # -- iteration -------------------------------------------------------------------------------------
+    def _windows(self):
+        """(csr, ids) of every window still to deliver this epoch, in order."""
+        if self.config.round_cache:
+            cache = self._round_cache(self.epoch)
+            skip = self._offset
+            for rows in self._cache_windows(self.epoch, len(cache.ids)):
+                if skip >= len(rows):
+                    skip -= len(rows)
+                    continue
+                rows, skip = rows[skip:], 0
+                yield take_graphs(cache.csr, rows), cache.ids[rows]
+            return
         wins, plan = self.shard_windows()
         todo = self._todo(wins, plan)
-        bs = self.config.batch_size
-        carry_csr, carry_ids = None, np.zeros(0, np.int64)
         # the next window is read in a background thread (zarr decodes without the GIL) while this one is
         # densified: at most two windows in memory
         pool = ThreadPoolExecutor(max_workers=1) if self.config.prefetch and len(todo) > 1 else None
         try:
             nxt = None
             for w, (blocks, ids) in enumerate(todo):
-                if nxt is not None:
-                    csr = nxt.result()
-                else:
-                    csr = self._read_window(blocks, ids, plan)
+                csr = nxt.result() if nxt is not None else self._read_window(blocks, ids, plan)
                 nxt = pool.submit(self._read_window, *todo[w + 1], plan) if pool and w + 1 < len(todo) else None
-                if carry_csr is not None:
-                    csr = concat_blocks([carry_csr, csr])
-                    ids = np.concatenate([carry_ids, ids])
-                nfull = len(ids) // bs
-                for i in range(nfull):
-                    batch = self._make_batch(slice_graphs(csr, i * bs, (i + 1) * bs), ids[i * bs:(i + 1) * bs])
-                    self._delivered += bs
-                    yield batch
-                rest = np.arange(nfull * bs, len(ids))
-                carry_csr, carry_ids = (take_graphs(csr, rest), ids[rest]) if len(rest) else (None, np.zeros(0, np.int64))
+                yield csr, ids
         finally:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
+
+    def __iter__(self):
+        bs = self.config.batch_size
+        carry_csr, carry_ids = None, np.zeros(0, np.int64)
+        for csr, ids in self._windows():
+            if carry_csr is not None:
+                csr = concat_blocks([carry_csr, csr])
+                ids = np.concatenate([carry_ids, ids])
+            nfull = len(ids) // bs
+            for i in range(nfull):
+                batch = self._make_batch(slice_graphs(csr, i * bs, (i + 1) * bs), ids[i * bs:(i + 1) * bs])
+                self._delivered += bs
+                yield batch
+            rest = np.arange(nfull * bs, len(ids))
+            carry_csr, carry_ids = (take_graphs(csr, rest), ids[rest]) if len(rest) else (None, np.zeros(0, np.int64))
         if carry_csr is not None and len(carry_ids) and not self.config.drop_last:
             batch = self._make_batch(carry_csr, carry_ids)
             self._delivered += len(carry_ids)
             yield batch
+
+
+def _remove_cache(root: Path, owner: int) -> None:
+    if os.getpid() == owner:  # forked DataLoader workers never delete the owner's cache
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def dense_batches(csr, batch_size: int = 1024, max_nodes: int = 140, inside_only: bool = False, k: int = 5):

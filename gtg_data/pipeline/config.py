@@ -152,14 +152,22 @@ def _content_fields(d):
 
 
 def gripper_identity(gripper: str) -> str:
-    """A built-in gripper name as is; a gripper file as `file:<sha256 of its bytes>` (renames don't matter)."""
+    """What the labels depend on: the sha256 of the gripper TOML's bytes (a file path, or the built-in
+    gtg_data/grippers/<name>.toml), so renaming a file changes nothing and editing a gripper does."""
+    import gtg_data
+
+    builtin = Path(gtg_data.__file__).resolve().parent / "grippers" / f"{gripper}.toml"
     p = Path(gripper)
     if gripper.endswith(".toml") or p.is_file():
-        try:
-            return "file:" + hashlib.sha256(p.read_bytes()).hexdigest()[:16]
-        except OSError as exc:
-            raise SchemaError(gripper, f"gripper file unreadable: {exc}") from exc
-    return gripper
+        source = p
+    elif builtin.is_file():
+        source = builtin
+    else:
+        return gripper  # unknown name: load_gripper will refuse it with its own message
+    try:
+        return "sha256:" + hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    except OSError as exc:
+        raise SchemaError(gripper, f"gripper file unreadable: {exc}") from exc
 
 
 _TABLES = {"load", "candidates", "label", "graph", "store", "run", "synth"}

@@ -13,7 +13,7 @@ from gtg_data.errors import GtgDataError, StoreError
 from gtg_data.pipeline import sink
 from gtg_data.pipeline.cluster import dask_client
 from gtg_data.pipeline.config import PipelineConfig
-from gtg_data.pipeline.stages import DEFAULT_STAGES, StageFunctions
+from gtg_data.pipeline.stages import DEFAULT_STAGES, StageFunctions, warm_up
 from gtg_data.pipeline.summary import RunSummary
 from gtg_data.pipeline.tasks import UnitJob, UnitReport, build_unit, relabel_unit
 from gtg_data.pipeline.units import Unit
@@ -117,6 +117,9 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     if not cfg.store:
         raise ValueError("no output store: set `store` in the recipe or pass --store")
     cfg = _absolute_paths(cfg)
+    from gtg_data.labels import load_gripper
+
+    load_gripper(cfg.gripper)  # a bad gripper name/file fails here, once, not in every task
     t_start = perf_counter()
     phases: dict[str, float] = {}
     if cfg.synth.enabled:
@@ -146,6 +149,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
             with dask_client(workers=cfg.run.workers, scheduler=cfg.run.scheduler or None,
                              memory_limit=cfg.run.memory_limit,
                              allowed_failures=cfg.run.allowed_failures) as client:
+                client.run(warm_up, stages)  # every worker imports the stage libraries in parallel
                 phases["cluster start"] = perf_counter() - t
                 t = perf_counter()
                 reports, failures = _execute(client, writer, todo, job, token, int(cfg.run.retries), show_progress)

@@ -89,3 +89,15 @@ class StageFunctions:
 
 
 DEFAULT_STAGES = StageFunctions()
+
+
+def warm_up(stages: StageFunctions) -> None:
+    """Import what the stages and the store writer need (torch, open3d, fcl, zarr) on a worker, once,
+    before units are handed out, so the first unit of each worker does not pay for it."""
+    import dataclasses
+    import importlib
+
+    for f in dataclasses.fields(stages):
+        importlib.import_module(getattr(stages, f.name).__module__)
+    for name in ("gtg_data.store", "gtg_data.graspnet", "gtg_data.candidates", "gtg_data.labels", "gtg_data.graphs"):
+        importlib.import_module(name)
