@@ -3,9 +3,10 @@
 Per sample: Darboux frame from the normals within 1 cm (§3), K orientations about the curvature axis
 (§4), the finger-placement search with the middle free placement pushed forward in 5 mm steps
 (§5), rejection when the closing region is empty, antipodal flags (§6), and the GraspNet 17-column
-pose (§9). All samples of a chunk and all orientations are processed together: neighbourhoods are
-flattened to CSR arrays and every test is a vectorised (orientation, point) operation followed by a
-segment reduction per (orientation, sample).
+pose (§9). All samples of a chunk and all orientations are processed together: the cropped
+neighbourhoods come from a cell grid with conservative box tests (_hood.CellGrid, no KD-tree lists)
+as one sample-major array, and every test is a vectorised (orientation, point) operation followed by
+a segment reduction per (orientation, sample).
 
 GraspNet translation convention: t = top - graspnet_depth * approach, where `top` is the fingertip
 centre on the mid-plane between the fingers (gpg.md §9). With depth = hd - 0.02 = 0.04 the GraspNet
@@ -144,36 +145,34 @@ def _seg_reduce(ufunc, values: np.ndarray, ptr: np.ndarray, fill) -> np.ndarray:
 def _finger_occupancy(qy, in_c, pair, P, offs, n, fw):
     """(P, 2n) finger occupancy (a point of C strictly inside y in (s_j, s_j + fw)) and a finger-test helper.
 
-    When the fingers of one side are disjoint with a gap (the defaults: spacing 12.2 mm > fw = 10 mm),
-    each point can lie in at most one finger per side: j = floor((y - s_0) / spacing + 1e-9), confirmed
-    with the exact strict comparisons. The 1e-9 shift absorbs float rounding at a finger's start and can
-    only move a point of the gap before finger j+1 onto j+1, where the exact test rejects it, so this
-    equals testing every finger. Otherwise every finger is tested. Returns (occupied, in_fingers) where
+    The left offsets end where the right ones start (s_{n-1} = s_n = 0), so the 2n fingers sit on 2n - 1
+    equally spaced positions. When these are disjoint with a gap (the defaults: spacing 12.2 mm > fw =
+    10 mm), a point lies in at most one position: m = floor((y - s_0) / spacing + 1e-9), confirmed with
+    the exact strict comparisons. The 1e-9 shift absorbs float rounding at a finger's start and can only
+    move a point of the gap before position m+1 onto m+1, where the exact test rejects it, so this equals
+    testing every finger. Otherwise every finger is tested. Returns (occupied, in_fingers) where
     in_fingers(idx_p) tells per point whether it lies in the left or right finger of placement idx_p.
     """
     step = (offs[n - 1] - offs[0]) / (n - 1) if n > 1 else np.inf
-    if step - fw > 1e-6 * step:
-        hits = []
-        # right fingers start at s_0 = 0, the left ones n - 1 spacings lower
-        # (|y| <= R_hand, so the spacing index fits int32 easily)
-        u = np.floor((qy - offs[n]) * (1.0 / step) + 1e-9).astype(np.int32)
-        for side in range(2):
-            so = offs[side * n:(side + 1) * n]
-            j = u + np.int32((n - 1) * (1 - side))
-            np.maximum(j, 0, out=j)
-            np.minimum(j, n - 1, out=j)
-            s_j = so[j]
-            j[~((qy > s_j) & (qy < s_j + fw))] = -1
-            hits.append(j)
-        occ = np.zeros(P * 2 * n, bool)
-        for side, j in enumerate(hits):
-            h = in_c & (j >= 0)
-            occ[pair[h] * (2 * n) + side * n + j[h]] = True
+    if step - fw > 1e-6 * step and offs[n - 1] == offs[n]:
+        pos = np.concatenate([offs[:n], offs[n + 1:]])  # 2n - 1 positions; left j = m, right j = m - (n - 1)
+        npos = len(pos)
+        # (|y| <= R_hand, so the position index fits int32 easily)
+        m = np.floor((qy - pos[0]) * (1.0 / step) + 1e-9).astype(np.int32)
+        np.maximum(m, 0, out=m)
+        np.minimum(m, npos - 1, out=m)
+        s_m = pos[m]
+        m = np.where((qy > s_m) & (qy < s_m + fw), m, np.int32(-1))
+        h = np.flatnonzero(in_c & (m >= 0))
+        occ_pos = np.zeros(P * npos, bool)
+        occ_pos[pair[h] * npos + m[h]] = True
+        occ_pos = occ_pos.reshape(P, npos)
+        occ = np.concatenate([occ_pos[:, :n], occ_pos[:, n - 1:]], axis=1)
 
         def in_fingers(idx_p):
-            return (hits[0] == idx_p) | (hits[1] == idx_p)
+            return (m == idx_p) | (m == idx_p + (n - 1))
 
-        return occ.reshape(P, 2 * n), in_fingers
+        return occ, in_fingers
     occ = np.zeros((P, 2 * n), bool)
     qc, pc = qy[in_c], pair[in_c]
     for j in range(2 * n):

@@ -11,7 +11,7 @@ import numpy as np
 from gtg_data.graphs.config import GraphConfig
 from gtg_data.graphs.csr import REGION_INSIDE, REGION_OUTSIDE, CSRGraphs
 from gtg_data.graphs.regions import PointIndex, classify_points, crop_regions, region_boxes, to_gripper_frame
-from gtg_data.graphs.sampling import fps_padded, knn_padded, pad_groups, sq_dist
+from gtg_data.graphs.sampling import fps_planes, knn_planes, pad_planes, sq_dist, take_planes
 from gtg_data.grasp import GraspArray
 
 
@@ -31,14 +31,15 @@ def _check_inputs(points, grasps) -> tuple[np.ndarray, GraspArray]:
     return pts, grasps
 
 
-def _fps_region(crop_q: np.ndarray, group: np.ndarray, num_groups: int, m: int, config: GraphConfig) -> np.ndarray:
-    """FPS of up to m points per grasp of one region; returns (G, m) flat row indices into crop_q, -1 unused.
+def _fps_region(planes: np.ndarray, group: np.ndarray, num_groups: int, m: int, config: GraphConfig) -> np.ndarray:
+    """FPS of up to m points per grasp of one region; returns (G, m) flat row indices into planes, -1 unused.
 
-    Grasps are sorted by point count and processed in sub-batches, so padding stays small and the
-    padded batch never exceeds config.max_batch_points.
+    planes (3, F) are the region's gripper-frame coordinates sorted by grasp. Grasps are sorted by
+    point count and processed in sub-batches, so padding stays small and the padded batch stays
+    within config.max_batch_points (cache-sized buffers).
     """
     out = np.full((num_groups, m), -1, np.int64)
-    if m == 0 or len(crop_q) == 0:
+    if m == 0 or planes.shape[1] == 0:
         return out
     counts = np.bincount(group, minlength=num_groups).astype(np.int64)
     starts = np.cumsum(counts) - counts
@@ -50,15 +51,15 @@ def _fps_region(crop_q: np.ndarray, group: np.ndarray, num_groups: int, m: int, 
         size = max(1, min(config.batch_size, config.max_batch_points // max(width, 1)))
         batch = order[pos:pos + size]
         width = int(counts[batch[-1]])
-        xyz, valid, flat = pad_groups(crop_q, batch, counts, starts, width)
-        sel, keep = fps_padded(xyz, valid, m)
+        xyz, valid, flat = pad_planes(planes, batch, counts, starts, width)
+        sel, keep = fps_planes(xyz, valid, m)
         picked = np.take_along_axis(flat, np.minimum(sel, width - 1), axis=1)
         out[batch] = np.where(keep, picked, -1)
         pos += size
     return out
 
 
-def _assemble(q: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: int, batch_size: int) -> CSRGraphs:
+def _assemble(planes: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: int, batch_size: int) -> CSRGraphs:
     """Union (inside first, then outside) of the FPS picks of each grasp, kNN over it, flattened to CSR."""
     g, mi = sel_in.shape
     mo = sel_out.shape[1]
@@ -68,22 +69,23 @@ def _assemble(q: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: int, ba
     # union slot of every pick: inside s -> s, outside s -> n_in + s (picks are left-aligned)
     slot_idx = np.concatenate([np.broadcast_to(np.arange(mi), (g, mi)), n_in[:, None] + np.arange(mo)[None, :]], 1)
     picks = np.concatenate([sel_in, sel_out], axis=1)
-    regions = np.concatenate([np.full((g, mi), REGION_INSIDE, np.uint8), np.full((g, mo), REGION_OUTSIDE, np.uint8)], 1)
     used = picks >= 0
     rows = np.broadcast_to(np.arange(g)[:, None], picks.shape)
-    union = np.zeros((g, width, 3), np.float32)
-    region = np.zeros((g, width), np.uint8)
-    union[rows[used], slot_idx[used]] = q[picks[used]]
-    region[rows[used], slot_idx[used]] = regions[used]
+    union_idx = np.zeros((g, width), np.int64)
+    union_idx[rows[used], slot_idx[used]] = picks[used]
+    union = take_planes(planes, union_idx)  # (3, g, width); padding slots are overwritten by the kNN
     num = n_in + n_out
+    slot = np.arange(width)[None, :]
+    valid = slot < num[:, None]
+    node_xyz = union[:, valid].T
+    node_region = np.where(slot < n_in[:, None], REGION_INSIDE, REGION_OUTSIDE).astype(np.uint8)[valid]
     nbr = np.zeros((g, width, k), np.int64)
     for a in range(0, g, batch_size):  # one padded kNN per batch of graphs
         b = min(a + batch_size, g)
-        nbr[a:b] = knn_padded(union[a:b], num[a:b], k)
-    valid = np.arange(width)[None, :] < num[:, None]
+        nbr[a:b] = knn_planes(union[:, a:b], num[a:b], k)
     ptr = np.zeros(g + 1, np.int64)
     np.cumsum(num, out=ptr[1:])
-    return CSRGraphs(union[valid], region[valid], nbr[valid].astype(np.uint8), ptr, n_in.astype(np.int16))
+    return CSRGraphs(node_xyz, node_region, nbr[valid].astype(np.uint8), ptr, n_in.astype(np.int16))
 
 
 def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig()) -> CSRGraphs:
@@ -100,7 +102,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         return CSRGraphs.empty(config.k)
     if len(pts) == 0:
         return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
-    index = PointIndex(pts, config.crop_cell)
+    index = PointIndex(pts, config.crop_cell, config.crop_slots)
     parts = []
     for a in range(0, n, config.crop_chunk):  # one radius-search crop per chunk of candidates
         chunk = grasps[a:a + config.crop_chunk]
@@ -108,11 +110,11 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         g = len(chunk)
         idx_in = np.flatnonzero(crop.inside)
         idx_out = np.flatnonzero(crop.outside)
-        sel_in = _fps_region(crop.q[idx_in], crop.group[idx_in], g, config.max_inside, config)
-        sel_out = _fps_region(crop.q[idx_out], crop.group[idx_out], g, config.max_outside, config)
+        sel_in = _fps_region(take_planes(crop.planes, idx_in), crop.group[idx_in], g, config.max_inside, config)
+        sel_out = _fps_region(take_planes(crop.planes, idx_out), crop.group[idx_out], g, config.max_outside, config)
         sel_in = np.where(sel_in >= 0, idx_in[np.maximum(sel_in, 0)] if len(idx_in) else -1, -1)
         sel_out = np.where(sel_out >= 0, idx_out[np.maximum(sel_out, 0)] if len(idx_out) else -1, -1)
-        parts.append(_assemble(crop.q, sel_in, sel_out, config.k, config.knn_batch))
+        parts.append(_assemble(crop.planes, sel_in, sel_out, config.k, config.knn_batch))
     return CSRGraphs.concat(parts)
 
 
@@ -121,7 +123,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
 
 
 def _fps_single(xyz: np.ndarray, m: int) -> np.ndarray:
-    """Farthest point sampling of one point set (n, 3) float32; same start and tie rules as fps_padded."""
+    """Farthest point sampling of one point set (n, 3) float32; same start and tie rules as fps_planes."""
     n = len(xyz)
     if n == 0 or m == 0:
         return np.zeros(0, np.int64)

@@ -27,7 +27,8 @@ class GraphConfig:
     k: int = 5  # neighbours per node of the kNN graph (paper subsec:m2: k = 5)
     batch_size: int = 256  # candidates processed together in one padded FPS/kNN batch (memory/speed)
     max_batch_points: int = 32_768  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
-    crop_cell: float = 0.01  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
+    crop_cell: float = 0.015  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
+    crop_slots: int = 12  # points per stored row of a grid cell (dense crop blocks; speed only)
     knn_batch: int = 32  # graphs per batched kNN distance matrix (32 x 140 x 140 floats stay in L2)
     crop_chunk: int = 1024  # candidates per KD-tree crop pass (bounds the memory of the flattened crops)
 
@@ -51,8 +52,9 @@ class GraphConfig:
             )
         if not 1 <= self.k < 256:
             raise ValueError(f"GraphConfig.k must be in 1..255, got {self.k}")
-        if min(self.batch_size, self.max_batch_points, self.crop_chunk, self.knn_batch) < 1:
-            raise ValueError("GraphConfig.batch_size, max_batch_points, crop_chunk and knn_batch must be >= 1")
+        if min(self.batch_size, self.max_batch_points, self.crop_chunk, self.knn_batch, self.crop_slots) < 1:
+            raise ValueError(
+                "GraphConfig.batch_size, max_batch_points, crop_chunk, crop_slots and knn_batch must be >= 1")
 
     @property
     def max_nodes(self) -> int:

@@ -86,10 +86,15 @@ def classify_points(q: np.ndarray, boxes: RegionBoxes, g: np.ndarray | None = No
 class CropResult:
     """Points of a chunk of grasps, flattened and sorted by (grasp, scene index): coordinates, grasp, regions."""
 
-    q: np.ndarray  # (F, 3) float32 gripper-frame coordinates
+    planes: np.ndarray  # (3, F) float32 gripper-frame coordinates x, y, z
     group: np.ndarray  # (F,) int64 grasp index within the chunk (ascending)
     inside: np.ndarray  # (F,) bool
     outside: np.ndarray  # (F,) bool
+
+    @property
+    def q(self) -> np.ndarray:
+        """(F, 3) view of the coordinates."""
+        return self.planes.T
 
 
 class PointIndex:
@@ -98,25 +103,42 @@ class PointIndex:
 
     Crops first select the grid cells that can touch a grasp's outside box, then test only the points of
     those cells: a much tighter prefilter than a ball around the box (about 2x fewer points to test).
+    Each cell's points are stored as rows of `slots` scene indices (a cell with more points takes
+    several rows; short rows are padded with index P, a NaN point that fails every box test), so a
+    crop handles (grasp, row) pairs as dense (pairs, slots) blocks with per-pair grasp values
+    broadcast along the row instead of repeated per point.
     """
 
-    def __init__(self, points: np.ndarray, cell: float = 0.01):
+    def __init__(self, points: np.ndarray, cell: float = 0.01, slots: int = 8):
         if not cell > 0:
             raise ValueError(f"PointIndex: cell must be > 0, got {cell}")
+        if slots < 1:
+            raise ValueError(f"PointIndex: slots must be >= 1, got {slots}")
         self.points = np.ascontiguousarray(points, np.float32)
-        self.planes = [np.ascontiguousarray(self.points[:, i]) for i in range(3)]  # fast 1-D gathers
+        npts = len(self.points)
+        # coordinate planes with one extra NaN point (index P) for the padding slots
+        self.planes = [np.append(self.points[:, i], np.float32(np.nan)) for i in range(3)]
         self.cell = float(cell)
-        ijk = np.floor(self.points.astype(np.float64) / self.cell).astype(np.int64)
-        ijk -= ijk.min(0) if len(ijk) else 0
-        dims = ijk.max(0) + 1 if len(ijk) else np.ones(3, np.int64)
+        p64 = self.points.astype(np.float64)
+        base = np.floor(p64.min(0) / self.cell) if npts else np.zeros(3)
+        ijk = np.floor(p64 / self.cell).astype(np.int64) - base.astype(np.int64)
+        dims = ijk.max(0) + 1 if npts else np.ones(3, np.int64)
         key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-        self.perm = np.argsort(key, kind="stable")  # scene indices grouped by cell, ascending within a cell
-        ukey, first, counts = np.unique(key[self.perm], return_index=True, return_counts=True)
-        self.cell_start = first.astype(np.int64)
-        self.cell_count = counts.astype(np.int64)
-        cell_ijk = ijk[self.perm[first]]
-        base = np.floor(self.points.astype(np.float64).min(0) / self.cell) if len(ijk) else np.zeros(3)
+        perm = np.argsort(key, kind="stable")  # scene indices grouped by cell, ascending within a cell
+        _, first, counts = np.unique(key[perm], return_index=True, return_counts=True)
+        cell_ijk = ijk[perm[first]]
         self.cell_centres = ((cell_ijk + base + 0.5) * self.cell).astype(np.float64)
+        self.cell_planes = [np.ascontiguousarray(self.cell_centres[:, i]) for i in range(3)]
+        # rows of `slots` points per cell
+        nrows = -(-counts // slots)
+        self.row_start = np.cumsum(nrows) - nrows  # first row of each cell
+        self.row_count = nrows
+        row_cell = np.repeat(np.arange(len(counts)), nrows)
+        row_first = first[row_cell] + (np.arange(len(row_cell)) - self.row_start[row_cell]) * slots
+        pos = row_first[:, None] + np.arange(slots)[None, :]
+        in_cell = pos < (first + counts)[row_cell][:, None]
+        rows = np.where(in_cell, perm[np.minimum(pos, max(npts - 1, 0))], npts)
+        self.rows_t = [np.ascontiguousarray(rows[:, j]) for j in range(slots)]  # slot j of every row
         self._radius = None
         try:
             import open3d as o3d
@@ -126,6 +148,10 @@ class PointIndex:
         except (ImportError, OSError, RuntimeError):  # pragma: no cover - open3d is a dependency
             self._o3d = None
             self._tree = cKDTree(self.cell_centres)
+
+    @property
+    def num_points(self) -> int:
+        return len(self.points)
 
     def ball(self, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """(group, cell) of every grid cell whose centre is within radius of each centre; groups ascending."""
@@ -144,35 +170,39 @@ class PointIndex:
         return np.repeat(np.arange(len(centres), dtype=np.int64), counts), flat
 
 
-def _candidate_points(index: PointIndex, R64: np.ndarray, centre: np.ndarray, half: np.ndarray):
-    """(group, scene index) of the points of every grid cell that may overlap each grasp's outside box.
+def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: np.ndarray):
+    """(group, row) of every cell row (see PointIndex) of a cell that may overlap each grasp's outside box.
 
     A cell (cube of edge h, centre c) spans at most (h/2) * sum_i |R[i, a]| around q_a(c) along gripper
     axis a, so a cell whose centre's box-relative coordinates exceed half + that span on some axis holds
-    no point of the box. A relative slack (and the ball radius bound) covers float rounding.
+    no point of the box. A relative slack (and the ball radius bound) covers float rounding. Groups come
+    out ascending.
     """
     h = index.cell
     radius = float(np.linalg.norm(half, axis=1).max() + h * np.sqrt(3) / 2) * (1 + 1e-5) + 1e-6
     group, cell = index.ball(centre, radius)
-    rel = index.cell_centres[cell] - centre[group]  # (pairs, 3) float64
+    per = np.bincount(group, minlength=len(R))
+    rel = [np.take(index.cell_planes[i], cell) - np.repeat(centre[:, i], per) for i in range(3)]
     ok = np.ones(len(cell), bool)
     for axis in range(3):
-        ra = R64[:, :, axis]  # (G, 3): column a of each rotation
-        qa = rel[:, 0] * ra[group, 0] + rel[:, 1] * ra[group, 1] + rel[:, 2] * ra[group, 2]
-        span = (h / 2) * np.abs(ra).sum(1)
-        ok &= np.abs(qa) <= (half[:, axis] + span)[group] * (1 + 1e-5) + 1e-6
+        ra = R[:, :, axis]  # (G, 3): column a of each rotation
+        qa = rel[0] * np.repeat(ra[:, 0], per)
+        qa += rel[1] * np.repeat(ra[:, 1], per)
+        qa += rel[2] * np.repeat(ra[:, 2], per)
+        bound = (half[:, axis] + (h / 2) * np.abs(ra).sum(1)) * (1 + 1e-5) + 1e-6
+        ok &= np.abs(qa) <= np.repeat(bound, per)
     group, cell = group[ok], cell[ok]
-    counts = index.cell_count[cell]
-    rows = ragged_arange(index.cell_start[cell], counts)
-    return np.repeat(group, counts), index.perm[rows]
+    nrows = np.take(index.row_count, cell)
+    return np.repeat(group, nrows), ragged_arange(np.take(index.row_start, cell), nrows)
 
 
 def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
     """Grid-cell prefilter around each grasp's outside box, then vectorised box tests in the gripper frame.
 
-    The prefilter keeps every point of the box (see _candidate_points). The gripper-frame coordinates
-    are computed one axis at a time and candidates outside the slab are dropped before the next axis.
-    Survivors are sorted by (grasp, scene index), which makes ties independent of the search.
+    The prefilter keeps every point of the box (see _candidate_rows) and is tight, so the three
+    gripper-frame coordinates of every candidate are computed on dense (pairs, slots) blocks with the
+    grasp's values broadcast per pair, then one compaction. Survivors are sorted by (grasp, scene
+    index), which makes ties independent of the search.
     """
     boxes = region_boxes(grasps, config)
     R = grasps.rotations.astype(np.float32)
@@ -182,27 +212,32 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     half = (boxes.outer_hi.astype(np.float64) - boxes.outer_lo) / 2
     R64 = R.astype(np.float64)
     centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R64, centre_local)
-    group, flat = _candidate_points(index, R64, centre, half)
-    px, py, pz = (plane[flat] for plane in index.planes)
-    lo, hi = boxes.outer_lo, boxes.outer_hi
+    group, row = _candidate_rows(index, R64, centre, half)
+    # (slots, pairs) blocks: the inner (contiguous) axis runs over pairs, so per-pair grasp values
+    # broadcast along rows of full length (a short inner axis would make numpy's loops overhead-bound)
+    flat = np.stack([np.take(r, row) for r in index.rows_t]) if len(row) else np.zeros((1, 0), np.int64)
+    px, py, pz = (np.take(plane, flat) for plane in index.planes)
+
+    def per_pair(v):
+        return np.take(np.ascontiguousarray(v), group)
+
     q = []
-    # one axis at a time, thinnest slab first (z: height, then x: approach, then y: closing); points outside
-    # a slab are dropped before the next axis, so later axes see a fraction of the candidates
-    for axis in (2, 0, 1):
-        table = np.stack([R[:, 0, axis], R[:, 1, axis], R[:, 2, axis], c[:, axis], lo[:, axis], hi[:, axis]])
-        rep = table[:, group]  # per-point copies of the grasp's scalars, one gather
-        qa = gripper_axis(px, py, pz, *rep[:4])
-        ok = (qa > rep[4]) & (qa < rep[5])
-        q = [x[ok] for x in q] + [qa[ok]]
-        group, flat, px, py, pz = group[ok], flat[ok], px[ok], py[ok], pz[ok]
-    q = np.stack([q[1], q[2], q[0]], axis=1)  # back to (x, y, z)
-    npts = len(index.points)
-    key_type = np.int32 if len(grasps) * npts < 2**31 else np.int64
-    order = np.argsort(group.astype(key_type) * key_type(npts) + flat.astype(key_type))
-    group, q = group[order], q[order]
-    # every survivor is in the outside box; the inside test uses per-grasp bounds gathered per point
-    inside = np.ones(len(q), bool)
+    ok = np.ones(flat.shape, bool)
+    inside = np.ones(flat.shape, bool)
     for axis in range(3):
-        inside &= q[:, axis] > boxes.inner_lo[group, axis]
-        inside &= q[:, axis] < boxes.inner_hi[group, axis]
-    return CropResult(q, group, inside, ~inside)
+        qa = gripper_axis(px, py, pz, *(per_pair(v) for v in (R[:, 0, axis], R[:, 1, axis], R[:, 2, axis], c[:, axis])))
+        ok &= qa > per_pair(boxes.outer_lo[:, axis])
+        ok &= qa < per_pair(boxes.outer_hi[:, axis])
+        inside &= qa > per_pair(boxes.inner_lo[:, axis])
+        inside &= qa < per_pair(boxes.inner_hi[:, axis])
+        q.append(qa.reshape(-1))
+    keep = np.flatnonzero(ok.reshape(-1))
+    flat = np.take(flat.reshape(-1), keep)
+    group = np.take(group, keep % max(len(row), 1))
+    npts = index.num_points
+    key_type = np.int32 if len(grasps) * (npts + 1) < 2**31 else np.int64
+    order = np.argsort(group.astype(key_type) * key_type(npts + 1) + flat.astype(key_type))
+    keep = keep[order]
+    planes = np.stack([np.take(qa, keep) for qa in q])
+    inside = np.take(inside.reshape(-1), keep)  # every survivor is in the outside box
+    return CropResult(planes, group[order], inside, ~inside)

@@ -39,20 +39,25 @@ def fps_padded(xyz: np.ndarray, valid: np.ndarray, m: int) -> tuple[np.ndarray, 
     xyz (B, n, 3) float32, valid (B, n) bool. Start: the valid point nearest the row's centroid
     (deterministic; exact ties go to the lower index). Each step picks the point farthest from those
     already picked (first index on ties). Returns sel (B, m) int64 indices into n and keep (B, m)
-    bool (False past the row's point count). Coordinates are kept as three contiguous (B, n) planes
-    and every step is a few in-place passes over preallocated buffers: callers size B x n so those
-    buffers stay in the CPU's L2 cache (GraphConfig.max_batch_points).
+    bool (False past the row's point count).
     """
     xyz = np.asarray(xyz, np.float32)
-    valid = np.asarray(valid, bool)
-    b, n, _ = xyz.shape
+    return fps_planes(np.ascontiguousarray(np.moveaxis(xyz, 2, 0)), np.asarray(valid, bool), m)
+
+
+def fps_planes(planes: np.ndarray, valid: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """fps_padded on coordinate planes (3, B, n) float32 (C-contiguous; not modified).
+
+    Every step is a few in-place passes over preallocated (B, n) buffers: callers size B x n so those
+    buffers stay in the CPU's L2 cache (GraphConfig.max_batch_points).
+    """
+    _, b, n = planes.shape
     counts = valid.sum(1)
     steps = min(m, n)
     sel = np.zeros((b, m), np.int64)
     keep = np.arange(m)[None, :] < np.minimum(counts, m)[:, None]
     if b == 0 or steps == 0:
         return sel, keep
-    planes = np.ascontiguousarray(np.moveaxis(xyz, 2, 0))  # (3, B, n)
     X, Y, Z = planes
     flat = planes.reshape(3, -1)
     cnt = np.maximum(counts, 1)
@@ -93,6 +98,10 @@ def pair_sq_dist(X: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return d
 
 
+_FAR = np.float32(1e30)  # padding coordinate: its squared distance to any real node overflows to +inf
+_FAR_SAFE = 1e15  # real coordinates below this magnitude keep (x - _FAR)^2 == inf exactly
+
+
 def knn_padded(xyz: np.ndarray, num_nodes: np.ndarray, k: int) -> np.ndarray:
     """k nearest neighbours (no self) of every slot of a padded batch, as local indices (B, n, k) int64.
 
@@ -102,15 +111,26 @@ def knn_padded(xyz: np.ndarray, num_nodes: np.ndarray, k: int) -> np.ndarray:
     """
     xyz = np.asarray(xyz, np.float32)
     num_nodes = np.asarray(num_nodes, np.int64)
-    b, n, _ = xyz.shape
+    return knn_planes(np.ascontiguousarray(np.moveaxis(xyz, 2, 0)), num_nodes, k)
+
+
+def knn_planes(planes: np.ndarray, num_nodes: np.ndarray, k: int) -> np.ndarray:
+    """knn_padded on coordinate planes (3, B, n) float32 (the padding slots of planes are overwritten)."""
+    _, b, n = planes.shape
     idx = np.arange(n)
     valid = idx[None, :] < num_nodes[:, None]
     if b == 0 or n == 0:
         return np.broadcast_to(idx[None, :, None], (b, n, k)).copy()
-    X, Y, Z = np.ascontiguousarray(np.moveaxis(xyz, 2, 0))
-    d = pair_sq_dist(X, Y, Z)
-    d[~np.broadcast_to(valid[:, None, :], d.shape)] = np.inf
-    d[:, idx, idx] = np.inf
+    pad = ~valid
+    far = not pad.any() or float(np.abs(planes[:, valid]).max(initial=0.0)) < _FAR_SAFE
+    if far:  # padding columns become +inf through the arithmetic itself (no masking pass)
+        planes[:, pad] = _FAR
+    X, Y, Z = planes
+    with np.errstate(over="ignore"):  # the intended overflow of padding distances to +inf
+        d = pair_sq_dist(X, Y, Z)
+    if not far:
+        d[np.broadcast_to(pad[:, None, :], d.shape)] = np.inf
+    d.reshape(b, n * n)[:, :: n + 1] = np.inf  # no self loops
     kk = min(k, max(n - 1, 1))
     order = _smallest_stable(d.reshape(b * n, n), kk).reshape(b, n, kk)
     if kk < k:
@@ -140,17 +160,25 @@ def _smallest_stable(d: np.ndarray, kk: int) -> np.ndarray:
     return out
 
 
-def pad_groups(values: np.ndarray, groups: np.ndarray, counts: np.ndarray, starts: np.ndarray,
+def pad_planes(planes: np.ndarray, groups: np.ndarray, counts: np.ndarray, starts: np.ndarray,
                width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Padded (len(groups), width, 3) copy of the rows of values owned by each listed group.
+    """Padded coordinate planes (3, len(groups), width) of the rows owned by each listed group.
 
-    values are sorted by group; starts/counts give each group's run. Returns the padded array,
-    its validity mask and the flat row index of every padded slot (-1 for padding).
+    planes (3, F) holds point coordinates sorted by group; starts/counts give each group's run.
+    Returns the padded planes (padding slots repeat a real point: inert, they are masked), the
+    validity mask and the flat row index of every padded slot (-1 for padding).
     """
     c = counts[groups]
     pos = np.arange(width)[None, :]
     valid = pos < c[:, None]
     flat = np.where(valid, starts[groups][:, None] + pos, -1)
-    out = np.zeros((len(groups), width, 3), np.float32)
-    out[valid] = values[flat[valid]]
-    return out, valid, flat
+    return take_planes(planes, np.maximum(flat, 0)), valid, flat
+
+
+def take_planes(planes: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """planes[:, idx] for coordinate planes (3, F) and any integer index array, one 1-D take per plane
+    (several times faster than numpy's fancy indexing / take along axis 1)."""
+    out = np.empty((3, *np.shape(idx)), planes.dtype)
+    for i in range(3):
+        np.take(planes[i], idx, out=out[i])
+    return out

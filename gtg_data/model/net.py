@@ -35,13 +35,6 @@ class GtGNetConfig:
         self.predictor = tuple(int(v) for v in self.predictor)
 
 
-def masked_batchnorm(bn: nn.BatchNorm1d, h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """BatchNorm over the real nodes of a dense (B, N, C) tensor; padding slots come back as zeros."""
-    out = torch.zeros_like(h)
-    out[mask] = bn(h[mask])
-    return out
-
-
 class DenseSAGEMax(nn.Module):
     """SAGEConv with max aggregation on dense neighbour lists; parameter names match PyG's SAGEConv."""
 
@@ -51,28 +44,49 @@ class DenseSAGEMax(nn.Module):
         self.lin_r = nn.Linear(in_dim, out_dim, bias=False)  # applied to the node itself (root weight)
 
     @staticmethod
-    def aggregate_max(h: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
-        """max_j h_j over each node's neighbours: the argmax found without gradient, then one differentiable gather.
+    def aggregate_max(flat: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """max_j h_j over each node's neighbours, for node features (M, C) and neighbour rows idx (M, k).
 
-        The argmax runs as k - 1 element-wise comparisons (first maximum wins, as torch.argmax), which on CPU
-        is far faster than argmax over a middle dimension; the backward pass is a single scatter of (B*N, C).
+        The argmax runs as k - 1 element-wise comparisons into a uint8 slot map (first maximum wins, as
+        torch.argmax), far faster on CPU than argmax over a middle dimension; then one differentiable gather,
+        so the backward pass is a single (M, C) scatter. Without gradient only the running maximum is kept.
         """
-        b, n, c = h.shape
-        k = nbr.shape[-1]
-        flat = h.reshape(b * n, c)
-        idx = (nbr.long() + (torch.arange(b, device=h.device) * n)[:, None, None]).reshape(b * n, k)
+        m, c = flat.shape
+        k = idx.shape[1]
+        track = torch.is_grad_enabled() and flat.requires_grad
         with torch.no_grad():
-            best = flat[idx[:, 0]]
-            src = idx[:, :1].expand(b * n, c)
+            best = flat.index_select(0, idx[:, 0])
+            arg = torch.zeros(m, c, dtype=torch.uint8, device=flat.device) if track else None
             for j in range(1, k):
-                v = flat[idx[:, j]]
-                better = v > best
-                best = torch.where(better, v, best)
-                src = torch.where(better, idx[:, j:j + 1], src)
-        return flat.gather(0, src).reshape(b, n, c)
+                v = flat.index_select(0, idx[:, j])
+                if track:
+                    arg.masked_fill_(v > best, j)
+                torch.maximum(best, v, out=best)
+        if not track:
+            return best
+        src = idx.gather(1, arg.long())  # (M, C) row of the maximum, per channel
+        return flat.gather(0, src)
 
     def forward(self, h: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
-        return self.lin_l(self.aggregate_max(h, nbr)) + self.lin_r(h)
+        """Dense form: h (B, N, C), nbr (B, N, k) local indices -> (B, N, C_out)."""
+        b, n, c = h.shape
+        idx = (nbr.long() + (torch.arange(b, device=h.device) * n)[:, None, None]).reshape(b * n, -1)
+        flat = h.reshape(b * n, c)
+        return (self.lin_l(self.aggregate_max(flat, idx)) + self.lin_r(flat)).reshape(b, n, -1)
+
+    def forward_flat(self, h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """Flat form on real nodes only: h (M, C), idx (M, k) rows of h."""
+        return self.lin_l(self.aggregate_max(h, idx)) + self.lin_r(h)
+
+
+def flat_neighbours(nbr: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(rows of the real nodes in the dense layout (M,), their neighbours as rows of the real-node list (M, k))."""
+    b, n, k = nbr.shape
+    pos = mask.reshape(-1).nonzero().squeeze(1)
+    inv = torch.full((b * n,), -1, dtype=torch.long, device=nbr.device)
+    inv[pos] = torch.arange(len(pos), device=nbr.device)
+    dense_idx = nbr.long() + (torch.arange(b, device=nbr.device) * n)[:, None, None]
+    return pos, inv[dense_idx.reshape(b * n, k)[pos]]
 
 
 class GtGNet(nn.Module):
@@ -100,29 +114,41 @@ class GtGNet(nn.Module):
         """Architecture identity stored in checkpoints."""
         return {"name": "GtGNet", **to_dict(self.config)}
 
-    def encode(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Node encoder on the real nodes only (eq:encoding-mlp), scattered back to dense."""
-        z = x[mask]
+    def encode_flat(self, z: torch.Tensor) -> torch.Tensor:
+        """Node encoder (eq:encoding-mlp) on real-node features (M, 5)."""
         for i, (lin, bn) in enumerate(zip(self.enc_lin, self.enc_bn)):
             z = bn(lin(z))
             if i < len(self.enc_lin) - 1:
                 z = torch.relu(z)
-        h = x.new_zeros(*mask.shape, z.shape[-1])
-        h[mask] = z
-        return h
+        return z
 
-    def node_embeddings(self, x: torch.Tensor, nbr: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Refined node embeddings after convs and the element-wise transformation, (B, N, d_h)."""
-        h = self.encode(x, mask)
+    def node_embeddings_flat(self, x: torch.Tensor, nbr: torch.Tensor, mask: torch.Tensor):
+        """Refined embeddings of the real nodes (M, d_h) and their dense rows (M,).
+
+        All per-node work runs on the real nodes only (no padding compute); the dense layout serves only to
+        find each node's neighbours, and BatchNorm sees exactly the real nodes, as PyG's BN over a Batch.
+        """
+        pos, idx = flat_neighbours(nbr, mask)
+        h = self.encode_flat(x.reshape(-1, x.shape[-1]).index_select(0, pos))
         for i, conv in enumerate(self.convs):
-            h = conv(h, nbr)
+            h = conv.forward_flat(h, idx)
             if i < len(self.convs) - 1 or self.config.relu_after_last_conv:
                 h = torch.relu(h)
-        return self.ew_a(h) * h + self.ew_b(h)
+        return self.ew_a(h) * h + self.ew_b(h), pos
+
+    def node_embeddings(self, x: torch.Tensor, nbr: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Refined node embeddings in the dense layout (B, N, d_h); padding rows are zero."""
+        h, pos = self.node_embeddings_flat(x, nbr, mask)
+        out = h.new_zeros(mask.numel(), h.shape[-1])
+        out[pos] = h
+        return out.reshape(*mask.shape, -1)
 
     def forward(self, x: torch.Tensor, nbr: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        h = self.node_embeddings(x, nbr, mask)
-        g = h.masked_fill(~mask[..., None], float("-inf")).amax(dim=1)  # global max pool over real nodes
+        h, pos = self.node_embeddings_flat(x, nbr, mask)
+        # global max pooling over real nodes: scatter into a -inf padded (B*N, C) grid, max per graph
+        grid = h.new_full((mask.numel(), h.shape[-1]), float("-inf"))
+        grid = grid.index_copy(0, pos, h)
+        g = grid.reshape(*mask.shape, -1).amax(dim=1)
         for lin, bn in zip(self.pred_lin, self.pred_bn):
             g = torch.relu(bn(lin(g)))
         return self.pred_out(g).squeeze(-1)
