@@ -279,7 +279,8 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
     cos_t, sin_t = np.cos(angles), np.sin(angles)
 
     # Stage 1: first evaluateFingers test at top0 for every hypothesis.
-    qx_all = -cos_t[:, None] * dn + sin_t[:, None] * db  # (K, m) approach coordinate
+    qx_all = np.multiply.outer(-cos_t, dn)  # (K, m) approach coordinate -c dn + s db
+    qx_all += np.multiply.outer(sin_t, db)
     minx = _seg_reduce(np.minimum, qx_all, ptr, np.inf)  # (K, S)
     feasible0 = (minx >= top0 - hd) & (minx < top0)  # nothing behind the base; C non-empty
     pk, ps = np.nonzero(feasible0)
@@ -288,15 +289,17 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
         return res
 
     # Stage 2: the points of the surviving pairs with q_x < hd, pair-major ((k, s) order as pk, ps).
-    pts_k, qx_k, qy_k, cnt_k = [], [], [], []
-    for k in range(K):
-        i = np.flatnonzero(feasible0[k, seg] & (qx_all[k] < hd))  # sorted, so grouped by sample
-        pts_k.append(i)
-        qx_k.append(qx_all[k, i])
-        qy_k.append(sin_t[k] * dn[i] + cos_t[k] * db[i])
-        cnt_k.append(np.diff(np.searchsorted(i, ptr)))
-    pt, qx, qy = np.concatenate(pts_k), np.concatenate(qx_k), np.concatenate(qy_k)
-    pcnt = np.stack(cnt_k)[pk, ps]  # points per pair
+    pts_k = [np.flatnonzero(feasible0[k, seg] & (qx_all[k] < hd)) for k in range(K)]  # sorted: by sample
+    pcnt = np.stack([np.diff(np.searchsorted(i, ptr)) for i in pts_k])[pk, ps]  # points per pair
+    pt = np.concatenate(pts_k)
+    qx, qy = np.empty(len(pt)), np.empty(len(pt))
+    o = 0
+    for k, i in enumerate(pts_k):
+        sl = slice(o, o + len(i))
+        np.take(qx_all[k], i, out=qx[sl])
+        np.multiply(dn[i], sin_t[k], out=qy[sl])
+        qy[sl] += cos_t[k] * db[i]
+        o += len(i)
     pair = np.repeat(np.arange(P), pcnt)
     pptr = np.zeros(P + 1, np.int64)
     np.cumsum(pcnt, out=pptr[1:])
@@ -334,7 +337,12 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
     c_pair = pair[ci]
     cptr = _group_ptr(c_pair, P)
     valid &= cptr[1:] > cptr[:-1]
-    c_qx, c_qy, c_pt, c_k = qx[ci], qy[ci], pt[ci], pk[c_pair]
+    ccnt = np.diff(cptr)
+
+    def crep(v):  # per-pair value -> per closing point
+        return np.repeat(v, ccnt)
+
+    c_qx, c_qy, c_pt = qx[ci], qy[ci], pt[ci]
     c_qz = qz[c_pt]
     min_cx = _seg_reduce(np.minimum, c_qx, cptr, np.inf)
     max_cx = _seg_reduce(np.maximum, c_qx, cptr, -np.inf)
@@ -348,14 +356,14 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
         surface = min_cx
 
     # Antipodal labelling on the closing points only (normals in the hand frame).
-    c_seg = seg[c_pt]
-    ny = sin_t[c_k] * nn[c_pt] + cos_t[c_k] * nb[c_pt]
+    ny = crep(sin_t[pk]) * nn[c_pt] + crep(cos_t[pk]) * nb[c_pt]
     cos_fc = np.cos(np.deg2rad(config.friction_cone_deg))
     ext = config.extremal_thresh
-    lv = (-ny > cos_fc) & (c_qy < min_cy[c_pair] + ext)
-    rv = (ny > cos_fc) & (c_qy > max_cy[c_pair] - ext)
+    lv = (-ny > cos_fc) & (c_qy < crep(min_cy + ext))
+    rv = (ny > cos_fc) & (c_qy > crep(max_cy - ext))
     weight = np.ones(len(ci), np.int64)
     if config.quirk_duplicate_first_neighbor:
+        c_seg = seg[c_pt]
         own = pos[c_pt] == grid.inverse[samples][c_seg]
         weight[own] += (n_all - n_crop)[c_seg[own]]
     lptr, rptr = _group_ptr(c_pair[lv], P), _group_ptr(c_pair[rv], P)
@@ -366,7 +374,7 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
         vl, vr = v[lv], v[rv]
         hi = np.minimum(_seg_reduce(np.maximum, vl, lptr, -np.inf), _seg_reduce(np.maximum, vr, rptr, -np.inf))
         lo = np.maximum(_seg_reduce(np.minimum, vl, lptr, np.inf), _seg_reduce(np.minimum, vr, rptr, np.inf))
-        return lo[c_pair], hi[c_pair]
+        return crep(lo), crep(hi)
 
     x_lo, x_hi = box(c_qx)
     z_lo, z_hi = box(c_qz)
