@@ -205,3 +205,40 @@ def test_real_frame_batched_equals_reference(graspnet_example_dir):
     inside = batched.node_xyz[batched.node_region == 0]
     assert (inside[:, 0] > -0.04).all() and (inside[:, 0] < 0.02).all()
     assert (np.abs(inside[:, 1]) < 0.05).all() and (np.abs(inside[:, 2]) < 0.01).all()
+
+
+@pytest.mark.parametrize("cell,slots,threads", [(0.004, 1, 1), (0.01, 3, 2), (0.05, 40, 3)])
+def test_batched_equals_reference_for_any_grid_and_threads(cell, slots, threads):
+    """The crop grid, its row width and the thread count only change speed: output == reference."""
+    rng = np.random.default_rng(13)
+    pts, grasps = _scene(rng, 6000, 30)
+    cfg = GraphConfig(crop_cell=cell, crop_slots=slots, threads=threads, crop_chunk=8, knn_batch=3,
+                      max_batch_points=500)
+    assert build_graphs(pts, grasps, cfg).equals(build_graphs_reference(pts, grasps, cfg))
+
+
+def test_ties_and_duplicates_match_reference():
+    """A lattice cloud with every point twice: FPS and kNN meet exact distance ties everywhere."""
+    g = np.arange(-0.05, 0.0501, 0.01)
+    lattice = np.stack(np.meshgrid(g, g, np.arange(-0.02, 0.0201, 0.01), indexing="ij"), -1).reshape(-1, 3)
+    pts = np.concatenate([lattice, lattice[::-1]]).astype(np.float32)
+    rng = np.random.default_rng(4)
+    n = 12
+    R = np.concatenate([np.eye(3)[None], _random_rotations(rng, n - 1)])
+    grasps = GraspArray.from_components(R, rng.uniform(-0.01, 0.01, (n, 3)) * (np.arange(n) > 0)[:, None],
+                                        widths=0.06, depths=0.02, heights=0.02)
+    cfg = GraphConfig(max_batch_points=2000)
+    batched = build_graphs(pts, grasps, cfg)
+    assert batched.equals(build_graphs_reference(pts, grasps, cfg))
+    v = batched.graph(0)  # axis-aligned grasp on the lattice: duplicates of picked points are never re-picked
+    assert len(np.unique(v.xyz[: v.n_inside], axis=0)) == v.n_inside
+
+
+def test_knn_ties_resolve_to_lower_index():
+    xyz = np.zeros((1, 8, 3), np.float32)
+    xyz[0, :, 0] = [0, 1, -1, 1, -1, 2, -2, 2]  # node 0 has equal-distance pairs (1, 2), (3, 4), (5, 6, 7)
+    nbr = knn_padded(xyz, np.array([8]), 5)
+    assert nbr[0, 0].tolist() == [1, 2, 3, 4, 5]
+    d = np.abs(xyz[0, :, 0][:, None] - xyz[0, :, 0][None])
+    np.fill_diagonal(d, np.inf)
+    np.testing.assert_array_equal(nbr[0], np.argsort(d, axis=1, kind="stable")[:, :5])

@@ -6,6 +6,8 @@ per-candidate reference it is tested (and benchmarked) against.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from gtg_data.graphs.config import GraphConfig
@@ -103,19 +105,27 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
     if len(pts) == 0:
         return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
     index = PointIndex(pts, config.crop_cell, config.crop_slots)
-    parts = []
-    for a in range(0, n, config.crop_chunk):  # one radius-search crop per chunk of candidates
-        chunk = grasps[a:a + config.crop_chunk]
-        crop = crop_regions(index, chunk, config)
-        g = len(chunk)
-        idx_in = np.flatnonzero(crop.inside)
-        idx_out = np.flatnonzero(crop.outside)
-        sel_in = _fps_region(take_planes(crop.planes, idx_in), crop.group[idx_in], g, config.max_inside, config)
-        sel_out = _fps_region(take_planes(crop.planes, idx_out), crop.group[idx_out], g, config.max_outside, config)
-        sel_in = np.where(sel_in >= 0, idx_in[np.maximum(sel_in, 0)] if len(idx_in) else -1, -1)
-        sel_out = np.where(sel_out >= 0, idx_out[np.maximum(sel_out, 0)] if len(idx_out) else -1, -1)
-        parts.append(_assemble(crop.planes, sel_in, sel_out, config.k, config.knn_batch))
+    size = min(config.crop_chunk, -(-n // config.threads))  # at least one chunk per thread
+    chunks = [grasps[a:a + size] for a in range(0, n, size)]
+    if config.threads == 1 or len(chunks) == 1:
+        parts = [_build_chunk(index, chunk, config) for chunk in chunks]
+    else:  # numpy releases the GIL in its loops; the Open3D search is serialised by the index's lock
+        with ThreadPoolExecutor(config.threads) as pool:
+            parts = list(pool.map(lambda chunk: _build_chunk(index, chunk, config), chunks))
     return CSRGraphs.concat(parts)
+
+
+def _build_chunk(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> CSRGraphs:
+    """Graphs of one chunk of candidates: crop, FPS of each region, union + kNN."""
+    crop = crop_regions(index, chunk, config)
+    g = len(chunk)
+    idx_in = np.flatnonzero(crop.inside)
+    idx_out = np.flatnonzero(crop.outside)
+    sel_in = _fps_region(take_planes(crop.planes, idx_in), crop.group[idx_in], g, config.max_inside, config)
+    sel_out = _fps_region(take_planes(crop.planes, idx_out), crop.group[idx_out], g, config.max_outside, config)
+    sel_in = np.where(sel_in >= 0, idx_in[np.maximum(sel_in, 0)] if len(idx_in) else -1, -1)
+    sel_out = np.where(sel_out >= 0, idx_out[np.maximum(sel_out, 0)] if len(idx_out) else -1, -1)
+    return _assemble(crop.planes, sel_in, sel_out, config.k, config.knn_batch)
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -26,10 +26,12 @@ class GraphConfig:
     max_outside: int = 70  # FPS keeps at most this many outside points (paper subsec:m2: 70)
     k: int = 5  # neighbours per node of the kNN graph (paper subsec:m2: k = 5)
     batch_size: int = 256  # candidates processed together in one padded FPS/kNN batch (memory/speed)
-    max_batch_points: int = 32_768  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
+    max_batch_points: int = 65_536  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
     crop_cell: float = 0.015  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
     crop_slots: int = 12  # points per stored row of a grid cell (dense crop blocks; speed only)
     knn_batch: int = 32  # graphs per batched kNN distance matrix (32 x 140 x 140 floats stay in L2)
+    threads: int = 1  # chunks built in parallel threads (1 in pipeline workers, one process per core; the
+    # on-line cell scorer may use the machine's cores)
     crop_chunk: int = 1024  # candidates per KD-tree crop pass (bounds the memory of the flattened crops)
 
     def __post_init__(self):
@@ -52,9 +54,9 @@ class GraphConfig:
             )
         if not 1 <= self.k < 256:
             raise ValueError(f"GraphConfig.k must be in 1..255, got {self.k}")
-        if min(self.batch_size, self.max_batch_points, self.crop_chunk, self.knn_batch, self.crop_slots) < 1:
+        if min(self.batch_size, self.max_batch_points, self.crop_chunk, self.knn_batch, self.crop_slots, self.threads) < 1:
             raise ValueError(
-                "GraphConfig.batch_size, max_batch_points, crop_chunk, crop_slots and knn_batch must be >= 1")
+                "GraphConfig.batch_size, max_batch_points, crop_chunk, crop_slots, knn_batch and threads must be >= 1")
 
     @property
     def max_nodes(self) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,6 +141,7 @@ class PointIndex:
         rows = np.where(in_cell, perm[np.minimum(pos, max(npts - 1, 0))], npts)
         self.rows_t = [np.ascontiguousarray(rows[:, j]) for j in range(slots)]  # slot j of every row
         self._radius = None
+        self._lock = threading.Lock()  # one search at a time (build_graphs may crop chunks in threads)
         try:
             import open3d as o3d
 
@@ -155,6 +157,10 @@ class PointIndex:
 
     def ball(self, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """(group, cell) of every grid cell whose centre is within radius of each centre; groups ascending."""
+        with self._lock:
+            return self._ball(centres, radius)
+
+    def _ball(self, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         if self._o3d is None:  # pragma: no cover
             lists = self._tree.query_ball_point(centres, radius)
             counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
