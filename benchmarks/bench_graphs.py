@@ -2,15 +2,17 @@
 
 Synthetic scene: ~50k points (a table plane with boxes and cylinders on it), 2,000 grasps at surface
 points with random orientations. The baseline runs on the first --baseline-n candidates (it is slow)
-and its rate is compared per graph; both outputs are checked equal on that subset.
+and its rate is compared per graph; both outputs are checked equal on that subset. The batched builder
+runs --repeat times per GraphConfig.threads value (the machine may be shared: read the ratios).
 
-    python benchmarks/bench_graphs.py [--points 50000] [--grasps 2000] [--baseline-n 200]
+    python benchmarks/bench_graphs.py [--points 50000] [--grasps 2000] [--baseline-n 200] [--threads 1 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -54,32 +56,48 @@ def random_grasps(points: np.ndarray, n: int, rng) -> GraspArray:
     return GraspArray.from_components(R, t, widths=rng.uniform(0.02, 0.1, n), depths=0.02, heights=0.02)
 
 
+def _timed(fn, repeat: int) -> tuple[float, float, object]:
+    """(best, median) wall time of fn() over `repeat` runs, and its last result."""
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), float(np.median(times)), out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--points", type=int, default=50_000)
     ap.add_argument("--grasps", type=int, default=2_000)
     ap.add_argument("--baseline-n", type=int, default=200, help="candidates for the slow per-candidate baseline")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs of the batched builder (best and median shown)")
+    ap.add_argument("--threads", type=int, nargs="*", default=[1, 2], help="GraphConfig.threads values to time")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     pts = synthetic_scene(args.points, rng)
     grasps = random_grasps(pts, args.grasps, rng)
     cfg = GraphConfig()
-    build_graphs(pts, grasps[:50], cfg)  # warm-up (imports, Open3D index)
-    t0 = time.perf_counter()
-    batched = build_graphs(pts, grasps, cfg)
-    t_batched = time.perf_counter() - t0
+    build_graphs(pts, grasps[:50], cfg)  # warm-up (imports, Open3D)
+    results = {}
+    for threads in args.threads:
+        c = replace(cfg, threads=threads)
+        results[threads] = _timed(lambda c=c: build_graphs(pts, grasps, c), args.repeat)
+    batched = results[args.threads[0]][2]
+    same_threads = all(r[2].equals(batched) for r in results.values())
     nb = min(args.baseline_n, args.grasps)
-    t0 = time.perf_counter()
-    ref = build_graphs_reference(pts, grasps[:nb], cfg)
-    t_ref = time.perf_counter() - t0
+    t_ref, _, ref = _timed(lambda: build_graphs_reference(pts, grasps[:nb], cfg), 1)
     same = batched.take(np.arange(nb)).equals(ref)
-    rate_b, rate_r = args.grasps / t_batched, nb / t_ref
+    rate_r = nb / t_ref
     print(f"scene: {len(pts):,} points, {args.grasps:,} candidates; mean nodes/graph {batched.num_nodes.mean():.1f} "
           f"(inside {batched.n_inside.mean():.1f})")
-    print(f"batched build_graphs:        {t_batched:8.2f} s  {rate_b:10.1f} graphs/s")
-    print(f"per-candidate loop ({nb:>5}):  {t_ref:8.2f} s  {rate_r:10.1f} graphs/s")
-    print(f"speed-up: {rate_b / rate_r:.1f}x   outputs identical on the baseline subset: {same}")
+    for threads, (best, med, _) in results.items():
+        print(f"batched build_graphs, threads={threads}: {best:6.2f} s  {args.grasps / best:8.1f} graphs/s "
+              f"(median of {args.repeat}: {args.grasps / med:8.1f})  speed-up {args.grasps / best / rate_r:5.1f}x")
+    print(f"per-candidate loop ({nb:>5}):       {t_ref:6.2f} s  {rate_r:8.1f} graphs/s")
+    print(f"outputs identical to the per-candidate reference on the baseline subset: {same}; "
+          f"identical across thread counts: {same_threads}")
 
 
 if __name__ == "__main__":

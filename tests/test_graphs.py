@@ -230,8 +230,9 @@ def test_ties_and_duplicates_match_reference():
     cfg = GraphConfig(max_batch_points=2000)
     batched = build_graphs(pts, grasps, cfg)
     assert batched.equals(build_graphs_reference(pts, grasps, cfg))
-    v = batched.graph(0)  # axis-aligned grasp on the lattice: duplicates of picked points are never re-picked
-    assert len(np.unique(v.xyz[: v.n_inside], axis=0)) == v.n_inside
+    v = batched.graph(0)  # axis-aligned grasp: 25 lattice points inside, each twice; all 50 kept
+    assert v.n_inside == 50 and len(np.unique(v.xyz[: v.n_inside], axis=0)) == 25
+    assert len(np.unique(v.xyz[:25], axis=0)) == 25  # FPS takes every distinct point before any duplicate
 
 
 def test_knn_ties_resolve_to_lower_index():
@@ -242,3 +243,16 @@ def test_knn_ties_resolve_to_lower_index():
     d = np.abs(xyz[0, :, 0][:, None] - xyz[0, :, 0][None])
     np.fill_diagonal(d, np.inf)
     np.testing.assert_array_equal(nbr[0], np.argsort(d, axis=1, kind="stable")[:, :5])
+
+
+def test_far_from_origin_scene_matches_reference():
+    """Cloud and grasps 50 m away: the crop's rounding slack scales with the coordinates."""
+    rng = np.random.default_rng(21)
+    pts, grasps = _scene(rng, 5000, 16)
+    shift = np.array([50.0, -30.0, 20.0])
+    pts = (pts + shift).astype(np.float32)
+    moved = GraspArray.from_components(grasps.rotations, grasps.translations + shift, widths=grasps.widths,
+                                       depths=grasps.depths, heights=grasps.heights)
+    cfg = GraphConfig()
+    batched = build_graphs(pts, moved, cfg)
+    assert batched.equals(build_graphs_reference(pts, moved, cfg)) and (batched.num_nodes > 0).all()

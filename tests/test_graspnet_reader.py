@@ -114,6 +114,23 @@ def test_baseline_workspace_mask_rule():
     assert not baseline_workspace_mask(depth, np.zeros_like(label), K, np.eye(4)).any()
 
 
+def test_baseline_workspace_mask_keeps_depth_holes_inside_the_workspace():
+    """Missing depth inside the workspace's image footprint is in the mask (so it can be inpainted),
+    missing depth far outside it is not, and fill_holes=False restores the baseline's plain rule."""
+    K = np.array([[600.0, 0, 640], [0, 600.0, 360], [0, 0, 1]])
+    depth = np.full((720, 1280), 0.5, np.float32)
+    label = np.zeros((720, 1280), np.int32)
+    label[300:400, 600:700] = 3
+    depth[300:400, 600:700] = 0.45
+    depth[340:350, 640:650] = 0.0  # a hole inside the object region
+    depth[10:20, 10:20] = 0.0  # a hole far away
+    m = baseline_workspace_mask(depth, label, K, np.eye(4))
+    assert m[340:350, 640:650].all()
+    assert not m[10:20, 10:20].any()
+    plain = baseline_workspace_mask(depth, label, K, np.eye(4), fill_holes=False)
+    assert not plain[340:350, 640:650].any() and (m & ~plain).sum() == 100
+
+
 # --- bad input on a synthesized root ------------------------------------------------------------------
 @pytest.fixture
 def bad_root(synth_root, tmp_path) -> Path:

@@ -25,14 +25,14 @@ class GraphConfig:
     max_inside: int = 70  # FPS keeps at most this many inside points (paper subsec:m2: 70)
     max_outside: int = 70  # FPS keeps at most this many outside points (paper subsec:m2: 70)
     k: int = 5  # neighbours per node of the kNN graph (paper subsec:m2: k = 5)
-    batch_size: int = 256  # candidates processed together in one padded FPS/kNN batch (memory/speed)
+    batch_size: int = 256  # most candidates processed together in one padded FPS batch (memory/speed)
     max_batch_points: int = 65_536  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
     crop_cell: float = 0.015  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
     crop_slots: int = 12  # points per stored row of a grid cell (dense crop blocks; speed only)
-    knn_batch: int = 32  # graphs per batched kNN distance matrix (32 x 140 x 140 floats stay in L2)
+    knn_batch: int = 32  # graphs per batched kNN distance matrix (32 x 140 x 140 float32 = 2.5 MB)
     threads: int = 1  # chunks built in parallel threads (1 in pipeline workers, one process per core; the
     # on-line cell scorer may use the machine's cores)
-    crop_chunk: int = 1024  # candidates per KD-tree crop pass (bounds the memory of the flattened crops)
+    crop_chunk: int = 1024  # candidates per crop pass (bounds the memory of the crop blocks)
 
     def __post_init__(self):
         for name in ("hand_depth", "finger_width"):

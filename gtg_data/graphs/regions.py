@@ -121,6 +121,7 @@ class PointIndex:
         self.planes = [np.append(self.points[:, i], np.float32(np.nan)) for i in range(3)]
         self.cell = float(cell)
         p64 = self.points.astype(np.float64)
+        self.extent = float(np.abs(p64).max(initial=0.0))  # largest coordinate magnitude (rounding slack)
         base = np.floor(p64.min(0) / self.cell) if npts else np.zeros(3)
         ijk = np.floor(p64 / self.cell).astype(np.int64) - base.astype(np.int64)
         dims = ijk.max(0) + 1 if npts else np.ones(3, np.int64)
@@ -139,7 +140,10 @@ class PointIndex:
         pos = row_first[:, None] + np.arange(slots)[None, :]
         in_cell = pos < (first + counts)[row_cell][:, None]
         rows = np.where(in_cell, perm[np.minimum(pos, max(npts - 1, 0))], npts)
-        self.rows_t = [np.ascontiguousarray(rows[:, j]) for j in range(slots)]  # slot j of every row
+        self.slots = slots
+        self.rows_flat = rows.reshape(-1)  # (row, slot) -> scene index (P for padding)
+        # coordinates of slot j of every row, per axis: crops gather these by row (good locality)
+        self.row_coords = [[np.ascontiguousarray(self.planes[i][rows[:, j]]) for j in range(slots)] for i in range(3)]
         self._radius = None
         self._lock = threading.Lock()  # one search at a time (build_graphs may crop chunks in threads)
         try:
@@ -185,7 +189,9 @@ def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: 
     out ascending.
     """
     h = index.cell
-    radius = float(np.linalg.norm(half, axis=1).max() + h * np.sqrt(3) / 2) * (1 + 1e-5) + 1e-6
+    # absolute slack grows with the coordinates' magnitude (float32 rounding of far-away scenes)
+    slack = 1e-6 * max(1.0, float(np.abs(centre).max(initial=0.0)), index.extent)
+    radius = float(np.linalg.norm(half, axis=1).max() + h * np.sqrt(3) / 2) * (1 + 1e-5) + slack
     group, cell = index.ball(centre, radius)
     per = np.bincount(group, minlength=len(R))
     rel = [np.take(index.cell_planes[i], cell) - np.repeat(centre[:, i], per) for i in range(3)]
@@ -195,7 +201,7 @@ def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: 
         qa = rel[0] * np.repeat(ra[:, 0], per)
         qa += rel[1] * np.repeat(ra[:, 1], per)
         qa += rel[2] * np.repeat(ra[:, 2], per)
-        bound = (half[:, axis] + (h / 2) * np.abs(ra).sum(1)) * (1 + 1e-5) + 1e-6
+        bound = (half[:, axis] + (h / 2) * np.abs(ra).sum(1)) * (1 + 1e-5) + slack
         ok &= np.abs(qa) <= np.repeat(bound, per)
     group, cell = group[ok], cell[ok]
     nrows = np.take(index.row_count, cell)
@@ -221,15 +227,14 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     group, row = _candidate_rows(index, R64, centre, half)
     # (slots, pairs) blocks: the inner (contiguous) axis runs over pairs, so per-pair grasp values
     # broadcast along rows of full length (a short inner axis would make numpy's loops overhead-bound)
-    flat = np.stack([np.take(r, row) for r in index.rows_t]) if len(row) else np.zeros((1, 0), np.int64)
-    px, py, pz = (np.take(plane, flat) for plane in index.planes)
+    px, py, pz = (np.stack([np.take(r, row) for r in axis_rows]) for axis_rows in index.row_coords)
 
     def per_pair(v):
         return np.take(np.ascontiguousarray(v), group)
 
     q = []
-    ok = np.ones(flat.shape, bool)
-    inside = np.ones(flat.shape, bool)
+    ok = np.ones(px.shape, bool)
+    inside = np.ones(px.shape, bool)
     for axis in range(3):
         qa = gripper_axis(px, py, pz, *(per_pair(v) for v in (R[:, 0, axis], R[:, 1, axis], R[:, 2, axis], c[:, axis])))
         ok &= qa > per_pair(boxes.outer_lo[:, axis])
@@ -238,8 +243,9 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
         inside &= qa < per_pair(boxes.inner_hi[:, axis])
         q.append(qa.reshape(-1))
     keep = np.flatnonzero(ok.reshape(-1))
-    flat = np.take(flat.reshape(-1), keep)
-    group = np.take(group, keep % max(len(row), 1))
+    pair = keep % max(len(row), 1)
+    flat = np.take(index.rows_flat, np.take(row, pair) * index.slots + keep // max(len(row), 1))
+    group = np.take(group, pair)
     npts = index.num_points
     key_type = np.int32 if len(grasps) * (npts + 1) < 2**31 else np.int64
     order = np.argsort(group.astype(key_type) * key_type(npts + 1) + flat.astype(key_type))

@@ -73,6 +73,8 @@ def fps_planes(planes: np.ndarray, valid: np.ndarray, m: int) -> tuple[np.ndarra
     minimum = np.minimum
     for s in range(steps):  # one step for all graphs at once
         sel[:, s] = cur
+        if s == steps - 1:
+            break  # the last pick needs no distance update
         at = base + cur
         px, py, pz = flat[:, at][:, :, None]
         d = _plane_sq_dist(X, Y, Z, px, py, pz, buf, tmp)

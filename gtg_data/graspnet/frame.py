@@ -41,13 +41,18 @@ class PointCloud:
         return len(self.points)
 
 
-def baseline_workspace_mask(depth_m, label, K, T_table_cam, outlier: float = WORKSPACE_OUTLIER) -> np.ndarray:
+def baseline_workspace_mask(
+    depth_m, label, K, T_table_cam, outlier: float = WORKSPACE_OUTLIER, fill_holes: bool = True
+) -> np.ndarray:
     """graspnet-baseline's workspace rule (§d.3): the axis-aligned box, in the TABLE frame, around the
     object (label > 0) points, grown by `outlier` on every side (strict inequalities), applied to all pixels.
 
     Deviation: object pixels without depth are left out of the box (the baseline back-projects them to the
-    camera centre, which stretches the box up to the camera). Pixels without depth are never in the mask.
-    No object pixel with depth gives an all-False mask.
+    camera centre, which stretches the box up to the camera).
+    Extension: pixels WITHOUT depth inside the image-space convex hull of the selected pixels are also in the
+    mask (`fill_holes`), so that "missing depth inside the workspace" exists and can be inpainted (GtG 2.0's
+    Navier-Stokes step); they add no points to a cloud, having no depth. No object pixel with depth gives an
+    all-False mask.
     """
     pts, (rows, cols) = backproject(depth_m, K)
     mask = np.zeros(np.shape(depth_m), bool)
@@ -62,6 +67,15 @@ def baseline_workspace_mask(depth_m, label, K, T_table_cam, outlier: float = WOR
     hi = pts[fg].max(axis=0) + outlier
     inside = np.all((pts > lo) & (pts < hi), axis=1)
     mask[rows[inside], cols[inside]] = True
+    if fill_holes and inside.sum() >= 3:
+        import cv2
+
+        hull = cv2.convexHull(np.stack([cols[inside], rows[inside]], axis=1).astype(np.int32))
+        footprint = np.zeros(mask.shape, np.uint8)
+        cv2.fillConvexPoly(footprint, hull, 1)
+        depth = np.asarray(depth_m)
+        missing = ~(np.isfinite(depth) & (depth > 0))
+        mask |= (footprint > 0) & missing
     return mask
 
 
