@@ -142,7 +142,10 @@ class PipelineConfig:
 
 # Fields that only trade memory for speed (batch sizes); results do not depend on them, so they are left
 # out of the hashes and changing them never forces a rebuild.
-NON_CONTENT_FIELDS = frozenset({"chunk_samples", "batch_size", "max_batch_points", "chunk"})
+NON_CONTENT_FIELDS = frozenset({
+    "chunk_samples", "batch_size", "max_batch_points", "chunk",  # memory / batching only
+    "crop_chunk", "crop_cell", "crop_slots", "knn_batch", "threads", "hood_cell",  # speed only: identical output
+})
 
 
 def _content_fields(d):
