@@ -159,3 +159,26 @@ def test_checkpoint_roundtrip_and_mismatches(tmp_path):
         load_model(tmp_path / "e.pt")
     with pytest.raises(CheckpointError, match="not found"):
         load_model(tmp_path / "missing.pt")
+
+
+def test_graph_without_nodes_scores_finite_and_leaves_others_unchanged():
+    """Empty graphs (candidates with no scene point nearby) happen in real stores: they must not poison a batch."""
+    import torch
+
+    from gtg_data.model import GtGNet
+
+    torch.manual_seed(0)
+    model = GtGNet().eval()
+    x = torch.randn(3, 140, 5)
+    nbr = torch.randint(0, 10, (3, 140, 5))
+    mask = torch.zeros(3, 140, dtype=torch.bool)
+    mask[0, :10] = True
+    mask[2, :20] = True
+    out = model(x, nbr, mask)
+    assert torch.isfinite(out).all()
+    alone = model(x[[0, 2]], nbr[[0, 2]], mask[[0, 2]])
+    assert torch.allclose(out[[0, 2]], alone, atol=1e-6)
+    model.train()
+    loss = model(x, nbr, mask).pow(2).mean()
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)

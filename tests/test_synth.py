@@ -3,6 +3,7 @@ atomic scene writing, user meshes, CLI."""
 
 from __future__ import annotations
 
+import json
 import sys
 import types
 
@@ -360,3 +361,12 @@ def test_workspace_mask_and_clouds_on_synth(synth_root):
     pc = f.point_cloud("objects")
     assert len(pc) == objects.sum() and (pc.labels >= 0).all()
     assert set(np.unique(pc.labels)) <= set(f.object_ids.tolist())
+
+
+def test_synthesized_root_is_marked_synthetic(synth_root):
+    from gtg_data.synth.dataset import SYNTH_MARKER, is_synthetic_root
+
+    assert is_synthetic_root(synth_root)
+    info = json.loads((synth_root / SYNTH_MARKER).read_text())
+    assert set(info["scenes"]) == {"0", "1"}
+    assert not is_synthetic_root(synth_root / "scenes")

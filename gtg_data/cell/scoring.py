@@ -4,6 +4,7 @@ higher is better."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -214,9 +215,21 @@ class EnsembleScorer(Scorer):
         folder = Path(ensemble_dir)
         if not folder.is_dir():
             raise GtgDataError(f"{folder}: ensemble folder not found")
-        self.files = _checkpoint_files(folder)
-        self.ensemble = load_ensemble(self.files)
-        self.graph_config = graph_config or GraphConfig()
+        if (folder / "ensemble.json").is_file():
+            # a `gtg-data train` run: best checkpoint of every member, and the graph settings it was trained on
+            from gtg_data.predict.runner import resolve_pipeline_config
+            from gtg_data.train import load_trained_ensemble, read_manifest
+
+            manifest = read_manifest(folder)
+            self.files = [folder / m["checkpoint"] for m in manifest["members"]]
+            self.ensemble = load_trained_ensemble(folder)
+            trained_graph = resolve_pipeline_config(manifest=manifest).graph
+        else:  # a plain folder of checkpoints
+            self.files = _checkpoint_files(folder)
+            self.ensemble = load_ensemble(self.files)
+            trained_graph = GraphConfig()
+        # one process on the cell computer: let graph building use both cores (output is identical)
+        self.graph_config = graph_config or dataclasses.replace(trained_graph, threads=2)
         self.batch_size = int(batch_size)
         self.device = device
         h = hashlib.sha256()

@@ -149,6 +149,9 @@ class GtGNet(nn.Module):
         grid = h.new_full((mask.numel(), h.shape[-1]), float("-inf"))
         grid = grid.index_copy(0, pos, h)
         g = grid.reshape(*mask.shape, -1).amax(dim=1)
+        # a graph without real nodes (no scene point near the candidate) pools to zeros, as PyG's scatter-max
+        # gives for an empty segment, instead of -inf (which would turn the whole batch's BatchNorm into NaN)
+        g = torch.where(mask.any(dim=1, keepdim=True), g, torch.zeros_like(g))
         for lin, bn in zip(self.pred_lin, self.pred_bn):
             g = torch.relu(bn(lin(g)))
         return self.pred_out(g).squeeze(-1)

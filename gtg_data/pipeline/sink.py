@@ -26,7 +26,14 @@ class Entry:
 
 
 def _source(cfg) -> dict:
-    return {"root": str(cfg.root), "kind": "synthetic" if cfg.synth.enabled else "real"}
+    from gtg_data.synth.dataset import is_synthetic_root
+
+    synthetic = cfg.synth.enabled or (not _is_url(str(cfg.root)) and is_synthetic_root(cfg.root))
+    return {"root": str(cfg.root), "kind": "synthetic" if synthetic else "real"}
+
+
+def _is_url(path: str) -> bool:
+    return "://" in path
 
 
 def open_writer(url: str, cfg):

@@ -96,7 +96,35 @@ def synthesize(out_root, num_scenes: int = 2, frames: int = 4, seed: int = 0, ca
         except ImportError as exc:
             raise GtgDataError(f"dense labels need gtg_data.labels.dense, which is not available: {exc}") from exc
         write_dense_labels(out_root, ids)
+    _write_marker(out_root, ids, seed)
     return ids
+
+
+SYNTH_MARKER = "gtg_synth.json"  # at the root of a synthesized dataset: tells tools the data is synthetic
+
+
+def _write_marker(out_root: Path, ids: list[int], seed: int) -> None:
+    """Record at the root which scenes gtg-data synthesized (and with which seed and version)."""
+    import json
+
+    import gtg_data
+
+    path = Path(out_root) / SYNTH_MARKER
+    info = {"generator": "gtg-data synth", "version": gtg_data.__version__, "scenes": {}}
+    if path.is_file():
+        try:
+            info = json.loads(path.read_text())
+        except ValueError:
+            pass
+    info.setdefault("scenes", {}).update({str(s): {"seed": int(seed)} for s in ids})
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(info, indent=1, sort_keys=True))
+    tmp.replace(path)
+
+
+def is_synthetic_root(root) -> bool:
+    """True when `root` was written by gtg-data synth (it carries the gtg_synth.json marker)."""
+    return (Path(root) / SYNTH_MARKER).is_file()
 
 
 def write_scene(out_root: Path, scene_id: int, catalogue: Catalogue, frames: int, cameras, noise: bool, seed: int,
