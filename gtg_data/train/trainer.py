@@ -64,6 +64,12 @@ def _run_epoch(model, batches, device, opt=None) -> tuple[float, int]:
             y = b["y"].to(device)
             pred = model(x, nbr, mask)
             loss = torch.nn.functional.mse_loss(pred, y)
+            if not torch.isfinite(loss):
+                raise GtgDataError(
+                    f"non-finite loss on a batch of graphs {b['ids'][:8].tolist()}...: check the store for "
+                    "non-finite node coordinates or targets (`gtg-data info`); training stopped before the "
+                    "weights were updated"
+                )
             if opt is not None:
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
