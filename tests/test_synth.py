@@ -15,7 +15,7 @@ import trimesh
 
 from gtg_data.errors import GraspNetFormatError, GtgDataError
 from gtg_data.geometry import invert_transform, transform_points
-from gtg_data.graspnet import CAMERA_INTRINSICS, GraspNetRoot
+from gtg_data.graspnet import CAMERA_INTRINSICS, GraspNetRoot, baseline_workspace_mask
 from gtg_data.synth import FAMILIES, SensorConfig, SynthConfig, make_model, synthesize
 from gtg_data.synth.render import RenderResult, apply_sensor
 from gtg_data.synth.shapes import load_user_mesh
@@ -352,7 +352,10 @@ def test_workspace_mask_and_clouds_on_synth(synth_root):
     f = GraspNetRoot(synth_root).scene(0).camera("kinect").frame(0)
     ws = f.workspace_mask
     objects = (f.label > 0) & (f.depth > 0)
-    assert ws[objects].all() and not ws[f.depth == 0].any()
+    plain = baseline_workspace_mask(f.depth, f.label, f.intrinsics, f.camera_pose_table, fill_holes=False)
+    assert ws[objects].all() and not plain[f.depth == 0].any()
+    # the only additions to the plain rule are depth holes inside the workspace (to be inpainted)
+    assert (ws >= plain).all() and (f.depth[ws & ~plain] == 0).all()
     table_in = ws & (f.label == 0)
     assert table_in.sum() > 1000 and table_in.sum() < ((f.label == 0) & (f.depth > 0)).sum() / 2
     tab = transform_points(f.camera_pose_table, f.point_cloud("workspace").points)
