@@ -54,22 +54,27 @@ def write_store(path: Path, n_graphs: int, per_unit: int, seed: int = 0):
     return open_store(str(path))
 
 
-def bench_stream(store, cfg, epochs: int) -> tuple[list[float], int, float]:
+def bench_stream(store, cfg, epochs: int, trace: bool = False) -> tuple[list[float], int, float]:
     """graphs/s of each epoch (epoch 0 builds the round cache from the store, later epochs of the round read
-    the cache), graphs per epoch, peak traced Python allocations (MiB)."""
+    the cache), graphs per epoch, peak traced Python allocations (MiB; 0 unless `trace`). tracemalloc hooks
+    every allocation and slows the round-cache build ~2x, so timed runs are untraced and the peak comes
+    from a separate traced run."""
     from gtg_data.loader import GraphStream
 
     stream = GraphStream(store, config=cfg, seed=0)
     rates, n = [], 0
-    tracemalloc.start()
+    if trace:
+        tracemalloc.start()
     for e in range(epochs):
         stream.set_epoch(e)
         n, t0 = 0, time.perf_counter()
         for b in stream:
             n += len(b["ids"])
         rates.append(n / (time.perf_counter() - t0))
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    peak = 0
+    if trace:
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
     return rates, n, peak / 2**20
 
 
@@ -116,8 +121,9 @@ def main() -> None:
               f"chunk_graphs {store.chunk_graphs}, written in {time.perf_counter() - t0:.1f} s")
         cfg = LoaderConfig(batch_size=args.batch_size)
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        rates, n, peak = bench_stream(store, cfg, args.epochs)
+        rates, n, _ = bench_stream(store, cfg, args.epochs)
         rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        _, _, peak = bench_stream(store, cfg, min(2, args.epochs), trace=True)  # memory only (tracing is slow)
         rate = float(np.mean(rates[1:])) if len(rates) > 1 else rates[0]
         print(f"GraphStream (zarr, rebalanced set of {n} graphs per epoch, dense batches of {args.batch_size}):")
         print(f"  epoch 0 (reads the store, builds the round cache): {rates[0]:,.0f} graphs/s")

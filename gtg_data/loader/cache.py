@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -60,7 +61,7 @@ class RoundCache:
 
     @classmethod
     def build(cls, store, ids: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray, directory: Path,
-              k: int, prefetch: bool = True) -> RoundCache:
+              k: int, prefetch: bool = True, threads: int = 2) -> RoundCache:
         """Read the blocks holding `ids` (sorted) once, in storage order, and write their graphs compactly."""
         directory = Path(directory)
         tmp = directory.with_name(directory.name + f".tmp{os.getpid()}")
@@ -72,13 +73,19 @@ class RoundCache:
         fh = {name: open(tmp / f"{name}.bin", "wb") for name in ("xyz", "region", "nbr")}
         counts, nodes = [], 0
         read = lambda b: store.read_rows(int(block_starts[b]), int(block_stops[b]))  # noqa: E731
-        pool = ThreadPoolExecutor(max_workers=1) if prefetch and len(used) > 1 else None
+        # blocks are read (and Blosc-decoded, without the GIL) by `threads` background readers, at most
+        # threads + 1 blocks ahead, while this thread selects and writes: bounded memory, both cores busy
+        threads = max(1, int(threads)) if prefetch and len(used) > 1 else 0
+        pool = ThreadPoolExecutor(max_workers=threads) if threads else None
         try:
-            nxt = pool.submit(read, used[0]) if pool else None
+            ahead = deque(pool.submit(read, b) for b in used[:threads + 1]) if pool else None
             for i, b in enumerate(used):
-                csr = nxt.result() if pool else read(b)
-                if pool and i + 1 < len(used):
-                    nxt = pool.submit(read, used[i + 1])
+                if pool:
+                    csr = ahead.popleft().result()
+                    if i + threads + 1 < len(used):
+                        ahead.append(pool.submit(read, used[i + threads + 1]))
+                else:
+                    csr = read(b)
                 part = take_graphs(csr, ids[cuts[i]:cuts[i + 1]] - int(block_starts[b]))
                 fh["xyz"].write(np.ascontiguousarray(part.node_xyz, np.float32).tobytes())
                 fh["region"].write(np.ascontiguousarray(part.node_region, np.uint8).tobytes())

@@ -20,11 +20,12 @@ class LoaderConfig:
     inside_only: bool = False  # drop outside nodes and rebuild kNN among inside nodes (ablation "inside points only")
     drop_last: bool = False  # drop the last, short batch of each shard
     prefetch: bool = True  # read the next store block in a background thread while the current one is used
+    read_threads: int = 2  # background readers of the round-cache build (Blosc decodes without the GIL; 2 cores)
     round_cache: bool = True  # read each redraw round's graphs once into a compact on-disk cache (cache.py)
     cache_dir: str = ""  # parent folder of the round cache ("" = the system temporary folder)
 
     def __post_init__(self):
-        for name in ("resample_every", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):
+        for name in ("resample_every", "read_threads", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"LoaderConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("num_collision", "num_low_quality"):

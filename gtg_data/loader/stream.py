@@ -182,7 +182,7 @@ class GraphStream(torch.utils.data.IterableDataset):
                 if old != d:
                     shutil.rmtree(old, ignore_errors=True)
             cache = RoundCache.build(self.store, ids, self.sampler.block_starts, self.sampler.block_stops, d,
-                                     k=self._k, prefetch=self.config.prefetch)
+                                     k=self._k, prefetch=self.config.prefetch, threads=self.config.read_threads)
         self._cache, self._cache_key = cache, key
         return cache
 

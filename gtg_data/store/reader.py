@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +41,131 @@ class UnitInfo:
     label_hash: str | None = None
 
 
+_DTYPES = frozenset({"bool", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64",
+                     "float32", "float64"})  # zarr v3 data types the direct reader handles
+_NO_CHUNK = 2**64 - 1  # sharding index entry of a chunk that was never written (reads as the fill value)
+
+
+class _ShardSliceReader:
+    """Row-range reads of one local, sharded zarr v3 array straight from its shard files.
+
+    zarr's generic codec pipeline costs ~4x the Blosc decode itself on the store's small inner chunks
+    (asyncio + a thread hop + buffer wrappers per chunk); the loader's round-cache build is bound by it.
+    This reader handles exactly the layout the store writes (schemas/store.md: one sharding_indexed codec,
+    inner bytes(little)+blosc, index bytes(little)+crc32c at the end, chunked along axis 0 only, default
+    "/" chunk keys) and returns the same values zarr would, checking the index checksum as zarr does.
+    `for_path` returns None for anything else, and the caller falls back to zarr.
+    """
+
+    def __init__(self, root: str, rows: int, shard_rows: int, chunk_rows: int, tail: tuple, dtype, fill):
+        self.root, self.rows = root, rows
+        self.shard_rows, self.chunk_rows, self.tail = shard_rows, chunk_rows, tail
+        self.dtype, self.fill = dtype, fill
+        self.n_inner = shard_rows // chunk_rows
+        self.suffix = "/0" * len(tail)  # chunk-grid coordinates of the trailing (unchunked) axes
+        import google_crc32c
+        from numcodecs import Blosc
+
+        self._blosc, self._crc = Blosc(), google_crc32c.value  # Blosc frames carry their own typesize/shuffle
+
+    @classmethod
+    def for_path(cls, root: str, path: str):
+        """The reader of array `path` under local store `root` from its zarr.json, or None (use zarr)."""
+        try:
+            with open(os.path.join(root, path, "zarr.json"), "rb") as fh:
+                d = json.loads(fh.read())
+        except (OSError, ValueError):
+            return None
+        return cls.from_metadata(d, root, path)
+
+    @classmethod
+    def from_metadata(cls, d: dict, root: str, path: str):
+        try:
+            if d.get("zarr_format") != 3 or d["chunk_grid"]["name"] != "regular" or len(d["codecs"]) != 1:
+                return None
+            cke = d["chunk_key_encoding"]
+            if cke["name"] != "default" or cke.get("configuration", {}).get("separator", "/") != "/":
+                return None
+            sh = d["codecs"][0]
+            conf = sh.get("configuration", {})
+            if sh["name"] != "sharding_indexed" or conf.get("index_location", "end") != "end":
+                return None
+            inner = [c["name"] for c in conf["codecs"]]
+            index = [c["name"] for c in conf["index_codecs"]]
+            endian_ok = all(c.get("configuration", {}).get("endian", "little") == "little"
+                            for c in (*conf["codecs"], *conf["index_codecs"]) if c["name"] == "bytes")
+            if inner != ["bytes", "blosc"] or index != ["bytes", "crc32c"] or not endian_ok:
+                return None
+            shape, shard, chunk = d["shape"], d["chunk_grid"]["configuration"]["chunk_shape"], conf["chunk_shape"]
+            tail = tuple(shape[1:])
+            if len(shape) < 1 or tuple(shard[1:]) != tail or tuple(chunk[1:]) != tail or shard[0] % chunk[0]:
+                return None
+            if d.get("node_type") != "array" or d.get("storage_transformers") or d["data_type"] not in _DTYPES:
+                return None
+            dtype = np.dtype(d["data_type"]).newbyteorder("<")
+            fill = d.get("fill_value")
+            if isinstance(fill, str):  # "NaN", "Infinity", "-Infinity" (zarr v3 JSON for special floats)
+                fill = {"NaN": np.nan, "Infinity": np.inf, "-Infinity": -np.inf}[fill]
+            fill = np.asarray(0 if fill is None else fill).astype(dtype)
+        except (AttributeError, KeyError, TypeError, ValueError, OverflowError):
+            return None
+        return cls(os.path.join(root, path), int(shape[0]), int(shard[0]), int(chunk[0]), tail, dtype, fill)
+
+    def read(self, a: int | None, b: int | None) -> np.ndarray:
+        """Rows a:b as a new array (Python/zarr slice semantics: negative and out-of-range bounds clip)."""
+        a, b, _ = slice(a, b).indices(self.rows)
+        b = max(a, b)
+        out = np.empty((b - a, *self.tail), self.dtype)
+        row = a
+        while row < b:
+            s = row // self.shard_rows
+            s0 = s * self.shard_rows
+            hi = min(b, s0 + self.shard_rows)
+            self._read_shard(s, row - s0, hi - s0, out[row - a:hi - a])
+            row = hi
+        return out
+
+    def _read_shard(self, s: int, lo: int, hi: int, out: np.ndarray) -> None:
+        path = f"{self.root}/c/{s}{self.suffix}"
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except FileNotFoundError:  # shard never written: all fill value, as zarr reads it
+            out[...] = self.fill
+            return
+        try:
+            size = os.fstat(fd).st_size
+            ilen = 16 * self.n_inner + 4
+            raw = os.pread(fd, ilen, size - ilen)
+            if len(raw) != ilen or self._crc(raw[:-4]).to_bytes(4, "little") != raw[-4:]:
+                raise StoreError(f"{path}: shard index checksum mismatch (store damaged?)")
+            index = np.frombuffer(raw, "<u8", count=2 * self.n_inner).reshape(-1, 2)
+            c0, c1 = lo // self.chunk_rows, -(-hi // self.chunk_rows)
+            ent = index[c0:c1]
+            present = ent[:, 0] != _NO_CHUNK
+            if present.any():  # one read spanning every needed chunk (the writer stores them in order)
+                f0 = int(ent[present, 0].min())
+                f1 = int((ent[present, 0] + ent[present, 1]).max())
+                buf = os.pread(fd, f1 - f0, f0)
+                if len(buf) != f1 - f0:
+                    raise StoreError(f"{path}: shard file is truncated (store damaged?)")
+                view = memoryview(buf)
+        finally:
+            os.close(fd)
+        cr = self.chunk_rows
+        for j, c in enumerate(range(c0, c1)):
+            r0, r1 = max(lo, c * cr), min(hi, (c + 1) * cr)
+            dst = out[r0 - lo:r1 - lo]
+            if not present[j]:
+                dst[...] = self.fill
+                continue
+            off, n = int(ent[j, 0]) - f0, int(ent[j, 1])
+            if r1 - r0 == cr:  # whole chunk: decode straight into the output
+                self._blosc.decode(view[off:off + n], out=dst)
+            else:
+                chunk = np.frombuffer(self._blosc.decode(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
+                dst[...] = chunk[r0 - c * cr:r1 - c * cr]
+
+
 class Store:
     """Read access to a store at url (local path or fsspec URL). StoreError if it is no store."""
 
@@ -50,6 +177,7 @@ class Store:
             raise StoreError(f"{self.url} is not a gtg-data store: it {what}")
         self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
         self._arrays: dict[str, zarr.Array] = {}
+        self._direct: dict[str, _ShardSliceReader | None] = {}
         self._ptr: dict[str, np.ndarray] = {}
         self.refresh()
 
@@ -67,6 +195,7 @@ class Store:
         self._by_key = {u.key: u for u in units}
         self._starts = np.array([u.row_start for u in units] + [start], np.int64)
         self._arrays.clear()
+        self._direct.clear()
         self._ptr.clear()
 
     # ---------------------------------------------------------------- catalogue
@@ -104,6 +233,13 @@ class Store:
             self._arrays[path] = arr
         return arr
 
+    def _rows(self, path: str, a: int | None, b: int | None) -> np.ndarray:
+        """Rows a:b of the array at path: straight from the shard files where the layout allows, else zarr."""
+        if path not in self._direct:
+            self._direct[path] = _ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
+        reader = self._direct[path]
+        return reader.read(a, b) if reader is not None else self._array(path)[a:b]
+
     def _column_path(self, u: UnitInfo, name: str) -> str:
         base = f"{UNITS_GROUP}/{u.key}"
         if name in LABEL_COLUMNS:
@@ -126,7 +262,7 @@ class Store:
         """(N+1,) node offsets of a unit (cached: small, and needed for every graph read)."""
         u = self.unit(key)
         if u.key not in self._ptr:
-            self._ptr[u.key] = self._array(f"{UNITS_GROUP}/{u.key}/graphs/node_ptr")[...]
+            self._ptr[u.key] = self._rows(f"{UNITS_GROUP}/{u.key}/graphs/node_ptr", None, None)
         return self._ptr[u.key]
 
     def read_columns(self, key, names, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
@@ -138,7 +274,7 @@ class Store:
             if name == "num_nodes":
                 out[name] = np.diff(self.node_ptr(u.key)[start:stop + 1])
             else:
-                out[name] = self._array(self._column_path(u, name))[start:stop]
+                out[name] = self._rows(self._column_path(u, name), start, stop)
         return out
 
     def column(self, name: str) -> np.ndarray:
@@ -162,8 +298,8 @@ class Store:
         a, b = int(ptr[0]), int(ptr[-1])
         base = f"{UNITS_GROUP}/{u.key}/graphs"
         return CSRGraphs(
-            self._array(f"{base}/node_xyz")[a:b], self._array(f"{base}/node_region")[a:b],
-            self._array(f"{base}/nbr")[a:b], ptr - a, self._array(f"{base}/n_inside")[start:stop],
+            self._rows(f"{base}/node_xyz", a, b), self._rows(f"{base}/node_region", a, b),
+            self._rows(f"{base}/nbr", a, b), ptr - a, self._rows(f"{base}/n_inside", start, stop),
         )
 
     def locate(self, global_id: int) -> tuple[UnitInfo, int]:
@@ -188,6 +324,8 @@ class Store:
     def read_rows(self, global_start: int, global_stop: int) -> CSRGraphs:
         """Graphs with global ids global_start:global_stop, across unit boundaries."""
         parts = [self.read_graphs(u.key, a, b) for u, a, b in self._spans(global_start, global_stop)]
+        if len(parts) == 1:  # within one unit (the loader's blocks never cross units): no concatenating copy
+            return parts[0]
         return CSRGraphs.concat(parts) if parts else CSRGraphs.empty(self.meta.graph["k"])
 
     def read_rows_columns(self, global_start: int, global_stop: int, names) -> dict[str, np.ndarray]:
