@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.candidates import DualCloudConfig, GPGConfig, dual_cloud_candidates
-from gtg_data.graspnet import GraspNetRoot
 from gtg_data.grasp import GraspArray
+from gtg_data.graspnet import GraspNetRoot
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.labels import LabelConfig, SceneModel, relabel
 from gtg_data.synth import synthesize
