@@ -12,7 +12,9 @@ from gtg_data.errors import GraspNetFormatError
 from gtg_data.graspnet.io import LazyNpz
 
 
-def _load_trimesh(path: Path, process: bool) -> trimesh.Trimesh:
+def load_mesh(path: Path, process: bool = True) -> trimesh.Trimesh:
+    """A triangle mesh file as one trimesh; GraspNetFormatError naming the file when missing or unreadable."""
+    path = Path(path)
     if not path.is_file():
         raise GraspNetFormatError(path, "file not found")
     try:
@@ -45,13 +47,13 @@ class ObjectModel:
     @cached_property
     def points(self) -> np.ndarray:
         """(V,3) float32 vertices of nontextured.ply, object frame, metres (unprocessed, file order)."""
-        return np.asarray(_load_trimesh(self.ply_path, process=False).vertices, np.float32)
+        return np.asarray(load_mesh(self.ply_path, process=False).vertices, np.float32)
 
     @cached_property
     def mesh(self) -> trimesh.Trimesh:
         """Triangle mesh of the object (textured.obj, else nontextured.ply); watertight for synthesized models."""
         path = self.obj_path if self.obj_path.is_file() else self.ply_path
-        return _load_trimesh(path, process=True)
+        return load_mesh(path, process=True)
 
 
 class GraspLabel:

@@ -176,11 +176,10 @@ def list_mesh_files(objects_dir: str | Path) -> list[Path]:
 
 def load_user_mesh(path: Path, config: SynthConfig) -> tuple[str, trimesh.Trimesh]:
     """A user mesh (metres), checked watertight, densified to `vertex_spacing`; its own frame is kept."""
-    try:
-        mesh = trimesh.load(str(path), force="mesh", process=True, skip_materials=True)
-    except Exception as exc:
-        raise GraspNetFormatError(path, f"unreadable mesh: {exc}") from exc
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+    from gtg_data.graspnet.models import load_mesh
+
+    mesh = load_mesh(path, process=True)
+    if len(mesh.faces) == 0:
         raise GraspNetFormatError(path, "file holds no triangles")
     mesh.merge_vertices()
     if not mesh.is_watertight:
