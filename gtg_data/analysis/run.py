@@ -13,7 +13,6 @@ from gtg_data.analysis.stats import MismatchStats
 from gtg_data.analysis.table import merge_parts, part_path, remove_parts
 from gtg_data.analysis.unit import MismatchTask, run_unit
 from gtg_data.config import to_dict
-from gtg_data.errors import GraspNetFormatError, GtgDataError, SchemaError
 from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
@@ -53,32 +52,9 @@ def plan_tasks(
     return tasks
 
 
-def _run_unit_remote(task: MismatchTask):
-    """run_unit for a dask worker: ("ok", stats), or ("error", kind, args) for a gtg-data error.
-
-    GraspNetFormatError / SchemaError take two constructor arguments and do not survive pickling, so
-    they travel as (kind, args) and are raised again on the client with the same file and problem.
-    """
-    try:
-        return ("ok", run_unit(task))
-    except GraspNetFormatError as exc:
-        return ("error", "format", (None if exc.path is None else str(exc.path), exc.problem))
-    except SchemaError as exc:
-        return ("error", "schema", (exc.source, exc.problem))
-    except GtgDataError as exc:
-        return ("error", "gtg", (str(exc),))
-    except ValueError as exc:
-        return ("error", "value", (str(exc),))
-
-
-def _raise_remote(kind: str, args: tuple):
-    errors = {"format": GraspNetFormatError, "schema": SchemaError, "gtg": GtgDataError, "value": ValueError}
-    raise errors[kind](*args)
-
-
 def _execute(tasks: list[MismatchTask], workers: int | None, scheduler: str | None) -> MismatchStats:
     """Run the tasks (in this process when workers is None and no scheduler, else on dask); merged counts."""
-    from gtg_data.analysis.parallel import scheduler_address
+    from gtg_data.cluster import scheduler_address
 
     total = MismatchStats(config=tasks[0].config) if tasks else MismatchStats()
     if workers is None and scheduler_address(scheduler) is None:
@@ -87,18 +63,17 @@ def _execute(tasks: list[MismatchTask], workers: int | None, scheduler: str | No
         return total
     from distributed import as_completed
 
-    from gtg_data.analysis.parallel import dask_client
+    from gtg_data.cluster import dask_client
 
     with dask_client(workers=workers or 0, scheduler=scheduler) as client:
-        futures = client.map(_run_unit_remote, tasks, key=[t.key for t in tasks], pure=False)
+        # gtg-data errors pickle, so a worker's GraspNetFormatError / SchemaError is raised here by .result()
+        futures = client.map(run_unit, tasks, key=[t.key for t in tasks], pure=False)
         try:
             bar = progress(total=len(futures), desc="mismatch", unit="unit")
             for fut in as_completed(futures):
-                result = fut.result()
+                stats = fut.result()
                 fut.release()
-                if result[0] == "error":
-                    _raise_remote(*result[1:])
-                total.merge(result[1])
+                total.merge(stats)
                 bar.update(1)
             bar.close()
         except BaseException:

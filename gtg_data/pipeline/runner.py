@@ -9,9 +9,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from time import perf_counter
 
+from gtg_data.cluster import dask_client
 from gtg_data.errors import GtgDataError, StoreError
 from gtg_data.pipeline import sink
-from gtg_data.pipeline.cluster import dask_client
 from gtg_data.pipeline.config import PipelineConfig
 from gtg_data.pipeline.stages import DEFAULT_STAGES, StageFunctions, warm_up
 from gtg_data.pipeline.summary import RunSummary

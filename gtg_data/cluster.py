@@ -1,4 +1,4 @@
-"""Dask client for a run: a process-based LocalCluster, or an existing scheduler by address."""
+"""Dask client shared by `gtg-data run` and `gtg-data mismatch`: a process-based LocalCluster, or an existing scheduler by address."""
 
 from __future__ import annotations
 
