@@ -19,6 +19,17 @@ log = logging.getLogger(__name__)
 VOXEL_OUTPUTS = ("corner", "centroid")
 
 
+def validate_box(owner: str, lo, hi) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """A workspace box (workspace_min, workspace_max) as float 3-tuples; ValueError naming `owner` otherwise."""
+    lo = tuple(float(v) for v in lo)
+    hi = tuple(float(v) for v in hi)
+    if len(lo) != 3 or len(hi) != 3:
+        raise ValueError(f"{owner}.workspace_min/workspace_max must have 3 values each")
+    if any(a >= b for a, b in zip(lo, hi)):
+        raise ValueError(f"{owner}.workspace_min {lo} must be < workspace_max {hi}")
+    return lo, hi
+
+
 @dataclass
 class CloudConfig:
     """Parameters of the cloud preparation; defaults are GPG's (gpg.md §2) unless noted."""
@@ -42,12 +53,7 @@ class CloudConfig:
     outlier_std: float = 1.0  # PCL StddevMulThresh
 
     def __post_init__(self):
-        self.workspace_min = tuple(float(v) for v in self.workspace_min)
-        self.workspace_max = tuple(float(v) for v in self.workspace_max)
-        if len(self.workspace_min) != 3 or len(self.workspace_max) != 3:
-            raise ValueError("CloudConfig.workspace_min/workspace_max must have 3 values each")
-        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
-            raise ValueError(f"CloudConfig.workspace_min {self.workspace_min} must be < workspace_max {self.workspace_max}")
+        self.workspace_min, self.workspace_max = validate_box("CloudConfig", self.workspace_min, self.workspace_max)
         if not (np.isfinite(self.voxel_size) and self.voxel_size > 0):
             raise ValueError(f"CloudConfig.voxel_size must be > 0, got {self.voxel_size}")
         if self.voxel_output not in VOXEL_OUTPUTS:

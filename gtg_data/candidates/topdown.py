@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
-from gtg_data.candidates.cloud import check_points
+from gtg_data.candidates.cloud import check_points, validate_box
 from gtg_data.grasp import GraspArray
 
 log = logging.getLogger(__name__)
@@ -43,12 +43,7 @@ class TopDownConfig:
     depth: float = 0.02  # [design choice] robot.md §5
 
     def __post_init__(self):
-        self.workspace_min = tuple(float(v) for v in self.workspace_min)
-        self.workspace_max = tuple(float(v) for v in self.workspace_max)
-        if len(self.workspace_min) != 3 or len(self.workspace_max) != 3:
-            raise ValueError("TopDownConfig.workspace_min/workspace_max must have 3 values each")
-        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
-            raise ValueError(f"TopDownConfig.workspace_min {self.workspace_min} must be < workspace_max {self.workspace_max}")
+        self.workspace_min, self.workspace_max = validate_box("TopDownConfig", self.workspace_min, self.workspace_max)
         for name in ("grid", "level_step", "yaw_step_deg", "width", "height"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
