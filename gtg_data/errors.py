@@ -4,13 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 
 class GtgDataError(Exception):
     """Base class of every gtg-data error."""
 
 
-class GraspNetFormatError(GtgDataError):
-    """A file of a GraspNet-1Billion layout (real or synthesized) is missing, unreadable or malformed."""
+class FileError(GtgDataError):
+    """An error about one file (`path: problem`); the base of the errors below that name a file."""
 
     def __init__(self, path: str | Path | None, problem: str):
         self.path = None if path is None else Path(path)
@@ -19,6 +21,10 @@ class GraspNetFormatError(GtgDataError):
 
     def __reduce__(self):  # picklable, so dask workers can send it back to the client
         return (type(self), (self.path, self.problem))
+
+
+class GraspNetFormatError(FileError):
+    """A file of a GraspNet-1Billion layout (real or synthesized) is missing, unreadable or malformed."""
 
 
 class SchemaError(GtgDataError):
@@ -49,3 +55,23 @@ class DumpFormatError(GtgDataError):
 
     def __reduce__(self):
         return (type(self), (self.path, self.problem, self.row))
+
+
+class CheckpointError(FileError):
+    """A checkpoint file is missing, unreadable, of another format version or another architecture."""
+
+
+class SessionLogError(FileError):
+    """An MCAP session file is missing, not MCAP, or lacks what a command needs."""
+
+
+class ReachabilityError(GtgDataError):
+    """A Cartesian target (or joint vector) the Delta robot cannot reach; names the arm/joint at fault."""
+
+    def __init__(self, target, problem: str):
+        self.target = np.asarray(target, np.float64)
+        self.problem = problem
+        super().__init__(f"target {np.round(self.target, 5).tolist()}: {problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.target, self.problem))

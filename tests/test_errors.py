@@ -2,17 +2,44 @@
 
 import pickle
 
-from gtg_data.errors import DumpFormatError, GraspNetFormatError, SchemaError, StoreError
+import numpy as np
+
+from gtg_data.errors import (
+    CheckpointError,
+    DumpFormatError,
+    FileError,
+    GraspNetFormatError,
+    GtgDataError,
+    ReachabilityError,
+    SchemaError,
+    SessionLogError,
+    StoreError,
+)
 
 
 def test_errors_round_trip_through_pickle():
     for err in (
         GraspNetFormatError("scenes/scene_0000/kinect/depth/0000.png", "wrong size (640, 480)"),
         GraspNetFormatError(None, "no path"),
+        FileError("some/file.bin", "truncated"),
         SchemaError("grippers/x.toml", "boxes[0].x_min missing"),
         DumpFormatError("dump/scene_0100/kinect/0000.npy", "NaN in column 3", row=7),
         StoreError("store is locked by host a pid 1"),
+        CheckpointError("runs/a/best.pt", "hidden: checkpoint 32 vs expected 64"),
+        SessionLogError("cell/session.mcap", "not an MCAP file (bad magic)"),
+        ReachabilityError([0.01, -0.02, -0.25], "arm 2 cannot reach"),
     ):
+        assert isinstance(err, GtgDataError)
         back = pickle.loads(pickle.dumps(err))
         assert type(back) is type(err)
         assert str(back) == str(err)
+        for attr in ("path", "problem", "row", "source"):
+            if hasattr(err, attr):
+                assert getattr(back, attr) == getattr(err, attr)
+
+
+def test_reachability_error_keeps_its_target_through_pickle():
+    err = ReachabilityError(np.array([0.1, 0.2, -0.3]), "outside the workspace")
+    back = pickle.loads(pickle.dumps(err))
+    np.testing.assert_array_equal(back.target, err.target)
+    assert back.problem == "outside the workspace"

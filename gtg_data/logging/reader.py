@@ -17,21 +17,12 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from gtg_data.capture.base import Capture
-from gtg_data.errors import GtgDataError
+from gtg_data.errors import SessionLogError
 from gtg_data.grasp import GraspArray
 from gtg_data.logging import foxglove as fx
 from gtg_data.logging import topics
 
 log = _logging.getLogger(__name__)
-
-
-class SessionLogError(GtgDataError):
-    """An MCAP session file is missing, not MCAP, or lacks what a command needs."""
-
-    def __init__(self, path, problem: str):
-        self.path = Path(path)
-        self.problem = problem
-        super().__init__(f"{path}: {problem}")
 
 
 @dataclass

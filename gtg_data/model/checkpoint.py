@@ -11,20 +11,12 @@ from pathlib import Path
 import torch
 
 from gtg_data.config import from_dict
-from gtg_data.errors import GtgDataError
+from gtg_data.errors import CheckpointError, GtgDataError
 from gtg_data.model.ensemble import Ensemble
 from gtg_data.model.net import GtGNet, GtGNetConfig
 
 CHECKPOINT_FORMAT = "gtg-data/gtgnet-checkpoint"
 CHECKPOINT_VERSION = 1
-
-
-class CheckpointError(GtgDataError):
-    """A checkpoint file is missing, unreadable, of another format version or another architecture."""
-
-    def __init__(self, path, problem: str):
-        self.path = Path(path)
-        super().__init__(f"{path}: {problem}")
 
 
 def save_checkpoint(path: str | Path, model: GtGNet, **extra) -> None:

@@ -11,18 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gtg_data.errors import GtgDataError
+from gtg_data.errors import ReachabilityError
 
 ARM_AZIMUTHS = np.deg2rad([0.0, 120.0, 240.0])  # robot.md §4: arms at 0, 120, 240 deg
-
-
-class ReachabilityError(GtgDataError):
-    """A Cartesian target (or joint vector) the Delta robot cannot reach; names the arm/joint at fault."""
-
-    def __init__(self, target, problem: str):
-        self.target = np.asarray(target, np.float64)
-        self.problem = problem
-        super().__init__(f"target {np.round(self.target, 5).tolist()}: {problem}")
 
 
 @dataclass(frozen=True)
