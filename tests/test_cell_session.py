@@ -15,7 +15,7 @@ from gtg_data.cell.replay import summarise_outcomes
 from gtg_data.cell.session import SceneResult
 from gtg_data.cli.main import main
 from gtg_data.grasp import GraspArray
-from gtg_data.logging import SessionLogError, read_session, topics
+from gtg_data.sessions import SessionLogError, read_session, topics
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +91,7 @@ def test_truncated_copy_replays_its_complete_part(session, tmp_path):
 
 
 def test_session_without_captures_is_refused(tmp_path):
-    from gtg_data.logging import SessionWriter
+    from gtg_data.sessions import SessionWriter
 
     with SessionWriter(tmp_path / "empty.mcap") as w:
         w.metadata("gtg.session", {"seed": 0})

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.io
 
 from gtg_data.geometry import invert_transform
-from gtg_data.logging.reader import SessionLogError, read_session
+from gtg_data.sessions.reader import SessionLogError, read_session
 
 GRASPNET_SIZE = (1280, 720)  # (width, height) the GraspNet reader requires (graspnet.md §a.2)
 

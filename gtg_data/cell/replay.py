@@ -12,10 +12,10 @@ from gtg_data.capture.cloud import CloudProcessConfig
 from gtg_data.cell.pipeline import PolicyConfig, plan_attempt
 from gtg_data.cell.session import SceneResult, _attempt_seed
 from gtg_data.config import from_dict
-from gtg_data.logging.reader import SessionLogError, read_session
 from gtg_data.progress import progress
 from gtg_data.robot.delta import DeltaGeometry
 from gtg_data.robot.plan import ToolConfig, grasp_yaw
+from gtg_data.sessions.reader import SessionLogError, read_session
 
 
 @dataclass(frozen=True)

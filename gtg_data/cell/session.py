@@ -20,11 +20,11 @@ from gtg_data.cell.judge import judge_grasp
 from gtg_data.cell.pipeline import PolicyConfig, plan_attempt
 from gtg_data.cell.scene import Catalogue, CellSceneConfig
 from gtg_data.config import config_hash, to_dict
-from gtg_data.logging.writer import SessionWriter
 from gtg_data.progress import progress
 from gtg_data.robot.delta import DeltaGeometry
 from gtg_data.robot.driver import SimulatedDeltaDriver, execute_plan
 from gtg_data.robot.plan import ToolConfig, plan_topdown_grasp
+from gtg_data.sessions.writer import SessionWriter
 
 log = _logging.getLogger(__name__)
 

@@ -20,7 +20,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from gtg_data.cell.replay import format_replay, replay_session, summarise_outcomes
     from gtg_data.cell.session import format_table
-    from gtg_data.logging import read_session
+    from gtg_data.sessions import read_session
 
     if args.summary_only:
         log = read_session(args.session)

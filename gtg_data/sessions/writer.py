@@ -12,9 +12,9 @@ from mcap_protobuf.schema import register_schema as register_protobuf_schema
 
 import gtg_data
 from gtg_data.grasp import COLUMN_NAMES, GraspArray
-from gtg_data.logging import foxglove as fx
-from gtg_data.logging import topics
-from gtg_data.logging.schemas import schema_bytes
+from gtg_data.sessions import foxglove as fx
+from gtg_data.sessions import topics
+from gtg_data.sessions.schemas import schema_bytes
 
 PROFILE = ""  # no ROS profile: Foxglove protobuf + JSON messages
 LIBRARY = f"gtg-data {gtg_data.__version__}"

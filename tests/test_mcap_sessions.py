@@ -15,9 +15,16 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from gtg_data.capture import Capture
 from gtg_data.grasp import GraspArray
-from gtg_data.logging import SCHEMAS, SessionLogError, SessionWriter, read_session, topics, write_schema_files
-from gtg_data.logging import foxglove as fx
 from gtg_data.robot import DeltaGeometry, SimulatedDeltaDriver
+from gtg_data.sessions import (
+    SCHEMAS,
+    SessionLogError,
+    SessionWriter,
+    read_session,
+    topics,
+    write_schema_files,
+)
+from gtg_data.sessions import foxglove as fx
 
 REPO = Path(__file__).resolve().parents[1]
 

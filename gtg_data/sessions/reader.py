@@ -19,8 +19,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from gtg_data.capture.base import Capture
 from gtg_data.errors import SessionLogError
 from gtg_data.grasp import GraspArray
-from gtg_data.logging import foxglove as fx
-from gtg_data.logging import topics
+from gtg_data.sessions import foxglove as fx
+from gtg_data.sessions import topics
 
 log = _logging.getLogger(__name__)
 
