@@ -4,10 +4,11 @@ gripper model (TOML) -> collision/empty (vectorised point test or exact fcl) -> 
 -> exact mu_min and its grid value -> class and score (LabelResult).
 """
 
+from gtg_data.labels.config import LabelConfig
 from gtg_data.labels.contacts import min_friction, quantize_mu
 from gtg_data.labels.gripper import Box, Gripper, Rule, gripper_from_dict, load_gripper
 from gtg_data.labels.physics import Physics, assign_objects, grasp_physics
-from gtg_data.labels.relabel import LabelConfig, LabelResult, label_metadata, relabel, scores_from_mu
+from gtg_data.labels.relabel import LabelResult, label_metadata, relabel, scores_from_mu
 from gtg_data.labels.scene import SceneModel, TableConfig, table_points
 
 __all__ = [
