@@ -7,6 +7,8 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from gtg_data.cameras import CAMERAS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -30,7 +32,7 @@ def register(subparsers) -> None:
                    help="rebuild every unit of the store, and retrain (DIR/model and DIR/dump are replaced)")
     p.add_argument("--no-train", action="store_true",
                    help="stop after the store (skip the tiny train -> predict -> evaluate step)")
-    p.add_argument("--eval-camera", choices=("kinect", "realsense"), default="kinect",
+    p.add_argument("--eval-camera", choices=CAMERAS, default="kinect",
                    help="camera predicted and evaluated after training (default kinect)")
     p.set_defaults(func=run)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 
+from gtg_data.cameras import CAMERAS
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store import Store, break_lock, read_lock
 from gtg_data.store.index import build_index, build_stats, plot_score_histogram
-from gtg_data.store.layout import CAMERAS
 from gtg_data.store.lock import is_stale
 
 

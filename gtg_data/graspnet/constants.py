@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from gtg_data.cameras import CAMERAS  # the two cameras, one folder each (§a.1)
+
 NUM_SCENES = 190  # scene ids 0..189 (§a.1)
 NUM_FRAMES = 256  # annotation ids 0..255 per camera per scene (§a.1)
-CAMERAS = ("kinect", "realsense")  # the two cameras, one folder each (§a.1)
 IMAGE_SIZE = (1280, 720)  # (width, height) of every rgb/depth/label PNG, both cameras (§a.2)
 FACTOR_DEPTH = 1000.0  # depth PNG value per metre (§a.2)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
-from gtg_data.graspnet.constants import check_camera, check_scene_id
+from gtg_data.graspnet.constants import CAMERAS, check_camera, check_scene_id
 from gtg_data.graspnet.frame import Frame, FramePaths
 from gtg_data.graspnet.io import LazyNpz, read_id_list, read_npy
 from gtg_data.graspnet.models import GraspLabel, ObjectModel
@@ -92,7 +92,7 @@ class Scene:
 
     @property
     def cameras(self) -> list[str]:
-        return [c for c in ("kinect", "realsense") if (self.path / c).is_dir()]
+        return [c for c in CAMERAS if (self.path / c).is_dir()]
 
     def camera(self, name: str) -> Camera:
         check_camera(name)

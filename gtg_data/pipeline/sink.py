@@ -103,8 +103,8 @@ def finalize(writer, show_progress: bool | None = None) -> dict:
 
 def dataset_counts(url: str) -> dict[str, list[int]]:
     """Graphs per camera and class over the whole store: {camera: [n per class code 0..2]}."""
+    from gtg_data.cameras import CAMERAS
     from gtg_data.store import open_store
-    from gtg_data.store.layout import CAMERAS
 
     store = open_store(url)
     if store.num_graphs == 0:

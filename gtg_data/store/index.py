@@ -7,10 +7,11 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from gtg_data.cameras import CAMERAS
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.progress import progress
 from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import CAMERAS, INDEX_FILE, SOURCES
+from gtg_data.store.layout import INDEX_FILE, SOURCES
 
 INDEX_COLUMNS = ("gid", "unit", "row", "scene", "frame", "camera", "object_id", "cls", "score", "mu_min",
                  "source", "node_start", "num_nodes", "n_inside")

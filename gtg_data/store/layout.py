@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtg_data.cameras import CAMERAS  # camera code in the store = position (0 kinect, 1 realsense)
+
 FORMAT_NAME = "gtg-data-store"  # magic in gtg_meta.json and the root group's attributes
 FORMAT_VERSION = "1.0"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md)
 META_FILE = "gtg_meta.json"
@@ -16,7 +18,6 @@ STATS_FILE = "stats.json"
 MANIFEST_DIR = "manifest"
 UNITS_GROUP = "units"
 
-CAMERAS = ("kinect", "realsense")  # camera code = position (0 kinect, 1 realsense)
 SOURCES = ("raw", "inpainted")  # source code = position (candidate cloud, gpg.md §11)
 
 # per-candidate columns: name -> (dtype, fill value used when a provenance key is absent)
