@@ -10,15 +10,15 @@ import pytest
 from test_analysis_scene import build_root
 
 from gtg_data.cli.main import main
-from gtg_data.cli.mismatch import parse_ids
+from gtg_data.ids import parse_ids
 
 
-def test_parse_ids():
-    assert parse_ids("0-2,5,1", "scenes") == [0, 1, 2, 5]
+def test_parse_ids_names_the_flag():
+    assert parse_ids("0-2,5,1", "--scenes") == (0, 1, 2, 5)
     with pytest.raises(ValueError, match="--frames"):
-        parse_ids("3-1", "frames")
+        parse_ids("3-1", "--frames")
     with pytest.raises(ValueError, match="--scenes"):
-        parse_ids("a", "scenes")
+        parse_ids("a", "--scenes")
 
 
 def test_cli_dask_matches_in_process(tmp_path, capsys):

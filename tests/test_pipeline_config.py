@@ -9,12 +9,12 @@ import pytest
 
 from gtg_data.config import tomllib
 from gtg_data.errors import SchemaError
+from gtg_data.ids import parse_ids
 from gtg_data.pipeline import (
     PipelineConfig,
     Unit,
     config_from_recipe_dict,
     load_recipe,
-    parse_id_list,
     plan_units,
     unit_seed,
     with_overrides,
@@ -85,13 +85,13 @@ def test_missing_and_invalid_recipe_files(tmp_path):
         load_recipe(bad)
 
 
-def test_parse_id_list():
-    assert parse_id_list("0-3,7,5-5") == (0, 1, 2, 3, 5, 7)
-    assert parse_id_list([3, "1-2", 3]) == (1, 2, 3)
-    assert parse_id_list(4) == (4,)
+def test_parse_ids():
+    assert parse_ids("0-3,7,5-5") == (0, 1, 2, 3, 5, 7)
+    assert parse_ids([3, "1-2", 3]) == (1, 2, 3)
+    assert parse_ids(4) == (4,)
     for bad in ("a", "3-1", "", [], [-1], True, 1.5):
         with pytest.raises(ValueError):
-            parse_id_list(bad)
+            parse_ids(bad)
 
 
 def test_units_are_canonically_ordered_and_seeds_are_per_unit():

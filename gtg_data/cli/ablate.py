@@ -34,7 +34,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from gtg_data.ablate import AblationConfig, format_table, run_ablation
-    from gtg_data.evaluation import parse_ranges
+    from gtg_data.ids import parse_ids
     from gtg_data.store import open_store
     from gtg_data.train import TrainConfig
 
@@ -46,7 +46,7 @@ def run(args) -> int:
     if args.hidden:
         tc = dataclasses.replace(tc, model=dataclasses.replace(tc.model, hidden=args.hidden))
     cfg = AblationConfig(camera=args.camera, frame_step=args.frame_step, eval_workers=args.eval_workers,
-                         test_scenes=tuple(parse_ranges(args.test_scenes) or ()), train=tc)
+                         test_scenes=parse_ids(args.test_scenes, "--test-scenes") if args.test_scenes else (), train=tc)
     result = run_ablation(open_store(args.store), args.root, args.out, cfg, resume=args.resume)
     print(format_table(result))
     return 0

@@ -42,12 +42,12 @@ def register(subparsers) -> None:
 
 
 def _scene_ids(args) -> list[int]:
-    from gtg_data.evaluation import parse_ranges
     from gtg_data.graspnet import SPLITS, GraspNetRoot
+    from gtg_data.ids import parse_ids
 
     on_disk = set(GraspNetRoot(args.root).scene_ids)
     if args.scenes:
-        return parse_ranges(args.scenes)
+        return list(parse_ids(args.scenes, "--scenes"))
     if args.split:
         ids = [s for s in SPLITS[args.split] if s in on_disk]
         if not ids:
@@ -61,7 +61,8 @@ def _scene_ids(args) -> list[int]:
 
 
 def run(args) -> int:
-    from gtg_data.evaluation import EvalConfig, evaluate_dump, parse_ranges
+    from gtg_data.evaluation import EvalConfig, evaluate_dump
+    from gtg_data.ids import parse_ids
 
     config = EvalConfig(
         gripper=args.gripper,
@@ -71,7 +72,7 @@ def run(args) -> int:
         contact_at_fingertip=not args.contact_at_grasp_point,
         assign_max_distance=args.max_assign_distance,
     )
-    res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ranges(args.frames),
+    res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
                         workers=args.workers, config=config,
                         on_invalid="skip" if args.skip_invalid else "error")
     print(f"{'scene':>8} {'frames':>6} {'AP':>8} {'AP0.8':>8} {'AP0.4':>8}")

@@ -3,25 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import re
-
-_RANGE = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
-
-
-def parse_ids(value: str, what: str) -> list[int]:
-    """Ids from "0-99", "0-9,20" or "5"; sorted, duplicates removed; ValueError naming `what` otherwise."""
-    out: set[int] = set()
-    for item in (p for p in str(value).split(",") if p.strip()):
-        m = _RANGE.match(item)
-        if not m:
-            raise ValueError(f"--{what}: {item!r} is not an id or an 'a-b' range")
-        a, b = int(m.group(1)), int(m.group(2) or m.group(1))
-        if b < a:
-            raise ValueError(f"--{what}: range {item!r} is empty (end before start)")
-        out.update(range(a, b + 1))
-    if not out:
-        raise ValueError(f"--{what}: no ids in {value!r}")
-    return sorted(out)
 
 
 def register(subparsers) -> None:
@@ -68,6 +49,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from gtg_data.analysis import MismatchConfig, run_mismatch
+    from gtg_data.ids import parse_ids
 
     cameras = [c.strip() for c in args.camera.split(",") if c.strip()]
     if not cameras:
@@ -77,8 +59,8 @@ def run(args) -> int:
                             frames_per_unit=args.frames_per_unit, x_axis=args.x_axis)
     if args.workers < 0:
         raise ValueError(f"--workers must be >= 0, got {args.workers}")
-    s = run_mismatch(args.root, parse_ids(args.scenes, "scenes"), args.out, cameras=cameras,
-                     frames=parse_ids(args.frames, "frames"), gripper=args.gripper, config=config,
+    s = run_mismatch(args.root, list(parse_ids(args.scenes, "--scenes")), args.out, cameras=cameras,
+                     frames=list(parse_ids(args.frames, "--frames")), gripper=args.gripper, config=config,
                      workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
     ov = s["originally_valid"]
     share = ov["share_colliding"]

@@ -54,7 +54,7 @@ def _single_out(args, grasps, points, scene: int, frame: int, camera: str) -> di
 def run(args) -> int:
     import numpy as np
 
-    from gtg_data.evaluation import parse_ranges
+    from gtg_data.ids import parse_ids
     from gtg_data.predict import (
         PredictConfig,
         load_cloud_file,
@@ -70,7 +70,7 @@ def run(args) -> int:
         raise ValueError("give exactly one input: --root (dataset frames), --depth (+ --intrinsics) or --cloud")
     device = resolve_device(args.device)
     manifest = read_manifest(args.model)
-    members = parse_ranges(args.members) if args.members else None
+    members = parse_ids(args.members, "--members") if args.members else None
     ens = load_trained_ensemble(args.model, map_location=device, members=members).to(device)
     inside_only = bool(manifest["config"]["loader"].get("inside_only", False))
     cfg = PredictConfig(batch_size=args.batch_size, seed=args.seed, device=args.device, inside_only=inside_only,
@@ -78,12 +78,12 @@ def run(args) -> int:
     pcfg = resolve_pipeline_config(args.recipe, manifest)
     if args.root:
         if args.scenes:
-            scenes = parse_ranges(args.scenes)
+            scenes = list(parse_ids(args.scenes, "--scenes"))
         elif args.scene is not None:
             scenes = [args.scene]
         else:
             raise ValueError("--root needs --scene (and --frame) or --scenes")
-        frames = parse_ranges(args.frames) if args.frames else ([args.frame] if args.frame is not None else None)
+        frames = list(parse_ids(args.frames, "--frames")) if args.frames else ([args.frame] if args.frame is not None else None)
         out = predict_frames(args.root, scenes, args.camera, frames, ens, pcfg, args.dump, cfg,
                              plots_dir=args.dump / "plots" if args.plot_top else None, device=device)
         print(json.dumps({"dump": str(args.dump), "frames": out}, indent=2))

@@ -60,13 +60,13 @@ def build_config(args):
 
 
 def run(args) -> int:
-    from gtg_data.evaluation import parse_ranges
+    from gtg_data.ids import parse_ids
     from gtg_data.store import open_store
     from gtg_data.train import train_ensemble
 
     cfg = build_config(args)
     store = open_store(args.store)
-    scenes = parse_ranges(args.scenes) if args.scenes else None
+    scenes = list(parse_ids(args.scenes, "--scenes")) if args.scenes else None
     man = train_ensemble(store, args.out, cfg, resume=args.resume, scenes=scenes)
     rows = [{"member": m["index"], "val_scenes": m["val_scenes"], "best_epoch": m["best_epoch"],
              "best_val_mse": m["best_val_mse"]} for m in man["members"]]

@@ -57,29 +57,6 @@ def run_task(task: FrameTask) -> dict:
     return {"scene": task.scene_id, "frame": task.frame_id, **res.to_dict()}
 
 
-def parse_ranges(text: str | None) -> list[int] | None:
-    """ "0-3,7" -> [0, 1, 2, 3, 7]; None -> None. ValueError on a malformed item."""
-    if text is None:
-        return None
-    out: list[int] = []
-    for item in str(text).split(","):
-        item = item.strip()
-        if not item:
-            continue
-        try:
-            if "-" in item:
-                a, b = item.split("-", 1)
-                lo, hi = int(a), int(b)
-                if hi < lo:
-                    raise ValueError
-                out.extend(range(lo, hi + 1))
-            else:
-                out.append(int(item))
-        except ValueError:
-            raise ValueError(f"bad range item {item!r} in {text!r}; expected e.g. '0-3,7'") from None
-    return sorted(set(out))
-
-
 def summarise(frames: list[dict], config: EvalConfig) -> dict:
     """Scene, split and overall AP from per-frame records (plain means of the precision matrices)."""
     from gtg_data.graspnet import SPLITS

@@ -18,15 +18,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gtg_data.cameras import CAMERAS
 from gtg_data.candidates import DualCloudConfig
 from gtg_data.config import config_hash, from_dict, load_toml, to_dict
 from gtg_data.errors import SchemaError
 from gtg_data.graphs import GraphConfig
+from gtg_data.ids import parse_ids
 from gtg_data.labels import LabelConfig
-from gtg_data.pipeline.units import Unit, enumerate_units, parse_id_list
+from gtg_data.pipeline.units import Unit, enumerate_units
 from gtg_data.store.layout import StoreLayout
 
-CAMERAS = ("kinect", "realsense")
 CLOUD_MASKS = ("workspace", "objects", "none")
 
 
@@ -35,7 +36,7 @@ class LoadConfig:
     """Which units to build and which cloud the graphs are cut from."""
 
     scenes: Any = "0-99"  # paper: the 100 GraspNet-1Billion training scenes; "a-b,c" string or list of ints
-    cameras: tuple[str, ...] = ("kinect", "realsense")  # paper: both cameras
+    cameras: tuple[str, ...] = CAMERAS  # paper: both cameras
     frames: Any = "0"  # paper: annotation id 0 only
     cloud_mask: str = "workspace"  # scene cloud the graphs are cut from: workspace | objects | none (all valid depth)
     # Voxel grid (mean per cell) of that cloud before graphs are cut: GPG's own 3 mm grid (gpg.md §2), so a
@@ -44,8 +45,8 @@ class LoadConfig:
     cloud_voxel_size: float = 0.003
 
     def __post_init__(self):
-        self.scenes = parse_id_list(self.scenes, "load.scenes")
-        self.frames = parse_id_list(self.frames, "load.frames")
+        self.scenes = parse_ids(self.scenes, "load.scenes")
+        self.frames = parse_ids(self.frames, "load.frames")
         if isinstance(self.cameras, str):
             self.cameras = tuple(c for c in self.cameras.replace(",", " ").split() if c)
         self.cameras = tuple(sorted(set(self.cameras)))
