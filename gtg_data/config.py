@@ -69,9 +69,15 @@ def config_hash(obj) -> str:
 def load_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        data = path.read_bytes()
     except FileNotFoundError as exc:
         raise SchemaError(path, "file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SchemaError(path, f"not valid TOML: {exc}") from exc
+    return parse_toml(data, path)
+
+
+def parse_toml(data: bytes, source: str | Path) -> dict[str, Any]:
+    """The TOML document in `data` (bytes already read from `source`); SchemaError naming `source` if invalid."""
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SchemaError(source, f"not valid TOML: {exc}") from exc

@@ -177,8 +177,8 @@ def test_gripper_choice_changes_collisions():
     # stem behind the palm reaches down into it
     a = (-np.sqrt(0.5), 0, np.sqrt(0.5))
     g = grasps([(a, (0, 1, 0), (0.02, 0, 0.04), 0.1, 0.01)])
-    ev = relabel(g, scene, gripper="evaluator")
-    fb = relabel(g, scene, gripper="full_body")
+    ev = relabel(g, scene, LabelConfig(gripper="evaluator"))
+    fb = relabel(g, scene, LabelConfig(gripper="full_body"))
     assert not ev.collision[0]
     assert fb.collision[0] and fb.part[0] == 3
     assert load_gripper("full_body").part_names[3] == "stem"
@@ -211,7 +211,7 @@ def test_baseline_gripper_density_rule():
         (DOWN, (1, 0, 0), (0, 0, TOP - 0.06), 0.06, 0.02),   # palm (d-0.07..d-0.06) inside the box top
         (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),          # free space: empty
     ])
-    r = relabel(g, scene, gripper="baseline")
+    r = relabel(g, scene, LabelConfig(gripper="baseline"))
     assert r.collision.tolist() == [False, True, False]
     assert r.part[1] == 2 and r.empty.tolist() == [False, False, True]
     assert r.cls[0] == CLASS_FEASIBLE

@@ -10,6 +10,7 @@ import pytest
 from gtg_data.config import tomllib
 from gtg_data.errors import SchemaError
 from gtg_data.ids import parse_ids
+from gtg_data.labels import load_gripper
 from gtg_data.pipeline import (
     PipelineConfig,
     Unit,
@@ -35,7 +36,7 @@ def test_paper_recipe_has_the_paper_settings():
     assert cfg.candidates.nms_rotation_deg == pytest.approx(1.0)
     assert cfg.candidates.use_inpainted and not cfg.candidates.cloud.remove_outliers
     assert (cfg.graph.max_inside, cfg.graph.max_outside, cfg.graph.k) == (70, 70, 5)
-    assert cfg.gripper == "evaluator"
+    assert cfg.label.gripper == "evaluator"
     # every value written out in the recipe is the dataclass default
     assert cfg.candidate_hash() == PipelineConfig().candidate_hash()
     assert cfg.label_hash() == PipelineConfig().label_hash()
@@ -116,21 +117,47 @@ def test_hashes_split_candidate_and_label_settings(tmp_path):
     assert relabel.candidate_hash() == base.candidate_hash() != regen.candidate_hash()
     assert relabel.label_hash() != base.label_hash() == regen.label_hash()
     assert regraph.candidate_hash() != base.candidate_hash()
-    assert grip.gripper == "full_body" and grip.label_hash() != base.label_hash()
+    assert grip.label.gripper == "full_body" and grip.label_hash() != base.label_hash()
     assert (noop.candidate_hash(), noop.label_hash()) == (base.candidate_hash(), base.label_hash())
     # a gripper file is hashed by content: same bytes under another name -> same hash
+    evaluator = Path(load_gripper("evaluator").source).read_text()
     a, b = tmp_path / "a.toml", tmp_path / "b.toml"
-    a.write_text("name = 'x'\n")
-    b.write_text("name = 'x'\n")
-    ha = config_from_recipe_dict({"gripper": str(a)}).label_hash()
-    assert ha == config_from_recipe_dict({"gripper": str(b)}).label_hash()
-    b.write_text("name = 'y'\n")
-    assert ha != config_from_recipe_dict({"gripper": str(b)}).label_hash()
+    a.write_text(evaluator)
+    b.write_text(evaluator)
+    ha = config_from_recipe_dict({"label": {"gripper": str(a)}}).label_hash()
+    assert ha == config_from_recipe_dict({"label": {"gripper": str(b)}}).label_hash() == base.label_hash()
+    b.write_text(evaluator + "\n# edited\n")
+    assert ha != config_from_recipe_dict({"label": {"gripper": str(b)}}).label_hash()
+    # the older top-level spelling lands in the same place; two different values are refused
+    assert config_from_recipe_dict({"gripper": "full_body"}).label == grip.label
+    with pytest.raises(SchemaError, match="gripper given twice"):
+        config_from_recipe_dict({"gripper": "full_body", "label": {"gripper": "baseline"}})
+
+
+def test_gripper_is_resolved_once_and_hashed_as_used(tmp_path, monkeypatch):
+    """A local file named like a built-in gripper does not shadow it, for the labels nor for the hash;
+    the hash is the digest of the bytes the labels' Gripper was parsed from."""
+    from gtg_data.labels.gripper import content_digest, resolve_gripper
+
+    builtin = Path(load_gripper("evaluator").source)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "evaluator").write_text(Path(load_gripper("full_body").source).read_text())
+    assert resolve_gripper("evaluator") == builtin
+    assert load_gripper("evaluator").name == "evaluator"
+    cfg = config_from_recipe_dict({})
+    assert cfg.label_hash() == cfg.label_hash(load_gripper("evaluator"))
+    assert load_gripper("evaluator").digest == content_digest(builtin.read_bytes())
+    local = config_from_recipe_dict({"label": {"gripper": "./evaluator"}})
+    assert load_gripper("./evaluator").name == "full_body"
+    assert local.label_hash() == config_from_recipe_dict({"label": {"gripper": "full_body"}}).label_hash()
+    with pytest.raises(SchemaError, match="not found"):
+        config_from_recipe_dict({"label": {"gripper": "nope.toml"}}).label_hash()
 
 
 def test_overrides():
     cfg = with_overrides(PipelineConfig(), root="R", store="memory://s", scenes="4-5", cameras="kinect",
-                         frames="2", workers=3, scheduler="tcp://127.0.0.1:1")
+                         frames="2", workers=3, scheduler="tcp://127.0.0.1:1", gripper="full_body")
+    assert cfg.label.gripper == "full_body" and cfg.label.mu_max == PipelineConfig().label.mu_max
     assert (cfg.root, cfg.store) == ("R", "memory://s")
     assert [u.key for u in cfg.load.units()] == ["s0004_kinect_f0002", "s0005_kinect_f0002"]
     assert (cfg.run.workers, cfg.run.scheduler) == (3, "tcp://127.0.0.1:1")

@@ -67,7 +67,7 @@ def fake_candidates(frame, cfg, seed):
     return CandidateSet(g, prov)
 
 
-def fake_labels(grasps, frame, root, cfg):
+def fake_labels(grasps, frame, root, cfg, gripper):
     t = np.asarray(grasps.translations, np.float64)
     h = np.abs(np.sin(1e3 * t.sum(axis=1)))  # deterministic function of the candidates only
     if not cfg.label.quantize:  # a label setting the relabel test changes

@@ -25,9 +25,11 @@ FIGURE_LABELS = "label_histogram.png"
 
 def plan_tasks(
     root: str | Path,
-    scenes, cameras, frames, gripper: str, parts_dir: Path, config: MismatchConfig, label_config=None,
+    scenes, cameras, frames, gripper, parts_dir: Path, config: MismatchConfig, label_config=None,
 ) -> list[MismatchTask]:
     """Tasks in canonical order (scene, camera, frame); frames chunked by config.frames_per_unit.
+
+    `gripper`: the loaded labels.Gripper every task relabels with (read once, here in the driver).
 
     Checks up front that every scene, camera and frame exists (GraspNetFormatError / ValueError naming it).
     """
@@ -47,7 +49,7 @@ def plan_tasks(
                                  f"(has {len(available)} frames)")
             step = config.frames_per_unit
             for i in range(0, len(wanted), step):
-                tasks.append(MismatchTask(str(root), s, cam_name, tuple(wanted[i:i + step]), str(gripper),
+                tasks.append(MismatchTask(str(root), s, cam_name, tuple(wanted[i:i + step]), gripper,
                                           str(parts_dir), config, label_config))
     return tasks
 
@@ -101,17 +103,20 @@ def run_mismatch(
     processes (0 = one per CPU core), or on `scheduler` / $DASK_SCHEDULER_ADDRESS; workers=None with no
     scheduler runs them one after another in this process, without dask.
     """
+    import dataclasses
+
     from gtg_data.labels import LabelConfig, load_gripper
 
     config = config or MismatchConfig()
-    label_config = label_config if label_config is not None else LabelConfig()
-    grip = load_gripper(gripper)  # SchemaError naming the file, before any worker starts
+    # `gripper` is the gripper of this comparison; the recorded label config names it
+    label_config = dataclasses.replace(label_config if label_config is not None else LabelConfig(), gripper=str(gripper))
+    grip = load_gripper(label_config.gripper)  # once, here: SchemaError naming the file before any worker starts
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     parts_dir = out / "parts"
     remove_parts(parts_dir)
     t0 = time.perf_counter()
-    tasks = plan_tasks(root, scenes, cameras, frames, gripper, parts_dir, config, label_config)
+    tasks = plan_tasks(root, scenes, cameras, frames, grip, parts_dir, config, label_config)
     if not tasks:
         raise ValueError("nothing to analyse: no scenes, cameras or frames given")
     stats = _execute(tasks, workers, scheduler)

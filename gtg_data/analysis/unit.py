@@ -34,7 +34,7 @@ class MismatchTask:
     scene: int
     camera: str
     frames: tuple[int, ...]
-    gripper: str  # built-in name or path of a gripper TOML
+    gripper: object  # the labels.Gripper, loaded once by the driver (label_config.gripper names it)
     parts_dir: str
     config: MismatchConfig = field(default_factory=MismatchConfig)
     label_config: object = None  # gtg_data.labels.LabelConfig; None = its defaults
@@ -114,7 +114,7 @@ def _relabel_columns(grasps: GraspArray, scene_model, task: MismatchTask, grippe
 def run_unit(task: MismatchTask) -> MismatchStats:
     """Sample, expand and relabel one unit; writes its part file and returns its counts."""
     from gtg_data.graspnet import GraspNetRoot
-    from gtg_data.labels import LabelConfig, SceneModel, load_gripper
+    from gtg_data.labels import LabelConfig, SceneModel
 
     t0 = time.perf_counter()
     cfg = task.config
@@ -122,7 +122,7 @@ def run_unit(task: MismatchTask) -> MismatchStats:
     root = GraspNetRoot(task.root)
     scene = root.scene(task.scene)
     cam = scene.camera(task.camera)
-    gripper = load_gripper(task.gripper)
+    gripper = task.gripper
     part_names = tuple(gripper.part_names)
     voxel = (task.label_config if task.label_config is not None else LabelConfig()).voxel_size
     model_cache: dict = {}  # voxelised points and meshes shared by the frames of the unit

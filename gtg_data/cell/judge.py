@@ -22,15 +22,18 @@ class Judgement:
 
 
 def judge_grasp(grasp: GraspArray, scene, label_config=None, gripper: str = "evaluator") -> Judgement:
-    """Relabel one grasp against the true scene (base frame) and turn it into an outcome."""
+    """Relabel one grasp against the true scene (base frame) and turn it into an outcome.
+
+    `gripper`: the gripper model (name, TOML path or a loaded Gripper); the cell's own setting (CellConfig),
+    so label_config.gripper is not consulted."""
     from gtg_data.labels import LabelConfig, load_gripper, relabel
 
     if len(grasp) != 1:
         raise ValueError(f"judge_grasp expects one grasp, got {len(grasp)}")
     if len(scene) == 0:
         return Judgement(False, "empty scene", -1, 0.0, {})
-    cfg = label_config or LabelConfig()
-    r = relabel(grasp, scene.scene_model(), cfg, gripper)
+    grip = load_gripper(gripper)  # the packaged grippers are cached; a TOML path is read here, once
+    r = relabel(grasp, scene.scene_model(), label_config or LabelConfig(), grip)
     cls, coll, empty = int(r.cls[0]), bool(r.collision[0]), bool(r.empty[0])
     mu = float(r.mu_min[0])
     oid = int(r.object_id[0])
@@ -38,7 +41,7 @@ def judge_grasp(grasp: GraspArray, scene, label_config=None, gripper: str = "eva
     label = {"cls": cls, "score": float(r.score[0]), "mu_min": mu if np.isfinite(mu) else None,
              "collision": coll, "empty": empty, "part": part}
     if coll:
-        names = load_gripper(gripper).part_names
+        names = grip.part_names
         where = names[part] if 0 <= part < len(names) else "gripper"
         return Judgement(False, f"collision ({where})", oid, 0.0, label)
     if empty:

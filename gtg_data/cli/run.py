@@ -20,6 +20,8 @@ def register(subparsers) -> None:
     p.add_argument("--scenes", help="scene ids, e.g. 0-99 or 0-9,20 (overrides [load].scenes)")
     p.add_argument("--cameras", help="cameras, e.g. kinect,realsense (overrides [load].cameras)")
     p.add_argument("--frames", help="frame (annotation) ids, e.g. 0 or 0-255 (overrides [load].frames)")
+    p.add_argument("--gripper", help="gripper model of the labels: evaluator | baseline | full_body | path to a "
+                                     "gripper TOML (overrides [label].gripper)")
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (0 = CPU cores)")
     p.add_argument("--scheduler", help="address of an existing dask scheduler, e.g. tcp://HOST:8786 "
                                        "(default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
@@ -32,7 +34,7 @@ def run(args) -> int:
 
     cfg = with_overrides(load_recipe(args.recipe), root=args.root, store=args.store, scenes=args.scenes,
                          cameras=args.cameras, frames=args.frames, workers=args.workers,
-                         scheduler=args.scheduler)
+                         scheduler=args.scheduler, gripper=args.gripper)
     summary = run_pipeline(cfg, force=args.force)
     print(summary.format())
     return 0 if summary.ok else 1

@@ -13,7 +13,7 @@ def _default_grid() -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class LabelConfig:
-    """Every number of the relabelling; written into output metadata via to_dict()."""
+    """Every number of the relabelling and the gripper model; written into output metadata via to_dict()."""
 
     mu_grid: tuple[float, ...] = field(default_factory=_default_grid)  # 0.1..1.2 step 0.1 (GraspNet's 0.1 grid, up to the evaluator's 1.2)
     mu_max: float = 1.2  # largest friction still "feasible" (the evaluator's largest mu); score 0 there
@@ -25,6 +25,7 @@ class LabelConfig:
     contact_at_fingertip: bool = True  # contact line at t + depth * approach (§c.4, §c.8.7); False: at t
     collision_mode: str = "points"  # "points": evaluator point test; "exact": python-fcl boxes vs meshes + table box
     chunk: int = 128  # grasps per vectorised block (memory ~ chunk x local points x 12 bytes)
+    gripper: str = "evaluator"  # gripper model: evaluator | baseline | full_body | path to a TOML (resolve_gripper)
 
     def __post_init__(self):
         object.__setattr__(self, "mu_grid", tuple(float(x) for x in self.mu_grid))  # lists from TOML/JSON
@@ -34,6 +35,8 @@ class LabelConfig:
                 raise ValueError(f"LabelConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.max_width is not None and not self.max_width > 0:
             raise ValueError(f"LabelConfig.max_width must be > 0 or None, got {self.max_width}")
+        if not isinstance(self.gripper, str) or not self.gripper:
+            raise ValueError(f"LabelConfig.gripper must be a built-in name or a TOML path, got {self.gripper!r}")
         if int(self.chunk) < 1:
             raise ValueError(f"LabelConfig.chunk must be >= 1, got {self.chunk}")
         g = np.asarray(self.mu_grid, np.float64)

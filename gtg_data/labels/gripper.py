@@ -3,17 +3,23 @@
 A bound is value = const + W*w + D*d + H*h (w width, d depth, h height of each grasp). Bounds are strict
 (open) unless the box lists them as closed. Loaded from the TOML files in gtg_data/grippers/ (or any path),
 validated against schemas/gripper.schema.json.
+
+One resolver, `resolve_gripper`, decides which file a gripper spec means (a built-in name first, else a
+path); `load_gripper` reads that file once and records the sha256 of the very bytes it parsed
+(`Gripper.digest`), so what labels are hashed with is what they are computed with.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from gtg_data.config import load_toml
+from gtg_data.config import parse_toml
 from gtg_data.errors import SchemaError
 from gtg_data.labels.schema import load_schema, validate
 
@@ -63,6 +69,7 @@ class Gripper:
     workspace_margin: float
     source: str
     description: str = ""
+    digest: str = ""  # "sha256:<16 hex>" of the TOML bytes it was parsed from (canonical JSON for a dict)
 
     @property
     def part_names(self) -> tuple[str, ...]:
@@ -128,8 +135,17 @@ def _rule(doc: dict, source, key: str) -> Rule:
     return Rule("density", threshold=float(doc["threshold"]), voxel_size=float(doc["voxel_size"]))
 
 
-def gripper_from_dict(doc: dict, source: str | Path = "<dict>") -> Gripper:
-    """Validate a gripper document against the schema and build the Gripper."""
+def content_digest(data: bytes) -> str:
+    """How a gripper is identified in label hashes: sha256 of its bytes, 16 hex digits."""
+    return "sha256:" + hashlib.sha256(data).hexdigest()[:16]
+
+
+def gripper_from_dict(doc: dict, source: str | Path = "<dict>", digest: str | None = None) -> Gripper:
+    """Validate a gripper document against the schema and build the Gripper.
+
+    `digest` is the content digest of the file the document was read from; without one (a document built
+    in code) it is the digest of the document's canonical JSON.
+    """
     validate(doc, load_schema("gripper.schema.json"), source)
     ws = doc["workspace"]
     if ws["rule"] == "object_aabb" and "margin" not in ws:
@@ -147,27 +163,42 @@ def gripper_from_dict(doc: dict, source: str | Path = "<dict>") -> Gripper:
         workspace_margin=float(ws.get("margin", 0.0)),
         source=str(source),
         description=doc.get("description", ""),
+        digest=digest or content_digest(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()),
     )
 
 
 _CACHE: dict[str, Gripper] = {}
 
 
+def resolve_gripper(spec: str | Path) -> Path:
+    """The TOML file a gripper spec names: a built-in name ("evaluator", "baseline", "full_body") means the
+    packaged gtg_data/grippers/<name>.toml, even when a local file of that name exists (write ./evaluator
+    for that); anything else is a path. SchemaError when the file does not exist."""
+    key = str(spec)
+    if key in BUILTIN:
+        return Path(str(resources.files("gtg_data") / "grippers" / f"{key}.toml"))
+    path = Path(key)
+    if not path.is_file():
+        raise SchemaError(path, f"gripper file not found (built-in names: {', '.join(BUILTIN)})")
+    return path
+
+
 def load_gripper(spec: str | Path | Gripper = "evaluator") -> Gripper:
-    """A Gripper by built-in name ("evaluator", "baseline", "full_body") or TOML path; SchemaError if invalid."""
+    """A Gripper by built-in name or TOML path (see resolve_gripper); SchemaError if missing or invalid.
+
+    The file is read once; its parsed content and its digest come from the same bytes.
+    """
     if isinstance(spec, Gripper):
         return spec
     key = str(spec)
     if key in _CACHE:
         return _CACHE[key]
-    if key in BUILTIN:
-        res = resources.files("gtg_data") / "grippers" / f"{key}.toml"
-        path = Path(str(res))
-    else:
-        path = Path(key)
-        if not path.is_file():
-            raise SchemaError(path, f"gripper file not found (built-in names: {', '.join(BUILTIN)})")
-    gripper = gripper_from_dict(load_toml(path), path)
+    path = resolve_gripper(key)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise SchemaError(path, f"gripper file unreadable: {exc}") from exc
+    gripper = gripper_from_dict(parse_toml(data, path), path, digest=content_digest(data))
     if key in BUILTIN:  # only the packaged files are cached; user files are re-read on every call
         _CACHE[key] = gripper
     return gripper

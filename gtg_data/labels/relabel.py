@@ -60,6 +60,15 @@ def scores_from_mu(mu_min: np.ndarray, config: LabelConfig) -> np.ndarray:
     return np.where(feasible, s, SCORE_LOW_QUALITY)
 
 
+def _gripper(config: LabelConfig, gripper: Gripper | None) -> Gripper:
+    if gripper is None:
+        return load_gripper(config.gripper)
+    if not isinstance(gripper, Gripper):
+        raise TypeError(f"gripper must be a loaded Gripper, got {type(gripper).__name__}; name the gripper "
+                        "model in LabelConfig.gripper instead")
+    return gripper
+
+
 def clip_widths(grasps: GraspArray, max_width: float | None) -> GraspArray:
     if max_width is None:
         return grasps
@@ -72,10 +81,14 @@ def relabel(
     grasps: GraspArray,
     scene: SceneModel,
     config: LabelConfig = LabelConfig(),
-    gripper: str | Gripper = "evaluator",
+    gripper: Gripper | None = None,
 ) -> LabelResult:
-    """GtG 2.0 labels of `grasps` (camera frame of `scene`) with the given gripper model."""
-    grip = load_gripper(gripper)
+    """GtG 2.0 labels of `grasps` (camera frame of `scene`) with the gripper model `config.gripper`.
+
+    `gripper`: that gripper already loaded (load_gripper(config.gripper)), so a caller labelling many
+    batches reads its file once.
+    """
+    grip = _gripper(config, gripper)
     g = clip_widths(grasps if isinstance(grasps, GraspArray) else GraspArray(grasps), config.max_width)
     ph = grasp_physics(
         g, scene, grip,
@@ -101,7 +114,8 @@ def relabel(
     )
 
 
-def label_metadata(config: LabelConfig, gripper: str | Gripper = "evaluator") -> dict:
-    """Metadata to store beside labels: the resolved config and the gripper's name and source file."""
-    grip = load_gripper(gripper)
-    return {"label_config": to_dict(config), "gripper": {"name": grip.name, "source": grip.source}}
+def label_metadata(config: LabelConfig, gripper: Gripper | None = None) -> dict:
+    """Metadata to store beside labels: the resolved config and the gripper's name, source file and digest."""
+    grip = _gripper(config, gripper)
+    return {"label_config": to_dict(config),
+            "gripper": {"name": grip.name, "source": grip.source, "digest": grip.digest}}

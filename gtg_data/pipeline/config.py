@@ -6,14 +6,16 @@ with a SchemaError naming the key. Two hashes decide what a rerun must redo:
 
 - candidate_hash: everything that changes the candidates or the graphs (cloud mask, candidate and graph
   configs, recipe seed). A unit stored with another candidate_hash is rebuilt.
-- label_hash: the labelling settings (LabelConfig and the gripper, by content). A unit whose
+- label_hash: the labelling settings (LabelConfig, its gripper by content). A unit whose
   candidate_hash matches but whose label_hash differs is only relabelled.
+
+The gripper is `[label].gripper` (LabelConfig.gripper); a top-level `gripper` key, the older spelling, is
+still read into it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +26,7 @@ from gtg_data.config import config_hash, from_dict, load_toml, to_dict
 from gtg_data.errors import SchemaError
 from gtg_data.graphs import GraphConfig
 from gtg_data.ids import parse_ids
-from gtg_data.labels import LabelConfig
+from gtg_data.labels import Gripper, LabelConfig, load_gripper
 from gtg_data.pipeline.units import Unit, enumerate_units
 from gtg_data.store.layout import StoreLayout
 
@@ -108,7 +110,6 @@ class PipelineConfig:
     seed: int = 0  # recipe seed; every random choice of a unit is seeded from (seed, scene, camera, frame)
     root: str = ""  # GraspNet root (real or synthesized); CLI --root overrides
     store: str = ""  # output store path or URL (zarr/fsspec); CLI --store overrides
-    gripper: str = "evaluator"  # gripper used by the labels: evaluator | baseline | full_body | path to a TOML
     load: LoadConfig = field(default_factory=LoadConfig)
     candidates: DualCloudConfig = field(default_factory=DualCloudConfig)
     label: LabelConfig = field(default_factory=LabelConfig)
@@ -128,10 +129,16 @@ class PipelineConfig:
             "graph": _content_fields(to_dict(self.graph)),
         })
 
-    def label_hash(self) -> str:
-        """Hash of the labelling settings; a gripper TOML file is hashed by content, not by path."""
-        return config_hash({"label": _content_fields(to_dict(self.label)),
-                            "gripper": gripper_identity(self.gripper)})
+    def label_hash(self, gripper: Gripper | None = None) -> str:
+        """Hash of the labelling settings; the gripper by the digest of its TOML's bytes, not by name or path.
+
+        `gripper`: label.gripper already loaded (the runner loads it once and labels with that same object),
+        so the hash describes exactly the gripper the labels are computed with.
+        """
+        grip = load_gripper(self.label.gripper) if gripper is None else gripper
+        label = _content_fields(to_dict(self.label))
+        label.pop("gripper")  # by content below: renaming or moving a gripper file changes nothing
+        return config_hash({"label": label, "gripper": grip.digest})
 
     def to_recipe_dict(self) -> dict[str, Any]:
         """The resolved recipe as a TOML-shaped dict (the store path sits in the [store] table as `path`)."""
@@ -155,27 +162,8 @@ def _content_fields(d):
     return d
 
 
-def gripper_identity(gripper: str) -> str:
-    """What the labels depend on: the sha256 of the gripper TOML's bytes (a file path, or the built-in
-    gtg_data/grippers/<name>.toml), so renaming a file changes nothing and editing a gripper does."""
-    import gtg_data
-
-    builtin = Path(gtg_data.__file__).resolve().parent / "grippers" / f"{gripper}.toml"
-    p = Path(gripper)
-    if gripper.endswith(".toml") or p.is_file():
-        source = p
-    elif builtin.is_file():
-        source = builtin
-    else:
-        return gripper  # unknown name: load_gripper will refuse it with its own message
-    try:
-        return "sha256:" + hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-    except OSError as exc:
-        raise SchemaError(gripper, f"gripper file unreadable: {exc}") from exc
-
-
 _TABLES = {"load", "candidates", "label", "graph", "store", "run", "synth"}
-_TOP = {"name", "seed", "root", "store", "gripper"}
+_TOP = {"name", "seed", "root", "store", "gripper"}  # gripper: the older spelling of [label].gripper
 
 
 def config_from_recipe_dict(data: dict[str, Any], source: str = "recipe") -> PipelineConfig:
@@ -195,10 +183,11 @@ def config_from_recipe_dict(data: dict[str, Any], source: str = "recipe") -> Pip
     elif store is not None:
         kwargs["store"] = str(store)
     label = dict(data.get("label") or {})
-    if "gripper" in label and "gripper" not in {f.name for f in dataclasses.fields(LabelConfig)}:
-        kwargs["gripper"] = str(label.pop("gripper"))
-    if "gripper" in data:
-        kwargs["gripper"] = str(data["gripper"])
+    if "gripper" in data:  # the older top-level spelling
+        if "gripper" in label and str(label["gripper"]) != str(data["gripper"]):
+            raise SchemaError(source, f"gripper given twice: top-level {data['gripper']!r} and "
+                                      f"[label].gripper {label['gripper']!r}; keep [label].gripper")
+        label["gripper"] = str(data["gripper"])
     kwargs["label"] = from_dict(LabelConfig, label, f"{source}[label]")
     try:
         kwargs["load"] = from_dict(LoadConfig, data.get("load"), f"{source}[load]")
@@ -221,7 +210,7 @@ def load_recipe(path: str | Path) -> PipelineConfig:
 
 
 def with_overrides(cfg: PipelineConfig, *, root=None, store=None, scenes=None, cameras=None, frames=None,
-                   workers=None, scheduler=None) -> PipelineConfig:
+                   workers=None, scheduler=None, gripper=None) -> PipelineConfig:
     """A copy of `cfg` with the CLI's overrides applied (None = keep the recipe's value)."""
     load = cfg.load
     if scenes is not None or cameras is not None or frames is not None:
@@ -236,10 +225,12 @@ def with_overrides(cfg: PipelineConfig, *, root=None, store=None, scenes=None, c
     if workers is not None or scheduler is not None:
         run = dataclasses.replace(run, workers=run.workers if workers is None else int(workers),
                                   scheduler=run.scheduler if scheduler is None else str(scheduler))
+    label = cfg.label if gripper is None else dataclasses.replace(cfg.label, gripper=str(gripper))
     return dataclasses.replace(
         cfg,
         root=cfg.root if root is None else str(root),
         store=cfg.store if store is None else str(store),
         load=load,
+        label=label,
         run=run,
     )

@@ -119,14 +119,15 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     cfg = _absolute_paths(cfg)
     from gtg_data.labels import load_gripper
 
-    load_gripper(cfg.gripper)  # a bad gripper name/file fails here, once, not in every task
+    # loaded once: a bad gripper fails here, not in every task, and the tasks label with this very object
+    gripper = load_gripper(cfg.label.gripper)
     t_start = perf_counter()
     phases: dict[str, float] = {}
     if cfg.synth.enabled:
         _synthesize_if_needed(cfg)
         phases["synth"] = perf_counter() - t_start
     units = cfg.load.units()
-    ch, lh = cfg.candidate_hash(), cfg.label_hash()
+    ch, lh = cfg.candidate_hash(), cfg.label_hash(gripper)
     writer = sink.open_writer(cfg.store, cfg)
     reports: list[UnitReport] = []
     failures: dict[str, str] = {}
@@ -144,7 +145,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
         if todo:
             t = perf_counter()
             job = UnitJob(cfg=cfg, root=str(cfg.root), store=str(cfg.store), candidate_hash=ch, label_hash=lh,
-                          run_id=run_id, stages=stages)
+                          run_id=run_id, gripper=gripper, stages=stages)
             token = uuid.uuid4().hex[:8]
             with dask_client(workers=cfg.run.workers, scheduler=cfg.run.scheduler or None,
                              memory_limit=cfg.run.memory_limit,

@@ -48,15 +48,17 @@ _MODEL_CACHE: dict = {}  # per worker process: (root, object id, voxel) -> voxel
 _MODEL_CACHE_MAX = 48  # objects kept (a GraspNet scene has <= 20 objects); bounds worker memory
 
 
-def make_labels(grasps, frame, root: str, cfg):
-    """Relabel the candidates with the evaluator's collision and force-closure tests -> LabelResult."""
+def make_labels(grasps, frame, root: str, cfg, gripper):
+    """Relabel the candidates with the evaluator's collision and force-closure tests -> LabelResult.
+
+    `gripper`: cfg.label.gripper as the driver loaded it (once per run; label_hash was computed from it)."""
     from gtg_data.labels import SceneModel, relabel
 
     cache = _MODEL_CACHE.setdefault(str(root), {})
     if len(cache) > _MODEL_CACHE_MAX:
         cache.clear()
     scene = SceneModel.from_frame(frame, _root(root), voxel_size=cfg.label.voxel_size, cache=cache)
-    return relabel(grasps, scene, cfg.label, gripper=cfg.gripper)
+    return relabel(grasps, scene, cfg.label, gripper)
 
 
 def scene_points(frame, cfg) -> np.ndarray:
@@ -83,7 +85,7 @@ class StageFunctions:
 
     load: Callable = load_frame  # (root, scene, camera, frame) -> Frame
     candidates: Callable = make_candidates  # (frame, cfg, seed) -> CandidateSet
-    labels: Callable = make_labels  # (grasps, frame, root, cfg) -> LabelResult
+    labels: Callable = make_labels  # (grasps, frame, root, cfg, gripper) -> LabelResult
     points: Callable = scene_points  # (frame, cfg) -> (P, 3) float32
     graphs: Callable = make_graphs  # (points, grasps, cfg) -> CSRGraphs
 

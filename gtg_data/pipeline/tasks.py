@@ -29,6 +29,7 @@ class UnitJob:
     candidate_hash: str
     label_hash: str
     run_id: str | None = None  # the driver's store-lock run id; a task refuses to write if another run holds the lock
+    gripper: object = None  # cfg.label.gripper loaded once by the driver (a labels.Gripper); label_hash is its digest
     stages: StageFunctions = field(default_factory=StageFunctions)
 
 
@@ -67,7 +68,7 @@ def build_unit(unit: Unit, job: UnitJob) -> UnitReport:
     cands = st.candidates(frame, cfg, unit_seed(cfg.seed, unit))
     times["candidates"] = perf_counter() - t
     t = perf_counter()
-    labels = st.labels(cands.grasps, frame, job.root, cfg)
+    labels = st.labels(cands.grasps, frame, job.root, cfg, job.gripper)
     times["labels"] = perf_counter() - t
     t = perf_counter()
     graphs = st.graphs(st.points(frame, cfg), cands.grasps, cfg)
@@ -89,7 +90,7 @@ def relabel_unit(unit: Unit, job: UnitJob) -> UnitReport:
     grasps = GraspArray(sink.read_candidates(job.store, unit))
     times["load"] = perf_counter() - t
     t = perf_counter()
-    labels = st.labels(grasps, frame, job.root, cfg)
+    labels = st.labels(grasps, frame, job.root, cfg, job.gripper)
     times["labels"] = perf_counter() - t
     _check_lengths(unit, len(grasps), labels=len(labels))
     t = perf_counter()
