@@ -48,10 +48,11 @@ _MODEL_CACHE: dict = {}  # per worker process: (root, object id, voxel) -> voxel
 _MODEL_CACHE_MAX = 48  # objects kept (a GraspNet scene has <= 20 objects); bounds worker memory
 
 
-def make_labels(grasps, frame, root: str, cfg, gripper):
+def make_labels(grasps, frame, root: str, cfg, gripper=None):
     """Relabel the candidates with the evaluator's collision and force-closure tests -> LabelResult.
 
-    `gripper`: cfg.label.gripper as the driver loaded it (once per run; label_hash was computed from it)."""
+    `gripper`: cfg.label.gripper as the driver loaded it (once per run; label_hash was computed from it);
+    None loads it here."""
     from gtg_data.labels import SceneModel, relabel
 
     cache = _MODEL_CACHE.setdefault(str(root), {})
