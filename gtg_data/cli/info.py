@@ -9,7 +9,7 @@ from gtg_data.cameras import CAMERAS
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store import Store, break_lock, read_lock
 from gtg_data.store.index import build_index, build_stats, plot_score_histogram
-from gtg_data.store.lock import is_stale
+from gtg_data.store.lock import STALE_AFTER_S, is_stale
 
 
 def register(subparsers) -> None:
@@ -75,7 +75,7 @@ def run(args) -> int:
     if lock is None:
         print("lock         none")
     else:
-        stale, why = is_stale(lock, 300.0)
+        stale, why = is_stale(lock, STALE_AFTER_S)
         print(f"lock         {lock.describe()}" + (f"  STALE: {why}" if stale else ""))
     for e in failed[: args.failed]:
         print(f"failed       {e['key']}: {e['error']}")

@@ -29,6 +29,7 @@ from gtg_data.ids import parse_ids
 from gtg_data.labels import Gripper, LabelConfig, load_gripper
 from gtg_data.pipeline.units import Unit, enumerate_units
 from gtg_data.store.layout import StoreLayout
+from gtg_data.store.lock import STALE_AFTER_S
 
 CLOUD_MASKS = ("workspace", "objects", "none")
 
@@ -77,7 +78,7 @@ class RunConfig:
     allowed_failures: int = 1  # worker deaths one task may cause before the scheduler gives up (KilledWorker)
     memory_limit: str = "auto"  # per worker process; "auto" = system memory / workers; e.g. "4GiB"
     heartbeat_s: float = 10.0  # how often the store lock's heartbeat is refreshed while running
-    stale_lock_s: float = 300.0  # a lock of another host without heartbeat for this long is taken over
+    stale_lock_s: float = STALE_AFTER_S  # a lock of another host without heartbeat for this long is taken over
     scheduler: str = ""  # tcp://HOST:8786 of an existing cluster; "" = LocalCluster (or DASK_SCHEDULER_ADDRESS)
 
     def __post_init__(self):

@@ -17,6 +17,8 @@ from gtg_data.store.layout import LOCK_FILE
 
 log = logging.getLogger(__name__)
 
+STALE_AFTER_S = 300.0  # a lock without heartbeat for this long is stale (and may be taken over); one value for all
+
 
 @dataclass
 class LockInfo:
@@ -70,7 +72,7 @@ def is_stale(lock: LockInfo, stale_after_s: float) -> tuple[bool, str]:
 class StoreLock:
     """The lock of one writer run: acquire (refuse a live holder, take over a stale one), heartbeat, release."""
 
-    def __init__(self, fs: StoreFS, run_id: str | None = None, stale_after_s: float = 300.0,
+    def __init__(self, fs: StoreFS, run_id: str | None = None, stale_after_s: float = STALE_AFTER_S,
                  heartbeat_s: float = 30.0):
         self.fs = fs
         self.run_id = run_id or uuid.uuid4().hex[:12]

@@ -32,7 +32,7 @@ from gtg_data.store.layout import (
     StoreLayout,
     UnitSpec,
 )
-from gtg_data.store.lock import StoreLock, read_lock
+from gtg_data.store.lock import STALE_AFTER_S, StoreLock, read_lock
 from gtg_data.store.manifest import manifest_path, read_manifest
 from gtg_data.store.meta import StoreMeta, now_iso
 
@@ -82,7 +82,7 @@ class StoreWriter:
     def __init__(self, url, *, pipeline_config=None, source: dict | None = None, gripper=None,
                  layout: StoreLayout | None = None, graph_k: int = 5, graph_max_nodes: int = 140,
                  run_id: str | None = None, allow_config_change: bool = False,
-                 stale_after_s: float = 300.0, heartbeat_s: float = 30.0):
+                 stale_after_s: float = STALE_AFTER_S, heartbeat_s: float = 30.0):
         self.url = str(url)
         self.fs = StoreFS(url)
         self.run_id = run_id
