@@ -39,3 +39,23 @@ def test_console_script_runs():
     proc = subprocess.run([sys.executable, "-m", "gtg_data.cli.main", "--version"], capture_output=True, text=True)
     assert proc.returncode == 0
     assert "gtg-data" in proc.stdout
+
+
+def test_verbose_turns_on_debug_for_gtg_data_loggers_only(tmp_path, capsys):
+    import logging
+
+    gtg, mpl, root = logging.getLogger("gtg_data"), logging.getLogger("matplotlib.font_manager"), logging.getLogger()
+    saved = root.handlers[:], root.level
+    root.handlers = []  # as in a fresh process, so that main's basicConfig takes effect
+    try:
+        assert main(["-v", "info", str(tmp_path / "no-store")]) == 2  # any verb; it fails fast
+        assert gtg.isEnabledFor(logging.DEBUG) and logging.getLogger("gtg_data.pipeline.runner").isEnabledFor(logging.DEBUG)
+        assert not mpl.isEnabledFor(logging.DEBUG)
+        assert main(["info", str(tmp_path / "no-store")]) == 2
+        assert not logging.getLogger("gtg_data.pipeline.runner").isEnabledFor(logging.DEBUG)
+    finally:
+        gtg.setLevel(logging.NOTSET)
+        for h in root.handlers:
+            root.removeHandler(h)
+        root.handlers = saved[0]
+        root.setLevel(saved[1])

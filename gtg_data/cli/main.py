@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="GraspNet-1Billion scenes to relabelled GtG 2.0 graph datasets; training, inference, evaluation.",
     )
     parser.add_argument("--version", action="version", version=f"gtg-data {gtg_data.__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging of gtg-data's own loggers")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in sorted(pkgutil.iter_modules(cli_pkg.__path__), key=lambda m: m.name):
         if mod.name == "main" or mod.name.startswith("_"):
@@ -32,10 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    # -v: DEBUG for gtg_data.* only; third-party DEBUG (matplotlib's font manager, fsspec, ...) stays off
+    logging.getLogger("gtg_data").setLevel(logging.DEBUG if args.verbose else logging.NOTSET)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
