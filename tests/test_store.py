@@ -244,8 +244,9 @@ def test_not_a_store_and_version_errors(tmp_path):
     meta = json.loads(meta_path.read_text())
     meta["format_version"] = "2.0"
     meta_path.write_text(json.dumps(meta))
-    with pytest.raises(StoreError, match="format version 2.0"):
+    with pytest.raises(StoreError, match="format version 2.0") as err:
         Store(url)
+    assert "gtg-data migrate" in str(err.value)  # names the command that converts
     meta["format_version"] = "1.7"  # a newer MINOR version stays readable
     meta_path.write_text(json.dumps(meta))
     assert Store(url).meta.format_version == "1.7"

@@ -12,7 +12,7 @@ import gtg_data
 from gtg_data.config import config_hash
 from gtg_data.errors import SchemaError, StoreError
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.layout import FORMAT_NAME, FORMAT_VERSION, StoreLayout
+from gtg_data.store.layout import FORMAT_NAME, FORMAT_VERSION, MIGRATE_COMMAND, StoreLayout
 
 SOURCE_KINDS = ("real", "synthetic", "unknown")
 UNIT_STATUSES = ("committed", "failed")
@@ -111,7 +111,8 @@ class StoreMeta:
         if major != ours:
             raise StoreError(
                 f"{source}: store format version {data.get('format_version')} is not readable by gtg-data "
-                f"{gtg_data.__version__} (format {FORMAT_VERSION}); convert the store or use a matching gtg-data"
+                f"{gtg_data.__version__} (format {FORMAT_VERSION}); convert it with `{MIGRATE_COMMAND}` "
+                f"(docs/store.md, Format versions) or read it with a gtg-data of format {major}.x"
             )
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - fields)
