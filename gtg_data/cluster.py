@@ -28,7 +28,7 @@ def _quiet_distributed_logs():
 
 
 @contextmanager
-def dask_client(workers: int = 0, scheduler: str | None = None, memory_limit: str = "auto",
+def dask_client(*, workers: int = 0, scheduler: str | None = None, memory_limit: str = "auto",
                 allowed_failures: int = 1, connect_timeout_s: float = 30.0):
     """Yield a distributed Client; closes it (and the LocalCluster it started) on exit.
 

@@ -7,7 +7,7 @@ import sys
 from tqdm.auto import tqdm
 
 
-def progress(iterable=None, total=None, desc: str = "", disable: bool | None = None, unit: str = "it"):
+def progress(iterable=None, *, total=None, desc: str = "", disable: bool | None = None, unit: str = "it"):
     """A tqdm bar on stderr; disabled automatically when stderr is not a TTY (CI logs stay readable)."""
     if disable is None:
         disable = not sys.stderr.isatty()

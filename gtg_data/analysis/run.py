@@ -88,6 +88,7 @@ def run_mismatch(
     root: str | Path,
     scenes,
     out: str | Path,
+    *,
     cameras=("kinect",),
     frames=(0,),
     gripper: str = "full_body",

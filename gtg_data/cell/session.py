@@ -122,7 +122,7 @@ def session_metadata(config: CellConfig, scorer, seed: int, num_scenes: int, obj
     }
 
 
-def run_cell(out_dir: str | Path, num_scenes: int = 5, seed: int = 0, objects: tuple[int, int] = (5, 8),
+def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, objects: tuple[int, int] = (5, 8),
              scorer=None, config: CellConfig | None = None, show_progress: bool = True) -> CellReport:
     """Run a simulated clearing session of `num_scenes` scenes; writes OUT/session.mcap and OUT/attempts.parquet."""
     from dataclasses import replace

@@ -60,7 +60,8 @@ def run(args) -> int:
     if args.image_scale != 1.0:
         config = replace(config, camera=config.camera.scaled(args.image_scale))
     scorer = make_scorer(args.scorer, args.ensemble, HeuristicConfig(gripper=args.gripper))
-    report = run_cell(args.out, args.scenes, args.seed, args.objects, scorer, config)
+    report = run_cell(args.out, num_scenes=args.scenes, seed=args.seed, objects=args.objects, scorer=scorer,
+                      config=config)
     print(format_table(report.scenes))
     print(f"scorer: {report.scorer}; session log: {report.mcap_path}")
     return 0

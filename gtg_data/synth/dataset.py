@@ -72,7 +72,7 @@ def _check_args(num_scenes, frames, cameras, first_scene, config):
     return cams
 
 
-def synthesize(out_root, num_scenes: int = 2, frames: int = 4, seed: int = 0, cameras=CAMERAS, objects_dir=None,
+def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0, cameras=CAMERAS, objects_dir=None,
                noise: bool = True, dense_labels: bool = False, config: SynthConfig | None = None,
                first_scene: int = 0) -> list[int]:
     """Write scenes first_scene .. first_scene+num_scenes-1 under out_root (GraspNet layout, §a.1) and return
