@@ -6,6 +6,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from gtg_data.cameras import CAMERAS
+
 DESCRIPTION = """Ablation of the paper's tab:ablation_studies on a held-out split of a store and its GraspNet
 root: trains (i) one model on inside points only, (ii)+(iii) an ensemble on inside + outside points (member 0
 is the single model of (ii)) on the training scenes, predicts the held-out scenes' frames (ids divisible by
@@ -19,7 +21,7 @@ def register(subparsers) -> None:
     p.add_argument("store", help="graph store built from --root")
     p.add_argument("--root", type=Path, required=True, help="GraspNet root the store was built from")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--camera", choices=("realsense", "kinect"), default="realsense", help="default realsense")
+    p.add_argument("--camera", choices=CAMERAS, default="realsense", help="default realsense")
     p.add_argument("--test-scenes", help="held-out scenes, e.g. '2' (default: the last 10 %% of the store's scenes)")
     p.add_argument("--frame-step", type=int, default=10, help="evaluate frames with id %% step == 0 (default 10)")
     p.add_argument("--epochs", type=int, help="epochs per model (default 500)")

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from gtg_data.cameras import CAMERAS
+
 DESCRIPTION = """Evaluate predictions in the graspnet-baseline dump layout (DUMP/scene_XXXX/<camera>/NNNN.npy,
 (N,17) GraspGroup arrays) with the GraspNet-1Billion protocol: width clip, NMS 3 cm / 30 deg, nearest-object
 assignment, top 10 per object, top-50 cut, collision/empty with the evaluator's gripper, force closure on
@@ -18,7 +20,7 @@ def register(subparsers) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dump", type=Path, help="dump folder holding scene_XXXX/<camera>/NNNN.npy")
     p.add_argument("--root", type=Path, required=True, help="GraspNet root (real or synthesized)")
-    p.add_argument("--camera", choices=("realsense", "kinect"), required=True)
+    p.add_argument("--camera", choices=CAMERAS, required=True)
     sel = p.add_mutually_exclusive_group()
     sel.add_argument("--scenes", help="scene ids, e.g. '100-102,110' (default: every scene of the dump)")
     sel.add_argument("--split", choices=("test_seen", "test_similar", "test_novel", "test", "train"),

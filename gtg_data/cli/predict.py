@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from gtg_data.cameras import CAMERAS
+
 DESCRIPTION = """Predict grasps with a trained ensemble (the run folder of `gtg-data train`). Inputs, one of:
   a dataset frame        --root ROOT --scene S --camera C --frame F   (or --scenes/--frames for many frames)
   a depth image          --depth depth.png --intrinsics K.npy [--mask mask.png] [--factor-depth 1000]
@@ -22,7 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", type=Path, required=True, help="training run folder (holding ensemble.json)")
     p.add_argument("--dump", type=Path, required=True, help="output dump folder")
     p.add_argument("--root", type=Path, help="GraspNet root (real or synthesized)")
-    p.add_argument("--camera", choices=("realsense", "kinect"), default="realsense")
+    p.add_argument("--camera", choices=CAMERAS, default="realsense")
     p.add_argument("--scene", type=int, help="scene id (with --root)")
     p.add_argument("--frame", type=int, help="frame id (with --root and --scene)")
     p.add_argument("--scenes", help="many scenes, e.g. '100-109' (with --root)")

@@ -49,7 +49,7 @@ RESERVED_NAMES = frozenset({"grasp", *CANDIDATE_COLUMNS, *LABEL_COLUMNS, "num_no
 GRAPH_NODE_ARRAYS = ("node_xyz", "node_region", "nbr")
 GRAPH_ROW_ARRAYS = ("n_inside",)  # plus node_ptr (N + 1 rows)
 
-_KEY_RE = re.compile(r"^s(\d{4})_(kinect|realsense)_f(\d{4})$")
+_KEY_RE = re.compile(rf"^s(\d{{4}})_({'|'.join(CAMERAS)})_f(\d{{4}})$")
 
 
 @dataclass(frozen=True, order=True)
