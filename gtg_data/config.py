@@ -59,6 +59,31 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, source: str = "config")
         raise SchemaError(source, str(exc)) from exc
 
 
+def override(cfg: T, values: dict[str, Any]) -> T:
+    """A copy of dataclass `cfg` with `values` applied; the one way CLI flags become configs.
+
+    Keys are field names, dotted for nested configs (`"loader.batch_size"`); a None value is skipped (a flag
+    that was not given). Each changed dataclass is rebuilt with dataclasses.replace, so its __post_init__
+    validates the new values. ValueError for a key that names no field.
+    """
+    names = {f.name for f in dataclasses.fields(cfg)}
+    top: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for key, value in values.items():
+        if value is None:
+            continue
+        head, _, rest = key.partition(".")
+        if head not in names:
+            raise ValueError(f"{type(cfg).__name__} has no field {head!r} (override {key!r})")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            top[head] = value
+    for head, sub in nested.items():
+        top[head] = override(getattr(cfg, head), sub)
+    return dataclasses.replace(cfg, **top) if top else cfg
+
+
 def config_hash(obj) -> str:
     """Short, stable hash of a config (dataclass or dict): sha256 of its canonical JSON, 16 hex digits."""
     d = to_dict(obj) if dataclasses.is_dataclass(obj) else obj

@@ -198,3 +198,17 @@ def test_unknown_gripper_is_refused_before_any_work(tmp_path):
     with pytest.raises((SchemaError, ValueError), match="no_such_gripper"):
         run_pipeline(cfg)
     assert not (tmp_path / "s.zarr").exists()
+
+
+def test_override_is_the_one_flag_to_config_mapping():
+    from gtg_data.config import override
+
+    base = PipelineConfig()
+    cfg = override(base, {"seed": 7, "name": None, "run.workers": 3, "candidates.gpg.num_samples": 11})
+    assert (cfg.seed, cfg.name, cfg.run.workers, cfg.candidates.gpg.num_samples) == (7, base.name, 3, 11)
+    assert cfg.run.retries == base.run.retries and base.seed != 7  # a copy; the rest is kept
+    assert override(base, {"seed": None}) is base
+    with pytest.raises(ValueError, match="no field 'sede'"):
+        override(base, {"sede": 3})
+    with pytest.raises(ValueError, match="load.cameras"):  # the nested config's own validation runs
+        override(base, {"load.cameras": "zed"})

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from gtg_data.cameras import CAMERAS
@@ -36,17 +35,13 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from gtg_data.ablate import AblationConfig, format_table, run_ablation
+    from gtg_data.config import override
     from gtg_data.ids import parse_ids
     from gtg_data.store import open_store
     from gtg_data.train import TrainConfig
 
-    tc = TrainConfig(device=args.device)
-    tc = dataclasses.replace(tc, **{k: v for k, v in {"epochs": args.epochs, "ensemble": args.ensemble}.items()
-                                    if v is not None})
-    if args.batch_size:
-        tc = dataclasses.replace(tc, loader=dataclasses.replace(tc.loader, batch_size=args.batch_size))
-    if args.hidden:
-        tc = dataclasses.replace(tc, model=dataclasses.replace(tc.model, hidden=args.hidden))
+    tc = override(TrainConfig(), {"device": args.device, "epochs": args.epochs, "ensemble": args.ensemble,
+                                  "loader.batch_size": args.batch_size or None, "model.hidden": args.hidden or None})
     cfg = AblationConfig(camera=args.camera, frame_step=args.frame_step, eval_workers=args.eval_workers,
                          test_scenes=parse_ids(args.test_scenes, "--test-scenes") if args.test_scenes else (), train=tc)
     result = run_ablation(open_store(args.store), args.root, args.out, cfg, resume=args.resume)

@@ -42,23 +42,23 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dataclasses import replace
-
     from gtg_data.cell import CellConfig, format_table, make_scorer, run_cell
     from gtg_data.cell.scoring import HeuristicConfig
+    from gtg_data.config import override
 
     if args.max_attempts is not None and args.max_attempts < 1:
         raise ValueError(f"--max-attempts must be >= 1, got {args.max_attempts}")
     if not 0.1 <= args.image_scale <= 1.0:
         raise ValueError(f"--image-scale must be in [0.1, 1], got {args.image_scale}")
-    config = CellConfig(gripper=args.gripper, max_attempts=args.max_attempts)
+    camera_to_base = None
     if args.calibration:
         from gtg_data.capture import load_calibration
 
-        T = load_calibration(args.calibration).camera_to_base
-        config = replace(config, scene=replace(config.scene, camera_to_base=tuple(T.ravel().tolist())))
+        camera_to_base = tuple(load_calibration(args.calibration).camera_to_base.ravel().tolist())
+    config = override(CellConfig(), {"gripper": args.gripper, "max_attempts": args.max_attempts,
+                                     "scene.camera_to_base": camera_to_base})
     if args.image_scale != 1.0:
-        config = replace(config, camera=config.camera.scaled(args.image_scale))
+        config = override(config, {"camera": config.camera.scaled(args.image_scale)})
     scorer = make_scorer(args.scorer, args.ensemble, HeuristicConfig(gripper=args.gripper))
     report = run_cell(args.out, num_scenes=args.scenes, seed=args.seed, objects=args.objects, scorer=scorer,
                       config=config)

@@ -63,17 +63,18 @@ def _scene_ids(args) -> list[int]:
 
 
 def run(args) -> int:
+    from gtg_data.config import override
     from gtg_data.evaluation import EvalConfig, evaluate_dump
     from gtg_data.ids import parse_ids
 
-    config = EvalConfig(
-        gripper=args.gripper,
-        keep_ties=not args.no_ties,
-        collided_in_ranking=not args.drop_collided,
-        empty_points="object" if args.empty_own_object else "all",
-        contact_at_fingertip=not args.contact_at_grasp_point,
-        assign_max_distance=args.max_assign_distance,
-    )
+    config = override(EvalConfig(), {
+        "gripper": args.gripper,
+        "keep_ties": not args.no_ties,
+        "collided_in_ranking": not args.drop_collided,
+        "empty_points": "object" if args.empty_own_object else "all",
+        "contact_at_fingertip": not args.contact_at_grasp_point,
+        "assign_max_distance": args.max_assign_distance,
+    })
     res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
                         workers=args.workers, config=config,
                         on_invalid="skip" if args.skip_invalid else "error")

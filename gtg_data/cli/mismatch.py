@@ -49,14 +49,16 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from gtg_data.analysis import MismatchConfig, run_mismatch
+    from gtg_data.config import override
     from gtg_data.ids import parse_ids
 
     cameras = [c.strip() for c in args.camera.split(",") if c.strip()]
     if not cameras:
         raise ValueError("--camera: no camera given")
-    config = MismatchConfig(sample=args.sample, sampling=args.sampling, valid_fraction=args.valid_fraction,
-                            seed=args.seed, fric_thresh=args.fric_thresh, chunk=args.chunk,
-                            frames_per_unit=args.frames_per_unit, x_axis=args.x_axis)
+    config = override(MismatchConfig(), {
+        "sample": args.sample, "sampling": args.sampling, "valid_fraction": args.valid_fraction, "seed": args.seed,
+        "fric_thresh": args.fric_thresh, "chunk": args.chunk, "frames_per_unit": args.frames_per_unit,
+        "x_axis": args.x_axis})
     if args.workers < 0:
         raise ValueError(f"--workers must be >= 0, got {args.workers}")
     s = run_mismatch(args.root, list(parse_ids(args.scenes, "--scenes")), args.out, cameras=cameras,

@@ -56,6 +56,7 @@ def _single_out(args, grasps, points, scene: int, frame: int, camera: str) -> di
 def run(args) -> int:
     import numpy as np
 
+    from gtg_data.config import override
     from gtg_data.ids import parse_ids
     from gtg_data.predict import (
         PredictConfig,
@@ -75,8 +76,8 @@ def run(args) -> int:
     members = parse_ids(args.members, "--members") if args.members else None
     ens = load_trained_ensemble(args.model, map_location=device, members=members).to(device)
     inside_only = bool(manifest["config"]["loader"].get("inside_only", False))
-    cfg = PredictConfig(batch_size=args.batch_size, seed=args.seed, device=args.device, inside_only=inside_only,
-                        plot_top=args.plot_top)
+    cfg = override(PredictConfig(), {"batch_size": args.batch_size, "seed": args.seed, "device": args.device,
+                                     "inside_only": inside_only, "plot_top": args.plot_top})
     pcfg = resolve_pipeline_config(args.recipe, manifest)
     if args.root:
         if args.scenes:

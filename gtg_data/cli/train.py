@@ -39,24 +39,19 @@ def register(subparsers) -> None:
 
 def build_config(args):
     """TrainConfig from --config and the flags (flags win)."""
-    import dataclasses
-
-    from gtg_data.config import from_dict, load_toml
+    from gtg_data.config import from_dict, load_toml, override
     from gtg_data.train import TrainConfig
 
     cfg = TrainConfig()
     if args.config:
         cfg = from_dict(TrainConfig, load_toml(args.config).get("train", {}), f"{args.config}[train]")
-    top = {k: v for k, v in {"epochs": args.epochs, "ensemble": args.ensemble, "lr": args.lr, "seed": args.seed,
-                             "num_workers": args.workers, "device": args.device}.items() if v is not None}
-    loader = {k: v for k, v in {"batch_size": args.batch_size, "resample_every": args.resample_every,
-                                "num_collision": args.num_collision,
-                                "num_low_quality": args.num_low_quality}.items() if v is not None}
-    if args.inside_only:
-        loader["inside_only"] = True
-    model = {"hidden": args.hidden} if args.hidden is not None else {}
-    return dataclasses.replace(cfg, **top, loader=dataclasses.replace(cfg.loader, **loader),
-                               model=dataclasses.replace(cfg.model, **model))
+    return override(cfg, {
+        "epochs": args.epochs, "ensemble": args.ensemble, "lr": args.lr, "seed": args.seed,
+        "num_workers": args.workers, "device": args.device,
+        "loader.batch_size": args.batch_size, "loader.resample_every": args.resample_every,
+        "loader.num_collision": args.num_collision, "loader.num_low_quality": args.num_low_quality,
+        "loader.inside_only": True if args.inside_only else None, "model.hidden": args.hidden,
+    })
 
 
 def run(args) -> int:

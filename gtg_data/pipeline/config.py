@@ -15,14 +15,13 @@ still read into it.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.candidates import DualCloudConfig
-from gtg_data.config import config_hash, from_dict, load_toml, to_dict
+from gtg_data.config import config_hash, from_dict, load_toml, override, to_dict
 from gtg_data.errors import SchemaError
 from gtg_data.graphs import GraphConfig
 from gtg_data.ids import parse_ids
@@ -212,26 +211,12 @@ def load_recipe(path: str | Path) -> PipelineConfig:
 
 def with_overrides(cfg: PipelineConfig, *, root=None, store=None, scenes=None, cameras=None, frames=None,
                    workers=None, scheduler=None, gripper=None) -> PipelineConfig:
-    """A copy of `cfg` with the CLI's overrides applied (None = keep the recipe's value)."""
-    load = cfg.load
-    if scenes is not None or cameras is not None or frames is not None:
-        load = LoadConfig(
-            scenes=load.scenes if scenes is None else scenes,
-            cameras=load.cameras if cameras is None else cameras,
-            frames=load.frames if frames is None else frames,
-            cloud_mask=load.cloud_mask,
-            cloud_voxel_size=load.cloud_voxel_size,
-        )
-    run = cfg.run
-    if workers is not None or scheduler is not None:
-        run = dataclasses.replace(run, workers=run.workers if workers is None else int(workers),
-                                  scheduler=run.scheduler if scheduler is None else str(scheduler))
-    label = cfg.label if gripper is None else dataclasses.replace(cfg.label, gripper=str(gripper))
-    return dataclasses.replace(
-        cfg,
-        root=cfg.root if root is None else str(root),
-        store=cfg.store if store is None else str(store),
-        load=load,
-        label=label,
-        run=run,
-    )
+    """A copy of `cfg` with the flags of `gtg-data run` / `demo` applied (None = keep the recipe's value)."""
+    def text(v):
+        return None if v is None else str(v)
+
+    return override(cfg, {
+        "root": text(root), "store": text(store), "load.scenes": scenes, "load.cameras": cameras,
+        "load.frames": frames, "run.workers": None if workers is None else int(workers),
+        "run.scheduler": text(scheduler), "label.gripper": text(gripper),
+    })
