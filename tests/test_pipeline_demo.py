@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import cv2
@@ -92,24 +93,54 @@ def test_run_cli_rejects_bad_arguments(tmp_path, capsys):
 
 
 def test_demo_train_step_wiring(demo_out, monkeypatch):
-    """The train -> predict -> evaluate step calls the three verbs on the demo's store, root and frames."""
-    import gtg_data.cli.main as cli_main_mod
-    from gtg_data.cli.demo import DemoTrainConfig, train_predict_evaluate
+    """The train -> predict -> evaluate step calls the library on the demo's store, root and frames."""
+    import gtg_data.evaluation as evaluation
+    import gtg_data.predict as predict
+    import gtg_data.train as train
+    from gtg_data.demo import DemoTrainConfig, train_predict_evaluate
+    from gtg_data.errors import GtgDataError
 
     out, _ = demo_out
-    calls = []
-    monkeypatch.setattr(cli_main_mod, "main", lambda argv: calls.append(list(argv)) or 0)
+    calls = {}
+
+    class FakeEnsemble:
+        def to(self, device):
+            return self
+
+    def fake_train(store, model, cfg, resume=False, show_progress=True):
+        calls["train"] = (store.url, model, cfg, resume)
+        return {"members": [{"index": 0, "best_val_mse": 0.1, "best_epoch": 0}]}
+
+    def fake_predict(root, scenes, camera, frames, ens, pcfg, dump, config, device=None):
+        calls["predict"] = (root, scenes, camera, frames, dump, config.plot_top)
+        return [{"scene": 0}]
+
+    def fake_evaluate(dump, root, camera, scenes, frames):
+        calls["evaluate"] = (dump, root, camera, scenes, frames)
+        return {"scenes": {}, "splits": {}, "overall": {"ap": 0.5}, "frames": []}
+
+    monkeypatch.setattr(train, "train_ensemble", fake_train)
+    monkeypatch.setattr(train, "load_trained_ensemble", lambda path, map_location=None: FakeEnsemble())
+    monkeypatch.setattr(predict, "predict_frames", fake_predict)
+    monkeypatch.setattr(evaluation, "evaluate_dump", fake_evaluate)
     cfg = demo_mod.demo_config(out, num_scenes=1, cameras="kinect")
-    assert train_predict_evaluate(cfg, out, DemoTrainConfig(epochs=1, camera="kinect")) == 0
-    assert [c[0] for c in calls] == ["train", "predict", "evaluate"]
-    train, predict, evaluate = calls
-    assert train[1] == str(cfg.store) and train[train.index("--epochs") + 1] == "1"
-    assert predict[predict.index("--root") + 1] == str(cfg.root) and predict[predict.index("--scenes") + 1] == "0"
-    assert evaluate[1] == predict[predict.index("--dump") + 1]
-    # a failing step stops the demo with its exit status
+    res = train_predict_evaluate(cfg, out, DemoTrainConfig(epochs=1, camera="kinect"), show_progress=False)
+    store_url, model, train_cfg, resume = calls["train"]
+    assert store_url == str(cfg.store) and model == out / "model" and train_cfg.epochs == 1 and not resume
+    assert train_cfg.loader.batch_size == DemoTrainConfig().batch_size
+    assert calls["predict"] == (cfg.root, [0], "kinect", [0], out / "dump", 0)
+    assert calls["evaluate"] == (out / "dump", cfg.root, "kinect", [0], [0])
+    assert json.loads((out / "eval_kinect.json").read_text())["overall"]["ap"] == 0.5 == res["evaluate"]["overall"]["ap"]
+    # a failing step stops the demo: no evaluation after a failed prediction
     calls.clear()
-    monkeypatch.setattr(cli_main_mod, "main", lambda argv: calls.append(list(argv)) or (3 if argv[0] == "predict" else 0))
-    assert train_predict_evaluate(cfg, out) == 3 and [c[0] for c in calls] == ["train", "predict"]
+
+    def broken(*a, **k):
+        raise GtgDataError("predict failed")
+
+    monkeypatch.setattr(predict, "predict_frames", broken)
+    with pytest.raises(GtgDataError, match="predict failed"):
+        train_predict_evaluate(cfg, out, show_progress=False)
+    assert "train" in calls and "evaluate" not in calls
 
 
 def test_real_relabel_only_rerun(demo_out, tmp_path):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib.util
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 
 from gtg_data.cameras import CAMERAS
@@ -38,9 +37,11 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from gtg_data.cli.main import main as cli_main
     from gtg_data.pipeline import run_pipeline
     from gtg_data.pipeline.demo import demo_config
+    from gtg_data.store import open_store
+    from gtg_data.store.index import plot_score_histogram
+    from gtg_data.store.summary import current_stats, format_summary
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -49,61 +50,41 @@ def run(args) -> int:
     summary = run_pipeline(cfg, force=args.force)
     print(summary.format())
     print()
-    rc = cli_main(["info", str(cfg.store), "--histogram", str(out / "score_histogram.png")])
+    store = open_store(str(cfg.store))
+    stats, from_file = current_stats(store)
+    histogram = out / "score_histogram.png"
+    plot_score_histogram(stats, histogram, title=f"Score distribution per camera: {cfg.store}")
+    print(format_summary(store, stats, from_file, name=str(cfg.store)))
+    print(f"histogram    {histogram}")
     if not summary.ok:
         return 1
-    if rc:
-        return rc
     if args.no_train:
         return 0
     if not _train_available():
-        print("train/predict/evaluate commands are not installed; stopping after the store")
+        print("train/predict/evaluate are not installed; stopping after the store")
         return 0
     if args.force:  # a rebuilt store needs a new model: the old training run could not be resumed on it
         for name in ("model", "dump"):
             if (out / name).is_dir():
                 shutil.rmtree(out / name)
-    return train_predict_evaluate(cfg, out, DemoTrainConfig(camera=args.eval_camera))
+    from gtg_data.demo import DemoTrainConfig, train_predict_evaluate
+    from gtg_data.evaluation import format_results
+
+    tc = DemoTrainConfig(camera=args.eval_camera)
+    print(f"\n== demo: train {tc.ensemble} models x {tc.epochs} epochs -> predict {tc.camera} -> evaluate")
+    res = train_predict_evaluate(cfg, out, tc)
+    members = ", ".join(f"member {m['index']}: best val MSE {_num(m['best_val_mse'])} (epoch {m['best_epoch']})"
+                        for m in res["train"]["members"])
+    print(f"model        {out / 'model'} ({members})")
+    print(f"dump         {out / 'dump'} ({len(res['predict'])} frames)")
+    print(format_results(res["evaluate"]))
+    print(f"wrote {out / f'eval_{tc.camera}.json'}")
+    return 0
 
 
-@dataclass(frozen=True)
-class DemoTrainConfig:
-    """The demo's tiny training -> prediction -> evaluation (seconds, not the paper's hours)."""
-
-    epochs: int = 3  # demo: 3 epochs per model (paper: 500)
-    ensemble: int = 2  # demo: 2 models (paper: 5)
-    batch_size: int = 64  # graphs per batch (paper: 256; smaller for the tiny store)
-    num_collision: int = 150  # collision graphs per epoch set (the demo store has ~550)
-    num_low_quality: int = 40  # low-quality graphs per epoch set (the demo store has ~120)
-    camera: str = "kinect"  # camera predicted and evaluated
-    seed: int = 0
+def _num(v) -> str:
+    return "-" if v is None else f"{v:.4f}"
 
 
 def _train_available() -> bool:
-    return all(importlib.util.find_spec(f"gtg_data.cli.{m}") is not None for m in ("train", "predict", "evaluate"))
-
-
-def train_predict_evaluate(cfg, out: Path, tc: DemoTrainConfig = DemoTrainConfig()) -> int:
-    """`gtg-data train` on the demo store -> `gtg-data predict` on its frames -> `gtg-data evaluate` (AP)."""
-    from gtg_data.cli.main import main as cli_main
-
-    scenes = ",".join(str(s) for s in cfg.load.scenes)
-    frames = ",".join(str(f) for f in cfg.load.frames)
-    model, dump = out / "model", out / "dump"
-    steps = [
-        ("train", ["train", str(cfg.store), "--out", str(model), "--epochs", str(tc.epochs), "--ensemble",
-                   str(tc.ensemble), "--batch-size", str(tc.batch_size), "--num-collision", str(tc.num_collision),
-                   "--num-low-quality", str(tc.num_low_quality), "--seed", str(tc.seed)]
-         + (["--resume"] if (model / "ensemble.json").exists() else [])),
-        ("predict", ["predict", "--model", str(model), "--dump", str(dump), "--root", str(cfg.root), "--camera",
-                     tc.camera, "--scenes", scenes, "--frames", frames, "--plot-top", "0", "--seed", str(tc.seed)]),
-        ("evaluate", ["evaluate", str(dump), "--root", str(cfg.root), "--camera", tc.camera, "--scenes", scenes,
-                      "--frames", frames, "--out", str(out / f"eval_{tc.camera}.json")]),
-    ]
-    for name, argv in steps:
-        print(f"\n== demo: gtg-data {' '.join(argv)}")
-        rc = cli_main(argv)
-        if rc:
-            print(f"demo: `gtg-data {name}` failed with exit status {rc}")
-            return rc
-    return 0
+    return all(importlib.util.find_spec(f"gtg_data.{m}") is not None for m in ("train", "predict", "evaluation"))

@@ -64,7 +64,7 @@ def _scene_ids(args) -> list[int]:
 
 def run(args) -> int:
     from gtg_data.config import override
-    from gtg_data.evaluation import EvalConfig, evaluate_dump
+    from gtg_data.evaluation import EvalConfig, evaluate_dump, format_results
     from gtg_data.ids import parse_ids
 
     config = override(EvalConfig(), {
@@ -78,15 +78,7 @@ def run(args) -> int:
     res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
                         workers=args.workers, config=config,
                         on_invalid="skip" if args.skip_invalid else "error")
-    print(f"{'scene':>8} {'frames':>6} {'AP':>8} {'AP0.8':>8} {'AP0.4':>8}")
-    for sid, s in res["scenes"].items():
-        print(f"{sid:>8} {s['num_frames']:>6} {100 * s['ap']:8.2f} {100 * s['ap_0.8']:8.2f} {100 * s['ap_0.4']:8.2f}")
-    for name, s in res["splits"].items():
-        print(f"{name:>12} ({s['num_scenes']} scenes) AP {100 * s['ap']:.2f}  AP0.8 {100 * s['ap_0.8']:.2f}  "
-              f"AP0.4 {100 * s['ap_0.4']:.2f}")
-    o = res["overall"]
-    print(f"overall ({len(res['frames'])} frames): AP {100 * o['ap']:.2f}  AP0.8 {100 * o['ap_0.8']:.2f}  "
-          f"AP0.4 {100 * o['ap_0.4']:.2f}")
+    print(format_results(res))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(args.out.suffix + ".tmp")

@@ -5,11 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from gtg_data.cameras import CAMERAS
-from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store import Store, break_lock, read_lock
-from gtg_data.store.index import build_index, build_stats, plot_score_histogram
-from gtg_data.store.lock import STALE_AFTER_S, is_stale
+from gtg_data.store import Store, break_lock
+from gtg_data.store.index import plot_score_histogram
+from gtg_data.store.summary import current_stats, format_summary
 
 
 def register(subparsers) -> None:
@@ -30,57 +28,18 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _current_stats(store: Store) -> tuple[dict, bool]:
-    """stats.json if it matches the committed units, else statistics computed now (second value: from file)."""
-    try:
-        stats = store.stats()
-        if stats["graphs"] == store.num_graphs and stats["units"]["committed"] == len(store.units):
-            return stats, True
-    except Exception:  # absent or outdated stats.json: recompute
-        pass
-    return build_stats(store, build_index(store)), False
-
-
 def run(args) -> int:
     store = Store(args.store)
     if args.break_lock:
         held = break_lock(store.fs)
         print(f"removed the lock of {held.describe()}" if held else "no lock to remove")
-    stats, from_file = _current_stats(store)
+    stats, from_file = current_stats(store)
     if args.histogram:
         plot_score_histogram(stats, args.histogram, title=f"Score distribution per camera: {args.store}")
     if args.json:
         print(json.dumps(stats, indent=2))
         return 0
-    m = store.meta
-    manifest = store.manifest()
-    failed = [e for e in manifest.values() if e["status"] == "failed"]
-    size = store.size_bytes()
-    print(f"store        {args.store}")
-    print(f"format       {m.format_version} (written by gtg-data {m.code_version}); created {m.created}, "
-          f"updated {m.updated}")
-    print(f"source       {m.source['root'] or '?'} ({m.source['kind']}); config hash {m.config_hash}")
-    print(f"units        {len(store.units)} committed, {len(failed)} failed")
-    print(f"graphs       {store.num_graphs:,}; size on disk {size / 2**20:,.1f} MiB"
-          + ("" if from_file else "  (stats computed now: run finalize to refresh stats.json)"))
-    header = f"{'class':<13}" + "".join(f"{c:>12}" for c in (*CAMERAS, "all"))
-    print(header)
-    for name in CLASS_NAMES.values():
-        row = [stats["class_counts"][c][name] for c in (*CAMERAS, "all")]
-        print(f"{name:<13}" + "".join(f"{v:>12,}" for v in row))
-    npg = stats["nodes_per_graph"]
-    print(f"nodes/graph  mean {npg['mean']:.1f} (inside {npg['mean_inside']:.1f}, outside {npg['mean_outside']:.1f}), "
-          f"min {npg['min']}, max {npg['max']}, empty graphs {npg['empty_graphs']}")
-    lock = read_lock(store.fs)
-    if lock is None:
-        print("lock         none")
-    else:
-        stale, why = is_stale(lock, STALE_AFTER_S)
-        print(f"lock         {lock.describe()}" + (f"  STALE: {why}" if stale else ""))
-    for e in failed[: args.failed]:
-        print(f"failed       {e['key']}: {e['error']}")
-    if len(failed) > args.failed:
-        print(f"failed       ... and {len(failed) - args.failed} more")
+    print(format_summary(store, stats, from_file, name=args.store, failed=args.failed))
     if args.histogram:
         print(f"histogram    {args.histogram}")
     return 0

@@ -3,7 +3,7 @@
 from gtg_data.evaluation.ap import ap_summary, precision_matrix
 from gtg_data.evaluation.dump import dump_path, read_dump_file
 from gtg_data.evaluation.protocol import EvalConfig, FrameResult, cut_top_k, evaluate_frame, top_per_group
-from gtg_data.evaluation.runner import evaluate_dump, summarise
+from gtg_data.evaluation.runner import evaluate_dump, format_results, summarise
 
 __all__ = [
     "EvalConfig",
@@ -13,6 +13,7 @@ __all__ = [
     "dump_path",
     "evaluate_dump",
     "evaluate_frame",
+    "format_results",
     "precision_matrix",
     "read_dump_file",
     "summarise",

@@ -57,6 +57,21 @@ def run_task(task: FrameTask) -> dict:
     return {"scene": task.scene_id, "frame": task.frame_id, **res.to_dict()}
 
 
+def format_results(res: dict) -> str:
+    """The AP table of evaluate_dump's result: one row per scene, then the splits and the overall figures."""
+    lines = [f"{'scene':>8} {'frames':>6} {'AP':>8} {'AP0.8':>8} {'AP0.4':>8}"]
+    for sid, s in res["scenes"].items():
+        lines.append(f"{sid:>8} {s['num_frames']:>6} {100 * s['ap']:8.2f} {100 * s['ap_0.8']:8.2f} "
+                     f"{100 * s['ap_0.4']:8.2f}")
+    for name, s in res["splits"].items():
+        lines.append(f"{name:>12} ({s['num_scenes']} scenes) AP {100 * s['ap']:.2f}  AP0.8 {100 * s['ap_0.8']:.2f}  "
+                     f"AP0.4 {100 * s['ap_0.4']:.2f}")
+    o = res["overall"]
+    lines.append(f"overall ({len(res['frames'])} frames): AP {100 * o['ap']:.2f}  AP0.8 {100 * o['ap_0.8']:.2f}  "
+                 f"AP0.4 {100 * o['ap_0.4']:.2f}")
+    return "\n".join(lines)
+
+
 def summarise(frames: list[dict], config: EvalConfig) -> dict:
     """Scene, split and overall AP from per-frame records (plain means of the precision matrices)."""
     from gtg_data.graspnet import SPLITS

@@ -1,0 +1,52 @@
+"""The text summary of a store that `gtg-data info` prints (and the demo after building its store)."""
+
+from __future__ import annotations
+
+from gtg_data.cameras import CAMERAS
+from gtg_data.label_classes import CLASS_NAMES
+from gtg_data.store.index import build_index, build_stats
+from gtg_data.store.lock import STALE_AFTER_S, is_stale, read_lock
+
+
+def current_stats(store) -> tuple[dict, bool]:
+    """stats.json if it matches the committed units, else statistics computed now (second value: from file)."""
+    try:
+        stats = store.stats()
+        if stats["graphs"] == store.num_graphs and stats["units"]["committed"] == len(store.units):
+            return stats, True
+    except Exception:  # absent or outdated stats.json: recompute
+        pass
+    return build_stats(store, build_index(store)), False
+
+
+def format_summary(store, stats: dict, from_file: bool, *, name: str | None = None, failed: int = 10) -> str:
+    """Format, source, units, graphs per class and camera, nodes per graph, lock and up to `failed` failures."""
+    m = store.meta
+    bad = [e for e in store.manifest().values() if e["status"] == "failed"]
+    size = store.size_bytes()
+    lines = [
+        f"store        {name or store.url}",
+        f"format       {m.format_version} (written by gtg-data {m.code_version}); created {m.created}, "
+        f"updated {m.updated}",
+        f"source       {m.source['root'] or '?'} ({m.source['kind']}); config hash {m.config_hash}",
+        f"units        {len(store.units)} committed, {len(bad)} failed",
+        f"graphs       {store.num_graphs:,}; size on disk {size / 2**20:,.1f} MiB"
+        + ("" if from_file else "  (stats computed now: run finalize to refresh stats.json)"),
+        f"{'class':<13}" + "".join(f"{c:>12}" for c in (*CAMERAS, "all")),
+    ]
+    for cls in CLASS_NAMES.values():
+        row = [stats["class_counts"][c][cls] for c in (*CAMERAS, "all")]
+        lines.append(f"{cls:<13}" + "".join(f"{v:>12,}" for v in row))
+    npg = stats["nodes_per_graph"]
+    lines.append(f"nodes/graph  mean {npg['mean']:.1f} (inside {npg['mean_inside']:.1f}, outside "
+                 f"{npg['mean_outside']:.1f}), min {npg['min']}, max {npg['max']}, empty graphs {npg['empty_graphs']}")
+    lock = read_lock(store.fs)
+    if lock is None:
+        lines.append("lock         none")
+    else:
+        stale, why = is_stale(lock, STALE_AFTER_S)
+        lines.append(f"lock         {lock.describe()}" + (f"  STALE: {why}" if stale else ""))
+    lines += [f"failed       {e['key']}: {e['error']}" for e in bad[:failed]]
+    if len(bad) > failed:
+        lines.append(f"failed       ... and {len(bad) - failed} more")
+    return "\n".join(lines)
