@@ -8,7 +8,6 @@ Three configurations, scored with the GraspNet AP protocol (gtg_data.evaluation)
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 from dataclasses import dataclass, field
@@ -16,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gtg_data.config import to_dict
+from gtg_data.config import override, to_dict
 from gtg_data.train.config import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -93,7 +92,7 @@ def run_ablation(store, root, out, config: AblationConfig | None = None, resume:
     log.info("ablation: training scenes %s, test scenes %s, %s frames %s", train_scenes, test_scenes,
              config.camera, frames)
     train_ensemble(store, out / "ensemble", tc, resume=resume, scenes=train_scenes, show_progress=show_progress)
-    inside_cfg = dataclasses.replace(tc, ensemble=1, loader=dataclasses.replace(tc.loader, inside_only=True))
+    inside_cfg = override(tc, {"ensemble": 1, "loader.inside_only": True})
     train_ensemble(store, out / "inside_only", inside_cfg, resume=resume, scenes=train_scenes,
                    show_progress=show_progress)
     ens = load_trained_ensemble(out / "ensemble")

@@ -11,7 +11,7 @@ import logging
 from pathlib import Path
 
 import gtg_data
-from gtg_data.config import tomllib
+from gtg_data.config import override, tomllib
 from gtg_data.pipeline.config import PipelineConfig, config_from_recipe_dict, load_recipe, with_overrides
 
 log = logging.getLogger(__name__)
@@ -60,8 +60,6 @@ def demo_recipe() -> tuple[PipelineConfig, str]:
 def demo_config(out: str | Path, *, num_scenes: int | None = None, cameras=None, workers: int | None = None,
                 scheduler: str | None = None) -> PipelineConfig:
     """The demo recipe pointed at out/graspnet (synthesized root) and out/store.zarr, with optional overrides."""
-    import dataclasses
-
     cfg, source = demo_recipe()
     log.info("demo recipe: %s", source)
     out = Path(out)
@@ -69,7 +67,7 @@ def demo_config(out: str | Path, *, num_scenes: int | None = None, cameras=None,
     if num_scenes is not None:
         if int(num_scenes) < 1:
             raise ValueError(f"--scenes must be >= 1, got {num_scenes}")
-        cfg = dataclasses.replace(cfg, synth=dataclasses.replace(cfg.synth, num_scenes=int(num_scenes)))
+        cfg = override(cfg, {"synth.num_scenes": int(num_scenes)})
         scenes = f"0-{int(num_scenes) - 1}"
     return with_overrides(cfg, root=out / "graspnet", store=out / "store.zarr", scenes=scenes, cameras=cameras,
                           workers=workers, scheduler=scheduler)
