@@ -6,25 +6,15 @@ streaming loader is tested against.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from gtg_data.cameras import CAMERAS
 from gtg_data.errors import StoreError
 from gtg_data.label_classes import class_of_score
 from gtg_data.loader.csr import CSRBlock, take_graphs
+from gtg_data.store.reader import UnitInfo
 
-
-@dataclass(frozen=True)
-class MemoryUnit:
-    """One unit (scene x camera x frame) of an in-memory store, like gtg_data.store's UnitInfo."""
-
-    key: str
-    scene: int
-    camera: str
-    frame: int
-    num_graphs: int
-    row_start: int
+MemoryUnit = UnitInfo  # the store's unit type: one unit key type for stores on disk and in memory
 
 
 class InMemoryStore:
@@ -54,7 +44,7 @@ class InMemoryStore:
         self.chunk_graphs = int(chunk_graphs)
         self.units = self._make_units()
 
-    def _make_units(self) -> list[MemoryUnit]:
+    def _make_units(self) -> list[UnitInfo]:
         n = self.num_graphs
         if n == 0:
             return []
@@ -62,8 +52,8 @@ class InMemoryStore:
         change = np.flatnonzero((sc[1:] != sc[:-1]) | (fr[1:] != fr[:-1]) | (cam[1:] != cam[:-1])) + 1
         starts = np.concatenate([[0], change])
         stops = np.concatenate([change, [n]])
-        units = [MemoryUnit(f"scene_{int(sc[a]):04d}/{cam[a]}/{int(fr[a]):04d}", int(sc[a]), str(cam[a]),
-                            int(fr[a]), int(b - a), int(a)) for a, b in zip(starts, stops)]
+        names = cam if cam.dtype.kind in "OSU" else np.asarray(CAMERAS)[cam.astype(np.int64)]  # codes: a store's column
+        units = [UnitInfo(int(sc[a]), str(names[a]), int(fr[a]), int(b - a), int(a)) for a, b in zip(starts, stops)]
         if len({u.key for u in units}) != len(units):
             raise StoreError("InMemoryStore: graphs of one (scene, camera, frame) unit are not contiguous")
         return units

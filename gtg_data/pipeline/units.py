@@ -3,26 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 
-from gtg_data.cameras import CAMERAS
-from gtg_data.store.layout import unit_key
+from gtg_data.store.layout import UnitSpec
 
-
-@dataclass(frozen=True, order=True)
-class Unit:
-    """One task of the pipeline: frame `frame` of camera `camera` in scene `scene`."""
-
-    scene: int
-    camera: str
-    frame: int
-
-    @property
-    def key(self) -> str:
-        """Store key of this unit (gtg_data.store's canonical form): `s0003_kinect_f0000`."""
-        return unit_key(self.scene, self.camera, self.frame)
+Unit = UnitSpec  # a task of the pipeline is one unit of the store: one unit key type (scene, camera, frame, .key)
 
 
 def unit_seed(recipe_seed: int, unit: Unit) -> int:
@@ -30,8 +16,7 @@ def unit_seed(recipe_seed: int, unit: Unit) -> int:
 
     Independent of the order or the worker a unit runs on, so a resumed run equals an uninterrupted one.
     """
-    cam = CAMERAS.index(unit.camera) if unit.camera in CAMERAS else sum(map(ord, unit.camera))
-    ss = np.random.SeedSequence([int(recipe_seed), int(unit.scene), cam, int(unit.frame)])
+    ss = np.random.SeedSequence([int(recipe_seed), int(unit.scene), unit.camera_code, int(unit.frame)])
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 

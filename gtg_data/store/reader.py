@@ -28,13 +28,9 @@ GRAPH_COLUMNS = ("num_nodes", "n_inside")
 
 
 @dataclass(frozen=True)
-class UnitInfo:
-    """A committed unit: its key and position in the global graph order."""
+class UnitInfo(UnitSpec):
+    """A committed unit: its key type (scene, camera, frame; `.key`) plus its place in the global graph order."""
 
-    key: str
-    scene: int
-    camera: str
-    frame: int
     num_graphs: int
     row_start: int  # global id of its first graph
     num_nodes: int = 0
@@ -185,10 +181,10 @@ class Store:
         """Re-read the manifest (units committed since opening become visible)."""
         self._manifest = read_manifest(self.fs)
         units, start = [], 0
-        for key, e in self._manifest.items():
+        for e in self._manifest.values():
             if e["status"] != "committed":
                 continue
-            units.append(UnitInfo(key, e["scene"], e["camera"], e["frame"], e["num_graphs"], start,
+            units.append(UnitInfo(e["scene"], e["camera"], e["frame"], e["num_graphs"], start,
                                   e["num_nodes"], e["label_hash"]))
             start += e["num_graphs"]
         self._units = units
