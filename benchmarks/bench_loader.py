@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import resource
-import sys
 import tempfile
 import time
 import tracemalloc
@@ -17,41 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-
-def write_store(path: Path, n_graphs: int, per_unit: int, seed: int = 0):
-    """Random CSR graphs (10..140 nodes, k = 5) with paper-like class shares, written unit by unit."""
-    from gtg_data.graphs import CSRGraphs
-    from gtg_data.label_classes import class_of_score
-    from gtg_data.store import StoreWriter, open_store
-
-    rng = np.random.default_rng(seed)
-    w = StoreWriter(str(path), source={"root": "", "kind": "synthetic"})
-    n_units = -(-n_graphs // per_unit)
-    for s in range(n_units):
-        n = min(per_unit, n_graphs - s * per_unit)
-        counts = rng.integers(10, 141, n)
-        ptr = np.zeros(n + 1, np.int64)
-        np.cumsum(counts, out=ptr[1:])
-        m = int(ptr[-1])
-        gid = np.repeat(np.arange(n), counts)
-        local = np.arange(m) - ptr[gid]
-        n_in = (counts * 0.5).astype(np.int64)
-        region = (local >= n_in[gid]).astype(np.uint8)
-        nbr = ((local[:, None] + rng.integers(1, 1 << 20, (m, 5))) % counts[gid][:, None]).astype(np.uint8)
-        g = CSRGraphs(rng.normal(0, 0.03, (m, 3)).astype(np.float32), region, nbr, ptr, n_in)
-        u = rng.random(n)  # ~5 % feasible, 25 % low quality, 70 % collision (a strongly imbalanced store)
-        score = np.where(u < 0.05, rng.uniform(0, 1, n), np.where(u < 0.30, -0.5, -1.0)).astype(np.float32)
-        labels = {"score": score, "cls": class_of_score(score), "mu_min": np.full(n, np.inf, np.float32),
-                  "object_id": np.zeros(n, np.int32), "collision": score == -1.0, "empty": np.zeros(n, bool),
-                  "part": np.full(n, -1, np.int8)}
-        grasps = np.zeros((n, 17), np.float32)
-        grasps[:, [4, 8, 12]] = 1
-        w.write_unit((s % 190, "kinect" if s // 190 % 2 == 0 else "realsense", s // 380), grasps, None, labels, g)
-    w.finalize(show_progress=False)
-    return open_store(str(path))
 
 
 def bench_stream(store, cfg, epochs: int, trace: bool = False) -> tuple[list[float], int, float]:
@@ -113,10 +77,13 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     from gtg_data.loader import LoaderConfig
+    from gtg_data.testing.graphs import write_random_store
 
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        store = write_store(Path(d) / "bench.zarr", args.graphs, args.per_unit)
+        # ~5 % feasible, 25 % low quality, 70 % collision: a strongly imbalanced store
+        store = write_random_store(Path(d) / "bench.zarr", units=-(-args.graphs // args.per_unit),
+                                   per_unit=args.per_unit, feasible=0.05, low=0.25, finalize=True)
         print(f"store: {store.num_graphs} graphs, {store.size_bytes() / 2**20:.0f} MiB on disk, "
               f"chunk_graphs {store.chunk_graphs}, written in {time.perf_counter() - t0:.1f} s")
         cfg = LoaderConfig(batch_size=args.batch_size)

@@ -6,13 +6,9 @@ graphs/s (5 members, eval mode). Usage: python benchmarks/bench_model.py [--batc
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
 def _timed(fn, reps: int) -> float:
@@ -32,11 +28,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    from test_loader_helpers import random_csr
-
     from gtg_data.loader import densify, to_pyg_batch, to_torch
     from gtg_data.model import Ensemble, GtGNet
     from gtg_data.model.pyg import PygGtGNet
+    from gtg_data.testing.graphs import random_csr
 
     dev = torch.device(args.device)
     torch.manual_seed(0)

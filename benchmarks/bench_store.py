@@ -18,26 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gtg_data.graphs import CSRGraphs
-from gtg_data.grasp import GraspArray
+from gtg_data.cameras import CAMERAS
 from gtg_data.store import Store, StoreWriter
-
-
-def random_unit(rng, n):
-    sizes = rng.integers(40, 141, n)
-    n_in = np.minimum(sizes, rng.integers(10, 71, n))
-    ptr = np.concatenate([[0], np.cumsum(sizes)])
-    m = int(ptr[-1])
-    local = np.arange(m) - np.repeat(ptr[:-1], sizes)
-    graphs = CSRGraphs(rng.normal(scale=0.03, size=(m, 3)).astype(np.float32),
-                       (local >= np.repeat(n_in, sizes)).astype(np.uint8),
-                       (local[:, None] + rng.integers(1, 6, (m, 5))) % np.repeat(sizes, sizes)[:, None], ptr, n_in)
-    score = rng.choice([-1.0, -0.5, 0.5], n).astype(np.float32)
-    labels = {"score": score, "cls": np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2)),
-              "mu_min": rng.uniform(0.1, 1, n), "object_id": rng.integers(0, 88, n), "collision": score == -1,
-              "empty": np.zeros(n, bool), "part": np.full(n, -1)}
-    grasps = GraspArray(rng.normal(size=(n, 17)).astype(np.float32))
-    return grasps, {"source": rng.integers(0, 2, n)}, labels, graphs
+from gtg_data.testing.graphs import random_unit
 
 
 def nbytes(grasps, labels, graphs) -> int:
@@ -65,10 +48,10 @@ def main() -> None:
         w = StoreWriter(url)
         raw, t_write = 0, 0.0
         for i in range(args.units):
-            data = random_unit(rng, args.graphs_per_unit)
+            data = random_unit(rng, args.graphs_per_unit, min_nodes=40)
             raw += nbytes(data[0], data[2], data[3])
             t0 = time.perf_counter()
-            w.write_unit((i // 2, ("kinect", "realsense")[i % 2], 0), *data)
+            w.write_unit((i // 2, CAMERAS[i % 2], 0), *data)
             t_write += time.perf_counter() - t0
         t0 = time.perf_counter()
         w.finalize(show_progress=False)

@@ -7,10 +7,10 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import random_csr, random_store, torch_single_thread
 
 from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_LOW_QUALITY
 from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, RebalancedSampler, densify, take_graphs
+from gtg_data.testing.graphs import random_csr, random_store, torch_single_thread
 
 
 @pytest.fixture(autouse=True)

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_store import fill_store
 
 from gtg_data.errors import StoreError
 from gtg_data.store import open_store
 from gtg_data.store.reader import _ShardSliceReader
+from gtg_data.testing.graphs import fill_store
 
 
 @pytest.fixture

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import torch_single_thread, write_zarr_store
 
 from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, densify
+from gtg_data.testing.graphs import torch_single_thread, write_random_store
 
 
 @pytest.fixture(autouse=True)
@@ -22,7 +22,7 @@ def zstore(tmp_path_factory):
     from gtg_data.store import StoreLayout
 
     layout = StoreLayout(graph_chunk=128, graph_shard=512, node_chunk=8192, node_shard=65536)
-    return write_zarr_store(tmp_path_factory.mktemp("zs") / "s.zarr", units=3, per_unit=400, layout=layout)
+    return write_random_store(tmp_path_factory.mktemp("zs") / "s.zarr", units=3, per_unit=400, layout=layout)
 
 
 def test_stream_on_zarr_store_matches_in_memory(zstore):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import random_csr, torch_single_thread
 
 from gtg_data.loader import densify, to_pyg_batch, to_torch
 from gtg_data.model import (
@@ -18,6 +17,7 @@ from gtg_data.model import (
     save_checkpoint,
 )
 from gtg_data.model.net import DenseSAGEMax
+from gtg_data.testing.graphs import random_csr, torch_single_thread
 
 
 @pytest.fixture(autouse=True)

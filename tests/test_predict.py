@@ -8,11 +8,11 @@ import json
 
 import numpy as np
 import pytest
-from test_loader_helpers import torch_single_thread
 
 from gtg_data.grasp import GraspArray
 from gtg_data.loader import LoaderConfig
 from gtg_data.model import GtGNetConfig
+from gtg_data.testing.graphs import torch_single_thread
 from gtg_data.train import TrainConfig
 
 

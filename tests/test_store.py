@@ -17,46 +17,12 @@ import pytest
 
 from gtg_data.errors import SchemaError, StoreError
 from gtg_data.graphs import CSRGraphs
-from gtg_data.grasp import GraspArray
-from gtg_data.store import Store, StoreLayout, StoreMeta, StoreWriter, break_lock, open_store, read_lock
+from gtg_data.store import Store, StoreMeta, StoreWriter, break_lock, open_store, read_lock
 from gtg_data.store.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS
+from gtg_data.testing.graphs import STORE_UNITS, fill_store, random_unit, small_layout
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
-SMALL = StoreLayout(node_chunk=256, node_shard=1024, graph_chunk=16, graph_shard=64)  # many chunks and shards
-
-
-def make_unit(rng, n):
-    """Random but well-formed candidates, labels and graphs for n candidates."""
-    sizes = rng.integers(0, 141, n)
-    n_in = np.minimum(sizes, rng.integers(0, 71, n))
-    ptr = np.concatenate([[0], np.cumsum(sizes)])
-    m = int(ptr[-1])
-    local = np.arange(m) - np.repeat(ptr[:-1], sizes)
-    region = (local >= np.repeat(n_in, sizes)).astype(np.uint8)
-    graphs = CSRGraphs(rng.normal(size=(m, 3)), region, rng.integers(0, 140, (m, 5)), ptr, n_in)
-    grasps = GraspArray(rng.normal(size=(n, 17)).astype(np.float32))
-    score = rng.choice([-1.0, -0.5, 0.25, 0.9], n).astype(np.float32)
-    cls = np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2))
-    labels = {"score": score, "cls": cls, "mu_min": rng.uniform(0.1, 1, n), "object_id": rng.integers(0, 88, n),
-              "collision": score == -1, "empty": np.zeros(n, bool), "part": np.full(n, -1)}
-    prov = {"source": rng.integers(0, 2, n), "sample_index": rng.integers(0, 1000, n),
-            "antipodal_full": rng.random(n) < 0.5, "object_width": rng.random(n)}
-    return grasps, prov, labels, graphs
-
-
-UNITS = [(3, "realsense", 1), (0, "kinect", 2), (0, "kinect", 0), (1, "realsense", 0), (0, "realsense", 0)]
-
-
-def fill_store(url, seed=0, layout=SMALL, sizes=(40, 0, 75, 33, 21)):
-    rng = np.random.default_rng(seed)
-    w = StoreWriter(url, pipeline_config={"graphs": {"k": 5}}, source={"root": "/data/graspnet", "kind": "real"},
-                    layout=layout)
-    written = {}
-    for unit, n in zip(UNITS, sizes):
-        data = make_unit(rng, n)
-        w.write_unit(unit, *data, config_hashes={"graphs": "abc"}, timings={"graphs_s": 0.5})
-        written[unit] = data
-    return w, written
+SMALL = small_layout()  # many chunks and shards
 
 
 @pytest.fixture(params=["local", "memory"])
@@ -70,9 +36,9 @@ def test_round_trip(url):
     w, written = fill_store(url)
     w.finalize(show_progress=False)
     s = open_store(url)
-    order = sorted(UNITS)
+    order = sorted(STORE_UNITS)
     assert [(u.scene, u.camera, u.frame) for u in s.units] == order
-    assert s.num_graphs == sum(len(written[u][0]) for u in UNITS)
+    assert s.num_graphs == sum(len(written[u][0]) for u in STORE_UNITS)
     assert s.chunk_graphs == 16
     all_graphs, all_score, all_source = [], [], []
     for u in s.units:
@@ -125,7 +91,7 @@ def test_uncommitted_unit_is_invisible_and_retried(tmp_path, monkeypatch):
     url = str(tmp_path / "s")
     w, _ = fill_store(url)
     rng = np.random.default_rng(9)
-    data = make_unit(rng, 12)
+    data = random_unit(rng, 12)
     real_write_json = w.fs.write_json
 
     def crash(rel, obj):
@@ -140,7 +106,7 @@ def test_uncommitted_unit_is_invisible_and_retried(tmp_path, monkeypatch):
     with pytest.raises(StoreError, match="not committed"):
         s.read_graphs("s0007_kinect_f0003")
     monkeypatch.setattr(w.fs, "write_json", real_write_json)
-    data2 = make_unit(rng, 9)
+    data2 = random_unit(rng, 9)
     w.write_unit((7, "kinect", 3), *data2)
     s.refresh()
     assert s.read_graphs("s0007_kinect_f0003").equals(data2[3])
@@ -225,7 +191,7 @@ def test_lock_refusal_and_stale_recovery(tmp_path, caplog):
     # a worker of an older run is refused once another run holds the lock
     worker = StoreWriter(url, run_id="remote")
     with pytest.raises(StoreError, match="not by this run"):
-        worker.write_unit((0, "kinect", 0), *make_unit(np.random.default_rng(0), 3))
+        worker.write_unit((0, "kinect", 0), *random_unit(np.random.default_rng(0), 3))
     assert break_lock(c.fs).run_id == c.run_id and read_lock(c.fs) is None
 
 
@@ -263,7 +229,7 @@ def test_config_change_and_input_checks(tmp_path):
         StoreWriter(url, pipeline_config={"graphs": {"k": 6}})
     StoreWriter(url, pipeline_config={"graphs": {"k": 6}}, allow_config_change=True)
     assert Store(url).meta.pipeline_config == {"graphs": {"k": 6}}
-    grasps, prov, labels, graphs = make_unit(np.random.default_rng(1), 5)
+    grasps, prov, labels, graphs = random_unit(np.random.default_rng(1), 5)
     with pytest.raises(ValueError, match="graphs for 4 candidates"):
         w.write_unit((5, "kinect", 0), grasps[:4], None, {k: v[:4] for k, v in labels.items()}, graphs)
     with pytest.raises(ValueError, match="missing"):
@@ -283,7 +249,7 @@ def test_extra_provenance_columns(tmp_path):
     w = StoreWriter(url)
     rng = np.random.default_rng(4)
     for frame, n in ((0, 6), (1, 4)):
-        grasps, prov, labels, graphs = make_unit(rng, n)
+        grasps, prov, labels, graphs = random_unit(rng, n)
         prov = {**prov, "placement_index": np.arange(n, dtype=np.int8), "top": np.linspace(0, 1, n, dtype=np.float32)}
         w.write_unit((1, "kinect", frame), grasps, prov, labels, graphs)
     s = Store(url)
@@ -300,7 +266,7 @@ def test_writer_pickles_for_dask_tasks(tmp_path):
     w = StoreWriter(url, run_id="run1")
     w2 = pickle.loads(pickle.dumps(w))
     assert w2.url == w.url and w2.run_id == "run1"
-    data = make_unit(np.random.default_rng(2), 4)
+    data = random_unit(np.random.default_rng(2), 4)
     w2.write_unit((2, "realsense", 5), *data)
     assert Store(url).read_graphs("s0002_realsense_f0005").equals(data[3])
 

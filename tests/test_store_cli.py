@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from test_store import fill_store
 
 from gtg_data.cli.main import main
 from gtg_data.store import Store, StoreWriter, read_lock
+from gtg_data.testing.graphs import fill_store
 
 
 def test_info_summary_histogram_and_json(tmp_path, capsys):

@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_loader_helpers import random_store, torch_single_thread
 
 from gtg_data.errors import GtgDataError
 from gtg_data.loader import LoaderConfig
 from gtg_data.model import GtGNetConfig, read_checkpoint
+from gtg_data.testing.graphs import random_store, torch_single_thread
 from gtg_data.train import TrainConfig, load_trained_ensemble, scene_folds, train_ensemble
 
 
@@ -91,9 +91,8 @@ def test_resume_continues_exactly(store, tmp_path):
 
 def test_training_reduces_validation_error(tmp_path):
     # graphs whose score is a simple function of geometry: the model must learn it
-    from test_loader_helpers import random_csr
-
     from gtg_data.loader import InMemoryStore
+    from gtg_data.testing.graphs import random_csr
 
     csr = random_csr(1200, seed=5, min_nodes=20, max_nodes=40)
     g = np.repeat(np.arange(1200), np.diff(csr.node_ptr))
@@ -111,11 +110,10 @@ def test_training_reduces_validation_error(tmp_path):
 
 
 def test_train_cli_on_zarr_store(tmp_path, capsys):
-    from test_loader_helpers import write_zarr_store
-
     from gtg_data.cli.main import main
+    from gtg_data.testing.graphs import write_random_store
 
-    write_zarr_store(tmp_path / "s.zarr", units=3, per_unit=150, seed=3)
+    write_random_store(tmp_path / "s.zarr", units=3, per_unit=150, seed=3)
     argv = ["train", str(tmp_path / "s.zarr"), "--out", str(tmp_path / "run"), "--epochs", "1", "--ensemble", "2",
             "--hidden", "16", "--batch-size", "64", "--num-collision", "80", "--num-low-quality", "80",
             "--device", "cpu"]
