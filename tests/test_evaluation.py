@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_labels_helpers import box_on_table_scene, grasp_rotation, grasps
 
 from gtg_data.errors import DumpFormatError
 from gtg_data.evaluation import (
@@ -17,6 +16,7 @@ from gtg_data.evaluation import (
     top_per_group,
 )
 from gtg_data.grasp import GraspArray
+from gtg_data.testing.scenes import box_on_table_scene, grasp_rotation, grasps
 
 MU = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 DOWN = (0, 0, -1)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from test_labels_helpers import box_mesh, box_on_table_scene, grasps, surface_points
 
 from gtg_data.errors import SchemaError
 from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_LOW_QUALITY
 from gtg_data.labels import LabelConfig, SceneModel, load_gripper, quantize_mu, relabel
 from gtg_data.labels.contacts import cast_jaws, min_friction
+from gtg_data.testing.scenes import box_mesh, box_on_table_scene, grasps, surface_points
 
 EVAL_GRID = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 DOWN = (0, 0, -1)

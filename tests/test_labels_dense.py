@@ -6,13 +6,13 @@ import shutil
 
 import numpy as np
 import pytest
-from test_labels_helpers import box_mesh, surface_points
 
 from gtg_data.grasp import GraspArray
 from gtg_data.graspnet.views import dense_to_grasps, label_angles, label_depths
 from gtg_data.labels import LabelConfig, SceneModel, load_gripper, quantize_mu, relabel
 from gtg_data.labels.collision import boxes_hit_table
 from gtg_data.labels.dense import DenseLabelConfig, object_dense_labels
+from gtg_data.testing.scenes import box_mesh, surface_points
 
 LABEL_GRID = tuple(round(0.1 * i, 1) for i in range(1, 11))
 

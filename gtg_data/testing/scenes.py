@@ -1,4 +1,4 @@
-"""Hand-made scenes and grasps shared by the labels/evaluation tests (no reader needed)."""
+"""Hand-made labelling scenes and grasps (no reader needed): a box standing on the table, grasps from directions."""
 
 from __future__ import annotations
 
