@@ -19,14 +19,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_pipeline_support import FAKE_STAGES, fake_recipe, make_fake_root, store_content_hash
 
+import gtg_data
 from gtg_data.errors import StoreError
 from gtg_data.pipeline import config_from_recipe_dict, run_pipeline
 from gtg_data.pipeline import sink as sink_mod
 from gtg_data.store import open_store
+from gtg_data.testing.pipeline import FAKE_STAGES, fake_recipe, make_fake_root, store_content_hash
 
-TESTS = Path(__file__).resolve().parent
+# subprocesses (a driver, dask workers) import the same gtg_data as this process, gtg_data.testing included
+PACKAGE_PARENT = Path(gtg_data.__file__).resolve().parents[1]
 ALL_KEYS = [f"s{s:04d}_{c}_f{f:04d}" for s in range(3) for c in ("kinect", "realsense") for f in range(2)]
 
 
@@ -153,14 +155,13 @@ def test_relabel_only_when_label_settings_change(reference, tmp_path):
 
 def _run_in_subprocess(root: Path, store: Path) -> subprocess.Popen:
     code = (
-        f"import sys; sys.path.insert(0, {str(TESTS)!r})\n"
-        "from test_pipeline_support import FAKE_STAGES, fake_recipe\n"
+        "from gtg_data.testing.pipeline import FAKE_STAGES, fake_recipe\n"
         "from gtg_data.pipeline import config_from_recipe_dict, run_pipeline\n"
         "from pathlib import Path\n"
         f"run_pipeline(config_from_recipe_dict(fake_recipe(Path({str(root)!r}), Path({str(store)!r}))),"
         " stages=FAKE_STAGES, show_progress=False)\n"
     )
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PACKAGE_PARENT), os.environ.get("PYTHONPATH", "")])}
     return subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
@@ -207,7 +208,7 @@ def dask_cluster(tmp_path):
     if cli is None:
         pytest.skip("the `dask` command is not installed next to this Python")
     sched_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PACKAGE_PARENT), os.environ.get("PYTHONPATH", "")])}
     procs = []
     log = open(tmp_path / "dask.log", "wb")
 

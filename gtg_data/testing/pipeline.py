@@ -1,4 +1,5 @@
-"""Shared helpers of the pipeline tests: fast fake stages (importable by dask workers) and store hashing.
+"""Fast fake pipeline stages (importable by dask workers, as they live in the package), fake roots and recipes,
+and a content hash of a store.
 
 The fake stages keep the real data types (CandidateSet, LabelResult-like dict, CSRGraphs) and the real
 store, but replace GPG/relabel/graph maths by seeded numpy so a unit takes milliseconds. A fake root is a
@@ -24,8 +25,6 @@ from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.labels import LabelResult
 from gtg_data.pipeline import StageFunctions
-
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
 def make_fake_root(path: Path, scenes=(0, 1, 2)) -> Path:
