@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from test_analysis_scene import build_root
 
 from gtg_data.cli.main import main
 from gtg_data.ids import parse_ids
+from gtg_data.testing.roots import build_root
 
 
 def test_parse_ids_names_the_flag():
