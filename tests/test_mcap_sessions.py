@@ -13,9 +13,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory
 
-from gtg_data.capture import Capture
 from gtg_data.grasp import GraspArray
-from gtg_data.robot import DeltaGeometry, SimulatedDeltaDriver
 from gtg_data.sessions import (
     SCHEMAS,
     SessionLogError,
@@ -25,55 +23,9 @@ from gtg_data.sessions import (
     write_schema_files,
 )
 from gtg_data.sessions import foxglove as fx
+from gtg_data.testing.sessions import random_capture, topdown_grasps, write_session
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _capture(i: int, rng) -> Capture:
-    depth = rng.uniform(0.6, 0.9, (24, 32)).astype(np.float32)
-    depth[0, :5] = 0
-    rgb = rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)
-    T = np.eye(4)
-    T[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]
-    T[:3, 3] = [0.01 * i, 0.0, 0.1]
-    K = np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]])
-    return Capture(depth, rgb, K, 1_000_000_000 + i * 50_000_000, "kinect_depth_optical_frame", T, index=i,
-                   label=(depth > 0.8).astype(np.int32) * 3)
-
-
-def _grasps(n: int, rng) -> GraspArray:
-    yaw = rng.uniform(0, np.pi, n)
-    x = np.tile([0.0, 0.0, -1.0], (n, 1))
-    y = np.stack([np.cos(yaw), np.sin(yaw), np.zeros(n)], 1)
-    R = np.stack([x, y, np.cross(x, y)], axis=2)
-    return GraspArray.from_components(R, rng.uniform(-0.1, 0.1, (n, 3)), 0.1)
-
-
-def write_session(path: Path, attempts: int = 4, flush_each: bool = True) -> dict:
-    rng = np.random.default_rng(0)
-    driver = SimulatedDeltaDriver(DeltaGeometry().scaled(2.0), clock=iter(range(2_000_000_000, 3_000_000_000, 1000)).__next__)
-    expected = {}
-    with SessionWriter(path, chunk_size=4096) as w:
-        w.metadata("gtg.session", {"software": "test", "seed": 0, "config": {"a": 1}})
-        for i in range(attempts):
-            cap = _capture(i, rng)
-            w.log_capture(cap)
-            g = _grasps(30, rng)
-            scores = rng.uniform(-1, 1, 30).astype(np.float32)
-            ns = cap.timestamp_ns + 1000
-            w.log_cloud(rng.normal(size=(100, 3)).astype(np.float32), ns)
-            w.log_candidates(g, scores, np.ones(30, bool), ns, scene=1, attempt=i + 1, capture_index=i,
-                             scorer="test", chosen_index=int(np.argmax(scores)), markers=5)
-            st = driver.move_joints(np.deg2rad([30.0, 40.0, 50.0]))
-            w.log_joint_command(ns + 1, i + 1, "above", st.theta, 0.1, st.xyz)
-            w.log_joint_state(st, i + 1)
-            w.log_gripper(driver.close_gripper(), i + 1)
-            w.log_outcome(ns + 5, {"scene": 1, "attempt": i + 1, "success": bool(i % 2), "reason": "x",
-                                   "objects_remaining": 3})
-            if flush_each:
-                w.flush()
-        expected = dict(w.counts)
-    return expected
 
 
 def test_every_schema_decodes_with_standard_reader(tmp_path):
@@ -112,7 +64,7 @@ def test_session_round_trip_is_exact(tmp_path):
     assert log.counts() == counts
     caps = log.captures()
     rng = np.random.default_rng(0)
-    ref = _capture(0, rng)
+    ref = random_capture(0, rng)
     np.testing.assert_array_equal(caps[0].depth, ref.depth)
     np.testing.assert_array_equal(caps[0].rgb, ref.rgb)
     np.testing.assert_array_equal(caps[0].label, ref.label)
@@ -128,7 +80,7 @@ def test_session_round_trip_is_exact(tmp_path):
 
 def test_candidates_round_trip_bit_exact(tmp_path):
     rng = np.random.default_rng(3)
-    g = _grasps(50, rng)
+    g = topdown_grasps(50, rng)
     s = rng.normal(size=50).astype(np.float32)
     with SessionWriter(tmp_path / "c.mcap") as w:
         w.log_candidates(g, s, s > 0, 5, scene=2, attempt=1, capture_index=0, scorer="x", chosen_index=7)
