@@ -6,7 +6,6 @@ The same functions the `train`, `predict` and `evaluate` verbs call, with the de
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrain
     """
     from gtg_data.config import override
     from gtg_data.evaluation import evaluate_dump
+    from gtg_data.files import write_json
     from gtg_data.predict import PredictConfig, predict_frames, resolve_pipeline_config
     from gtg_data.store import open_store
     from gtg_data.train import TrainConfig, load_trained_ensemble, resolve_device, train_ensemble
@@ -52,8 +52,5 @@ def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrain
     predicted = predict_frames(cfg.root, scenes, tc.camera, frames, ens, resolve_pipeline_config(store=store), dump,
                                PredictConfig(seed=tc.seed, plot_top=0), device=device)
     res = evaluate_dump(dump, cfg.root, tc.camera, scenes, frames)
-    path = out / f"eval_{tc.camera}.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(res, indent=1))
-    tmp.replace(path)
+    write_json(out / f"eval_{tc.camera}.json", res, indent=1)
     return {"train": manifest, "predict": predicted, "evaluate": res}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from gtg_data.cameras import CAMERAS
@@ -65,6 +64,7 @@ def _scene_ids(args) -> list[int]:
 def run(args) -> int:
     from gtg_data.config import override
     from gtg_data.evaluation import EvalConfig, evaluate_dump, format_results
+    from gtg_data.files import write_json
     from gtg_data.ids import parse_ids
 
     config = override(EvalConfig(), {
@@ -81,8 +81,6 @@ def run(args) -> int:
     print(format_results(res))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
-        tmp.write_text(json.dumps(res, indent=1))
-        tmp.replace(args.out)
+        write_json(args.out, res, indent=1)
         print(f"wrote {args.out}")
     return 0

@@ -12,6 +12,7 @@ import torch
 
 from gtg_data.config import from_dict
 from gtg_data.errors import CheckpointError, GtgDataError
+from gtg_data.files import atomic_path
 from gtg_data.model.ensemble import Ensemble
 from gtg_data.model.net import GtGNet, GtGNetConfig
 
@@ -25,9 +26,8 @@ def save_checkpoint(path: str | Path, model: GtGNet, **extra) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "arch": model.arch(),
             "state_dict": model.state_dict(), **extra}
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
+    with atomic_path(path) as tmp:  # a crash never leaves a half-written checkpoint
+        torch.save(blob, tmp)
 
 
 def read_checkpoint(path: str | Path, map_location="cpu") -> dict:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GtgDataError
+from gtg_data.files import write_json
 from gtg_data.geometry import invert_transform
 from gtg_data.graspnet.constants import CAMERAS, FACTOR_DEPTH, NUM_SCENES, check_camera, intrinsic_matrix
 from gtg_data.progress import progress
@@ -117,9 +118,7 @@ def _write_marker(out_root: Path, ids: list[int], seed: int) -> None:
         except ValueError:
             pass
     info.setdefault("scenes", {}).update({str(s): {"seed": int(seed)} for s in ids})
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(info, indent=1, sort_keys=True))
-    tmp.replace(path)
+    write_json(path, info, indent=1, sort_keys=True)
 
 
 def is_synthetic_root(root) -> bool:

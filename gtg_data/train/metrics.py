@@ -5,18 +5,18 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from gtg_data.files import atomic_path
+
 FIELDS = ("epoch", "train_mse", "val_mse", "best_val_mse", "train_graphs", "val_graphs", "lr", "seconds")
 
 
 def write_metrics_csv(path: Path, rows: list[dict]) -> None:
     """Rewrite the metrics CSV (one row per finished epoch)."""
-    tmp = Path(path).with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=FIELDS)
         w.writeheader()
         for r in rows:
             w.writerow({k: r[k] for k in FIELDS})
-    tmp.replace(path)
 
 
 def read_metrics_csv(path: Path) -> list[dict]:

@@ -15,6 +15,7 @@ import torch
 
 from gtg_data.config import config_hash, to_dict
 from gtg_data.errors import GtgDataError
+from gtg_data.files import write_json
 from gtg_data.loader import GraphStream, RebalancedSampler
 from gtg_data.model import GtGNet, load_model, read_checkpoint, save_checkpoint
 from gtg_data.model.checkpoint import CheckpointError
@@ -198,9 +199,7 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
 
 
 def _write_json(path: Path, obj: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=str))
-    tmp.replace(path)
+    write_json(path, obj, indent=2, default=str)
 
 
 def read_manifest(path) -> dict:
