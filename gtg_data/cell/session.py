@@ -5,7 +5,7 @@ or a limit is hit; everything is logged to one MCAP file; the result is table:ro
 from __future__ import annotations
 
 import json
-import logging as _logging
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +26,7 @@ from gtg_data.robot.driver import SimulatedDeltaDriver, execute_plan
 from gtg_data.robot.plan import ToolConfig, plan_topdown_grasp
 from gtg_data.sessions.writer import SessionWriter
 
-log = _logging.getLogger(__name__)
+log = logging.getLogger(__name__)
 
 CELL_ROBOT_SCALE = 2.0  # [design choice] the tutorial Delta of robot.md §4 scaled x2 reaches a 0.19 m radius at table height
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import base64
 import json
-import logging as _logging
+import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +22,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.sessions import foxglove as fx
 from gtg_data.sessions import topics
 
-log = _logging.getLogger(__name__)
+log = logging.getLogger(__name__)
 
 
 @dataclass
