@@ -1,0 +1,180 @@
+"""`gtg-data simulate`: physics trials of labelled grasps over many units with dask; table, summary, figure."""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gtg_data.config import to_dict
+from gtg_data.errors import StoreError
+from gtg_data.progress import progress
+from gtg_data.sim.config import SimConfig
+from gtg_data.sim.unit import SimTask, run_unit
+
+log = logging.getLogger(__name__)
+
+TABLE_NAME = "sim.parquet"
+SUMMARY_NAME = "summary.json"
+FIGURE_NAME = "calibration.png"
+
+
+def plan_units(store: str | None, root: str | None, units=None, scenes=None, cameras=("kinect",), frames=(0,)):
+    """(root, [(scene, camera, frame)]): a store's committed units (optionally filtered by `units` keys), or
+    every scene x camera x frame of a root. The root of a store defaults to its recorded source root."""
+    from gtg_data.graspnet import GraspNetRoot
+    from gtg_data.store.layout import UnitSpec
+
+    if store:
+        from gtg_data.store import open_store
+
+        s = open_store(store)
+        root = root or s.meta.source.get("root") or ""
+        if not root:
+            raise StoreError(f"{store}: the store records no source root; pass --root")
+        todo = [(u.scene, u.camera, u.frame) for u in s.units if u.num_graphs > 0]
+        if units:
+            wanted = {UnitSpec.parse(k).key for k in units}
+            have = {u.key for u in s.units}
+            missing = sorted(wanted - have)
+            if missing:
+                raise StoreError(f"{store}: unit(s) {missing} are not committed")
+            todo = [(u.scene, u.camera, u.frame) for u in s.units if u.key in wanted]
+        GraspNetRoot(root)  # GraspNetFormatError early when the root is gone
+        return str(root), todo
+    if not root:
+        raise ValueError("give --store STORE or --root ROOT")
+    gn = GraspNetRoot(root)
+    if units:
+        todo = []
+        for k in units:
+            spec = UnitSpec.parse(k)
+            todo.append((spec.scene, spec.camera, spec.frame))
+        return str(root), sorted(todo)
+    todo = []
+    for sid in (scenes if scenes is not None else gn.scene_ids):
+        sc = gn.scene(int(sid))
+        for cam in cameras:
+            available = set(int(f) for f in sc.camera(cam).frame_ids)
+            for f in frames:
+                if int(f) not in available:
+                    raise ValueError(f"scene {sid} camera {cam}: frame {f} is not on disk")
+                todo.append((int(sid), cam, int(f)))
+    return str(root), sorted(todo)
+
+
+def _execute(tasks: list[SimTask], workers: int | None, scheduler: str | None) -> list[dict]:
+    from gtg_data.cluster import scheduler_address
+
+    if workers is None and scheduler_address(scheduler) is None:
+        return [run_unit(t) for t in progress(tasks, total=len(tasks), desc="simulate", unit="unit")]
+    from distributed import as_completed
+
+    from gtg_data.cluster import dask_client
+
+    out = []
+    with dask_client(workers=workers or 0, scheduler=scheduler) as client:
+        futures = client.map(run_unit, tasks, key=[t.key for t in tasks], pure=False)
+        try:
+            bar = progress(total=len(futures), desc="simulate", unit="unit")
+            for fut in as_completed(futures):
+                out.append(fut.result())  # gtg-data errors pickle: a worker's error is raised here
+                fut.release()
+                bar.update(1)
+            bar.close()
+        except BaseException:
+            client.cancel(futures)
+            raise
+    return out
+
+
+def read_table(path: str | Path) -> dict[str, np.ndarray]:
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path)
+    return {name: t.column(name).to_numpy(zero_copy_only=False) for name in t.column_names}
+
+
+def run_simulate(out: str | Path, *, store: str | None = None, root: str | None = None, units=None, scenes=None,
+                 cameras=("kinect",), frames=(0,), sample: int = 20, config: SimConfig | None = None,
+                 score_edges=(0.0, 0.25, 0.5, 0.75, 1.0), seed: int = 0, workers: int | None = 0,
+                 scheduler: str | None = None, pipeline=None) -> dict:
+    """Simulate `sample` grasps per label class of every unit at every friction of `config`.
+
+    Writes OUT/sim.parquet (one row per trial = grasp x friction), OUT/summary.json and OUT/calibration.png.
+    workers=None with no scheduler runs the units in this process; otherwise a dask LocalCluster of `workers`
+    processes (0 = CPU cores) or `scheduler`.
+    """
+    import pyarrow.parquet as pq
+
+    config = config or SimConfig()
+    if sample < 0:
+        raise ValueError(f"--sample must be >= 0, got {sample}")
+    edges = tuple(float(e) for e in score_edges)
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges[:-1], edges[1:])):
+        raise ValueError(f"score bin edges must increase, got {edges}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    parts = out / "parts"
+    shutil.rmtree(parts, ignore_errors=True)
+    t0 = time.perf_counter()
+    root, todo = plan_units(store, root, units, scenes, cameras, frames)
+    if not todo:
+        raise ValueError("nothing to simulate: no units")
+    tasks = [SimTask(root, s, c, f, str(parts), config, sample, edges, seed, store, pipeline) for s, c, f in todo]
+    reports = _execute(tasks, workers, scheduler)
+    wall = time.perf_counter() - t0
+    files = sorted(p for p in parts.glob("*.parquet"))
+    import pyarrow as pa
+
+    table = pa.concat_tables([pq.read_table(p) for p in files]) if files else None
+    if table is None or table.num_rows == 0:
+        raise ValueError("no trials were run (no grasps in the sampled units)")
+    table = table.replace_schema_metadata({"gtg.sim_config": json.dumps(to_dict(config))})
+    pq.write_table(table, out / TABLE_NAME)
+    shutil.rmtree(parts, ignore_errors=True)
+    from gtg_data.sim.stats import summarize
+
+    cols = read_table(out / TABLE_NAME)
+    trial_s = float(sum(r["trial_wall_s"] for r in reports))
+    summary = {
+        "format": "gtg-data-sim/1",
+        "source": {"store": store, "root": root},
+        "units": [r["unit"] for r in sorted(reports, key=lambda r: r["unit"])],
+        "sample_per_class": sample,
+        "seed": seed,
+        "score_bin_edges": list(edges),
+        "frictions": list(config.frictions),
+        "config": to_dict(config),
+        "grasps": int(sum(r["grasps"] for r in reports)),
+        "trials": int(table.num_rows),
+        "wall_seconds": wall,
+        "trial_seconds": trial_s,
+        "trials_per_second_per_worker": table.num_rows / trial_s if trial_s > 0 else None,
+        "table": TABLE_NAME,
+        "by_friction": summarize(cols, config.frictions, edges),
+    }
+    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+    from gtg_data.sim.figures import plot_calibration
+
+    plot_calibration(summary, edges, out / FIGURE_NAME)
+    log.info("simulate: %d trials over %d unit(s) in %.1fs -> %s", table.num_rows, len(tasks), wall, out)
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    """Success rate per class and feasible bin at each friction, as a text table."""
+    from gtg_data.sim.stats import bin_labels
+
+    heads = ["-1", "-0.5", *bin_labels(summary["score_bin_edges"])]
+    lines = ["friction  " + "  ".join(f"{h:>14}" for h in heads) + "  FC agreement"]
+    for mu, s in summary["by_friction"].items():
+        cells = [*s["by_class"].values()][:2] + list(s["by_score_bin"].values())
+        txt = [f"{c['successes']}/{c['n']}" + (f" {100 * c['rate']:.0f}%" if c["rate"] is not None else "") for c in cells]
+        agree = s["force_closure_agreement"]["agreement"]
+        lines.append(f"{mu:>8}  " + "  ".join(f"{t:>14}" for t in txt) + f"  {100 * agree:.0f}%")
+    return "\n".join(lines)
