@@ -63,8 +63,8 @@ def world_xml(bodies: list[BodySpec], table_pose: np.ndarray | None, hand: HandC
         lines.append(f'    <geom name="table" type="box" size="{hs:.9g} {hs:.9g} {world.table_thickness / 2:.9g}" '
                      f'{_pose_attrs(T)}/>')
     for b in bodies:
-        I = b.inertia
-        full = _f([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])
+        J = b.inertia
+        full = _f([J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]])
         lines.append(f'    <body name="obj{b.object_id}" {_pose_attrs(b.pose)}>')
         lines.append(f'      <freejoint name="obj{b.object_id}"/>')
         lines.append(f'      <inertial pos="{_f(b.com)}" mass="{b.mass:.9g}" fullinertia="{full}"/>')
