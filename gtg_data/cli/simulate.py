@@ -41,6 +41,8 @@ def register(subparsers) -> None:
     p.add_argument("--grip-force", type=float, default=None, help="finger force limit in N (default 20)")
     p.add_argument("--density", type=float, default=None, help="object density kg/m^3 (default 500)")
     p.add_argument("--shake", action="store_true", help="shake the lifted object (x then y) before judging")
+    p.add_argument("--decomposition", choices=("coacd", "hull"), default="coacd",
+                   help="non-convex objects: CoACD convex parts (cached) or their convex hull (fast, coarse)")
     p.add_argument("--cache-dir", default=None, help="convex decomposition cache (default $GTG_SIM_CACHE or "
                                                      "~/.cache/gtg-data/coacd; never inside the root)")
     p.add_argument("--seed", type=int, default=0, help="sampling and trial seed")
@@ -67,8 +69,8 @@ def run(args) -> int:
         cfg = replace(cfg, world=replace(cfg.world, density=args.density))
     if args.shake:
         cfg = replace(cfg, trial=replace(cfg.trial, shake=True))
-    if args.cache_dir is not None:
-        cfg = replace(cfg, decomp=replace(cfg.decomp, cache_dir=args.cache_dir))
+    cfg = replace(cfg, decomp=replace(cfg.decomp, method=args.decomposition,
+                                      **({} if args.cache_dir is None else {"cache_dir": args.cache_dir})))
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
     cameras = tuple(c.strip() for c in args.camera.split(",") if c.strip())
     s = run_simulate(args.out, store=args.store, root=args.root if args.root else args.model_root, units=units,

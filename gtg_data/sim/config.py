@@ -121,14 +121,22 @@ def default_cache_dir() -> Path:
 class DecompConfig:
     """Convex decomposition of object meshes (CoACD), cached by mesh content hash."""
 
+    method: str = "coacd"  # "coacd": decompose non-convex meshes; "hull": every object is its convex hull (fast, coarse)
     convex_ratio: float = 0.97  # mesh volume / hull volume at or above this: the hull alone (no CoACD run)
     threshold: float = 0.05  # CoACD concavity threshold (CoACD default)
     max_convex_hull: int = 16  # most parts per object (-1: unlimited); bounds the contact cost per object
     preprocess_mode: str = "auto"  # CoACD manifold preprocessing: "auto", "on", "off"
     resolution: int = 2000  # CoACD sampling resolution (CoACD default)
+    preprocess_resolution: int = 50  # CoACD manifold preprocessing resolution (CoACD default)
+    mcts_iterations: int = 150  # CoACD tree-search iterations (CoACD default)
+    mcts_nodes: int = 20  # CoACD tree-search nodes (CoACD default)
     max_ch_vertex: int = 64  # vertices per hull (CoACD default 256; fewer = faster contacts)
     seed: int = 0  # CoACD seed (deterministic decomposition)
     cache_dir: str | None = None  # None: default_cache_dir(); "" disables the disk cache
+
+    def __post_init__(self):
+        if self.method not in ("coacd", "hull"):
+            raise ValueError(f"DecompConfig.method must be 'coacd' or 'hull', got {self.method!r}")
 
     def resolved_cache_dir(self) -> Path | None:
         if self.cache_dir == "":

@@ -79,6 +79,8 @@ def _run_coacd(mesh: trimesh.Trimesh, config: DecompConfig) -> list[tuple[np.nda
         coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)),
         threshold=config.threshold, max_convex_hull=config.max_convex_hull,
         preprocess_mode=config.preprocess_mode, resolution=config.resolution,
+        preprocess_resolution=config.preprocess_resolution, mcts_iterations=config.mcts_iterations,
+        mcts_nodes=config.mcts_nodes,
         max_ch_vertex=config.max_ch_vertex, seed=config.seed,
     )
     out = []
@@ -126,7 +128,7 @@ def decompose(mesh: trimesh.Trimesh, config: DecompConfig = DecompConfig()) -> D
         hit = _load(path, key)
         if hit is not None:
             return hit
-    if _is_nearly_convex(mesh, config.convex_ratio):
+    if config.method == "hull" or _is_nearly_convex(mesh, config.convex_ratio):
         v, f = _hull(mesh.vertices)
         d = Decomposition([v], [f], key, "hull")
     else:

@@ -27,13 +27,14 @@ def plot_calibration(summary: dict, edges, path: str | Path, title: str = "physi
         y = np.array([b["rate"] if b["rate"] is not None else np.nan for b in bins], np.float64)
         lo = np.array([b["ci95"][0] if b["ci95"] else np.nan for b in bins])
         hi = np.array([b["ci95"][1] if b["ci95"] else np.nan for b in bins])
-        ax.errorbar(centres + 0.01 * k, y, yerr=[y - lo, hi - y], marker="o", color=color, capsize=3,
+        ax.errorbar(centres + 0.01 * k, y, yerr=np.clip([y - lo, hi - y], 0, None), marker="o", color=color, capsize=3,
                     label=f"mu = {mu}")
         for cls, x in xs_cls.items():
             b = s["by_class"][CLASS_NAMES[cls]]
             if b["rate"] is None:
                 continue
-            ax.errorbar([x + 0.01 * k], [b["rate"]], yerr=[[b["rate"] - b["ci95"][0]], [b["ci95"][1] - b["rate"]]],
+            err = np.clip([[b["rate"] - b["ci95"][0]], [b["ci95"][1] - b["rate"]]], 0, None)
+            ax.errorbar([x + 0.01 * k], [b["rate"]], yerr=err,
                         marker="s", color=color, capsize=3, linestyle="none")
     ax.axvline(-0.25, color="0.7", lw=0.8)
     ax.set_xticks([-1.0, -0.5, *centres])

@@ -118,6 +118,8 @@ def run_trial(world: SimWorld, rotation, translation, width: float, depth: float
     t0 = perf_counter()
     R = np.asarray(rotation, np.float64).reshape(3, 3)
     t = np.asarray(translation, np.float64).reshape(3)
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-3) and np.linalg.det(R) > 0):
+        raise ValueError(f"grasp rotation is not a proper rotation matrix: {R.round(4).tolist()}")
     R, t = perturb(R, t, config, rng)
     if settle:
         world.settle(friction)
