@@ -17,6 +17,7 @@ from gtg_data.capture.cloud import CloudProcessConfig
 from gtg_data.capture.kinect import KinectV1Config
 from gtg_data.capture.simulated import SimulatedKinect
 from gtg_data.cell.judge import judge_grasp
+from gtg_data.cell.physics import PhysicsJudgeConfig
 from gtg_data.cell.pipeline import PolicyConfig, plan_attempt
 from gtg_data.cell.scene import Catalogue, CellSceneConfig
 from gtg_data.config import config_hash, to_dict
@@ -49,6 +50,8 @@ class CellConfig:
     tool: ToolConfig = field(default_factory=ToolConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     gripper: str = "evaluator"  # gripper model of the outcome physics (and of the heuristic scorer)
+    judge: str = "analytic"  # "analytic": the relabeller's physics (labels); "physics": MuJoCo execution (gtg_data.sim)
+    physics: PhysicsJudgeConfig = field(default_factory=PhysicsJudgeConfig)  # used with judge = "physics"
     max_attempts: int | None = None  # per scene; None = 2 x the number of objects [design choice]
 
 
@@ -130,6 +133,8 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, objects
     from gtg_data.cell.scoring import HeuristicConfig, HeuristicScorer
 
     config = config or CellConfig()
+    if config.judge not in ("analytic", "physics"):
+        raise ValueError(f"judge must be 'analytic' or 'physics', got {config.judge!r}")
     lo, hi = int(objects[0]), int(objects[1])
     if num_scenes < 1:
         raise ValueError(f"--scenes must be >= 1, got {num_scenes}")
@@ -145,6 +150,11 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, objects
     driver = SimulatedDeltaDriver(config.geometry, config.tool, clock=clock)
     results: list[SceneResult] = []
     rows: list[dict] = []
+    physics = None
+    if config.judge == "physics":
+        from gtg_data.cell.physics import PhysicsJudge
+
+        physics = PhysicsJudge(config.physics, config.tool)
     mcap_path = out / "session.mcap"
     with SessionWriter(mcap_path) as writer:
         for name, md in session_metadata(config, scorer, seed, num_scenes, (lo, hi)).items():
@@ -153,7 +163,7 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, objects
         for scene_no in progress(range(1, num_scenes + 1), total=num_scenes, desc="cell scenes", disable=not show_progress or None):
             scene = catalogue.make_scene(rng)
             writer.metadata(f"gtg.scene.{scene_no}", {"objects": scene.summary()})
-            res = _run_scene(scene_no, scene, camera, driver, scorer, writer, config, clock, seed, rows)
+            res = _run_scene(scene_no, scene, camera, driver, scorer, writer, config, clock, seed, rows, physics)
             results.append(res)
             writer.log_scene_summary(clock(), res.to_dict())
             writer.flush()
@@ -161,11 +171,12 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, objects
                      res.attempts, res.stop_reason)
     _write_attempts(out / "attempts.parquet", rows)
     report = CellReport(results, rows, mcap_path, scorer.name)
-    (out / "table.txt").write_text(format_table(results) + f"\nscorer: {scorer.name}\n")
+    (out / "table.txt").write_text(format_table(results) + f"\nscorer: {scorer.name}\njudge: {config.judge}\n")
     return report
 
 
-def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, config: CellConfig, clock, seed, rows):
+def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, config: CellConfig, clock, seed, rows,
+               physics=None):
     n_objects = len(scene)
     limit = config.max_attempts if config.max_attempts is not None else 2 * n_objects
     attempts = successes = 0
@@ -190,7 +201,11 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
         attempts += 1
         grasp = plan.chosen
         motion = plan_topdown_grasp(grasp, config.geometry, config.tool)
-        verdict = judge_grasp(grasp, scene, gripper=config.gripper)
+        before = len(scene)
+        if physics is not None:  # executes in MuJoCo and updates the scene (removal, settled poses)
+            verdict = physics.execute(grasp, scene, on_sample=_sim_logger(writer, clock, attempts))
+        else:
+            verdict = judge_grasp(grasp, scene, gripper=config.gripper)
 
         def before_close(v=verdict):
             driver.contact_width = v.contact_width
@@ -200,10 +215,10 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
 
         execute_plan(driver, motion, on_command=on_command, on_state=lambda st, a=attempts: writer.log_joint_state(st, a),
                      on_gripper=lambda st, a=attempts: writer.log_gripper(st, a), before_close=before_close)
-        before = len(scene)
         if verdict.success:
             successes += 1
-            scene.remove(verdict.object_id)
+            if physics is None:
+                scene.remove(verdict.object_id)
         else:
             failed.append(grasp.array[0].copy())
         payload = {"scene": scene_no, "attempt": attempts, "capture_index": cap.index,
@@ -219,6 +234,19 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
     if len(scene) == 0:
         stop = "cleared"
     return SceneResult(scene_no, n_objects, successes, attempts, len(scene) == 0, stop)
+
+
+def _sim_logger(writer: SessionWriter, clock, attempt: int):
+    """Logs the simulated execution: object poses and the hand as FrameTransforms, joint states as JSON, at
+    log times = the attempt's start + simulated time (the clock is moved past the last one)."""
+    start = clock()
+
+    def on_sample(sim_time: float, poses: dict, joints: dict, hand: np.ndarray) -> None:
+        ns = start + int(round(sim_time * 1e9))
+        writer.log_sim_state(ns, attempt, poses, joints, hand)
+        clock.last = max(clock.last, ns)
+
+    return on_sample
 
 
 def _attempt_seed(seed: int, scene: int, attempt: int) -> int:

@@ -23,7 +23,8 @@ def register(subparsers) -> None:
         description="Clearing session of the paper's real-world pipeline, simulated: per scene a random 5-8 "
                     "object subset is placed; capture (simulated Kinect v1) -> cloud (base frame, kNN denoise, "
                     "2 mm voxels) -> 4-DoF heuristic candidates -> scores -> best IK-feasible grasp -> Delta "
-                    "execution -> outcome by the relabeller's physics on the true meshes; repeated until the "
+                    "execution -> outcome by the relabeller's physics on the true meshes (--judge analytic) or by a MuJoCo "
+                    "execution (--judge physics); repeated until the "
                     "table is clear or the attempt limit. Writes OUT/session.mcap, OUT/attempts.parquet, "
                     "OUT/table.txt and prints table:robotics_experiments.")
     p.add_argument("--scenes", type=int, default=5, help="number of scenes (default 5, as the paper)")
@@ -37,6 +38,13 @@ def register(subparsers) -> None:
     p.add_argument("--gripper", default="evaluator", help="gripper model of the outcome physics (default evaluator)")
     p.add_argument("--calibration", default=None,
                    help="TOML/JSON with the 4x4 'camera_to_base' of the Kinect (default: the built-in cell layout)")
+    p.add_argument("--judge", choices=("analytic", "physics"), default="analytic",
+                   help="outcome of an execution: analytic = the relabeller's force closure on the true meshes "
+                        "(the labels' own physics); physics = MuJoCo execution (gtg_data.sim, docs/physics.md): "
+                        "lifted objects leave, the others settle, the next capture shows the new scene")
+    p.add_argument("--friction", type=float, default=None, help="with --judge physics: friction (default 0.8)")
+    p.add_argument("--decomposition", choices=("coacd", "hull"), default="coacd",
+                   help="with --judge physics: non-convex objects as CoACD parts (cached) or convex hulls")
     p.add_argument("--image-scale", type=float, default=1.0, help="scale the 640x480 Kinect image (e.g. 0.5 for speed)")
     p.set_defaults(func=run)
 
@@ -56,12 +64,14 @@ def run(args) -> int:
 
         camera_to_base = tuple(load_calibration(args.calibration).camera_to_base.ravel().tolist())
     config = override(CellConfig(), {"gripper": args.gripper, "max_attempts": args.max_attempts,
-                                     "scene.camera_to_base": camera_to_base})
+                                     "scene.camera_to_base": camera_to_base, "judge": args.judge,
+                                     "physics.friction": args.friction,
+                                     "physics.sim.decomp.method": args.decomposition})
     if args.image_scale != 1.0:
         config = override(config, {"camera": config.camera.scaled(args.image_scale)})
     scorer = make_scorer(args.scorer, args.ensemble, HeuristicConfig(gripper=args.gripper))
     report = run_cell(args.out, num_scenes=args.scenes, seed=args.seed, objects=args.objects, scorer=scorer,
                       config=config)
     print(format_table(report.scenes))
-    print(f"scorer: {report.scorer}; session log: {report.mcap_path}")
+    print(f"scorer: {report.scorer}; judge: {args.judge}; session log: {report.mcap_path}")
     return 0

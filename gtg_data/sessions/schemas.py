@@ -97,6 +97,18 @@ SCHEMAS: dict[str, dict] = {
         },
         ["scene", "attempt", "success", "reason", "objects_remaining"],
     ),
+    "gtg.SimJointState": _schema(
+        "gtg.SimJointState",
+        "Joint state of the simulated hand during a physics-judged execution (gtg_data.sim).",
+        {"attempt": {"type": "integer"}, "phase": {"type": "string"},
+         "wrist": {**_VEC3, "description": "wrist position, robot base frame, m"},
+         "fingers": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
+                     "description": "inward travel of the left and right finger, m"},
+         "finger_force": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
+                          "description": "finger actuator forces, N"},
+         "time": {"type": "number", "description": "simulated time of the execution, s"}},
+        ["wrist", "fingers", "time"],
+    ),
     "gtg.SceneSummary": _schema(
         "gtg.SceneSummary",
         "End of one scene of a clearing session: objects, successes, attempts, cleared.",

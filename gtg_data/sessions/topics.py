@@ -14,5 +14,8 @@ CANDIDATE_MARKERS = "/grasp/candidates/markers"  # foxglove.SceneUpdate, the bes
 CHOSEN = "/grasp/chosen"  # foxglove.SceneUpdate, the executed grasp
 OUTCOME = "/grasp/outcome"  # gtg.GraspOutcome
 SCENE_SUMMARY = "/session/scene_summary"  # gtg.SceneSummary
+SIM_OBJECTS = "/sim/objects"  # foxglove.FrameTransform per object (child object_<id>), physics judge only
+SIM_HAND = "/sim/hand"  # foxglove.FrameTransform base -> sim_hand (the simulated hand), physics judge only
+SIM_JOINT_STATE = "/sim/joint_state"  # gtg.SimJointState, physics judge only
 
 BASE_FRAME = "base_link"  # robot base frame: Delta base centre, z up

@@ -137,6 +137,15 @@ class SessionWriter:
             "attempt": int(attempt), "closed": bool(state.gripper_closed), "width": float(state.gripper_width),
             "holding": bool(state.holding)}, state.timestamp_ns)
 
+    def log_sim_state(self, ns: int, attempt: int, poses: dict, joints: dict, hand: np.ndarray,
+                      base_frame: str = topics.BASE_FRAME) -> None:
+        """One sample of a simulated execution: a FrameTransform per object (child `object_<id>`) and for the
+        hand (child `sim_hand`), and the simulated joint state."""
+        for oid, T in poses.items():
+            self.proto(topics.SIM_OBJECTS, fx.frame_transform(T, ns, base_frame, f"object_{int(oid)}"), ns)
+        self.proto(topics.SIM_HAND, fx.frame_transform(hand, ns, base_frame, "sim_hand"), ns)
+        self.json(topics.SIM_JOINT_STATE, "gtg.SimJointState", {"attempt": int(attempt), **joints}, ns)
+
     def log_outcome(self, ns: int, payload: dict) -> None:
         self.json(topics.OUTCOME, "gtg.GraspOutcome", payload, ns)
 

@@ -34,6 +34,7 @@ class TrialResult:
     rise: float  # m the target's centre of mass rose from the grip to the end
     slip: float  # m the target moved in the hand frame from the grip to the end
     contacts: int  # finger-target contacts after closing
+    grip_width: float  # m between the finger pads after closing (0 when nothing stopped them)
     hit: str  # what the hand hit at approach: "table", "object <id>", "" when nothing
     penetration: float  # deepest hand contact before closing, m
     approach_force: float  # largest normal force on the hand before closing, N
@@ -140,10 +141,12 @@ def run_trial(world: SimWorld, rotation, translation, width: float, depth: float
     world.mj.mj_forward(world.model, d)
     sim0 = d.time
 
+    grip = [0.0]
+
     def result(outcome, rise=0.0, slip=0.0, contacts=0, hit="", pen=0.0, force=0.0):
         return TrialResult(outcome == OUTCOME_SUCCESS, outcome, float(friction), int(target_id), float(rise),
-                           float(slip), int(contacts), hit, float(pen), float(force), float(d.time - sim0),
-                           perf_counter() - t0)
+                           float(slip), int(contacts), float(grip[0]), hit, float(pen), float(force),
+                           float(d.time - sim0), perf_counter() - t0)
 
     deepest, force, what = run.hand_hits()
 
@@ -172,6 +175,7 @@ def run_trial(world: SimWorld, rotation, translation, width: float, depth: float
     for _ in range(run.ticks(config.grip_settle_time) if config.grip_settle_time > 0 else 0):
         run.step("grip")
     contacts, fingers = run.finger_contacts()
+    grip[0] = max(0.0, world.opening - float(d.qpos[world.finger_qadr].sum()))
     if target < 0 or fingers < 2:
         return result(OUTCOME_NO_CONTACT, contacts=contacts, hit=what, pen=deepest, force=force)
     com0 = world.object_com(target)

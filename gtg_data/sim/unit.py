@@ -122,7 +122,7 @@ def run_unit(task: SimTask) -> dict:
 
 ROW_COLUMNS = ("unit", "scene", "camera", "frame", "candidate", "label_score", "label_cls", "mu_min", "collision",
                "empty", "force_closure", "success", "outcome", "friction", "target_id", "rise", "slip", "contacts",
-               "hit", "penetration", "approach_force", "sim_time", "wall_time")
+               "grip_width", "hit", "penetration", "approach_force", "sim_time", "wall_time")
 
 
 def write_part(path: Path, rows: dict[str, list]) -> None:
