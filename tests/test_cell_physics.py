@@ -53,7 +53,7 @@ def test_physics_judge_lifts_removes_and_settles():
 
 
 def test_cell_session_with_the_physics_judge(tmp_path):
-    from gtg_data.logging import read_session, topics
+    from gtg_data.sessions import read_session, topics
 
     cfg = CellConfig(max_attempts=1, judge="physics", physics=HULL)
     cfg = replace(cfg, camera=cfg.camera.scaled(0.25))

@@ -56,7 +56,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
-    from gtg_data.cli.mismatch import parse_ids
+    from gtg_data.ids import parse_ids
     from gtg_data.sim.config import SimConfig
     from gtg_data.sim.run import format_summary, run_simulate
 
@@ -74,8 +74,8 @@ def run(args) -> int:
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
     cameras = tuple(c.strip() for c in args.camera.split(",") if c.strip())
     s = run_simulate(args.out, store=args.store, root=args.root if args.root else args.model_root, units=units,
-                     scenes=parse_ids(args.scenes, "scenes") if args.scenes else None, cameras=cameras,
-                     frames=parse_ids(args.frames, "frames"), sample=args.sample, config=cfg,
+                     scenes=parse_ids(args.scenes, "--scenes") if args.scenes else None, cameras=cameras,
+                     frames=parse_ids(args.frames, "--frames"), sample=args.sample, config=cfg,
                      score_edges=_floats(args.bins, "bins"), seed=args.seed,
                      workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
     print(format_summary(s))
