@@ -126,10 +126,10 @@ class DecompConfig:
     threshold: float = 0.05  # CoACD concavity threshold (CoACD default)
     max_convex_hull: int = 16  # most parts per object (-1: unlimited); bounds the contact cost per object
     preprocess_mode: str = "auto"  # CoACD manifold preprocessing: "auto", "on", "off"
-    resolution: int = 2000  # CoACD sampling resolution (CoACD default)
-    preprocess_resolution: int = 50  # CoACD manifold preprocessing resolution (CoACD default)
-    mcts_iterations: int = 150  # CoACD tree-search iterations (CoACD default)
-    mcts_nodes: int = 20  # CoACD tree-search nodes (CoACD default)
+    resolution: int = 1000  # CoACD sampling resolution (CoACD default 2000; halved for speed)
+    preprocess_resolution: int = 30  # CoACD manifold preprocessing resolution (CoACD default 50)
+    mcts_iterations: int = 60  # CoACD tree-search iterations (CoACD default 150; ~4x faster, parts as good for grasping)
+    mcts_nodes: int = 10  # CoACD tree-search nodes (CoACD default 20)
     max_ch_vertex: int = 64  # vertices per hull (CoACD default 256; fewer = faster contacts)
     seed: int = 0  # CoACD seed (deterministic decomposition)
     cache_dir: str | None = None  # None: default_cache_dir(); "" disables the disk cache
