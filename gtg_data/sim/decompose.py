@@ -114,7 +114,9 @@ def _save(path: Path, d: Decomposition) -> None:
              vertices=np.concatenate(d.vertices), faces=np.concatenate(d.faces),
              vert_ptr=np.cumsum([0] + [len(v) for v in d.vertices]),
              face_ptr=np.cumsum([0] + [len(f) for f in d.faces]))
-    os.replace(tmp, path)  # atomic: concurrent workers decomposing the same model never see half a file
+    # atomic, with a per-process temporary name (not gtg_data.files.atomic_path): workers decomposing the same
+    # model at once must neither read half a file nor write into each other's temporary file
+    os.replace(tmp, path)
 
 
 def decompose(mesh: trimesh.Trimesh, config: DecompConfig = DecompConfig()) -> Decomposition:

@@ -12,6 +12,7 @@ import numpy as np
 
 from gtg_data.config import to_dict
 from gtg_data.errors import StoreError
+from gtg_data.files import write_json
 from gtg_data.progress import progress
 from gtg_data.sim.config import SimConfig
 from gtg_data.sim.unit import SimTask, run_unit
@@ -158,7 +159,7 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
         "table": TABLE_NAME,
         "by_friction": summarize(cols, config.frictions, edges),
     }
-    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / SUMMARY_NAME, summary, indent=2)
     from gtg_data.sim.figures import plot_calibration
 
     plot_calibration(summary, edges, out / FIGURE_NAME)

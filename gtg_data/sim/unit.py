@@ -134,7 +134,8 @@ def write_part(path: Path, rows: dict[str, list]) -> None:
              "target_id": pa.int32(), "contacts": pa.int32(), "collision": pa.bool_(), "empty": pa.bool_(),
              "force_closure": pa.bool_(), "success": pa.bool_()}
     table = pa.table({k: pa.array(rows[k], types.get(k, pa.float64())) for k in ROW_COLUMNS})
+    from gtg_data.files import atomic_path
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    pq.write_table(table, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
