@@ -115,7 +115,7 @@ def run_ablation(store, root, out, config: AblationConfig | None = None, resume:
     result = {"format": "gtg-data/ablation", "version": 1, "synthetic_note":
               "figures of this store's held-out scenes (synthetic data unless the store was built from "
               "GraspNet-1Billion); not comparable with the paper's tab:ablation_studies",
-              "store": str(getattr(store, "url", "in-memory")), "root": str(root), "camera": config.camera,
+              "store": str(store.url), "root": str(root), "camera": config.camera,
               "train_scenes": train_scenes, "test_scenes": test_scenes, "frames": frames,
               "config": to_dict(config), "rows": rows}
     (out / "ablation.json").write_text(json.dumps(result, indent=2, default=float))

@@ -11,7 +11,7 @@ from gtg_data.graphs import (
     build_graph_single,
     build_graphs,
     build_graphs_reference,
-    csr_to_dense,
+    densify,
 )
 from gtg_data.graphs.sampling import fps_padded, knn_padded
 from gtg_data.grasp import GraspArray
@@ -175,7 +175,7 @@ def test_csr_take_concat_and_dense():
     assert sub.graph(1).xyz.tobytes() == g.graph(0).xyz.tobytes()
     both = CSRGraphs.concat([g.take(slice(0, 5)), g.take(slice(5, 12))])
     assert both.equals(g)
-    dense = csr_to_dense(g, max_nodes=140)
+    dense = densify(g, max_nodes=140)
     n = g.num_nodes
     assert dense["x"].shape == (12, 140, 5) and dense["nbr"].dtype == np.int64
     np.testing.assert_array_equal(dense["mask"].sum(1), n)
@@ -184,7 +184,7 @@ def test_csr_take_concat_and_dense():
     assert (dense["x"][i, n[i]:] == 0).all()
     np.testing.assert_array_equal(dense["nbr"][i, n[i]:, 0], np.arange(n[i], 140))
     with pytest.raises(ValueError, match="max_nodes"):
-        csr_to_dense(g, max_nodes=10)
+        densify(g, max_nodes=10)
 
 
 def test_real_frame_batched_equals_reference(graspnet_example_dir):

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_LOW_QUALITY
-from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, RebalancedSampler, densify, take_graphs
+from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, RebalancedSampler, densify
 from gtg_data.testing.graphs import random_csr, random_store, torch_single_thread
 
 
@@ -228,21 +228,40 @@ def test_inside_only_drops_outside_nodes_and_rebuilds_knn():
     assert np.array_equal(np.sort(d["nbr"][g, :n], 1), np.sort(np.argsort(dist, 1, kind="stable")[:, :5], 1))
 
 
-def test_densify_matches_graphs_csr_to_dense():
-    graphs = pytest.importorskip("gtg_data.graphs")
+def _scatter_dense(csr, max_nodes):
+    """Plain per-graph reference of densify: pad every graph into its own rows."""
+    b, k = csr.num_graphs, csr.k
+    x = np.zeros((b, max_nodes, 5), np.float32)
+    nbr = np.tile(np.arange(max_nodes)[None, :, None], (b, 1, k))
+    mask = np.zeros((b, max_nodes), bool)
+    for i in range(b):
+        g = csr.graph(i)
+        x[i, :g.num_nodes] = g.features()
+        nbr[i, :g.num_nodes] = g.nbr
+        mask[i, :g.num_nodes] = True
+    return {"x": x, "nbr": nbr, "mask": mask}
+
+
+def test_densify_matches_per_graph_scatter():
     csr = random_csr(30, seed=14)
-    n_in = np.bincount(np.repeat(np.arange(30), np.diff(csr.node_ptr)), weights=csr.node_region == 0, minlength=30)
-    ref = graphs.csr_to_dense(graphs.CSRGraphs(csr.node_xyz, csr.node_region, csr.nbr, csr.node_ptr, n_in), 140)
-    mine = densify(csr, 140)
-    for k in ("x", "nbr", "mask"):
-        assert np.array_equal(ref[k], mine[k]), k
+    ref = _scatter_dense(csr, 140)
+    for part in (csr, csr.slice(7, 19), csr.take([5, 2, 29])):
+        mine, want = densify(part, 140), _scatter_dense(part, 140)
+        for k in ("x", "nbr", "mask"):
+            assert np.array_equal(want[k], mine[k]), k
+    assert np.array_equal(densify(csr.slice(7, 19), 140)["x"], ref["x"][7:19])
 
 
-def test_take_graphs_roundtrip():
+def test_csr_take_slice_concat_roundtrip():
     csr = random_csr(10, seed=15)
-    sub = take_graphs(csr, np.array([3, 1]))
+    sub = csr.take(np.array([3, 1]))
     a, b = csr.node_ptr[3], csr.node_ptr[4]
     assert np.array_equal(sub.node_xyz[: b - a], csr.node_xyz[a:b])
+    view = csr.slice(2, 6)
+    assert view.node_xyz.base is not None and view.equals(csr.take(np.arange(2, 6)))
+    assert type(csr).concat([csr.slice(0, 4), csr.slice(4, 10)]).equals(csr)
+    n_in = np.bincount(np.repeat(np.arange(10), np.diff(csr.node_ptr)), weights=csr.node_region == 0, minlength=10)
+    assert np.array_equal(csr.n_inside, n_in)  # derived from the regions when not given
 
 
 def test_to_pyg_batch_matches_graph_structure():

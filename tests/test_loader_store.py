@@ -62,3 +62,21 @@ def test_dataloader_workers_on_zarr_store(zstore):
     ids = torch.cat([b["ids"] for b in dl]).numpy()
     assert len(ids) == len(np.unique(ids))
     assert np.array_equal(np.sort(ids), st.sampler.epoch_set(0))
+
+
+def test_zarr_and_memory_stores_are_graph_sources(zstore):
+    from gtg_data.graphs import CSRGraphs
+    from gtg_data.graphs.source import GraphSource, UnitRecord
+
+    mem = InMemoryStore(zstore.read_rows(0, zstore.num_graphs),
+                        {k: zstore.column(k) for k in ("score", "scene", "frame", "camera")},
+                        chunk_graphs=zstore.chunk_graphs)
+    for src in (zstore, mem):
+        assert isinstance(src, GraphSource)
+        assert all(isinstance(u, UnitRecord) for u in src.units)
+        assert src.meta.graph["k"] == 5 and isinstance(src.url, str)
+        part = src.read_rows(10, 30)
+        assert isinstance(part, CSRGraphs) and part.num_graphs == 20
+    assert mem.read_rows(0, mem.num_graphs).equals(zstore.read_rows(0, zstore.num_graphs))
+    assert [u.key for u in mem.units] == [u.key for u in zstore.units]
+    assert not isinstance(object(), GraphSource)

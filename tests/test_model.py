@@ -182,3 +182,32 @@ def test_graph_without_nodes_scores_finite_and_leaves_others_unchanged():
     loss = model(x, nbr, mask).pow(2).mean()
     loss.backward()
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+
+
+@pytest.mark.parametrize("relu_last", [False, True])
+def test_fused_ensemble_equals_ensemble(relu_last):
+    from gtg_data.model import FusedEnsemble
+
+    torch.manual_seed(3)
+    cfg = GtGNetConfig(hidden=12, predictor=(16, 8), relu_after_last_conv=relu_last)
+    models = [GtGNet(cfg) for _ in range(3)]
+    for i, m in enumerate(models):  # non-trivial BatchNorm statistics and affine parameters
+        m.train()
+        with torch.no_grad():
+            for bn in [*m.enc_bn, *m.pred_bn]:
+                bn.weight.uniform_(0.5, 1.5)
+                bn.bias.uniform_(-0.2, 0.2)
+            b = _batch(40, seed=10 + i)
+            m(b["x"], b["nbr"], b["mask"])
+    ens = Ensemble(models).eval()
+    fused = FusedEnsemble(ens)
+    b = _batch(25, seed=4, min_nodes=3, max_nodes=140)
+    b["mask"][7] = False  # a graph without nodes
+    b["x"][7] = 0
+    with torch.no_grad():
+        want = ens.members(b["x"], b["nbr"], b["mask"])
+    got = fused.members(b["x"], b["nbr"], b["mask"])
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    scores = fused.score_batches([{k: v[:10] for k, v in b.items()}, {k: v[10:] for k, v in b.items()}])
+    torch.testing.assert_close(scores, want.mean(0), rtol=1e-5, atol=1e-5)
+    assert not any(p.requires_grad for p in fused.parameters())

@@ -84,7 +84,7 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     assert 0.0 <= res["overall"]["ap"] <= 1.0 and len(res["frames"]) == 1
 
 
-def test_predict_cli_cloud_and_depth(synth_store, tmp_path):
+def test_predict_cli_cloud_and_depth(synth_store, tmp_path, capsys):
     import cv2
 
     from gtg_data.cli.main import main
@@ -105,9 +105,12 @@ def test_predict_cli_cloud_and_depth(synth_store, tmp_path):
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d2"),
                  "--depth", str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K.npy"),
                  "--mask", str(tmp_path / "mask.png"), "--factor-depth", str(fr.factor_depth),
-                 "--plot-top", "0"]) == 0
+                 "--plot-top", "0", "--timings"]) == 0
     b = np.load(tmp_path / "d2" / "scene_0000" / "realsense" / "0000.npy")
     assert b.shape[1] == 17 and len(b) > 0
+    err = capsys.readouterr().err  # --timings: one line per stage on stderr, stdout stays JSON
+    for stage in ("start-up", "load model", "cloud + normals", "gpg", "nms", "graphs", "scoring", "total"):
+        assert any(line.startswith(stage) for line in err.splitlines()), (stage, err)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d3")]) == 2  # no input
 
 
@@ -142,3 +145,30 @@ def test_ablation_end_to_end(synth_store, tmp_path):
     assert man["config"]["loader"]["inside_only"] is True
     with pytest.raises(ValueError, match="at least 2 training scenes"):
         run_ablation(store, root, tmp_path / "x", dataclasses.replace(cfg, test_scenes=(1, 2)), show_progress=False)
+
+
+def test_one_scorer_for_predict_and_the_cell_respects_inside_only(synth_store, tmp_path):
+    """The cell's EnsembleScorer scores through gtg_data.predict (same numbers), inside-only when trained so."""
+    from gtg_data.cell.scoring import EnsembleScorer
+    from gtg_data.pipeline import stages
+    from gtg_data.predict import PredictConfig, predict_candidates, score_candidates
+    from gtg_data.train import load_trained_ensemble, train_ensemble
+
+    root, store, cfg = synth_store
+    tc = _tiny_train(epochs=1, ensemble=1)
+    run = tmp_path / "inside"
+    train_ensemble(store, run, dataclasses.replace(tc, loader=dataclasses.replace(tc.loader, inside_only=True)),
+                   show_progress=False)
+    fr = stages.load_frame(str(root), 0, "realsense", 0)
+    pts = stages.scene_points(fr, cfg)
+    grasps = stages.make_candidates(fr, cfg, 0).grasps[:40]
+    scorer = EnsembleScorer(run)
+    assert scorer.inside_only and scorer.describe()["inside_only"]
+    ens = load_trained_ensemble(run)
+    inside = score_candidates(pts, grasps, ens, scorer.graph_config, PredictConfig(inside_only=True))
+    both = score_candidates(pts, grasps, ens, scorer.graph_config, PredictConfig(inside_only=False))
+    got = scorer.score(pts, grasps)
+    np.testing.assert_allclose(got, inside, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(got, both, atol=1e-6)  # the outside nodes would change the scores
+    pred = predict_candidates(pts, grasps, ens, cfg, PredictConfig(inside_only=True))
+    np.testing.assert_allclose(np.sort(pred.scores), np.sort(got), rtol=1e-5, atol=1e-6)

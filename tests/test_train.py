@@ -125,3 +125,25 @@ def test_train_cli_on_zarr_store(tmp_path, capsys):
     assert main(argv[:5] + ["2"] + argv[6:] + ["--resume"]) == 0  # extend to 2 epochs
     man = json.loads((tmp_path / "run" / "ensemble.json").read_text())
     assert [m["epochs_done"] for m in man["members"]] == [2, 2]
+
+
+@pytest.mark.parametrize("select_on", ["natural", "rebalanced"])
+def test_best_epoch_selected_on_the_chosen_validation_set(store, tmp_path, select_on):
+    # few negatives per draw, so the rebalanced validation set is a strict subset of the natural one
+    cfg = _cfg(ensemble=1, select_on=select_on,
+               loader=LoaderConfig(num_collision=20, num_low_quality=20, batch_size=64, block_graphs=128,
+                                   shuffle_buffer=256, resample_every=2))
+    man = train_ensemble(store, tmp_path, cfg, show_progress=False)
+    m = man["members"][0]
+    with open(tmp_path / m["metrics"]) as fh:
+        rows = list(csv.DictReader(fh))
+    in_val = int(np.isin(store.column("scene"), m["val_scenes"]).sum())
+    for r in rows:
+        assert int(r["val_graphs_natural"]) == in_val  # every graph of the held-out scenes
+        assert int(r["val_graphs_rebalanced"]) < in_val
+        assert float(r["val_mse"]) == float(r[f"val_mse_{select_on}"])
+    chosen = [float(r[f"val_mse_{select_on}"]) for r in rows]
+    assert m["best_epoch"] == int(np.argmin(chosen))
+    assert read_checkpoint(tmp_path / m["checkpoint"])["val_mse"] == pytest.approx(min(chosen))
+    with pytest.raises(ValueError, match="select_on"):
+        TrainConfig(select_on="balanced")

@@ -17,6 +17,7 @@ from gtg_data.candidates.cloud import CloudConfig, cloud_from_depth, prepare_clo
 from gtg_data.candidates.gpg import GPG_EXTRA, GPGConfig, generate_gpg
 from gtg_data.candidates.inpaint import InpaintConfig, inpaint_depth
 from gtg_data.candidates.nms import grasp_nms
+from gtg_data.timing import NULL_TIMER
 
 log = logging.getLogger(__name__)
 
@@ -40,10 +41,11 @@ class DualCloudConfig:
 
 
 def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np.ndarray | None,
-                          config: DualCloudConfig = DualCloudConfig(), seed=0) -> CandidateSet:
+                          config: DualCloudConfig = DualCloudConfig(), seed=0, timer=NULL_TIMER) -> CandidateSet:
     """Candidates of one depth frame: GPG(raw) + GPG(inpainted), NMS-merged; provenance `source` 0/1.
 
-    The two GPG runs draw their samples from independent streams spawned from `seed`.
+    The two GPG runs draw their samples from independent streams spawned from `seed`. `timer`
+    (gtg_data.timing.StageTimer) records the cloud preparation, inpainting, GPG and NMS stages.
     """
     depth = np.asarray(depth_m)
     if depth.ndim != 2:
@@ -54,19 +56,25 @@ def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np
         log.warning("dual_cloud_candidates: depth has no valid pixel; no candidates")
         return CandidateSet.empty(GPG_EXTRA)
     rng_raw, rng_inp = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
-    raw = prepare_cloud(cloud_from_depth(depth, K, workspace_mask), config.cloud)
-    sets = [generate_gpg(raw, config.gpg, rng_raw, source=SOURCE_RAW)]
+    with timer.stage("cloud + normals"):
+        raw = prepare_cloud(cloud_from_depth(depth, K, workspace_mask), config.cloud)
+    with timer.stage("gpg"):
+        sets = [generate_gpg(raw, config.gpg, rng_raw, source=SOURCE_RAW)]
     if config.use_inpainted:
-        filled, filled_mask = inpaint_depth(depth, workspace_mask, config.inpaint)
+        with timer.stage("inpaint"):
+            filled, filled_mask = inpaint_depth(depth, workspace_mask, config.inpaint)
         if filled_mask.any():
-            inp = prepare_cloud(cloud_from_depth(filled, K, workspace_mask), config.cloud)
-            sets.append(generate_gpg(inp, config.gpg, rng_inp, source=SOURCE_INPAINTED))
+            with timer.stage("cloud + normals"):
+                inp = prepare_cloud(cloud_from_depth(filled, K, workspace_mask), config.cloud)
+            with timer.stage("gpg"):
+                sets.append(generate_gpg(inp, config.gpg, rng_inp, source=SOURCE_INPAINTED))
         else:
             log.info("dual_cloud_candidates: no missing depth inside the workspace; inpainted cloud = raw cloud")
     merged = CandidateSet.concat(sets)
     if len(sets) == 1 or len(merged) == 0:
         return merged
-    keep = grasp_nms(merged.grasps, config.nms_translation, np.deg2rad(config.nms_rotation_deg))
+    with timer.stage("nms"):
+        keep = grasp_nms(merged.grasps, config.nms_translation, np.deg2rad(config.nms_rotation_deg))
     log.debug("dual_cloud_candidates: %d raw + %d inpainted -> %d after NMS", len(sets[0]),
               len(merged) - len(sets[0]), len(keep))
     return merged.take(keep)

@@ -204,7 +204,8 @@ def _checkpoint_files(folder: Path) -> list[Path]:
 
 class EnsembleScorer(Scorer):
     """The GtG 2.0 path: one graph per candidate (gtg_data.graphs) scored by the trained GNN ensemble
-    (mean of the members, gtg_data.model)."""
+    (mean of the members) through gtg_data.predict's scorer, so the cell scores exactly as `gtg-data
+    predict` and as the models were trained (a run trained on inside-only graphs is scored inside-only)."""
 
     name = "ensemble"
 
@@ -215,15 +216,17 @@ class EnsembleScorer(Scorer):
         folder = Path(ensemble_dir)
         if not folder.is_dir():
             raise GtgDataError(f"{folder}: ensemble folder not found")
+        self.inside_only = False
         if (folder / "ensemble.json").is_file():
             # a `gtg-data train` run: best checkpoint of every member, and the graph settings it was trained on
-            from gtg_data.predict.runner import resolve_pipeline_config
+            from gtg_data.predict import resolve_pipeline_config, trained_inside_only
             from gtg_data.train import load_trained_ensemble, read_manifest
 
             manifest = read_manifest(folder)
             self.files = [folder / m["checkpoint"] for m in manifest["members"]]
             self.ensemble = load_trained_ensemble(folder)
             trained_graph = resolve_pipeline_config(manifest=manifest).graph
+            self.inside_only = trained_inside_only(manifest)
         else:  # a plain folder of checkpoints
             self.files = _checkpoint_files(folder)
             self.ensemble = load_ensemble(self.files)
@@ -240,24 +243,19 @@ class EnsembleScorer(Scorer):
 
     def describe(self) -> dict:
         return {"name": self.name, "model_hash": self.model_hash, "folder": str(self.folder),
-                "members": [f.name for f in self.files]}
+                "members": [f.name for f in self.files], "inside_only": self.inside_only}
+
+    def predict_config(self):
+        """The PredictConfig this scorer scores with (batch size, inside_only of the trained run)."""
+        from gtg_data.predict import PredictConfig
+
+        return PredictConfig(batch_size=self.batch_size, device=str(self.device), inside_only=self.inside_only,
+                             max_nodes=self.graph_config.max_nodes)
 
     def score(self, points, grasps):
-        import torch
+        from gtg_data.predict import score_candidates
 
-        from gtg_data.graphs import build_graphs, csr_to_dense
-
-        if len(grasps) == 0:
-            return np.zeros(0, np.float32)
-        csr = build_graphs(np.asarray(points, np.float32), grasps, self.graph_config)
-        dense = csr_to_dense(csr, max_nodes=self.graph_config.max_nodes)
-        n = len(grasps)
-
-        def batches():
-            for s in range(0, n, self.batch_size):
-                yield {k: torch.as_tensor(np.asarray(v[s: s + self.batch_size])) for k, v in dense.items()}
-
-        return self.ensemble.score_batches(batches(), self.device).numpy().astype(np.float32)
+        return score_candidates(points, grasps, self.ensemble, self.graph_config, self.predict_config(), self.device)
 
 
 def make_scorer(name: str = "auto", ensemble_dir: str | Path | None = None, heuristic: HeuristicConfig = HeuristicConfig()) -> Scorer:

@@ -1,4 +1,8 @@
-"""Entry point of the `gtg-data` console script: discovers the verb modules of gtg_data.cli."""
+"""Entry point of the `gtg-data` console script: discovers the verb modules of gtg_data.cli.
+
+Only the verb being run is imported (its module imports what it needs when it runs), so a verb's start-up
+does not pay for every other verb's dependencies; `gtg-data --help` and unknown verbs load them all.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +11,23 @@ import importlib
 import logging
 import pkgutil
 import sys
+import time
 
-import gtg_data
-import gtg_data.cli as cli_pkg
-from gtg_data.errors import GtgDataError
+START = time.perf_counter()  # when the CLI began importing (predict --timings reports start-up from here)
+
+import gtg_data  # noqa: E402
+import gtg_data.cli as cli_pkg  # noqa: E402
+from gtg_data.errors import GtgDataError  # noqa: E402
 
 
-def build_parser() -> argparse.ArgumentParser:
+def verb_names() -> list[str]:
+    """The verb modules of gtg_data.cli, sorted."""
+    return sorted(m.name for m in pkgutil.iter_modules(cli_pkg.__path__)
+                  if m.name != "main" and not m.name.startswith("_"))
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The gtg-data parser with every verb, or with the verb whose module is `only` alone."""
     parser = argparse.ArgumentParser(
         prog="gtg-data",
         description="GraspNet-1Billion scenes to relabelled GtG 2.0 graph datasets; training, inference, evaluation.",
@@ -21,16 +35,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"gtg-data {gtg_data.__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging of gtg-data's own loggers")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for mod in sorted(pkgutil.iter_modules(cli_pkg.__path__), key=lambda m: m.name):
-        if mod.name == "main" or mod.name.startswith("_"):
+    for name in verb_names():
+        if only is not None and name != only:
             continue
-        module = importlib.import_module(f"gtg_data.cli.{mod.name}")
-        module.register(sub)
+        importlib.import_module(f"gtg_data.cli.{name}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    verb = next((a.replace("-", "_") for a in argv if not a.startswith("-")), None)  # module of the verb
+    parser = build_parser(verb if verb in verb_names() else None)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     # -v: DEBUG for gtg_data.* only; third-party DEBUG (matplotlib's font manager, fsspec, ...) stays off

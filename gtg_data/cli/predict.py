@@ -40,6 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--plot-top", type=int, default=30, help="grasps drawn in the PNG (0: no PNG; default 30)")
     p.add_argument("--members", help="use only these ensemble members, e.g. '0' (default: all)")
+    p.add_argument("--timings", action="store_true",
+                   help="print the wall time of every stage to stderr (start-up counts from the CLI's import)")
     p.set_defaults(func=run)
 
 
@@ -54,6 +56,22 @@ def _single_out(args, grasps, points, scene: int, frame: int, camera: str) -> di
 
 
 def run(args) -> int:
+    import sys
+    import time
+
+    from gtg_data.cli.main import START
+    from gtg_data.timing import NULL_TIMER, StageTimer
+
+    timer = StageTimer() if args.timings else NULL_TIMER
+    timer.add("start-up", time.perf_counter() - START)
+    try:
+        return _run(args, timer)
+    finally:
+        if args.timings:
+            print(timer.table(time.perf_counter() - START), file=sys.stderr)
+
+
+def _run(args, timer) -> int:
     import numpy as np
 
     from gtg_data.config import override
@@ -65,17 +83,19 @@ def run(args) -> int:
         predict_depth,
         predict_frames,
         resolve_pipeline_config,
+        trained_inside_only,
     )
     from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
 
     modes = [bool(args.root), bool(args.depth), bool(args.cloud)]
     if sum(modes) != 1:
         raise ValueError("give exactly one input: --root (dataset frames), --depth (+ --intrinsics) or --cloud")
-    device = resolve_device(args.device)
-    manifest = read_manifest(args.model)
-    members = parse_ids(args.members, "--members") if args.members else None
-    ens = load_trained_ensemble(args.model, map_location=device, members=members).to(device)
-    inside_only = bool(manifest["config"]["loader"].get("inside_only", False))
+    with timer.stage("load model"):
+        device = resolve_device(args.device)
+        manifest = read_manifest(args.model)
+        members = parse_ids(args.members, "--members") if args.members else None
+        ens = load_trained_ensemble(args.model, map_location=device, members=members).to(device)
+    inside_only = trained_inside_only(manifest)
     cfg = override(PredictConfig(), {"batch_size": args.batch_size, "seed": args.seed, "device": args.device,
                                      "inside_only": inside_only, "plot_top": args.plot_top})
     pcfg = resolve_pipeline_config(args.recipe, manifest)
@@ -92,26 +112,39 @@ def run(args) -> int:
         print(json.dumps({"dump": str(args.dump), "frames": out}, indent=2))
         return 0
     if args.depth:
-        import cv2
-
-        if not args.intrinsics:
-            raise ValueError("--depth needs --intrinsics K.npy")
-        raw = cv2.imread(str(args.depth), cv2.IMREAD_UNCHANGED)
-        if raw is None or raw.ndim != 2:
-            raise ValueError(f"--depth {args.depth}: not a single-channel PNG")
-        K = np.load(args.intrinsics, allow_pickle=False)
-        if K.shape != (3, 3):
-            raise ValueError(f"--intrinsics {args.intrinsics}: expected a (3,3) matrix, got {K.shape}")
-        mask = None
-        if args.mask:
-            m = cv2.imread(str(args.mask), cv2.IMREAD_UNCHANGED)
-            if m is None or m.shape[:2] != raw.shape:
-                raise ValueError(f"--mask {args.mask}: unreadable or not the depth image's size {raw.shape}")
-            mask = (m if m.ndim == 2 else m[..., 0]) > 0
-        grasps, points = predict_depth(raw.astype(np.float32) / args.factor_depth, K, mask, ens, pcfg, cfg, device=device)
+        with timer.stage("read inputs"):
+            raw, K, mask = _read_depth_inputs(args)
+        grasps, points = predict_depth(raw.astype(np.float32) / args.factor_depth, K, mask, ens, pcfg, cfg,
+                                       device=device, timer=timer)
     else:
-        grasps, points = predict_cloud(load_cloud_file(args.cloud), ens, pcfg, cfg, device=device)
+        with timer.stage("read inputs"):
+            cloud = load_cloud_file(args.cloud)
+        grasps, points = predict_cloud(cloud, ens, pcfg, cfg, device=device, timer=timer)
     scene = args.scene if args.scene is not None else 0
     frame = args.frame if args.frame is not None else 0
-    print(json.dumps(_single_out(args, grasps, points, scene, frame, args.camera), indent=2))
+    with timer.stage("write dump + plot"):
+        out = _single_out(args, grasps, points, scene, frame, args.camera)
+    print(json.dumps(out, indent=2))
     return 0
+
+
+def _read_depth_inputs(args):
+    """(uint16 depth, K (3,3), workspace mask or None) of --depth/--intrinsics/--mask."""
+    import cv2
+    import numpy as np
+
+    if not args.intrinsics:
+        raise ValueError("--depth needs --intrinsics K.npy")
+    raw = cv2.imread(str(args.depth), cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.ndim != 2:
+        raise ValueError(f"--depth {args.depth}: not a single-channel PNG")
+    K = np.load(args.intrinsics, allow_pickle=False)
+    if K.shape != (3, 3):
+        raise ValueError(f"--intrinsics {args.intrinsics}: expected a (3,3) matrix, got {K.shape}")
+    mask = None
+    if args.mask:
+        m = cv2.imread(str(args.mask), cv2.IMREAD_UNCHANGED)
+        if m is None or m.shape[:2] != raw.shape:
+            raise ValueError(f"--mask {args.mask}: unreadable or not the depth image's size {raw.shape}")
+        mask = (m if m.ndim == 2 else m[..., 0]) > 0
+    return raw, K, mask

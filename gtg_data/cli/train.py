@@ -9,7 +9,9 @@ from pathlib import Path
 DESCRIPTION = """Train the ensemble of GtG 2.0 scorers on a gtg-data store. Each member has its own seed and
 scene-level fold (about 10 % of the training scenes held out, at least one; the folds rotate), is trained with
 Adam and an MSE loss on the score, on rebalanced epoch sets redrawn every --resample-every epochs (all feasible
-graphs + 50,000 collision + 50,000 low-quality), and keeps the checkpoint of lowest validation MSE.
+graphs + 50,000 collision + 50,000 low-quality), and keeps the checkpoint of lowest validation MSE: on every
+graph of its held-out scenes (natural class mix, the default) or on a rebalanced draw of them (--select-on);
+both validation MSEs are logged.
 Writes DIR/member_<i>/{best.pt,last.pt,metrics.csv,loss_curve.png}, DIR/loss_curves.png and DIR/ensemble.json.
 --resume continues an interrupted run from each member's last checkpoint (model, optimizer, sampler, epoch)."""
 
@@ -33,6 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, help="base seed (default 0)")
     p.add_argument("--workers", type=int, help="DataLoader worker processes (default 0)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto: CUDA when present")
+    p.add_argument("--select-on", choices=("natural", "rebalanced"),
+                   help="validation set the best epoch is chosen on (default natural: every held-out graph)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoints")
     p.set_defaults(func=run)
 
@@ -47,7 +51,7 @@ def build_config(args):
         cfg = from_dict(TrainConfig, load_toml(args.config).get("train", {}), f"{args.config}[train]")
     return override(cfg, {
         "epochs": args.epochs, "ensemble": args.ensemble, "lr": args.lr, "seed": args.seed,
-        "num_workers": args.workers, "device": args.device,
+        "num_workers": args.workers, "device": args.device, "select_on": args.select_on,
         "loader.batch_size": args.batch_size, "loader.resample_every": args.resample_every,
         "loader.num_collision": args.num_collision, "loader.num_low_quality": args.num_low_quality,
         "loader.inside_only": True if args.inside_only else None, "model.hidden": args.hidden,

@@ -7,11 +7,12 @@ from gtg_data.graphs.csr import (
     REGION_OUTSIDE,
     CSRGraphs,
     GraphView,
-    csr_to_dense,
+    densify,
     node_features,
+    ragged_arange,
 )
 
 __all__ = [
     "GraphConfig", "build_graphs", "build_graph_single", "build_graphs_reference", "CSRGraphs", "GraphView",
-    "csr_to_dense", "node_features", "REGION_INSIDE", "REGION_OUTSIDE",
+    "densify", "node_features", "ragged_arange", "REGION_INSIDE", "REGION_OUTSIDE",
 ]

@@ -1,4 +1,9 @@
-"""CSRGraphs: many ragged candidate graphs in one set of concatenated arrays (same layout in memory and on disk)."""
+"""CSRGraphs: many ragged candidate graphs in one set of concatenated arrays (same layout in memory and on disk).
+
+The one graph-batch type of the project: the graph builder returns it, the store reads and writes it, the
+loader selects, concatenates and densifies it. Its operations are vectorised row gathers (np.take), no
+per-graph Python loop.
+"""
 
 from __future__ import annotations
 
@@ -19,8 +24,7 @@ def ragged_arange(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     if total == 0:
         return np.zeros(0, np.int64)
     offsets = np.cumsum(counts) - counts  # position of each run in the output
-    out = np.arange(total, dtype=np.int64) - np.repeat(offsets - starts, counts)
-    return out
+    return np.arange(total, dtype=np.int64) - np.repeat(offsets - starts, counts)
 
 
 @dataclass
@@ -50,29 +54,25 @@ def node_features(xyz: np.ndarray, region: np.ndarray) -> np.ndarray:
     return x
 
 
-@dataclass
 class CSRGraphs:
     """N graphs in CSR form: node arrays concatenated, graph i owns nodes node_ptr[i]:node_ptr[i+1].
 
     Within a graph the inside nodes come first (FPS order), then the outside nodes (FPS order);
-    n_inside[i] says where the split is. nbr holds indices local to the graph (0..n-1).
+    n_inside[i] says where the split is (derived from the regions when not given). nbr holds indices
+    local to the graph (0..n-1). Arrays may be memory maps or views; they are not copied when their
+    dtype already fits.
     """
 
-    node_xyz: np.ndarray  # (M, 3) float32, gripper frame
-    node_region: np.ndarray  # (M,) uint8, 0 inside / 1 outside
-    nbr: np.ndarray  # (M, k) uint8, local neighbour indices
-    node_ptr: np.ndarray  # (N + 1,) int64
-    n_inside: np.ndarray  # (N,) int16
+    __slots__ = ("node_xyz", "node_region", "nbr", "node_ptr", "_n_inside")
 
-    def __post_init__(self):
-        self.node_xyz = np.ascontiguousarray(self.node_xyz, np.float32).reshape(-1, 3)
-        self.node_region = np.ascontiguousarray(self.node_region, np.uint8).reshape(-1)
-        nbr = np.asarray(self.nbr)
+    def __init__(self, node_xyz, node_region, nbr, node_ptr, n_inside=None):
+        self.node_xyz = np.asarray(node_xyz, np.float32).reshape(-1, 3)
+        self.node_region = np.asarray(node_region, np.uint8).reshape(-1)
+        nbr = np.asarray(nbr)
         if nbr.ndim != 2:
             raise ValueError(f"CSRGraphs.nbr must be (M, k), got shape {nbr.shape}")
-        self.nbr = np.ascontiguousarray(nbr, np.uint8)
-        self.node_ptr = np.ascontiguousarray(self.node_ptr, np.int64).reshape(-1)
-        self.n_inside = np.ascontiguousarray(self.n_inside, np.int16).reshape(-1)
+        self.nbr = nbr.astype(np.uint8, copy=False)
+        self.node_ptr = np.asarray(node_ptr, np.int64).reshape(-1)
         m = len(self.node_xyz)
         if len(self.node_ptr) < 1 or self.node_ptr[0] != 0 or self.node_ptr[-1] != m:
             raise ValueError(f"CSRGraphs.node_ptr must start at 0 and end at M={m}")
@@ -80,8 +80,23 @@ class CSRGraphs:
             raise ValueError(
                 f"CSRGraphs node arrays disagree in length: xyz {m}, region {len(self.node_region)}, nbr {len(self.nbr)}"
             )
-        if len(self.n_inside) != self.num_graphs:
-            raise ValueError(f"CSRGraphs.n_inside has {len(self.n_inside)} rows for {self.num_graphs} graphs")
+        self._n_inside = None
+        if n_inside is not None:
+            n_inside = np.asarray(n_inside, np.int16).reshape(-1)
+            if len(n_inside) != self.num_graphs:
+                raise ValueError(f"CSRGraphs.n_inside has {len(n_inside)} rows for {self.num_graphs} graphs")
+            self._n_inside = n_inside
+
+    def __repr__(self) -> str:
+        return f"CSRGraphs({self.num_graphs} graphs, {len(self.node_xyz)} nodes, k={self.k})"
+
+    @property
+    def n_inside(self) -> np.ndarray:
+        """(N,) int16 inside nodes per graph (counted from the regions on first use when not given)."""
+        if self._n_inside is None:
+            inside = self.node_region == REGION_INSIDE
+            self._n_inside = np.bincount(self.graph_of_node()[inside], minlength=self.num_graphs).astype(np.int16)
+        return self._n_inside
 
     @classmethod
     def empty(cls, k: int = 5) -> CSRGraphs:
@@ -113,13 +128,31 @@ class CSRGraphs:
         return GraphView(self.node_xyz[a:b], self.node_region[a:b], self.nbr[a:b], int(self.n_inside[i]))
 
     def take(self, idx) -> CSRGraphs:
-        """The graphs at idx (int array, slice or bool mask), in that order."""
-        idx = np.atleast_1d(np.arange(self.num_graphs, dtype=np.int64)[idx])
-        counts = self.num_nodes[idx]
-        nodes = ragged_arange(self.node_ptr[idx], counts)
+        """The graphs at idx (int array, slice or bool mask), in that order, as a compact copy."""
+        if isinstance(idx, slice) or np.asarray(idx).dtype == bool:
+            idx = np.arange(self.num_graphs, dtype=np.int64)[idx]
+        idx = np.atleast_1d(np.asarray(idx, np.int64))
+        if len(idx) and (idx.min() < -self.num_graphs or idx.max() >= self.num_graphs):
+            raise IndexError(f"graph index out of range for {self.num_graphs} graphs")
+        idx = idx % max(self.num_graphs, 1)
+        starts = self.node_ptr[idx]
+        counts = self.node_ptr[idx + 1] - starts
+        nodes = ragged_arange(starts, counts)
         ptr = np.zeros(len(idx) + 1, np.int64)
         np.cumsum(counts, out=ptr[1:])
-        return CSRGraphs(self.node_xyz[nodes], self.node_region[nodes], self.nbr[nodes], ptr, self.n_inside[idx])
+        n_in = None if self._n_inside is None else self._n_inside[idx]
+        # np.take: ~3x faster than fancy indexing for these row gathers, same result
+        return CSRGraphs(self.node_xyz.take(nodes, axis=0), self.node_region.take(nodes, axis=0),
+                         self.nbr.take(nodes, axis=0), ptr, n_in)
+
+    def slice(self, start: int, stop: int) -> CSRGraphs:
+        """Graphs [start, stop) as views of the node arrays (no node copy)."""
+        start, stop = max(0, int(start)), min(self.num_graphs, int(stop))
+        stop = max(start, stop)
+        a, b = int(self.node_ptr[start]), int(self.node_ptr[stop])
+        n_in = None if self._n_inside is None else self._n_inside[start:stop]
+        return CSRGraphs(self.node_xyz[a:b], self.node_region[a:b], self.nbr[a:b], self.node_ptr[start:stop + 1] - a,
+                         n_in)
 
     @classmethod
     def concat(cls, parts: Sequence[CSRGraphs]) -> CSRGraphs:
@@ -127,19 +160,19 @@ class CSRGraphs:
         parts = list(parts)
         if not parts:
             return cls.empty()
+        if len(parts) == 1:
+            return parts[0]
         ks = {p.k for p in parts}
         if len(ks) != 1:
             raise ValueError(f"cannot concat CSRGraphs with different k: {sorted(ks)}")
         counts = np.concatenate([p.num_nodes for p in parts])
         ptr = np.zeros(len(counts) + 1, np.int64)
         np.cumsum(counts, out=ptr[1:])
-        return cls(
-            np.concatenate([p.node_xyz for p in parts]),
-            np.concatenate([p.node_region for p in parts]),
-            np.concatenate([p.nbr for p in parts]),
-            ptr,
-            np.concatenate([p.n_inside for p in parts]),
-        )
+        n_in = None
+        if all(p._n_inside is not None for p in parts):
+            n_in = np.concatenate([p._n_inside for p in parts])
+        return cls(np.concatenate([p.node_xyz for p in parts]), np.concatenate([p.node_region for p in parts]),
+                   np.concatenate([p.nbr for p in parts]), ptr, n_in)
 
     def features(self) -> np.ndarray:
         """(M, 5) node features of all graphs."""
@@ -157,24 +190,54 @@ class CSRGraphs:
         )
 
 
-def csr_to_dense(csr: CSRGraphs, max_nodes: int = 140) -> dict[str, np.ndarray]:
-    """Padded batch of csr: x (B, max_nodes, 5) float32, nbr (B, max_nodes, k) int64, mask (B, max_nodes) bool.
+def _knn_real(xyz: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
+    """kNN among the first counts[i] slots of each dense graph, with the graph builder's semantics (B, N, k)."""
+    from gtg_data.graphs.sampling import knn_padded
 
-    Padding rows have zero features, neighbours pointing to themselves and mask False, so they are
-    inert under max aggregation once masked.
+    return np.asarray(knn_padded(xyz, counts.astype(np.int64), k), dtype=np.int64)
+
+
+def densify(csr: CSRGraphs, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict[str, np.ndarray]:
+    """Padded batch of csr: x (B,N,5) float32 [x,y,z,inside,outside], nbr (B,N,k) int64, mask (B,N) bool.
+
+    Padding slots have zero features, neighbours pointing to themselves and mask False, so they are inert
+    under max aggregation once masked; real nodes only ever point at real nodes. With `inside_only`, outside
+    nodes are dropped and the kNN graph is rebuilt among the inside nodes (the ablation's "inside points
+    only" input). Built as one row gather per array (np.take), several times faster than scattering.
     """
-    b = csr.num_graphs
-    counts = csr.num_nodes
-    if b and counts.max() > max_nodes:
+    ptr = csr.node_ptr
+    b = len(ptr) - 1
+    reg = csr.node_region
+    kk = csr.k if k is None else k
+    if inside_only:
+        keep = np.flatnonzero(reg == REGION_INSIDE)
+        counts = np.bincount(csr.graph_of_node()[keep], minlength=b).astype(np.int64)
+        first = np.zeros(b, np.int64)
+        np.cumsum(counts[:-1], out=first[1:])
+    else:
+        keep = None
+        counts = np.diff(ptr)
+        first = ptr[:-1]
+    if b and counts.max(initial=0) > max_nodes:
         worst = int(np.argmax(counts))
-        raise ValueError(f"graph {worst} has {counts[worst]} nodes > max_nodes={max_nodes}")
-    k = csr.k
-    g = csr.graph_of_node()
-    local = np.arange(len(g), dtype=np.int64) - csr.node_ptr[g]
-    x = np.zeros((b, max_nodes, 5), np.float32)
-    x[g, local] = csr.features()
-    nbr = np.broadcast_to(np.arange(max_nodes, dtype=np.int64)[None, :, None], (b, max_nodes, k)).copy()
-    nbr[g, local] = csr.nbr
-    mask = np.zeros((b, max_nodes), bool)
-    mask[g, local] = True
+        raise ValueError(f"graph {worst} has {int(counts[worst])} nodes, more than max_nodes={max_nodes}")
+    slot = np.arange(max_nodes, dtype=np.int64)
+    mask = slot[None, :] < counts[:, None]  # (B, N): real nodes fill the first `count` slots
+    m = len(reg) if keep is None else len(keep)
+    src = np.where(mask, first[:, None] + slot[None, :], m).reshape(-1)  # row m = the zero padding row
+    feats = np.zeros((m + 1, 5), np.float32)
+    r = reg if keep is None else reg[keep]
+    feats[:m, :3] = csr.node_xyz if keep is None else csr.node_xyz[keep]
+    feats[:m, 3] = r == REGION_INSIDE
+    feats[:m, 4] = r != REGION_INSIDE
+    x = feats.take(src, axis=0).reshape(b, max_nodes, 5)
+    if inside_only:
+        nbr = _knn_real(np.ascontiguousarray(x[:, :, :3]), counts, kk)
+    else:
+        nb = np.empty((m + 1, kk), np.int64)
+        nb[:m] = csr.nbr
+        nb[m] = 0
+        nbr = nb.take(src, axis=0).reshape(b, max_nodes, kk)
+        pad = ~mask
+        nbr[pad] = np.broadcast_to(slot[None, :], (b, max_nodes))[pad][:, None]
     return {"x": x, "nbr": nbr, "mask": mask}

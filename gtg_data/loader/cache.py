@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gtg_data.loader.csr import CSRBlock, take_graphs
+from gtg_data.graphs.csr import CSRGraphs
 
 
 def window_rows(n_rows: int, block_rows: int, shuffle_buffer: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -57,7 +57,7 @@ class RoundCache:
         def mm(name, dt, shape):
             return (np.memmap(d / f"{name}.bin", dtype=dt, mode="r", shape=shape)
                       if m else np.zeros(shape, dt))
-        self.csr = CSRBlock(mm("xyz", np.float32, (m, 3)), mm("region", np.uint8, (m,)), mm("nbr", np.uint8, (m, k)), ptr)
+        self.csr = CSRGraphs(mm("xyz", np.float32, (m, 3)), mm("region", np.uint8, (m,)), mm("nbr", np.uint8, (m, k)), ptr)
 
     @classmethod
     def build(cls, store, ids: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray, directory: Path,
@@ -86,7 +86,7 @@ class RoundCache:
                         ahead.append(pool.submit(read, used[i + threads + 1]))
                 else:
                     csr = read(b)
-                part = take_graphs(csr, ids[cuts[i]:cuts[i + 1]] - int(block_starts[b]))
+                part = csr.take(ids[cuts[i]:cuts[i + 1]] - int(block_starts[b]))
                 fh["xyz"].write(np.ascontiguousarray(part.node_xyz, np.float32).tobytes())
                 fh["region"].write(np.ascontiguousarray(part.node_region, np.uint8).tobytes())
                 fh["nbr"].write(np.ascontiguousarray(part.nbr, np.uint8).tobytes())

@@ -1,4 +1,4 @@
-"""An in-memory graph store with the read interface of gtg_data.store.Store (units, columns, read_rows).
+"""An in-memory graph store with the read interface of gtg_data.store.Store (gtg_data.graphs.source.GraphSource).
 
 Useful for small experiments, for graphs built on the fly (inference, tests) and as the reference the
 streaming loader is tested against.
@@ -10,8 +10,8 @@ import numpy as np
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.errors import StoreError
+from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.label_classes import class_of_score
-from gtg_data.loader.csr import CSRBlock, take_graphs
 from gtg_data.store.reader import UnitInfo
 
 MemoryUnit = UnitInfo  # the store's unit type: one unit key type for stores on disk and in memory
@@ -24,7 +24,9 @@ class InMemoryStore:
     score when absent). Units are the runs of equal (scene, camera, frame), which must be contiguous.
     """
 
-    def __init__(self, csr, columns: dict[str, np.ndarray], chunk_graphs: int = 1024):
+    url = "in-memory"
+
+    def __init__(self, csr, columns: dict[str, np.ndarray], chunk_graphs: int = 1024, meta=None):
         n = len(csr.node_ptr) - 1
         if "score" not in columns:
             raise StoreError("InMemoryStore: columns must include 'score'")
@@ -38,10 +40,15 @@ class InMemoryStore:
         cols.setdefault("camera", np.full(n, "kinect"))
         if chunk_graphs < 1:
             raise ValueError(f"chunk_graphs must be >= 1, got {chunk_graphs}")
-        self._csr = CSRBlock(np.asarray(csr.node_xyz, np.float32), np.asarray(csr.node_region, np.uint8),
-                             np.asarray(csr.nbr, np.uint8), np.asarray(csr.node_ptr, np.int64))
+        self._csr = csr if isinstance(csr, CSRGraphs) else CSRGraphs(csr.node_xyz, csr.node_region, csr.nbr,
+                                                                    csr.node_ptr)
         self._cols = cols
         self.chunk_graphs = int(chunk_graphs)
+        if meta is None:  # no recipe recorded: the graph shape of the given CSR, default metadata otherwise
+            from gtg_data.store.meta import StoreMeta
+
+            meta = StoreMeta(graph={"k": int(self._csr.k), "max_nodes": 140})
+        self.meta = meta
         self.units = self._make_units()
 
     def _make_units(self) -> list[UnitInfo]:
@@ -68,13 +75,13 @@ class InMemoryStore:
             raise StoreError(f"InMemoryStore: no column {name!r}; columns: {sorted(self._cols)}")
         return self._cols[name]
 
-    def read_rows(self, start: int, stop: int) -> CSRBlock:
-        """Graphs [start, stop) by global id, as a compact CSRBlock."""
+    def read_rows(self, start: int, stop: int) -> CSRGraphs:
+        """Graphs [start, stop) by global id, as a compact CSRGraphs."""
         if not 0 <= start <= stop <= self.num_graphs:
             raise StoreError(f"InMemoryStore: rows [{start}, {stop}) outside [0, {self.num_graphs})")
-        return take_graphs(self._csr, np.arange(start, stop))
+        return self._csr.take(np.arange(start, stop))
 
-    def read_graphs(self, unit_key: str, start: int, stop: int) -> CSRBlock:
+    def read_graphs(self, unit_key: str, start: int, stop: int) -> CSRGraphs:
         """Graphs [start, stop) of one unit."""
         for u in self.units:
             if u.key == unit_key:

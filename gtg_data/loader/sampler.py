@@ -42,7 +42,7 @@ class EpochPlan:
 
 def store_blocks(store, block_graphs: int) -> tuple[np.ndarray, np.ndarray]:
     """Chunk-aligned read blocks (start, stop) of global rows, never crossing a unit boundary."""
-    cg = max(1, int(getattr(store, "chunk_graphs", 1) or 1))
+    cg = max(1, int(store.chunk_graphs or 1))
     bg = max(cg, (int(block_graphs) // cg) * cg)
     units = list(store.units)
     if not units:
@@ -102,7 +102,7 @@ class RebalancedSampler:
         config = config or LoaderConfig()
         starts, stops = store_blocks(store, config.block_graphs)
         scene = store.column("scene") if scenes is not None else None
-        name = str(getattr(store, "url", None) or getattr(store, "path", None) or "store")
+        name = str(store.url)
         return cls(store.column("cls"), starts, stops, config, seed, scene, scenes, name=name,
                    require_feasible=require_feasible)
 

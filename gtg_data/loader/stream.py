@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gtg_data.graphs.csr import CSRGraphs, densify
 from gtg_data.loader.cache import RoundCache, window_rows
 from gtg_data.loader.config import LoaderConfig
-from gtg_data.loader.csr import concat_blocks, densify, slice_graphs, take_graphs
 from gtg_data.loader.sampler import RebalancedSampler
 
 STATE_VERSION = 1
@@ -66,8 +66,7 @@ class GraphStream(torch.utils.data.IterableDataset):
         self._offset = 0  # graphs of this epoch already delivered (resume point)
         self._delivered = 0
         self._cache, self._cache_key = None, None
-        self._k = int(getattr(getattr(store, "meta", None), "graph", {}).get("k", self.config.k)) \
-            if getattr(store, "meta", None) is not None else self.config.k
+        self._k = int(store.meta.graph.get("k", self.config.k))
         self._cache_root = None
         if self.config.round_cache:
             base = Path(self.config.cache_dir) if self.config.cache_dir else Path(tempfile.gettempdir())
@@ -121,12 +120,12 @@ class GraphStream(torch.utils.data.IterableDataset):
     def _read_window(self, blocks: np.ndarray, ids: np.ndarray, plan):
         """CSR of the graphs `ids` (in that order), reading each block of the window once, whole."""
         parts = [self.store.read_rows(int(plan.block_starts[b]), int(plan.block_stops[b])) for b in blocks]
-        raw = parts[0] if len(parts) == 1 else concat_blocks(parts)
+        raw = CSRGraphs.concat(parts)
         starts = plan.block_starts[blocks]
         sizes = plan.block_stops[blocks] - starts
         offs = np.cumsum(sizes) - sizes  # first row of each block inside `raw`
         which = np.searchsorted(starts, ids, side="right") - 1
-        return take_graphs(raw, offs[which] + (ids - starts[which]))
+        return raw.take(offs[which] + (ids - starts[which]))
 
     def _make_batch(self, csr, ids: np.ndarray) -> dict[str, torch.Tensor]:
         d = densify(csr, self.config.max_nodes, inside_only=self.config.inside_only, k=self.config.k)
@@ -207,7 +206,7 @@ class GraphStream(torch.utils.data.IterableDataset):
                     skip -= len(rows)
                     continue
                 rows, skip = rows[skip:], 0
-                yield take_graphs(cache.csr, rows), cache.ids[rows]
+                yield cache.csr.take(rows), cache.ids[rows]
             return
         wins, plan = self.shard_windows()
         todo = self._todo(wins, plan)
@@ -229,15 +228,15 @@ class GraphStream(torch.utils.data.IterableDataset):
         carry_csr, carry_ids = None, np.zeros(0, np.int64)
         for csr, ids in self._windows():
             if carry_csr is not None:
-                csr = concat_blocks([carry_csr, csr])
+                csr = CSRGraphs.concat([carry_csr, csr])
                 ids = np.concatenate([carry_ids, ids])
             nfull = len(ids) // bs
             for i in range(nfull):
-                batch = self._make_batch(slice_graphs(csr, i * bs, (i + 1) * bs), ids[i * bs:(i + 1) * bs])
+                batch = self._make_batch(csr.slice(i * bs, (i + 1) * bs), ids[i * bs:(i + 1) * bs])
                 self._delivered += bs
                 yield batch
             rest = np.arange(nfull * bs, len(ids))
-            carry_csr, carry_ids = (take_graphs(csr, rest), ids[rest]) if len(rest) else (None, np.zeros(0, np.int64))
+            carry_csr, carry_ids = (csr.take(rest), ids[rest]) if len(rest) else (None, np.zeros(0, np.int64))
         if carry_csr is not None and len(carry_ids) and not self.config.drop_last:
             batch = self._make_batch(carry_csr, carry_ids)
             self._delivered += len(carry_ids)
@@ -253,7 +252,7 @@ def dense_batches(csr, batch_size: int = 1024, max_nodes: int = 140, inside_only
     """Dense torch batches of all graphs of a CSR block, in order (inference; no sampling)."""
     n = len(csr.node_ptr) - 1
     for a in range(0, n, batch_size):
-        yield to_torch(densify(slice_graphs(csr, a, min(n, a + batch_size)), max_nodes, inside_only=inside_only, k=k))
+        yield to_torch(densify(csr.slice(a, a + batch_size), max_nodes, inside_only=inside_only, k=k))
 
 
 def to_pyg_batch(batch: dict):

@@ -10,8 +10,9 @@ from gtg_data.model.checkpoint import (
                                        save_checkpoint,
 )
 from gtg_data.model.ensemble import Ensemble
+from gtg_data.model.fused import FusedEnsemble, fold_bn
 from gtg_data.model.net import DenseSAGEMax, GtGNet, GtGNetConfig, flat_neighbours
 
-__all__ = ["GtGNet", "GtGNetConfig", "DenseSAGEMax", "flat_neighbours", "Ensemble", "save_checkpoint",
+__all__ = ["GtGNet", "GtGNetConfig", "DenseSAGEMax", "flat_neighbours", "Ensemble", "FusedEnsemble", "fold_bn", "save_checkpoint",
            "read_checkpoint", "load_model", "load_ensemble", "CheckpointError", "CHECKPOINT_FORMAT",
            "CHECKPOINT_VERSION"]

@@ -8,10 +8,12 @@ from gtg_data.predict.infer import (
     predict_cloud,
     predict_depth,
     predict_frame,
+    score_candidates,
     score_graphs,
+    trained_inside_only,
     write_dump,
 )
 from gtg_data.predict.runner import predict_frames, resolve_pipeline_config
 
-__all__ = ["PredictConfig", "score_graphs", "predict_candidates", "predict_depth", "predict_frame", "predict_cloud",
+__all__ = ["PredictConfig", "score_graphs", "score_candidates", "trained_inside_only", "predict_candidates", "predict_depth", "predict_frame", "predict_cloud",
            "write_dump", "load_cloud_file", "plot_top_grasps", "predict_frames", "resolve_pipeline_config"]

@@ -15,19 +15,46 @@ import numpy as np
 from gtg_data.grasp import GraspArray
 from gtg_data.loader.stream import dense_batches
 from gtg_data.predict.config import PredictConfig
+from gtg_data.timing import NULL_TIMER
 
 log = logging.getLogger(__name__)
 
 
 def score_graphs(ensemble, csr, config: PredictConfig = PredictConfig(), device=None) -> np.ndarray:
-    """Ensemble mean score of every graph of `csr` (batched), float32 (N,)."""
+    """Ensemble mean score of every graph of `csr` (batched), float32 (N,).
+
+    The one scoring path of the project: `gtg-data predict`, the cell's EnsembleScorer, replay and the
+    ablation all score graphs here, densified as in training (inside_only drops the outside nodes).
+    """
+    from gtg_data.model import Ensemble, FusedEnsemble
+
     n = len(csr.node_ptr) - 1
     if n == 0:
         return np.zeros(0, np.float32)
     device = device or next(ensemble.parameters()).device
+    if isinstance(ensemble, Ensemble):  # BN folded, members stacked: same scores, several times faster
+        ensemble = FusedEnsemble(ensemble).to(device)
     k = np.asarray(csr.nbr).shape[1]
     batches = dense_batches(csr, config.batch_size, config.max_nodes, inside_only=config.inside_only, k=k)
     return ensemble.score_batches(batches, device).numpy().astype(np.float32)
+
+
+def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, graph_config,
+                     config: PredictConfig = PredictConfig(), device=None, timer=NULL_TIMER) -> np.ndarray:
+    """(N,) float32 ensemble scores of candidates on a cloud in the candidates' frame: graphs, then score_graphs."""
+    from gtg_data.graphs import build_graphs
+
+    if len(grasps) == 0:
+        return np.zeros(0, np.float32)
+    with timer.stage("graphs"):
+        csr = build_graphs(np.asarray(points, np.float32), grasps, graph_config)
+    with timer.stage("scoring"):
+        return score_graphs(ensemble, csr, config, device)
+
+
+def trained_inside_only(manifest: dict | None) -> bool:
+    """Whether a training run's models were trained on inside-only graphs (its loader setting)."""
+    return bool(((manifest or {}).get("config") or {}).get("loader", {}).get("inside_only", False))
 
 
 def _sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:
@@ -38,29 +65,28 @@ def _sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:
 
 
 def predict_candidates(points: np.ndarray, grasps: GraspArray, ensemble, pipeline_cfg,
-                       config: PredictConfig = PredictConfig(), device=None) -> GraspArray:
+                       config: PredictConfig = PredictConfig(), device=None, timer=NULL_TIMER) -> GraspArray:
     """Score given candidates on a camera-frame cloud; (N, 17) sorted by ensemble score (column 0)."""
-    from gtg_data.pipeline.stages import make_graphs
-
     if len(grasps) == 0:
         warnings.warn("no grasp candidates: the prediction is empty (0, 17)", stacklevel=2)
         return GraspArray.empty()
-    csr = make_graphs(np.asarray(points, np.float32), grasps, pipeline_cfg)
-    return _sorted_with_scores(grasps, score_graphs(ensemble, csr, config, device))
+    scores = score_candidates(points, grasps, ensemble, pipeline_cfg.graph, config, device, timer)
+    return _sorted_with_scores(grasps, scores)
 
 
 def predict_depth(depth_m: np.ndarray, K: np.ndarray, workspace_mask, ensemble, pipeline_cfg,
-                  config: PredictConfig = PredictConfig(), seed: int | None = None, device=None):
+                  config: PredictConfig = PredictConfig(), seed: int | None = None, device=None, timer=NULL_TIMER):
     """Dual-cloud candidates of a metric depth image, scored; returns (sorted GraspArray, graph cloud)."""
     from gtg_data.candidates import dual_cloud_candidates
     from gtg_data.geometry import backproject, voxel_downsample_mean
 
     cands = dual_cloud_candidates(depth_m, K, workspace_mask, pipeline_cfg.candidates,
-                                  config.seed if seed is None else seed)
-    points, _ = backproject(depth_m, K, workspace_mask)
-    if pipeline_cfg.load.cloud_voxel_size > 0 and len(points):
-        points = voxel_downsample_mean(points, float(pipeline_cfg.load.cloud_voxel_size))
-    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device), points
+                                  config.seed if seed is None else seed, timer=timer)
+    with timer.stage("scene cloud"):
+        points, _ = backproject(depth_m, K, workspace_mask)
+        if pipeline_cfg.load.cloud_voxel_size > 0 and len(points):
+            points = voxel_downsample_mean(points, float(pipeline_cfg.load.cloud_voxel_size))
+    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device, timer), points
 
 
 def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None):
@@ -74,20 +100,25 @@ def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = Predict
     return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device), points
 
 
-def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None):
+def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,
+                  timer=NULL_TIMER):
     """A bare camera-frame cloud: GPG on it (no depth image, so no inpainted second cloud), scored."""
     from gtg_data.candidates import generate_gpg, prepare_cloud
 
     pts = np.asarray(points, np.float32)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"point cloud must be (P, 3), got shape {pts.shape}")
-    cands = generate_gpg(prepare_cloud(pts, pipeline_cfg.candidates.cloud), pipeline_cfg.candidates.gpg, config.seed)
+    with timer.stage("cloud + normals"):
+        cloud = prepare_cloud(pts, pipeline_cfg.candidates.cloud)
+    with timer.stage("gpg"):
+        cands = generate_gpg(cloud, pipeline_cfg.candidates.gpg, config.seed)
     graph_pts = pts
     if pipeline_cfg.load.cloud_voxel_size > 0 and len(pts):
         from gtg_data.geometry import voxel_downsample_mean
 
-        graph_pts = voxel_downsample_mean(pts, float(pipeline_cfg.load.cloud_voxel_size))
-    return predict_candidates(graph_pts, cands.grasps, ensemble, pipeline_cfg, config, device), graph_pts
+        with timer.stage("scene cloud"):
+            graph_pts = voxel_downsample_mean(pts, float(pipeline_cfg.load.cloud_voxel_size))
+    return predict_candidates(graph_pts, cands.grasps, ensemble, pipeline_cfg, config, device, timer), graph_pts
 
 
 def write_dump(dump, scene: int, camera: str, frame: int, grasps: GraspArray) -> Path:

@@ -21,7 +21,7 @@ def resolve_pipeline_config(recipe=None, manifest: dict | None = None, store=Non
 
     if recipe:
         return load_recipe(recipe)
-    if store is not None and getattr(getattr(store, "meta", None), "pipeline_config", None):
+    if store is not None and store.meta.pipeline_config:
         return config_from_recipe_dict(store.meta.pipeline_config, f"{store.url} metadata")
     if manifest and manifest.get("pipeline_config"):
         return config_from_recipe_dict(manifest["pipeline_config"], f"{manifest.get('_dir')}/ensemble.json")

@@ -12,9 +12,8 @@ from gtg_data.label_classes import class_of_score
 
 
 def random_csr(n_graphs: int, seed: int = 0, min_nodes: int = 6, max_nodes: int = 140, k: int = 5):
-    """Random graphs (a loader CSRBlock): inside nodes first, then outside; neighbours are random other nodes
+    """Random CSRGraphs (n_inside derived): inside nodes first, then outside; neighbours are random other nodes
     of the same graph."""
-    from gtg_data.loader import CSRBlock
 
     rng = np.random.default_rng(seed)
     counts = rng.integers(min_nodes, max_nodes + 1, n_graphs)
@@ -27,7 +26,7 @@ def random_csr(n_graphs: int, seed: int = 0, min_nodes: int = 6, max_nodes: int 
     region = (local >= n_in[gid]).astype(np.uint8)
     nbr = ((local[:, None] + rng.integers(1, 1 << 20, (m, k))) % counts[gid][:, None]).astype(np.uint8)
     xyz = rng.normal(0, 0.03, (m, 3)).astype(np.float32)
-    return CSRBlock(xyz, region, nbr, ptr)
+    return CSRGraphs(xyz, region, nbr, ptr)
 
 
 def random_scores(rng, n: int, feasible: float, low: float) -> np.ndarray:

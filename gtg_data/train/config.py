@@ -20,6 +20,10 @@ class TrainConfig:
     device: str = "auto"  # "auto" (CUDA when present), "cpu" or "cuda"
     num_workers: int = 0  # DataLoader worker processes for the training stream (0: in-process)
     plot_every: int = 10  # rewrite the loss-curve PNG every this many epochs (and at the end)
+    # validation set the best epoch is selected on: "natural" = every graph of the member's held-out scenes,
+    # in their natural class mix (paper: "lowest MSE on its validation set"); "rebalanced" = drawn like the
+    # training set (all feasible + num_collision + num_low_quality). Both MSEs are logged every epoch.
+    select_on: str = "natural"
     loader: LoaderConfig = field(default_factory=LoaderConfig)  # rebalanced sampling (paper: every 10 epochs, 50k/50k)
     model: GtGNetConfig = field(default_factory=GtGNetConfig)  # architecture (paper, sub:m3)
 
@@ -32,5 +36,7 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.val_fraction must be in (0, 1), got {self.val_fraction}")
         if self.device not in ("auto", "cpu", "cuda") and not str(self.device).startswith("cuda:"):
             raise ValueError(f"TrainConfig.device must be auto, cpu or cuda[:N], got {self.device!r}")
+        if self.select_on not in ("natural", "rebalanced"):
+            raise ValueError(f"TrainConfig.select_on must be 'natural' or 'rebalanced', got {self.select_on!r}")
         if self.num_workers < 0 or self.plot_every < 1:
             raise ValueError("TrainConfig.num_workers must be >= 0 and plot_every >= 1")

@@ -7,7 +7,10 @@ from pathlib import Path
 
 from gtg_data.files import atomic_path
 
-FIELDS = ("epoch", "train_mse", "val_mse", "best_val_mse", "train_graphs", "val_graphs", "lr", "seconds")
+# val_mse is the MSE the best epoch is selected on (TrainConfig.select_on); both validation MSEs are logged
+FIELDS = ("epoch", "train_mse", "val_mse", "best_val_mse", "val_mse_natural", "val_mse_rebalanced", "train_graphs",
+          "val_graphs", "val_graphs_natural", "val_graphs_rebalanced", "lr", "seconds")
+_INT_FIELDS = ("epoch", "train_graphs", "val_graphs", "val_graphs_natural", "val_graphs_rebalanced")
 
 
 def write_metrics_csv(path: Path, rows: list[dict]) -> None:
@@ -16,7 +19,7 @@ def write_metrics_csv(path: Path, rows: list[dict]) -> None:
         w = csv.DictWriter(fh, fieldnames=FIELDS)
         w.writeheader()
         for r in rows:
-            w.writerow({k: r[k] for k in FIELDS})
+            w.writerow({k: r.get(k, "") for k in FIELDS})
 
 
 def read_metrics_csv(path: Path) -> list[dict]:
@@ -25,7 +28,7 @@ def read_metrics_csv(path: Path) -> list[dict]:
     if not path.is_file():
         return []
     with open(path, newline="") as fh:
-        return [{k: (int(v) if k in ("epoch", "train_graphs", "val_graphs") else float(v)) for k, v in r.items()}
+        return [{k: (int(v) if k in _INT_FIELDS else float(v)) for k, v in r.items() if v not in ("", None)}
                 for r in csv.DictReader(fh)]
 
 

@@ -45,9 +45,8 @@ def store_hash(store) -> str:
     h = hashlib.sha256()
     for u in store.units:
         h.update(f"{u.key}|{u.num_graphs}|{getattr(u, 'label_hash', None)}\n".encode())
-    meta = getattr(store, "meta", None)
-    if meta is not None and getattr(meta, "config_hash", None):
-        h.update(str(meta.config_hash).encode())
+    if store.meta.config_hash:
+        h.update(str(store.meta.config_hash).encode())
     if not store.units:
         h.update(np.ascontiguousarray(store.column("score")).tobytes())
     return h.hexdigest()[:16]
@@ -80,6 +79,27 @@ def _run_epoch(model, batches, device, opt=None) -> tuple[float, int]:
     return (sse / n if n else math.nan), n
 
 
+def validation_streams(store, loader_config, seed: int, val_scenes) -> dict[str, GraphStream]:
+    """{"natural": every graph of the validation scenes, "rebalanced": a draw like the training set's}.
+
+    Both are fixed (epoch 0 of their samplers), so every epoch is scored on the same graphs.
+    """
+    import dataclasses
+
+    from gtg_data.label_classes import CLASS_COLLISION, CLASS_LOW_QUALITY
+
+    reb = RebalancedSampler.from_store(store, loader_config, seed=seed, scenes=val_scenes, require_feasible=False)
+    counts = reb.class_counts()  # natural: the rebalanced draw with every graph of each class taken
+    nat_cfg = dataclasses.replace(loader_config, num_collision=counts[CLASS_COLLISION],
+                                  num_low_quality=counts[CLASS_LOW_QUALITY])
+    nat = RebalancedSampler.from_store(store, nat_cfg, seed=seed, scenes=val_scenes, require_feasible=False)
+    out = {"natural": GraphStream(store, sampler=nat, config=loader_config),
+           "rebalanced": GraphStream(store, sampler=reb, config=loader_config)}
+    for s in out.values():
+        s.set_epoch(0)
+    return out
+
+
 def _loader(stream: GraphStream, workers: int):
     if workers == 0:
         return stream
@@ -98,10 +118,7 @@ def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: 
     model = GtGNet(config.model).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     train = GraphStream(store, config=config.loader, seed=seed, scenes=fold.train_scenes)
-    val_sampler = RebalancedSampler.from_store(store, config.loader, seed=seed, scenes=fold.val_scenes,
-                                               require_feasible=False)
-    val = GraphStream(store, sampler=val_sampler, config=config.loader)
-    val.set_epoch(0)  # a fixed validation draw: every epoch is scored on the same graphs
+    vals = validation_streams(store, config.loader, seed, fold.val_scenes)
     start, best, best_epoch, rows = 0, math.inf, -1, []
     if resume and last_path.is_file():
         blob = read_checkpoint(last_path, map_location=device)
@@ -120,14 +137,17 @@ def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: 
         t0 = time.perf_counter()
         train.set_epoch(epoch)
         train_mse, n_train = _run_epoch(model, _loader(train, config.num_workers), device, opt)
-        val_mse, n_val = _run_epoch(model, val, device)
+        val = {name: _run_epoch(model, s, device) for name, s in vals.items()}
+        val_mse, n_val = val[config.select_on]
         improved = n_val > 0 and val_mse < best
         if improved:
             best, best_epoch = val_mse, epoch
             save_checkpoint(best_path, model, epoch=epoch, val_mse=val_mse, seed=seed,
                             train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
         rows.append({"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse, "best_val_mse": best,
-                     "train_graphs": n_train, "val_graphs": n_val, "lr": config.lr,
+                     "val_mse_natural": val["natural"][0], "val_mse_rebalanced": val["rebalanced"][0],
+                     "train_graphs": n_train, "val_graphs": n_val, "val_graphs_natural": val["natural"][1],
+                     "val_graphs_rebalanced": val["rebalanced"][1], "lr": config.lr,
                      "seconds": time.perf_counter() - t0})
         write_metrics_csv(csv_path, rows)
         save_checkpoint(last_path, model, optimizer=opt.state_dict(), loader=train.state_dict(), epoch=epoch,
@@ -158,6 +178,7 @@ def _check_out_dir(out: Path, resume: bool, manifest_base: dict) -> None:
             raise GtgDataError(f"{mpath}: run was trained on store {old.get('store_hash')}, "
                                f"this store is {manifest_base['store_hash']}")
         oc, nc = dict(old.get("config", {})), dict(manifest_base["config"])
+        oc.setdefault("select_on", "rebalanced")  # runs of gtg-data 0.1 selected on the rebalanced draw
         oc.pop("epochs", None), nc.pop("epochs", None)  # extending a run's epochs is allowed
         oc.pop("device", None), nc.pop("device", None)
         oc.pop("num_workers", None), nc.pop("num_workers", None)
@@ -177,11 +198,11 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
     base = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "config": to_dict(config),
             "config_hash": config_hash({k: v for k, v in to_dict(config).items()
                                         if k not in ("epochs", "device", "num_workers")}),
-            "store": str(getattr(store, "url", "in-memory")), "store_hash": store_hash(store),
+            "store": str(store.url), "store_hash": store_hash(store),
             "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
             "scenes": [int(s) for s in all_scenes],
             # the recipe the store was built with: inference rebuilds candidates and graphs the same way
-            "pipeline_config": getattr(getattr(store, "meta", None), "pipeline_config", None)}
+            "pipeline_config": store.meta.pipeline_config or None}
     _check_out_dir(out, resume, base)
     device = resolve_device(config.device)
     members = []
