@@ -1,6 +1,7 @@
 # gtg-data: two commands on a fresh machine.
 #   make demo   build a relabelled graph store from the embedded synthetic default, train, predict, evaluate
 #   make test   run the test suite
+#   make bench  run every benchmark, JSON figures in out/bench/, one summary table
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -24,8 +25,12 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+BENCH_OUT ?= out/bench
+
 bench: $(STAMP)
-	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+	mkdir -p $(BENCH_OUT)
+	for b in benchmarks/bench_*.py; do n=$$(basename $$b .py); $(PY) $$b --json $(BENCH_OUT)/$${n#bench_}.json || exit 1; done
+	$(PY) benchmarks/summary.py $(BENCH_OUT)
 
 clean:
 	rm -rf out .pytest_cache

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -31,6 +33,11 @@ from gtg_data.candidates.gpg import local_frames
 from gtg_data.candidates.nms import grasp_nms_reference
 from gtg_data.candidates.raycast import render_depth
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchjson import add_json_arg, write_json  # noqa: E402
+
+KEYS = ("samples", "gpg_hypotheses_s", "gpg_baseline_hypotheses_s", "gpg_speedup", "gpg_candidates",
+        "gpg_differing", "nms_paper_ms", "nms_grid_vs_bruteforce")
 K = np.array([[631.55, 0, 638.44], [0, 631.21, 366.50], [0, 0, 1]])
 H, W = 720, 1280
 
@@ -150,7 +157,9 @@ def main():
     ap.add_argument("--nms", type=int, default=20000)
     ap.add_argument("--nms-ref", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3, help="timing runs of each GPG implementation (best is kept)")
+    add_json_arg(ap)
     args = ap.parse_args()
+    fig = {"samples": args.samples}
 
     t0 = time.perf_counter()
     depth = render_depth(scene_meshes(), K, H, W)
@@ -183,6 +192,8 @@ def main():
     print(f"loop GPG    : {len(sub)} samples -> {len(ref)} candidates in {dt_base:.3f} s = {hyp_b / dt_base:,.0f} hypotheses/s, "
           f"{len(ref) / dt_base:,.0f} candidates/s")
     print(f"speed-up (hypotheses/s): {(hyp / dt_fast) / (hyp_b / dt_base):.1f}x  (best of {args.repeats})")
+    fig.update(gpg_hypotheses_s=hyp / dt_fast, gpg_baseline_hypotheses_s=hyp_b / dt_base,
+               gpg_speedup=(hyp / dt_fast) / (hyp_b / dt_base), gpg_candidates=len(cs))
     # Agreement: the defaults, and 20 placements per side (overlapping fingers, the general finger test).
     differing = 0
     for check in (cfg, GPGConfig(num_samples=args.samples, num_finger_placements=20)):
@@ -209,6 +220,7 @@ def main():
         kept = grasp_nms(a, tt, np.deg2rad(rr))
         dt = time.perf_counter() - t
         print(f"grasp_nms   : {n} grasps ({tt * 1000:g} mm, {rr:g} deg) -> {len(kept)} kept in {dt * 1000:.0f} ms")
+        fig["nms_paper_ms"] = dt * 1000  # the last pair is the paper's 5 mm / 1 deg
     m = args.nms_ref
     t = time.perf_counter()
     kept_ref = grasp_nms_reference(a[:m], 0.03, np.deg2rad(30))
@@ -219,6 +231,8 @@ def main():
     assert np.array_equal(kept_ref, kept_fast)
     print(f"NMS on {m}: brute force {dt_ref:.2f} s, grid {dt_f * 1000:.1f} ms, ratio {dt_ref / dt_f:.0f}x (identical result); "
           f"brute force at {n} extrapolated (n^2): {dt_ref * (n / m) ** 2:.0f} s")
+    fig.update(gpg_differing=differing, nms_grid_vs_bruteforce=dt_ref / dt_f)
+    write_json(args.json, "candidates", fig, KEYS)
     if differing:
         raise SystemExit(f"FAILED: {differing} candidates differ between the batched GPG and the loop baseline")
 

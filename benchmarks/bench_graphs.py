@@ -11,13 +11,21 @@ runs --repeat times per GraphConfig.threads value (the machine may be shared: re
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from gtg_data.graphs import GraphConfig, build_graphs, build_graphs_reference
 from gtg_data.grasp import GraspArray
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchjson import add_json_arg, write_json  # noqa: E402
+
+KEYS = ("grasps", "graphs_s_1_thread", "graphs_s_2_threads", "graphs_s_baseline", "speedup_best",
+        "identical_to_reference", "identical_across_threads", "mean_nodes")
 
 
 def synthetic_scene(n_points: int, rng) -> np.ndarray:
@@ -74,6 +82,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="timed runs of the batched builder (best and median shown)")
     ap.add_argument("--threads", type=int, nargs="*", default=[1, 2], help="GraphConfig.threads values to time")
     ap.add_argument("--seed", type=int, default=0)
+    add_json_arg(ap)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     pts = synthetic_scene(args.points, rng)
@@ -98,6 +107,11 @@ def main() -> None:
     print(f"per-candidate loop ({nb:>5}):       {t_ref:6.2f} s  {rate_r:8.1f} graphs/s")
     print(f"outputs identical to the per-candidate reference on the baseline subset: {same}; "
           f"identical across thread counts: {same_threads}")
+    rates = {t: args.grasps / r[0] for t, r in results.items()}
+    write_json(args.json, "graphs", {
+        "grasps": args.grasps, "graphs_s_1_thread": rates.get(1), "graphs_s_2_threads": rates.get(2),
+        "graphs_s_baseline": rate_r, "speedup_best": max(rates.values()) / rate_r, "identical_to_reference": same,
+        "identical_across_threads": same_threads, "mean_nodes": float(batched.num_nodes.mean())}, KEYS)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ agree. Usage: python benchmarks/bench_labels.py [--grasps 10000] [--baseline 500
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -98,10 +99,18 @@ def baseline_loop(grasps: GraspArray, scene: SceneModel, config: LabelConfig) ->
     return scores, coll
 
 
+KEYS = ("grasps", "relabel_grasps_s", "baseline_grasps_s", "speedup", "identical_scores_pct",
+        "identical_collision_pct", "exact_disagree_pct", "evaluator_s_per_frame")
+
+
 def main() -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from benchjson import add_json_arg, write_json
+
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--grasps", type=int, default=10000)
     ap.add_argument("--baseline", type=int, default=500, help="grasps labelled by the per-grasp loop")
+    add_json_arg(ap)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -140,6 +149,11 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
         print(f"evaluator: {np.mean(times):.2f} s per frame ({args.grasps} predicted grasps, "
               f"{res.num_after_nms} after NMS, {res.num_evaluated} evaluated; AP {100 * res.summary['ap']:.2f})")
+        write_json(args.json, "labels", {
+            "grasps": len(g), "relabel_grasps_s": len(g) / t_vec, "baseline_grasps_s": nb / t_base,
+            "speedup": (len(g) / t_vec) / (nb / t_base), "identical_scores_pct": agree,
+            "identical_collision_pct": np.mean(c_base == r.collision[:nb]) * 100, "exact_disagree_pct": dis,
+            "evaluator_s_per_frame": float(np.mean(times))}, KEYS)
 
 
 if __name__ == "__main__":

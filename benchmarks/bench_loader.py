@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import tempfile
 import time
 import tracemalloc
@@ -17,6 +18,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+KEYS = ("graphs", "epoch_graphs", "first_epoch_graphs_s", "cached_epoch_graphs_s", "round_graphs_s",
+        "pyg_graphs_s", "vs_pyg", "peak_alloc_mib", "store_mib")
 
 def bench_stream(store, cfg, epochs: int, trace: bool = False) -> tuple[list[float], int, float]:
     """graphs/s of each epoch (epoch 0 builds the round cache from the store, later epochs of the round read
@@ -74,6 +79,9 @@ def main() -> None:
     ap.add_argument("--pyg-graphs", type=int, default=20_000, help="Data objects of the PyG baseline (default 20000)")
     ap.add_argument("--epochs", type=int, default=3, help="epochs streamed (one redraw round; default 3)")
     ap.add_argument("--batch-size", type=int, default=256)
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     args = ap.parse_args()
     torch.set_num_threads(1)
     from gtg_data.loader import LoaderConfig
@@ -104,6 +112,12 @@ def main() -> None:
         print(f"PyG DataLoader over {min(args.pyg_graphs, store.num_graphs)} in-memory Data objects: {pyg:,.0f} graphs/s "
               "(rate extrapolates to any size; the Data list itself needs all graphs in memory)")
         print(f"ratio GraphStream / PyG DataLoader: {rate / pyg:.2f}x (target: >= 100,000 graphs/s streamed)")
+        write_json(args.json, "loader", {
+            "graphs": store.num_graphs, "epoch_graphs": n, "first_epoch_graphs_s": rates[0],
+            "cached_epoch_graphs_s": rate if len(rates) > 1 else None,
+            "round_graphs_s": cfg.resample_every / (1 / rates[0] + (cfg.resample_every - 1) / rate),
+            "pyg_graphs_s": pyg, "vs_pyg": rate / pyg, "peak_alloc_mib": peak,
+            "store_mib": store.size_bytes() / 2**20}, KEYS)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ Prints grasps/s and ratios against the in-process baseline. Usage:
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -77,6 +78,10 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=4, help="frames of the scene (one dask task each)")
     ap.add_argument("--objects", type=int, default=5, help="objects in the scene")
     ap.add_argument("--points", type=int, default=60, help="dense-label points per object")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     args = ap.parse_args()
 
     import os
@@ -111,6 +116,11 @@ def main() -> None:
             print(f"ratio {name:24s} / baseline: {r / base:5.2f}")
     vec, loop = bench_expand()
     print(f"expansion: vectorised {vec:,.0f} grasps/s, per-grasp loop {loop:,.0f} grasps/s, ratio {vec / loop:.0f}x")
+    write_json(args.json, "mismatch", {
+        "grasps_s_in_process": base, "grasps_s_dask_1": rates["dask, 1 worker"],
+        "grasps_s_dask_2": rates["dask, 2 workers"], "expand_grasps_s": vec, "expand_loop_grasps_s": loop,
+        "expand_speedup": vec / loop}, ("grasps_s_in_process", "grasps_s_dask_1", "grasps_s_dask_2",
+                                        "expand_grasps_s", "expand_loop_grasps_s", "expand_speedup"))
 
 
 if __name__ == "__main__":

@@ -1,81 +1,166 @@
-"""Model throughput: training graphs/s of the dense gather GtGNet against the same architecture built from
-PyG layers (SAGEConv(aggr="max") + global_max_pool) on the same batches and weights, and ensemble scoring
-graphs/s (5 members, eval mode). Usage: python benchmarks/bench_model.py [--batches 20] [--batch-size 256]
+"""Model throughput against the machine's limit, measured in one process:
+
+* float32 matmul roofline (GFLOP/s of torch.mm on square matrices): the machine's FLOP limit;
+* ensemble scoring graphs/s of the 5 members: the plain Ensemble (per member, BN as a layer, no_grad)
+  and FusedEnsemble (BN folded, members stacked, inference_mode) at several batch sizes; achieved GFLOP/s
+  from the architecture's multiply-add count (GtGNet.matmul_flops) and the share of the roofline;
+* training graphs/s of the dense gather GtGNet against the same architecture from PyG layers
+  (SAGEConv(aggr="max") + global_max_pool) on the same batches and weights.
+
+Usage: python benchmarks/bench_model.py [--batches 10] [--batch-size 256] [--json out/bench/model.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+from pathlib import Path
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+KEYS = ("threads", "roofline_gflops", "flops_per_graph_5", "mean_nodes", "score_graphs_s_plain",
+        "score_graphs_s_fused", "score_best_batch", "score_gflops_fused", "score_roofline_share",
+        "score_fused_vs_plain", "score_max_abs_diff", "train_graphs_s_dense", "train_graphs_s_pyg",
+        "train_dense_vs_pyg", "train_max_abs_diff")
+
 
 def _timed(fn, reps: int) -> float:
-    fn()  # warm-up
-    t0 = time.perf_counter()
+    """Best seconds of `reps` calls after a warm-up (best: the least disturbed by other load)."""
+    fn()
+    best = float("inf")
     for _ in range(reps):
+        t0 = time.perf_counter()
         fn()
-    return (time.perf_counter() - t0) / reps
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def matmul_roofline(n: int = 1024, reps: int = 5) -> float:
+    """GFLOP/s of a float32 n x n matmul (2 n^3 FLOPs), best of reps."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    return 2 * n ** 3 / _timed(lambda: torch.mm(a, b), reps) / 1e9
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--batch-size", type=int, default=256)
-    ap.add_argument("--batches", type=int, default=10, help="timed training steps per implementation")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch-size", type=int, default=256, help="training batch (graphs)")
+    ap.add_argument("--batches", type=int, default=5, help="timed repetitions per measurement")
+    ap.add_argument("--score-graphs", type=int, default=1024, help="graphs scored per timed run")
+    ap.add_argument("--score-batches", type=int, nargs="*", default=[32, 64, 128, 256, 1024],
+                    help="scoring batch sizes tried (the best is reported)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--no-train", action="store_true", help="skip the training comparison with PyG")
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    from gtg_data.loader import densify, to_pyg_batch, to_torch
-    from gtg_data.model import Ensemble, GtGNet
-    from gtg_data.model.pyg import PygGtGNet
+    from gtg_data.loader import densify, to_torch
+    from gtg_data.model import Ensemble, FusedEnsemble, GtGNet
     from gtg_data.testing.graphs import random_csr
 
-    dev = torch.device(args.device)
+    fig = {"threads": torch.get_num_threads()}
+    print(f"{os.cpu_count()} CPUs, {fig['threads']} torch threads, load average {os.getloadavg()[0]:.1f} "
+          "(figures taken under this load)")
+    fig["roofline_gflops"] = roof = matmul_roofline(reps=args.batches)
+    print(f"float32 matmul roofline (1024^3): {roof:.1f} GFLOP/s")
+
+    torch.manual_seed(0)
+    models = [GtGNet() for _ in range(5)]
+    for m in models:  # realistic BatchNorm statistics: one training-mode pass
+        b = to_torch(densify(random_csr(64, seed=3, min_nodes=100, max_nodes=140), 140))
+        with torch.no_grad():
+            m.train()(b["x"], b["nbr"], b["mask"])
+    ens = Ensemble(models).eval()
+    fused = FusedEnsemble(ens)
+    csr = random_csr(args.score_graphs, seed=1, min_nodes=100, max_nodes=140)
+    big = to_torch(densify(csr, 140))
+    n = args.score_graphs
+    fig["mean_nodes"] = float(csr.num_nodes.mean())
+    flops = sum(models[0].matmul_flops(int(c)) for c in csr.num_nodes) * 5 / n
+    fig["flops_per_graph_5"] = flops
+
+    def run(model, bs):
+        def go():
+            for a in range(0, n, bs):
+                with torch.inference_mode():
+                    model(big["x"][a:a + bs], big["nbr"][a:a + bs], big["mask"][a:a + bs])
+        return go
+
+    with torch.inference_mode():
+        fig["score_max_abs_diff"] = float((ens(big["x"][:256], big["nbr"][:256], big["mask"][:256])
+                                           - fused(big["x"][:256], big["nbr"][:256], big["mask"][:256])).abs().max())
+    print(f"ensemble scoring, 5 members, {n} graphs of 100-140 nodes ({flops / 1e6:.1f} MFLOP per graph):")
+    best = (0.0, None)
+    plain = {}
+    for bs in args.score_batches:
+        t_f = _timed(run(fused, bs), max(1, args.batches // 2))
+        t_p = _timed(run(ens, bs), max(1, args.batches // 2))
+        plain[bs] = n / t_p
+        print(f"  batch {bs:5d}: plain {n / t_p:8.0f} graphs/s, fused {n / t_f:8.0f} graphs/s "
+              f"({n / t_f * flops / 1e9:.1f} GFLOP/s = {100 * n / t_f * flops / 1e9 / roof:.0f} % of the roofline)")
+        if n / t_f > best[0]:
+            best = (n / t_f, bs)
+    fig["score_graphs_s_fused"], fig["score_best_batch"] = best
+    fig["score_graphs_s_plain"] = max(plain.values())
+    fig["score_gflops_fused"] = best[0] * flops / 1e9
+    fig["score_roofline_share"] = fig["score_gflops_fused"] / roof
+    fig["score_fused_vs_plain"] = best[0] / fig["score_graphs_s_plain"]
+    print(f"  best fused {best[0]:.0f} graphs/s at batch {best[1]} = {100 * fig['score_roofline_share']:.0f} % of "
+          f"the roofline (target >= 50 %); {fig['score_fused_vs_plain']:.2f}x the best plain; "
+          f"max |diff| {fig['score_max_abs_diff']:.1e}")
+
+    if not args.no_train:
+        try:
+            from gtg_data.loader import to_pyg_batch
+            from gtg_data.model.pyg import PygGtGNet
+        except ImportError:
+            print("training comparison skipped: torch_geometric is not installed")
+        else:
+            _train(args, fig, random_csr, densify, to_torch, to_pyg_batch, GtGNet, PygGtGNet)
+    write_json(args.json, "model", fig, KEYS)
+
+
+def _train(args, fig, random_csr, densify, to_torch, to_pyg_batch, GtGNet, PygGtGNet) -> None:
     torch.manual_seed(0)
     b = to_torch(densify(random_csr(args.batch_size, seed=0, min_nodes=100, max_nodes=140), 140))
     y = torch.rand(args.batch_size)
     pb = to_pyg_batch(b)
-    dense = GtGNet().to(dev)
-    ref = PygGtGNet(dense).to(dev)
+    dense = GtGNet()
+    ref = PygGtGNet(dense)
     opt = torch.optim.Adam(dense.parameters(), lr=0.01)
-    x, nbr, mask, yy = b["x"].to(dev), b["nbr"].to(dev), b["mask"].to(dev), y.to(dev)
-    px, pei, pbatch = pb.x.to(dev), pb.edge_index.to(dev), pb.batch.to(dev)
+    x, nbr, mask = b["x"], b["nbr"], b["mask"]
 
     def step_dense():
         opt.zero_grad()
-        torch.nn.functional.mse_loss(dense(x, nbr, mask), yy).backward()
+        torch.nn.functional.mse_loss(dense(x, nbr, mask), y).backward()
         opt.step()
 
     def step_pyg():
         opt.zero_grad()
-        torch.nn.functional.mse_loss(ref(px, pei, pbatch, args.batch_size), yy).backward()
+        torch.nn.functional.mse_loss(ref(pb.x, pb.edge_index, pb.batch, args.batch_size), y).backward()
         opt.step()
 
     with torch.no_grad():
         dense.eval()
-        diff = (dense(x, nbr, mask) - ref(px, pei, pbatch, args.batch_size)).abs().max().item()
+        fig["train_max_abs_diff"] = (dense(x, nbr, mask) - ref(pb.x, pb.edge_index, pb.batch, args.batch_size)
+                                     ).abs().max().item()
         dense.train()
     t_dense = _timed(step_dense, args.batches)
     t_pyg = _timed(step_pyg, args.batches)
-    print(f"parameters per model: {dense.num_parameters():,} (ensemble of 5: {5 * dense.num_parameters():,})")
-    print(f"outputs dense vs PyG: max |diff| = {diff:.2e}")
-    print(f"training, batch {args.batch_size} graphs of 100-140 nodes, {torch.get_num_threads()} thread(s), {dev}:")
-    print(f"  dense gather GtGNet : {args.batch_size / t_dense:10,.0f} graphs/s")
-    print(f"  PyG SAGEConv model  : {args.batch_size / t_pyg:10,.0f} graphs/s")
-    print(f"  ratio dense / PyG   : {t_pyg / t_dense:10.2f}x (target >= 2x)")
-    ens = Ensemble([GtGNet() for _ in range(5)]).to(dev).eval()
-    big = to_torch(densify(random_csr(2048, seed=1, min_nodes=100, max_nodes=140), 140))
-    bx, bn, bm = big["x"].to(dev), big["nbr"].to(dev), big["mask"].to(dev)
-
-    def score():
-        with torch.no_grad():
-            ens(bx, bn, bm)
-
-    t_score = _timed(score, max(1, args.batches // 4))
-    print(f"ensemble scoring (5 models, batch 2048): {2048 / t_score:,.0f} graphs/s")
+    fig["train_graphs_s_dense"] = args.batch_size / t_dense
+    fig["train_graphs_s_pyg"] = args.batch_size / t_pyg
+    fig["train_dense_vs_pyg"] = t_pyg / t_dense
+    print(f"training step, batch {args.batch_size} graphs of 100-140 nodes (outputs max |diff| "
+          f"{fig['train_max_abs_diff']:.1e}):")
+    print(f"  dense gather GtGNet : {fig['train_graphs_s_dense']:10,.0f} graphs/s")
+    print(f"  PyG SAGEConv model  : {fig['train_graphs_s_pyg']:10,.0f} graphs/s")
+    print(f"  ratio dense / PyG   : {fig['train_dense_vs_pyg']:10.2f}x (target >= 3x)")
 
 
 if __name__ == "__main__":

@@ -18,11 +18,20 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchjson import add_json_arg, write_json  # noqa: E402
+
+KEYS = ("units_per_min_1_worker", "units_per_min_2_workers", "efficiency_2_workers", "graphs_s_batched",
+        "graphs_s_loop", "graphs_speedup", "store_write_mb_s", "store_block_read_graphs_s",
+        "store_single_read_graphs_s")
+FIG: dict = {}  # figures of this run, filled by the bench_* functions
 
 
 def _tiny_cfg(root: Path, store: Path, scenes: int, samples: int, workers: int):
@@ -56,6 +65,7 @@ def bench_pipeline(tmp: Path, scenes: int, samples: int) -> None:
         total = sum(secs.values()) or 1.0
         print("          stage share: " + ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in secs.items()))
     eff = rates[2] / (2 * rates[1])
+    FIG.update(units_per_min_1_worker=rates[1], units_per_min_2_workers=rates[2], efficiency_2_workers=eff)
     print(f"pipeline  parallel efficiency with 2 workers: {eff:.2f} (speed-up {rates[2] / rates[1]:.2f}x)")
     return root
 
@@ -80,6 +90,7 @@ def bench_graphs(root: Path, samples: int, quick: bool) -> None:
     t_ref = time.perf_counter() - t
     assert np.array_equal(np.diff(fast.node_ptr)[:n_ref], np.diff(ref.node_ptr)), "batched != reference node counts"
     r_fast, r_ref = len(grasps) / t_fast, n_ref / t_ref
+    FIG.update(graphs_s_batched=r_fast, graphs_s_loop=r_ref, graphs_speedup=r_fast / r_ref)
     print(f"graphs    batched build_graphs: {len(grasps)} graphs from {len(points)} points in {t_fast:.2f} s "
           f"= {r_fast:,.0f} graphs/s")
     print(f"graphs    per-candidate loop (build_graphs_reference, {n_ref} graphs): {r_ref:,.0f} graphs/s "
@@ -147,6 +158,8 @@ def bench_store(tmp: Path, quick: bool) -> None:
         store.read_rows(int(i), int(i) + 1)
     t_single = time.perf_counter() - t
     r_blocks, r_single = got / t_blocks, len(ids) / t_single
+    FIG.update(store_write_mb_s=total_bytes / 1e6 / t_write, store_block_read_graphs_s=r_blocks,
+               store_single_read_graphs_s=r_single)
     print(f"store     random chunk-aligned blocks of {block}: {r_blocks:,.0f} graphs/s; "
           f"one graph per read (baseline): {r_single:,.0f} graphs/s -> ratio {r_blocks / r_single:.0f}x")
 
@@ -156,6 +169,7 @@ def main() -> None:
     p.add_argument("--scenes", type=int, default=3, help="synthetic scenes (x 2 cameras = units)")
     p.add_argument("--samples", type=int, default=60, help="GPG samples per cloud")
     p.add_argument("--quick", action="store_true", help="smaller store and reference runs")
+    add_json_arg(p)
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
@@ -164,6 +178,7 @@ def main() -> None:
         root = bench_pipeline(tmp, args.scenes, args.samples)
         bench_graphs(root, args.samples, args.quick)
         bench_store(tmp, args.quick)
+    write_json(args.json, "pipeline", FIG, KEYS)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,12 @@ def main() -> None:
     ap.add_argument("--graphs-per-unit", type=int, default=2000)
     ap.add_argument("--slices", type=int, default=1000, help="random single-graph reads for the baseline")
     ap.add_argument("--seed", type=int, default=0)
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     args = ap.parse_args()
     tmp = None
     if args.out is None:
@@ -85,6 +91,12 @@ def main() -> None:
         print(f"read, whole chunks of {cg} graphs in shuffled order: {r_chunks:10.0f} graphs/s ({len(blocks)} chunks)")
         print(f"read, one slice per random graph:                {r_slices:10.0f} graphs/s")
         print(f"chunk reads / per-graph reads: {r_chunks / r_slices:.0f}x")
+        write_json(args.json, "store", {
+            "graphs": s.num_graphs, "raw_mib": raw / 2**20, "disk_mib": disk / 2**20, "compression": raw / disk,
+            "write_mb_s": raw / 2**20 / t_write, "finalize_s": t_final, "chunk_read_graphs_s": r_chunks,
+            "slice_read_graphs_s": r_slices, "chunk_vs_slice": r_chunks / r_slices},
+            ("graphs", "raw_mib", "disk_mib", "compression", "write_mb_s", "finalize_s", "chunk_read_graphs_s",
+             "slice_read_graphs_s", "chunk_vs_slice"))
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)

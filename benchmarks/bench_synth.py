@@ -54,6 +54,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     args = ap.parse_args()
     config = SynthConfig()
 
@@ -66,9 +72,10 @@ def main() -> None:
 
     models = {i: make_model(i, args.seed, config)[1] for i in range(11)}  # one per family
     t_ours = sum(_timed(stable_poses, m)[0] for m in models.values())
-    t_base = sum(_timed(trimesh.poses.compute_stable_poses, m, n_samples=1, sigma=0.0)[0] for m in models.values())
-    print(f"stable poses, 11 models: ours {t_ours:.3f} s, trimesh.compute_stable_poses {t_base:.3f} s, "
-          f"speed-up x{t_base / t_ours:.1f}")
+    t_base_poses = sum(_timed(trimesh.poses.compute_stable_poses, m, n_samples=1, sigma=0.0)[0]
+                       for m in models.values())
+    print(f"stable poses, 11 models: ours {t_ours:.3f} s, trimesh.compute_stable_poses {t_base_poses:.3f} s, "
+          f"speed-up x{t_base_poses / t_ours:.1f}")
 
     poses = {}
     for k, i in enumerate(models):
@@ -85,6 +92,9 @@ def main() -> None:
     assert np.allclose(d_img, d_base, atol=1e-5)
     print(f"render 1280x720: one multi-geometry cast (depth+label+rgb) {t_img:.3f} s; plain per-object casts "
           f"(depth only) {t_base:.3f} s; speed-up x{t_base / t_img:.1f}")
+    write_json(args.json, "synth", {"s_per_image": dt / (2 * args.frames), "stable_poses_speedup": t_base_poses / t_ours,
+                                    "render_s": t_img, "render_speedup": t_base / t_img},
+               ("s_per_image", "stable_poses_speedup", "render_s", "render_speedup"))
 
 
 if __name__ == "__main__":

@@ -110,6 +110,21 @@ class GtGNet(nn.Module):
         """Trainable parameters (BN running statistics excluded)."""
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
 
+    def matmul_flops(self, num_nodes: int) -> int:
+        """Multiply-add FLOPs (2 per MAC) of the Linear layers for one graph of `num_nodes` real nodes.
+
+        Counted from the architecture: per node the encoder, both linears of every SAGEConv and the
+        element-wise block's a(h), b(h); per graph the predictor. Aggregation, pooling and activations are
+        memory-bound and not counted (they have no multiply-adds).
+        """
+        c = self.config
+        d = c.hidden
+        enc = c.in_dim * d + d * 2 * d + 2 * d * d
+        per_node = enc + c.num_convs * 2 * d * d + 2 * d * d
+        widths = (d, *c.predictor, 1)
+        per_graph = sum(widths[i] * widths[i + 1] for i in range(len(widths) - 1))
+        return 2 * (int(num_nodes) * per_node + per_graph)
+
     def arch(self) -> dict:
         """Architecture identity stored in checkpoints."""
         return {"name": "GtGNet", **to_dict(self.config)}
