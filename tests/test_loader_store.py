@@ -78,5 +78,5 @@ def test_zarr_and_memory_stores_are_graph_sources(zstore):
         part = src.read_rows(10, 30)
         assert isinstance(part, CSRGraphs) and part.num_graphs == 20
     assert mem.read_rows(0, mem.num_graphs).equals(zstore.read_rows(0, zstore.num_graphs))
-    assert [u.key for u in mem.units] == [u.key for u in zstore.units]
+    assert [(u.row_start, u.num_graphs) for u in mem.units] == [(u.row_start, u.num_graphs) for u in zstore.units]
     assert not isinstance(object(), GraphSource)

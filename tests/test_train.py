@@ -147,3 +147,19 @@ def test_best_epoch_selected_on_the_chosen_validation_set(store, tmp_path, selec
     assert read_checkpoint(tmp_path / m["checkpoint"])["val_mse"] == pytest.approx(min(chosen))
     with pytest.raises(ValueError, match="select_on"):
         TrainConfig(select_on="balanced")
+
+
+def test_parallel_members_train_as_they_would_alone(store, tmp_path):
+    """--parallel 2: two member processes (spawned, pinned), the same members and weights as one after another."""
+    seq = train_ensemble(store, tmp_path / "seq", _cfg(epochs=2), show_progress=False)
+    par = train_ensemble(store, tmp_path / "par", _cfg(epochs=2, parallel=2), show_progress=False)
+    assert par["complete"] and [m["index"] for m in par["members"]] == [0, 1]
+    for a, b in zip(seq["members"], par["members"]):
+        assert (a["val_scenes"], a["best_epoch"]) == (b["val_scenes"], b["best_epoch"])
+        assert a["best_val_mse"] == pytest.approx(b["best_val_mse"], rel=1e-4)
+        wa = read_checkpoint(tmp_path / "seq" / a["checkpoint"])["state_dict"]
+        wb = read_checkpoint(tmp_path / "par" / b["checkpoint"])["state_dict"]
+        for k in wa:
+            torch.testing.assert_close(wa[k], wb[k], rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="parallel"):
+        TrainConfig(parallel=0)

@@ -209,7 +209,7 @@ class EnsembleScorer(Scorer):
 
     name = "ensemble"
 
-    def __init__(self, ensemble_dir: str | Path, graph_config=None, batch_size: int = 512, device: str = "cpu"):
+    def __init__(self, ensemble_dir: str | Path, graph_config=None, batch_size: int = 64, device: str = "cpu"):
         from gtg_data.graphs import GraphConfig
         from gtg_data.model import load_ensemble
 

@@ -13,7 +13,10 @@ import pkgutil
 import sys
 import time
 
-START = time.perf_counter()  # when the CLI began importing (predict --timings reports start-up from here)
+# start of the current command: the CLI's import for the first main() of a process, else that main() call
+# (predict --timings reports start-up, imports + parser, from here)
+START = time.perf_counter()
+_CALLS = 0
 
 import gtg_data  # noqa: E402
 import gtg_data.cli as cli_pkg  # noqa: E402
@@ -43,6 +46,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global START, _CALLS
+    if _CALLS:
+        START = time.perf_counter()
+    _CALLS += 1
     argv = sys.argv[1:] if argv is None else list(argv)
     verb = next((a.replace("-", "_") for a in argv if not a.startswith("-")), None)  # module of the verb
     parser = build_parser(verb if verb in verb_names() else None)

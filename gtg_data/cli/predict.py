@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--factor-depth", type=float, default=1000.0, help="depth PNG units per metre (default 1000)")
     p.add_argument("--cloud", type=Path, help="camera-frame point cloud .npy (P,3) or .ply")
     p.add_argument("--recipe", type=Path, help="pipeline recipe TOML for candidates/graphs (default: recorded)")
-    p.add_argument("--batch-size", type=int, default=2048, help="graphs per scoring batch (default 2048)")
+    p.add_argument("--batch-size", type=int, default=64, help="graphs per scoring batch (default 64)")
     p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--plot-top", type=int, default=30, help="grasps drawn in the PNG (0: no PNG; default 30)")
@@ -59,16 +59,17 @@ def run(args) -> int:
     import sys
     import time
 
-    from gtg_data.cli.main import START
+    from gtg_data.cli import main as cli_main
     from gtg_data.timing import NULL_TIMER, StageTimer
 
+    start = cli_main.START
     timer = StageTimer() if args.timings else NULL_TIMER
-    timer.add("start-up", time.perf_counter() - START)
+    timer.add("start-up", time.perf_counter() - start)
     try:
         return _run(args, timer)
     finally:
         if args.timings:
-            print(timer.table(time.perf_counter() - START), file=sys.stderr)
+            print(timer.table(time.perf_counter() - start), file=sys.stderr)
 
 
 def _run(args, timer) -> int:

@@ -34,6 +34,8 @@ def register(subparsers) -> None:
     p.add_argument("--hidden", type=int, help="hidden width d_h (default 71: 0.11 M parameters per model)")
     p.add_argument("--seed", type=int, help="base seed (default 0)")
     p.add_argument("--workers", type=int, help="DataLoader worker processes (default 0)")
+    p.add_argument("--parallel", type=int,
+                   help="members trained at once, one process each pinned to its share of the cores (default 1)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto: CUDA when present")
     p.add_argument("--select-on", choices=("natural", "rebalanced"),
                    help="validation set the best epoch is chosen on (default natural: every held-out graph)")
@@ -52,6 +54,7 @@ def build_config(args):
     return override(cfg, {
         "epochs": args.epochs, "ensemble": args.ensemble, "lr": args.lr, "seed": args.seed,
         "num_workers": args.workers, "device": args.device, "select_on": args.select_on,
+        "parallel": args.parallel,
         "loader.batch_size": args.batch_size, "loader.resample_every": args.resample_every,
         "loader.num_collision": args.num_collision, "loader.num_low_quality": args.num_low_quality,
         "loader.inside_only": True if args.inside_only else None, "model.hidden": args.hidden,

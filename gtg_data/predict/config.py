@@ -9,7 +9,9 @@ from dataclasses import dataclass
 class PredictConfig:
     """Inference; the candidate and graph settings come from the pipeline recipe (PipelineConfig)."""
 
-    batch_size: int = 2048  # graphs scored per ensemble forward pass (memory/speed only)
+    # graphs scored per ensemble forward pass (memory/speed only): the fused ensemble's per-member node
+    # tensors of a small batch stay in cache (bench_model.py: batch 32-64 beat 256-2048 on 2 cores)
+    batch_size: int = 64
     seed: int = 0  # base seed of the candidate sampling (per frame: seed, scene, camera, frame as the pipeline)
     device: str = "auto"  # auto (CUDA when present) | cpu | cuda
     inside_only: bool = False  # score graphs with outside nodes dropped (for models trained that way: ablation)

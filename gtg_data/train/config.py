@@ -19,6 +19,7 @@ class TrainConfig:
     seed: int = 0  # base seed; member i uses seed + 1000 * i for weights, sampling and its fold rotation
     device: str = "auto"  # "auto" (CUDA when present), "cpu" or "cuda"
     num_workers: int = 0  # DataLoader worker processes for the training stream (0: in-process)
+    parallel: int = 1  # members trained at once, one process each pinned to its own share of the cores
     plot_every: int = 10  # rewrite the loss-curve PNG every this many epochs (and at the end)
     # validation set the best epoch is selected on: "natural" = every graph of the member's held-out scenes,
     # in their natural class mix (paper: "lowest MSE on its validation set"); "rebalanced" = drawn like the
@@ -38,5 +39,7 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.device must be auto, cpu or cuda[:N], got {self.device!r}")
         if self.select_on not in ("natural", "rebalanced"):
             raise ValueError(f"TrainConfig.select_on must be 'natural' or 'rebalanced', got {self.select_on!r}")
+        if self.parallel < 1:
+            raise ValueError(f"TrainConfig.parallel must be >= 1, got {self.parallel}")
         if self.num_workers < 0 or self.plot_every < 1:
             raise ValueError("TrainConfig.num_workers must be >= 0 and plot_every >= 1")

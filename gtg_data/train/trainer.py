@@ -182,6 +182,7 @@ def _check_out_dir(out: Path, resume: bool, manifest_base: dict) -> None:
         oc.pop("epochs", None), nc.pop("epochs", None)  # extending a run's epochs is allowed
         oc.pop("device", None), nc.pop("device", None)
         oc.pop("num_workers", None), nc.pop("num_workers", None)
+        oc.pop("parallel", None), nc.pop("parallel", None)
         if oc != nc:
             diff = sorted(k for k in set(oc) | set(nc) if oc.get(k) != nc.get(k))
             raise GtgDataError(f"{mpath}: cannot resume with a different config (differs in {diff})")
@@ -197,7 +198,7 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
     folds = scene_folds(all_scenes, config.ensemble, config.val_fraction, config.seed)
     base = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "config": to_dict(config),
             "config_hash": config_hash({k: v for k, v in to_dict(config).items()
-                                        if k not in ("epochs", "device", "num_workers")}),
+                                        if k not in ("epochs", "device", "num_workers", "parallel")}),
             "store": str(store.url), "store_hash": store_hash(store),
             "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
             "scenes": [int(s) for s in all_scenes],
@@ -206,17 +207,72 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
     _check_out_dir(out, resume, base)
     device = resolve_device(config.device)
     members = []
-    for fold in folds:
-        log.info("member %d/%d on %s: %d training scenes, validation scenes %s", fold.index + 1, len(folds),
-                 device, len(fold.train_scenes), list(fold.val_scenes))
-        members.append(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
-        manifest = {**base, "device": str(device), "members": members,
+
+    def record(entry):
+        members.append(entry)
+        members.sort(key=lambda m: m["index"])
+        manifest = {**base, "device": str(device), "members": list(members),
                     "num_parameters_total": int(sum(m["num_parameters"] for m in members)),
                     "complete": len(members) == len(folds)}
         _write_json(out / MANIFEST_FILE, manifest)
+        return manifest
+
+    if config.parallel > 1 and len(folds) > 1:
+        for entry in _train_members_parallel(store, out, folds, config, resume):
+            manifest = record(entry)
+    else:
+        for fold in folds:
+            log.info("member %d/%d on %s: %d training scenes, validation scenes %s", fold.index + 1, len(folds),
+                     device, len(fold.train_scenes), list(fold.val_scenes))
+            manifest = record(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
     curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
     plot_loss_curves(out / "loss_curves.png", curves)
     return manifest
+
+
+def _pin_worker(core_sets) -> None:
+    """Initializer of a --parallel worker process: take one core set, pin to it, as many torch threads."""
+    import os
+
+    cores = core_sets.get()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, cores)
+    torch.set_num_threads(max(1, len(cores)))
+
+
+def _member_process(store_ref, out, fold, config, resume):
+    """One member in a --parallel worker (a zarr store is reopened from its URL)."""
+    if isinstance(store_ref, str):
+        from gtg_data.store import open_store
+
+        store_ref = open_store(store_ref)
+    return train_member(store_ref, out, fold, config, resume=resume, show_progress=False)
+
+
+def _train_members_parallel(store, out: Path, folds, config: TrainConfig, resume: bool):
+    """Train the members in `config.parallel` processes at once (each member's own seed and fold, so each
+    trains as it would alone); yields their manifest entries as they finish."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = min(config.parallel, len(folds))
+    avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+    per = max(1, len(avail) // n)
+    core_sets = [set(avail[(i * per) % len(avail):(i * per) % len(avail) + per]) for i in range(n)]
+    from gtg_data.loader import InMemoryStore
+
+    # a zarr store is reopened by URL in each process; an in-memory store travels whole
+    ref = store if isinstance(store, InMemoryStore) else store.url
+    log.info("training %d members in %d processes (cores %s)", len(folds), n, [sorted(c) for c in core_sets])
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()  # handed to each worker at its start (initargs): one core set per process
+    for c in core_sets:
+        queue.put(c)
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_pin_worker, initargs=(queue,)) as pool:
+        futs = [pool.submit(_member_process, ref, out, f, config, resume) for f in folds]
+        for fut in as_completed(futs):
+            yield fut.result()
 
 
 def _write_json(path: Path, obj: dict) -> None:
