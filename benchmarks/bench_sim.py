@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -36,6 +37,10 @@ def main() -> None:
     ap.add_argument("--baseline", type=int, default=12, help="trials of the per-trial-compile baseline")
     ap.add_argument("--cache-dir", default=None, help="CoACD cache (default: the user cache)")
     ap.add_argument("--root", default=None, help="reuse a synthesized root (scene 0 with 10 objects)")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     a = ap.parse_args()
     cfg = SimConfig(decomp=DecompConfig(cache_dir=a.cache_dir))
     with tempfile.TemporaryDirectory() as tmp:
@@ -85,6 +90,11 @@ def main() -> None:
         print(f"baseline (compile per trial, no sleep): {len(sub)} trials in {bcpu:.1f} s CPU = "
               f"{len(sub) / bcpu:.1f} trials/s per core; speed-up {len(sub) / bcpu and (n / cpu) / (len(sub) / bcpu):.1f}x; "
               f"same success verdict on {same}/{len(sub)}")
+        write_json(a.json, "sim", {"trials": n, "trials_s_per_core": n / cpu, "baseline_trials_s_per_core":
+                                   len(sub) / bcpu, "speedup": (n / cpu) / (len(sub) / bcpu) if bcpu else None,
+                                   "same_verdict": same, "baseline_trials": len(sub)},
+                   ("trials", "trials_s_per_core", "baseline_trials_s_per_core", "speedup", "same_verdict",
+                    "baseline_trials"))
 
 
 if __name__ == "__main__":

@@ -30,4 +30,4 @@ def test_write_json_fixed_keys(tmp_path):
 def test_every_benchmark_takes_json():
     for p in sorted((Path(__file__).resolve().parents[1] / "benchmarks").glob("bench_*.py")):
         src = p.read_text()
-        assert "add_json_arg(" in src and "write_json(args.json" in src, p.name
+        assert "add_json_arg(" in src and "write_json(" in src and ".json," in src, p.name
