@@ -6,7 +6,8 @@
 - ``synth_root``: Path of a small synthesized GraspNet root, built once per session with
   ``synthesize(root, num_scenes=2, frames=2, seed=0, cameras=("kinect", "realsense"), noise=False,
   config=SYNTH_FIXTURE_CONFIG)``: scenes 0 and 1, both cameras, frames 0 and 1, exact depth (no sensor
-  noise), 5-6 objects per scene, models under models/XXX/. Treat it as read-only: copy it
+  noise), 5-6 objects per scene, models under models/XXX/ (textured.sdf at sdf_dim 32, not GraspNet's 100,
+  to stay fast). Treat it as read-only: copy it
   (``shutil.copytree``) before writing into it. Built in about 10 s.
 """
 
@@ -19,7 +20,7 @@ import pytest
 from gtg_data.synth import SynthConfig, synthesize
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-SYNTH_FIXTURE_CONFIG = SynthConfig(min_objects=5, max_objects=6)  # 5-6 objects per scene
+SYNTH_FIXTURE_CONFIG = SynthConfig(sdf_dim=32, min_objects=5, max_objects=6)  # 5-6 objects per scene
 SYNTH_FIXTURE_KWARGS = dict(num_scenes=2, frames=2, seed=0, cameras=("kinect", "realsense"), noise=False)
 
 

@@ -22,7 +22,7 @@ def dense_synth_root(tmp_path_factory):
     dense = pytest.importorskip("gtg_data.labels.dense")
     root = tmp_path_factory.mktemp("synth_dense") / "root"
     ids = synth.synthesize(root, num_scenes=1, frames=1, seed=0, cameras=("kinect",), noise=False,
-                           config=synth.SynthConfig(min_objects=3, max_objects=3))
+                           config=synth.SynthConfig(sdf_dim=32, min_objects=3, max_objects=3))
     dense.write_dense_labels(root, ids, points_per_object=5, gripper="evaluator", seed=0)
     return root, ids
 

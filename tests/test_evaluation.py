@@ -19,6 +19,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.testing.scenes import box_on_table_scene, grasp_rotation, grasps
 
 MU = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+MESH = EvalConfig(contacts="mesh")  # flat box faces: the SDF contact search finds none there (quirk §c.8.8)
 DOWN = (0, 0, -1)
 TOP = 0.101
 
@@ -116,7 +117,7 @@ def test_evaluate_frame_by_hand():
         (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),                          # empty -> -1
     ])
     # confidences 1.0 > 0.83 > 0.67 > 0.5; rows 0 and 2 share a translation but differ by 35 deg (> 30)
-    res = evaluate_frame(g, scene)
+    res = evaluate_frame(g, scene, MESH)
     assert res.num_input == 4 and res.num_after_nms == 4 and res.num_evaluated == 4
     np.testing.assert_allclose(res.mu_scores, [0.2, -1, 0.8, -1])
     assert res.num_collision == 1 and res.num_empty == 1
@@ -124,7 +125,7 @@ def test_evaluate_frame_by_hand():
     np.testing.assert_allclose(res.precision, expected)
     assert res.summary["ap_0.4"] == pytest.approx(np.mean(1 / np.arange(1, 51)))
     # quirk 2 off: the failures leave the ranking
-    res2 = evaluate_frame(g, scene, EvalConfig(collided_in_ranking=False))
+    res2 = evaluate_frame(g, scene, EvalConfig(collided_in_ranking=False, contacts="mesh"))
     np.testing.assert_allclose(res2.precision, precision_matrix([0.2, 0.8], MU))
     # quirk 7 off: jaws close at the grasp point, on the box top edge plane -> still found on the faces
     assert set(res.to_dict()) >= {"ap", "ap_0.8", "ap_0.4", "precision", "mu_scores", "warnings"}
@@ -134,11 +135,11 @@ def test_evaluate_frame_nms_and_top10_per_object():
     scene = box_on_table_scene()
     # 12 identical good grasps -> NMS keeps one
     g = grasps([(DOWN, (1, 0, 0), (0, 0, TOP), 0.06, 0.02)] * 12)
-    res = evaluate_frame(g, scene)
+    res = evaluate_frame(g, scene, MESH)
     assert res.num_after_nms == 1 and res.num_evaluated == 1
     # 12 grasps spread 4 cm apart along y over the box top: NMS keeps all, top-10 per object keeps 10
     rows = [(DOWN, (1, 0, 0), (0, y, TOP), 0.06, 0.02) for y in np.linspace(-0.5, 0.5, 12)]
-    res = evaluate_frame(grasps(rows), scene)
+    res = evaluate_frame(grasps(rows), scene, MESH)
     assert res.num_after_nms == 12 and res.num_evaluated == 10
 
 

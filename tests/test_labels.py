@@ -13,6 +13,9 @@ from gtg_data.labels.contacts import cast_jaws, min_friction
 from gtg_data.testing.scenes import box_mesh, box_on_table_scene, grasps, surface_points
 
 EVAL_GRID = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+# The hand-made boxes have exactly flat faces: on their SDF the evaluator's contact search finds no contact
+# (quirk §c.8.8, tested in test_sdf_contacts.py), so these mesh-geometry tests use the ray-cast contacts.
+MESH = LabelConfig(contacts="mesh")
 DOWN = (0, 0, -1)
 TOP = 0.101  # box top z in box_on_table_scene
 
@@ -109,7 +112,7 @@ def test_collision_cases_and_classes():
         (DOWN, (1, 0, 0), (0.05, 0, 0.005), 0.02, 0.02),     # fingers in the table
         (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),          # empty: nothing between the jaws
     ])
-    r = relabel(g, scene)
+    r = relabel(g, scene, MESH)
     assert r.collision.tolist() == [False, True, True, True, True, False]
     assert r.part.tolist() == [-1, 0, 1, 2, 0, -1]
     assert not r.empty[0] and not r.empty[3] and r.empty[5]
@@ -120,7 +123,7 @@ def test_collision_cases_and_classes():
     assert r.object_id.tolist() == [5] * 6
     assert set(r.to_dict()) == {"score", "cls", "mu_min", "collision", "empty", "object_id", "part"}
     # without the table the table grasp is no longer a collision
-    r2 = relabel(g[4], box_on_table_scene(table=False))
+    r2 = relabel(g[4], box_on_table_scene(table=False), MESH)
     assert not r2.collision[0]
 
 
@@ -131,14 +134,14 @@ def test_low_quality_and_linear_score():
     for deg in (20, 45, 60):
         th = np.deg2rad(deg)
         rows.append((DOWN, (np.cos(th), np.sin(th), 0), (0, 0, TOP), 0.1, 0.02))
-    r = relabel(grasps(rows), scene)
+    r = relabel(grasps(rows), scene, MESH)
     assert not r.collision.any() and not r.empty.any()
     np.testing.assert_allclose(r.mu_min, np.tan(np.deg2rad([20, 45, 60])), atol=1e-4)
     # 20 deg: mu 0.364 -> grid 0.4 -> (1.2-0.4)/1.1; 45 deg: 1.0 -> 0.2/1.1; 60 deg: 1.73 > 1.2 -> low quality
     np.testing.assert_allclose(r.score[:2], [0.8 / 1.1, 0.2 / 1.1], atol=1e-6)
     assert r.cls.tolist() == [CLASS_FEASIBLE, CLASS_FEASIBLE, CLASS_LOW_QUALITY]
     assert r.score[2] == -0.5
-    rc = relabel(grasps(rows), scene, LabelConfig(quantize=False))
+    rc = relabel(grasps(rows), scene, LabelConfig(quantize=False, contacts="mesh"))
     np.testing.assert_allclose(rc.score[:2], (1.2 - np.tan(np.deg2rad([20, 45]))) / 1.1, atol=1e-4)
 
 
@@ -154,7 +157,7 @@ def test_width_is_clipped_and_config_checked():
     assert from_dict(LabelConfig, to_dict(LabelConfig())) == LabelConfig()  # metadata round trip
     scene = box_on_table_scene(table=False)
     g = grasps([(DOWN, (1, 0, 0), (0, 0, TOP), 0.3, 0.02)])  # 0.3 clipped to 0.1: still clean
-    r = relabel(g, scene)
+    r = relabel(g, scene, MESH)
     assert not r.collision[0] and r.cls[0] == CLASS_FEASIBLE
 
 
@@ -164,11 +167,11 @@ def test_assignment_is_nearest_point_without_limit():
     p2[0, 3] = 0.5
     scene = SceneModel([3, 7], [p1, p2], [surface_points(m1), surface_points(m2, seed=1)], [m1, m2])
     g = grasps([(DOWN, (1, 0, 0), (0.1, 0, 0.2), 0.06, 0.02), (DOWN, (1, 0, 0), (0.45, 0, 5.0), 0.06, 0.02)])
-    r = relabel(g, scene)
+    r = relabel(g, scene, MESH)
     assert r.object_id.tolist() == [3, 7]
     assert r.empty.all()
     with pytest.raises(ValueError, match=r"\[-1\]"):
-        relabel(g, scene, LabelConfig(assign="column"))
+        relabel(g, scene, LabelConfig(assign="column", contacts="mesh"))
 
 
 def test_gripper_choice_changes_collisions():
@@ -177,8 +180,8 @@ def test_gripper_choice_changes_collisions():
     # stem behind the palm reaches down into it
     a = (-np.sqrt(0.5), 0, np.sqrt(0.5))
     g = grasps([(a, (0, 1, 0), (0.02, 0, 0.04), 0.1, 0.01)])
-    ev = relabel(g, scene, LabelConfig(gripper="evaluator"))
-    fb = relabel(g, scene, LabelConfig(gripper="full_body"))
+    ev = relabel(g, scene, LabelConfig(gripper="evaluator", contacts="mesh"))
+    fb = relabel(g, scene, LabelConfig(gripper="full_body", contacts="mesh"))
     assert not ev.collision[0]
     assert fb.collision[0] and fb.part[0] == 3
     assert load_gripper("full_body").part_names[3] == "stem"
@@ -194,7 +197,7 @@ def test_exact_fcl_mode_agrees_on_clear_cases():
         (DOWN, (1, 0, 0), (0.05, 0, 0.005), 0.02, 0.02),
         (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),
     ])
-    r = relabel(g, scene, LabelConfig(collision_mode="exact"))
+    r = relabel(g, scene, LabelConfig(collision_mode="exact", contacts="mesh"))
     assert r.collision.tolist() == [False, True, True, True, True, False]
     assert r.part.tolist() == [-1, 0, 1, 2, 0, -1]
     assert r.empty[5] and r.cls[5] == CLASS_COLLISION
@@ -211,7 +214,7 @@ def test_baseline_gripper_density_rule():
         (DOWN, (1, 0, 0), (0, 0, TOP - 0.06), 0.06, 0.02),   # palm (d-0.07..d-0.06) inside the box top
         (DOWN, (1, 0, 0), (0, 0, 0.3), 0.06, 0.02),          # free space: empty
     ])
-    r = relabel(g, scene, LabelConfig(gripper="baseline"))
+    r = relabel(g, scene, LabelConfig(gripper="baseline", contacts="mesh"))
     assert r.collision.tolist() == [False, True, False]
     assert r.part[1] == 2 and r.empty.tolist() == [False, False, True]
     assert r.cls[0] == CLASS_FEASIBLE

@@ -41,7 +41,7 @@ def synth_store(tmp_path_factory):
     d = tmp_path_factory.mktemp("e2e")
     root, url = d / "root", str(d / "store.zarr")
     synthesize(root, num_scenes=3, frames=1, seed=0, cameras=("realsense",), noise=False,
-               config=SynthConfig(min_objects=4, max_objects=5))
+               config=SynthConfig(sdf_dim=32, min_objects=4, max_objects=5))
     cfg = config_from_recipe_dict({"root": str(root), "store": url, "candidates": {"gpg": {"num_samples": 60}},
                                    "load": {"scenes": "0-2", "cameras": ["realsense"], "frames": "0"}})
     recipe = cfg.to_recipe_dict()

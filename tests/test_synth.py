@@ -193,7 +193,7 @@ def test_sensor_model():
 
 
 def test_determinism_and_noise(tmp_path):
-    kw = dict(num_scenes=1, frames=1, cameras=("realsense",), config=SynthConfig(min_objects=2, max_objects=2))
+    kw = dict(num_scenes=1, frames=1, cameras=("realsense",), config=SynthConfig(sdf_dim=32, min_objects=2, max_objects=2))
     synthesize(tmp_path / "a", seed=4, **kw)
     synthesize(tmp_path / "b", seed=4, **kw)
     synthesize(tmp_path / "c", seed=5, **kw)
@@ -225,7 +225,7 @@ def test_interrupted_synth_leaves_no_scene(tmp_path, monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(mod, "_write_camera", flaky)
-    kw = dict(num_scenes=1, frames=1, config=SynthConfig(min_objects=2, max_objects=2))
+    kw = dict(num_scenes=1, frames=1, config=SynthConfig(sdf_dim=32, min_objects=2, max_objects=2))
     with pytest.raises(KeyboardInterrupt):
         synthesize(tmp_path, **kw)
     assert not (tmp_path / "scenes" / "scene_0000").exists()
@@ -248,7 +248,7 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="exceed"):
         synthesize(tmp_path, num_scenes=3, first_scene=188)
     with pytest.raises(ValueError, match="min_objects"):
-        SynthConfig(min_objects=6, max_objects=5)
+        SynthConfig(sdf_dim=32, min_objects=6, max_objects=5)
 
 
 def test_user_objects_folder(tmp_path):
@@ -259,7 +259,7 @@ def test_user_objects_folder(tmp_path):
     name, mesh = load_user_mesh(d / "block.stl", SynthConfig())
     assert name == "block" and mesh.is_watertight and np.median(mesh.edges_unique_length) < 0.003
     ids = synthesize(tmp_path / "out", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
-                     config=SynthConfig(min_objects=2, max_objects=2))
+                     config=SynthConfig(sdf_dim=32, min_objects=2, max_objects=2))
     r = GraspNetRoot(tmp_path / "out")
     assert ids == [0] and sorted(r.scene(0).object_ids) == [0, 1]  # sorted file order: ball.ply = 0
     np.testing.assert_allclose(r.model(0).mesh.extents, [0.06, 0.06, 0.06], atol=2e-3)
@@ -268,7 +268,7 @@ def test_user_objects_folder(tmp_path):
     open_box.export(d / "open.stl")
     with pytest.raises(GraspNetFormatError, match=r"open.stl: mesh is not watertight"):
         synthesize(tmp_path / "out2", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
-                   config=SynthConfig(min_objects=3, max_objects=3))
+                   config=SynthConfig(sdf_dim=32, min_objects=3, max_objects=3))
     with pytest.raises(GraspNetFormatError, match="objects folder not found"):
         synthesize(tmp_path / "out3", objects_dir=tmp_path / "nope")
 
@@ -279,12 +279,12 @@ def test_dense_labels_wiring(tmp_path, monkeypatch):
     fake.write_dense_labels = lambda root, scene_ids: calls.append((root, list(scene_ids)))
     monkeypatch.setitem(sys.modules, "gtg_data.labels.dense", fake)
     synthesize(tmp_path, num_scenes=1, frames=1, cameras=("kinect",), noise=False, dense_labels=True,
-               first_scene=7, config=SynthConfig(min_objects=1, max_objects=1))
+               first_scene=7, config=SynthConfig(sdf_dim=32, min_objects=1, max_objects=1))
     assert calls == [(tmp_path, [7])]
     monkeypatch.setitem(sys.modules, "gtg_data.labels.dense", None)  # module missing -> clear error
     with pytest.raises(GtgDataError, match="gtg_data.labels.dense"):
         synthesize(tmp_path, num_scenes=1, frames=1, cameras=("kinect",), noise=False, dense_labels=True,
-                   first_scene=8, config=SynthConfig(min_objects=1, max_objects=1))
+                   first_scene=8, config=SynthConfig(sdf_dim=32, min_objects=1, max_objects=1))
 
 
 def _synth_cli(argv):
@@ -303,7 +303,7 @@ def test_cli(tmp_path, capsys):
     args = ["synth", str(out), "--scenes", "1", "--frames", "2", "--seed", "3", "--cameras", "kinect",
             "--no-noise", "--first-scene", "4"]
     toml = tmp_path / "synth.toml"
-    toml.write_text("[synth]\nmin_objects = 2\nmax_objects = 2\n")
+    toml.write_text("[synth]\nmin_objects = 2\nmax_objects = 2\nsdf_dim = 32\n")
     assert _synth_cli(args + ["--config", str(toml)]) == 0
     c = GraspNetRoot(out).scene(4).camera("kinect")
     assert c.frame_ids == [0, 1] and len(c.scene.object_ids) == 2
@@ -373,3 +373,28 @@ def test_synthesized_root_is_marked_synthetic(synth_root):
     info = json.loads((synth_root / SYNTH_MARKER).read_text())
     assert set(info["scenes"]) == {"0", "1"}
     assert not is_synthetic_root(synth_root / "scenes")
+
+
+def test_every_model_gets_a_textured_sdf(synth_root):
+    from gtg_data.graspnet.sdf import read_sdf, sdf_grid_frame
+    from gtg_data.synth.writer import write_model
+
+    root = GraspNetRoot(synth_root)
+    ids = root.model_ids
+    assert ids
+    for oid in ids:
+        m = root.model(oid)
+        g = read_sdf(m.sdf_path)
+        assert g.dims == (32, 32, 32)  # the fixture's sdf_dim; GraspNet's (and the default) is 100
+        origin, res = sdf_grid_frame(m.mesh.bounds, 32, 5)
+        assert g.resolution == pytest.approx(res, rel=1e-6)
+        # the object's surface is where the SDF changes sign, and its inside is negative
+        assert g.data.min() < 0 < g.data.max()
+        assert m.sdf is m.sdf  # lazy and cached
+    # a model folder written before SDFs existed gets its textured.sdf added, the rest is kept
+    import shutil
+    d = synth_root.parent / "old_models"
+    shutil.copytree(synth_root / "models", d, dirs_exist_ok=True)
+    (d / f"{ids[0]:03d}" / "textured.sdf").unlink()
+    write_model(d, ids[0], root.model(ids[0]).mesh, sdf_dim=20, sdf_padding=5)
+    assert read_sdf(d / f"{ids[0]:03d}" / "textured.sdf").dims == (20, 20, 20)

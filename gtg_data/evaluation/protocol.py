@@ -19,6 +19,7 @@ from gtg_data.labels.contacts import quantize_mu
 from gtg_data.labels.gripper import load_gripper
 from gtg_data.labels.physics import assign_objects, collision_and_empty, friction
 from gtg_data.labels.scene import SceneModel
+from gtg_data.labels.sdf_contacts import SdfContactConfig
 
 log = logging.getLogger(__name__)
 
@@ -46,9 +47,15 @@ class EvalConfig:
     collided_in_ranking: bool = True  # quirk 2: collided/empty grasps keep their rank with score -1
     assign_max_distance: float | None = None  # quirk 4: None = no limit; else farther grasps get no object (-1)
     empty_frame: str = "zero"  # quirk 9: a frame with no grasps scores 0 with a warning ("error": raise)
+    contacts: str = "sdf"  # force-closure contacts on textured.sdf as the evaluator finds them; "mesh": ray casting
+    sdf: SdfContactConfig = field(default_factory=SdfContactConfig)  # the evaluator's SDF contact quirks (§c.5)
 
     def __post_init__(self):
         object.__setattr__(self, "mu_list", tuple(float(x) for x in self.mu_list))
+        if isinstance(self.sdf, dict):
+            object.__setattr__(self, "sdf", SdfContactConfig(**self.sdf))
+        if self.contacts not in ("sdf", "mesh"):
+            raise ValueError(f"EvalConfig.contacts must be 'sdf' or 'mesh', got {self.contacts!r}")
         object.__setattr__(self, "ap_mu", tuple(float(x) for x in self.ap_mu))
         if not self.mu_list or any(m <= 0 for m in self.mu_list):
             raise ValueError(f"EvalConfig.mu_list must hold positive values, got {self.mu_list}")
@@ -161,7 +168,7 @@ def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: E
     collision &= obj >= 0
     empty |= obj < 0
     ok = ~(collision | empty)
-    mu = friction(g, scene, obj, ok, config.contact_at_fingertip)  # step 7
+    mu = friction(g, scene, obj, ok, config.contact_at_fingertip, config.contacts, config.sdf)  # step 7
     mu_score = np.where(ok, quantize_mu(mu, config.mu_list), -1.0)
     order = np.argsort(-conf, kind="stable")  # step 8
     ranked = mu_score[order]

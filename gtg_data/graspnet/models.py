@@ -28,7 +28,8 @@ def load_mesh(path: Path, process: bool = True) -> trimesh.Trimesh:
 
 class ObjectModel:
     """models/XXX/: `.points` = nontextured.ply vertices (the evaluator's point model), `.mesh` = textured.obj
-    (falling back to nontextured.ply) as a trimesh with duplicate vertices merged."""
+    (falling back to nontextured.ply) as a trimesh with duplicate vertices merged, `.sdf` = textured.sdf
+    (the evaluator's contact geometry). dex_models/*.pkl (pickles) are never read."""
 
     def __init__(self, obj_id: int, folder: str | Path):
         self.obj_id = int(obj_id)
@@ -43,6 +44,17 @@ class ObjectModel:
     @property
     def obj_path(self) -> Path:
         return self.folder / "textured.obj"
+
+    @property
+    def sdf_path(self) -> Path:
+        return self.folder / "textured.sdf"
+
+    @property
+    def sdf(self):
+        """textured.sdf as an SdfGrid (SDFGen text, §c.6), read on first use and cached per process."""
+        from gtg_data.graspnet.sdf import load_sdf
+
+        return load_sdf(self.sdf_path)
 
     @cached_property
     def points(self) -> np.ndarray:
@@ -66,6 +78,17 @@ class GraspLabel:
         if not self.path.is_file():
             raise GraspNetFormatError(self.path, f"grasp label file of object {obj_id} not found")
         self._npz = LazyNpz(self.path)
+
+    @property
+    def sdf_path(self) -> Path:
+        return self.folder / "textured.sdf"
+
+    @property
+    def sdf(self):
+        """textured.sdf as an SdfGrid (SDFGen text, §c.6), read on first use and cached per process."""
+        from gtg_data.graspnet.sdf import load_sdf
+
+        return load_sdf(self.sdf_path)
 
     @cached_property
     def points(self) -> np.ndarray:

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gtg_data.labels.sdf_contacts import SdfContactConfig
+
 
 def _default_grid() -> tuple[float, ...]:
     return tuple(round(0.1 * i, 1) for i in range(1, 13))
@@ -26,11 +28,17 @@ class LabelConfig:
     collision_mode: str = "points"  # "points": evaluator point test; "exact": python-fcl boxes vs meshes + table box
     chunk: int = 128  # grasps per vectorised block (memory ~ chunk x local points x 12 bytes)
     gripper: str = "evaluator"  # gripper model: evaluator | baseline | full_body | path to a TOML (resolve_gripper)
+    # "sdf": contacts and normals on the object's textured.sdf exactly as the evaluator finds them (§c.5);
+    # "mesh": rays cast on the mesh with its face normals (better geometry, not the evaluator's answer)
+    contacts: str = "sdf"
+    sdf: SdfContactConfig = field(default_factory=SdfContactConfig)  # the evaluator's SDF contact quirks
 
     def __post_init__(self):
         object.__setattr__(self, "mu_grid", tuple(float(x) for x in self.mu_grid))  # lists from TOML/JSON
+        if isinstance(self.sdf, dict):
+            object.__setattr__(self, "sdf", SdfContactConfig(**self.sdf))
         for name, allowed in (("assign", ("nearest", "column")), ("empty_points", ("all", "object")),
-                              ("collision_mode", ("points", "exact"))):
+                              ("collision_mode", ("points", "exact")), ("contacts", ("sdf", "mesh"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"LabelConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.max_width is not None and not self.max_width > 0:

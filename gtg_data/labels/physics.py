@@ -1,5 +1,8 @@
 """The evaluator's per-grasp physics on a SceneModel: object assignment, collision/empty, contacts, mu_min.
 
+Contacts come from the object's signed distance grid as the evaluator finds them ("sdf", the default) or
+from rays cast on the mesh ("mesh").
+
 Shared by relabel() (GtG 2.0 labels) and the GraspNet AP evaluator, so both apply the same model.
 """
 
@@ -95,9 +98,22 @@ def collision_and_empty(
     return collision, empty, part
 
 
+CONTACT_MODELS = ("sdf", "mesh")
+
+
 def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, todo: np.ndarray,
-             contact_at_fingertip: bool = True) -> np.ndarray:
-    """Exact mu_min of the grasps in `todo` (bool) on their assigned object's mesh; inf elsewhere."""
+             contact_at_fingertip: bool = True, contacts: str = "sdf", sdf_config=None) -> np.ndarray:
+    """mu_min of the grasps in `todo` (bool) on their assigned object; inf elsewhere.
+
+    contacts="sdf": the evaluator's contact search on the object's signed distance grid (labels.sdf_contacts,
+    configured by `sdf_config`); "mesh": rays cast on the mesh, face normals (labels.contacts.cast_jaws).
+    """
+    if contacts not in CONTACT_MODELS:
+        raise ValueError(f"contacts must be one of {CONTACT_MODELS}, got {contacts!r}")
+    if contacts == "sdf":
+        from gtg_data.labels.sdf_contacts import SdfContactConfig, sdf_jaws
+
+        sdf_config = sdf_config or SdfContactConfig()
     mu = np.full(len(grasps), np.inf)
     R, t = grasps.rotations.astype(np.float64), grasps.translations.astype(np.float64)
     off = grasps.depths.astype(np.float64) if contact_at_fingertip else np.zeros(len(grasps))
@@ -105,14 +121,16 @@ def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, to
     for k in np.unique(object_index[todo]):
         if k < 0:
             continue
-        rc = scene.raycaster(int(k))
-        if rc is None:
+        geom = scene.raycaster(int(k)) if contacts == "mesh" else scene.sdf_field(int(k), sdf_config)
+        if geom is None:
             continue
         sel = np.nonzero(todo & (object_index == k))[0]
         T = scene.poses[k]
         c_obj = np.einsum("ni,ij->nj", centers[sel] - T[:3, 3], T[:3, :3])  # R_obj^T (c - t_obj)
         axis_obj = np.einsum("ni,ij->nj", R[sel, :, 1], T[:3, :3])
-        mu[sel] = min_friction(cast_jaws(rc, c_obj, axis_obj, grasps.widths[sel].astype(np.float64)))
+        w = grasps.widths[sel].astype(np.float64)
+        jaws = cast_jaws(geom, c_obj, axis_obj, w) if contacts == "mesh" else sdf_jaws(geom, c_obj, axis_obj, w)
+        mu[sel] = min_friction(jaws)
     return mu
 
 
@@ -127,6 +145,8 @@ def grasp_physics(
     collision_mode: str = "points",
     friction_for_collided: bool = True,
     chunk: int = 128,
+    contacts: str = "sdf",
+    sdf_config=None,
 ) -> Physics:
     """Assignment, collision/empty and exact mu_min for every grasp (contacts are skipped for empty grasps)."""
     if assign == "nearest":
@@ -146,5 +166,5 @@ def grasp_physics(
     elif collision_mode != "points":
         raise ValueError(f"collision_mode must be 'points' or 'exact', got {collision_mode!r}")
     todo = ~empty if friction_for_collided else (~empty & ~collision)
-    mu = friction(grasps, scene, obj, todo & (obj >= 0), contact_at_fingertip)
+    mu = friction(grasps, scene, obj, todo & (obj >= 0), contact_at_fingertip, contacts, sdf_config)
     return Physics(obj, collision, empty, part, mu)

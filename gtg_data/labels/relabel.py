@@ -97,6 +97,8 @@ def relabel(
         contact_at_fingertip=config.contact_at_fingertip,
         collision_mode=config.collision_mode,
         chunk=config.chunk,
+        contacts=config.contacts,
+        sdf_config=config.sdf,
     )
     bad = ph.collision | ph.empty
     score = np.where(bad, SCORE_COLLISION, scores_from_mu(ph.mu_min, config))
@@ -114,8 +116,13 @@ def relabel(
     )
 
 
-def label_metadata(config: LabelConfig, gripper: Gripper | None = None) -> dict:
-    """Metadata to store beside labels: the resolved config and the gripper's name, source file and digest."""
+def label_metadata(config: LabelConfig, gripper: Gripper | None = None, scene: SceneModel | None = None) -> dict:
+    """Metadata to store beside labels: the resolved config, the gripper's name, source file and digest, the
+    contact model and (given a scene, contacts="sdf") the content hash of each object's SDF."""
     grip = _gripper(config, gripper)
-    return {"label_config": to_dict(config),
-            "gripper": {"name": grip.name, "source": grip.source, "digest": grip.digest}}
+    out = {"label_config": to_dict(config),
+           "gripper": {"name": grip.name, "source": grip.source, "digest": grip.digest},
+           "contacts": config.contacts}
+    if scene is not None and config.contacts == "sdf":
+        out["sdf_hashes"] = {str(k): v for k, v in scene.sdf_hashes().items()}
+    return out

@@ -8,11 +8,14 @@ z in [-0.05, 0] of the table frame, moved into the camera with inv(cam0_wrt_tabl
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from gtg_data.geometry import invert_transform, transform_points, voxel_downsample_mean
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -38,7 +41,9 @@ class SceneModel:
 
     object_ids: K ids; poses: (K,4,4) or {id: (4,4)} T_cam<-obj; model_points: K arrays of object-frame
     points (voxelised here at `voxel_size`; None keeps them as given); meshes: K trimesh.Trimesh in the
-    object frame (or None: no force closure possible); table_to_camera: T_cam<-table (None: no table).
+    object frame (or None: no force closure possible); table_to_camera: T_cam<-table (None: no table);
+    sdfs: K signed distance grids in the object frame for the "sdf" contact model, each an SdfGrid, a path
+    of a textured.sdf (read on first use, cached per process) or None (built from the mesh on first use).
     """
 
     def __init__(
@@ -51,6 +56,7 @@ class SceneModel:
         *,
         voxel_size: float | None = 0.008,
         table: TableConfig = TableConfig(),
+        sdfs=None,
     ):
         self.object_ids = np.asarray(object_ids, np.int64).reshape(-1)
         K = len(self.object_ids)
@@ -80,7 +86,11 @@ class SceneModel:
             self.table_points = np.zeros((0, 3))
         else:
             self.table_points = transform_points(self.table_to_camera, table_points(table))
+        self.sdfs = list(sdfs) if sdfs is not None else [None] * K
+        if len(self.sdfs) != K:
+            raise ValueError(f"SceneModel: {len(self.sdfs)} SDFs for {K} objects")
         self._raycasters: dict[int, object] = {}
+        self._fields: dict[tuple, object] = {}
 
     @classmethod
     def from_frame(cls, frame, root, *, voxel_size: float = 0.008, table: TableConfig = TableConfig(),
@@ -91,17 +101,19 @@ class SceneModel:
         """
         ids = [int(i) for i in np.asarray(frame.object_ids).reshape(-1)]
         cache = {} if cache is None else cache
-        pts, meshes = [], []
+        pts, meshes, sdfs = [], [], []
         for i in ids:
             key = (i, voxel_size)
             if key not in cache:
                 model = root.model(i)
                 p = np.asarray(model.points, np.float64)
-                cache[key] = (voxel_downsample_mean(p, voxel_size) if voxel_size else p, model.mesh)
+                sdf = model.sdf_path if model.sdf_path.is_file() else None
+                cache[key] = (voxel_downsample_mean(p, voxel_size) if voxel_size else p, model.mesh, sdf)
             pts.append(cache[key][0])
             meshes.append(cache[key][1])
+            sdfs.append(cache[key][2])
         table_to_camera = invert_transform(np.asarray(frame.camera_pose_table, np.float64))
-        return cls(ids, frame.object_poses, pts, meshes, table_to_camera, voxel_size=None, table=table)
+        return cls(ids, frame.object_poses, pts, meshes, table_to_camera, voxel_size=None, table=table, sdfs=sdfs)
 
     def __len__(self) -> int:
         return len(self.object_ids)
@@ -142,7 +154,52 @@ class SceneModel:
                 self._raycasters[index] = rc
         return self._raycasters[index]
 
+    def sdf_grid(self, index: int):
+        """SdfGrid of object `index`: as given, read from its textured.sdf, or built from its mesh (warned once)."""
+        from gtg_data.graspnet.sdf import SdfGrid, load_sdf, mesh_sdf
+
+        s = self.sdfs[index]
+        if isinstance(s, SdfGrid):
+            return s
+        if s is not None:
+            return load_sdf(s)
+        mesh = self.meshes[index]
+        if mesh is None:
+            return None
+        oid = int(self.object_ids[index])
+        if oid not in _WARNED:
+            log.info("object %s has no textured.sdf; building its SDF from the mesh (gtg-data make-sdf writes one)", oid)
+            _WARNED.add(oid)
+        return mesh_sdf(mesh)
+
+    def sdf_field(self, index: int, config):
+        """The contact model's view (labels.sdf_contacts.SdfField) of object `index`'s SDF, built once per config."""
+        key = (index, config)
+        if key not in self._fields:
+            from gtg_data.labels.sdf_contacts import SdfField
+
+            grid = self.sdf_grid(index)
+            self._fields[key] = None if grid is None else SdfField(grid, config)
+        return self._fields[key]
+
+    def sdf_hashes(self) -> dict[int, str | None]:
+        """Content hash of each object's SDF (None for objects without mesh or SDF)."""
+        out = {}
+        for i, oid in enumerate(self.object_ids):
+            g = self.sdf_grid(i)
+            out[int(oid)] = None if g is None else g.content_hash
+        return out
+
     def __getstate__(self):  # RaycastingScene is not picklable; rebuild lazily in the worker
         state = self.__dict__.copy()
         state["_raycasters"] = {}
+        state["_fields"] = {}
         return state
+
+    def __setstate__(self, state):
+        state.setdefault("sdfs", [None] * len(state["object_ids"]))
+        state.setdefault("_fields", {})
+        self.__dict__.update(state)
+
+
+_WARNED: set = set()

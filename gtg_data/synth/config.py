@@ -42,6 +42,10 @@ class SynthConfig:
     distance_cycles: float = 3.0  # distance oscillations along the path
     look_at_height: float = 0.03  # look-at point above the table origin
     rs_wrt_kn_offset: tuple[float, float, float] = (0.06, 0.0, 0.0)  # RealSense origin in the Kinect frame
+    # textured.sdf of every model, as GraspNet's (SDFGen via dex-net's mesh processor: 100^3 cells, 5 cells of
+    # padding); the evaluator's force-closure contacts are found on it. sdf_dim = 0 writes none.
+    sdf_dim: int = 100
+    sdf_padding: int = 5
     # Per-camera sensor models. Both start from the SensorConfig defaults, so a partial [synth.realsense] TOML
     # table (which config.from_dict fills from those class defaults) means the same as in Python.
     kinect: SensorConfig = field(default_factory=SensorConfig)
@@ -56,6 +60,8 @@ class SynthConfig:
             raise ValueError(f"vertex_spacing must be in (0, 0.02] m, got {self.vertex_spacing}")
         if self.num_models < 1:
             raise ValueError(f"num_models must be >= 1, got {self.num_models}")
+        if self.sdf_dim and not 2 * max(int(self.sdf_padding), 1) < int(self.sdf_dim):
+            raise ValueError(f"sdf_dim ({self.sdf_dim}) must exceed 2 * sdf_padding ({self.sdf_padding}), or be 0")
         if self.trajectory_length < 1:
             raise ValueError(f"trajectory_length must be >= 1, got {self.trajectory_length}")
 

@@ -138,7 +138,7 @@ def write_scene(out_root: Path, scene_id: int, catalogue: Catalogue, frames: int
     poses_table = {p.obj_id: p.pose for p in placed}
     names = [catalogue.get(o)[0] for o in obj_ids]
     for oid in obj_ids:
-        write_model(out_root / "models", oid, catalogue.get(oid)[1])
+        write_model(out_root / "models", oid, catalogue.get(oid)[1], config.sdf_dim or None, config.sdf_padding)
     path_kn = trajectory(config, rng)[frame_indices(frames, config)]
     rig = rs_wrt_kn(config)
     renderer = SceneRenderer({o: catalogue.get(o)[1] for o in obj_ids}, poses_table, config)

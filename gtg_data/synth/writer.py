@@ -14,6 +14,7 @@ import trimesh
 
 from gtg_data.geometry import matrix_to_quat_wxyz
 from gtg_data.graspnet.constants import IMAGE_SIZE
+from gtg_data.graspnet.sdf import SDF_DIM, SDF_PADDING, sdf_from_mesh, write_sdf
 
 POSE_DECIMALS = 4  # GraspNet writes XML positions/quaternions and meta translations with 4 decimals (§a.3, §a.4)
 FRAME_FOLDERS = ("rgb", "depth", "label", "meta", "annotations")
@@ -84,11 +85,17 @@ def write_annotation_xml(path: Path, obj_ids: list[int], names: list[str], poses
     ET.ElementTree(scene).write(str(path), encoding="utf-8", xml_declaration=True)
 
 
-def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh) -> Path:
-    """models/XXX/nontextured.ply (binary; its vertices are the point model) and textured.obj, written to a
-    temporary folder and renamed into place. An existing complete model folder is kept as it is."""
+def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh, sdf_dim: int | None = SDF_DIM,
+                sdf_padding: int = SDF_PADDING) -> Path:
+    """models/XXX/nontextured.ply (binary; its vertices are the point model), textured.obj and textured.sdf
+    (SDFGen text at dex-net's dim/padding, the evaluator's contact geometry; sdf_dim=None skips it), written
+    to a temporary folder and renamed into place. An existing complete model folder is kept as it is; one
+    lacking only textured.sdf gets it added."""
     final = models_dir / f"{obj_id:03d}"
     if (final / "nontextured.ply").is_file() and (final / "textured.obj").is_file():
+        if sdf_dim is not None and not (final / "textured.sdf").is_file():
+            m = trimesh.Trimesh(np.asarray(mesh.vertices, np.float32).astype(np.float64), mesh.faces, process=False)
+            write_sdf(final / "textured.sdf", sdf_from_mesh(m, sdf_dim, sdf_padding, source=str(final)))
         return final
     models_dir.mkdir(parents=True, exist_ok=True)
     tmp = models_dir / f".{obj_id:03d}.partial-{os.getpid()}"
@@ -97,6 +104,8 @@ def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh) -> Path:
     m = trimesh.Trimesh(np.asarray(mesh.vertices, np.float32).astype(np.float64), mesh.faces, process=False)
     (tmp / "nontextured.ply").write_bytes(m.export(file_type="ply", encoding="binary"))
     (tmp / "textured.obj").write_text(m.export(file_type="obj", include_normals=False, include_texture=False))
+    if sdf_dim is not None:  # from the mesh as written (float32 vertices), as SDFGen reads textured.obj
+        write_sdf(tmp / "textured.sdf", sdf_from_mesh(m, sdf_dim, sdf_padding, source=str(final)))
     if final.exists():  # incomplete leftover
         shutil.rmtree(final)
     os.replace(tmp, final)

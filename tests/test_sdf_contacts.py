@@ -1,0 +1,184 @@
+"""The evaluator's contact search on hand-built signed distance grids with known answers (graspnet.md §c.5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from gtg_data.graspnet.sdf import SdfGrid
+from gtg_data.labels import LabelConfig, SceneModel, quantize_mu, relabel
+from gtg_data.labels.contacts import contact_angles, min_friction
+from gtg_data.labels.sdf_contacts import SdfContactConfig, SdfField, sdf_jaws
+
+EVAL_GRID = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+RES = 0.001
+H = 0.02  # slab half thickness
+
+
+def grid_of(fn, half=0.04, res=RES) -> SdfGrid:
+    """SdfGrid (float64 values) of fn(points (..., 3)) on a cube [-half, half]^3 at cell size res."""
+    n = int(round(2 * half / res)) + 1
+    origin = np.full(3, -half)
+    idx = np.stack(np.meshgrid(*(np.arange(n),) * 3, indexing="ij"), axis=-1)
+    return SdfGrid(fn(origin + res * idx), origin, res, source="<test>")
+
+
+def slab(kappa: float):
+    """Slab |x| <= H with a quadratic profile across it (kappa = 0: an exactly linear SDF)."""
+    def fn(p):
+        s = np.abs(p[..., 0]) - H
+        return s + kappa * s * s
+    return fn
+
+
+def one_grasp(field, theta_deg, width=0.07, center=(0.0, 0.0, 0.0)):
+    th = np.deg2rad(theta_deg)
+    axis = np.array([[np.cos(th), np.sin(th), 0.0]])
+    return sdf_jaws(field, np.array([center], float), axis, np.array([width]))
+
+
+@pytest.mark.parametrize("deg, grid_answer", [(0, 0.2), (30, 0.6), (40, 1.0), (55, -1.0)])
+def test_flat_face_cone_angles(deg, grid_answer):
+    field = SdfField(grid_of(slab(5.0)))
+    c = one_grasp(field, deg)
+    assert c.hit1[0] and c.hit2[0]
+    # contacts on the faces x = -H and x = +H, normals along x
+    np.testing.assert_allclose([c.p1[0, 0], c.p2[0, 0]], [-H, H], atol=2e-5)
+    np.testing.assert_allclose(np.abs(c.n1[0]), [1, 0, 0], atol=1e-6)
+    mu = min_friction(c)
+    np.testing.assert_allclose(mu, np.tan(np.deg2rad(deg)), atol=1e-5)
+    assert quantize_mu(mu, EVAL_GRID)[0] == grid_answer
+
+
+def test_exactly_linear_sdf_gives_no_contact_unless_the_quirk_is_off():
+    grid = grid_of(slab(0.0))
+    c = one_grasp(SdfField(grid), 20)
+    assert not c.hit1[0] and not c.hit2[0] and np.isinf(min_friction(c)[0])
+    c = one_grasp(SdfField(grid, SdfContactConfig(linear_threshold=0.0)), 20)
+    assert c.hit1[0] and c.hit2[0]
+    np.testing.assert_allclose(min_friction(c), np.tan(np.deg2rad(20)), atol=1e-5)
+
+
+def test_sphere_offset_line_meets_the_radial_normal():
+    r, b = 0.02, 0.005
+    field = SdfField(grid_of(lambda p: np.linalg.norm(p, axis=-1) - r))
+    c = one_grasp(field, 0, width=0.07, center=(0.0, b, 0.0))
+    assert c.hit1[0] and c.hit2[0]
+    x = np.sqrt(r * r - b * b)
+    np.testing.assert_allclose([c.p1[0, 0], c.p2[0, 0]], [-x, x], atol=5e-5)
+    a1, a2, ok = contact_angles(c)
+    assert ok[0]
+    # the tangent plane fitted to the surface points 1.5 cells around the contact leans a little (curvature):
+    # within 3 deg of the radial normal, and exactly what dex-net's per-point loop gives
+    np.testing.assert_allclose([a1[0], a2[0]], np.arcsin(b / r), atol=np.deg2rad(3.0))
+    ref = reference_normal(field, field.to_grid(c.p1[0]))
+    np.testing.assert_allclose(np.abs(c.n1[0] @ ref), 1.0, atol=1e-6)
+    assert quantize_mu(min_friction(c), EVAL_GRID)[0] == 0.4  # tan(14.5..17.5 deg) < 0.4
+
+
+def reference_normal(field, coords):
+    """Sdf3D.surface_normal written as dex-net does, one offset at a time (the plain baseline)."""
+    delta = 1.5
+    X = []
+    for dx in (-delta, 0.0, delta):
+        for dy in (-delta, 0.0, delta):
+            for dz in (-delta, 0.0, delta):
+                d = np.array([dx, dy, dz])
+                if np.any(d != 0):
+                    d = delta * d / np.linalg.norm(d)
+                v = field.values((coords + d)[None])[0]
+                if abs(v) < field.thresh:
+                    X.append([*(coords + d), v])
+    X.sort(key=lambda x: x[3])
+    X = np.array(X)[:, :3]
+    U, _, _ = np.linalg.svd((X - X.mean(axis=0)).T)
+    return U[:, 2]
+
+
+def test_rim_normal_is_tilted_where_the_mesh_face_normal_is_not():
+    b = np.array([0.02, 0.015, 0.02])
+
+    def box(p):  # exact SDF of the box |x| <= b
+        q = np.abs(p) - b
+        return np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(axis=-1), 0)
+
+    field = SdfField(grid_of(box))
+    # the closing line runs along x in the plane of the top face y = b_y: it meets the x faces at their rims
+    c = one_grasp(field, 0, width=0.07, center=(0.0, b[1], 0.0))
+    assert c.hit1[0] and c.hit2[0]
+    a1, a2, ok = contact_angles(c)
+    assert ok[0] and np.rad2deg(a1[0]) > 20 and np.rad2deg(a2[0]) > 20
+    # the face normal of the mesh there is along x (alpha 0): the SDF model scores the rim worse
+    mesh = trimesh.creation.box(extents=2 * b)
+    scene = SceneModel([0], [np.eye(4)], [mesh.vertices], [mesh], None, voxel_size=None)
+    from gtg_data.labels.contacts import cast_jaws
+
+    cm = cast_jaws(scene.raycaster(0), np.array([[0.0, b[1] - 1e-6, 0.0]]), np.array([[1.0, 0, 0]]), np.array([0.07]))
+    assert cm.hit1[0] and min_friction(cm)[0] < 1e-3 < min_friction(c)[0]
+
+
+def test_lines_leaving_the_grid():
+    field = SdfField(grid_of(slab(5.0), half=0.03), SdfContactConfig(off_grid="surface_all"))
+    # jaws start 5 cm out, beyond the grid (half size 3 cm): the walk enters the grid and finds the faces
+    wide = one_grasp(field, 20, width=0.1)
+    narrow = one_grasp(field, 20, width=0.055)
+    assert wide.hit1[0] and wide.hit2[0] and narrow.hit1[0]
+    np.testing.assert_allclose(wide.p1, narrow.p1, atol=2e-5)
+    np.testing.assert_allclose(min_friction(wide), min_friction(narrow), atol=1e-4)
+    # a line wholly beside the grid finds nothing
+    miss = one_grasp(field, 0, width=0.1, center=(0.0, 0.05, 0.0))
+    assert not miss.hit1[0] and np.isinf(min_friction(miss)[0])
+    # off-grid value: distance to the nearest surface cell plus that cell's value (positive out here)
+    p = np.array([[0.05, 0.0, 0.0]])
+    v = field.values(field.to_grid(p))[0]
+    surf = np.argwhere(np.abs(field.data) < field.thresh)
+    d = np.linalg.norm(field.grid.to_object(surf) - p, axis=1)
+    k = np.argmin(d)
+    assert v == pytest.approx(d[k] + field.data[tuple(surf[k])], abs=1e-9)
+
+
+def test_trilinear_values_and_corners_beyond_the_grid_count_zero():
+    grid = grid_of(lambda p: p[..., 0] + 2 * p[..., 1] - 3 * p[..., 2], half=0.005)
+    field = SdfField(grid)
+    pts = np.array([[0.0011, -0.0023, 0.0004], [-0.004, 0.001, 0.0035]])
+    np.testing.assert_allclose(field.values(field.to_grid(pts)), pts @ [1, 2, -3], atol=1e-12)
+    n = grid.dims[0]
+    edge = np.array([[n - 1 + 0.5 - 1e-9, 2.0, 2.0]])  # beyond the last cell: upper corners count 0
+    lo = grid.data[n - 1, 2, 2]
+    assert field.values(edge)[0] == pytest.approx(0.5 * lo, rel=1e-6)
+
+
+def test_relabel_uses_the_sdf_by_default_and_mesh_on_request():
+    r = 0.03
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=r)
+    grid = grid_of(lambda p: np.linalg.norm(p, axis=-1) - r, half=0.04)
+    pose = np.eye(4)
+    scene = SceneModel([3], [pose], [mesh.vertices], [mesh], None, voxel_size=0.008, sdfs=[grid])
+    from gtg_data.grasp import GraspArray
+
+    R = np.stack([np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]])] * 2)  # approach -z... closing y
+    t = np.array([[0.0, 0.0, 0.0], [0.012, 0.0, 0.0]])
+    g = GraspArray.from_components(R, t, np.full(2, 0.08), np.zeros(2), 0.02, np.array([0.9, 0.8]), -1)
+    sdf = relabel(g, scene, LabelConfig())
+    mesh_r = relabel(g, scene, LabelConfig(contacts="mesh"))
+    assert not sdf.empty.any()
+    # the off-centre line (1.2 cm): both see ~arcsin(0.4) = 23.6 deg; mesh face normals differ slightly
+    assert np.tan(np.deg2rad(20)) < sdf.mu_min[1] < np.tan(np.deg2rad(27))
+    assert np.tan(np.deg2rad(20)) < mesh_r.mu_min[1] < np.tan(np.deg2rad(27))
+    assert scene.sdf_hashes() == {3: grid.content_hash}
+    from gtg_data.labels import label_metadata
+
+    meta = label_metadata(LabelConfig(), scene=scene)
+    assert meta["contacts"] == "sdf" and meta["sdf_hashes"] == {"3": grid.content_hash}
+
+
+def test_config_checks_and_round_trip():
+    from gtg_data.config import from_dict, to_dict
+
+    with pytest.raises(ValueError, match="contacts"):
+        LabelConfig(contacts="rays")
+    with pytest.raises(ValueError, match="off_grid"):
+        SdfContactConfig(off_grid="clamp")
+    cfg = LabelConfig(sdf=SdfContactConfig(linear_threshold=0.0))
+    assert from_dict(LabelConfig, to_dict(cfg)) == cfg
