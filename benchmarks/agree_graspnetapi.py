@@ -132,6 +132,11 @@ def main() -> int:
                     t_ours += dt
                 q = quantize_mu(mu, FC)
                 rows[mode].append((q[off_ok], off_score[off_ok]))
+                if mode == "sdf":
+                    bad = np.nonzero(off_ok & (q != off_score))[0]
+                    for b in bad[:10]:
+                        print(f"  frame {f} grasp {b}: ours mu_min {mu[b]:.4f} -> {q[b]}, official {off_score[b]}, "
+                              f"width {a[b, 1]:.4f}")
             secs = res[f"secs_{f}"]
             t_off += secs.sum()
             n_scored += int(np.sum(secs > 0))

@@ -1,9 +1,12 @@
 """Benchmark: relabelling throughput (collision + force closure) and evaluator time per frame.
 
-A 10-object synthesized scene (gtg_data.synth), 10,000 candidate grasps around the object surfaces.
-The vectorised relabel() is compared against a plain per-grasp loop (kept here as the baseline: one grasp at
-a time, workspace crop, box tests, two rays) run in the same process on a subset, and the two are checked to
-agree. Usage: python benchmarks/bench_labels.py [--grasps 10000] [--baseline 500]
+A 10-object synthesized scene (gtg_data.synth, textured.sdf at GraspNet's 100^3), 10,000 candidate grasps
+around the object surfaces. relabel() runs with both contact models ("sdf", the evaluator's, the default;
+"mesh", ray casting). The mesh mode is compared against a plain per-grasp loop (kept here as the baseline:
+one grasp at a time, workspace crop, box tests, two rays) run in the same process on a subset, and the two
+are checked to agree; the sdf mode's speed against the official per-grasp path is measured by
+benchmarks/agree_graspnetapi.py. Also printed: the time to build each object's SDF from its mesh (Open3D)
+and to read its textured.sdf. Usage: python benchmarks/bench_labels.py [--grasps 10000] [--baseline 500]
 """
 
 from __future__ import annotations
@@ -30,7 +33,24 @@ def make_scene(tmp: Path):
                config=SynthConfig(min_objects=10, max_objects=10))
     root = GraspNetRoot(tmp)
     frame = root.scene(0).camera("kinect").frame(0)
-    return SceneModel.from_frame(frame, root)
+    return SceneModel.from_frame(frame, root), root
+
+
+def sdf_times(scene: SceneModel, root) -> None:
+    """Per object: SDF build from the mesh (Open3D, dim 100) and textured.sdf read (parse) times."""
+    from gtg_data.graspnet.sdf import read_sdf, sdf_from_mesh
+
+    build, read = [], []
+    for i, oid in enumerate(scene.object_ids):
+        t0 = time.perf_counter()
+        sdf_from_mesh(scene.meshes[i])
+        build.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        read_sdf(root.model(int(oid)).sdf_path)
+        read.append(time.perf_counter() - t0)
+    faces = [len(m.faces) for m in scene.meshes]
+    print(f"SDF per object (100^3 cells, {min(faces)}-{max(faces)} faces): build {np.mean(build):.2f} s "
+          f"(max {np.max(build):.2f}), read textured.sdf {np.mean(read):.2f} s (max {np.max(read):.2f})")
 
 
 def make_grasps(scene: SceneModel, n: int, seed: int = 0) -> GraspArray:
@@ -114,29 +134,37 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        scene = make_scene(Path(tmp))
+        scene, root = make_scene(Path(tmp))
         print(f"scene: {len(scene)} objects, {sum(map(len, scene.object_points))} model points, "
               f"{len(scene.table_points)} table points (built in {time.perf_counter() - t0:.1f} s)")
+        sdf_times(scene, root)
         g = make_grasps(scene, args.grasps)
-        cfg = LabelConfig()
-        relabel(g[:200], scene, cfg)  # warm-up (ray-casting scenes, imports)
-        t0 = time.perf_counter()
-        r = relabel(g, scene, cfg)
-        t_vec = time.perf_counter() - t0
-        counts = np.bincount(r.cls, minlength=3)
-        print(f"relabel (vectorised): {len(g)} grasps in {t_vec:.2f} s = {len(g) / t_vec:,.0f} grasps/s; "
-              f"classes collision/low/feasible = {counts.tolist()}")
+        out = {}
+        for mode in ("sdf", "mesh"):
+            cfg = LabelConfig(contacts=mode)
+            relabel(g[:200], scene, cfg)  # warm-up (SDF fields / ray-casting scenes, imports)
+            t0 = time.perf_counter()
+            out[mode] = relabel(g, scene, cfg)
+            t_vec = time.perf_counter() - t0
+            counts = np.bincount(out[mode].cls, minlength=3)
+            print(f"relabel (vectorised, contacts={mode}): {len(g)} grasps in {t_vec:.2f} s = "
+                  f"{len(g) / t_vec:,.0f} grasps/s; classes collision/low/feasible = {counts.tolist()}")
+        free = out["sdf"].cls > 0
+        same = np.mean(out["sdf"].score[free] == out["mesh"].score[free]) * 100
+        print(f"sdf vs mesh contacts: {same:.1f} % identical scores on the {free.sum()} collision-free grasps")
+        r = out["mesh"]
+        cfg = LabelConfig(contacts="mesh")
         nb = min(args.baseline, len(g))
         t0 = time.perf_counter()
         s_base, c_base = baseline_loop(g[:nb], scene, cfg)
         t_base = time.perf_counter() - t0
         print(f"per-grasp loop baseline: {nb} grasps in {t_base:.2f} s = {nb / t_base:,.0f} grasps/s")
-        print(f"speed-up ratio: {(len(g) / t_vec) / (nb / t_base):.1f}x")
+        print(f"speed-up ratio (mesh mode): {(len(g) / t_vec) / (nb / t_base):.1f}x")
         agree = np.mean(np.isclose(s_base, r.score[:nb])) * 100
         print(f"baseline vs vectorised: {agree:.1f} % identical scores, "
               f"{np.mean(c_base == r.collision[:nb]) * 100:.1f} % identical collision flags")
         t0 = time.perf_counter()
-        re = relabel(g[:2000], scene, LabelConfig(collision_mode="exact"))
+        re = relabel(g[:2000], scene, LabelConfig(collision_mode="exact", contacts="mesh"))
         t_ex = time.perf_counter() - t0
         dis = np.mean(re.collision != r.collision[:2000]) * 100
         print(f"exact (fcl) collision mode: 2000 grasps in {t_ex:.2f} s; disagrees with the point test on "

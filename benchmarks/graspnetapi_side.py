@@ -32,7 +32,12 @@ def official_scores(grasps, sampled, dexmodels, poses, table, chunk=100):
     """Per grasp: (object index, collision|empty, empty, score, seconds in get_grasp_score)."""
     from graspnetAPI.utils.config import get_config
     from graspnetAPI.utils.dexnet.grasping.grasp_quality_config import GraspQualityConfigFactory
-    from graspnetAPI.utils.eval_utils import collision_detection, compute_closest_points, get_grasp_score, transform_points
+    from graspnetAPI.utils.eval_utils import (
+        collision_detection,
+        compute_closest_points,
+        get_grasp_score,
+        transform_points,
+    )
 
     models_cam = [transform_points(m, p) for m, p in zip(sampled, poses)]
     seg = np.concatenate([np.full(len(m), i) for i, m in enumerate(models_cam)])

@@ -192,3 +192,18 @@ def test_dump_validation_errors_name_file_and_row(tmp_path):
         read_dump_file(p, [5])
     with pytest.raises(DumpFormatError, match="missing"):
         read_dump_file(tmp_path / "nope.npy", [5])
+
+
+def test_ties_that_decide_the_evaluated_set_are_reported():
+    scene = box_on_table_scene()
+    rows = [(DOWN, (1, 0, 0), (0, 0, TOP), 0.06, 0.02), (DOWN, (1, 0, 0), (0, 0.01, TOP), 0.06, 0.02),
+            (DOWN, (1, 0, 0), (0, 0.3, TOP), 0.06, 0.02)]
+    assert evaluate_frame(grasps(rows), scene, MESH).warnings == []  # distinct confidences
+    a = grasps(rows).array.copy()
+    a[:, 0] = 0.5  # NMS keeps whichever of the first two comes first: graspnetAPI's std::sort decides
+    res = evaluate_frame(GraspArray(a), scene, MESH)
+    assert any("decide which grasps are evaluated: 2 grasp(s)" in w for w in res.warnings)
+    assert any("2 of the top-50 evaluated grasps share their confidence" in w for w in res.warnings)
+    a[2, 0] = 0.9  # the far grasp alone on top, the tie stays between the NMS neighbours
+    res = evaluate_frame(GraspArray(a), scene, MESH)
+    assert any("2 grasp(s)" in w for w in res.warnings) and res.num_evaluated == 2

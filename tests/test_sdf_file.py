@@ -83,3 +83,20 @@ def test_make_sdf_cli(tmp_path):
     g = read_sdf(tmp_path / "textured.sdf")
     assert g.dims == (24, 24, 24) and g.resolution == pytest.approx(0.06 / 18)
     assert main(["make-sdf", str(obj), "--dim", "24"]) == 2  # exists: refused without --force
+
+
+def test_label_hash_follows_the_sdf_files(tmp_path):
+    from gtg_data.pipeline.config import config_from_recipe_dict
+
+    root = tmp_path / "root"
+    (root / "scenes").mkdir(parents=True)
+    (root / "models" / "000").mkdir(parents=True)
+    write_sdf(root / "models" / "000" / "textured.sdf", small_grid())
+    sdf = config_from_recipe_dict({"root": str(root)})
+    mesh = config_from_recipe_dict({"root": str(root), "label": {"contacts": "mesh"}})
+    h_sdf, h_mesh = sdf.label_hash(), mesh.label_hash()
+    assert h_sdf != h_mesh  # the contact model is part of the label settings
+    write_sdf(root / "models" / "000" / "textured.sdf", small_grid(shape=(4, 4, 4), seed=1))
+    assert sdf.label_hash() != h_sdf  # a changed SDF relabels
+    assert mesh.label_hash() == h_mesh  # ... but not the mesh model's labels
+    assert sdf.candidate_hash() == mesh.candidate_hash()

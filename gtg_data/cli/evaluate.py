@@ -39,6 +39,9 @@ def register(subparsers) -> None:
                    help="close the jaws at the grasp point, not the fingertips (switch quirk 7 off)")
     p.add_argument("--max-assign-distance", type=float,
                    help="grasps farther than this (m) from every object count as unassigned (quirk 4 off)")
+    p.add_argument("--contacts", choices=("sdf", "mesh"), default="sdf",
+                   help="force-closure contacts: on models/XXX/textured.sdf as the official evaluator finds them, "
+                        "or rays on the mesh with face normals (better geometry, not the official answer)")
     p.set_defaults(func=run)
 
 
@@ -74,6 +77,7 @@ def run(args) -> int:
         "empty_points": "object" if args.empty_own_object else "all",
         "contact_at_fingertip": not args.contact_at_grasp_point,
         "assign_max_distance": args.max_assign_distance,
+        "contacts": args.contacts,
     })
     res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
                         workers=args.workers, config=config,

@@ -138,6 +138,50 @@ def _empty_result(config: EvalConfig, n_input: int, warning: str) -> FrameResult
                        np.zeros(0, np.int64), [warning])
 
 
+def select_evaluated(a: np.ndarray, scene: SceneModel, config: EvalConfig):
+    """Steps 2-5 on width-clipped rows `a`: (NMS survivors as row indices in NMS order, the evaluated
+    positions within them, object index of every survivor)."""
+    keep = _grasp_nms(a, config.nms_translation, np.deg2rad(config.nms_rotation_deg))  # step 2
+    t = a[keep, 13:16]
+    obj = assign_objects(t, scene)  # step 3
+    if config.assign_max_distance is not None:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(np.concatenate(scene.object_points)).query(t.astype(np.float64))
+        obj = np.where(dist <= config.assign_max_distance, obj, -1)
+    scores = a[keep, COL_SCORE]
+    sel = top_per_group(obj, scores, config.top_per_object)  # step 4
+    sel = sel[cut_top_k(scores[sel], config.top_k, config.keep_ties)]  # step 5
+    return keep, sel, obj
+
+
+def tie_warnings(a: np.ndarray, scene: SceneModel, config: EvalConfig, evaluated: np.ndarray,
+                 name: str) -> list[str]:
+    """Warnings when tied confidences decide the outcome. graspnetAPI sorts with C++ std::sort (NMS) and
+    numpy's default argsort (top-k, ranking), both unstable; we sort stably. Rerunning steps 2-5 with the
+    ties in reverse order shows how many evaluated grasps depend on that choice; ties inside the top-k
+    ranking make P@k depend on the order of the tied grasps."""
+    conf = a[:, COL_SCORE]
+    if len(np.unique(conf)) == len(conf):
+        return []
+    out = []
+    n = len(a)
+    keep_r, sel_r, _ = select_evaluated(a[::-1], scene, config)
+    other = n - 1 - keep_r[sel_r]
+    changed = len(np.setxor1d(evaluated, other))
+    if changed:
+        out.append(f"{name}: tied confidences decide which grasps are evaluated: {changed} grasp(s) change when the "
+                   f"ties are taken in another order (graspnetAPI's unstable sorts choose arbitrarily; ours are "
+                   f"stable, first row first)")
+    ranked = np.sort(conf[evaluated])[::-1][: config.top_k]
+    _, counts = np.unique(ranked, return_counts=True)
+    tied = int(counts[counts > 1].sum())
+    if tied:
+        out.append(f"{name}: {tied} of the top-{config.top_k} evaluated grasps share their confidence with another; "
+                   f"their order within the ranking (and so P@k) is arbitrary in graspnetAPI")
+    return out
+
+
 def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: EvalConfig = EvalConfig(),
                    name: str = "frame") -> FrameResult:
     """Evaluate one frame's predicted grasps (camera frame of `scene`) with the GraspNet protocol."""
@@ -149,20 +193,14 @@ def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: E
         return _empty_result(config, n_input, f"{name}: the scene has no objects; scored 0")
     a = g.array.astype(np.float64)
     a[:, COL_WIDTH] = np.clip(a[:, COL_WIDTH], 0.0, config.max_width)  # step 1
-    keep = _grasp_nms(a, config.nms_translation, np.deg2rad(config.nms_rotation_deg))  # step 2
-    a = a[keep]
-    n_nms = len(a)
-    g = GraspArray(a)
-    obj = assign_objects(g.translations, scene)  # step 3
-    if config.assign_max_distance is not None:
-        from scipy.spatial import cKDTree
-
-        dist, _ = cKDTree(np.concatenate(scene.object_points)).query(g.translations.astype(np.float64))
-        obj = np.where(dist <= config.assign_max_distance, obj, -1)
-    scores = a[:, COL_SCORE]
-    sel = top_per_group(obj, scores, config.top_per_object)  # step 4
-    sel = sel[cut_top_k(scores[sel], config.top_k, config.keep_ties)]  # step 5
-    g, obj, conf = g[sel], obj[sel], scores[sel]
+    keep, sel, obj_all = select_evaluated(a, scene, config)  # steps 2-5
+    n_nms = len(keep)
+    warnings = tie_warnings(a, scene, config, keep[sel], name)
+    for w in warnings:
+        log.warning(w)
+    g = GraspArray(a[keep])
+    scores = a[keep, COL_SCORE]
+    g, obj, conf = g[sel], obj_all[sel], scores[sel]
     grip = load_gripper(config.gripper)
     collision, empty, _ = collision_and_empty(g, scene, grip, obj, empty_points=config.empty_points)  # step 6
     collision &= obj >= 0
@@ -186,4 +224,5 @@ def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: E
         mu_scores=mu_score[order],
         confidences=conf[order],
         object_ids=np.where(obj[order] >= 0, scene.object_ids[np.maximum(obj[order], 0)], -1),
+        warnings=warnings,
     )

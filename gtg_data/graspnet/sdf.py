@@ -164,6 +164,35 @@ def load_sdf(path: str | Path) -> SdfGrid:
     return grid
 
 
+_FILE_HASHES: dict = {}
+
+
+def sdf_file_hash(path: str | Path) -> str:
+    """sha256 (16 hex digits) of a file's bytes, cached per process by (path, size, mtime)."""
+    path = Path(path)
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _FILE_HASHES:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 22), b""):
+                h.update(block)
+        _FILE_HASHES[key] = h.hexdigest()[:16]
+    return _FILE_HASHES[key]
+
+
+def sdf_file_hashes(root: str | Path) -> dict[str, str | None]:
+    """{"XXX": content hash of models/XXX/textured.sdf, or None where the model has none} for a root."""
+    models = Path(root) / "models"
+    if not models.is_dir():
+        return {}
+    out = {}
+    for d in sorted(p for p in models.iterdir() if p.is_dir() and p.name.isdigit()):
+        f = d / "textured.sdf"
+        out[d.name] = sdf_file_hash(f) if f.is_file() else None
+    return out
+
+
 # ---------------------------------------------------------------------------------------------- writing
 
 

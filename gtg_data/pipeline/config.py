@@ -133,12 +133,19 @@ class PipelineConfig:
         """Hash of the labelling settings; the gripper by the digest of its TOML's bytes, not by name or path.
 
         `gripper`: label.gripper already loaded (the runner loads it once and labels with that same object),
-        so the hash describes exactly the gripper the labels are computed with.
+        so the hash describes exactly the gripper the labels are computed with. With the "sdf" contact model
+        the content hash of every models/XXX/textured.sdf of the root is included, so a changed SDF makes a
+        rerun relabel (the contact model itself is a LabelConfig field).
         """
         grip = load_gripper(self.label.gripper) if gripper is None else gripper
         label = _content_fields(to_dict(self.label))
         label.pop("gripper")  # by content below: renaming or moving a gripper file changes nothing
-        return config_hash({"label": label, "gripper": grip.digest})
+        doc = {"label": label, "gripper": grip.digest}
+        if self.label.contacts == "sdf" and self.root:
+            from gtg_data.graspnet.sdf import sdf_file_hashes
+
+            doc["sdf"] = sdf_file_hashes(self.root)
+        return config_hash(doc)
 
     def to_recipe_dict(self) -> dict[str, Any]:
         """The resolved recipe as a TOML-shaped dict (the store path sits in the [store] table as `path`)."""
