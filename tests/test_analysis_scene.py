@@ -12,6 +12,7 @@ import pytest
 from gtg_data.analysis import MismatchConfig, run_mismatch
 from gtg_data.analysis.table import COLUMNS
 from gtg_data.errors import GraspNetFormatError, SchemaError
+from gtg_data.labels import LabelConfig
 from gtg_data.testing.roots import ANGLE, DEPTH, POINT_CLEAR, POINT_HIT, VIEW, build_root
 
 
@@ -30,7 +31,10 @@ def test_full_body_finds_the_stem_collision(two_box_root, tmp_path):
     results = {}
     for grip in ("evaluator", "full_body"):
         out = tmp_path / grip
-        summary = run_mismatch(two_box_root, [0], out, frames=[0, 1], gripper=grip, config=cfg, workers=None)
+        # the boxes' faces are exactly flat: on their SDF the evaluator's contact search finds no contact
+        # (quirk §c.8.8), so this gripper test uses the ray-cast contacts
+        summary = run_mismatch(two_box_root, [0], out, frames=[0, 1], gripper=grip, config=cfg, workers=None,
+                               label_config=LabelConfig(contacts="mesh"))
         results[grip] = (summary, _designed(pq.read_table(out / "mismatch.parquet")))
     s_eval, d_eval = results["evaluator"]
     s_full, d_full = results["full_body"]

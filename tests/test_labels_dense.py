@@ -51,7 +51,7 @@ def test_dense_label_reproduces_with_relabel(box_labels):
     rng = np.random.default_rng(0)
     pick = ok[rng.choice(len(ok), 200, replace=False)]
     g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *pick.T, object_id=0)
-    r = relabel(GraspArray(g), scene, LabelConfig(max_width=None))
+    r = relabel(GraspArray(g), scene, LabelConfig(max_width=None, contacts="mesh"))
     assert not r.collision.any()
     mu = lab["scores"][tuple(pick.T)]
     live = ~r.empty
@@ -60,7 +60,7 @@ def test_dense_label_reproduces_with_relabel(box_labels):
     # a label marked as self-colliding is a collision for relabel as well
     bad = np.argwhere(lab["collision"])[:100]
     gb = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *bad.T, object_id=0)
-    assert relabel(GraspArray(gb), scene, LabelConfig(max_width=None)).collision.all()
+    assert relabel(GraspArray(gb), scene, LabelConfig(max_width=None, contacts="mesh")).collision.all()
 
 
 def test_boxes_hit_table_exact_slab():

@@ -100,3 +100,14 @@ def test_label_hash_follows_the_sdf_files(tmp_path):
     assert sdf.label_hash() != h_sdf  # a changed SDF relabels
     assert mesh.label_hash() == h_mesh  # ... but not the mesh model's labels
     assert sdf.candidate_hash() == mesh.candidate_hash()
+
+
+def test_make_sdf_many_meshes_into_a_folder(tmp_path):
+    from gtg_data.cli.main import main
+
+    for name in ("000", "001"):
+        (tmp_path / name).mkdir()
+        trimesh.creation.icosphere(subdivisions=1, radius=0.02).export(tmp_path / name / "textured.obj")
+    objs = [str(tmp_path / n / "textured.obj") for n in ("000", "001")]
+    assert main(["make-sdf", *objs, "--dim", "16", "--padding", "2", "--out", str(tmp_path / "out")]) == 0
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["000_textured.sdf", "001_textured.sdf"]

@@ -18,7 +18,8 @@ def register(subparsers) -> None:
                     "graspnetAPI's evaluator and gtg-data's default contact model read: a DIM^3 grid whose cell "
                     "is the mesh's largest extent / (DIM - 2 PADDING), as dex-net's mesh processor makes "
                     "GraspNet's own files (dim 100, padding 5). The output goes beside the mesh with the suffix "
-                    ".sdf (models/XXX/textured.obj -> models/XXX/textured.sdf) unless --out is given. To make "
+                    ".sdf (models/XXX/textured.obj -> models/XXX/textured.sdf) unless --out is given "
+                    "(a folder for several meshes: STEM.sdf, or PARENT_STEM.sdf when stems repeat). To make "
                     "grasp labels for new objects, use `gtg-data synth --objects DIR --dense-labels`.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -33,12 +34,12 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _target(mesh: Path, out: Path | None, many: bool) -> Path:
+def _target(mesh: Path, out: Path | None, many: bool, unique_stems: bool) -> Path:
     if out is None:
         return mesh.with_suffix(".sdf")
     if many or out.is_dir():
         out.mkdir(parents=True, exist_ok=True)
-        return out / (mesh.stem + ".sdf")
+        return out / ((mesh.stem if unique_stems else f"{mesh.parent.name}_{mesh.stem}") + ".sdf")
     return out
 
 
@@ -46,7 +47,10 @@ def run(args) -> int:
     many = len(args.meshes) > 1
     if args.dim <= 2 * max(args.padding, 1):
         raise ValueError(f"--dim {args.dim} must exceed 2 * --padding ({args.padding})")
-    targets = [_target(m, args.out, many) for m in args.meshes]
+    unique = len({m.stem for m in args.meshes}) == len(args.meshes)
+    targets = [_target(m, args.out, many, unique) for m in args.meshes]
+    if len(set(targets)) != len(targets):
+        raise ValueError("two meshes would write the same .sdf file; give distinct meshes or no --out")
     clash = [t for t in targets if t.exists() and not args.force]
     if clash:
         raise ValueError(f"{clash[0]} exists; pass --force to overwrite")
