@@ -12,6 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from gtg_data.analysis import MismatchConfig, run_mismatch
+from gtg_data.labels import LabelConfig
 
 LABEL_GRID = tuple(round(0.1 * i, 1) for i in range(1, 11))  # GraspNet's label mu grid (graspnet.md §d.1)
 
@@ -32,7 +33,9 @@ def test_same_gripper_reproduces_the_labels(dense_synth_root, tmp_path):
 
     root, ids = dense_synth_root
     cfg = MismatchConfig(sample=0, sampling="valid", seed=0)  # every originally valid entry
-    summary = run_mismatch(root, ids, tmp_path / "out", gripper="evaluator", config=cfg, workers=None)
+    # the dense labels are computed with the mesh contact model: compare like with like
+    summary = run_mismatch(root, ids, tmp_path / "out", gripper="evaluator", config=cfg, workers=None,
+                           label_config=LabelConfig(contacts="mesh"))
     df = pq.read_table(tmp_path / "out" / "mismatch.parquet").to_pandas()
     assert len(df) == summary["grasps"] >= 50 and df.orig_valid.all() and summary["skipped"] == []
     scene_coll, self_coll = df.orig_collision.to_numpy(), df.orig_self_collision.to_numpy()
@@ -54,7 +57,8 @@ def test_same_gripper_reproduces_the_labels(dense_synth_root, tmp_path):
 def test_same_gripper_scene_collisions_agree(dense_synth_root, tmp_path):
     root, ids = dense_synth_root
     cfg = MismatchConfig(sample=600, sampling="stratified", valid_fraction=0.0, seed=1)
-    run_mismatch(root, ids, tmp_path / "out", gripper="evaluator", config=cfg, workers=None)
+    run_mismatch(root, ids, tmp_path / "out", gripper="evaluator", config=cfg, workers=None,
+                 label_config=LabelConfig(contacts="mesh"))
     df = pq.read_table(tmp_path / "out" / "mismatch.parquet").to_pandas()
     coll = df[df.orig_collision]
     assert len(coll) >= 50
