@@ -75,3 +75,18 @@ class ReachabilityError(GtgDataError):
 
     def __reduce__(self):
         return (type(self), (self.target, self.problem))
+
+
+class ObjectsError(GtgDataError):
+    """Files of a user objects folder were refused; `problems` lists every one ("file: reason")."""
+
+    def __init__(self, folder: str | Path, num_files: int, problems: list[str]):
+        self.folder = Path(folder)
+        self.num_files = int(num_files)
+        self.problems = list(problems)
+        lines = "\n".join(f"  {p}" for p in self.problems)
+        super().__init__(f"{self.folder}: {len(self.problems)} problem(s) with the {self.num_files} mesh file(s); "
+                         f"nothing was written:\n{lines}")
+
+    def __reduce__(self):
+        return (type(self), (self.folder, self.num_files, self.problems))

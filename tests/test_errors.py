@@ -10,6 +10,7 @@ from gtg_data.errors import (
     FileError,
     GraspNetFormatError,
     GtgDataError,
+    ObjectsError,
     ReachabilityError,
     SchemaError,
     SessionLogError,
@@ -28,6 +29,7 @@ def test_errors_round_trip_through_pickle():
         CheckpointError("runs/a/best.pt", "hidden: checkpoint 32 vs expected 64"),
         SessionLogError("cell/session.mcap", "not an MCAP file (bad magic)"),
         ReachabilityError([0.01, -0.02, -0.25], "arm 2 cannot reach"),
+        ObjectsError("meshes", 3, ["a.stl: not watertight", "b.obj: largest extent 45 cm"]),
     ):
         assert isinstance(err, GtgDataError)
         back = pickle.loads(pickle.dumps(err))

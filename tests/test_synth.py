@@ -18,7 +18,7 @@ from gtg_data.geometry import invert_transform, transform_points
 from gtg_data.graspnet import CAMERA_INTRINSICS, GraspNetRoot, baseline_workspace_mask
 from gtg_data.synth import FAMILIES, SensorConfig, SynthConfig, make_model, synthesize
 from gtg_data.synth.render import RenderResult, apply_sensor
-from gtg_data.synth.shapes import load_user_mesh
+from gtg_data.synth.objects import ingest_objects
 
 
 class _MeshDistance:
@@ -256,19 +256,20 @@ def test_user_objects_folder(tmp_path):
     d.mkdir()
     trimesh.creation.box((0.05, 0.04, 0.03)).export(d / "block.stl")
     trimesh.creation.icosphere(2, radius=0.03).export(d / "ball.ply")
-    name, mesh = load_user_mesh(d / "block.stl", SynthConfig())
-    assert name == "block" and mesh.is_watertight and np.median(mesh.edges_unique_length) < 0.003
+    objs = ingest_objects(d)
+    assert [o.name for o in objs] == ["ball", "block"] and objs[1].mesh.is_watertight
     ids = synthesize(tmp_path / "out", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
                      config=SynthConfig(sdf_dim=32, min_objects=2, max_objects=2))
     r = GraspNetRoot(tmp_path / "out")
     assert ids == [0] and sorted(r.scene(0).object_ids) == [0, 1]  # sorted file order: ball.ply = 0
     np.testing.assert_allclose(r.model(0).mesh.extents, [0.06, 0.06, 0.06], atol=2e-3)
+    assert np.median(r.model(1).mesh.edges_unique_length) < 0.003  # densified to vertex_spacing
     open_box = trimesh.creation.box((0.05, 0.05, 0.05))
-    open_box.update_faces(np.arange(len(open_box.faces)) > 0)
+    open_box.update_faces(np.arange(len(open_box.faces)) > 0)  # a triangular hole: filled
     open_box.export(d / "open.stl")
-    with pytest.raises(GraspNetFormatError, match=r"open.stl: mesh is not watertight"):
-        synthesize(tmp_path / "out2", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
-                   config=SynthConfig(sdf_dim=32, min_objects=3, max_objects=3))
+    synthesize(tmp_path / "out2", num_scenes=1, frames=1, cameras=("kinect",), objects_dir=d, noise=False,
+               config=SynthConfig(sdf_dim=32, min_objects=3, max_objects=3))
+    assert "filled 1 planar hole" in (tmp_path / "out2" / "models" / "objects.json").read_text()
     with pytest.raises(GraspNetFormatError, match="objects folder not found"):
         synthesize(tmp_path / "out3", objects_dir=tmp_path / "nope")
 

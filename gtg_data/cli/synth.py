@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 
 from gtg_data.config import from_dict, load_toml
@@ -26,7 +27,18 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed; output is deterministic for it (default 0)")
     p.add_argument("--first-scene", type=int, default=0, help="id of the first scene written (default 0)")
     p.add_argument("--objects", default=None, metavar="DIR",
-                   help="folder of watertight .obj/.ply/.stl meshes in metres to use instead of the procedural catalogue")
+                   help="folder of object meshes (.obj/.ply/.stl/.off/.glb) to use instead of the procedural "
+                        "catalogue; all are checked first, every problem is listed, sound repairs are made "
+                        "(optional DIR/objects.toml: [[object]] file, scale, name, units)")
+    p.add_argument("--units", choices=("auto", "m", "cm", "mm"), default="auto",
+                   help="units of the --objects meshes (default auto: the unit giving a 1-40 cm object)")
+    p.add_argument("--scale", type=float, default=None,
+                   help="file units -> metres factor for every --objects mesh (instead of --units)")
+    p.add_argument("--no-repair", action="store_true",
+                   help="refuse open or multi-body --objects meshes instead of repairing them")
+    p.add_argument("--check", action="store_true",
+                   help="only check the --objects folder: one line per file (accepted / repaired / refused and "
+                        "why); writes nothing; exit status 1 when a file is refused")
     p.add_argument("--cameras", default="kinect,realsense", help="comma-separated cameras (default kinect,realsense)")
     p.add_argument("--no-noise", action="store_true", help="exact depth: no sensor noise, holes or dropped edges")
     p.add_argument("--dense-labels", action="store_true",
@@ -36,14 +48,40 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _check(folder, objects_config) -> int:
+    from gtg_data.synth.objects import inspect_objects
+
+    _, problems, rows = inspect_objects(folder, objects_config)
+    width = max(len(r[0]) for r in rows)
+    for name, status, detail in rows:
+        print(f"{name:<{width}}  {status:<8}  {detail}")
+    counts = {k: sum(r[1] == k for r in rows) for k in ("accepted", "repaired", "refused")}
+    print(f"{len(rows)} file(s): {counts['accepted']} accepted as given, {counts['repaired']} repaired, "
+          f"{counts['refused']} refused")
+    for p in problems:
+        if not any(p == f"{r[0]}: {r[2]}" for r in rows):
+            print(f"problem: {p}")
+    return 1 if problems else 0
+
+
 def run(args: argparse.Namespace) -> int:
     from gtg_data.synth import SynthConfig, synthesize
+    from gtg_data.synth.objects import ObjectsConfig
 
     config = SynthConfig()
     if args.config:
         doc = load_toml(args.config)
         config = from_dict(SynthConfig, doc.get("synth", doc), f"{args.config}[synth]")
     cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
+    if args.scale is not None and args.units != "auto":
+        raise ValueError("give --units or --scale, not both (--scale is the file units -> metres factor)")
+    if args.objects is None and (args.scale is not None or args.units != "auto" or args.no_repair):
+        raise ValueError("--units, --scale and --no-repair apply to --objects meshes only")
+    objects_config = ObjectsConfig(units=args.units, scale=args.scale, repair=not args.no_repair)
+    if args.check:
+        if not args.objects:
+            raise ValueError("--check needs --objects DIR")
+        return _check(args.objects, objects_config)
     ids = synthesize(
         args.out,
         num_scenes=args.scenes,
@@ -55,6 +93,21 @@ def run(args: argparse.Namespace) -> int:
         dense_labels=args.dense_labels,
         config=config,
         first_scene=args.first_scene,
+        objects_config=objects_config,
     )
+    if args.objects:
+        from pathlib import Path
+
+        from gtg_data.synth.objects import OBJECTS_JSON
+
+        doc = json.loads((Path(args.out) / "models" / OBJECTS_JSON).read_text())["objects"]
+        rep = [o for o in doc if o["repaired"]]
+        print(f"objects: {len(doc)} accepted ({len(doc) - len(rep)} as given, {len(rep)} repaired), "
+              f"recorded in {Path(args.out) / 'models' / OBJECTS_JSON}")
+        for o in rep:
+            print(f"  repaired {o['file']}: {o['repaired']}")
+        for o in doc:
+            for w in o["warnings"]:
+                print(f"  warning {o['file']}: {w}")
     print(f"wrote scenes {ids[0]}..{ids[-1]} ({len(cameras)} camera(s) x {args.frames} frame(s)) to {args.out}")
     return 0

@@ -19,7 +19,8 @@ from gtg_data.synth.cameras import frame_indices, rs_wrt_kn, trajectory
 from gtg_data.synth.config import SensorConfig, SynthConfig
 from gtg_data.synth.placement import CollisionModel, place_objects
 from gtg_data.synth.render import SceneRenderer, apply_sensor
-from gtg_data.synth.shapes import list_mesh_files, load_user_mesh, make_model
+from gtg_data.synth.objects import ObjectsConfig, ingest_objects, objects_document, summary, write_objects_json
+from gtg_data.synth.shapes import densify, make_model
 from gtg_data.synth.writer import (
     FRAME_FOLDERS,
     depth_to_png,
@@ -35,21 +36,25 @@ _CAMERA_STREAM = {"kinect": 1, "realsense": 2}
 
 
 class Catalogue:
-    """Object models by id, built (procedural) or loaded (objects_dir) on first use and cached."""
+    """Object models by id: procedural ones built on first use, or user objects (objects_dir), all validated
+    up front by gtg_data.synth.objects.ingest_objects and densified on first use; cached."""
 
-    def __init__(self, config: SynthConfig, seed: int, objects_dir: str | Path | None = None):
+    def __init__(self, config: SynthConfig, seed: int, objects_dir: str | Path | None = None,
+                 objects_config: ObjectsConfig | None = None):
         self.config = config
         self.seed = seed
-        self.files = list_mesh_files(objects_dir) if objects_dir is not None else None
-        self.size = len(self.files) if self.files is not None else config.num_models
+        self.objects_dir = objects_dir
+        self.objects = ingest_objects(objects_dir, objects_config) if objects_dir is not None else None
+        self.size = len(self.objects) if self.objects is not None else config.num_models
         self._cache: dict[int, tuple[str, object, CollisionModel]] = {}
 
     def get(self, obj_id: int):
         """(name, trimesh, CollisionModel) of object `obj_id`."""
         if obj_id not in self._cache:
-            if self.files is not None:
-                stem, mesh = load_user_mesh(self.files[obj_id], self.config)
-                name = f"{stem}_{obj_id:03d}"
+            if self.objects is not None:
+                o = self.objects[obj_id]
+                mesh = densify(o.mesh, self.config.vertex_spacing)
+                name = f"{o.name}_{obj_id:03d}"
             else:
                 family, mesh = make_model(obj_id, self.seed, self.config)
                 name = f"synth_{family}_{obj_id:03d}"
@@ -75,10 +80,13 @@ def _check_args(num_scenes, frames, cameras, first_scene, config):
 
 def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0, cameras=CAMERAS, objects_dir=None,
                noise: bool = True, dense_labels: bool = False, config: SynthConfig | None = None,
-               first_scene: int = 0) -> list[int]:
+               first_scene: int = 0, objects_config: ObjectsConfig | None = None) -> list[int]:
     """Write scenes first_scene .. first_scene+num_scenes-1 under out_root (GraspNet layout, §a.1) and return
     their ids. Deterministic for a seed. A scene folder that already exists is an error (nothing is
-    overwritten). dense_labels=True then runs gtg_data.labels.dense.write_dense_labels(root, scene_ids)."""
+    overwritten). With objects_dir, every mesh is validated (objects_config: units, scale, repair) before
+    anything is written and models/objects.json records them. Each scene appears complete and is recorded
+    in the gtg_synth.json marker as soon as it is written, so an interrupted run leaves a consistent root.
+    dense_labels=True then runs gtg_data.labels.dense.write_dense_labels(root, scene_ids)."""
     config = config or SynthConfig()
     cams = _check_args(num_scenes, frames, cameras, first_scene, config)
     out_root = Path(out_root)
@@ -87,10 +95,18 @@ def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0,
     clash = [scenes_dir / f"scene_{s:04d}" for s in ids if (scenes_dir / f"scene_{s:04d}").exists()]
     if clash:
         raise ValueError(f"{clash[0]} already exists; choose other scenes (--first-scene) or remove it")
+    catalogue = Catalogue(config, seed, objects_dir, objects_config)  # validates user objects: nothing written yet
+    if catalogue.objects is not None:
+        from gtg_data.synth.objects import check_objects_json
+
+        check_objects_json(out_root / "models", objects_document(catalogue.objects, objects_dir))
+        log.info("objects: %s", summary(catalogue.objects))
     scenes_dir.mkdir(parents=True, exist_ok=True)
-    catalogue = Catalogue(config, seed, objects_dir)
+    if catalogue.objects is not None:
+        write_objects_json(out_root / "models", catalogue.objects, objects_dir)
     for sid in progress(ids, total=len(ids), desc="synth scenes", unit="scene"):
         write_scene(out_root, sid, catalogue, frames, cams, noise, seed, config)
+        _write_marker(out_root, [sid], seed)
     if dense_labels:
         try:
             from gtg_data.labels.dense import write_dense_labels

@@ -8,16 +8,12 @@ merely overlaps a torus is not a valid closed surface.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.synth.config import SynthConfig
-
-MESH_SUFFIXES = (".obj", ".ply", ".stl")
-
 
 def _resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
     """Insert points so that consecutive profile points are at most `spacing` apart (corners kept)."""
@@ -164,32 +160,11 @@ def make_model(model_id: int, seed: int, config: SynthConfig) -> tuple[str, trim
     return family, _finish(FAMILIES[family](rng, config), family)
 
 
-def list_mesh_files(objects_dir: str | Path) -> list[Path]:
-    d = Path(objects_dir)
-    if not d.is_dir():
-        raise GraspNetFormatError(d, "objects folder not found")
-    files = sorted(p for p in d.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
-    if not files:
-        raise GraspNetFormatError(d, f"no mesh files ({', '.join(MESH_SUFFIXES)}) in the objects folder")
-    return files
-
-
-def load_user_mesh(path: Path, config: SynthConfig) -> tuple[str, trimesh.Trimesh]:
-    """A user mesh (metres), checked watertight, densified to `vertex_spacing`; its own frame is kept."""
-    from gtg_data.graspnet.models import load_mesh
-
-    mesh = load_mesh(path, process=True)
-    if len(mesh.faces) == 0:
-        raise GraspNetFormatError(path, "file holds no triangles")
-    mesh.merge_vertices()
-    if not mesh.is_watertight:
-        raise GraspNetFormatError(path, "mesh is not watertight (objects must be closed solids)")
-    ext = float(mesh.extents.max())
-    if not 0.005 <= ext <= 0.5:
-        raise GraspNetFormatError(path, f"largest extent {ext:.4g} is outside 0.005..0.5; meshes must be in metres")
-    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=config.vertex_spacing, max_iter=12)
+def densify(mesh: trimesh.Trimesh, spacing: float) -> trimesh.Trimesh:
+    """A copy subdivided until no edge is longer than `spacing` (a scanned-model vertex density), outward wound."""
+    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=spacing, max_iter=12)
     dense = trimesh.Trimesh(v, f)
     dense.merge_vertices()
     if dense.volume < 0:
         dense.invert()
-    return path.stem, dense
+    return dense
