@@ -17,8 +17,8 @@ from gtg_data.errors import GraspNetFormatError, GtgDataError
 from gtg_data.geometry import invert_transform, transform_points
 from gtg_data.graspnet import CAMERA_INTRINSICS, GraspNetRoot, baseline_workspace_mask
 from gtg_data.synth import FAMILIES, SensorConfig, SynthConfig, make_model, synthesize
-from gtg_data.synth.render import RenderResult, apply_sensor
 from gtg_data.synth.objects import ingest_objects
+from gtg_data.synth.render import RenderResult, apply_sensor
 
 
 class _MeshDistance:

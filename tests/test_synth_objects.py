@@ -15,6 +15,7 @@ import trimesh
 from gtg_data.errors import ObjectsError
 from gtg_data.graspnet import GraspNetRoot
 from gtg_data.graspnet.models import load_mesh
+from gtg_data.labels.schema import load_schema, validate
 from gtg_data.synth import SynthConfig, synthesize
 from gtg_data.synth.objects import ObjectsConfig, ObjectSpec, choose_scale, ingest_objects, inspect_objects
 
@@ -141,6 +142,7 @@ def test_synthesize_writes_objects_json(fixtures_dir, tmp_path):
     ids = synthesize(out, num_scenes=1, frames=1, cameras=("kinect",), objects_dir=fixtures_dir, noise=False,
                      config=SynthConfig(min_objects=4, max_objects=4))
     doc = json.loads((out / "models" / "objects.json").read_text())
+    validate(doc, load_schema("objects.schema.json"), "objects.json")
     rows = {o["file"]: o for o in doc["objects"]}
     assert doc["format_version"] == 1 and [o["id"] for o in doc["objects"]] == [0, 1, 2, 3]
     assert rows["block_mm.stl"]["scale"] == 0.001 and rows["tube.stl"]["repaired"].startswith("filled")

@@ -33,6 +33,18 @@ def intrinsic_matrix(camera: str) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
+def camera_from_intrinsics(K, rtol: float = 0.01) -> str | None:
+    """The GraspNet camera whose (fx, fy, cx, cy) match K within rtol, else None (another camera)."""
+    K = np.asarray(K, np.float64)
+    if K.shape != (3, 3):
+        return None
+    got = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
+    for name, ref in CAMERA_INTRINSICS.items():
+        if np.allclose(got, ref, rtol=rtol):
+            return name
+    return None
+
+
 def check_camera(camera: str) -> str:
     """Return `camera` if it is "kinect" or "realsense", else raise ValueError."""
     if camera not in CAMERAS:

@@ -101,6 +101,13 @@ class Frame:
     def __repr__(self) -> str:
         return f"Frame(scene={self.scene_id}, camera={self.camera!r}, frame={self.frame_id})"
 
+    @property
+    def description(self) -> str:
+        """What the frame is, for titles: "scene 3, kinect, frame 12" or "frame folder NAME (kinect)"."""
+        if self.scene_id is None:
+            return f"frame folder {self.paths.depth.parent.name} ({self.camera})"
+        return f"scene {self.scene_id}, {self.camera}, frame {self.frame_id}"
+
     # --- images -------------------------------------------------------------------------------------
     @cached_property
     def depth_raw(self) -> np.ndarray:

@@ -17,9 +17,15 @@ from gtg_data.graspnet.constants import CAMERAS, FACTOR_DEPTH, NUM_SCENES, check
 from gtg_data.progress import progress
 from gtg_data.synth.cameras import frame_indices, rs_wrt_kn, trajectory
 from gtg_data.synth.config import SensorConfig, SynthConfig
+from gtg_data.synth.objects import (
+    ObjectsConfig,
+    ingest_objects,
+    objects_document,
+    summary,
+    write_objects_json,
+)
 from gtg_data.synth.placement import CollisionModel, place_objects
 from gtg_data.synth.render import SceneRenderer, apply_sensor
-from gtg_data.synth.objects import ObjectsConfig, ingest_objects, objects_document, summary, write_objects_json
 from gtg_data.synth.shapes import densify, make_model
 from gtg_data.synth.writer import (
     FRAME_FOLDERS,

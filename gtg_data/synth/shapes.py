@@ -8,12 +8,12 @@ merely overlaps a torus is not a valid closed surface.
 
 from __future__ import annotations
 
-
 import numpy as np
 import trimesh
 
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.synth.config import SynthConfig
+
 
 def _resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
     """Insert points so that consecutive profile points are at most `spacing` apart (corners kept)."""
