@@ -140,7 +140,7 @@ def test_units_and_objects_toml(fixtures_dir):
 def test_synthesize_writes_objects_json(fixtures_dir, tmp_path):
     out = tmp_path / "root"
     ids = synthesize(out, num_scenes=1, frames=1, cameras=("kinect",), objects_dir=fixtures_dir, noise=False,
-                     config=SynthConfig(min_objects=4, max_objects=4))
+                     config=SynthConfig(sdf_dim=32, min_objects=4, max_objects=4))
     doc = json.loads((out / "models" / "objects.json").read_text())
     validate(doc, load_schema("objects.schema.json"), "objects.json")
     rows = {o["file"]: o for o in doc["objects"]}
