@@ -208,14 +208,17 @@ def test_not_a_store_and_version_errors(tmp_path):
     StoreWriter(url)
     meta_path = url / "gtg_meta.json"
     meta = json.loads(meta_path.read_text())
-    meta["format_version"] = "2.0"
+    meta["format_version"] = "3.0"
     meta_path.write_text(json.dumps(meta))
-    with pytest.raises(StoreError, match="format version 2.0") as err:
+    with pytest.raises(StoreError, match="format version 3.0.*use a newer gtg-data"):
         Store(url)
-    assert "gtg-data migrate" in str(err.value)  # names the command that converts
-    meta["format_version"] = "1.7"  # a newer MINOR version stays readable
+    meta["format_version"] = "1.0"  # an older MAJOR: the error names the converter
     meta_path.write_text(json.dumps(meta))
-    assert Store(url).meta.format_version == "1.7"
+    with pytest.raises(StoreError, match="format version 1.0.*gtg-data migrate"):
+        Store(url)
+    meta["format_version"] = "2.7"  # a newer MINOR version stays readable
+    meta_path.write_text(json.dumps(meta))
+    assert Store(url).meta.format_version == "2.7"
     meta["extra"] = 1
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(SchemaError, match="unknown field"):

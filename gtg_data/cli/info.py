@@ -15,7 +15,7 @@ def register(subparsers) -> None:
         "info", help="summarise a dataset store (units, classes per camera, size; score histogram)",
         description="Print a summary of a gtg-data store: format, source, units committed/failed, graphs per "
                     "class and camera, nodes per graph, size on disk and the writer lock. Uses stats.json when it "
-                    "is current, otherwise reads the columns. --histogram writes the score histogram per camera "
+                    "is current, otherwise sums the units' partial statistics (no unit data is read). --histogram writes the score histogram per camera "
                     "with log counts (paper fig:data_hist).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -23,6 +23,9 @@ def register(subparsers) -> None:
     p.add_argument("--histogram", metavar="OUT.png", help="write the score histogram per camera (log y) as PNG")
     p.add_argument("--json", action="store_true", help="print the statistics as JSON instead of text")
     p.add_argument("--failed", type=int, default=10, metavar="N", help="list at most N failed units with their error")
+    p.add_argument("--du", action="store_true",
+                   help="measure the size on disk by listing every file (slow on object stores); default: the "
+                        "unit data sizes recorded at commit")
     p.add_argument("--break-lock", action="store_true",
                    help="remove lock.json (only when its writer is known to be dead, e.g. on another host)")
     p.set_defaults(func=run)
@@ -39,7 +42,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(stats, indent=2))
         return 0
-    print(format_summary(store, stats, from_file, name=args.store, failed=args.failed))
+    print(format_summary(store, stats, from_file, name=args.store, failed=args.failed, du=args.du))
     if args.histogram:
         print(f"histogram    {args.histogram}")
     return 0

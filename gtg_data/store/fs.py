@@ -115,11 +115,12 @@ class StoreFS:
             os.makedirs(os.path.dirname(self.path(rel)), exist_ok=True)
         return self.fs.open(self.path(rel), mode)
 
-    def size_bytes(self) -> int:
-        """Bytes on disk under the root."""
+    def size_bytes(self, rel: str = "") -> int:
+        """Bytes on disk under the root (or under rel): walks every file, so O(files) requests on object stores."""
+        target = self.path(rel)
         if self.local:
             total = 0
-            for dirpath, _dirs, files in os.walk(self.root):
+            for dirpath, _dirs, files in os.walk(target):
                 total += sum(os.path.getsize(os.path.join(dirpath, f)) for f in files)
             return total
-        return int(self.fs.du(self.root))
+        return int(self.fs.du(target)) if self.fs.exists(target) else 0

@@ -1,104 +1,118 @@
-"""index.parquet (one row per candidate, for pandas/polars/DuckDB) and stats.json of a store."""
+"""The store-wide derived files: stats.json summed from per-unit partial stats, and the global index table.
+
+Nothing here reads unit arrays: statistics come from the partial stats in the commit records
+(manifest.parquet), the index from the per-unit Parquet parts (index/, hive-partitioned).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
 from gtg_data.cameras import CAMERAS
+from gtg_data.errors import SchemaError
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.progress import progress
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import INDEX_FILE, SOURCES
+from gtg_data.store.layout import INDEX_DIR, SOURCES
+from gtg_data.store.partials import SCORE_BIN_EDGES
 
 INDEX_COLUMNS = ("gid", "unit", "row", "scene", "frame", "camera", "object_id", "cls", "score", "mu_min",
                  "source", "node_start", "num_nodes", "n_inside")
-# score histogram: bins of 0.05 centred on -1.0, -0.95, ..., 1.0, so the -1 and -0.5 spikes get their own bin
-SCORE_BIN_EDGES = np.round(np.linspace(-1.025, 1.025, 42), 3)
+STATS_COLUMNS = ("camera", "status", "num_graphs", "num_nodes", "collision", "low_quality", "feasible",
+                 "source_counts", "score_histogram", "nodes_histogram", "nodes_min", "nodes_max", "inside_total")
 
 
-def build_index(store, show_progress: bool = True) -> pa.Table:
-    """One row per committed candidate, in global graph order."""
-    parts = []
-    for u in progress(store.units, total=len(store.units), desc="index", disable=None if show_progress else True,
-                      unit="unit"):
-        if not u.num_graphs:
-            continue
-        c = store.read_columns(u.key, ["scene", "frame", "camera", "object_id", "cls", "score", "mu_min", "source",
-                                       "n_inside"])
-        ptr = store.node_ptr(u.key)
-        n = u.num_graphs
-        parts.append(pa.table({
-            "gid": pa.array(np.arange(u.row_start, u.row_start + n, dtype=np.int64)),
-            "unit": pa.array(np.full(n, u.key, dtype=object), pa.string()),
-            "row": pa.array(np.arange(n, dtype=np.int32)),
-            "scene": c["scene"], "frame": c["frame"], "camera": c["camera"], "object_id": c["object_id"],
-            "cls": c["cls"], "score": c["score"], "mu_min": c["mu_min"], "source": c["source"],
-            "node_start": pa.array(ptr[:-1].astype(np.int64)),
-            "num_nodes": pa.array(np.diff(ptr).astype(np.int16)),
-            "n_inside": c["n_inside"],
-        }))
-    if not parts:
-        return pa.table({name: pa.array([], t) for name, t in _empty_types().items()})
-    table = pa.concat_tables(parts)
-    return table.set_column(1, "unit", pc.dictionary_encode(table.column("unit")))
+def _list_matrix(col, width: int, what: str) -> np.ndarray:
+    """(rows, width) int64 matrix of a list<int64> column whose lists all have `width` entries."""
+    lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
+    if len(lengths) and (lengths != width).any():
+        raise SchemaError("manifest.parquet", f"{what}: a committed unit has {int(lengths[lengths != width][0])} "
+                                              f"entries, expected {width}")
+    return pc.list_flatten(col).to_numpy(zero_copy_only=False).astype(np.int64).reshape(len(lengths), width)
 
 
-def _empty_types() -> dict:
+def stats_from_catalog(table: pa.Table, max_nodes: int) -> dict:
+    """stats.json from the commit records (manifest.parquet rows): sums of the units' partial stats."""
+    status = table.column("status").to_numpy(zero_copy_only=False)
+    t = table.filter(pa.array(status == "committed"))
+    cam = t.column("camera").to_numpy(zero_copy_only=False)
+    graphs = t.column("num_graphs").to_numpy().astype(np.int64)
+    cc = np.stack([t.column(name).to_numpy().astype(np.int64) for name in CLASS_NAMES.values()], axis=1) \
+        if len(t) else np.zeros((0, len(CLASS_NAMES)), np.int64)
+    score_h = _list_matrix(t.column("score_histogram"), len(SCORE_BIN_EDGES) - 1, "score_histogram")
+    nodes_h = _list_matrix(t.column("nodes_histogram"), int(max_nodes) + 1, "nodes_histogram")
+    src = _list_matrix(t.column("source_counts"), len(SOURCES), "source_counts")
+    total = int(t.column("num_nodes").to_numpy().astype(np.int64).sum())
+    n = int(graphs.sum())
+    has = graphs > 0
+    inside = int(t.column("inside_total").to_numpy().astype(np.int64).sum())
+
+    def class_counts(mask):
+        s = cc[mask].sum(axis=0)
+        return {name: int(s[i]) for i, name in enumerate(CLASS_NAMES.values())}
+
+    everything = np.ones(len(t), bool)
+    return {
+        "units": {"committed": int(len(t)), "failed": int((status == "failed").sum())},
+        "graphs": n,
+        "class_counts": {"all": class_counts(everything), **{c: class_counts(cam == c) for c in CAMERAS}},
+        "source_counts": {name: int(src[:, i].sum()) for i, name in enumerate(SOURCES)},
+        "score_histogram": {"bin_edges": SCORE_BIN_EDGES.tolist(),
+                            **{c: score_h[cam == c].sum(axis=0).astype(int).tolist() for c in CAMERAS}},
+        "nodes_per_graph": {
+            "total": total,
+            "min": int(t.column("nodes_min").to_numpy()[has].min()) if has.any() else 0,
+            "max": int(t.column("nodes_max").to_numpy()[has].max()) if has.any() else 0,
+            "mean": total / n if n else 0.0,
+            "mean_inside": inside / n if n else 0.0,
+            "mean_outside": (total - inside) / n if n else 0.0,
+            "empty_graphs": int(nodes_h[:, 0].sum()),
+            "histogram": nodes_h.sum(axis=0).astype(int).tolist(),
+        },
+    }
+
+
+def index_dataset(fs, paths=None):
+    """The hive-partitioned index parts as one pyarrow dataset (all of index/, or the given part paths)."""
+    import pyarrow.dataset as ds
+
+    part = ds.partitioning(pa.schema([("camera", pa.string()), ("scene", pa.int16())]), flavor="hive")
+    base = fs.path(INDEX_DIR)
+    if paths is None:
+        return ds.dataset(base, format="parquet", filesystem=fs.fs, partitioning=part)
+    return ds.dataset([fs.path(p) for p in paths], format="parquet", filesystem=fs.fs, partitioning=part,
+                      partition_base_dir=base)
+
+
+def global_index(store) -> pa.Table:
+    """One row per committed candidate in global order (columns INDEX_COLUMNS), from the units' index parts."""
+    from gtg_data.store.layout import index_part_path
+
+    units = [u for u in store.units if u.num_graphs]
+    if not units:
+        return pa.table({name: pa.array([], t) for name, t in _index_types().items()})
+    table = index_dataset(store.fs, [index_part_path(u.key) for u in units]).to_table()
+    keys = [u.key for u in units]
+    uidx = pc.index_in(table.column("unit"), pa.array(keys)).to_numpy().astype(np.int64)
+    row = table.column("row").to_numpy().astype(np.int64)
+    starts = np.array([u.row_start for u in units], np.int64)
+    gid = starts[uidx] + row
+    perm = np.argsort(gid, kind="stable")
+    table = table.take(pa.array(perm))
+    gid = gid[perm]
+    cam_codes = pc.index_in(table.column("camera"), pa.array(list(CAMERAS))).to_numpy().astype(np.uint8)
+    cols = {"gid": pa.array(gid, pa.int64()), "unit": pc.dictionary_encode(table.column("unit")),
+            "camera": pa.array(cam_codes, pa.uint8())}
+    types = _index_types()
+    return pa.table({name: cols[name] if name in cols else table.column(name).cast(types[name])
+                     for name in INDEX_COLUMNS})
+
+
+def _index_types() -> dict:
     return {"gid": pa.int64(), "unit": pa.dictionary(pa.int32(), pa.string()), "row": pa.int32(), "scene": pa.int16(),
             "frame": pa.int16(), "camera": pa.uint8(), "object_id": pa.int32(), "cls": pa.int8(),
             "score": pa.float32(), "mu_min": pa.float32(), "source": pa.uint8(), "node_start": pa.int64(),
             "num_nodes": pa.int16(), "n_inside": pa.int16()}
-
-
-def write_index(fs: StoreFS, table: pa.Table) -> None:
-    """Write index.parquet (to a temporary name first on local disks, then renamed into place)."""
-    buf = pa.BufferOutputStream()
-    pq.write_table(table, buf, compression="zstd")
-    fs.write_bytes(INDEX_FILE, buf.getvalue().to_pybytes())
-
-
-def build_stats(store, table: pa.Table) -> dict:
-    """Class counts per camera, score histogram per camera, nodes-per-graph statistics, unit counts."""
-    cam = table.column("camera").to_numpy()
-    cls = table.column("cls").to_numpy()
-    score = table.column("score").to_numpy()
-    src = table.column("source").to_numpy()
-    nodes = table.column("num_nodes").to_numpy().astype(np.int64)
-    n_in = table.column("n_inside").to_numpy().astype(np.int64)
-    manifest = store.manifest()
-
-    def class_counts(mask):
-        c = np.bincount(cls[mask].astype(np.int64).clip(0), minlength=len(CLASS_NAMES))
-        return {name: int(c[code]) for code, name in CLASS_NAMES.items()}
-
-    everything = np.ones(len(cls), bool)
-    max_nodes = store.meta.graph["max_nodes"]
-    return {
-        "units": {"committed": sum(e["status"] == "committed" for e in manifest.values()),
-                  "failed": sum(e["status"] == "failed" for e in manifest.values())},
-        "graphs": int(len(cls)),
-        "class_counts": {"all": class_counts(everything),
-                         **{name: class_counts(cam == code) for code, name in enumerate(CAMERAS)}},
-        "source_counts": {name: int((src == code).sum()) for code, name in enumerate(SOURCES)},
-        "score_histogram": {
-            "bin_edges": SCORE_BIN_EDGES.tolist(),
-            **{name: np.histogram(score[cam == code], SCORE_BIN_EDGES)[0].astype(int).tolist()
-               for code, name in enumerate(CAMERAS)},
-        },
-        "nodes_per_graph": {
-            "total": int(nodes.sum()),
-            "min": int(nodes.min()) if len(nodes) else 0,
-            "max": int(nodes.max()) if len(nodes) else 0,
-            "mean": float(nodes.mean()) if len(nodes) else 0.0,
-            "mean_inside": float(n_in.mean()) if len(nodes) else 0.0,
-            "mean_outside": float((nodes - n_in).mean()) if len(nodes) else 0.0,
-            "empty_graphs": int((nodes == 0).sum()),
-            "histogram": np.bincount(nodes, minlength=max_nodes + 1).astype(int).tolist(),
-        },
-    }
 
 
 def plot_score_histogram(stats: dict, out_png, title: str = "Score distribution per camera") -> None:

@@ -10,14 +10,18 @@ import numpy as np
 from gtg_data.cameras import CAMERAS  # camera code in the store = position (0 kinect, 1 realsense)
 
 FORMAT_NAME = "gtg-data-store"  # magic in gtg_meta.json and the root group's attributes
-FORMAT_VERSION = "1.0"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md)
+FORMAT_VERSION = "2.0"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md)
 MIGRATE_COMMAND = "gtg-data migrate STORE"  # the verb that converts a store of another format (docs/store.md)
 META_FILE = "gtg_meta.json"
 LOCK_FILE = "lock.json"
-INDEX_FILE = "index.parquet"
 STATS_FILE = "stats.json"
-MANIFEST_DIR = "manifest"
+MANIFEST_DIR = "manifest"  # manifest/<key>.json: per-unit commit records, the source of truth
+COMPACT_MANIFEST = "manifest.parquet"  # all commit records as of the last finalize (one object to open)
+CHANGES_DIR = "changes"  # changes/<key>@<nonce>: units touched since the last finalize (the journal)
+INDEX_DIR = "index"  # index/camera=<camera>/scene=<scene>/part-<key>.parquet: hive-partitioned index rows
+SEGMENTS_DIR = "columns"  # columns/camera=<camera>/scene=<scene>.parquet: cls + score per partition (loader)
 UNITS_GROUP = "units"
+V1_INDEX_FILE = "index.parquet"  # format 1.x: one index file rebuilt by every finalize (gtg-data migrate removes it)
 
 SOURCES = ("raw", "inpainted")  # source code = position (candidate cloud, gpg.md §11)
 
@@ -87,6 +91,22 @@ class UnitSpec:
         if isinstance(unit, (tuple, list)) and len(unit) == 3:
             return cls(int(unit[0]), str(unit[1]), int(unit[2]))
         raise ValueError(f"cannot read a unit from {unit!r}: give a key, a (scene, camera, frame) tuple or a UnitSpec")
+
+
+def partition_dir(scene: int, camera: str) -> str:
+    """Hive partition folder of a (camera, scene), relative to index/ or columns/: camera=kinect/scene=0003."""
+    return f"camera={camera}/scene={int(scene):04d}"
+
+
+def index_part_path(unit) -> str:
+    """index/camera=<camera>/scene=<scene>/part-<key>.parquet of a unit."""
+    spec = UnitSpec.parse(unit)
+    return f"{INDEX_DIR}/{partition_dir(spec.scene, spec.camera)}/part-{spec.key}.parquet"
+
+
+def segment_path(scene: int, camera: str) -> str:
+    """columns/camera=<camera>/scene=<scene>.parquet: the loader's cls/score segment of one partition."""
+    return f"{SEGMENTS_DIR}/camera={camera}/scene={int(scene):04d}.parquet"
 
 
 def unit_key(scene: int, camera: str, frame: int) -> str:

@@ -96,8 +96,8 @@ class StoreMeta:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True, default=str)
 
     @classmethod
-    def from_json(cls, text: str | bytes, source: str = "gtg_meta.json") -> StoreMeta:
-        """Parse and validate; a MAJOR format version other than this code's is a StoreError."""
+    def from_json(cls, text: str | bytes, source: str = "gtg_meta.json", accept_majors=None) -> StoreMeta:
+        """Parse and validate; a MAJOR format version other than this code's (or `accept_majors`) is a StoreError."""
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -108,11 +108,13 @@ class StoreMeta:
             raise StoreError(f"{source}: not a gtg-data store document (format={data.get('format')!r})")
         major, _ = parse_version(data.get("format_version", ""), source)
         ours, _ = parse_version(FORMAT_VERSION, "gtg_data")
-        if major != ours:
+        if major != ours and major not in (accept_majors or ()):
+            store = source.rsplit("/", 1)[0] if "/" in source else "STORE"
+            hint = (f"convert it with `{MIGRATE_COMMAND.replace('STORE', store)}`" if major < ours
+                    else "use a newer gtg-data")
             raise StoreError(
                 f"{source}: store format version {data.get('format_version')} is not readable by gtg-data "
-                f"{gtg_data.__version__} (format {FORMAT_VERSION}); convert it with `{MIGRATE_COMMAND}` "
-                f"(docs/store.md, Format versions) or read it with a gtg-data of format {major}.x"
+                f"{gtg_data.__version__} (format {FORMAT_VERSION}); {hint}"
             )
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - fields)
@@ -133,12 +135,16 @@ MANIFEST_FIELDS: dict[str, type | tuple] = {
     "num_graphs": int, "num_nodes": int, "candidate_hash": (str, type(None)), "label_hash": (str, type(None)),
     "config_hashes": dict, "timings": dict, "class_counts": dict, "error": (str, type(None)),
     "traceback": (str, type(None)), "written": str, "relabelled": (str, type(None)), "host": str, "pid": int,
-    "run_id": (str, type(None)), "code_version": str, "extra_columns": dict,
+    "run_id": (str, type(None)), "code_version": str, "extra_columns": dict, "partial_stats": (dict, type(None)),
+    "stored_bytes": int,
 }
 
 
-# fields added in a MINOR version: absent in older entries, filled with these defaults on load
-OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}}
+# fields absent in older entries (1.0: extra_columns; 1.x: partial_stats, stored_bytes), filled on load;
+# format 2 writers always write them (a committed record without partial_stats is repaired by finalize)
+OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}, "partial_stats": None, "stored_bytes": 0}
+PARTIAL_STATS_FIELDS = ("score_histogram", "source_counts", "nodes_histogram", "nodes_min", "nodes_max",
+                        "inside_total")
 
 
 def validate_manifest_entry(entry: dict, source: str) -> dict:
@@ -156,4 +162,8 @@ def validate_manifest_entry(entry: dict, source: str) -> dict:
             raise SchemaError(source, f"manifest field {name!r} must be {types}, got {v!r}")
     if entry["status"] not in UNIT_STATUSES:
         raise SchemaError(source, f"manifest status must be one of {UNIT_STATUSES}, got {entry['status']!r}")
+    ps = entry["partial_stats"]
+    if ps is not None and sorted(ps) != sorted(PARTIAL_STATS_FIELDS):
+        raise SchemaError(source, f"manifest partial_stats must have exactly {list(PARTIAL_STATS_FIELDS)}, "
+                                  f"got {sorted(ps)}")
     return entry

@@ -7,22 +7,24 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import pyarrow as pa
 import zarr
 
+from gtg_data.cameras import CAMERAS
 from gtg_data.errors import StoreError
 from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.layout import (
     CANDIDATE_COLUMNS,
-    INDEX_FILE,
     LABEL_COLUMNS,
     META_FILE,
     STATS_FILE,
     UNITS_GROUP,
     UnitSpec,
 )
-from gtg_data.store.manifest import read_manifest
+from gtg_data.store.manifest import OPEN_COLUMNS, current_catalog
 from gtg_data.store.meta import StoreMeta
+from gtg_data.store.segments import SEGMENT_COLUMNS, read_segment
 
 GRAPH_COLUMNS = ("num_nodes", "n_inside")
 
@@ -178,18 +180,31 @@ class Store:
         self.refresh()
 
     def refresh(self) -> None:
-        """Re-read the manifest (units committed since opening become visible)."""
-        self._manifest = read_manifest(self.fs)
-        units, start = [], 0
-        for e in self._manifest.values():
-            if e["status"] != "committed":
-                continue
-            units.append(UnitInfo(e["scene"], e["camera"], e["frame"], e["num_graphs"], start,
-                                  e["num_nodes"], e["label_hash"]))
-            start += e["num_graphs"]
-        self._units = units
-        self._by_key = {u.key: u for u in units}
-        self._starts = np.array([u.row_start for u in units] + [start], np.int64)
+        """Re-read the commit records (units committed since opening become visible).
+
+        Reads manifest.parquet (one object: every record as of the last finalize) and the records of the
+        units the journal names as touched since; never lists manifest/.
+        """
+        table, changes, _ = current_catalog(self.fs, OPEN_COLUMNS)
+        self._touched = set(changes)
+        status = table.column("status").to_numpy(zero_copy_only=False)
+        committed = table.filter(pa.array(status == "committed"))
+        self._num_failed = int((status == "failed").sum())
+        self._failed_keys = [k for k, st in zip(table.column("key").to_pylist(), status) if st == "failed"]
+        keys = committed.column("key").to_pylist()
+        n = committed.column("num_graphs").to_numpy().astype(np.int64)
+        starts = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
+        self._units = [UnitInfo(int(sc), cam, int(fr), int(g), int(st), int(nn), lh) for sc, cam, fr, g, st, nn, lh
+                       in zip(committed.column("scene").to_pylist(), committed.column("camera").to_pylist(),
+                              committed.column("frame").to_pylist(), n.tolist(), starts[:-1].tolist(),
+                              committed.column("num_nodes").to_pylist(), committed.column("label_hash").to_pylist())]
+        extras = committed.column("extra_columns").to_pylist()
+        self._extras = {k: json.loads(x) for k, x in zip(keys, extras) if x != "{}"}
+        self._no_extras = len(self._extras) < len(keys)
+        self._stored_bytes = int(np.asarray(committed.column("stored_bytes").to_numpy(), np.int64).sum())
+        self._by_key = {u.key: u for u in self._units}
+        self._starts = starts
+        self._records = None
         self._arrays.clear()
         self._direct.clear()
         self._ptr.clear()
@@ -209,8 +224,23 @@ class Store:
         return int(self.meta.layout["graph_chunk"])
 
     def manifest(self) -> dict[str, dict]:
-        """All manifest entries, committed and failed, keyed by unit."""
-        return dict(self._manifest)
+        """All commit records, committed and failed, keyed by unit (read on first use: the full records)."""
+        if self._records is None:
+            from gtg_data.store.writer import records_of
+
+            table, _, _ = current_catalog(self.fs, ["record"])
+            self._records = records_of(table)
+        return dict(self._records)
+
+    @property
+    def failed_units(self) -> list[str]:
+        """Keys of the units recorded as failed."""
+        return list(self._failed_keys)
+
+    @property
+    def stored_bytes(self) -> int:
+        """Bytes of the committed units' arrays, as recorded at their commits (no listing)."""
+        return self._stored_bytes
 
     def unit(self, key) -> UnitInfo:
         key = UnitSpec.parse(key).key
@@ -240,7 +270,7 @@ class Store:
         base = f"{UNITS_GROUP}/{u.key}"
         if name in LABEL_COLUMNS:
             return f"{base}/labels/{u.label_hash}/{name}"
-        if name in CANDIDATE_COLUMNS or name == "grasp" or name in self._manifest[u.key]["extra_columns"]:
+        if name in CANDIDATE_COLUMNS or name == "grasp" or name in self._extras.get(u.key, ()):
             return f"{base}/candidates/{name}"
         if name == "n_inside":
             return f"{base}/graphs/n_inside"
@@ -249,9 +279,9 @@ class Store:
     def column_names(self) -> list[str]:
         """Standard columns plus extra provenance columns present in every committed unit."""
         extra = None
-        for u in self._units:
-            names = set(self._manifest[u.key]["extra_columns"])
-            extra = names if extra is None else extra & names
+        if not self._no_extras:
+            for names in self._extras.values():
+                extra = set(names) if extra is None else extra & set(names)
         return ["grasp", *CANDIDATE_COLUMNS, *LABEL_COLUMNS, *GRAPH_COLUMNS, *sorted(extra or ())]
 
     def node_ptr(self, key) -> np.ndarray:
@@ -277,12 +307,38 @@ class Store:
         """One per-candidate column over all graphs in global order (e.g. "score", "cls", "camera")."""
         if name not in self.column_names():
             raise StoreError(f"unknown column {name!r}; known: {self.column_names()}")
+        n = np.array([u.num_graphs for u in self._units], np.int64)
+        if name in ("scene", "frame", "camera"):  # constant per unit: no read at all
+            per_unit = [CAMERAS.index(u.camera) if name == "camera" else getattr(u, name) for u in self._units]
+            return np.repeat(np.asarray(per_unit, CANDIDATE_COLUMNS[name][0]), n)
+        if name in SEGMENT_COLUMNS:
+            return self._segment_column(name)
         parts = [self.read_columns(u.key, [name])[name] for u in self._units if u.num_graphs]
         if not parts:
             dtype = {**{k: v[0] for k, v in CANDIDATE_COLUMNS.items()}, **LABEL_COLUMNS,
                      "grasp": "float32", "num_nodes": "int64", "n_inside": "int16"}.get(name, "float32")
             return np.zeros((0, 17) if name == "grasp" else 0, dtype)
         return np.concatenate(parts)
+
+    def _segment_column(self, name: str) -> np.ndarray:
+        """cls or score of every graph: from the column segments where they match the current units (one read
+        per partition, in parallel), else from the units' arrays."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        groups: dict[tuple, list[UnitInfo]] = {}
+        for u in self._units:
+            groups.setdefault((u.scene, u.camera), []).append(u)
+
+        def load(part):
+            units = groups[part]
+            seg = None if any(u.key in self._touched for u in units) else read_segment(self.fs, *part, columns=(name,))
+            if seg is not None and seg[0] == [(u.key, u.num_graphs, u.label_hash) for u in units]:
+                return seg[1][name]
+            return np.concatenate([self.read_columns(u.key, [name])[name] for u in units]) if units else None
+
+        with ThreadPoolExecutor(max_workers=8) as pool:
+            parts = [p for p in pool.map(load, list(groups)) if p is not None and len(p)]
+        return np.concatenate(parts) if parts else np.zeros(0, LABEL_COLUMNS[name])
 
     def read_graphs(self, key, start: int = 0, stop: int | None = None) -> CSRGraphs:
         """Graphs start:stop of one unit as CSRGraphs (one contiguous read per node array)."""
@@ -331,20 +387,33 @@ class Store:
 
     # ---------------------------------------------------------------- derived files
     def index(self):
-        """index.parquet as a pyarrow Table (StoreError before the first finalize)."""
-        import pyarrow.parquet as pq
+        """One row per committed candidate in global order, with gid (schemas/store.md "index"), from the
+        units' index parts. O(graphs): for queries use `index_dataset()` or DuckDB/polars on index/."""
+        from gtg_data.store.index import global_index
 
-        if not self.fs.exists(INDEX_FILE):
-            raise StoreError(f"{self.url} has no {INDEX_FILE}: run StoreWriter.finalize() first")
-        with self.fs.open(INDEX_FILE, "rb") as fh:
-            return pq.read_table(fh)
+        return global_index(self)
+
+    def index_dataset(self):
+        """The index parts under index/ as one hive-partitioned pyarrow dataset (camera, scene partitions)."""
+        from gtg_data.store.index import index_dataset
+
+        return index_dataset(self.fs)
 
     def stats(self) -> dict:
+        """stats.json as of the last finalize (StoreError before the first)."""
         if not self.fs.exists(STATS_FILE):
             raise StoreError(f"{self.url} has no {STATS_FILE}: run StoreWriter.finalize() first")
         return self.fs.read_json(STATS_FILE)
 
+    def current_stats(self) -> dict:
+        """The statistics of the units committed now, summed from their partial stats (no unit data read)."""
+        from gtg_data.store.index import STATS_COLUMNS, stats_from_catalog
+
+        table, _, _ = current_catalog(self.fs, STATS_COLUMNS)
+        return stats_from_catalog(table, self.meta.graph["max_nodes"])
+
     def size_bytes(self) -> int:
+        """Bytes under the store root: walks every file (slow on an object store; see stored_bytes)."""
         return self.fs.size_bytes()
 
 

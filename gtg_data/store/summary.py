@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.index import build_index, build_stats
 from gtg_data.store.lock import STALE_AFTER_S, is_stale, read_lock
 
 
@@ -16,21 +15,26 @@ def current_stats(store) -> tuple[dict, bool]:
             return stats, True
     except Exception:  # absent or outdated stats.json: recompute
         pass
-    return build_stats(store, build_index(store)), False
+    return store.current_stats(), False  # summed from the units' partial stats: no unit data read
 
 
-def format_summary(store, stats: dict, from_file: bool, *, name: str | None = None, failed: int = 10) -> str:
-    """Format, source, units, graphs per class and camera, nodes per graph, lock and up to `failed` failures."""
+def format_summary(store, stats: dict, from_file: bool, *, name: str | None = None, failed: int = 10,
+                   du: bool = False) -> str:
+    """Format, source, units, graphs per class and camera, nodes per graph, lock and up to `failed` failures.
+
+    The size is the unit data recorded at each commit (no listing); du=True walks the store instead."""
     m = store.meta
-    bad = [e for e in store.manifest().values() if e["status"] == "failed"]
-    size = store.size_bytes()
+    failed_keys = store.failed_units
+    records = store.manifest() if failed_keys and failed > 0 else {}
+    bad = [records[k] for k in failed_keys[:failed]]
+    size = store.size_bytes() if du else store.stored_bytes
     lines = [
         f"store        {name or store.url}",
         f"format       {m.format_version} (written by gtg-data {m.code_version}); created {m.created}, "
         f"updated {m.updated}",
         f"source       {m.source['root'] or '?'} ({m.source['kind']}); config hash {m.config_hash}",
-        f"units        {len(store.units)} committed, {len(bad)} failed",
-        f"graphs       {store.num_graphs:,}; size on disk {size / 2**20:,.1f} MiB"
+        f"units        {len(store.units)} committed, {len(failed_keys)} failed",
+        f"graphs       {store.num_graphs:,}; {'size on disk' if du else 'unit data'} {size / 2**20:,.1f} MiB"
         + ("" if from_file else "  (stats computed now: run finalize to refresh stats.json)"),
         f"{'class':<13}" + "".join(f"{c:>12}" for c in (*CAMERAS, "all")),
     ]
@@ -46,7 +50,7 @@ def format_summary(store, stats: dict, from_file: bool, *, name: str | None = No
     else:
         stale, why = is_stale(lock, STALE_AFTER_S)
         lines.append(f"lock         {lock.describe()}" + (f"  STALE: {why}" if stale else ""))
-    lines += [f"failed       {e['key']}: {e['error']}" for e in bad[:failed]]
-    if len(bad) > failed:
-        lines.append(f"failed       ... and {len(bad) - failed} more")
+    lines += [f"failed       {e['key']}: {e['error']}" for e in bad]
+    if len(failed_keys) > len(bad):
+        lines.append(f"failed       ... and {len(failed_keys) - len(bad)} more")
     return "\n".join(lines)

@@ -20,6 +20,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store.arrays import content_hash, write_arrays
 from gtg_data.store.fs import StoreFS
+from gtg_data.store.journal import mark_changed
 from gtg_data.store.layout import (
     CANDIDATE_COLUMNS,
     FORMAT_NAME,
@@ -31,10 +32,19 @@ from gtg_data.store.layout import (
     UNITS_GROUP,
     StoreLayout,
     UnitSpec,
+    index_part_path,
 )
 from gtg_data.store.lock import STALE_AFTER_S, StoreLock, read_lock
-from gtg_data.store.manifest import manifest_path, read_manifest
+from gtg_data.store.manifest import current_catalog, manifest_path
 from gtg_data.store.meta import StoreMeta, now_iso
+from gtg_data.store.partials import (
+    partial_stats,
+    read_index_part,
+    relabel_index_table,
+    relabelled_partial_stats,
+    unit_index_table,
+    write_index_part,
+)
 
 log = logging.getLogger(__name__)
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")
@@ -162,7 +172,7 @@ class StoreWriter:
             "candidate_hash": None, "label_hash": None, "config_hashes": {}, "timings": {},
             "class_counts": _class_counts(np.zeros(0)), "error": None, "traceback": None, "written": now_iso(),
             "relabelled": None, "host": socket.gethostname(), "pid": os.getpid(), "run_id": self.run_id,
-            "code_version": gtg_data.__version__, "extra_columns": {},
+            "code_version": gtg_data.__version__, "extra_columns": {}, "partial_stats": None, "stored_bytes": 0,
         }
         entry.update(fields)
         return entry
@@ -203,7 +213,9 @@ class StoreWriter:
         self._check_run()
 
         key = spec.key
+        mark_changed(self.fs, key)  # the journal first: finalize and readers look at this unit again
         self.fs.delete(manifest_path(key))  # a rewritten unit is invisible until its new commit
+        self.fs.delete(index_part_path(key))
         self.fs.delete(self._unit_group(key))  # leftovers of a crashed attempt
         graph_arrays = {"node_xyz": graphs.node_xyz, "node_region": graphs.node_region, "nbr": graphs.nbr,
                         "node_ptr": graphs.node_ptr, "n_inside": graphs.n_inside}
@@ -217,13 +229,20 @@ class StoreWriter:
         specs += [(f"{base}/candidates/{name}", a, lay.graph_chunk, lay.graph_shard) for name, a in cand_arrays.items()]
         write_arrays(self.fs.zarr_store, specs, lay)
         label_hash = self._write_labels(key, lab)
+        part = unit_index_table(spec, lab, cand["source"], graphs.node_ptr, graphs.n_inside)
         entry = self._entry(
             spec, "committed", num_graphs=n, num_nodes=int(graphs.node_ptr[-1]),
             candidate_hash=content_hash({**graph_arrays, **{f"c_{k}": v for k, v in cand_arrays.items()}}),
             label_hash=label_hash, config_hashes=dict(config_hashes or {}), extra_columns=extras,
             timings={k: float(v) for k, v in (timings or {}).items()}, class_counts=_class_counts(lab["cls"]),
+            partial_stats=partial_stats(lab["cls"], lab["score"], cand["source"], graphs.node_ptr, graphs.n_inside,
+                                        self.meta.graph["max_nodes"]),
+            stored_bytes=self.fs.size_bytes(self._unit_group(key)),
         )
         self.fs.write_json(manifest_path(key), entry)  # the commit
+        # the index part follows the commit, so index/ never shows an uncommitted unit; a crash before it
+        # leaves the journal marker, and finalize writes the missing part from the arrays
+        write_index_part(self.fs, spec, part)
         return entry
 
     def _candidate_columns(self, spec: UnitSpec, n: int, provenance) -> tuple[dict[str, np.ndarray], dict[str, str]]:
@@ -269,15 +288,34 @@ class StoreWriter:
         key = UnitSpec.parse(unit).key
         if not self.is_committed(key):
             raise StoreError(f"unit {key} of {self.url} is not committed; cannot relabel it")
-        entry = self.fs.read_json(manifest_path(key))
+        from gtg_data.store.manifest import read_entry
+
+        entry = read_entry(self.fs, key)
         lab = normalize_labels(labels, entry["num_graphs"], f"unit {key} labels")
         self._check_run()
+        mark_changed(self.fs, key)
         old = entry["label_hash"]
         new = self._write_labels(key, lab)
-        entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id)
+        try:
+            part = relabel_index_table(read_index_part(self.fs, key), lab)
+        except FileNotFoundError:  # part lost (crash after a commit): rebuilt from the arrays
+            from gtg_data.store.repair import unit_part_and_stats
+
+            part = relabel_index_table(unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[0], lab)
+        ps = entry["partial_stats"]
+        if ps is None:
+            from gtg_data.store.repair import unit_part_and_stats
+
+            ps = unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[1]
+        entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id,
+                     partial_stats=relabelled_partial_stats(ps, lab["score"]), format_version=FORMAT_VERSION)
         if config_hashes:
             entry["config_hashes"] = {**entry["config_hashes"], **config_hashes}
+        if old and old != new:  # the new labels' bytes are on disk now; the old ones go after the commit
+            entry["stored_bytes"] = self.fs.size_bytes(self._unit_group(key)) - self.fs.size_bytes(
+                f"{self._unit_group(key)}/labels/{old}")
         self.fs.write_json(manifest_path(key), entry)  # the commit
+        write_index_part(self.fs, key, part)
         if old and old != new:
             self.fs.delete(f"{self._unit_group(key)}/labels/{old}")
         return entry
@@ -288,7 +326,9 @@ class StoreWriter:
         if isinstance(error, BaseException) and traceback is None:
             traceback = "".join(tb_module.format_exception(type(error), error, error.__traceback__))
         text = f"{type(error).__name__}: {error}" if isinstance(error, BaseException) else str(error)
+        mark_changed(self.fs, spec.key)
         self.fs.delete(manifest_path(spec.key))
+        self.fs.delete(index_part_path(spec.key))
         self.fs.delete(self._unit_group(spec.key))
         entry = self._entry(spec, "failed", error=text, traceback=traceback,
                             timings={k: float(v) for k, v in (timings or {}).items()})
@@ -302,26 +342,24 @@ class StoreWriter:
         self.fs.write_bytes(META_FILE, self.meta.to_json().encode())
 
     def manifest(self) -> dict[str, dict]:
-        return read_manifest(self.fs)
+        """Every commit record now (manifest.parquet overlaid with the journal), keyed by unit, canonical order."""
+        table, _, _ = current_catalog(self.fs, ["record"])
+        return records_of(table)
 
-    def finalize(self, show_progress: bool = True) -> dict:
-        """Build index.parquet and stats.json from the committed units and update gtg_meta.json counts."""
-        from gtg_data.store.index import build_index, build_stats, write_index
-        from gtg_data.store.reader import Store
+    def finalize(self, show_progress: bool = True, full: bool = False) -> dict:
+        """Fold the units touched since the last finalize into manifest.parquet, stats.json, the loader's
+        column segments and the gtg_meta.json counts. O(touched units); `full=True` lists every record
+        (after a lost journal, or to check a store). Returns the statistics."""
+        from gtg_data.store.finalize import finalize_store
 
-        store = Store(self.url)
-        table = build_index(store, show_progress=show_progress)
-        write_index(self.fs, table)
-        stats = build_stats(store, table)
-        self.fs.write_json("stats.json", stats)
-        self.meta.counts = {
-            "units_committed": stats["units"]["committed"], "units_failed": stats["units"]["failed"],
-            "graphs": int(table.num_rows), "nodes": int(stats["nodes_per_graph"]["total"]),
-        }
-        self.meta.class_counts = {k: int(v) for k, v in stats["class_counts"]["all"].items()}
-        self.meta.finalized = now_iso()
-        self._write_meta()
-        return stats
+        return finalize_store(self, show_progress=show_progress, full=full)
+
+
+def records_of(table) -> dict[str, dict]:
+    """{key: commit record} of manifest.parquet rows (their `record` column)."""
+    import json
+
+    return {k: json.loads(r) for k, r in zip(table.column("key").to_pylist(), table.column("record").to_pylist())}
 
 
 def _reopen_writer(url, run_id, init_args):

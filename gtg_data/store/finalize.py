@@ -1,0 +1,103 @@
+"""finalize: fold the units touched since the last finalize into the store-wide files, in O(touched units).
+
+Steps (schemas/store.md, "Finalize"): list changes/ -> read the touched units' commit records (repairing a
+missing index part or partial stats from the arrays) -> merge them into manifest.parquet -> stats.json
+summed from the partial stats -> rebuild the column segments of the touched partitions -> gtg_meta.json
+counts -> delete the journal markers folded in. A crash at any step leaves the markers, so the next
+finalize redoes the work; every step is idempotent.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from gtg_data.progress import progress
+from gtg_data.store.journal import clear_changes, list_changes
+from gtg_data.store.layout import FORMAT_VERSION, STATS_FILE, index_part_path
+from gtg_data.store.manifest import merge, read_catalog, read_entry, read_manifest, write_catalog
+from gtg_data.store.meta import now_iso
+
+log = logging.getLogger(__name__)
+
+
+def _complete(fs, entry: dict, max_nodes: int, part_known: bool = False) -> dict:
+    """A committed record with its index part present and partial stats filled (repaired from the arrays)."""
+    from gtg_data.store.partials import write_index_part
+    from gtg_data.store.repair import unit_part_and_stats
+
+    has_part = part_known or fs.exists(index_part_path(entry["key"]))
+    if entry["partial_stats"] is not None and has_part:
+        return entry
+    part, ps, nbytes = unit_part_and_stats(fs, entry, max_nodes)
+    log.warning("unit %s of %s: rebuilt its %s from the arrays", entry["key"], fs.url,
+                "index part" if entry["partial_stats"] is not None else "partial stats and index part")
+    write_index_part(fs, entry["key"], part)
+    if entry["partial_stats"] is None:
+        entry = {**entry, "partial_stats": ps, "stored_bytes": nbytes, "format_version": FORMAT_VERSION}
+        fs.write_json(f"manifest/{entry['key']}.json", entry)
+    return entry
+
+
+def finalize_store(writer, show_progress: bool = True, full: bool = False) -> dict:
+    """See StoreWriter.finalize. Returns stats.json's content; `writer.last_finalize` says what it did."""
+    from gtg_data.store.index import stats_from_catalog
+    from gtg_data.store.partials import read_index_part
+    from gtg_data.store.segments import update_segment
+
+    fs, max_nodes = writer.fs, writer.meta.graph["max_nodes"]
+    changes = list_changes(fs)
+    old = read_catalog(fs)
+    if full:
+        records = read_manifest(fs)
+        touched = {**{k: None for k in changes}, **records}
+        drop = set(old.column("key").to_pylist()) | set(touched)
+    else:
+        touched = {key: read_entry(fs, key) for key in progress(
+            sorted(changes), desc="finalize", unit="unit", disable=None if show_progress else True)}
+        drop = set(touched)
+    entries, pending = [], []
+    for key, e in touched.items():
+        if e is None:
+            if key in changes:
+                pending.append(key)  # in flight, or its writer died before committing: look again next time
+            continue
+        entries.append(_complete(fs, e, max_nodes) if e["status"] == "committed" else e)
+    table = merge(old, entries, drop)
+    write_catalog(fs, table)
+    stats = stats_from_catalog(table, max_nodes)
+    fs.write_json(STATS_FILE, stats)
+
+    # column segments of the touched partitions
+    parts_touched = {(e["scene"], e["camera"]) for e in entries}
+    parts_touched |= {(int(k[1:5]), k.split("_")[1]) for k in drop if k not in {e["key"] for e in entries}}
+    if full:
+        parts_touched |= {(int(s), c) for s, c in zip(table.column("scene").to_pylist(),
+                                                       table.column("camera").to_pylist())}
+    keys = table.column("key").to_pylist()
+    status = table.column("status").to_pylist()
+    by_part: dict[tuple, list] = {}
+    for k, st, sc, cam, n, lh in zip(keys, status, table.column("scene").to_pylist(),
+                                     table.column("camera").to_pylist(), table.column("num_graphs").to_pylist(),
+                                     table.column("label_hash").to_pylist()):
+        if st == "committed" and (sc, cam) in parts_touched:
+            by_part.setdefault((sc, cam), []).append((k, int(n), lh))
+
+    def read_unit(key):
+        t = read_index_part(fs, key, ["cls", "score"])
+        return {"cls": t.column("cls").to_numpy(), "score": t.column("score").to_numpy()}
+
+    unit_reads = 0
+    touched_keys = set(touched) if not full else set(keys)
+    for sc, cam in sorted(parts_touched):
+        unit_reads += update_segment(fs, sc, cam, by_part.get((sc, cam), []), touched_keys, read_unit)
+
+    writer.meta.counts = {"units_committed": stats["units"]["committed"], "units_failed": stats["units"]["failed"],
+                          "graphs": int(stats["graphs"]), "nodes": int(stats["nodes_per_graph"]["total"])}
+    writer.meta.class_counts = {k: int(v) for k, v in stats["class_counts"]["all"].items()}
+    writer.meta.finalized = now_iso()
+    writer._write_meta()
+    done = [name for key, names in changes.items() if key not in pending for name in names]
+    clear_changes(fs, done)
+    writer.last_finalize = {"touched_units": len(touched), "pending_units": len(pending),
+                            "partitions": len(parts_touched), "segment_unit_reads": unit_reads, "full": bool(full)}
+    return stats

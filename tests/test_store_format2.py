@@ -1,0 +1,236 @@
+"""Store format 2: per-unit index parts (hive dataset), journal + incremental finalize, manifest.parquet,
+partial stats, column segments, and `gtg-data migrate` of a format 1.0 store."""
+
+from __future__ import annotations
+
+import json
+import uuid
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from store_v1 import write_v1_store
+from test_store import SMALL, UNITS, fill_store, make_unit
+
+from gtg_data.cameras import CAMERAS
+from gtg_data.cli.main import main
+from gtg_data.errors import StoreError
+from gtg_data.store import Store, StoreWriter, open_store
+from gtg_data.store.fs import StoreFS
+from gtg_data.store.index import SCORE_BIN_EDGES
+from gtg_data.store.journal import list_changes
+from gtg_data.store.layout import index_part_path
+from gtg_data.store.manifest import read_catalog
+
+
+@pytest.fixture(params=["local", "memory"])
+def url(request, tmp_path):
+    return str(tmp_path / "store") if request.param == "local" else f"memory://gtg-f2-{uuid.uuid4().hex}"
+
+
+def stats_from_columns(s: Store) -> dict:
+    """The statistics the slow way: every graph's columns (what format 1 finalize computed)."""
+    cam, cls, score = s.column("camera"), s.column("cls"), s.column("score")
+    nodes, n_in = s.column("num_nodes").astype(np.int64), s.column("n_inside").astype(np.int64)
+
+    def cc(mask):
+        b = np.bincount(cls[mask].astype(np.int64), minlength=3)
+        return {"collision": int(b[0]), "low_quality": int(b[1]), "feasible": int(b[2])}
+
+    return {
+        "graphs": len(cls),
+        "class_counts": {"all": cc(np.ones(len(cls), bool)), **{c: cc(cam == i) for i, c in enumerate(CAMERAS)}},
+        "source_counts": {"raw": int((s.column("source") == 0).sum()), "inpainted": int((s.column("source") == 1).sum())},
+        "score_histogram": {c: np.histogram(score[cam == i], SCORE_BIN_EDGES)[0].tolist() for i, c in enumerate(CAMERAS)},
+        "nodes": [int(nodes.sum()), int(nodes.min()), int(nodes.max()), int((nodes == 0).sum()),
+                  np.bincount(nodes, minlength=141).tolist(), float(nodes.mean()), float(n_in.mean())],
+    }
+
+
+def comparable(stats: dict) -> dict:
+    npg = stats["nodes_per_graph"]
+    return {"graphs": stats["graphs"], "class_counts": stats["class_counts"], "source_counts": stats["source_counts"],
+            "score_histogram": {c: stats["score_histogram"][c] for c in CAMERAS},
+            "nodes": [npg["total"], npg["min"], npg["max"], npg["empty_graphs"], npg["histogram"],
+                      pytest.approx(npg["mean"]), pytest.approx(npg["mean_inside"])]}
+
+
+def zarr_column(s: Store, name: str) -> np.ndarray:
+    return np.concatenate([s.read_columns(u.key, [name])[name] for u in s.units])
+
+
+def test_parts_journal_and_incremental_finalize(url):
+    w, written = fill_store(url)
+    fs = StoreFS(url)
+    # every commit wrote its index part and a journal marker; nothing store-wide exists yet
+    assert sorted(list_changes(fs)) == sorted(f"s{u[0]:04d}_{u[1]}_f{u[2]:04d}" for u in UNITS)
+    assert fs.exists(index_part_path((0, "kinect", 0))) and not fs.exists("manifest.parquet")
+    s = open_store(url)  # readable before any finalize: the journal names every unit
+    assert s.num_graphs == 40 + 75 + 33 + 21 and comparable(s.current_stats()) == stats_from_columns(s)
+    w.finalize(show_progress=False)
+    assert w.last_finalize["touched_units"] == 5 and list_changes(fs) == {}
+    cat = read_catalog(fs)
+    assert cat.column("key").to_pylist() == sorted(cat.column("key").to_pylist())
+    s = open_store(url)
+    assert comparable(s.stats()) == stats_from_columns(s)
+    # a finalize with nothing touched reads no unit
+    w.finalize(show_progress=False)
+    assert w.last_finalize == {"touched_units": 0, "pending_units": 0, "partitions": 0, "segment_unit_reads": 0,
+                               "full": False}
+    # touch two units (one rewritten, one relabelled) and add one: only those three are read
+    rng = np.random.default_rng(5)
+    w.write_unit((0, "kinect", 0), *make_unit(rng, 17))
+    labels = dict(written[(1, "realsense", 0)][2])
+    labels["score"] = np.full(33, 0.5, np.float32)
+    labels["cls"] = np.full(33, 2, np.int8)
+    w.write_labels((1, "realsense", 0), labels)
+    w.write_unit((2, "kinect", 4), *make_unit(rng, 11))
+    stale = open_store(url)  # opened before the finalize: segments of touched partitions are stale
+    np.testing.assert_array_equal(stale.column("cls"), zarr_column(stale, "cls"))
+    w.finalize(show_progress=False)
+    assert w.last_finalize["touched_units"] == 3 and w.last_finalize["segment_unit_reads"] == 3
+    s = open_store(url)
+    assert comparable(s.stats()) == stats_from_columns(s)
+    for name in ("cls", "score", "scene", "camera", "frame"):
+        np.testing.assert_array_equal(s.column(name), zarr_column(s, name))
+    # the incremental result equals a full rebuild from every record
+    before = read_catalog(fs).drop_columns(["record"])
+    w.finalize(show_progress=False, full=True)
+    assert read_catalog(fs).drop_columns(["record"]).equals(before)
+    # the global index (with gid) equals the arrays
+    idx = s.index()
+    assert idx.column("gid").to_pylist() == list(range(s.num_graphs))
+    np.testing.assert_array_equal(idx.column("score").to_numpy(), s.column("score"))
+    np.testing.assert_array_equal(idx.column("num_nodes").to_numpy(), s.column("num_nodes"))
+
+
+def test_open_reads_the_compacted_manifest_not_every_record(tmp_path, monkeypatch):
+    url = str(tmp_path / "s")
+    w, _ = fill_store(url)
+    w.write_failure((9, "kinect", 0), "RuntimeError: no points")
+    w.finalize(show_progress=False)
+    listed, read = [], []
+    real_listdir, real_read = StoreFS.listdir, StoreFS.read_bytes
+    monkeypatch.setattr(StoreFS, "listdir", lambda self, rel: listed.append(rel) or real_listdir(self, rel))
+    monkeypatch.setattr(StoreFS, "read_bytes", lambda self, rel: read.append(rel) or real_read(self, rel))
+    s = Store(url)
+    assert listed == ["changes"] and sorted(read) == ["gtg_meta.json", "manifest.parquet"]
+    assert len(s.units) == 5 and s.failed_units == ["s0009_kinect_f0000"]
+    assert s.manifest()["s0009_kinect_f0000"]["error"] == "RuntimeError: no points"
+    # a unit committed after the finalize is visible through its journal marker (one more record read)
+    w.write_unit((4, "kinect", 0), *make_unit(np.random.default_rng(1), 6))
+    read.clear()
+    s.refresh()
+    assert "manifest/s0004_kinect_f0000.json" in read and s.unit("s0004_kinect_f0000").num_graphs == 6
+
+
+def test_index_parts_are_one_hive_dataset(tmp_path):
+    url = str(tmp_path / "s")
+    w, _ = fill_store(url)
+    w.finalize(show_progress=False)
+    s = open_store(url)
+    t = s.index_dataset().to_table()
+    assert t.num_rows == s.num_graphs
+    assert sorted(set(zip(t.column("camera").to_pylist(), t.column("scene").to_pylist()))) == sorted(
+        {(u.camera, u.scene) for u in s.units if u.num_graphs})
+    kinect0 = s.index_dataset().to_table(filter=(__import__("pyarrow.dataset").dataset.field("camera") == "kinect"))
+    assert kinect0.num_rows == sum(u.num_graphs for u in s.units if u.camera == "kinect")
+    duckdb = pytest.importorskip("duckdb")
+    q = (f"SELECT camera, scene, count(*) AS n FROM read_parquet('{url}/index/**/*.parquet', hive_partitioning=true)"
+         " GROUP BY ALL ORDER BY scene, camera")
+    got = duckdb.sql(q).fetchall()
+    want = {}
+    for u in s.units:
+        if u.num_graphs:
+            want[(u.camera, u.scene)] = want.get((u.camera, u.scene), 0) + u.num_graphs
+    assert sorted((c, int(sc), n) for c, sc, n in got) == sorted((c, sc, n) for (c, sc), n in want.items())
+    pl = pytest.importorskip("polars")
+    df = pl.scan_parquet(f"{url}/index/**/*.parquet", hive_partitioning=True).select(
+        pl.col("score").sum(), pl.len()).collect()
+    assert df["len"][0] == s.num_graphs
+    assert df["score"][0] == pytest.approx(float(s.column("score").astype(np.float64).sum()), rel=1e-5)
+
+
+def test_finalize_repairs_a_missing_part_and_keeps_units_in_flight(tmp_path):
+    url = str(tmp_path / "s")
+    w, written = fill_store(url)
+    w.finalize(show_progress=False)
+    fs = StoreFS(url)
+    # a writer that died after its commit but before its index part: finalize rebuilds the part
+    w.write_unit((0, "kinect", 2), *make_unit(np.random.default_rng(3), 8))
+    fs.delete(index_part_path((0, "kinect", 2)))
+    # a writer that died before its commit: its marker stays for the next finalize
+    w.write_unit((5, "realsense", 0), *make_unit(np.random.default_rng(4), 4))
+    fs.delete("manifest/s0005_realsense_f0000.json")
+    w.finalize(show_progress=False)
+    assert fs.exists(index_part_path((0, "kinect", 2)))
+    assert w.last_finalize["pending_units"] == 1 and list(list_changes(fs)) == ["s0005_realsense_f0000"]
+    s = open_store(url)
+    assert "s0005_realsense_f0000" not in [u.key for u in s.units]
+    np.testing.assert_array_equal(s.index().column("score").to_numpy(), s.column("score"))
+    assert comparable(s.stats()) == stats_from_columns(s)
+
+
+def test_migrate_a_format_1_store(url, capsys):
+    rng = np.random.default_rng(0)
+    units = {u: make_unit(rng, n) for u, n in zip(UNITS, (40, 0, 75, 33, 21))}
+    write_v1_store(url, units, SMALL, failed=[(9, "kinect", 0)])
+    old_stats = json.loads(StoreFS(url).read_bytes("stats.json"))
+    with pytest.raises(StoreError, match="format version 1.0.*gtg-data migrate"):
+        open_store(url)
+    with pytest.raises(StoreError, match="gtg-data migrate"):
+        StoreWriter(url)
+    assert main(["migrate", url]) == 0
+    assert "format 1.0 -> 2.0; 6 units, 6 converted" in capsys.readouterr().out
+    s = open_store(url)
+    assert s.meta.format_version == "2.0" and not StoreFS(url).exists("index.parquet")
+    assert len(s.units) == 5 and s.failed_units == ["s0009_kinect_f0000"]
+    for u in s.units:
+        grasps, prov, labels, graphs = units[(u.scene, u.camera, u.frame)]
+        assert s.read_graphs(u.key).equals(graphs)
+        np.testing.assert_array_equal(s.read_columns(u.key, ["score"])["score"], labels["score"])
+    new_stats = s.stats()
+    for k in ("units", "graphs", "class_counts", "source_counts", "score_histogram"):
+        assert new_stats[k] == old_stats[k]
+    a, b = new_stats["nodes_per_graph"], old_stats["nodes_per_graph"]
+    assert {k: a[k] for k in ("total", "min", "max", "empty_graphs", "histogram")} == \
+        {k: b[k] for k in ("total", "min", "max", "empty_graphs", "histogram")}
+    assert [a[k] for k in ("mean", "mean_inside", "mean_outside")] == pytest.approx(
+        [b[k] for k in ("mean", "mean_inside", "mean_outside")])
+    np.testing.assert_array_equal(s.column("cls"), zarr_column(s, "cls"))
+    assert main(["migrate", url]) == 0 and "nothing to do" in capsys.readouterr().out
+    # the migrated store is an ordinary format 2 store: write, finalize incrementally
+    w = StoreWriter(url)
+    w.write_unit((7, "kinect", 0), *make_unit(rng, 5))
+    w.finalize(show_progress=False)
+    assert w.last_finalize["touched_units"] == 1 and open_store(url).num_graphs == 169 + 5
+
+
+def test_interrupted_migration_resumes(tmp_path, monkeypatch):
+    from gtg_data.store import migrate as mig
+
+    url = str(tmp_path / "s")
+    rng = np.random.default_rng(1)
+    write_v1_store(url, {u: make_unit(rng, 10 + i) for i, u in enumerate(UNITS)}, SMALL)
+    calls = []
+    real = mig._migrate_unit
+
+    def dies_on_third(fs, entry, max_nodes):
+        calls.append(entry["key"])
+        if len(calls) == 3:
+            raise OSError("connection reset")
+        return real(fs, entry, max_nodes)
+
+    monkeypatch.setattr(mig, "_migrate_unit", dies_on_third)
+    with pytest.raises(OSError):
+        mig.migrate_store(url, threads=1, show_progress=False)
+    with pytest.raises(StoreError, match="gtg-data migrate"):  # still 1.0 until the switch
+        open_store(url)
+    monkeypatch.setattr(mig, "_migrate_unit", real)
+    done = [json.loads(p.read_text())["format_version"] for p in (tmp_path / "s" / "manifest").glob("*.json")]
+    assert 2 <= done.count("2.0") <= 4
+    r = mig.migrate_store(url, threads=1, show_progress=False)
+    assert r["units"] == 5 and r["migrated"] == 5 - done.count("2.0")  # units converted before are skipped
+    s = open_store(url)
+    assert s.num_graphs == sum(10 + i for i in range(5))
+    assert pq.read_table(StoreFS(url).path("manifest.parquet")).num_rows == 5
