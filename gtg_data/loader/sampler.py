@@ -61,7 +61,12 @@ def store_blocks(store, block_graphs: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class RebalancedSampler:
-    """Per-epoch rebalanced graph ids and their streaming read plan; a pure function of (seed, epoch)."""
+    """Per-epoch rebalanced graph ids and their streaming read plan; a pure function of (seed, epoch).
+
+    Holds one byte per graph (the class column) plus class counts per bucket of POOL_BUCKET graphs.
+    """
+
+    POOL_BUCKET = 1 << 20  # graphs per bucket of the rank -> id mapping of a redraw
 
     def __init__(self, cls: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray,
                  config: LoaderConfig | None = None, seed: int = 0, scene: np.ndarray | None = None,
@@ -73,7 +78,6 @@ class RebalancedSampler:
         self.num_graphs = len(cls)
         self.block_starts = np.asarray(block_starts, dtype=np.int64)
         self.block_stops = np.asarray(block_stops, dtype=np.int64)
-        eligible = np.ones(len(cls), dtype=bool)
         self.scenes = None
         if scenes is not None:
             if scene is None:
@@ -84,9 +88,20 @@ class RebalancedSampler:
                 present = np.unique(np.asarray(scene))
                 raise ValueError(f"{name}: scene filter {self.scenes} matches no graph; scenes present: "
                                  f"{present[:20].tolist()}{' ...' if len(present) > 20 else ''}")
-        self._pools = {c: np.flatnonzero(eligible & (cls == c)).astype(np.int64)
-                       for c in (CLASS_FEASIBLE, CLASS_COLLISION, CLASS_LOW_QUALITY)}
-        if require_feasible and len(self._pools[CLASS_FEASIBLE]) == 0:
+            cls = np.where(eligible, cls, -1).astype(np.int8)  # filtered-out graphs join no pool
+        # the pools are not held as id arrays (8 bytes per graph): only the class column (1 byte per graph)
+        # and per-bucket class counts; a redraw maps drawn ranks to ids bucket by bucket (_pool_ids)
+        self._cls = np.asarray(cls, dtype=np.int8) if cls.dtype.kind in "iub" else np.asarray(cls)
+        self._bucket = int(self.POOL_BUCKET)
+        nb = -(-len(cls) // self._bucket)
+        self._bucket_counts = {c: np.zeros(nb, np.int64) for c in (CLASS_FEASIBLE, CLASS_COLLISION, CLASS_LOW_QUALITY)}
+        for b in range(nb):
+            chunk = self._cls[b * self._bucket:(b + 1) * self._bucket]
+            counts = np.bincount(chunk[chunk >= 0].astype(np.int64), minlength=3)
+            for c in self._bucket_counts:
+                self._bucket_counts[c][b] = counts[c] if c < len(counts) else 0
+        self._counts = {c: int(v.sum()) for c, v in self._bucket_counts.items()}
+        if require_feasible and self._counts[CLASS_FEASIBLE] == 0:
             raise ValueError(f"{name}: no feasible graph (score >= 0)"
                              + (f" in scenes {self.scenes}" if self.scenes is not None else "")
                              + "; the model cannot be trained on negatives only")
@@ -112,23 +127,39 @@ class RebalancedSampler:
 
     def class_counts(self) -> dict[int, int]:
         """Available graphs per class (after the scene filter)."""
-        return {c: len(p) for c, p in self._pools.items()}
+        return dict(self._counts)
+
+    def _pool_ids(self, c: int, ranks: np.ndarray | None = None) -> np.ndarray:
+        """Global ids of class c in ascending order (all, or those of the given ranks among them, in rank order);
+        equal to np.flatnonzero(cls == c)[ranks] without holding that array."""
+        if ranks is None:
+            return np.flatnonzero(self._cls == c).astype(np.int64)
+        ranks = np.asarray(ranks, np.int64)
+        ends = np.cumsum(self._bucket_counts[c])
+        bucket = np.searchsorted(ends, ranks, side="right")
+        out = np.empty(len(ranks), np.int64)
+        for b in np.unique(bucket):
+            sel = np.flatnonzero(bucket == b)
+            lo = b * self._bucket
+            ids = np.flatnonzero(self._cls[lo:lo + self._bucket] == c) + lo
+            out[sel] = ids[ranks[sel] - (ends[b] - self._bucket_counts[c][b])]
+        return out
 
     def epoch_set(self, epoch: int) -> np.ndarray:
         """Sorted global ids of the epoch set of `epoch` (equal for all epochs of one redraw round)."""
         rnd = self.round_of(epoch)
         rng = np.random.default_rng([self.seed, _SALT_DRAW, rnd])
-        parts = [self._pools[CLASS_FEASIBLE]]
+        parts = [self._pool_ids(CLASS_FEASIBLE)]
         for c, want, label in ((CLASS_COLLISION, self.config.num_collision, "collision"),
                                (CLASS_LOW_QUALITY, self.config.num_low_quality, "low-quality")):
-            pool = self._pools[c]
-            if len(pool) <= want:
-                if len(pool) < want and not self._warned:
-                    warnings.warn(f"{self.name}: only {len(pool)} {label} graphs, fewer than the {want} asked; "
+            n = self._counts[c]
+            if n <= want:
+                if n < want and not self._warned:
+                    warnings.warn(f"{self.name}: only {n} {label} graphs, fewer than the {want} asked; "
                                   "taking all of them", stacklevel=2)
-                parts.append(pool)
-            else:
-                parts.append(rng.choice(pool, size=want, replace=False))
+                parts.append(self._pool_ids(c))
+            else:  # rng.choice(pool, k) draws the same positions as rng.choice(len(pool), k): same sets as before
+                parts.append(self._pool_ids(c, rng.choice(n, size=want, replace=False)))
         self._warned = True
         return np.sort(np.concatenate(parts))
 

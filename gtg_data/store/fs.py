@@ -119,6 +119,8 @@ class StoreFS:
         """Bytes on disk under the root (or under rel): walks every file, so O(files) requests on object stores."""
         target = self.path(rel)
         if self.local:
+            if os.path.isfile(target):
+                return os.path.getsize(target)
             total = 0
             for dirpath, _dirs, files in os.walk(target):
                 total += sum(os.path.getsize(os.path.join(dirpath, f)) for f in files)

@@ -336,9 +336,17 @@ class Store:
                 return seg[1][name]
             return np.concatenate([self.read_columns(u.key, [name])[name] for u in units]) if units else None
 
+        out = np.empty(self.num_graphs, LABEL_COLUMNS[name])  # filled in place: no second copy at the end
+        starts = {part: units[0].row_start for part, units in groups.items()}
+
+        def fill(part):
+            values = load(part)
+            if values is not None:
+                out[starts[part]:starts[part] + len(values)] = values
+
         with ThreadPoolExecutor(max_workers=8) as pool:
-            parts = [p for p in pool.map(load, list(groups)) if p is not None and len(p)]
-        return np.concatenate(parts) if parts else np.zeros(0, LABEL_COLUMNS[name])
+            list(pool.map(fill, list(groups)))
+        return out
 
     def read_graphs(self, key, start: int = 0, stop: int | None = None) -> CSRGraphs:
         """Graphs start:stop of one unit as CSRGraphs (one contiguous read per node array)."""

@@ -1,0 +1,286 @@
+"""Store bookkeeping at scale: finalize, open, info, sampler start-up and first batch on a store of many units.
+
+Writes --units units of cheap synthetic graphs (no GPG: random CSR graphs of a few nodes) straight through
+`StoreWriter.write_unit`, then measures wall time, peak RSS (VmHWM, reset before each step) and, on the
+fsspec memory file system (stand-in for an object store), the requests by kind (GET, PUT, LIST, HEAD,
+DELETE) of:
+
+  finalize from scratch (every unit in the journal), finalize after touching --touch units (half rewritten,
+  half relabelled), finalize with nothing touched, opening the store, `gtg-data info`, `gtg-data verify`
+  on a sample (when the verb exists), sampler start-up (RebalancedSampler.from_store + GraphStream init:
+  reads cls and score), the first batch.
+
+Baselines in the same process, on the same store (what format 1.0 did): the full rebuild of the index
+from every unit's columns (`baseline_finalize`), opening by listing and reading every manifest/<key>.json
+(`baseline_open`), and reading cls/score unit by unit from the arrays (`baseline_columns`).
+
+    python benchmarks/bench_scale.py [--units 10000] [--memory-units 1000] [--graphs-per-unit 40]
+                                     [--touch 10] [--fs local,memory] [--out DIR] [--json results.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import shutil
+import sys
+import tempfile
+import time
+import uuid
+from collections import Counter
+from pathlib import Path
+
+import fsspec
+import numpy as np
+from fsspec.implementations.memory import MemoryFileSystem
+
+from gtg_data.graphs import CSRGraphs
+from gtg_data.grasp import GraspArray
+from gtg_data.store import Store, StoreLayout, StoreWriter
+from gtg_data.store.layout import UnitSpec
+from gtg_data.store.manifest import read_manifest
+
+# ------------------------------------------------------------------ request counting memory file system
+REQUESTS: Counter = Counter()
+
+
+class CountingMemoryFS(MemoryFileSystem):
+    """fsspec's memory file system that counts requests as an object store would bill them.
+
+    GET: a read (cat_file, open for reading); PUT: a write; LIST: ls/find; HEAD: info/exists/isfile;
+    DELETE: one per object removed. `info` of a file is answered without scanning every key (the stock
+    memory fs checks for a directory first, in O(objects), which no object store does).
+    """
+
+    protocol = "countmem"
+
+    def cat_file(self, path, start=None, end=None, **kwargs):
+        REQUESTS["GET"] += 1
+        return super().cat_file(path, start, end, **kwargs)
+
+    def _open(self, path, mode="rb", **kwargs):
+        REQUESTS["GET" if "r" in mode else "PUT"] += 1
+        return super()._open(path, mode, **kwargs)
+
+    def ls(self, path, detail=True, **kwargs):
+        REQUESTS["LIST"] += 1
+        return super().ls(path, detail, **kwargs)
+
+    def find(self, path, *args, **kwargs):
+        REQUESTS["LIST"] += 1
+        return super().find(path, *args, **kwargs)
+
+    def info(self, path, **kwargs):
+        REQUESTS["HEAD"] += 1
+        p = self._strip_protocol(path)
+        if p in self.store:
+            f = self.store[p]
+            return {"name": p, "size": f.size, "type": "file", "created": getattr(f, "created", None)}
+        return super().info(path, **kwargs)
+
+    def isfile(self, path):
+        REQUESTS["HEAD"] += 1
+        return super().isfile(path)
+
+    def rm_file(self, path):
+        REQUESTS["DELETE"] += 1
+        return super().rm_file(path)
+
+
+fsspec.register_implementation("countmem", CountingMemoryFS, clobber=True)
+
+
+# ------------------------------------------------------------------ measuring
+def _reset_peak() -> None:
+    with contextlib.suppress(OSError):
+        Path("/proc/self/clear_refs").write_text("5")  # resets VmHWM to the current RSS (Linux)
+
+
+def _status_kib(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def measure(results: dict, name: str, fn):
+    """Run fn(); record wall seconds, peak RSS (MiB) and requests (memory fs) under results[name]."""
+    REQUESTS.clear()
+    _reset_peak()
+    rss0 = _status_kib("VmRSS")
+    t = time.perf_counter()
+    out = fn()
+    wall = time.perf_counter() - t
+    results[name] = {"s": round(wall, 4), "peak_rss_mib": round(_status_kib("VmHWM") / 1024, 1),
+                     "rss_before_mib": round(rss0 / 1024, 1)}
+    if REQUESTS:
+        results[name]["requests"] = dict(REQUESTS)
+    return out
+
+
+# ------------------------------------------------------------------ synthetic units
+def cheap_unit(rng, n: int):
+    """n random graphs of 2..12 nodes (cheap to write), labels and provenance."""
+    sizes = rng.integers(2, 13, n)
+    n_in = np.minimum(sizes, rng.integers(1, 7, n))
+    ptr = np.concatenate([[0], np.cumsum(sizes)])
+    m = int(ptr[-1])
+    local = np.arange(m) - np.repeat(ptr[:-1], sizes)
+    graphs = CSRGraphs(rng.normal(scale=0.03, size=(m, 3)).astype(np.float32),
+                       (local >= np.repeat(n_in, sizes)).astype(np.uint8),
+                       (local[:, None] + rng.integers(1, 6, (m, 5))) % np.repeat(sizes, sizes)[:, None], ptr, n_in)
+    score = rng.choice([-1.0, -0.5, 0.3, 0.8], n, p=[0.5, 0.2, 0.15, 0.15]).astype(np.float32)
+    labels = {"score": score, "cls": np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2)),
+              "mu_min": rng.uniform(0.1, 1, n), "object_id": rng.integers(0, 88, n), "collision": score == -1,
+              "empty": np.zeros(n, bool), "part": np.full(n, -1)}
+    return GraspArray(rng.normal(size=(n, 17)).astype(np.float32)), {"source": rng.integers(0, 2, n)}, labels, graphs
+
+
+def unit_specs(n_units: int) -> list[UnitSpec]:
+    """n units laid out like GraspNet: scenes x 2 cameras x 256 frames (frames first), canonical order."""
+    out = []
+    for i in range(n_units):
+        scene, rest = divmod(i, 512)
+        camera, frame = divmod(rest, 256)
+        out.append(UnitSpec(scene, ("kinect", "realsense")[camera], frame))
+    return out
+
+
+# ------------------------------------------------------------------ baselines (format 1.0 bookkeeping)
+def baseline_finalize(store: Store) -> int:
+    """Format 1.0's finalize: nine columns + node_ptr of every unit read and concatenated into one table."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    parts = []
+    for u in store.units:
+        c = store.read_columns(u.key, ["scene", "frame", "camera", "object_id", "cls", "score", "mu_min", "source",
+                                       "n_inside"])
+        ptr = store.node_ptr(u.key)
+        parts.append(pa.table({**c, "node_start": ptr[:-1], "num_nodes": np.diff(ptr).astype(np.int16)}))
+    buf = pa.BufferOutputStream()
+    pq.write_table(pa.concat_tables(parts), buf, compression="zstd")
+    return buf.getvalue().size
+
+
+def baseline_open(url: str) -> int:
+    from gtg_data.store.fs import StoreFS
+
+    return len(read_manifest(StoreFS(url)))
+
+
+def baseline_columns(store: Store) -> int:
+    cls = np.concatenate([store.read_columns(u.key, ["cls"])["cls"] for u in store.units])
+    score = np.concatenate([store.read_columns(u.key, ["score"])["score"] for u in store.units])
+    return len(cls) + len(score)
+
+
+# ------------------------------------------------------------------ one file system
+def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int, do_baselines: bool) -> dict:
+    from gtg_data.cli.main import main as cli
+    from gtg_data.loader import GraphStream, LoaderConfig, RebalancedSampler
+
+    res: dict = {"url_kind": url.split("://")[0] if "://" in url else "local", "units": n_units,
+                 "graphs_per_unit": graphs_per_unit}
+    rng = np.random.default_rng(seed)
+    specs = unit_specs(n_units)
+    w = StoreWriter(url, layout=StoreLayout(graph_chunk=64, graph_shard=64 * 64), graph_max_nodes=140)
+    REQUESTS.clear()
+    t = time.perf_counter()
+    for spec in specs:
+        w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+    res["write"] = {"s": round(time.perf_counter() - t, 2), "units_per_s": round(n_units / (time.perf_counter() - t), 1)}
+    if REQUESTS:
+        res["write"]["requests_per_unit"] = {k: round(v / n_units, 1) for k, v in REQUESTS.items()}
+
+    measure(res, "finalize_scratch", lambda: w.finalize(show_progress=False))
+    res["finalize_scratch"]["detail"] = dict(w.last_finalize)
+    n_graphs = n_units * graphs_per_unit
+    res["bookkeeping_bytes"] = {name: w.fs.size_bytes(rel) for name, rel in (
+        ("manifest_records", "manifest"), ("manifest.parquet", "manifest.parquet"), ("index_parts", "index"),
+        ("column_segments", "columns"), ("stats.json", "stats.json"), ("unit_arrays", "units"))}
+    res["bookkeeping_bytes_per_unit"] = {k: round(v / n_units, 1) for k, v in res["bookkeeping_bytes"].items()}
+    res["bookkeeping_bytes_per_graph"] = {k: round(v / n_graphs, 2) for k, v in res["bookkeeping_bytes"].items()}
+    # touch: half rewritten, half relabelled, spread over the store
+    picks = [specs[i] for i in np.linspace(0, n_units - 1, touch).astype(int)]
+
+    def do_touch():
+        for i, spec in enumerate(picks):
+            if i % 2 == 0:
+                w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+            else:
+                labels = cheap_unit(rng, graphs_per_unit)[2]
+                w.write_labels(spec, labels)
+
+    measure(res, f"touch_{touch}_units", do_touch)
+    measure(res, f"finalize_after_{touch}", lambda: w.finalize(show_progress=False))
+    res[f"finalize_after_{touch}"]["detail"] = dict(w.last_finalize)
+    measure(res, "finalize_nothing_changed", lambda: w.finalize(show_progress=False))
+    store = measure(res, "open", lambda: Store(url))
+    res["graphs"] = store.num_graphs
+
+    def info():
+        with contextlib.redirect_stdout(io.StringIO()):
+            return cli(["info", url])
+
+    measure(res, "info", info)
+    try:
+        import gtg_data.cli.verify  # noqa: F401  (issue 12's verb, when present)
+
+        def verify():
+            keys = ",".join(u.key for u in store.units[:: max(1, len(store.units) // 20)])
+            with contextlib.redirect_stdout(io.StringIO()):
+                return cli(["verify", url, "--units", keys])
+
+        measure(res, "verify_sample_20_units", verify)
+    except ImportError:
+        res["verify_sample_20_units"] = "gtg-data verify not available in this checkout"
+    cfg = LoaderConfig(round_cache=False, num_collision=2000, num_low_quality=2000)
+    sampler = measure(res, "sampler_startup", lambda: RebalancedSampler.from_store(store, cfg, seed=0))
+    stream = measure(res, "loader_startup", lambda: GraphStream(store, sampler, cfg))
+    stream.set_epoch(0)
+    measure(res, "first_batch", lambda: next(iter(stream)))
+    if do_baselines:
+        measure(res, "baseline_open", lambda: baseline_open(url))
+        measure(res, "baseline_columns", lambda: baseline_columns(Store(url)))
+        measure(res, "baseline_finalize", lambda: baseline_finalize(Store(url)))
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--units", type=int, default=10_000, help="units of the local-disk store")
+    ap.add_argument("--memory-units", type=int, default=1_000,
+                    help="units of the memory-fs store (fsspec's memory fs lists in O(objects), so keep it smaller)")
+    ap.add_argument("--graphs-per-unit", type=int, default=40)
+    ap.add_argument("--touch", type=int, default=10, help="units rewritten/relabelled before the incremental finalize")
+    ap.add_argument("--fs", default="local,memory", help="comma separated: local, memory")
+    ap.add_argument("--no-baselines", action="store_true", help="skip the format-1.0 baselines")
+    ap.add_argument("--out", default=None, help="folder of the local store (default: a temporary folder, removed)")
+    ap.add_argument("--json", default=None, help="write the results here as JSON")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    results = {"argv": sys.argv[1:]}
+    for kind in args.fs.split(","):
+        if kind == "local":
+            tmp = tempfile.mkdtemp(prefix="gtg_bench_scale_", dir=args.out)
+            try:
+                results["local"] = run_one(str(Path(tmp) / "store.zarr"), args.units, args.graphs_per_unit,
+                                           args.touch, args.seed, not args.no_baselines)
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+        elif kind == "memory":
+            url = f"countmem://gtg-bench-{uuid.uuid4().hex[:8]}/store.zarr"
+            results["memory"] = run_one(url, args.memory_units, args.graphs_per_unit, args.touch, args.seed,
+                                        not args.no_baselines)
+        else:
+            raise SystemExit(f"--fs: unknown file system {kind!r} (local, memory)")
+        print(json.dumps({kind: results[kind]}, indent=1), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
