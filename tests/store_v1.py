@@ -38,7 +38,7 @@ def _classes(cls):
 
 
 def write_v1_store(url, units: dict, layout: StoreLayout, failed=()) -> None:
-    """units: {(scene, camera, frame): (grasps, provenance, labels, graphs)} as tests/test_store.make_unit."""
+    """units: {(scene, camera, frame): (grasps, provenance, labels, graphs)} as gtg_data.testing.graphs.random_unit."""
     fs = StoreFS(url)
     meta = StoreMeta(source={"root": "/data/graspnet", "kind": "real"}, pipeline_config={"graphs": {"k": 5}},
                      layout=layout.__dict__.copy())

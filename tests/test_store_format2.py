@@ -10,7 +10,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from store_v1 import write_v1_store
-from test_store import SMALL, UNITS, fill_store, make_unit
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.cli.main import main
@@ -21,6 +20,11 @@ from gtg_data.store.index import SCORE_BIN_EDGES
 from gtg_data.store.journal import list_changes
 from gtg_data.store.layout import index_part_path
 from gtg_data.store.manifest import read_catalog
+from gtg_data.testing.graphs import STORE_UNITS as UNITS
+from gtg_data.testing.graphs import fill_store, small_layout
+from gtg_data.testing.graphs import random_unit as make_unit
+
+SMALL = small_layout()
 
 
 @pytest.fixture(params=["local", "memory"])
