@@ -10,6 +10,7 @@ finalize redoes the work; every step is idempotent.
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 
 from gtg_data.progress import progress
 from gtg_data.store.journal import clear_changes, list_changes
@@ -18,6 +19,7 @@ from gtg_data.store.manifest import merge, read_catalog, read_entry, read_manife
 from gtg_data.store.meta import now_iso
 
 log = logging.getLogger(__name__)
+READ_THREADS = 16  # concurrent record reads / part checks of a finalize
 
 
 def _complete(fs, entry: dict, max_nodes: int, part_known: bool = False) -> dict:
@@ -52,16 +54,16 @@ def finalize_store(writer, show_progress: bool = True, full: bool = False) -> di
         touched = {**{k: None for k in changes}, **records}
         drop = set(old.column("key").to_pylist()) | set(touched)
     else:
-        touched = {key: read_entry(fs, key) for key in progress(
-            sorted(changes), desc="finalize", unit="unit", disable=None if show_progress else True)}
+        keys = sorted(changes)
+        with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:  # small reads: latency-bound on object stores
+            touched = dict(zip(keys, progress(pool.map(lambda k: read_entry(fs, k), keys), total=len(keys),
+                                              desc="finalize", unit="unit",
+                                              disable=None if show_progress else True)))
         drop = set(touched)
-    entries, pending = [], []
-    for key, e in touched.items():
-        if e is None:
-            if key in changes:
-                pending.append(key)  # in flight, or its writer died before committing: look again next time
-            continue
-        entries.append(_complete(fs, e, max_nodes) if e["status"] == "committed" else e)
+    pending = [k for k, e in touched.items() if e is None and k in changes]  # in flight, or died before committing
+    with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:
+        entries = list(pool.map(lambda e: _complete(fs, e, max_nodes) if e["status"] == "committed" else e,
+                                [e for e in touched.values() if e is not None]))
     table = merge(old, entries, drop)
     write_catalog(fs, table)
     stats = stats_from_catalog(table, max_nodes)
