@@ -2,7 +2,8 @@
 against a PyG DataLoader over the same graphs held in memory as Data objects (a subset, rate extrapolated).
 
 Prints graphs/s of both, their ratio, and peak memory while streaming (tracemalloc of Python allocations
-and the process's max RSS). Usage: python benchmarks/bench_loader.py [--graphs 500000] [--epochs 1]
+and the process's max RSS); then the first-epoch cost of the loader's checksum check (on against off, same
+process, alternating runs) and the throughput of `gtg-data verify` over the store. Usage: python benchmarks/bench_loader.py [--graphs 500000] [--epochs 1]
 """
 
 from __future__ import annotations
@@ -47,6 +48,30 @@ def bench_stream(store, cfg, epochs: int, trace: bool = False) -> tuple[list[flo
     return rates, n, peak / 2**20
 
 
+def bench_checksums(path: Path, cfg, repeats: int) -> tuple[list[float], list[float]]:
+    """First-epoch graphs/s (the round-cache build reads every needed store block) with the loader's checksum
+    check on and off, alternating runs on freshly opened stores (page cache warm for both)."""
+    import dataclasses
+
+    from gtg_data.store import open_store
+
+    on, off = [], []
+    for _ in range(repeats):
+        for flag, out in ((True, on), (False, off)):
+            rates, _, _ = bench_stream(open_store(str(path)), dataclasses.replace(cfg, verify_checksums=flag), 1)
+            out.append(rates[0])
+    return on, off
+
+
+def bench_verify(path: Path, workers: int) -> tuple[float, float]:
+    """`gtg-data verify` of the whole store: MB/s of store bytes checked, seconds."""
+    from gtg_data.store.verify import verify_store
+
+    report = verify_store(str(path), workers=workers, show_progress=False)
+    assert report.ok, [p.line() for v in report.damaged for p in v.problems][:3]
+    return report.mb_per_s, report.seconds
+
+
 def bench_pyg(store, n_graphs: int, batch_size: int) -> float:
     """PyG DataLoader (shuffle) over in-memory Data objects of the first n_graphs graphs; graphs/s of batching."""
     from torch_geometric.data import Data
@@ -79,6 +104,9 @@ def main() -> None:
     ap.add_argument("--pyg-graphs", type=int, default=20_000, help="Data objects of the PyG baseline (default 20000)")
     ap.add_argument("--epochs", type=int, default=3, help="epochs streamed (one redraw round; default 3)")
     ap.add_argument("--batch-size", type=int, default=256)
+    ap.add_argument("--checksum-repeats", type=int, default=3,
+                    help="alternating first-epoch runs with the checksum check on/off (default 3 each)")
+    ap.add_argument("--verify-workers", type=int, default=2, help="threads of the verify measurement (default 2)")
     from benchjson import add_json_arg, write_json
 
     add_json_arg(ap)
@@ -108,6 +136,13 @@ def main() -> None:
               f"a full {cfg.resample_every}-epoch round: "
               f"{cfg.resample_every / (1 / rates[0] + (cfg.resample_every - 1) / rate):,.0f} graphs/s")
         print(f"  peak Python allocations while streaming: {peak:.0f} MiB; max RSS {rss0:.0f} -> {rss1:.0f} MiB")
+        if args.checksum_repeats:
+            on, off = bench_checksums(Path(d) / "bench.zarr", cfg, args.checksum_repeats)
+            print(f"first epoch with the loader's checksum check: {np.median(on):,.0f} graphs/s, without: "
+                  f"{np.median(off):,.0f} graphs/s (medians of {len(on)}); overhead "
+                  f"{100 * (1 - np.median(on) / np.median(off)):.1f} % (target <= 10 %)")
+        mbs, secs = bench_verify(Path(d) / "bench.zarr", args.verify_workers)
+        print(f"gtg-data verify of the whole store ({args.verify_workers} threads): {mbs:.1f} MB/s, {secs:.1f} s")
         pyg = bench_pyg(store, min(args.pyg_graphs, store.num_graphs), args.batch_size)
         print(f"PyG DataLoader over {min(args.pyg_graphs, store.num_graphs)} in-memory Data objects: {pyg:,.0f} graphs/s "
               "(rate extrapolates to any size; the Data list itself needs all graphs in memory)")

@@ -227,7 +227,10 @@ def test_config_change_and_input_checks(tmp_path):
     w, _ = fill_store(url)
     with pytest.raises(StoreError, match="config hash"):
         StoreWriter(url, pipeline_config={"graphs": {"k": 6}})
-    StoreWriter(url, pipeline_config={"graphs": {"k": 6}}, allow_config_change=True)
+    changed = StoreWriter(url, pipeline_config={"graphs": {"k": 6}}, allow_config_change=True)
+    assert Store(url).meta.pipeline_config == {"graphs": {"k": 5}}  # nothing is written before the lock
+    with changed:
+        pass
     assert Store(url).meta.pipeline_config == {"graphs": {"k": 6}}
     grasps, prov, labels, graphs = random_unit(np.random.default_rng(1), 5)
     with pytest.raises(ValueError, match="graphs for 4 candidates"):

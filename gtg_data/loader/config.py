@@ -23,6 +23,9 @@ class LoaderConfig:
     read_threads: int = 2  # background readers of the round-cache build (Blosc decodes without the GIL; 2 cores)
     round_cache: bool = True  # read each redraw round's graphs once into a compact on-disk cache (cache.py)
     cache_dir: str = ""  # parent folder of the round cache ("" = the system temporary folder)
+    # check each store array's files against the manifest crc32c the first time they are read (store
+    # integrity, docs/store.md); False skips the check (a missing listed file is still an error)
+    verify_checksums: bool = True
 
     def __post_init__(self):
         for name in ("resample_every", "read_threads", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):

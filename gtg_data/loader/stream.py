@@ -61,6 +61,8 @@ class GraphStream(torch.utils.data.IterableDataset):
         if world_size is not None and not 0 <= rank < world_size:
             raise ValueError(f"rank {rank} outside [0, world_size={world_size})")
         self.target = target
+        if hasattr(store, "verify"):  # the store checks each array's checksums on first read unless opted out
+            store.verify = bool(self.config.verify_checksums)
         self._y = np.asarray(store.column(target), dtype=np.float32)
         self.epoch = 0
         self._offset = 0  # graphs of this epoch already delivered (resume point)

@@ -45,7 +45,9 @@ class RunSummary:
             f"store: {self.store}",
             f"units: {self.units} in recipe; {len(self.built)} built, {len(self.relabelled)} relabelled, "
             f"{len(self.skipped)} skipped (already committed), {len(self.failures)} failed",
-            f"graphs written this run: {sum(r.num_graphs for r in self.reports)}",
+            f"graphs written this run: {sum(r.num_graphs for r in self.built)}"
+            + (f"; labels rewritten for {sum(r.num_graphs for r in self.relabelled)} stored graphs"
+               if self.relabelled else ""),
         ]
         if self.dataset:
             lines.append("graphs in store per camera and class (" + ", ".join(CLASS_NAMES) + "):")

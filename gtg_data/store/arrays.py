@@ -22,7 +22,7 @@ async def _write_one(zstore, name, data, chunk_rows, shard_rows, layout):
     arr = await zasync.create_array(
         store=zstore, name=name, shape=data.shape, dtype=data.dtype, chunks=(chunk_rows, *tail),
         shards=(shard, *tail), compressors=BloscCodec(cname=layout.codec, clevel=layout.clevel, shuffle=layout.shuffle),
-        overwrite=True,
+        overwrite=True, config={"write_empty_chunks": True},  # every chunk on disk: an absent one is damage
     )
     if n:
         await arr.setitem(Ellipsis, data)

@@ -133,12 +133,12 @@ MANIFEST_FIELDS: dict[str, type | tuple] = {
     "num_graphs": int, "num_nodes": int, "candidate_hash": (str, type(None)), "label_hash": (str, type(None)),
     "config_hashes": dict, "timings": dict, "class_counts": dict, "error": (str, type(None)),
     "traceback": (str, type(None)), "written": str, "relabelled": (str, type(None)), "host": str, "pid": int,
-    "run_id": (str, type(None)), "code_version": str, "extra_columns": dict,
+    "run_id": (str, type(None)), "code_version": str, "extra_columns": dict, "files": dict,
 }
 
 
 # fields added in a MINOR version: absent in older entries, filled with these defaults on load
-OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}}
+OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}, "files": {}}
 
 
 def validate_manifest_entry(entry: dict, source: str) -> dict:

@@ -55,6 +55,8 @@ class _ShardSliceReader:
 
     def __init__(self, root: str, rows: int, shard_rows: int, chunk_rows: int, tail: tuple, dtype, fill):
         self.root, self.rows = root, rows
+        self.where = root  # message prefix naming unit and array (set by Store)
+        self.strict = False  # True: a missing shard file is damage (format >= 1.1 units list their files)
         self.shard_rows, self.chunk_rows, self.tail = shard_rows, chunk_rows, tail
         self.dtype, self.fill = dtype, fill
         self.n_inner = shard_rows // chunk_rows
@@ -67,11 +69,15 @@ class _ShardSliceReader:
     @classmethod
     def for_path(cls, root: str, path: str):
         """The reader of array `path` under local store `root` from its zarr.json, or None (use zarr)."""
+        doc = os.path.join(root, path, "zarr.json")
         try:
-            with open(os.path.join(root, path, "zarr.json"), "rb") as fh:
+            with open(doc, "rb") as fh:
                 d = json.loads(fh.read())
-        except (OSError, ValueError):
-            return None
+        except OSError:
+            return None  # zarr reports the missing array
+        except ValueError as exc:
+            raise StoreError(f"{doc}: array metadata is not valid JSON ({exc}); store damaged, run `gtg-data verify`") \
+                from None
         return cls.from_metadata(d, root, path)
 
     @classmethod
@@ -123,17 +129,23 @@ class _ShardSliceReader:
 
     def _read_shard(self, s: int, lo: int, hi: int, out: np.ndarray) -> None:
         path = f"{self.root}/c/{s}{self.suffix}"
+        damaged = f"{self.where}, file {path}"
         try:
             fd = os.open(path, os.O_RDONLY)
-        except FileNotFoundError:  # shard never written: all fill value, as zarr reads it
-            out[...] = self.fill
+        except FileNotFoundError:
+            if self.strict:
+                raise StoreError(f"{damaged}: shard file is missing (store damaged; run `gtg-data verify`)") from None
+            out[...] = self.fill  # format 1.0: zarr leaves out all-fill shards, read them as the fill value
             return
         try:
             size = os.fstat(fd).st_size
             ilen = 16 * self.n_inner + 4
+            if size < ilen:
+                raise StoreError(f"{damaged}: shard file has {size} bytes, less than its {ilen}-byte index "
+                                 "(store damaged; run `gtg-data verify`)")
             raw = os.pread(fd, ilen, size - ilen)
             if len(raw) != ilen or self._crc(raw[:-4]).to_bytes(4, "little") != raw[-4:]:
-                raise StoreError(f"{path}: shard index checksum mismatch (store damaged?)")
+                raise StoreError(f"{damaged}: shard index checksum mismatch (store damaged; run `gtg-data verify`)")
             index = np.frombuffer(raw, "<u8", count=2 * self.n_inner).reshape(-1, 2)
             c0, c1 = lo // self.chunk_rows, -(-hi // self.chunk_rows)
             ent = index[c0:c1]
@@ -142,8 +154,8 @@ class _ShardSliceReader:
                 f0 = int(ent[present, 0].min())
                 f1 = int((ent[present, 0] + ent[present, 1]).max())
                 buf = os.pread(fd, f1 - f0, f0)
-                if len(buf) != f1 - f0:
-                    raise StoreError(f"{path}: shard file is truncated (store damaged?)")
+                if len(buf) != f1 - f0 or f1 > size - ilen:
+                    raise StoreError(f"{damaged}: shard file is truncated (store damaged; run `gtg-data verify`)")
                 view = memoryview(buf)
         finally:
             os.close(fd)
@@ -152,21 +164,31 @@ class _ShardSliceReader:
             r0, r1 = max(lo, c * cr), min(hi, (c + 1) * cr)
             dst = out[r0 - lo:r1 - lo]
             if not present[j]:
-                dst[...] = self.fill
+                if self.strict:
+                    raise StoreError(f"{damaged}: chunk {c} is missing from the shard (store damaged; run "
+                                     "`gtg-data verify`)")
+                dst[...] = self.fill  # format 1.0: zarr left out chunks equal to the fill value
                 continue
             off, n = int(ent[j, 0]) - f0, int(ent[j, 1])
-            if r1 - r0 == cr:  # whole chunk: decode straight into the output
-                self._blosc.decode(view[off:off + n], out=dst)
-            else:
-                chunk = np.frombuffer(self._blosc.decode(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
-                dst[...] = chunk[r0 - c * cr:r1 - c * cr]
+            try:
+                if r1 - r0 == cr:  # whole chunk: decode straight into the output
+                    self._blosc.decode(view[off:off + n], out=dst)
+                else:
+                    chunk = np.frombuffer(self._blosc.decode(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
+                    dst[...] = chunk[r0 - c * cr:r1 - c * cr]
+            except (RuntimeError, ValueError, TypeError) as exc:
+                raise StoreError(f"{damaged}: chunk {c} does not decode ({exc}); store damaged, run `gtg-data verify`") \
+                    from None
 
 
 class Store:
     """Read access to a store at url (local path or fsspec URL). StoreError if it is no store."""
 
-    def __init__(self, url):
+    def __init__(self, url, verify: bool = True):
+        """verify: check each array's files against the manifest checksums the first time it is read
+        (integrity.py); a listed file that is missing is a StoreError either way."""
         self.url = str(url)
+        self.verify = bool(verify)
         self.fs = StoreFS(url)
         if not self.fs.exists(META_FILE):
             what = "does not exist" if not self.fs.exists() else f"has no {META_FILE}"
@@ -175,6 +197,7 @@ class Store:
         self._arrays: dict[str, zarr.Array] = {}
         self._direct: dict[str, _ShardSliceReader | None] = {}
         self._ptr: dict[str, np.ndarray] = {}
+        self._checked: set[str] = set()
         self.refresh()
 
     def refresh(self) -> None:
@@ -193,6 +216,7 @@ class Store:
         self._arrays.clear()
         self._direct.clear()
         self._ptr.clear()
+        self._checked = set()
 
     # ---------------------------------------------------------------- catalogue
     @property
@@ -225,16 +249,57 @@ class Store:
             try:
                 arr = zarr.open_array(store=self.fs.zarr_store, path=path, mode="r")
             except (FileNotFoundError, KeyError, zarr.errors.NodeTypeValidationError) as exc:
-                raise StoreError(f"{self.url}: array {path} is missing (store damaged?)") from exc
+                raise StoreError(f"{self._where(path)}: array is missing (store damaged; run `gtg-data verify`)") \
+                    from exc
+            except (ValueError, TypeError) as exc:
+                raise StoreError(f"{self._where(path)}, file {path}/zarr.json: unreadable array metadata ({exc}); "
+                                 "store damaged, run `gtg-data verify`") from None
             self._arrays[path] = arr
         return arr
 
+    def _where(self, path: str) -> str:
+        """`unit K, array A` of an array path units/<key>/<group>/<name>."""
+        from gtg_data.store.integrity import array_name, describe
+
+        parts = path.split("/", 2)
+        return describe(parts[1], array_name(parts[2]), None) if len(parts) == 3 else f"{self.url}: {path}"
+
+    def _check_files(self, path: str) -> None:
+        """First read of an array: its files listed in the manifest exist (and, with verify, match their crc32c)."""
+        from gtg_data.store.integrity import array_files, array_name, check_file
+
+        parts = path.split("/", 2)
+        entry = self._manifest.get(parts[1]) if len(parts) == 3 else None
+        if entry is not None:
+            for rel, expected in array_files(entry.get("files") or {}, parts[2]).items():
+                check_file(self.fs, parts[1], rel, expected, verify=self.verify, array=array_name(parts[2]))
+        self._checked.add(path)
+
+    def _strict(self, path: str) -> bool:
+        parts = path.split("/", 2)
+        entry = self._manifest.get(parts[1]) if len(parts) == 3 else None
+        return bool(entry and entry.get("files"))
+
     def _rows(self, path: str, a: int | None, b: int | None) -> np.ndarray:
         """Rows a:b of the array at path: straight from the shard files where the layout allows, else zarr."""
+        if path not in self._checked:
+            self._check_files(path)
         if path not in self._direct:
-            self._direct[path] = _ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
+            reader = _ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
+            if reader is not None:
+                reader.where, reader.strict = self._where(path), self._strict(path)
+            self._direct[path] = reader
         reader = self._direct[path]
-        return reader.read(a, b) if reader is not None else self._array(path)[a:b]
+        if reader is not None:
+            return reader.read(a, b)
+        arr = self._array(path)
+        try:
+            return arr[a:b]
+        except StoreError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any decode failure of a damaged file: one line naming it
+            raise StoreError(f"{self._where(path)}: unreadable ({type(exc).__name__}: {exc}); store damaged, "
+                             "run `gtg-data verify`") from None
 
     def _column_path(self, u: UnitInfo, name: str) -> str:
         base = f"{UNITS_GROUP}/{u.key}"
@@ -258,7 +323,18 @@ class Store:
         """(N+1,) node offsets of a unit (cached: small, and needed for every graph read)."""
         u = self.unit(key)
         if u.key not in self._ptr:
-            self._ptr[u.key] = self._rows(f"{UNITS_GROUP}/{u.key}/graphs/node_ptr", None, None)
+            path = f"{UNITS_GROUP}/{u.key}/graphs/node_ptr"
+            ptr = self._rows(path, None, None)
+            bad = None
+            if len(ptr) != u.num_graphs + 1:
+                bad = f"{len(ptr)} offsets for {u.num_graphs} graphs"
+            elif ptr[0] != 0 or ptr[-1] != u.num_nodes:
+                bad = f"offsets run {ptr[0]}..{ptr[-1]}, the unit has {u.num_nodes} nodes"
+            elif len(ptr) > 1 and (np.diff(ptr) < 0).any():
+                bad = f"offsets decrease at graph {int(np.argmax(np.diff(ptr) < 0))}"
+            if bad:
+                raise StoreError(f"{self._where(path)}, file {path}: {bad} (store damaged; run `gtg-data verify`)")
+            self._ptr[u.key] = ptr
         return self._ptr[u.key]
 
     def read_columns(self, key, names, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
@@ -348,6 +424,8 @@ class Store:
         return self.fs.size_bytes()
 
 
-def open_store(url) -> Store:
-    """Open a store for reading (StoreError if url is no store or of another major format version)."""
-    return Store(url)
+def open_store(url, verify: bool = True) -> Store:
+    """Open a store for reading (StoreError if url is no store or of another major format version).
+
+    verify: check every array's files against the manifest checksums on first read (see Store)."""
+    return Store(url, verify=verify)

@@ -20,11 +20,13 @@ from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store.arrays import content_hash, write_arrays
 from gtg_data.store.fs import StoreFS
+from gtg_data.store.integrity import unit_checksums
 from gtg_data.store.layout import (
     CANDIDATE_COLUMNS,
     FORMAT_NAME,
     FORMAT_VERSION,
     LABEL_COLUMNS,
+    LOCK_FILE,
     META_FILE,
     PROVENANCE_COLUMNS,
     RESERVED_NAMES,
@@ -53,6 +55,13 @@ def _as_dict(obj) -> dict:
 def _class_counts(cls: np.ndarray) -> dict[str, int]:
     counts = np.bincount(np.asarray(cls, np.int64).clip(0), minlength=len(CLASS_NAMES))
     return {name: int(counts[code]) for code, name in CLASS_NAMES.items()}
+
+
+def _gripper_field(gripper):
+    """gtg_meta.json `gripper`: a name or a definition dict (a gripper object is stored as its dict)."""
+    if isinstance(gripper, (str, dict)):
+        return gripper
+    return "evaluator" if gripper is None else to_dict(gripper)
 
 
 def normalize_labels(labels, n: int, source: str = "labels") -> dict[str, np.ndarray]:
@@ -90,6 +99,11 @@ class StoreWriter:
         self._init_args = dict(stale_after_s=stale_after_s, heartbeat_s=heartbeat_s)
         cfg = {} if pipeline_config is None else (
             to_dict(pipeline_config) if dataclasses.is_dataclass(pipeline_config) else dict(pipeline_config))
+        # A changed recipe is recorded only once this writer holds the lock (acquire_lock) or, for a lock-less
+        # writer, at its first write; a new store is created under a short-lived lock. So a writer refused by
+        # the lock leaves the store exactly as it was, and of two writers creating one store the loser is
+        # told who holds the lock.
+        self._meta_dirty = False
         if self.fs.exists(META_FILE):
             self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
             if pipeline_config is not None and config_hash(cfg) != self.meta.config_hash:
@@ -98,27 +112,52 @@ class StoreWriter:
                         f"store {self.url} was written with pipeline config hash {self.meta.config_hash}, this run "
                         f"has {config_hash(cfg)}: write to a new store, or pass allow_config_change=True")
                 self.meta.pipeline_config, self.meta.config_hash = cfg, config_hash(cfg)
-                self._write_meta()
+                self._meta_dirty = True
+            if pipeline_config is not None and gripper is not None:  # label fields follow the labels of this run
+                g = _gripper_field(gripper)
+                if g != self.meta.gripper:
+                    self.meta.gripper = g
+                    self._meta_dirty = True
         else:
-            if not self.fs.is_empty_or_missing():
+            if not self.fs.is_empty_or_missing() and not self.fs.exists(LOCK_FILE):
                 raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}); refusing to write into it")
+            # empty, missing, or being created right now by a writer that holds its lock (acquire_lock decides)
             src = dict(source or {"root": "", "kind": "unknown"})
             src = {"root": str(src.get("root", "")), "kind": src.get("kind", "unknown")}
             self.meta = StoreMeta(
-                source=src, pipeline_config=cfg, config_hash=config_hash(cfg),
-                gripper=gripper if isinstance(gripper, (str, dict)) else (
-                    "evaluator" if gripper is None else to_dict(gripper)),
+                source=src, pipeline_config=cfg, config_hash=config_hash(cfg), gripper=_gripper_field(gripper),
                 layout=dataclasses.asdict(layout or StoreLayout()),
                 graph={"k": int(graph_k), "max_nodes": int(graph_max_nodes)},
             )
-            root = zarr.open_group(store=self.fs.zarr_store, mode="a")
-            root.attrs.update({"gtg_format": FORMAT_NAME, "format_version": FORMAT_VERSION})
-            zarr.open_group(store=self.fs.zarr_store, path=UNITS_GROUP, mode="a")
-            self._write_meta()
+            self._lock.acquire(heartbeat=False)
+            try:
+                self._create_store()
+            finally:
+                self._lock.release()
         if layout is not None and dataclasses.asdict(layout) != self.meta.layout:
             log.warning("store %s keeps its recorded layout %s; the requested layout %s is ignored",
                         self.url, self.meta.layout, dataclasses.asdict(layout))
         self.layout = self.meta.store_layout
+
+    def _create_store(self) -> None:
+        """Write the root group and gtg_meta.json of a new store (the caller holds the lock)."""
+        if self.fs.exists(META_FILE):  # created by another writer between the check and the lock
+            self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
+            return
+        leftovers = sorted(set(self.fs.listdir("")) - {LOCK_FILE, "zarr.json", UNITS_GROUP})
+        if leftovers:
+            raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}, holds "
+                             f"{leftovers[:3]}); refusing to write into it")
+        root = zarr.open_group(store=self.fs.zarr_store, mode="a")
+        root.attrs.update({"gtg_format": FORMAT_NAME, "format_version": FORMAT_VERSION})
+        zarr.open_group(store=self.fs.zarr_store, path=UNITS_GROUP, mode="a")
+        self._write_meta()
+
+    def _flush_pending(self) -> None:
+        """Record a changed recipe / gripper (after the lock, or at a lock-less writer's first write)."""
+        if self._meta_dirty:
+            self._write_meta()
+            self._meta_dirty = False
 
     # ---------------------------------------------------------------- pickling for dask tasks
     def __reduce__(self):
@@ -129,6 +168,11 @@ class StoreWriter:
         """Take lock.json for this run (StoreError if a live run holds it; a stale lock is taken over)."""
         info = self._lock.acquire(heartbeat=heartbeat)
         self.run_id = self._lock.run_id
+        try:
+            self._flush_pending()
+        except BaseException:
+            self._lock.release()
+            raise
         return info
 
     def release_lock(self) -> None:
@@ -145,6 +189,7 @@ class StoreWriter:
         self.release_lock()
 
     def _check_run(self):
+        self._flush_pending()
         if self.run_id is None:
             return
         held = read_lock(self.fs)
@@ -162,7 +207,7 @@ class StoreWriter:
             "candidate_hash": None, "label_hash": None, "config_hashes": {}, "timings": {},
             "class_counts": _class_counts(np.zeros(0)), "error": None, "traceback": None, "written": now_iso(),
             "relabelled": None, "host": socket.gethostname(), "pid": os.getpid(), "run_id": self.run_id,
-            "code_version": gtg_data.__version__, "extra_columns": {},
+            "code_version": gtg_data.__version__, "extra_columns": {}, "files": {},
         }
         entry.update(fields)
         return entry
@@ -217,11 +262,13 @@ class StoreWriter:
         specs += [(f"{base}/candidates/{name}", a, lay.graph_chunk, lay.graph_shard) for name, a in cand_arrays.items()]
         write_arrays(self.fs.zarr_store, specs, lay)
         label_hash = self._write_labels(key, lab)
+        files = unit_checksums(self.fs, key)  # what readers and `gtg-data verify` check the unit against
         entry = self._entry(
             spec, "committed", num_graphs=n, num_nodes=int(graphs.node_ptr[-1]),
             candidate_hash=content_hash({**graph_arrays, **{f"c_{k}": v for k, v in cand_arrays.items()}}),
             label_hash=label_hash, config_hashes=dict(config_hashes or {}), extra_columns=extras,
             timings={k: float(v) for k, v in (timings or {}).items()}, class_counts=_class_counts(lab["cls"]),
+            files=files,
         )
         self.fs.write_json(manifest_path(key), entry)  # the commit
         return entry
@@ -274,7 +321,9 @@ class StoreWriter:
         self._check_run()
         old = entry["label_hash"]
         new = self._write_labels(key, lab)
-        entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id)
+        files = unit_checksums(self.fs, key, skip_prefixes=(f"labels/{old}/",) if old and old != new else ())
+        entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id,
+                     files=files)
         if config_hashes:
             entry["config_hashes"] = {**entry["config_hashes"], **config_hashes}
         self.fs.write_json(manifest_path(key), entry)  # the commit
@@ -282,14 +331,18 @@ class StoreWriter:
             self.fs.delete(f"{self._unit_group(key)}/labels/{old}")
         return entry
 
-    def write_failure(self, unit, error, traceback: str | None = None, timings: dict | None = None) -> dict:
-        """Record a failed unit (status "failed", error text and traceback); its data, if any, is removed."""
+    def write_failure(self, unit, error, traceback: str | None = None, timings: dict | None = None,
+                      keep_data: bool = False) -> dict:
+        """Record a failed unit (status "failed", error text and traceback); its data, if any, is removed
+        (kept with keep_data, e.g. a unit marked damaged by `gtg-data verify`; the next build replaces it)."""
         spec = UnitSpec.parse(unit)
         if isinstance(error, BaseException) and traceback is None:
             traceback = "".join(tb_module.format_exception(type(error), error, error.__traceback__))
         text = f"{type(error).__name__}: {error}" if isinstance(error, BaseException) else str(error)
+        self._check_run()
         self.fs.delete(manifest_path(spec.key))
-        self.fs.delete(self._unit_group(spec.key))
+        if not keep_data:
+            self.fs.delete(self._unit_group(spec.key))
         entry = self._entry(spec, "failed", error=text, traceback=traceback,
                             timings={k: float(v) for k, v in (timings or {}).items()})
         self.fs.write_json(manifest_path(spec.key), entry)
@@ -309,6 +362,7 @@ class StoreWriter:
         from gtg_data.store.index import build_index, build_stats, write_index
         from gtg_data.store.reader import Store
 
+        self._check_run()
         store = Store(self.url)
         table = build_index(store, show_progress=show_progress)
         write_index(self.fs, table)

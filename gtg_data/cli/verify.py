@@ -1,0 +1,52 @@
+"""`gtg-data verify STORE`: recompute every unit's checksums and invariants against the manifest."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "verify", help="check a store's files, checksums and invariants against its manifest",
+        description="Check every committed unit of a gtg-data store (or --units): each file listed in its manifest "
+                    "entry exists with its size and crc32c, the decoded arrays give the recorded content hashes "
+                    "and row counts, the CSR invariants hold (node_ptr, n_inside, node_region, neighbour "
+                    "indices) and the class counts match; then index.parquet and stats.json against the manifest. "
+                    "Prints a verdict per unit; exit status 1 when anything is damaged, each finding naming "
+                    "unit, array and file. --mark-damaged records the damaged units as failed, so the next "
+                    "`gtg-data run` rebuilds exactly those.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("store", help="store path or fsspec URL")
+    p.add_argument("--units", help="only these unit keys, comma separated (e.g. s0000_kinect_f0000,s0001_kinect_f0000)")
+    p.add_argument("--workers", type=int, default=0, help="parallel dask threads (0 = CPU cores)")
+    p.add_argument("--scheduler", help="address of an existing dask scheduler (tcp://HOST:8786): verify there")
+    p.add_argument("--mark-damaged", action="store_true",
+                   help="record damaged units as failed in the manifest (takes the writer lock)")
+    p.add_argument("--quiet", action="store_true", help="print only damaged units and the summary")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from gtg_data.store.verify import mark_damaged, verify_store
+
+    units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
+    report = verify_store(args.store, units=units, workers=args.workers, scheduler=args.scheduler)
+    for v in report.verdicts:
+        if v.ok:
+            if not args.quiet:
+                note = "  (format 1.0 unit: content hashes only, no file checksums)" if v.legacy else ""
+                print(f"ok       {v.key}  {v.files_checked} files, {v.bytes_checked / 1e6:.2f} MB{note}")
+        else:
+            print(f"DAMAGED  {v.key}")
+            for p in v.problems:
+                print(f"  {p.line()}")
+    for p in report.store_problems:
+        print(f"DAMAGED  {p.line()}")
+    print(f"verified {len(report.verdicts)} unit(s), {report.bytes_checked / 1e6:.1f} MB in {report.seconds:.1f} s "
+          f"({report.mb_per_s:.1f} MB/s): {len(report.damaged)} damaged unit(s), "
+          f"{len(report.store_problems)} store-level problem(s)")
+    if args.mark_damaged and report.damaged:
+        keys = mark_damaged(args.store, report)
+        print(f"marked {len(keys)} unit(s) damaged (failed in the manifest): the next `gtg-data run` rebuilds them")
+    return 0 if report.ok else 1

@@ -1,0 +1,284 @@
+"""`gtg-data verify`: check a whole store against its manifest, unit by unit (dask), and mark damaged units.
+
+Per committed unit: every file listed in the manifest entry (`files`, format 1.1) exists with its size and
+crc32c; every array decodes, has the unit's row count, and the decoded candidate/graph and label arrays give
+the entry's content hashes (`candidate_hash`, `label_hash`: this also covers 1.0 units, which list no
+files); the CSR invariants hold (node_ptr starts at 0, never decreases, ends at the node count; n_inside
+within each graph; node_region 0 for the first n_inside nodes and 1 after; neighbour indices inside their
+graph); class counts equal the entry's. Per store: index.parquet holds one row per committed graph and
+stats.json agrees with the manifest. `mark_damaged` turns damaged units into failed manifest entries, so
+the next `gtg-data run` rebuilds exactly those.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from time import perf_counter
+
+import numpy as np
+
+from gtg_data.errors import GtgDataError, StoreError
+from gtg_data.label_classes import CLASS_NAMES
+from gtg_data.store.arrays import content_hash
+from gtg_data.store.integrity import array_name, check_file, describe
+from gtg_data.store.layout import CANDIDATE_COLUMNS, INDEX_FILE, LABEL_COLUMNS, STATS_FILE, UNITS_GROUP
+
+DAMAGED_PREFIX = "damaged (gtg-data verify): "  # error text of a unit marked damaged
+
+
+@dataclass
+class Problem:
+    """One finding: where (unit, array, file) and what is wrong."""
+
+    unit: str | None
+    what: str
+    array: str | None = None
+    file: str | None = None
+
+    def line(self) -> str:
+        where = describe(self.unit, self.array, self.file) if self.unit else "store"
+        return f"{where}: {self.what}"
+
+
+@dataclass
+class UnitVerdict:
+    key: str
+    problems: list[Problem] = field(default_factory=list)
+    bytes_checked: int = 0  # bytes of the unit's files read and checksummed
+    files_checked: int = 0
+    legacy: bool = False  # format 1.0 unit: no file checksums, content hashes only
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+@dataclass
+class VerifyReport:
+    url: str
+    verdicts: list[UnitVerdict]
+    store_problems: list[Problem]
+    seconds: float
+
+    @property
+    def ok(self) -> bool:
+        return not self.store_problems and all(v.ok for v in self.verdicts)
+
+    @property
+    def damaged(self) -> list[UnitVerdict]:
+        return [v for v in self.verdicts if not v.ok]
+
+    @property
+    def bytes_checked(self) -> int:
+        return sum(v.bytes_checked for v in self.verdicts)
+
+    @property
+    def mb_per_s(self) -> float:
+        return self.bytes_checked / 1e6 / self.seconds if self.seconds > 0 else 0.0
+
+
+@functools.lru_cache(maxsize=4)
+def _store(url: str):
+    """One reader per process and store (tasks in threads share it; dask workers open their own)."""
+    from gtg_data.store.reader import Store
+
+    return Store(url, verify=False)  # files are checked here, explicitly, once
+
+
+def verify_unit(url: str, key: str) -> UnitVerdict:
+    """All checks of one committed unit (module docstring); never raises for damage, records it."""
+    store = _store(url)
+    entry = store.manifest()[key]
+    v = UnitVerdict(key, legacy=not entry.get("files"))
+    for rel, expected in sorted((entry.get("files") or {}).items()):
+        try:
+            v.bytes_checked += check_file(store.fs, key, rel, expected, verify=True)
+            v.files_checked += 1
+        except StoreError as exc:
+            v.problems.append(Problem(key, str(exc).split(": ", 1)[-1], _array_of(rel), f"{UNITS_GROUP}/{key}/{rel}"))
+    if v.problems:  # the decoded checks below would only repeat the damage of these files
+        return v
+    _check_content(store, entry, v)
+    return v
+
+
+def _array_of(rel: str) -> str:
+    return array_name(rel.split("/c/", 1)[0] if "/c/" in rel else rel.rsplit("/", 1)[0])
+
+
+def _check_content(store, entry: dict, v: UnitVerdict) -> None:
+    key, n, m = entry["key"], int(entry["num_graphs"]), int(entry["num_nodes"])
+    base = f"{UNITS_GROUP}/{key}"
+    lab_base = f"{base}/labels/{entry['label_hash']}"
+    names = {
+        **{f"graphs/{a}": f"{base}/graphs/{a}" for a in ("node_xyz", "node_region", "nbr", "node_ptr", "n_inside")},
+        **{f"candidates/{c}": f"{base}/candidates/{c}"
+           for c in ("grasp", *CANDIDATE_COLUMNS, *sorted(entry.get("extra_columns") or {}))},
+        **{f"labels/{c}": f"{lab_base}/{c}" for c in LABEL_COLUMNS},
+    }
+    arrays = {}
+    for name, path in names.items():
+        try:
+            arrays[name] = store._rows(path, None, None)
+        except (StoreError, GtgDataError, OSError) as exc:
+            v.problems.append(Problem(key, f"does not read: {exc}", name))
+        except Exception as exc:  # noqa: BLE001 - a damaged file can fail inside zarr in many ways
+            v.problems.append(Problem(key, f"does not read: {type(exc).__name__}: {exc}", name))
+    if v.problems:
+        return
+    rows = {name: len(a) for name, a in arrays.items()}
+    for name, r in rows.items():
+        want = m if name in ("graphs/node_xyz", "graphs/node_region", "graphs/nbr") else (
+            n + 1 if name == "graphs/node_ptr" else n)
+        if r != want:
+            v.problems.append(Problem(key, f"{r} rows, the manifest implies {want}", name))
+    if v.problems:
+        return
+    graph = {a.split("/", 1)[1]: arrays[a] for a in arrays if a.startswith("graphs/")}
+    cand = {f"c_{a.split('/', 1)[1]}": arrays[a] for a in arrays if a.startswith("candidates/")}
+    labels = {a.split("/", 1)[1]: arrays[a] for a in arrays if a.startswith("labels/")}
+    if content_hash({**graph, **cand}) != entry["candidate_hash"]:
+        v.problems.append(Problem(key, "decoded graph and candidate arrays do not give the manifest's candidate_hash "
+                                       f"{entry['candidate_hash']}", "graphs+candidates"))
+    if content_hash(labels) != entry["label_hash"]:
+        v.problems.append(Problem(key, f"decoded label arrays do not give the manifest's label_hash "
+                                       f"{entry['label_hash']}", "labels"))
+    v.problems.extend(csr_problems(key, graph, int(store.meta.graph["k"])))
+    cls = labels["cls"].astype(np.int64)
+    if n and (cls.min() < 0 or cls.max() >= len(CLASS_NAMES)):
+        v.problems.append(Problem(key, f"class codes outside 0..{len(CLASS_NAMES) - 1}", "labels/cls"))
+    else:
+        counts = np.bincount(cls, minlength=len(CLASS_NAMES))
+        got = {name: int(counts[code]) for code, name in CLASS_NAMES.items()}
+        if got != entry["class_counts"]:
+            v.problems.append(Problem(key, f"class counts {got} differ from the manifest's {entry['class_counts']}",
+                                      "labels/cls"))
+
+
+def csr_problems(key: str, g: dict[str, np.ndarray], k: int) -> list[Problem]:
+    """The CSR invariants of one unit's graph arrays (vectorised)."""
+    out = []
+    ptr, n_in, region, nbr = g["node_ptr"].astype(np.int64), g["n_inside"].astype(np.int64), g["node_region"], g["nbr"]
+    m = len(region)
+    if len(ptr) == 0 or ptr[0] != 0 or ptr[-1] != m:
+        return [Problem(key, f"node_ptr must run from 0 to the node count {m}", "graphs/node_ptr")]
+    sizes = np.diff(ptr)
+    if (sizes < 0).any():
+        return [Problem(key, f"node_ptr decreases at graph {int(np.argmax(sizes < 0))}", "graphs/node_ptr")]
+    if ((n_in < 0) | (n_in > sizes)).any():
+        out.append(Problem(key, f"n_inside outside 0..nodes at graph {int(np.argmax((n_in < 0) | (n_in > sizes)))}",
+                           "graphs/n_inside"))
+        return out
+    if nbr.ndim != 2 or nbr.shape[1] != k:
+        out.append(Problem(key, f"nbr has shape {nbr.shape}, expected (M, {k})", "graphs/nbr"))
+        return out
+    local = np.arange(m) - np.repeat(ptr[:-1], sizes)
+    if not np.array_equal(region, (local >= np.repeat(n_in, sizes)).astype(region.dtype)):
+        bad = int(np.argmax(region != (local >= np.repeat(n_in, sizes))))
+        out.append(Problem(key, f"node_region disagrees with n_inside at node {bad}", "graphs/node_region"))
+    over = nbr.astype(np.int64) >= np.repeat(sizes, sizes)[:, None]  # each node's graph size
+    if over.any():
+        node = int(np.argmax(over.any(1)))
+        out.append(Problem(key, f"neighbour index out of its graph at node {node}", "graphs/nbr"))
+    return out
+
+
+def store_problems(store) -> list[Problem]:
+    """index.parquet and stats.json against the manifest (stale or damaged derived files)."""
+    out = []
+    committed = [e for e in store.manifest().values() if e["status"] == "committed"]
+    graphs = sum(int(e["num_graphs"]) for e in committed)
+    if store.fs.exists(INDEX_FILE):
+        try:
+            rows = store.index().num_rows
+            if rows != graphs:
+                out.append(Problem(None, f"{INDEX_FILE} has {rows} rows, the committed units hold {graphs} graphs "
+                                         "(stale or damaged: `gtg-data run` finalizes it again)", file=INDEX_FILE))
+        except Exception as exc:  # noqa: BLE001 - any unreadable Parquet file
+            out.append(Problem(None, f"{INDEX_FILE} is unreadable: {type(exc).__name__}: {exc}", file=INDEX_FILE))
+    if store.fs.exists(STATS_FILE):
+        try:
+            stats = store.stats()
+            want = {name: sum(int(e["class_counts"][name]) for e in committed) for name in CLASS_NAMES.values()}
+            if stats["graphs"] != graphs or stats["units"]["committed"] != len(committed):
+                out.append(Problem(None, f"{STATS_FILE} counts {stats['graphs']} graphs in {stats['units']['committed']}"
+                                         f" units, the manifest {graphs} in {len(committed)}", file=STATS_FILE))
+            elif {k: int(v) for k, v in stats["class_counts"]["all"].items()} != want:
+                out.append(Problem(None, f"{STATS_FILE} class counts {stats['class_counts']['all']} differ from the "
+                                         f"manifest's {want}", file=STATS_FILE))
+        except Exception as exc:  # noqa: BLE001 - malformed JSON or fields
+            out.append(Problem(None, f"{STATS_FILE} is unreadable: {type(exc).__name__}: {exc}", file=STATS_FILE))
+    return out
+
+
+def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None = None,
+                 show_progress: bool | None = None) -> VerifyReport:
+    """Verify the committed units (all, or the keys in `units`) with dask: threads in this process (Blosc,
+    crc32c and sha256 release the GIL), or the tasks of an existing scheduler (`scheduler` address)."""
+    import os
+
+    from gtg_data.progress import progress
+    from gtg_data.store.layout import UnitSpec
+
+    url = str(url)
+    _store.cache_clear()
+    store = _store(url)
+    committed = [u.key for u in store.units]
+    if units:
+        wanted = [UnitSpec.parse(u).key for u in units]
+        missing = [k for k in wanted if k not in set(committed)]
+        if missing:
+            raise StoreError(f"{url}: unit(s) {missing[:5]} are not committed in this store")
+        keys = wanted
+    else:
+        keys = committed
+    t0 = perf_counter()
+    bar = progress(total=len(keys), desc="verify", unit="unit",
+                   disable=None if show_progress is None else not show_progress)
+    verdicts: dict[str, UnitVerdict] = {}
+    try:
+        if scheduler:
+            from gtg_data.cluster import dask_client
+
+            with dask_client(scheduler=scheduler) as client:
+                from distributed import as_completed
+
+                futs = client.map(verify_unit, [url] * len(keys), keys, pure=False)
+                for fut in as_completed(futs):
+                    r = fut.result()
+                    verdicts[r.key] = r
+                    bar.update(1)
+        else:
+            import dask
+            from dask.callbacks import Callback
+
+            class _Bar(Callback):
+                def _posttask(self, key, result, dsk, state, worker_id):
+                    bar.update(1)
+
+            tasks = [dask.delayed(verify_unit, pure=False)(url, k, dask_key_name=f"verify-{k}") for k in keys]
+            n = int(workers) or (os.cpu_count() or 1)
+            with _Bar():
+                for r in dask.compute(*tasks, scheduler="threads", num_workers=n):
+                    verdicts[r.key] = r
+    finally:
+        bar.close()
+    found = store_problems(store)
+    return VerifyReport(url, [verdicts[k] for k in keys], found, perf_counter() - t0)
+
+
+def mark_damaged(url: str, report: VerifyReport) -> list[str]:
+    """Record every damaged unit of `report` as a failed manifest entry (the lock is held meanwhile), so the
+    next `gtg-data run` rebuilds exactly those; readers stop seeing them at once. Returns their keys."""
+    from gtg_data.store.writer import StoreWriter
+
+    damaged = report.damaged
+    if not damaged:
+        return []
+    writer = StoreWriter(url)
+    with writer:
+        for v in damaged:
+            writer.write_failure(v.key, DAMAGED_PREFIX + "; ".join(p.line() for p in v.problems[:3]),
+                                 traceback=None, keep_data=True)
+    return [v.key for v in damaged]

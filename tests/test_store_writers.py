@@ -1,0 +1,62 @@
+"""Writer safety: a refused writer writes nothing, concurrent creators get the lock message, label fields of
+gtg_meta.json follow the labels, and a relabel-only run does not claim to have written graphs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gtg_data.errors import StoreError
+from gtg_data.pipeline.summary import RunSummary
+from gtg_data.pipeline.tasks import UnitReport
+from gtg_data.store import StoreWriter
+from gtg_data.store.fs import StoreFS
+from gtg_data.store.lock import StoreLock
+
+
+def test_refused_writer_writes_nothing(tmp_path):
+    url = tmp_path / "s.zarr"
+    holder = StoreWriter(url, pipeline_config={"seed": 0}, gripper="evaluator")
+    holder.acquire_lock(heartbeat=False)
+    before = (url / "gtg_meta.json").read_bytes()
+    intruder = StoreWriter(url, pipeline_config={"seed": 1}, gripper="baseline", allow_config_change=True)
+    with pytest.raises(StoreError, match="locked by a live writer"):
+        intruder.acquire_lock(heartbeat=False)
+    assert (url / "gtg_meta.json").read_bytes() == before  # neither its config hash nor its gripper
+    holder.release_lock()
+    meta = json.loads((url / "gtg_meta.json").read_text())
+    assert meta["pipeline_config"] == {"seed": 0} and meta["gripper"] == "evaluator"
+
+
+def test_second_creator_is_told_who_holds_the_lock(tmp_path):
+    url = tmp_path / "new.zarr"
+    creator = StoreLock(StoreFS(str(url)), "creator-run")
+    creator.acquire(heartbeat=False)  # a writer in the middle of creating the store: only lock.json exists
+    try:
+        with pytest.raises(StoreError, match="locked by a live writer: run creator-run"):
+            StoreWriter(url, pipeline_config={"seed": 0})
+    finally:
+        creator.release()
+    StoreWriter(url, pipeline_config={"seed": 0})  # once released, creating works
+    assert (url / "gtg_meta.json").is_file() and not (url / "lock.json").exists()
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("mine")
+    with pytest.raises(StoreError, match="not a gtg-data store"):
+        StoreWriter(tmp_path / "junk")
+
+
+def test_label_fields_follow_the_labels(tmp_path):
+    url = tmp_path / "s.zarr"
+    StoreWriter(url, pipeline_config={"label": "a"}, gripper="evaluator")
+    relabel = StoreWriter(url, pipeline_config={"label": "b"}, gripper="baseline", allow_config_change=True)
+    with relabel:
+        pass
+    meta = json.loads((url / "gtg_meta.json").read_text())
+    assert meta["gripper"] == "baseline" and meta["pipeline_config"] == {"label": "b"}
+
+
+def test_relabel_only_summary_writes_no_graphs():
+    r = UnitReport("s0000_kinect_f0000", 0, "kinect", 0, "relabelled", 2047, (2000, 40, 7), {"labels": 1.0})
+    text = RunSummary(store="x", units=1, reports=[r]).format()
+    assert "graphs written this run: 0; labels rewritten for 2047 stored graphs" in text
