@@ -63,11 +63,11 @@ def bench_checksums(path: Path, cfg, repeats: int) -> tuple[list[float], list[fl
     return on, off
 
 
-def bench_verify(path: Path, workers: int) -> tuple[float, float]:
-    """`gtg-data verify` of the whole store: MB/s of store bytes checked, seconds."""
+def bench_verify(path: Path, workers: int, deep: bool = False) -> tuple[float, float]:
+    """`gtg-data verify [--deep]` of the whole store: MB/s of store bytes checked, seconds."""
     from gtg_data.store.verify import verify_store
 
-    report = verify_store(str(path), workers=workers, show_progress=False)
+    report = verify_store(str(path), workers=workers, show_progress=False, deep=deep)
     assert report.ok, [p.line() for v in report.damaged for p in v.problems][:3]
     return report.mb_per_s, report.seconds
 
@@ -141,8 +141,10 @@ def main() -> None:
             print(f"first epoch with the loader's checksum check: {np.median(on):,.0f} graphs/s, without: "
                   f"{np.median(off):,.0f} graphs/s (medians of {len(on)}); overhead "
                   f"{100 * (1 - np.median(on) / np.median(off)):.1f} % (target <= 10 %)")
-        mbs, secs = bench_verify(Path(d) / "bench.zarr", args.verify_workers)
-        print(f"gtg-data verify of the whole store ({args.verify_workers} threads): {mbs:.1f} MB/s, {secs:.1f} s")
+        for deep in (False, True):
+            mbs, secs = bench_verify(Path(d) / "bench.zarr", args.verify_workers, deep)
+            print(f"gtg-data verify{' --deep' if deep else ''} of the whole store ({args.verify_workers} threads): "
+                  f"{mbs:.1f} MB/s of store files, {secs:.1f} s")
         pyg = bench_pyg(store, min(args.pyg_graphs, store.num_graphs), args.batch_size)
         print(f"PyG DataLoader over {min(args.pyg_graphs, store.num_graphs)} in-memory Data objects: {pyg:,.0f} graphs/s "
               "(rate extrapolates to any size; the Data list itself needs all graphs in memory)")

@@ -212,3 +212,21 @@ def test_loader_verifies_on_first_read_with_opt_out(store_url):
         list(GraphStream(open_store(store_url), config=cfg))
     off = GraphStream(open_store(store_url), config=LoaderConfig(**{**cfg.__dict__, "verify_checksums": False}))
     assert not off.store.verify
+
+
+def test_deep_recomputes_content_hashes_of_checksummed_units(store_url):
+    from gtg_data.store.fs import StoreFS
+    from gtg_data.store.integrity import unit_checksums
+
+    key = "s0001_kinect_f0000"
+    arr = zarr.open_array(store=zarr.storage.LocalStore(store_url), path=f"units/{key}/candidates/grasp", mode="r+")
+    g = arr[:]
+    g[0, 1] += 0.5
+    arr[:] = g
+    entry_path = Path(store_url) / "manifest" / f"{key}.json"
+    entry = json.loads(entry_path.read_text())
+    entry["files"] = unit_checksums(StoreFS(store_url), key)  # files consistent with the altered data
+    entry_path.write_text(json.dumps(entry))
+    assert verify_store(store_url, show_progress=False).ok
+    deep = verify_store(store_url, show_progress=False, deep=True)
+    assert [v.key for v in deep.damaged] == [key] and deep.damaged[0].problems[0].array == "graphs+candidates"

@@ -16,6 +16,10 @@ def register(subparsers) -> None:
     )
     p.add_argument("recipe", help="recipe TOML, e.g. pipelines/graspnet-gtg2.toml")
     p.add_argument("--root", help="GraspNet root (overrides the recipe's `root`)")
+    p.add_argument("--synth-out", metavar="DIR",
+                   help="synthesize the recipe's [synth] scenes into DIR (new, empty, or written by gtg-data synth) "
+                        "and read them as the root; synthesis never writes into a --root")
+    p.add_argument("--no-synth", action="store_true", help="ignore the recipe's [synth] table and read --root as it is")
     p.add_argument("--store", help="output store path or zarr/fsspec URL (overrides the recipe's `store`)")
     p.add_argument("--scenes", help="scene ids, e.g. 0-99 or 0-9,20 (overrides [load].scenes)")
     p.add_argument("--cameras", help="cameras, e.g. kinect,realsense (overrides [load].cameras)")
@@ -34,7 +38,8 @@ def run(args) -> int:
 
     cfg = with_overrides(load_recipe(args.recipe), root=args.root, store=args.store, scenes=args.scenes,
                          cameras=args.cameras, frames=args.frames, workers=args.workers,
-                         scheduler=args.scheduler, gripper=args.gripper)
+                         scheduler=args.scheduler, gripper=args.gripper, synth_out=args.synth_out,
+                         no_synth=args.no_synth)
     summary = run_pipeline(cfg, force=args.force)
     print(summary.format())
     return 0 if summary.ok else 1

@@ -9,9 +9,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "verify", help="check a store's files, checksums and invariants against its manifest",
         description="Check every committed unit of a gtg-data store (or --units): each file listed in its manifest "
-                    "entry exists with its size and crc32c, the decoded arrays give the recorded content hashes "
-                    "and row counts, the CSR invariants hold (node_ptr, n_inside, node_region, neighbour "
-                    "indices) and the class counts match; then index.parquet and stats.json against the manifest. "
+                    "entry exists with its size and crc32c, the arrays decode with the recorded row counts (and "
+                    "give the recorded sha256 content hashes: always for format 1.0 units, with --deep for all), "
+                    "the CSR invariants hold (node_ptr, n_inside, node_region, neighbour indices) and the class counts match; then index.parquet and stats.json against the manifest. "
                     "Prints a verdict per unit; exit status 1 when anything is damaged, each finding naming "
                     "unit, array and file. --mark-damaged records the damaged units as failed, so the next "
                     "`gtg-data run` rebuilds exactly those.",
@@ -23,6 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", help="address of an existing dask scheduler (tcp://HOST:8786): verify there")
     p.add_argument("--mark-damaged", action="store_true",
                    help="record damaged units as failed in the manifest (takes the writer lock)")
+    p.add_argument("--deep", action="store_true",
+                   help="also recompute the sha256 content hashes of units that have file checksums (slower)")
     p.add_argument("--quiet", action="store_true", help="print only damaged units and the summary")
     p.set_defaults(func=run)
 
@@ -31,7 +33,7 @@ def run(args) -> int:
     from gtg_data.store.verify import mark_damaged, verify_store
 
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
-    report = verify_store(args.store, units=units, workers=args.workers, scheduler=args.scheduler)
+    report = verify_store(args.store, units=units, workers=args.workers, scheduler=args.scheduler, deep=args.deep)
     for v in report.verdicts:
         if v.ok:
             if not args.quiet:

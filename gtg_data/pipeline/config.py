@@ -91,7 +91,10 @@ class RunConfig:
 class SynthStageConfig:
     """Optional [synth] table: synthesize a GraspNet-layout root before building (the demo)."""
 
-    enabled: bool = False  # write synthetic scenes into `root` first (skipped for scenes already there)
+    enabled: bool = False  # synthesize scenes into `out` first (skipped for scenes already there), then read them
+    # the folder synthesis writes into and the run then reads as its root: it must be new, empty or written
+    # by gtg-data synth (no stage writes into a root of other data); CLI --synth-out sets it
+    out: str = ""
     num_scenes: int = 3  # scenes 0..num_scenes-1
     frames: int = 1  # frames per camera
     seed: int = 0  # synthesis seed (independent of the recipe seed)
@@ -217,8 +220,11 @@ def load_recipe(path: str | Path) -> PipelineConfig:
 
 
 def with_overrides(cfg: PipelineConfig, *, root=None, store=None, scenes=None, cameras=None, frames=None,
-                   workers=None, scheduler=None, gripper=None) -> PipelineConfig:
-    """A copy of `cfg` with the flags of `gtg-data run` / `demo` applied (None = keep the recipe's value)."""
+                   workers=None, scheduler=None, gripper=None, synth_out=None,
+                   no_synth: bool = False) -> PipelineConfig:
+    """A copy of `cfg` with the flags of `gtg-data run` / `demo` applied (None = keep the recipe's value).
+
+    synth_out enables [synth] into that folder (it becomes the root); no_synth disables [synth]."""
     def text(v):
         return None if v is None else str(v)
 
@@ -226,4 +232,6 @@ def with_overrides(cfg: PipelineConfig, *, root=None, store=None, scenes=None, c
         "root": text(root), "store": text(store), "load.scenes": scenes, "load.cameras": cameras,
         "load.frames": frames, "run.workers": None if workers is None else int(workers),
         "run.scheduler": text(scheduler), "label.gripper": text(gripper),
+        "synth.enabled": False if no_synth else (True if synth_out is not None else None),
+        "synth.out": text(synth_out),
     })

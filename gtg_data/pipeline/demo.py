@@ -59,7 +59,8 @@ def demo_recipe() -> tuple[PipelineConfig, str]:
 
 def demo_config(out: str | Path, *, num_scenes: int | None = None, cameras=None, workers: int | None = None,
                 scheduler: str | None = None) -> PipelineConfig:
-    """The demo recipe pointed at out/graspnet (synthesized root) and out/store.zarr, with optional overrides."""
+    """The demo recipe synthesizing into out/graspnet (its own folder, then read as the root) and writing
+    out/store.zarr, with optional overrides."""
     cfg, source = demo_recipe()
     log.info("demo recipe: %s", source)
     out = Path(out)
@@ -70,4 +71,4 @@ def demo_config(out: str | Path, *, num_scenes: int | None = None, cameras=None,
         cfg = override(cfg, {"synth.num_scenes": int(num_scenes)})
         scenes = f"0-{int(num_scenes) - 1}"
     return with_overrides(cfg, root=out / "graspnet", store=out / "store.zarr", scenes=scenes, cameras=cameras,
-                          workers=workers, scheduler=scheduler)
+                          workers=workers, scheduler=scheduler, synth_out=out / "graspnet")

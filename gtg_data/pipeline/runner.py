@@ -65,8 +65,48 @@ def _held_lock(writer):
         writer.release_lock()
 
 
+def resolve_root(cfg: PipelineConfig) -> PipelineConfig:
+    """The root this run reads, checked before any cluster starts; no stage ever writes into a root it reads.
+
+    With [synth] enabled the run synthesizes into `synth.out` (a new or empty folder, or one written by
+    gtg-data synth) and reads that; a different `root` as well is refused. Otherwise `root` must be an
+    existing GraspNet root (local paths are checked here; URLs by the reader).
+    """
+    import dataclasses
+    from pathlib import Path
+
+    from gtg_data.errors import GraspNetFormatError
+    from gtg_data.synth.dataset import is_synthetic_root
+
+    if cfg.synth.enabled:
+        out = str(cfg.synth.out or "")
+        if not out:
+            raise ValueError(
+                "the recipe enables [synth] but names no folder to synthesize into: pass --synth-out DIR (a new "
+                "folder the run owns) to synthesize there, or --no-synth to read --root as it is"
+                + (f" ({cfg.root})" if cfg.root else ""))
+        if cfg.root and Path(cfg.root).expanduser().resolve() != Path(out).expanduser().resolve():
+            raise ValueError(f"--root {cfg.root} and --synth-out {out} differ: synthesis never writes into a root "
+                             "the run reads; give --synth-out to synthesize, or --no-synth with --root to read")
+        p = Path(out)
+        if p.exists() and (not p.is_dir() or (any(p.iterdir()) and not is_synthetic_root(p))):
+            raise GraspNetFormatError(p, "exists and was not written by gtg-data synth; synthesis writes only into a "
+                                         "new or empty folder (or one it wrote before): choose another --synth-out")
+        return dataclasses.replace(cfg, root=out)
+    if not cfg.root:
+        raise ValueError("no GraspNet root: set `root` in the recipe or pass --root")
+    if "://" not in str(cfg.root):
+        p = Path(cfg.root).expanduser()
+        if not p.is_dir():
+            raise GraspNetFormatError(p, "GraspNet root does not exist (to synthesize one, pass --synth-out DIR)")
+        if not (p / "scenes").is_dir():
+            raise GraspNetFormatError(p / "scenes", "missing: this is not a GraspNet root")
+    return cfg
+
+
 def _synthesize_if_needed(cfg: PipelineConfig) -> None:
-    """The [synth] table: write synthetic scenes 0..num_scenes-1 into cfg.root, only those not there yet.
+    """The [synth] table: write synthetic scenes 0..num_scenes-1 into cfg.root (= synth.out, checked by
+    resolve_root), only those not there yet.
 
     The synthesizer seeds each scene from (synth seed, scene id), so scenes written in separate calls equal
     scenes written together.
@@ -112,8 +152,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     `run.retries` retries is recorded in the manifest with its error and the others go on. Returns the
     summary; `summary.ok` is False when any unit failed.
     """
-    if not cfg.root:
-        raise ValueError("no GraspNet root: set `root` in the recipe or pass --root")
+    cfg = resolve_root(cfg)
     if not cfg.store:
         raise ValueError("no output store: set `store` in the recipe or pass --store")
     cfg = _absolute_paths(cfg)

@@ -57,6 +57,7 @@ class _ShardSliceReader:
         self.root, self.rows = root, rows
         self.where = root  # message prefix naming unit and array (set by Store)
         self.strict = False  # True: a missing shard file is damage (format >= 1.1 units list their files)
+        self.expected: dict[str, list] = {}  # shard "c/<i>/..." -> [size, crc32c] still to check on first read
         self.shard_rows, self.chunk_rows, self.tail = shard_rows, chunk_rows, tail
         self.dtype, self.fill = dtype, fill
         self.n_inner = shard_rows // chunk_rows
@@ -127,6 +128,20 @@ class _ShardSliceReader:
             row = hi
         return out
 
+    def _verified_bytes(self, fd: int, size: int, rel: str, want, damaged: str) -> memoryview:
+        """The whole shard file, checked against its manifest [size, crc32c] (then never checked again)."""
+        want_size, want_crc = want
+        if size != int(want_size):
+            raise StoreError(f"{damaged}: {size} bytes, the manifest records {want_size} (store damaged; run "
+                             "`gtg-data verify`)")
+        data = os.pread(fd, size, 0)
+        got = f"{self._crc(data):08x}"
+        if len(data) != size or got != want_crc:
+            raise StoreError(f"{damaged}: crc32c checksum {got} does not match the manifest's {want_crc} (store "
+                             "damaged; run `gtg-data verify`)")
+        self.expected.pop(rel, None)
+        return memoryview(data)
+
     def _read_shard(self, s: int, lo: int, hi: int, out: np.ndarray) -> None:
         path = f"{self.root}/c/{s}{self.suffix}"
         damaged = f"{self.where}, file {path}"
@@ -140,10 +155,15 @@ class _ShardSliceReader:
         try:
             size = os.fstat(fd).st_size
             ilen = 16 * self.n_inner + 4
+            whole = None
+            rel = f"c/{s}{self.suffix}"
+            want = self.expected.get(rel)
+            if want is not None:  # first read of this shard: check the whole file against the manifest,
+                whole = self._verified_bytes(fd, size, rel, want, damaged)  # then serve this read from its bytes
             if size < ilen:
                 raise StoreError(f"{damaged}: shard file has {size} bytes, less than its {ilen}-byte index "
                                  "(store damaged; run `gtg-data verify`)")
-            raw = os.pread(fd, ilen, size - ilen)
+            raw = whole[size - ilen:] if whole is not None else os.pread(fd, ilen, size - ilen)
             if len(raw) != ilen or self._crc(raw[:-4]).to_bytes(4, "little") != raw[-4:]:
                 raise StoreError(f"{damaged}: shard index checksum mismatch (store damaged; run `gtg-data verify`)")
             index = np.frombuffer(raw, "<u8", count=2 * self.n_inner).reshape(-1, 2)
@@ -153,7 +173,7 @@ class _ShardSliceReader:
             if present.any():  # one read spanning every needed chunk (the writer stores them in order)
                 f0 = int(ent[present, 0].min())
                 f1 = int((ent[present, 0] + ent[present, 1]).max())
-                buf = os.pread(fd, f1 - f0, f0)
+                buf = whole[f0:f1] if whole is not None else os.pread(fd, f1 - f0, f0)
                 if len(buf) != f1 - f0 or f1 > size - ilen:
                     raise StoreError(f"{damaged}: shard file is truncated (store damaged; run `gtg-data verify`)")
                 view = memoryview(buf)
@@ -264,31 +284,40 @@ class Store:
         parts = path.split("/", 2)
         return describe(parts[1], array_name(parts[2]), None) if len(parts) == 3 else f"{self.url}: {path}"
 
-    def _check_files(self, path: str) -> None:
-        """First read of an array: its files listed in the manifest exist (and, with verify, match their crc32c)."""
-        from gtg_data.store.integrity import array_files, array_name, check_file
+    def _listed_files(self, path: str) -> tuple[str | None, dict]:
+        """(unit key, {file relative to the array: [size, crc32c]}) of an array path units/<key>/<rel>."""
+        from gtg_data.store.integrity import array_files
 
         parts = path.split("/", 2)
         entry = self._manifest.get(parts[1]) if len(parts) == 3 else None
-        if entry is not None:
-            for rel, expected in array_files(entry.get("files") or {}, parts[2]).items():
-                check_file(self.fs, parts[1], rel, expected, verify=self.verify, array=array_name(parts[2]))
+        if entry is None:
+            return None, {}
+        n = len(parts[2]) + 1
+        return parts[1], {rel[n:]: v for rel, v in array_files(entry.get("files") or {}, parts[2]).items()}
+
+    def _open_array(self, path: str) -> None:
+        """First read of an array: its listed files exist and (verify) match their crc32c; the direct reader
+        checks each shard on its first read from the same bytes it decodes, the rest is checked here."""
+        from gtg_data.store.integrity import array_name, check_file
+
+        key, listed = self._listed_files(path)
+        reader = _ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
+        if reader is not None:
+            reader.where, reader.strict = self._where(path), bool(listed)
+        rel_array = path.split("/", 2)[2] if key else ""
+        for rel, expected in listed.items():
+            if reader is not None and self.verify and rel.startswith("c/"):
+                reader.expected[rel] = expected
+            else:
+                check_file(self.fs, key, f"{rel_array}/{rel}", expected, verify=self.verify,
+                           array=array_name(rel_array))
+        self._direct[path] = reader
         self._checked.add(path)
-
-    def _strict(self, path: str) -> bool:
-        parts = path.split("/", 2)
-        entry = self._manifest.get(parts[1]) if len(parts) == 3 else None
-        return bool(entry and entry.get("files"))
 
     def _rows(self, path: str, a: int | None, b: int | None) -> np.ndarray:
         """Rows a:b of the array at path: straight from the shard files where the layout allows, else zarr."""
         if path not in self._checked:
-            self._check_files(path)
-        if path not in self._direct:
-            reader = _ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
-            if reader is not None:
-                reader.where, reader.strict = self._where(path), self._strict(path)
-            self._direct[path] = reader
+            self._open_array(path)
         reader = self._direct[path]
         if reader is not None:
             return reader.read(a, b)

@@ -1,9 +1,9 @@
 """`gtg-data verify`: check a whole store against its manifest, unit by unit (dask), and mark damaged units.
 
 Per committed unit: every file listed in the manifest entry (`files`, format 1.1) exists with its size and
-crc32c; every array decodes, has the unit's row count, and the decoded candidate/graph and label arrays give
-the entry's content hashes (`candidate_hash`, `label_hash`: this also covers 1.0 units, which list no
-files); the CSR invariants hold (node_ptr starts at 0, never decreases, ends at the node count; n_inside
+crc32c; every array decodes and has the unit's row count; the decoded candidate/graph and label arrays give
+the entry's content hashes (`candidate_hash`, `label_hash`) for 1.0 units, which list no files, and for
+every unit with `deep`; the CSR invariants hold (node_ptr starts at 0, never decreases, ends at the node count; n_inside
 within each graph; node_region 0 for the first n_inside nodes and 1 after; neighbour indices inside their
 graph); class counts equal the entry's. Per store: index.parquet holds one row per committed graph and
 stats.json agrees with the manifest. `mark_damaged` turns damaged units into failed manifest entries, so
@@ -86,8 +86,11 @@ def _store(url: str):
     return Store(url, verify=False)  # files are checked here, explicitly, once
 
 
-def verify_unit(url: str, key: str) -> UnitVerdict:
-    """All checks of one committed unit (module docstring); never raises for damage, records it."""
+def verify_unit(url: str, key: str, deep: bool = False) -> UnitVerdict:
+    """All checks of one committed unit (module docstring); never raises for damage, records it.
+
+    The decoded content hashes (sha256 over every decoded byte, the slowest check) are recomputed for 1.0
+    units, whose files carry no checksums, and with `deep` for all units."""
     store = _store(url)
     entry = store.manifest()[key]
     v = UnitVerdict(key, legacy=not entry.get("files"))
@@ -99,7 +102,7 @@ def verify_unit(url: str, key: str) -> UnitVerdict:
             v.problems.append(Problem(key, str(exc).split(": ", 1)[-1], _array_of(rel), f"{UNITS_GROUP}/{key}/{rel}"))
     if v.problems:  # the decoded checks below would only repeat the damage of these files
         return v
-    _check_content(store, entry, v)
+    _check_content(store, entry, v, hashes=deep or v.legacy)
     return v
 
 
@@ -107,7 +110,7 @@ def _array_of(rel: str) -> str:
     return array_name(rel.split("/c/", 1)[0] if "/c/" in rel else rel.rsplit("/", 1)[0])
 
 
-def _check_content(store, entry: dict, v: UnitVerdict) -> None:
+def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True) -> None:
     key, n, m = entry["key"], int(entry["num_graphs"]), int(entry["num_nodes"])
     base = f"{UNITS_GROUP}/{key}"
     lab_base = f"{base}/labels/{entry['label_hash']}"
@@ -138,10 +141,10 @@ def _check_content(store, entry: dict, v: UnitVerdict) -> None:
     graph = {a.split("/", 1)[1]: arrays[a] for a in arrays if a.startswith("graphs/")}
     cand = {f"c_{a.split('/', 1)[1]}": arrays[a] for a in arrays if a.startswith("candidates/")}
     labels = {a.split("/", 1)[1]: arrays[a] for a in arrays if a.startswith("labels/")}
-    if content_hash({**graph, **cand}) != entry["candidate_hash"]:
+    if hashes and content_hash({**graph, **cand}) != entry["candidate_hash"]:
         v.problems.append(Problem(key, "decoded graph and candidate arrays do not give the manifest's candidate_hash "
                                        f"{entry['candidate_hash']}", "graphs+candidates"))
-    if content_hash(labels) != entry["label_hash"]:
+    if hashes and content_hash(labels) != entry["label_hash"]:
         v.problems.append(Problem(key, f"decoded label arrays do not give the manifest's label_hash "
                                        f"{entry['label_hash']}", "labels"))
     v.problems.extend(csr_problems(key, graph, int(store.meta.graph["k"])))
@@ -213,7 +216,7 @@ def store_problems(store) -> list[Problem]:
 
 
 def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None = None,
-                 show_progress: bool | None = None) -> VerifyReport:
+                 show_progress: bool | None = None, deep: bool = False) -> VerifyReport:
     """Verify the committed units (all, or the keys in `units`) with dask: threads in this process (Blosc,
     crc32c and sha256 release the GIL), or the tasks of an existing scheduler (`scheduler` address)."""
     import os
@@ -244,7 +247,7 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
             with dask_client(scheduler=scheduler) as client:
                 from distributed import as_completed
 
-                futs = client.map(verify_unit, [url] * len(keys), keys, pure=False)
+                futs = client.map(verify_unit, [url] * len(keys), keys, deep=deep, pure=False)
                 for fut in as_completed(futs):
                     r = fut.result()
                     verdicts[r.key] = r
@@ -257,7 +260,7 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
                 def _posttask(self, key, result, dsk, state, worker_id):
                     bar.update(1)
 
-            tasks = [dask.delayed(verify_unit, pure=False)(url, k, dask_key_name=f"verify-{k}") for k in keys]
+            tasks = [dask.delayed(verify_unit, pure=False)(url, k, deep, dask_key_name=f"verify-{k}") for k in keys]
             n = int(workers) or (os.cpu_count() or 1)
             with _Bar():
                 for r in dask.compute(*tasks, scheduler="threads", num_workers=n):
