@@ -34,6 +34,32 @@ def to_dict(obj) -> dict[str, Any]:
     return conv(obj)
 
 
+def _check_type(f: dataclasses.Field, value, source: str) -> None:
+    """A value must have the kind of its field's default (bool, int, float, str); SchemaError naming the key.
+
+    Fields typed Any or a union (e.g. "0-99" or a list of ids) and fields without a plain default are left to
+    the dataclass's own checks."""
+    default = f.default
+    annotation = str(f.type)
+    if default is dataclasses.MISSING or default is None or "Any" in annotation or "|" in annotation:
+        return
+    kind = annotation if annotation in ("bool", "int", "float", "str") else type(default).__name__
+    if kind == "bool":
+        ok, want = isinstance(value, bool), "a boolean (true/false)"
+    elif kind == "int":
+        ok, want = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    elif kind == "float":
+        ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+    elif kind == "str":
+        ok, want = isinstance(value, str), "a string"
+    elif isinstance(default, tuple):
+        ok, want = isinstance(value, (list, tuple, str)), "a list"
+    else:
+        return
+    if not ok:
+        raise SchemaError(source, f"key {f.name!r} must be {want}, got {type(value).__name__} {value!r}")
+
+
 def from_dict(cls: type[T], data: dict[str, Any] | None, source: str = "config") -> T:
     """Build dataclass `cls` from a dict, refusing unknown keys (named in the error) and converting nested dataclasses."""
     data = dict(data or {})
@@ -51,6 +77,7 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, source: str = "config")
         elif isinstance(value, list) and isinstance(fields[name].default, tuple):
             kwargs[name] = tuple(value)
         else:
+            _check_type(fields[name], value, source)
             kwargs[name] = value
         del ftype
     try:

@@ -26,6 +26,7 @@ class FramePaths:
     label: Path | None = None
     annotation: Path | None = None
     workspace_mask: Path | None = None
+    object_id_list: Path | None = None  # the scene's object_id_list.txt (None for a lone-frame folder)
 
 
 @dataclass
@@ -170,6 +171,25 @@ class Frame:
             T[:3] = p[:, :, i]
             out[int(oid)] = T
         return out
+
+    def check_objects(self) -> None:
+        """The objects of meta `cls_indexes`, the annotation XML and the scene's object_id_list.txt agree
+        (as sets); GraspNetFormatError naming both files of the first disagreement. A frame whose meta leaves
+        out an object would otherwise label grasps without that object's geometry."""
+        from gtg_data.graspnet.io import read_id_list
+
+        sources = [(self.paths.meta, "meta cls_indexes", {int(i) for i in self.object_ids.tolist()})]
+        if self.paths.annotation is not None:
+            sources.append((self.paths.annotation, "annotation XML", set(self.object_poses)))
+        if self.paths.object_id_list is not None:
+            sources.append((self.paths.object_id_list, "object_id_list.txt", set(read_id_list(self.paths.object_id_list))))
+        path0, name0, ids0 = sources[0]
+        for path, name, ids in sources[1:]:
+            if ids != ids0:
+                only0, only1 = sorted(ids0 - ids), sorted(ids - ids0)
+                raise GraspNetFormatError(path0, f"frame {self.frame_id} of scene {self.scene_id} {self.camera}: "
+                                                 f"{name0} and {name} ({path}) list different objects: only in "
+                                                 f"{name0} {only0}, only in {name} {only1}")
 
     @cached_property
     def object_poses(self) -> dict[int, np.ndarray]:

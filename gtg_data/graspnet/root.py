@@ -158,6 +158,7 @@ class Camera:
             label=self.path / "label" / f"{name}.png",
             annotation=self.path / "annotations" / f"{name}.xml",
             workspace_mask=ws if ws.is_file() else None,
+            object_id_list=self.scene.path / "object_id_list.txt",
         )
         return Frame(self.scene.scene_id, self.name, fid, paths, lambda: self.camera_pose_table(fid), self.scene.root)
 

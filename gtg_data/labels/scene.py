@@ -99,6 +99,8 @@ class SceneModel:
 
         `cache` (a dict kept by the caller) reuses the voxelised points and meshes across frames of a scene.
         """
+        if hasattr(frame, "check_objects"):
+            frame.check_objects()  # labels need every object of the frame: its files must agree
         ids = [int(i) for i in np.asarray(frame.object_ids).reshape(-1)]
         cache = {} if cache is None else cache
         pts, meshes, sdfs = [], [], []

@@ -69,6 +69,10 @@ def load_model(path: str | Path, expect_arch: dict | None = None, map_location="
         model.load_state_dict(blob["state_dict"])
     except (RuntimeError, KeyError) as exc:
         raise CheckpointError(path, f"weights do not fit architecture {model.arch()}: {str(exc).splitlines()[0]}") from exc
+    for name, t in blob["state_dict"].items():
+        if torch.is_tensor(t) and t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise CheckpointError(path, f"weights {name!r} hold {int((~torch.isfinite(t)).sum())} non-finite "
+                                        "value(s) (NaN/inf): refusing to load this member")
     model.eval()
     return model
 
@@ -80,4 +84,6 @@ def load_ensemble(paths, map_location="cpu") -> Ensemble:
         raise ValueError("no checkpoint given for the ensemble")
     first = load_model(paths[0], map_location=map_location)
     models = [first] + [load_model(p, expect_arch=first.arch(), map_location=map_location) for p in paths[1:]]
-    return Ensemble(models).eval()
+    ens = Ensemble(models).eval()
+    ens.sources = [str(p) for p in paths]
+    return ens

@@ -28,7 +28,24 @@ class Ensemble(nn.Module):
 
     @torch.no_grad()
     def score_batches(self, batches, device: str | torch.device = "cpu") -> torch.Tensor:
-        """Ensemble scores of an iterable of dense batches (dicts with x, nbr, mask), concatenated, on CPU."""
+        """Ensemble scores of an iterable of dense batches (dicts with x, nbr, mask), concatenated, on CPU.
+
+        A non-finite score is a GtgDataError naming the member that produced it (`sources`: the members'
+        checkpoint paths, when loaded from files), never NaN rows in the output."""
         self.eval()
-        out = [self(b["x"].to(device), b["nbr"].to(device), b["mask"].to(device)).cpu() for b in batches]
+        out = []
+        for b in batches:
+            per = self.members(b["x"].to(device), b["nbr"].to(device), b["mask"].to(device))
+            bad = ~torch.isfinite(per)
+            if bad.any():
+                self._refuse(int(bad.any(dim=1).nonzero()[0, 0]), int(bad.sum()))
+            out.append(per.mean(dim=0).cpu())
         return torch.cat(out) if out else torch.zeros(0)
+
+    def _refuse(self, member: int, count: int):
+        from gtg_data.errors import GtgDataError
+
+        sources = getattr(self, "sources", None) or []
+        name = f"member {member}" + (f" ({sources[member]})" if member < len(sources) else "")
+        raise GtgDataError(f"{name} of the ensemble gave {count} non-finite score(s); its weights or the "
+                           "input are broken, no scores are written")

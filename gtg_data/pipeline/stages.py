@@ -26,13 +26,16 @@ def _root(path: str):
 def load_frame(root: str, scene: int, camera: str, frame: int):
     """The Frame of one unit; GraspNetFormatError when a file is missing/corrupt or no depth is valid."""
     fr = _root(root).scene(scene).camera(camera).frame(frame)
+    fr.check_objects()  # meta, annotation XML and object_id_list.txt name the same objects
     depth = fr.depth
     mask = fr.workspace_mask
-    valid = np.isfinite(depth) & (depth > 0) & mask
+    # 65535 is the uint16 ceiling: a sensor reading out of range, never a depth (an all-65535 image would
+    # otherwise give an empty cloud after the workspace crop and commit an empty unit)
+    valid = np.isfinite(depth) & (depth > 0) & (fr.depth_raw != np.iinfo(np.uint16).max) & mask
     if not valid.any():
         raise GraspNetFormatError(
             f"{root}/scenes/scene_{scene:04d}/{camera}/depth/{frame:04d}.png",
-            "no valid depth inside the workspace mask (every pixel is 0 or masked out)",
+            "no valid depth inside the workspace mask (every pixel is 0, 65535 (out of range) or masked out)",
         )
     return fr
 

@@ -284,12 +284,18 @@ def read_manifest(path) -> dict:
     path = Path(path)
     if path.is_dir():
         path = path / MANIFEST_FILE
+    expects = "--model expects a training run folder (holding ensemble.json) or its ensemble.json"
     if not path.is_file():
-        raise GtgDataError(f"{path}: no ensemble manifest (train with `gtg-data train STORE --out DIR`)")
+        raise GtgDataError(f"{path}: no ensemble manifest ({expects}; train with `gtg-data train STORE --out DIR`)")
     try:
         m = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        hint = " (a member checkpoint: pass its training run folder)" if path.suffix == ".pt" else ""
+        raise GtgDataError(f"{path}: not an ensemble manifest but a binary file{hint}; {expects}") from None
     except json.JSONDecodeError as exc:
-        raise GtgDataError(f"{path}: not valid JSON ({exc})") from exc
+        raise GtgDataError(f"{path}: not valid JSON ({exc}); {expects}") from exc
+    if not isinstance(m, dict):
+        raise GtgDataError(f"{path}: not an ensemble manifest (a JSON {type(m).__name__}); {expects}")
     if m.get("format") != MANIFEST_FORMAT:
         raise GtgDataError(f"{path}: format {m.get('format')!r} is not {MANIFEST_FORMAT!r}")
     if m.get("version") != MANIFEST_VERSION:
@@ -309,7 +315,9 @@ def load_trained_ensemble(path, map_location="cpu", members=None):
         raise GtgDataError(f"{base}: no member {members} in the manifest (has {[e['index'] for e in m['members']]})")
     arch = m["architecture"]
     models = [load_model(base / e["checkpoint"], expect_arch=arch, map_location=map_location) for e in entries]
-    return Ensemble(models).eval()
+    ens = Ensemble(models).eval()
+    ens.sources = [f"member_{e['index']}: {base / e['checkpoint']}" for e in entries]
+    return ens
 
 
 __all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "read_manifest", "resolve_device",
