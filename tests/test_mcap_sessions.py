@@ -167,3 +167,85 @@ def test_schema_files_in_repository_match_code(tmp_path):
     for p in written:
         assert (repo_schemas / p.name).read_bytes() == p.read_bytes(), f"schemas/{p.name} is out of date"
     shutil.rmtree(tmp_path)
+
+
+# ---------------------------------------------------------------- recovery past damaged chunks
+def _count_in(seg: bytes) -> int:
+    import io
+
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    n, it = 0, StreamReader(io.BytesIO(seg), skip_magic=True).records
+    try:
+        for r in it:
+            n += isinstance(r, Message)
+    except Exception:  # end of the one-record slice
+        pass
+    return n
+
+
+@pytest.mark.parametrize("where", ["payload", "length"])
+def test_damaged_middle_chunk_is_skipped_through_the_chunk_index(tmp_path, where):
+    full = tmp_path / "s.mcap"
+    write_session(full, attempts=13, flush_each=True)
+    data = bytearray(full.read_bytes())
+    with open(full, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    ci = chunks[len(chunks) // 2]
+    if where == "payload":
+        o = ci.chunk_start_offset + ci.chunk_length // 2
+        data[o:o + 16] = bytes(b ^ 0xA5 for b in data[o:o + 16])
+    else:  # the record's length field: a linear reader loses its footing here
+        data[ci.chunk_start_offset + 1:ci.chunk_start_offset + 9] = (10**12).to_bytes(8, "little")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    ref, log = read_session(full), read_session(bad)
+    assert not log.complete and log.footer and len(log.lost) == 1
+    lost = log.lost[0]
+    assert (lost.offset, lost.start_ns, lost.end_ns) == (ci.chunk_start_offset, ci.message_start_time,
+                                                       ci.message_end_time)
+    assert len(log.messages) == len(ref.messages) - _count_in(bytes(full.read_bytes()[
+        ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]))
+    assert len(log.captures()) >= len(ref.captures()) - 1  # one chunk holds at most one capture's images
+    assert any(f"t={ci.message_start_time}..{ci.message_end_time}" in n for n in log.notes)
+
+
+def test_damage_without_a_summary_scans_forward_to_the_next_chunk(tmp_path):
+    full = tmp_path / "s.mcap"
+    write_session(full, attempts=13, flush_each=True)
+    data = full.read_bytes()
+    with open(full, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    ci = chunks[len(chunks) // 3]
+    cut = bytearray(data[:chunks[-2].chunk_start_offset])  # truncated: no summary, no footer
+    o = ci.chunk_start_offset
+    cut[o + 1:o + 9] = (7).to_bytes(8, "little")  # a wrong length field
+    (tmp_path / "cut.mcap").write_bytes(bytes(cut))
+    log = read_session(tmp_path / "cut.mcap")
+    assert not log.complete and not log.footer and len(log.lost) == 1 and log.lost[0].offset == o
+    kept = [c for c in chunks if c.chunk_start_offset < chunks[-2].chunk_start_offset and c is not ci]
+    assert any(c.chunk_start_offset > o for c in kept)
+    # every message of every intact chunk before the cut is read: only the damaged chunk's are lost
+    assert len(log.messages) == sum(_count_in(data[c.chunk_start_offset:c.chunk_start_offset + c.chunk_length])
+                                    for c in kept)
+
+
+def test_replay_of_an_incomplete_session_exits_nonzero_with_a_partial_table(tmp_path, capsys):
+    from gtg_data.cli.main import main
+    from gtg_data.cli.replay import EXIT_INCOMPLETE
+
+    full = tmp_path / "s.mcap"
+    write_session(full, attempts=6)
+    assert main(["replay", str(full), "--summary-only"]) == 0
+    out = capsys.readouterr()
+    assert "PARTIAL" not in out.out and "Completion Rate" in out.out
+    data = full.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    assert main(["replay", str(tmp_path / "cut.mcap"), "--summary-only"]) == EXIT_INCOMPLETE == 3
+    out = capsys.readouterr()
+    assert "PARTIAL" in out.out and "n/a (session incomplete)" in out.out and "note:" not in out.out
+    assert "warning" in out.err and "incomplete" in out.err and "stopped at byte" in out.err
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    assert main(["replay", str(tmp_path / "empty.mcap"), "--summary-only"]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err

@@ -52,6 +52,7 @@ class ReplayReport:
     scenes: list[SceneResult]
     notes: list[str] = field(default_factory=list)
     scorer: str = ""
+    log: object = None  # the SessionLog replayed (its `complete`, `lost` and notes)
 
     @property
     def agreement(self) -> float:
@@ -141,7 +142,7 @@ def replay_session(path: str | Path, ensemble_dir=None, tolerance: ReplayToleran
                                        float(lc.scores[lc.chosen_index]), float(plan.scores[plan.chosen_index]),
                                        new_of_logged, None if out is None else bool(out["success"])))
     scenes = summarise_outcomes(log)
-    return ReplayReport(Path(path), comps, scenes, notes, scorer.name)
+    return ReplayReport(Path(path), comps, scenes, notes, scorer.name, log)
 
 
 def summarise_outcomes(log) -> list[SceneResult]:
@@ -182,6 +183,8 @@ def format_replay(report: ReplayReport) -> str:
     n = len(report.comparisons)
     same = sum(c.same_grasp for c in report.comparisons)
     lines.append(f"same choice: {same} / {n}")
-    lines.append(format_table(report.scenes, "logged outcomes (table:robotics_experiments)"))
-    lines += [f"note: {x}" for x in report.notes]
+    partial = report.log is not None and not report.log.complete
+    lines.append(format_table(report.scenes, "logged outcomes (table:robotics_experiments)", partial=partial))
+    log_notes = set(report.log.notes) if partial else set()  # an incomplete log's notes go to stderr (CLI)
+    lines += [f"note: {x}" for x in report.notes if x not in log_notes]
     return "\n".join(lines)

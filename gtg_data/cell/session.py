@@ -88,15 +88,22 @@ class CellReport:
         return sum(s.cleared for s in self.scenes)
 
 
-def format_table(scenes: list[SceneResult], title: str = "table:robotics_experiments") -> str:
-    """The paper's table: per scene #objects, successes, attempts; success rate; completion rate."""
+def format_table(scenes: list[SceneResult], title: str = "table:robotics_experiments", partial: bool = False) -> str:
+    """The paper's table: per scene #objects, successes, attempts; success rate; completion rate.
+
+    partial: the log is incomplete (truncated/damaged): the table says so and no completion rate is given,
+    since the session did not end where the log does."""
     succ = sum(s.successes for s in scenes)
     att = sum(s.attempts for s in scenes)
     clr = sum(s.cleared for s in scenes)
+    if partial:
+        title += " -- PARTIAL: the session log is incomplete, counts cover only what was read"
     lines = [title, f"{'Scene':>5}  {'#Objects':>8}  {'Success':>7}  {'Attempts':>8}"]
     lines += [f"{s.scene:>5}  {s.objects:>8}  {s.successes:>7}  {s.attempts:>8}" for s in scenes]
     sr = f"{succ} / {att} = {100.0 * succ / att:.0f}%" if att else "0 / 0 = n/a"
     cr = f"{clr} / {len(scenes)} = {100.0 * clr / len(scenes):.0f}%" if scenes else "0 / 0 = n/a"
+    if partial:
+        cr = "n/a (session incomplete)"
     lines += [f"Success Rate     {sr}", f"Completion Rate  {cr}"]
     return "\n".join(lines)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+EXIT_INCOMPLETE = 3  # documented exit status of a replay of an incomplete (truncated or damaged) session
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -10,11 +12,27 @@ def register(subparsers) -> None:
                     "re-runs cloud processing, 4-DoF candidate generation and scoring on every logged capture "
                     "(with the logged scorer, or --ensemble DIR), and reports per attempt the logged choice "
                     "against the new one (same grasp within 5 mm / 1 deg, score change), then the logged "
-                    "outcomes as table:robotics_experiments.")
+                    "outcomes as table:robotics_experiments. A damaged session is read past its damaged chunks "
+                    "(through the summary's chunk index, or by scanning for the next intact chunk); the lost chunks "
+                    f"and time ranges are reported on stderr. Exit status: 0 complete, {EXIT_INCOMPLETE} the "
+                    "session is incomplete (truncated or damaged: what was intact was replayed, and the outcome "
+                    "table is marked partial), 2 error (e.g. not an MCAP file).")
     p.add_argument("session", help="session .mcap written by `gtg-data cell`")
     p.add_argument("--ensemble", default=None, help="score with this ensemble folder instead of the logged scorer")
     p.add_argument("--summary-only", action="store_true", help="only read the log and print the outcome table")
     p.set_defaults(func=run)
+
+
+def _warn_incomplete(log) -> int:
+    import sys
+
+    if log.complete:
+        return 0
+    print(f"gtg-data replay: warning: session {log.path} is incomplete "
+          f"({'damaged' if log.lost else 'truncated'}); replayed what was intact:", file=sys.stderr)
+    for n in log.notes:
+        print(f"  {n}", file=sys.stderr)
+    return EXIT_INCOMPLETE
 
 
 def run(args) -> int:
@@ -24,9 +42,11 @@ def run(args) -> int:
 
     if args.summary_only:
         log = read_session(args.session)
-        print(format_table(summarise_outcomes(log)))
-        for n in log.notes:
-            print(f"note: {n}")
-        return 0
-    print(format_replay(replay_session(args.session, args.ensemble)))
-    return 0
+        print(format_table(summarise_outcomes(log), partial=not log.complete))
+        if log.complete:
+            for n in log.notes:
+                print(f"note: {n}")
+        return _warn_incomplete(log)
+    report = replay_session(args.session, args.ensemble)
+    print(format_replay(report))
+    return _warn_incomplete(report.log)

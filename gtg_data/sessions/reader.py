@@ -1,5 +1,6 @@
-"""Read a cell session back: a streaming (non-seeking) pass, so a truncated or partly corrupt file still
-yields everything up to its last intact chunk, with a note saying where reading stopped."""
+"""Read a cell session back, past damage: damaged chunks are skipped through the summary's chunk index, or
+by scanning forward for the next intact chunk when there is no summary (recovery.py); the notes and `lost`
+say which chunks and time ranges were lost, `complete` is False whenever anything was."""
 
 from __future__ import annotations
 
@@ -11,9 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import InvalidMagic
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from gtg_data.capture.base import Capture
@@ -21,6 +20,7 @@ from gtg_data.errors import SessionLogError
 from gtg_data.grasp import GraspArray
 from gtg_data.sessions import foxglove as fx
 from gtg_data.sessions import topics
+from gtg_data.sessions.recovery import NotMcap, recover
 
 log = logging.getLogger(__name__)
 
@@ -54,8 +54,10 @@ class SessionLog:
     metadata: dict[str, dict] = field(default_factory=dict)
     messages: list[LoggedMessage] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
-    complete: bool = False  # the footer was reached
-    stopped_at: int | None = None  # byte offset where reading stopped early, None when complete
+    complete: bool = False  # the footer was reached and nothing was lost
+    footer: bool = False  # the footer was read (the recording was closed), even if chunks were lost
+    stopped_at: int | None = None  # byte offset where reading stopped early (truncated tail), else None
+    lost: list = field(default_factory=list)  # recovery.LostRange of every damaged part skipped
     file_size: int = 0
 
     def topic(self, name: str) -> list[LoggedMessage]:
@@ -126,8 +128,9 @@ def _decode_metadata(rec: Metadata) -> dict:
 def read_session(path: str | Path, topics_wanted: set[str] | None = None) -> SessionLog:
     """Decode every message (protobuf via mcap_protobuf, JSON via json) of a session file.
 
-    Unknown schema/message encodings are skipped with a note; a truncated or corrupt tail stops the
-    read with a note naming the byte offset, keeping everything decoded before it.
+    Unknown schema/message encodings are skipped with a note; damaged chunks are skipped (recovery.py)
+    and a truncated tail ends the read, each with a note naming bytes and time range; a file without the
+    MCAP magic is a SessionLogError "not an MCAP file".
     """
     path = Path(path)
     if not path.is_file():
@@ -139,60 +142,61 @@ def read_session(path: str | Path, topics_wanted: set[str] | None = None) -> Ses
     skipped: dict[str, int] = {}
     proto = DecoderFactory()
     with open(path, "rb") as fh:
-        reader = StreamReader(fh, validate_crcs=True, record_size_limit=1 << 31)  # chunk CRCs catch corruption
-        it = reader.records
-        while True:
+        data = fh.read()
+    try:
+        got = recover(data)
+    except NotMcap as exc:
+        raise SessionLogError(path, f"not an MCAP file ({exc})") from None
+    out.lost = got.lost
+    out.stopped_at = got.stopped_at
+    out.footer = got.footer
+    for rec in (r for _off, r in got.records):
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+        elif isinstance(rec, Metadata):
+            out.metadata[rec.name] = _decode_metadata(rec)
+        elif isinstance(rec, Message):
+            ch = channels.get(rec.channel_id)
+            if ch is None:
+                skipped["<unknown channel>"] = skipped.get("<unknown channel>", 0) + 1
+                continue
+            if topics_wanted is not None and ch.topic not in topics_wanted:
+                continue
+            schema = schemas.get(ch.schema_id)
+            name = schema.name if schema else ""
             try:
-                rec = next(it)
-            except StopIteration:
-                break
-            except InvalidMagic as exc:
-                raise SessionLogError(path, f"not an MCAP file ({exc})") from exc
-            except Exception as exc:  # noqa: BLE001 - any decoding failure of the tail: keep what was read
-                out.stopped_at = fh.tell()
-                out.notes.append(f"reading stopped at byte {out.stopped_at} of {out.file_size} "
-                                 f"({type(exc).__name__}: {exc or 'unexpected end of file'}); "
-                                 f"{len(out.messages)} messages before it were read")
-                break
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Metadata):
-                out.metadata[rec.name] = _decode_metadata(rec)
-            elif isinstance(rec, Footer):
-                out.complete = True
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is None:
-                    skipped["<unknown channel>"] = skipped.get("<unknown channel>", 0) + 1
-                    continue
-                if topics_wanted is not None and ch.topic not in topics_wanted:
-                    continue
-                schema = schemas.get(ch.schema_id)
-                name = schema.name if schema else ""
-                try:
-                    if ch.message_encoding == "json":
-                        data = json.loads(rec.data)
-                    else:
-                        if rec.channel_id not in decoders:
-                            decoders[rec.channel_id] = proto.decoder_for(ch.message_encoding, schema)
-                        dec = decoders[rec.channel_id]
-                        if dec is None:
-                            raise ValueError(f"no decoder for message encoding {ch.message_encoding!r}, "
-                                             f"schema {name!r} ({schema.encoding if schema else 'none'})")
-                        data = dec(rec.data)
-                except Exception as exc:  # noqa: BLE001 - an undecodable channel is skipped, not fatal
-                    key = f"{ch.topic} [{name}]"
-                    if key not in skipped:
-                        out.notes.append(f"skipping topic {key}: {exc}")
-                    skipped[key] = skipped.get(key, 0) + 1
-                    continue
-                out.messages.append(LoggedMessage(ch.topic, name, rec.log_time, data))
+                if ch.message_encoding == "json":
+                    msg = json.loads(rec.data)
+                else:
+                    if rec.channel_id not in decoders:
+                        decoders[rec.channel_id] = proto.decoder_for(ch.message_encoding, schema)
+                    dec = decoders[rec.channel_id]
+                    if dec is None:
+                        raise ValueError(f"no decoder for message encoding {ch.message_encoding!r}, "
+                                         f"schema {name!r} ({schema.encoding if schema else 'none'})")
+                    msg = dec(rec.data)
+            except Exception as exc:  # noqa: BLE001 - an undecodable channel is skipped, not fatal
+                key = f"{ch.topic} [{name}]"
+                if key not in skipped:
+                    out.notes.append(f"skipping topic {key}: {exc}")
+                skipped[key] = skipped.get(key, 0) + 1
+                continue
+            out.messages.append(LoggedMessage(ch.topic, name, rec.log_time, msg))
+    for gap in got.lost:
+        out.notes.append(gap.describe())
+    if got.stopped_at is not None:
+        out.notes.append(f"reading stopped at byte {got.stopped_at} of {out.file_size}; "
+                         f"{len(out.messages)} messages before it were read")
+    if got.lost and got.used_index:
+        out.notes.append(f"{len(got.lost)} damaged chunk(s) skipped through the summary's chunk index; "
+                         f"{len(out.messages)} messages read")
     for key, n in skipped.items():
         if n > 1:
             out.notes.append(f"{n} messages of {key} skipped")
-    if not out.complete and out.stopped_at is None:
+    out.complete = out.footer and not out.lost
+    if not out.footer and out.stopped_at is None:
         out.notes.append("file ends without a footer (recording was cut off)")
     for note in out.notes:
         log.info("%s: %s", path.name, note)
