@@ -63,6 +63,19 @@ def bench_checksums(path: Path, cfg, repeats: int) -> tuple[list[float], list[fl
     return on, off
 
 
+def bench_crc(path: Path) -> float:
+    """Seconds to read and crc32c every file the manifest lists (the loader's extra work, isolated)."""
+    from gtg_data.store import open_store
+    from gtg_data.store.integrity import crc32c_hex
+
+    store = open_store(str(path))
+    t0 = time.perf_counter()
+    for key, entry in store.manifest().items():
+        for rel in entry.get("files") or {}:
+            crc32c_hex(store.fs.read_bytes(f"units/{key}/{rel}"))
+    return time.perf_counter() - t0
+
+
 def bench_verify(path: Path, workers: int, deep: bool = False) -> tuple[float, float]:
     """`gtg-data verify [--deep]` of the whole store: MB/s of store bytes checked, seconds."""
     from gtg_data.store.verify import verify_store
@@ -141,6 +154,11 @@ def main() -> None:
             print(f"first epoch with the loader's checksum check: {np.median(on):,.0f} graphs/s, without: "
                   f"{np.median(off):,.0f} graphs/s (medians of {len(on)}); overhead "
                   f"{100 * (1 - np.median(on) / np.median(off)):.1f} % (target <= 10 %)")
+            crc_s = bench_crc(Path(d) / "bench.zarr")
+            epoch_s = n / np.median(off)
+            print(f"  isolated: reading + crc32c of every store file takes {crc_s:.2f} s = "
+                  f"{100 * crc_s / epoch_s:.1f} % of a {epoch_s:.1f} s first epoch (an upper bound: the loader "
+                  "checks the bytes it reads anyway)")
         for deep in (False, True):
             mbs, secs = bench_verify(Path(d) / "bench.zarr", args.verify_workers, deep)
             print(f"gtg-data verify{' --deep' if deep else ''} of the whole store ({args.verify_workers} threads): "
