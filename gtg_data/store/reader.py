@@ -269,8 +269,8 @@ class Store:
             try:
                 arr = zarr.open_array(store=self.fs.zarr_store, path=path, mode="r")
             except (FileNotFoundError, KeyError, zarr.errors.NodeTypeValidationError) as exc:
-                raise StoreError(f"{self._where(path)}: array is missing (store damaged; run `gtg-data verify`)") \
-                    from exc
+                raise StoreError(f"{self._where(path)}, file {path}/zarr.json: array is missing (store damaged; run "
+                                 "`gtg-data verify`)") from exc
             except (ValueError, TypeError) as exc:
                 raise StoreError(f"{self._where(path)}, file {path}/zarr.json: unreadable array metadata ({exc}); "
                                  "store damaged, run `gtg-data verify`") from None
