@@ -152,14 +152,14 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     `run.retries` retries is recorded in the manifest with its error and the others go on. Returns the
     summary; `summary.ok` is False when any unit failed.
     """
-    cfg = resolve_root(cfg)
-    if not cfg.store:
-        raise ValueError("no output store: set `store` in the recipe or pass --store")
-    cfg = _absolute_paths(cfg)
     from gtg_data.labels import load_gripper
 
     # loaded once: a bad gripper fails here, not in every task, and the tasks label with this very object
     gripper = load_gripper(cfg.label.gripper)
+    cfg = resolve_root(cfg)  # the root exists (or synthesis has a folder of its own) before any cluster starts
+    if not cfg.store:
+        raise ValueError("no output store: set `store` in the recipe or pass --store")
+    cfg = _absolute_paths(cfg)
     t_start = perf_counter()
     phases: dict[str, float] = {}
     if cfg.synth.enabled:
