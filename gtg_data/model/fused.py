@@ -108,4 +108,10 @@ class FusedEnsemble(nn.Module):
     def score_batches(self, batches, device: str | torch.device = "cpu") -> torch.Tensor:
         """Ensemble scores of an iterable of dense batches (dicts with x, nbr, mask), concatenated, on CPU."""
         out = [self(b["x"].to(device), b["nbr"].to(device), b["mask"].to(device)).cpu() for b in batches]
-        return torch.cat(out) if out else torch.zeros(0)
+        scores = torch.cat(out) if out else torch.zeros(0)
+        if not bool(torch.isfinite(scores).all()):  # never NaN rows in a dump (weights are checked on load)
+            from gtg_data.errors import GtgDataError
+
+            raise GtgDataError(f"the fused ensemble gave {int((~torch.isfinite(scores)).sum())} non-finite score(s); "
+                               "its weights or the input are broken, no scores are written")
+        return scores
