@@ -136,13 +136,15 @@ MANIFEST_FIELDS: dict[str, type | tuple] = {
     "config_hashes": dict, "timings": dict, "class_counts": dict, "error": (str, type(None)),
     "traceback": (str, type(None)), "written": str, "relabelled": (str, type(None)), "host": str, "pid": int,
     "run_id": (str, type(None)), "code_version": str, "extra_columns": dict, "partial_stats": (dict, type(None)),
-    "stored_bytes": int,
+    "stored_bytes": int, "files": dict,
 }
 
 
-# fields absent in older entries (1.0: extra_columns; 1.x: partial_stats, stored_bytes), filled on load;
-# format 2 writers always write them (a committed record without partial_stats is repaired by finalize)
-OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}, "partial_stats": None, "stored_bytes": 0}
+# fields absent in older entries (1.0: extra_columns; 1.x: partial_stats, stored_bytes; migrated 1.x and
+# records written before checksums: files), filled on load; format 2 writers always write them (a committed
+# record without partial_stats is repaired by finalize; one without files is checked by content hash)
+OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}, "partial_stats": None, "stored_bytes": 0,
+                                               "files": {}}
 PARTIAL_STATS_FIELDS = ("score_histogram", "source_counts", "nodes_histogram", "nodes_min", "nodes_max",
                         "inside_total")
 
