@@ -44,6 +44,13 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", help="address of an existing dask scheduler, e.g. tcp://HOST:8786 "
                                        "(default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
     p.add_argument("--no-dask", action="store_true", help="run the units one after another in this process")
+    p.add_argument("--mcap", default=None,
+                   help="also write the mismatching grasps of each confusion cell to this Foxglove MCAP "
+                        "(colour = original label vs recomputed label, colliding part highlighted; "
+                        "docs/inspection.md)")
+    p.add_argument("--mcap-per-cell", type=int, default=20, help="grasps per confusion cell in --mcap")
+    p.add_argument("--mcap-cells", choices=("mismatching", "all"), default="mismatching",
+                   help="draw only the disagreeing cells, or all six (original valid/invalid x recomputed class)")
     p.set_defaults(func=run)
 
 
@@ -61,6 +68,8 @@ def run(args) -> int:
         "x_axis": args.x_axis})
     if args.workers < 0:
         raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    if args.mcap and args.mcap_per_cell < 0:
+        raise ValueError(f"--mcap-per-cell must be >= 0, got {args.mcap_per_cell}")
     s = run_mismatch(args.root, list(parse_ids(args.scenes, "--scenes")), args.out, cameras=cameras,
                      frames=list(parse_ids(args.frames, "--frames")), gripper=args.gripper, config=config,
                      workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
@@ -75,4 +84,13 @@ def run(args) -> int:
         print("colliding part: " + ", ".join(f"{k} {v}" for k, v in ov["colliding_by_part"].items()))
     if s["skipped"]:
         print(f"skipped {len(s['skipped'])} object(s); see summary.json")
+    if args.mcap:
+        from gtg_data.views import colors
+        from gtg_data.views.mismatch import write_mismatch_mcap
+
+        cells = colors.MISMATCHING_CELLS if args.mcap_cells == "mismatching" else colors.MISMATCH_CELL_NAMES
+        m = write_mismatch_mcap(args.out, args.mcap, root=args.root, per_cell=args.mcap_per_cell, seed=args.seed,
+                                cells=cells)
+        print(f"mcap: {m['grasps']} grasp(s) of {m['units']} unit(s) ("
+              + ", ".join(f"{k} {v}" for k, v in m["cells"].items()) + f") -> {m['out']}")
     return 0
