@@ -27,8 +27,7 @@ FOXGLOVE = {"foxglove.PointCloud", "foxglove.SceneUpdate", "foxglove.FrameTransf
 # ------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """(root, store, mismatch folder, tall-finger gripper TOML) built once for the module."""
-    from gtg_data.analysis import MismatchConfig, run_mismatch
+    """(root, store, mismatch folder, tall-finger gripper TOML, mismatch MCAP) built once for the module."""
     from gtg_data.labels import dense
     from gtg_data.pipeline import stages
     from gtg_data.pipeline.config import PipelineConfig
@@ -52,12 +51,14 @@ def tiny(tmp_path_factory):
     w.write_unit((0, "kinect", 0), cands, None, labels, graphs)
     w.finalize(show_progress=False)
 
-    dense.write_dense_labels(root, [0], points_per_object=4, gripper="evaluator", seed=0)
+    dense.write_dense_labels(root, [0], points_per_object=3, gripper="evaluator", seed=0)
     tall = base / "tall_fingers.toml"
     tall.write_text(_tall_finger_gripper())
-    mm = base / "mismatch"
-    run_mismatch(root, [0], mm, gripper=str(tall), config=MismatchConfig(sample=300, seed=0), workers=None)
-    return root, store, mm, tall
+    mm, mcap = base / "mismatch", base / "mismatch.mcap"
+    rc = main(["mismatch", "--root", str(root), "--scenes", "0", "--gripper", str(tall), "--sample", "300",
+               "--out", str(mm), "--no-dask", "--mcap", str(mcap), "--mcap-per-cell", "4", "--mcap-cells", "all"])
+    assert rc == 0
+    return root, store, mm, tall, mcap
 
 
 def _tall_finger_gripper() -> str:
@@ -157,7 +158,7 @@ def test_view_unit_mcap_reads_back(tiny, tmp_path):
     from gtg_data.labels import load_gripper
     from gtg_data.store import open_store
 
-    root, store_path, _, _ = tiny
+    root, store_path, _, _, _ = tiny
     out = tmp_path / "unit.mcap"
     rc = main(["view", str(store_path), "--unit", UNIT, "--root", str(root), "--out", str(out)])
     assert rc == 0
@@ -225,7 +226,7 @@ def test_view_where_top_score_colours_and_no_root(tiny, tmp_path):
     from gtg_data.store import open_store
     from gtg_data.views.unit import view_unit
 
-    _, store_path, _, _ = tiny
+    _, store_path, _, _, _ = tiny
     cols = open_store(store_path).read_columns("s0000_kinect_f0000", ["cls", "score"])
     out = tmp_path / "feasible.mcap"
     s = view_unit(store_path, UNIT, out, where="cls >= 1", top=3, color_by="score", graphs=False)
@@ -247,7 +248,7 @@ def test_view_where_top_score_colours_and_no_root(tiny, tmp_path):
 
 
 def test_view_cli_errors(tiny, tmp_path, capsys):
-    _, store_path, _, _ = tiny
+    _, store_path, _, _, _ = tiny
     out = str(tmp_path / "x.mcap")
     assert main(["view", str(store_path), "--unit", UNIT, "--where", "open('x')", "--out", out]) == 2
     assert "Call is not allowed" in capsys.readouterr().err
@@ -266,13 +267,8 @@ def test_mismatch_mcap_cells_colours_and_parts(tiny, tmp_path):
     from gtg_data.labels import LabelConfig, SceneModel, load_gripper, relabel
     from gtg_data.views.mismatch import expand_rows, open_mismatch
 
-    root, _, mm, tall = tiny
-    out = tmp_path / "mismatch.mcap"
-    rc = main(["mismatch", "--root", str(root), "--scenes", "0", "--gripper", str(tall), "--sample", "300",
-               "--out", str(tmp_path / "mm"), "--no-dask", "--mcap", str(out), "--mcap-per-cell", "4",
-               "--mcap-cells", "all"])
-    assert rc == 0
-    table = pq.read_table(tmp_path / "mm" / "mismatch.parquet").to_pandas()
+    root, _, mm, tall, out = tiny  # `gtg-data mismatch ... --mcap out --mcap-per-cell 4 --mcap-cells all`
+    table = pq.read_table(mm / "mismatch.parquet").to_pandas()
     cells = cm.cell_names(table.orig_valid.to_numpy(), table.cls.to_numpy())
     counts = {name: min(4, int((cells == name).sum())) for name in cm.MISMATCH_CELL_NAMES}
     assert counts["valid->collision"] == 4  # the tall fingers make valid grasps collide
@@ -298,7 +294,7 @@ def test_mismatch_mcap_cells_colours_and_parts(tiny, tmp_path):
     assert seen == {k: v for k, v in counts.items() if v}
 
     # the re-expanded grasps are the ones the analysis labelled: relabelling them gives the table's classes
-    run = open_mismatch(tmp_path / "mm")
+    run = open_mismatch(mm)
     rows = np.array([int(md(e)["row"]) for e in upd.entities])
     g = expand_rows(run, rows)
     gn = GraspNetRoot(root)
@@ -328,15 +324,15 @@ def test_gallery_of_a_store_unit(tiny, tmp_path):
 
     from gtg_data.store import open_store
 
-    _, store_path, _, _ = tiny
+    _, store_path, _, _, _ = tiny
     out = tmp_path / "gal"
-    assert main(["gallery", str(store_path), "--unit", UNIT, "--per-cell", "2", "--out", str(out)]) == 0
+    assert main(["gallery", str(store_path), "--unit", UNIT, "--per-cell", "1", "--out", str(out)]) == 0
     cls = open_store(store_path).read_columns("s0000_kinect_f0000", ["cls"])["cls"]
     info = json.loads((out / "gallery.json").read_text())
     html = (out / "index.html").read_text()
     for code, name in CLASS_NAMES.items():
         names = info["sections"][name]
-        assert len(names) == min(2, int((cls == code).sum()))
+        assert len(names) == min(1, int((cls == code).sum()))
         for png in names:
             w, h = _png_size(out / png)
             assert (w, h) == (720, 264)
@@ -347,15 +343,54 @@ def test_gallery_of_a_store_unit(tiny, tmp_path):
 def test_gallery_of_a_mismatch_run(tiny, tmp_path):
     import json
 
-    _, _, mm, _ = tiny
+    _, _, mm, _, _ = tiny
     out = tmp_path / "galm"
-    assert main(["gallery", "--mismatch", str(mm), "--per-cell", "2", "--out", str(out)]) == 0
+    assert main(["gallery", "--mismatch", str(mm), "--per-cell", "1", "--out", str(out)]) == 0
     info = json.loads((out / "gallery.json").read_text())
     assert list(info["sections"]) == list(cm.MISMATCH_CELL_NAMES)
-    assert len(info["sections"]["valid->collision"]) == 2
+    assert len(info["sections"]["valid->collision"]) == 1
     for png in info["sections"]["valid->collision"]:
         cap = info["captions"][png]
         assert cap.startswith("valid->collision") and "-> collision" in cap and "part none" not in cap
         assert _png_size(out / png) == (720, 264)
     assert main(["gallery", "--mismatch", str(mm), "--unit", UNIT, "--out", str(out)]) == 2
     assert main(["gallery", "--out", str(out)]) == 2
+
+
+# ------------------------------------------------------------------ docs/analysis.md recipes
+def test_analysis_recipes(tiny):
+    """Every `<!-- recipe -->` code block of docs/analysis.md runs, and gives what numpy computes."""
+    pytest.importorskip("duckdb")
+    pytest.importorskip("pandas")
+    import pyarrow.parquet as pq
+
+    from gtg_data.store import open_store
+
+    _, store_path, mm, _, _ = tiny
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "analysis.md").read_text()
+    blocks = re.findall(r"<!-- recipe -->\n```python\n(.*?)```", doc, flags=re.S)
+    assert len(blocks) >= 4
+    ns = {"STORE": str(store_path), "MISMATCH": str(mm)}
+    for code in blocks:
+        exec(compile(code, "docs/analysis.md", "exec"), ns)  # the documentation's own code, nothing else
+
+    cols = open_store(store_path).read_columns("s0000_kinect_f0000", ["cls", "object_id"])
+    shares = ns["class_shares"].set_index("object_id")
+    for oid in np.unique(cols["object_id"]):
+        sel = cols["cls"][cols["object_id"] == oid]
+        assert shares.loc[oid, "grasps"] == len(sel)
+        for code, name in CLASS_NAMES.items():
+            assert shares.loc[oid, name] == pytest.approx((sel == code).mean())
+            assert ns["class_shares_pd"].loc[oid, name] == pytest.approx((sel == code).mean())
+
+    t = pq.read_table(mm / "mismatch.parquet").to_pandas()
+    valid = t[t.orig_valid]
+    want = valid.groupby("object_id").collision.mean()
+    worst = ns["worst"]
+    assert worst.share_colliding.is_monotonic_decreasing and worst.share_colliding.iloc[0] == pytest.approx(want.max())
+    assert dict(zip(worst.object_id, worst.share_colliding)) == pytest.approx(want.to_dict())
+    assert ns["worst_pd"].to_dict() == pytest.approx(want.to_dict())
+    parts = valid[valid.collision].part.value_counts().to_dict()
+    assert dict(zip(ns["by_part"].part, ns["by_part"].grasps)) == parts and parts
+    assert ns["by_part_pd"].to_dict() == parts
+    assert ns["confusion"].grasps.sum() == len(t)

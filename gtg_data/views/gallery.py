@@ -93,7 +93,7 @@ def render_item(item: GalleryItem, path: Path) -> None:
         ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.yaxis.set_major_locator(MaxNLocator(4))
     fig.suptitle(item.caption, fontsize=9)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.17, top=0.84, wspace=0.38)  # fixed: no tight_layout pass
     fig.savefig(path, dpi=PNG_DPI)
     plt.close(fig)
 
