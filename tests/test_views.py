@@ -230,6 +230,9 @@ def test_view_where_top_score_colours_and_no_root(tiny, tmp_path):
     cols = open_store(store_path).read_columns("s0000_kinect_f0000", ["cls", "score"])
     out = tmp_path / "feasible.mcap"
     s = view_unit(store_path, UNIT, out, where="cls >= 1", top=3, color_by="score", graphs=False)
+    capped = view_unit(store_path, UNIT, tmp_path / "capped.mcap", max_graphs=2)
+    (_, g2), = read_mcap(tmp_path / "capped.mcap")[0]["/grasps/graphs"]
+    assert capped["graphs"] == len(g2.entities) == 2 < capped["grasps"]
     want = np.flatnonzero(cols["cls"] >= 1)
     want = want[np.argsort(-cols["score"][want], kind="stable")[:3]]
     msgs, schemas, meta = read_mcap(out)

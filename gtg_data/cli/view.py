@@ -6,6 +6,8 @@ import argparse
 
 
 def register(subparsers) -> None:
+    from gtg_data.views.unit import MAX_GRAPHS
+
     p = subparsers.add_parser(
         "view", help="write one store unit as a Foxglove MCAP: cloud, each grasp's gripper boxes, graphs, models",
         description=(
@@ -32,6 +34,8 @@ def register(subparsers) -> None:
                         "when it exists here)")
     p.add_argument("--color", choices=("class", "score"), default="class", help="grasp colour map")
     p.add_argument("--no-graphs", action="store_true", help="leave out the graph entities")
+    p.add_argument("--max-graphs", type=int, default=MAX_GRAPHS,
+                   help="draw the graphs of at most this many selected grasps (the first in selection order)")
     p.add_argument("--no-models", action="store_true", help="leave out the object models")
     p.add_argument("--out", required=True, help="output .mcap file")
     p.set_defaults(func=run)
@@ -42,7 +46,9 @@ def run(args) -> int:
 
     s = view_unit(args.store, args.unit, args.out, where=args.where, top=args.top, sample=args.sample,
                   seed=args.seed, root=args.root, color_by=args.color, graphs=not args.no_graphs,
-                  models=not args.no_models)
+                  models=not args.no_models, max_graphs=args.max_graphs)
+    if s["graphs"] < s["grasps"] and not args.no_graphs:
+        print(f"note: graphs drawn for the first {s['graphs']} of {s['grasps']} grasps (--max-graphs)")
     print(f"{s['unit']}: {s['grasps']} of {s['candidates']} candidates, {s['cloud_points']} cloud points "
           f"({s['cloud']}), {s['objects']} object model(s) -> {s['out']}")
     return 0

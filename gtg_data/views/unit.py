@@ -14,6 +14,7 @@ from gtg_data.views.where import evaluate_where
 LABEL_NAMES = ("score", "cls", "mu_min", "object_id", "collision", "empty", "part")
 GRAPH_NAMES = ("n_inside", "num_nodes")
 VIEW_VERSION = 1
+MAX_GRAPHS = 500  # graph entities drawn at most (each up to 140 spheres + its kNN edges), keeps files small
 
 
 def parse_unit(text: str):
@@ -142,11 +143,12 @@ def grasp_metadata(columns: dict, rows: np.ndarray, extra: dict | None = None) -
 
 def view_unit(store_url, unit, out, *, where: str | None = None, top: int | None = None, sample: int | None = None,
               seed: int = 0, root=None, color_by: str = "class", graphs: bool = True, models: bool = True,
-              max_triangles: int | None = None) -> dict:
+              max_triangles: int | None = None, max_graphs: int = MAX_GRAPHS) -> dict:
     """Write one unit of a store as a Foxglove MCAP; returns a summary (counts, frames, topics).
 
     root: GraspNet root for the RGB cloud and the object models (None: the store's recorded source root
     when it exists on this machine, else the cloud is the unit's graph nodes and no models are drawn).
+    Graph entities are drawn for the first max_graphs selected grasps (up to 140 spheres each).
     """
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
@@ -169,19 +171,25 @@ def view_unit(store_url, unit, out, *, where: str | None = None, top: int | None
     add_grasp_entities(upd, sel, data.gripper, grasp_colors(data.columns, rows, color_by), gids, md, ns,
                        sc.CAMERA_FRAME)
     gupd = None
+    if max_graphs < 0:
+        raise ValueError(f"--max-graphs must be >= 0, got {max_graphs}")
+    grows = rows[:max_graphs] if graphs else rows[:0]
     if graphs:
         gupd = SceneUpdate()
-        add_graph_entities(gupd, data.graphs(rows), [f"graph_{int(r):05d}" for r in rows], gids, md, ns)
+        add_graph_entities(gupd, data.graphs(grows), [f"graph_{int(r):05d}" for r in grows], gids[:len(grows)],
+                           md[:len(grows)], ns)
     out = Path(out)
     with SessionWriter(out) as w:
         w.metadata("gtg.view", {
             "version": VIEW_VERSION, "kind": "unit", "store": str(store.url), "unit": data.key,
             "where": where or "", "top": top, "sample": sample, "seed": seed, "color_by": color_by,
             "gripper": data.gripper.name, "parts": list(data.gripper.part_names), "grasps": int(len(rows)),
-            "candidates": int(len(data.grasps)), "cloud": ctx.source, "root": str(root_path or ""),
+            "candidates": int(len(data.grasps)), "graphs": int(len(grows)), "cloud": ctx.source,
+            "root": str(root_path or ""),
         })
         sc.write_scene(w, ns, ctx, upd, gupd, sc.grasp_transforms(sel, gids))
     return {"out": str(out), "unit": data.key, "grasps": int(len(rows)), "candidates": int(len(data.grasps)),
+            "graphs": int(len(grows)),
             "cloud_points": int(len(ctx.points)), "cloud": ctx.source, "objects": len(ctx.meshes)}
 
 
