@@ -259,7 +259,10 @@ def main() -> None:
     ap.add_argument("--fs", default="local,memory", help="comma separated: local, memory")
     ap.add_argument("--no-baselines", action="store_true", help="skip the format-1.0 baselines")
     ap.add_argument("--out", default=None, help="folder of the local store (default: a temporary folder, removed)")
-    ap.add_argument("--json", default=None, help="write the results here as JSON")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from benchjson import add_json_arg, write_json
+
+    add_json_arg(ap)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     results = {"argv": sys.argv[1:]}
@@ -278,8 +281,27 @@ def main() -> None:
         else:
             raise SystemExit(f"--fs: unknown file system {kind!r} (local, memory)")
         print(json.dumps({kind: results[kind]}, indent=1), flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
+    write_json(args.json, "scale", scale_figures(results, args.touch), SCALE_KEYS)
+
+
+SCALE_STEPS = ("write", "finalize_scratch", "finalize_after_touch", "finalize_nothing_changed", "open", "info",
+               "verify_sample_20_units", "sampler_startup", "loader_startup", "first_batch")
+SCALE_KEYS = tuple(f"{fs}_{k}" for fs in ("local", "memory") for k in ("units", "graphs")) + tuple(
+    f"{fs}_{step}_s" for fs in ("local", "memory") for step in SCALE_STEPS)
+
+
+def scale_figures(results: dict, touch: int) -> dict:
+    """The fixed --json figures (docs/benchmarks.md) of the nested results: units, graphs, seconds per step."""
+    out = {}
+    for fs in ("local", "memory"):
+        res = results.get(fs)
+        if not res:
+            continue
+        out[f"{fs}_units"], out[f"{fs}_graphs"] = res.get("units"), res.get("graphs")
+        for step in SCALE_STEPS:
+            got = res.get(f"finalize_after_{touch}" if step == "finalize_after_touch" else step)
+            out[f"{fs}_{step}_s"] = got.get("s") if isinstance(got, dict) else None
+    return out
 
 
 if __name__ == "__main__":

@@ -10,8 +10,8 @@ def register(subparsers) -> None:
         "verify", help="check a store's files, checksums and invariants against its manifest",
         description="Check every committed unit of a gtg-data store (or --units): each file listed in its manifest "
                     "entry exists with its size and crc32c, the arrays decode with the recorded row counts (and "
-                    "give the recorded sha256 content hashes: always for format 1.0 units, with --deep for all), "
-                    "the CSR invariants hold (node_ptr, n_inside, node_region, neighbour indices) and the class counts match; then index.parquet and stats.json against the manifest. "
+                    "give the recorded sha256 content hashes: always for units without file checksums (migrated from 1.x), with --deep for all), "
+                    "the CSR invariants hold (node_ptr, n_inside, node_region, neighbour indices) and the class counts match; then each unit's index part and stats.json against the commit records. "
                     "Prints a verdict per unit; exit status 1 when anything is damaged, each finding naming "
                     "unit, array and file. --mark-damaged records the damaged units as failed, so the next "
                     "`gtg-data run` rebuilds exactly those.",
@@ -37,7 +37,7 @@ def run(args) -> int:
     for v in report.verdicts:
         if v.ok:
             if not args.quiet:
-                note = "  (format 1.0 unit: content hashes only, no file checksums)" if v.legacy else ""
+                note = "  (no file checksums (migrated 1.x unit): content hashes only)" if v.legacy else ""
                 print(f"ok       {v.key}  {v.files_checked} files, {v.bytes_checked / 1e6:.2f} MB{note}")
         else:
             print(f"DAMAGED  {v.key}")

@@ -1,7 +1,8 @@
 """File checksums of a unit (recorded in its manifest entry at commit) and the read-time checks against them.
 
 Every file of a unit group (`zarr.json` documents and shard files) is recorded in the unit's manifest entry
-as `files {path relative to units/<key>/: [size in bytes, crc32c hex]}` (format 1.1). Readers check each
+as `files {path relative to units/<key>/: [size in bytes, crc32c hex]}` (optional in the 2.0 record:
+absent in records migrated from 1.x). Readers check each
 array's files the first time they touch the array: a listed file that is missing is damage, never fill
 values; with `verify` on (the default) its size and crc32c must match too. `gtg_data.store.verify` runs
 the same checks over a whole store, plus the decoded content hashes and the CSR invariants.

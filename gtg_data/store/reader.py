@@ -58,7 +58,7 @@ class _ShardSliceReader:
     def __init__(self, root: str, rows: int, shard_rows: int, chunk_rows: int, tail: tuple, dtype, fill):
         self.root, self.rows = root, rows
         self.where = root  # message prefix naming unit and array (set by Store)
-        self.strict = False  # True: a missing shard file is damage (format >= 1.1 units list their files)
+        self.strict = False  # True: a missing shard file is damage (units whose commit record lists its files)
         self.expected: dict[str, list] = {}  # shard "c/<i>/..." -> [size, crc32c] still to check on first read
         self.shard_rows, self.chunk_rows, self.tail = shard_rows, chunk_rows, tail
         self.dtype, self.fill = dtype, fill

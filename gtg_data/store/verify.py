@@ -47,7 +47,7 @@ class UnitVerdict:
     problems: list[Problem] = field(default_factory=list)
     bytes_checked: int = 0  # bytes of the unit's files read and checksummed
     files_checked: int = 0
-    legacy: bool = False  # format 1.0 unit: no file checksums, content hashes only
+    legacy: bool = False  # record without file checksums (migrated 1.x unit): content hashes only
 
     @property
     def ok(self) -> bool:
