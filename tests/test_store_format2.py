@@ -208,6 +208,15 @@ def test_migrate_a_format_1_store(url, capsys):
     w.write_unit((7, "kinect", 0), *make_unit(rng, 5))
     w.finalize(show_progress=False)
     assert w.last_finalize["touched_units"] == 1 and open_store(url).num_graphs == 169 + 5
+    # migrated records carry no file checksums: verify checks them by content hash, the new unit by its files
+    from gtg_data.store.verify import verify_store
+
+    report = verify_store(url, show_progress=False)
+    assert not report.store_problems and len(report.verdicts) == 6
+    assert [v.key for v in report.verdicts if not v.legacy] == ["s0007_kinect_f0000"]
+    assert [v.files_checked > 0 for v in report.verdicts] == [not v.legacy for v in report.verdicts]
+    # make_unit's random neighbour lists break the CSR invariant; the hashes and files all agree
+    assert {p.array for v in report.verdicts for p in v.problems} <= {"graphs/nbr"}
 
 
 def test_interrupted_migration_resumes(tmp_path, monkeypatch):
