@@ -70,7 +70,7 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     assert pcfg.candidates.gpg.num_samples == 60  # the store's recipe travels with the ensemble
     ens = load_trained_ensemble(tmp_path / "run")
     out = predict_frames(root, [2], "realsense", [0], ens, pcfg, tmp_path / "dump",
-                         PredictConfig(plot_top=10), plots_dir=tmp_path / "plots")
+                         PredictConfig(plot_top=10))
     arr = np.load(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy", allow_pickle=False)
     assert arr.dtype == np.float32 and arr.shape == (out[0]["num_grasps"], 17) and len(arr) > 0
     assert (np.diff(arr[:, 0]) <= 0).all()  # sorted by ensemble score
@@ -78,7 +78,7 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     assert len(arr) == unit.num_graphs  # same candidates as the pipeline built for the store
     stored = np.sort(store.read_rows_columns(unit.row_start, unit.row_start + unit.num_graphs, ["grasp"])["grasp"][:, 13:16], axis=0)
     assert np.allclose(np.sort(arr[:, 13:16], axis=0), stored, atol=1e-6)
-    assert (tmp_path / "plots" / "scene_0002_realsense_0000.png").stat().st_size > 0
+    assert (tmp_path / "dump" / "scene_0002" / "realsense" / "0000.png").stat().st_size > 0  # PNG beside the npy
     read_dump_file(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy")
     res = evaluate_dump(tmp_path / "dump", root, "realsense", [2], [0])
     assert 0.0 <= res["overall"]["ap"] <= 1.0 and len(res["frames"]) == 1
@@ -96,7 +96,8 @@ def test_predict_cli_cloud_and_depth(synth_store, tmp_path, capsys):
     fr = GraspNetRoot(root).scene(2).camera("realsense").frame(0)
     np.save(tmp_path / "cloud.npy", fr.point_cloud(mask="workspace").points)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d1"),
-                 "--cloud", str(tmp_path / "cloud.npy"), "--scene", "2", "--plot-top", "5"]) == 0
+                 "--cloud", str(tmp_path / "cloud.npy"), "--scene", "2", "--plot-top", "5", "--camera", "realsense"]) == 0
+    assert (tmp_path / "d1" / "scene_0002" / "realsense" / "0000.png").is_file()
     a = np.load(tmp_path / "d1" / "scene_0002" / "realsense" / "0000.npy")
     assert a.shape[1] == 17 and len(a) > 0 and (np.diff(a[:, 0]) <= 0).all()
     cv2.imwrite(str(tmp_path / "depth.png"), fr.depth_raw)
@@ -173,3 +174,39 @@ def test_one_scorer_for_predict_and_the_cell_respects_inside_only(synth_store, t
     assert not np.allclose(got, both, atol=1e-6)  # the outside nodes would change the scores
     pred = predict_candidates(pts, grasps, ens, cfg, PredictConfig(inside_only=True))
     np.testing.assert_allclose(np.sort(pred.scores), np.sort(got), rtol=1e-5, atol=1e-6)
+
+
+def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, graspnet_example_dir):
+    """--frame-dir (graspnet-baseline demo layout): K and depth factor from meta.mat, the camera from K (the
+    example is a Kinect frame, so kinect/), the PNG beside the npy and titled with the frame folder."""
+    from gtg_data.cli.main import main
+    from gtg_data.train import train_ensemble
+
+    _, store, _ = synth_store
+    train_ensemble(store, tmp_path / "run", _tiny_train(ensemble=1), scenes=[0, 1], show_progress=False)
+    dump = tmp_path / "dump"
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text("[candidates.gpg]\nnum_samples = 40\n")
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(dump), "--frame-dir",
+                 str(graspnet_example_dir), "--plot-top", "10", "--recipe", str(recipe)]) == 0
+    out = dump / "scene_0000" / "kinect" / "0000.npy"
+    a = np.load(out)
+    assert a.shape[1] == 17 and len(a) > 0 and (out.with_suffix(".png")).stat().st_size > 10000
+    assert not (dump / "scene_0000" / "realsense").exists()
+    # a realsense-K depth PNG goes under realsense/ without --camera; unknown intrinsics need --camera
+    import cv2
+
+    from gtg_data.graspnet import GraspNetRoot
+
+    fr = GraspNetRoot(synth_store[0]).scene(2).camera("realsense").frame(0)
+    cv2.imwrite(str(tmp_path / "depth.png"), fr.depth_raw)
+    K = fr.intrinsics.copy()
+    np.save(tmp_path / "K.npy", K)
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d2"), "--depth",
+                 str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K.npy"), "--plot-top", "0",
+                 "--recipe", str(recipe)]) == 0
+    assert (tmp_path / "d2" / "scene_0000" / "realsense" / "0000.npy").is_file()
+    K[0, 0] *= 1.3
+    np.save(tmp_path / "K2.npy", K)
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d3"), "--depth",
+                 str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K2.npy"), "--plot-top", "0"]) == 2

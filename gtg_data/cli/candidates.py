@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
+from gtg_data.label_classes import CLASS_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +30,9 @@ def register(subparsers) -> None:
     src = p.add_argument_group("input (one of)")
     src.add_argument("--root", help="GraspNet(-layout) dataset root")
     src.add_argument("--scene", type=int, help="scene id (with --root)")
-    src.add_argument("--camera", default="kinect", help="kinect | realsense (default kinect)")
+    src.add_argument("--camera", default=None,
+                     help="kinect | realsense (default: kinect with --root; with --frame-dir the camera whose "
+                          "intrinsics meta.mat holds)")
     src.add_argument("--frame", type=int, default=0, help="frame id (default 0)")
     src.add_argument("--frame-dir", help="lone frame folder: color.png, depth.png, meta.mat[, workspace_mask.png]")
     src.add_argument("--cloud", help=".npy (N,3) or .ply point cloud in the camera frame")
@@ -44,6 +47,9 @@ def register(subparsers) -> None:
     p.add_argument("--config", metavar="TOML", help="TOML with [candidates] (DualCloudConfig: nested [candidates.gpg], "
                                                     "[candidates.cloud], [candidates.inpaint]) and [topdown] tables")
     p.add_argument("--max-plot", type=int, default=80, help="grasps drawn in the PNG (default 80)")
+    p.add_argument("--label", action="store_true",
+                   help="with --root: label the candidates with the evaluator's physics (gtg_data.labels), colour "
+                        "the PNG by class and print each class's share")
     p.set_defaults(func=run)
 
 
@@ -69,13 +75,11 @@ def _load_frame(args):
         from gtg_data.graspnet import load_frame_dir
 
         return load_frame_dir(args.frame_dir, args.camera)
-    try:
-        from gtg_data.graspnet import GraspNetRoot
-    except ImportError as exc:  # pragma: no cover - the reader is part of the package
-        raise ValueError(f"the GraspNet reader is unavailable: {exc}") from exc
+    from gtg_data.graspnet import GraspNetRoot
+
     if args.scene is None:
         raise ValueError("--root needs --scene")
-    return GraspNetRoot(args.root).scene(args.scene).camera(args.camera).frame(args.frame)
+    return GraspNetRoot(args.root).scene(args.scene).camera(args.camera or "kinect").frame(args.frame)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,8 +148,22 @@ def run(args: argparse.Namespace) -> int:
     used["seed"] = args.seed
     used["mode"] = args.mode
     (out / "config.json").write_text(json.dumps({"config": used, "config_hash": config_hash(used)}, indent=2))
+    what = frame.description if frame is not None else f"cloud {Path(args.cloud).name}"
+    plot_kw = dict(color_by="source", values=cs.provenance["source"]) if args.mode == "gpg" else {}
+    if args.label:
+        if not args.root:
+            raise ValueError("--label needs --root (the object models and poses of a dataset frame)")
+        from gtg_data.graspnet import GraspNetRoot
+        from gtg_data.labels import SceneModel, relabel
+
+        lab = relabel(cs.grasps, SceneModel.from_frame(frame, GraspNetRoot(args.root)))
+        plot_kw = dict(color_by="class", values=lab.cls)
+        shares = {n: float((lab.cls == c).mean()) if len(lab.cls) else 0.0 for c, n in CLASS_NAMES.items()}
+        print("classes: " + ", ".join(f"{n} {v:.1%}" for n, v in shares.items()))
+    rgb = frame.rgb if frame is not None and frame.paths.rgb is not None and frame.paths.rgb.is_file() else None
     plot_candidates(points, cs.grasps, out / "candidates.png", max_grasps=args.max_plot, seed=args.seed,
-                    title=f"{len(cs)} {args.mode} candidates")
+                    title=f"{len(cs)} {args.mode} candidates, {what}", rgb=rgb,
+                    K=frame.intrinsics if frame is not None else None, **plot_kw)
     n_inp = int((cs.provenance["source"] == 1).sum())
     print(f"wrote {len(cs)} candidates ({len(cs) - n_inp} raw, {n_inp} inpainted) to {out}")
     return 0

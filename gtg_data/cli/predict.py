@@ -10,12 +10,18 @@ from gtg_data.cameras import CAMERAS
 
 DESCRIPTION = """Predict grasps with a trained ensemble (the run folder of `gtg-data train`). Inputs, one of:
   a dataset frame        --root ROOT --scene S --camera C --frame F   (or --scenes/--frames for many frames)
+  a lone frame folder    --frame-dir DIR   (graspnet-baseline demo layout: color.png, depth.png, meta.mat
+                                            [, workspace_mask.png]; intrinsics and depth factor from meta.mat)
   a depth image          --depth depth.png --intrinsics K.npy [--mask mask.png] [--factor-depth 1000]
-  a point cloud          --cloud cloud.npy|cloud.ply                  (GPG on the cloud only, no inpainting)
+  a point cloud          --cloud cloud.npy|cloud.ply --camera C       (GPG on the cloud only, no inpainting)
+Camera (the dump's <camera> folder): --camera, else realsense for --root, else the GraspNet camera whose
+intrinsics the frame has (--frame-dir, --depth); a cloud needs --camera.
 Candidates: dual-cloud GPG + NMS (depth inputs); graphs: inside/outside FPS 70+70, kNN 5, as the store's
 recipe (recorded in the ensemble manifest; --recipe overrides); score: mean of the ensemble. Writes
 DUMP/scene_XXXX/<camera>/NNNN.npy ((N,17) float32, sorted by score, score column = ensemble score) that
-`gtg-data evaluate` and the official evaluator read, and a PNG of the top grasps beside each."""
+`gtg-data evaluate` and the official evaluator read, and NNNN.png beside it: the top grasps drawn on the
+colour image (on the cloud for --depth/--cloud), coloured on a fixed -1..1 score scale, titled with what
+the frame is. Lone inputs are written as scene --scene (default 0), frame --frame (default 0)."""
 
 
 def register(subparsers) -> None:
@@ -24,11 +30,13 @@ def register(subparsers) -> None:
     p.add_argument("--model", type=Path, required=True, help="training run folder (holding ensemble.json)")
     p.add_argument("--dump", type=Path, required=True, help="output dump folder")
     p.add_argument("--root", type=Path, help="GraspNet root (real or synthesized)")
-    p.add_argument("--camera", choices=CAMERAS, default="realsense")
+    p.add_argument("--camera", choices=CAMERAS, default=None,
+                   help="camera (default: realsense with --root, else from the intrinsics; needed with --cloud)")
     p.add_argument("--scene", type=int, help="scene id (with --root)")
     p.add_argument("--frame", type=int, help="frame id (with --root and --scene)")
     p.add_argument("--scenes", help="many scenes, e.g. '100-109' (with --root)")
     p.add_argument("--frames", help="frame ids, e.g. '0-3' or '0,10,20' (default: every frame on disk)")
+    p.add_argument("--frame-dir", type=Path, help="lone frame folder: color.png, depth.png, meta.mat[, workspace_mask.png]")
     p.add_argument("--depth", type=Path, help="depth PNG (uint16)")
     p.add_argument("--intrinsics", type=Path, help="(3,3) camera matrix .npy (with --depth)")
     p.add_argument("--mask", type=Path, help="workspace mask PNG (with --depth; default: every valid pixel)")
@@ -45,14 +53,25 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _single_out(args, grasps, points, scene: int, frame: int, camera: str) -> dict:
+def _single_out(args, grasps, points, scene: int, frame: int, camera: str, what: str, rgb=None, K=None) -> dict:
     from gtg_data.predict import plot_top_grasps, write_dump
 
     path = write_dump(args.dump, scene, camera, frame, grasps)
     if args.plot_top:
-        plot_top_grasps(path.with_suffix(".png"), points, grasps, args.plot_top, f"{path.parent.parent.name} {camera}")
-    return {"path": str(path), "num_grasps": len(grasps),
+        plot_top_grasps(path.with_suffix(".png"), points, grasps, args.plot_top, f"top grasps, {what}", rgb=rgb, K=K)
+    return {"source": what, "path": str(path), "num_grasps": len(grasps),
             "top_scores": [round(float(s), 4) for s in grasps.scores[:5]]}
+
+
+def _camera_from_k(args, K, what: str) -> str:
+    from gtg_data.graspnet.constants import camera_from_intrinsics
+
+    if args.camera:
+        return args.camera
+    cam = camera_from_intrinsics(K)
+    if cam is None:
+        raise ValueError(f"{what}: the intrinsics are neither GraspNet camera's; name the camera with --camera")
+    return cam
 
 
 def run(args) -> int:
@@ -88,9 +107,12 @@ def _run(args, timer) -> int:
     )
     from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
 
-    modes = [bool(args.root), bool(args.depth), bool(args.cloud)]
+    modes = [bool(args.root), bool(args.frame_dir), bool(args.depth), bool(args.cloud)]
     if sum(modes) != 1:
-        raise ValueError("give exactly one input: --root (dataset frames), --depth (+ --intrinsics) or --cloud")
+        raise ValueError("give exactly one input: --root (dataset frames), --frame-dir, --depth (+ --intrinsics) "
+                         "or --cloud")
+    if args.cloud and not args.camera:
+        raise ValueError("--cloud needs --camera kinect|realsense (the dump folder it is written under)")
     with timer.stage("load model"):
         device = resolve_device(args.device)
         manifest = read_manifest(args.model)
@@ -108,23 +130,36 @@ def _run(args, timer) -> int:
         else:
             raise ValueError("--root needs --scene (and --frame) or --scenes")
         frames = list(parse_ids(args.frames, "--frames")) if args.frames else ([args.frame] if args.frame is not None else None)
-        out = predict_frames(args.root, scenes, args.camera, frames, ens, pcfg, args.dump, cfg,
-                             plots_dir=args.dump / "plots" if args.plot_top else None, device=device)
+        out = predict_frames(args.root, scenes, args.camera or "realsense", frames, ens, pcfg, args.dump, cfg,
+                             device=device)
         print(json.dumps({"dump": str(args.dump), "frames": out}, indent=2))
         return 0
-    if args.depth:
+    scene = args.scene if args.scene is not None else 0
+    frame = args.frame if args.frame is not None else 0
+    rgb = K = None
+    if args.frame_dir:
+        from gtg_data.graspnet import load_frame_dir
+
+        with timer.stage("read inputs"):
+            fr = load_frame_dir(args.frame_dir, args.camera)
+        grasps, points = predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, ens, pcfg, cfg,
+                                       device=device, timer=timer)
+        camera, what, rgb, K = fr.camera, fr.description, fr.rgb, fr.intrinsics
+    elif args.depth:
         with timer.stage("read inputs"):
             raw, K, mask = _read_depth_inputs(args)
+        camera = _camera_from_k(args, K, f"--intrinsics {args.intrinsics}")
         grasps, points = predict_depth(raw.astype(np.float32) / args.factor_depth, K, mask, ens, pcfg, cfg,
                                        device=device, timer=timer)
+        what, K = f"depth {args.depth.name} ({camera})", None  # no colour image: drawn on the cloud
     else:
+        camera = args.camera
         with timer.stage("read inputs"):
             cloud = load_cloud_file(args.cloud)
         grasps, points = predict_cloud(cloud, ens, pcfg, cfg, device=device, timer=timer)
-    scene = args.scene if args.scene is not None else 0
-    frame = args.frame if args.frame is not None else 0
+        what = f"cloud {args.cloud.name} ({camera})"
     with timer.stage("write dump + plot"):
-        out = _single_out(args, grasps, points, scene, frame, args.camera)
+        out = _single_out(args, grasps, points, scene, frame, camera, what, rgb, K)
     print(json.dumps(out, indent=2))
     return 0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import re
 from functools import cached_property
 from pathlib import Path
@@ -9,10 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
-from gtg_data.graspnet.constants import CAMERAS, check_camera, check_scene_id
+from gtg_data.graspnet.constants import CAMERAS, camera_from_intrinsics, check_camera, check_scene_id
 from gtg_data.graspnet.frame import Frame, FramePaths
-from gtg_data.graspnet.io import LazyNpz, read_id_list, read_npy
+from gtg_data.graspnet.io import LazyNpz, read_id_list, read_meta, read_npy
 from gtg_data.graspnet.models import GraspLabel, ObjectModel
+
+log = logging.getLogger(__name__)
 
 _SCENE_RE = re.compile(r"^scene_(\d{4})$")
 _FRAME_RE = re.compile(r"^(\d{4})\.png$")
@@ -162,16 +165,29 @@ class Camera:
         return Frame(self.scene.scene_id, self.name, fid, paths, lambda: self.camera_pose_table(fid), self.scene.root)
 
 
-def load_frame_dir(path: str | Path, camera: str = "kinect") -> Frame:
+def load_frame_dir(path: str | Path, camera: str | None = None) -> Frame:
     """A lone frame in graspnet-baseline's demo layout: color.png, depth.png, meta.mat, optional
-    workspace_mask.png and label.png. Object poses come from the meta poses; no table pose."""
+    workspace_mask.png and label.png. Intrinsics and depth factor come from meta.mat, object poses from its
+    poses; no table pose. `camera` None: the GraspNet camera whose intrinsics meta.mat holds (an error
+    naming the intrinsics when they are another camera's: then name it)."""
     path = Path(path)
-    check_camera(camera)
+    if camera is not None:
+        check_camera(camera)
     if not path.is_dir():
         raise GraspNetFormatError(path, "frame folder not found")
     for name in ("color.png", "depth.png", "meta.mat"):
         if not (path / name).is_file():
             raise GraspNetFormatError(path / name, "file not found (lone-frame layout needs color.png, depth.png, meta.mat)")
+    K = read_meta(path / "meta.mat")["intrinsic_matrix"]
+    seen = camera_from_intrinsics(K)
+    if camera is None:
+        if seen is None:
+            raise GraspNetFormatError(path / "meta.mat", f"intrinsics fx, fy, cx, cy = {K[0, 0]:.2f}, {K[1, 1]:.2f}, "
+                                      f"{K[0, 2]:.2f}, {K[1, 2]:.2f} are neither GraspNet camera's; name the camera "
+                                      "(--camera kinect|realsense) to choose the dump folder")
+        camera = seen
+    elif seen is not None and seen != camera:
+        log.warning("%s: intrinsics are the %s's, but the frame is taken as %s", path / "meta.mat", seen, camera)
     label = path / "label.png"
     ws = path / "workspace_mask.png"
     paths = FramePaths(

@@ -151,40 +151,12 @@ def load_cloud_file(path) -> np.ndarray:
     return pts[:, :3]
 
 
-def plot_top_grasps(path, points: np.ndarray, grasps: GraspArray, top: int = 30, title: str = "") -> None:
-    """PNG: the cloud (x-y, coloured by depth) and the top grasps (approach arrows + jaw segments, colour = score)."""
-    import matplotlib
+def plot_top_grasps(path, points: np.ndarray, grasps: GraspArray, top: int = 30, title: str = "",
+                    rgb: np.ndarray | None = None, K: np.ndarray | None = None) -> None:
+    """PNG of the `top` best grasps (sorted by score) on the RGB image (rgb + K) or else on the cloud, coloured
+    by score on a fixed -1..1 scale with the scores' range printed (gtg_data.candidates.plot)."""
+    from gtg_data.candidates.plot import plot_grasps
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
-    pts = np.asarray(points)
-    if len(pts):
-        sub = pts[np.random.default_rng(0).permutation(len(pts))[:20000]]
-        ax.scatter(sub[:, 0], sub[:, 1], c=sub[:, 2], s=0.5, cmap="gray", alpha=0.5)
-    g = grasps[: min(top, len(grasps))] if len(grasps) else grasps
-    if len(g):
-        t, R, w = g.translations, g.rotations, g.widths
-        closing = R[:, :, 1]
-        approach = R[:, :, 0]
-        a = t - closing * (w[:, None] / 2)
-        b = t + closing * (w[:, None] / 2)
-        cmap = plt.get_cmap("viridis")
-        s = g.scores
-        norm = (s - s.min()) / (np.ptp(s) + 1e-9)
-        for i in range(len(g)):  # drawing only: one line per plotted grasp (at most `top`)
-            c = cmap(norm[i])
-            ax.plot([a[i, 0], b[i, 0]], [a[i, 1], b[i, 1]], color=c, lw=1.5)
-            ax.arrow(t[i, 0] - approach[i, 0] * 0.03, t[i, 1] - approach[i, 1] * 0.03, approach[i, 0] * 0.03,
-                     approach[i, 1] * 0.03, color=c, width=0.0004, length_includes_head=True)
-        sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(float(s.min()), float(s.max())))
-        fig.colorbar(sm, ax=ax, label="ensemble score")
-    ax.set_aspect("equal")
-    ax.invert_yaxis()  # camera frame: y down
-    ax.set_xlabel("x [m] (camera)")
-    ax.set_ylabel("y [m] (camera)")
-    ax.set_title(title or f"top {len(g)} grasps")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    plot_grasps(path, grasps, rgb=rgb, K=K, points=points, select=np.arange(min(top, len(grasps))),
+                color_by="score", values=grasps.scores if len(grasps) else np.zeros(0),
+                title=title or "top grasps by ensemble score")

@@ -30,8 +30,9 @@ def resolve_pipeline_config(recipe=None, manifest: dict | None = None, store=Non
 
 
 def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, dump,
-                   config: PredictConfig = PredictConfig(), plots_dir=None, device=None) -> list[dict]:
-    """Predict every (scene, frame) of a GraspNet root into DUMP/scene_XXXX/<camera>/NNNN.npy.
+                   config: PredictConfig = PredictConfig(), device=None) -> list[dict]:
+    """Predict every (scene, frame) of a GraspNet root into DUMP/scene_XXXX/<camera>/NNNN.npy, with the PNG of
+    its top config.plot_top grasps beside it (NNNN.png; none when plot_top is 0).
 
     `frames` None means every frame on disk of each scene. Returns one summary dict per frame.
     """
@@ -55,10 +56,9 @@ def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, du
         for w in caught:
             log.warning("scene %d %s frame %d: %s", sid, camera, fid, w.message)
         path = write_dump(dump, sid, camera, fid, grasps)
-        if plots_dir is not None and config.plot_top:
-            Path(plots_dir).mkdir(parents=True, exist_ok=True)
-            plot_top_grasps(Path(plots_dir) / f"scene_{sid:04d}_{camera}_{fid:04d}.png", points, grasps,
-                            config.plot_top, f"scene {sid} {camera} frame {fid}")
+        if config.plot_top:
+            plot_top_grasps(path.with_suffix(".png"), points, grasps, config.plot_top,
+                            f"top grasps, {frame.description}", rgb=frame.rgb, K=frame.intrinsics)
         out.append({"scene": sid, "camera": camera, "frame": fid, "num_grasps": len(grasps), "path": str(path),
                     "top_score": float(grasps.scores[0]) if len(grasps) else float(np.nan)})
     return out
