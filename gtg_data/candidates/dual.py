@@ -40,11 +40,27 @@ class DualCloudConfig:
             raise ValueError(f"DualCloudConfig.nms_rotation_deg must be in [0, 180], got {self.nms_rotation_deg}")
 
 
+def _gpg(cloud, config: DualCloudConfig, rng, source, K, workspace_mask, table_pose):
+    """GPG on one prepared cloud, its samples drawn where config.gpg.sample_on says (candidates/sampling.py)."""
+    if config.gpg.sample_on == "cloud" or len(cloud) == 0:
+        return generate_gpg(cloud, config.gpg, rng, source=source)
+    from gtg_data.candidates.sampling import draw_samples, object_point_mask
+
+    g = config.gpg
+    allowed = object_point_mask(cloud.points, table_pose, K, workspace_mask, g.object_min_height, g.border_margin_px)
+    if not allowed.any():
+        log.warning("sample_on='objects': no point off the table and inside the workspace; no candidates")
+    samples = draw_samples(len(cloud), g.num_samples, rng, allowed)
+    return generate_gpg(cloud, g, rng, source=source, sample_indices=samples)
+
+
 def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np.ndarray | None,
-                          config: DualCloudConfig = DualCloudConfig(), seed=0, timer=NULL_TIMER) -> CandidateSet:
+                          config: DualCloudConfig = DualCloudConfig(), seed=0,
+                          table_pose: np.ndarray | None = None, timer=NULL_TIMER) -> CandidateSet:
     """Candidates of one depth frame: GPG(raw) + GPG(inpainted), NMS-merged; provenance `source` 0/1.
 
-    The two GPG runs draw their samples from independent streams spawned from `seed`. `timer`
+    The two GPG runs draw their samples from independent streams spawned from `seed`. `table_pose`
+    (T_table<-camera) is used by sample_on = "objects" (else the table plane is fitted). `timer`
     (gtg_data.timing.StageTimer) records the cloud preparation, inpainting, GPG and NMS stages.
     """
     depth = np.asarray(depth_m)
@@ -59,7 +75,7 @@ def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np
     with timer.stage("cloud + normals"):
         raw = prepare_cloud(cloud_from_depth(depth, K, workspace_mask), config.cloud)
     with timer.stage("gpg"):
-        sets = [generate_gpg(raw, config.gpg, rng_raw, source=SOURCE_RAW)]
+        sets = [_gpg(raw, config, rng_raw, SOURCE_RAW, K, workspace_mask, table_pose)]
     if config.use_inpainted:
         with timer.stage("inpaint"):
             filled, filled_mask = inpaint_depth(depth, workspace_mask, config.inpaint)
@@ -67,7 +83,7 @@ def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np
             with timer.stage("cloud + normals"):
                 inp = prepare_cloud(cloud_from_depth(filled, K, workspace_mask), config.cloud)
             with timer.stage("gpg"):
-                sets.append(generate_gpg(inp, config.gpg, rng_inp, source=SOURCE_INPAINTED))
+                sets.append(_gpg(inp, config, rng_inp, SOURCE_INPAINTED, K, workspace_mask, table_pose))
         else:
             log.info("dual_cloud_candidates: no missing depth inside the workspace; inpainted cloud = raw cloud")
     merged = CandidateSet.concat(sets)

@@ -60,6 +60,11 @@ class GPGConfig:
     # GPG quirks (gpg.md §8), False = fixed
     quirk_surface_lateral: bool = False  # quirk 2: surface = min lateral coordinate of all cropped points
     quirk_duplicate_first_neighbor: bool = False  # quirk 3: the sample point is repeated in the crop list
+    # Where samples are drawn (candidates/sampling.py): "cloud" = every point (paper sub:m1, GPG) or
+    # "objects" = off the table plane and away from the workspace border; the hand search sees the whole cloud.
+    sample_on: str = "cloud"
+    object_min_height: float = 0.01  # "objects": min height above the table plane (m)
+    border_margin_px: int = 15  # "objects": min distance inside the workspace mask (pixels; depth frames only)
     chunk_samples: int = 128  # samples batched together (memory/speed trade-off only)
     hood_cell: float = 0.02  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
 
@@ -89,6 +94,10 @@ class GPGConfig:
             raise ValueError(f"GPGConfig.width_mode must be one of {WIDTH_MODES}, got {self.width_mode!r}")
         if not self.width_margin >= 0:
             raise ValueError(f"GPGConfig.width_margin must be >= 0, got {self.width_margin}")
+        if self.sample_on not in ("cloud", "objects"):
+            raise ValueError(f"GPGConfig.sample_on must be 'cloud' or 'objects', got {self.sample_on!r}")
+        if not (np.isfinite(self.object_min_height) and self.object_min_height >= 0) or self.border_margin_px < 0:
+            raise ValueError("GPGConfig.object_min_height and border_margin_px must be >= 0")
         if self.min_frame_neighbors < 3:
             raise ValueError(f"GPGConfig.min_frame_neighbors must be >= 3, got {self.min_frame_neighbors}")
 

@@ -59,13 +59,12 @@ def _colouring(color_by, values, n):
     """(RGBA (n, 4), legend handles or None, ScalarMappable or None, extra title text)."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import Normalize, to_rgba
-    from matplotlib.lines import Line2D
 
-    if color_by is None:
+    if color_by not in (None, "class", "score", "source"):
+        raise ValueError(f"color_by must be None, 'class', 'score' or 'source', got {color_by!r}")
+    if color_by is None or values is None:
         return np.tile(to_rgba("#d62728"), (n, 1)), None, None, ""
     values = np.asarray(values)
-    if len(values) != n:
-        raise ValueError(f"{len(values)} colour values for {n} grasps")
     if color_by == "score":
         norm = Normalize(*SCORE_RANGE)
         cmap = plt.get_cmap(SCORE_CMAP)
@@ -109,6 +108,8 @@ def plot_grasps(path: str | Path, grasps: GraspArray, *, rgb: np.ndarray | None 
     sel = np.arange(n_all) if select is None else np.asarray(select, np.int64)
     g = grasps[sel] if len(sel) else GraspArray.empty()
     vals_all = None if values is None else np.asarray(values)
+    if vals_all is not None and len(vals_all) != n_all:
+        raise ValueError(f"{len(vals_all)} colour values for {n_all} grasps")
     cols, table, sm, _ = _colouring(color_by, None if vals_all is None else vals_all[sel], len(sel))
     lines = gripper_outlines(g) if len(g) else np.zeros((0, 6, 3))
     drawn = f"{len(sel)} of {n_all} drawn"

@@ -41,6 +41,9 @@ def register(subparsers) -> None:
     p.add_argument("--num-samples", type=int, default=None, help="GPG samples per cloud (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--no-inpaint", action="store_true", help="GPG on the raw cloud only (no inpainting / merge)")
+    p.add_argument("--sample-on", choices=("cloud", "objects"), default=None,
+                   help="where GPG samples: cloud (paper default) or objects (off the table plane, away from "
+                        "the workspace border); [candidates.gpg] sample_on")
     p.add_argument("--graspnet-depth", type=float, default=None, help="GraspNet depth column of GPG grasps (default 0.04)")
     p.add_argument("--table-pose", help="topdown: .npy (4,4) T_table<-camera; default: the frame's table pose, "
                                         "else a RANSAC fit of the dominant plane")
@@ -110,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         gpg_over["num_samples"] = args.num_samples
     if args.graspnet_depth is not None:
         gpg_over["graspnet_depth"] = args.graspnet_depth
+    if args.sample_on is not None:
+        gpg_over["sample_on"] = args.sample_on
     if gpg_over:
         dual = from_dict(DualCloudConfig, {**to_dict(dual), "gpg": {**to_dict(dual.gpg), **gpg_over}}, "command line")
     if args.no_inpaint:
@@ -133,10 +138,20 @@ def run(args: argparse.Namespace) -> int:
         cs = generate_topdown(points, T, topdown)
         used = {"topdown": to_dict(topdown)}
     elif frame is not None:
-        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, dual, seed=args.seed)
+        table = frame.camera_pose_table if dual.gpg.sample_on == "objects" and frame.scene_id is not None else None
+        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, dual, seed=args.seed,
+                                   table_pose=table)
         used = {"candidates": to_dict(dual)}
     else:
-        cs = generate_gpg(prepare_cloud(points, dual.cloud), dual.gpg, seed=args.seed)
+        cloud = prepare_cloud(points, dual.cloud)
+        samples = None
+        if dual.gpg.sample_on == "objects":  # a bare cloud: table plane fitted, no workspace border known
+            from gtg_data.candidates.sampling import draw_samples, object_point_mask
+
+            rng = np.random.default_rng(args.seed)
+            allowed = object_point_mask(cloud.points, min_height=dual.gpg.object_min_height, seed=args.seed)
+            samples = draw_samples(len(cloud), dual.gpg.num_samples, rng, allowed)
+        cs = generate_gpg(cloud, dual.gpg, seed=args.seed, sample_indices=samples)
         used = {"candidates": to_dict(dual)}
 
     out = Path(args.out)

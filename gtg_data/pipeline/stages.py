@@ -41,7 +41,11 @@ def make_candidates(frame, cfg, seed: int):
     """Dual-cloud GPG + NMS on the frame's depth (paper sub:m1) -> CandidateSet."""
     from gtg_data.candidates import dual_cloud_candidates
 
-    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg.candidates, seed)
+    table = None
+    if cfg.candidates.gpg.sample_on == "objects" and frame.scene_id is not None:
+        table = frame.camera_pose_table  # the dataset's table pose (lone frames: the plane is fitted)
+    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg.candidates, seed,
+                                 table_pose=table)
 
 
 _MODEL_CACHE: dict = {}  # per worker process: (root, object id, voxel) -> voxelised points and mesh

@@ -115,6 +115,16 @@ def _index_types() -> dict:
             "num_nodes": pa.int16(), "n_inside": pa.int16()}
 
 
+def _class_share_text(stats: dict) -> str:
+    """Lines "camera: collision 62.1 %, low_quality 20.0 %, feasible 17.9 % (n)" from stats["class_counts"]."""
+    lines = []
+    for cam, counts in stats.get("class_counts", {}).items():
+        n = sum(counts.values())
+        if n:
+            lines.append(f"{cam}: " + ", ".join(f"{k} {100 * v / n:.1f} %" for k, v in counts.items()) + f" (n={n})")
+    return "\n".join(lines)
+
+
 def plot_score_histogram(stats: dict, out_png, title: str = "Score distribution per camera") -> None:
     """PNG of the score histogram per camera with log counts (paper fig:data_hist)."""
     import matplotlib
@@ -139,6 +149,10 @@ def plot_score_histogram(stats: dict, out_png, title: str = "Score distribution 
     ax.set_ylabel("number of grasps (log)")
     ax.set_title(title)
     ax.legend()
+    shares = _class_share_text(stats)
+    if shares:
+        ax.text(0.02, 0.97, shares, transform=ax.transAxes, va="top", ha="left", fontsize=8, family="monospace",
+                bbox=dict(boxstyle="round", fc="white", alpha=0.85))
     fig.tight_layout()
     fig.savefig(out_png, dpi=120)
     plt.close(fig)

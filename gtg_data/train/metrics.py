@@ -33,7 +33,8 @@ def read_metrics_csv(path: Path) -> list[dict]:
 
 
 def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
-    """PNG of train/validation MSE per epoch for each member (log scale)."""
+    """PNG of train/validation MSE per epoch for each member (log scale); a star marks each member's best
+    validation epoch (the checkpoint it keeps)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -46,7 +47,13 @@ def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
         ep = [r["epoch"] for r in rows]
         color = f"C{i % 10}"
         ax.plot(ep, [r["train_mse"] for r in rows], color=color, lw=1.0, alpha=0.6, label=f"{name} train")
-        ax.plot(ep, [r["val_mse"] for r in rows], color=color, lw=1.6, ls="--", label=f"{name} val")
+        val = [r["val_mse"] for r in rows]
+        ax.plot(ep, val, color=color, lw=1.6, ls="--", label=f"{name} val")
+        finite = [(v, e) for v, e in zip(val, ep) if v == v]  # NaN-free
+        if finite:  # the checkpoint kept: the best validation epoch
+            v, e = min(finite)
+            ax.plot([e], [v], marker="*", ms=11, color=color, mec="black", mew=0.6, ls="none",
+                    label=f"{name} best: epoch {e}, val {v:.4g}")
     ax.set_xlabel("epoch")
     ax.set_ylabel("MSE")
     ax.set_yscale("log")
