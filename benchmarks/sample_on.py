@@ -62,10 +62,10 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
 
-    from gtg_data.evaluation import parse_ranges
+    from gtg_data.ids import parse_ids
     from gtg_data.pipeline import PipelineConfig
 
-    scenes, frames = parse_ranges(args.scenes), parse_ranges(args.frames)
+    scenes, frames = list(parse_ids(args.scenes, "--scenes")), list(parse_ids(args.frames, "--frames"))
     root = args.root
     args.out.mkdir(parents=True, exist_ok=True)
     if root is None:
