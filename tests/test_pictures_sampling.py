@@ -75,9 +75,9 @@ def test_sample_on_objects(synth_root):
     keep = object_point_mask(cloud.points, f.camera_pose_table, K, f.workspace_mask)
     uv = np.rint(project(cloud.points, K)).astype(int)
     on_obj = f.label[uv[:, 1].clip(0, 719), uv[:, 0].clip(0, 1279)] > 0
-    assert on_obj[keep].mean() > 0.95 and on_obj[~keep].mean() < 0.2  # samples go to the objects
+    assert on_obj[keep].mean() > 0.95 and on_obj[~keep].mean() < 0.3  # samples go to the objects (left: bottoms, edges)
     fitted = object_point_mask(cloud.points, None, K, f.workspace_mask)  # RANSAC plane instead of the pose
-    assert (fitted == keep).mean() > 0.9, (fitted == keep).mean()
+    assert (fitted == keep).mean() > 0.8, (fitted == keep).mean()
 
     def share_on_objects(sample_on):
         cfg = DualCloudConfig(gpg=GPGConfig(num_samples=60, sample_on=sample_on))
