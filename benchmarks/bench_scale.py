@@ -250,6 +250,8 @@ def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int,
 
 
 def main() -> None:
+    from benchjson import add_json_arg, write_json
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--units", type=int, default=10_000, help="units of the local-disk store")
     ap.add_argument("--memory-units", type=int, default=1_000,
@@ -259,7 +261,8 @@ def main() -> None:
     ap.add_argument("--fs", default="local,memory", help="comma separated: local, memory")
     ap.add_argument("--no-baselines", action="store_true", help="skip the format-1.0 baselines")
     ap.add_argument("--out", default=None, help="folder of the local store (default: a temporary folder, removed)")
-    ap.add_argument("--json", default=None, help="write the results here as JSON")
+    add_json_arg(ap)
+    ap.add_argument("--detail-json", type=Path, default=None, help="also write every nested figure here as JSON")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     results = {"argv": sys.argv[1:]}
@@ -278,8 +281,37 @@ def main() -> None:
         else:
             raise SystemExit(f"--fs: unknown file system {kind!r} (local, memory)")
         print(json.dumps({kind: results[kind]}, indent=1), flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
+    if args.detail_json:
+        args.detail_json.write_text(json.dumps(results, indent=1))
+    write_json(args.json, "scale", flat_figures(results, args.touch), JSON_KEYS)
+
+
+STEPS = ("finalize_scratch", "finalize_after_touch", "finalize_nothing_changed", "open", "info",
+         "verify_sample_20_units", "sampler_startup", "loader_startup", "first_batch", "baseline_finalize")
+JSON_KEYS = tuple(f"{fs}_{k}" for fs in ("local", "memory") for k in (
+    "units", "graphs", *(f"{step}_s" for step in STEPS), "peak_rss_mib",
+    "finalize_after_touch_requests", "open_requests", "sampler_startup_requests"))
+
+
+def flat_figures(results: dict, touch: int) -> dict:
+    """The fixed-key figures of docs/benchmarks.md from the nested results (steps not run stay null)."""
+    out = {}
+    for fs in ("local", "memory"):
+        r = results.get(fs)
+        if not r:
+            continue
+        r = {("finalize_after_touch" if k == f"finalize_after_{touch}" else k): v for k, v in r.items()}
+        out[f"{fs}_units"], out[f"{fs}_graphs"] = r.get("units"), r.get("graphs")
+        for step in STEPS:
+            if isinstance(r.get(step), dict):
+                out[f"{fs}_{step}_s"] = r[step]["s"]
+        out[f"{fs}_peak_rss_mib"] = max((v["peak_rss_mib"] for v in r.values()
+                                         if isinstance(v, dict) and "peak_rss_mib" in v), default=None)
+        for step in ("finalize_after_touch", "open", "sampler_startup"):
+            req = r.get(step, {}).get("requests") if isinstance(r.get(step), dict) else None
+            if req:
+                out[f"{fs}_{step}_requests"] = sum(req.values())
+    return out
 
 
 if __name__ == "__main__":
