@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
+from gtg_data.label_classes import CLASS_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +30,9 @@ def register(subparsers) -> None:
     src = p.add_argument_group("input (one of)")
     src.add_argument("--root", help="GraspNet(-layout) dataset root")
     src.add_argument("--scene", type=int, help="scene id (with --root)")
-    src.add_argument("--camera", default="kinect", help="kinect | realsense (default kinect)")
+    src.add_argument("--camera", default=None,
+                     help="kinect | realsense (default: kinect with --root; with --frame-dir the camera whose "
+                          "intrinsics meta.mat holds)")
     src.add_argument("--frame", type=int, default=0, help="frame id (default 0)")
     src.add_argument("--frame-dir", help="lone frame folder: color.png, depth.png, meta.mat[, workspace_mask.png]")
     src.add_argument("--cloud", help=".npy (N,3) or .ply point cloud in the camera frame")
@@ -38,12 +41,18 @@ def register(subparsers) -> None:
     p.add_argument("--num-samples", type=int, default=None, help="GPG samples per cloud (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--no-inpaint", action="store_true", help="GPG on the raw cloud only (no inpainting / merge)")
+    p.add_argument("--sample-on", choices=("cloud", "objects"), default=None,
+                   help="where GPG samples: cloud (paper default) or objects (off the table plane, away from "
+                        "the workspace border); [candidates.gpg] sample_on")
     p.add_argument("--graspnet-depth", type=float, default=None, help="GraspNet depth column of GPG grasps (default 0.04)")
     p.add_argument("--table-pose", help="topdown: .npy (4,4) T_table<-camera; default: the frame's table pose, "
                                         "else a RANSAC fit of the dominant plane")
     p.add_argument("--config", metavar="TOML", help="TOML with [candidates] (DualCloudConfig: nested [candidates.gpg], "
                                                     "[candidates.cloud], [candidates.inpaint]) and [topdown] tables")
     p.add_argument("--max-plot", type=int, default=80, help="grasps drawn in the PNG (default 80)")
+    p.add_argument("--label", action="store_true",
+                   help="with --root: label the candidates with the evaluator's physics (gtg_data.labels), colour "
+                        "the PNG by class and print each class's share")
     p.set_defaults(func=run)
 
 
@@ -69,13 +78,11 @@ def _load_frame(args):
         from gtg_data.graspnet import load_frame_dir
 
         return load_frame_dir(args.frame_dir, args.camera)
-    try:
-        from gtg_data.graspnet import GraspNetRoot
-    except ImportError as exc:  # pragma: no cover - the reader is part of the package
-        raise ValueError(f"the GraspNet reader is unavailable: {exc}") from exc
+    from gtg_data.graspnet import GraspNetRoot
+
     if args.scene is None:
         raise ValueError("--root needs --scene")
-    return GraspNetRoot(args.root).scene(args.scene).camera(args.camera).frame(args.frame)
+    return GraspNetRoot(args.root).scene(args.scene).camera(args.camera or "kinect").frame(args.frame)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         gpg_over["num_samples"] = args.num_samples
     if args.graspnet_depth is not None:
         gpg_over["graspnet_depth"] = args.graspnet_depth
+    if args.sample_on is not None:
+        gpg_over["sample_on"] = args.sample_on
     if gpg_over:
         dual = from_dict(DualCloudConfig, {**to_dict(dual), "gpg": {**to_dict(dual.gpg), **gpg_over}}, "command line")
     if args.no_inpaint:
@@ -129,10 +138,20 @@ def run(args: argparse.Namespace) -> int:
         cs = generate_topdown(points, T, topdown)
         used = {"topdown": to_dict(topdown)}
     elif frame is not None:
-        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, dual, seed=args.seed)
+        table = frame.camera_pose_table if dual.gpg.sample_on == "objects" and frame.scene_id is not None else None
+        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, dual, seed=args.seed,
+                                   table_pose=table)
         used = {"candidates": to_dict(dual)}
     else:
-        cs = generate_gpg(prepare_cloud(points, dual.cloud), dual.gpg, seed=args.seed)
+        cloud = prepare_cloud(points, dual.cloud)
+        samples = None
+        if dual.gpg.sample_on == "objects":  # a bare cloud: table plane fitted, no workspace border known
+            from gtg_data.candidates.sampling import draw_samples, object_point_mask
+
+            rng = np.random.default_rng(args.seed)
+            allowed = object_point_mask(cloud.points, min_height=dual.gpg.object_min_height, seed=args.seed)
+            samples = draw_samples(len(cloud), dual.gpg.num_samples, rng, allowed)
+        cs = generate_gpg(cloud, dual.gpg, seed=args.seed, sample_indices=samples)
         used = {"candidates": to_dict(dual)}
 
     out = Path(args.out)
@@ -144,8 +163,22 @@ def run(args: argparse.Namespace) -> int:
     used["seed"] = args.seed
     used["mode"] = args.mode
     (out / "config.json").write_text(json.dumps({"config": used, "config_hash": config_hash(used)}, indent=2))
+    what = frame.description if frame is not None else f"cloud {Path(args.cloud).name}"
+    plot_kw = dict(color_by="source", values=cs.provenance["source"]) if args.mode == "gpg" else {}
+    if args.label:
+        if not args.root:
+            raise ValueError("--label needs --root (the object models and poses of a dataset frame)")
+        from gtg_data.graspnet import GraspNetRoot
+        from gtg_data.labels import SceneModel, relabel
+
+        lab = relabel(cs.grasps, SceneModel.from_frame(frame, GraspNetRoot(args.root)))
+        plot_kw = dict(color_by="class", values=lab.cls)
+        shares = {n: float((lab.cls == c).mean()) if len(lab.cls) else 0.0 for c, n in CLASS_NAMES.items()}
+        print("classes: " + ", ".join(f"{n} {v:.1%}" for n, v in shares.items()))
+    rgb = frame.rgb if frame is not None and frame.paths.rgb is not None and frame.paths.rgb.is_file() else None
     plot_candidates(points, cs.grasps, out / "candidates.png", max_grasps=args.max_plot, seed=args.seed,
-                    title=f"{len(cs)} {args.mode} candidates")
+                    title=f"{len(cs)} {args.mode} candidates, {what}", rgb=rgb,
+                    K=frame.intrinsics if frame is not None else None, **plot_kw)
     n_inp = int((cs.provenance["source"] == 1).sum())
     print(f"wrote {len(cs)} candidates ({len(cs) - n_inp} raw, {n_inp} inpainted) to {out}")
     return 0
