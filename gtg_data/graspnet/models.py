@@ -79,17 +79,6 @@ class GraspLabel:
             raise GraspNetFormatError(self.path, f"grasp label file of object {obj_id} not found")
         self._npz = LazyNpz(self.path)
 
-    @property
-    def sdf_path(self) -> Path:
-        return self.folder / "textured.sdf"
-
-    @property
-    def sdf(self):
-        """textured.sdf as an SdfGrid (SDFGen text, §c.6), read on first use and cached per process."""
-        from gtg_data.graspnet.sdf import load_sdf
-
-        return load_sdf(self.sdf_path)
-
     @cached_property
     def points(self) -> np.ndarray:
         """(Np,3) float32 grasp points, object frame."""
