@@ -24,6 +24,7 @@ import argparse
 import contextlib
 import io
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -177,8 +178,32 @@ def baseline_columns(store: Store) -> int:
     return len(cls) + len(score)
 
 
+def _write_slice(url: str, specs: list[UnitSpec], graphs_per_unit: int, seed: int) -> int:
+    """One writer process: its own StoreWriter on the same store (as a dask task has), its own seeded rng."""
+    rng = np.random.default_rng(seed)
+    w = StoreWriter(url)
+    for spec in specs:
+        w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+    return len(specs)
+
+
+def write_parallel(url: str, specs: list[UnitSpec], graphs_per_unit: int, seed: int, workers: int) -> None:
+    """Write the units with `workers` processes, slices of 100 units each (seeded per slice)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    slices = [specs[i:i + 100] for i in range(0, len(specs), 100)]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        done = 0
+        for n in pool.map(_write_slice, [url] * len(slices), slices, [graphs_per_unit] * len(slices),
+                          [seed * 1_000_003 + i for i in range(len(slices))]):
+            done += n
+            print(f"  written {done}/{len(specs)} units", file=sys.stderr, flush=True)
+
+
 # ------------------------------------------------------------------ one file system
-def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int, do_baselines: bool) -> dict:
+def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int, do_baselines: bool,
+            write_workers: int = 1) -> dict:
     from gtg_data.cli.main import main as cli
     from gtg_data.loader import GraphStream, LoaderConfig, RebalancedSampler
 
@@ -189,9 +214,13 @@ def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int,
     w = StoreWriter(url, layout=StoreLayout(graph_chunk=64, graph_shard=64 * 64), graph_max_nodes=140)
     REQUESTS.clear()
     t = time.perf_counter()
-    for spec in specs:
-        w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
-    res["write"] = {"s": round(time.perf_counter() - t, 2), "units_per_s": round(n_units / (time.perf_counter() - t), 1)}
+    if write_workers > 1 and "://" not in url:  # the setup only: several processes write disjoint units
+        write_parallel(url, specs, graphs_per_unit, seed, write_workers)
+    else:
+        for spec in specs:
+            w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+    res["write"] = {"s": round(time.perf_counter() - t, 2), "units_per_s": round(n_units / (time.perf_counter() - t), 1),
+                    "workers": write_workers if "://" not in url else 1}
     if REQUESTS:
         res["write"]["requests_per_unit"] = {k: round(v / n_units, 1) for k, v in REQUESTS.items()}
 
@@ -264,6 +293,8 @@ def main() -> None:
     add_json_arg(ap)
     ap.add_argument("--detail-json", type=Path, default=None, help="also write every nested figure here as JSON")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--write-workers", type=int, default=os.cpu_count() or 1,
+                    help="processes writing the local store (setup only; the measured steps run in this process)")
     args = ap.parse_args()
     results = {"argv": sys.argv[1:]}
     for kind in args.fs.split(","):
@@ -271,7 +302,7 @@ def main() -> None:
             tmp = tempfile.mkdtemp(prefix="gtg_bench_scale_", dir=args.out)
             try:
                 results["local"] = run_one(str(Path(tmp) / "store.zarr"), args.units, args.graphs_per_unit,
-                                           args.touch, args.seed, not args.no_baselines)
+                                           args.touch, args.seed, not args.no_baselines, args.write_workers)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
         elif kind == "memory":

@@ -5,6 +5,7 @@ an .npz of answers. Per frame: (1) the official score of every given grasp (the 
 model point assignment, collision_detection with dex-net grasps, get_grasp_score on the mu list), timed per
 grasp; (2) eval_grasp on the frame's dump and the frame's (50, 6) accuracy matrix as eval_scene computes it.
 Usage (side venv python): graspnetapi_side.py ROOT CAMERA IN.npz OUT.npz
+                          graspnetapi_side.py eval-scene ROOT CAMERA SCENE DUMP OUT.npz  (official eval_scene)
 """
 
 from __future__ import annotations
@@ -94,9 +95,26 @@ def frame_accuracy(dump, sampled, dexmodels, poses, table, top_k=50):
     return acc
 
 
+def eval_scene(argv) -> int:
+    """`eval-scene ROOT CAMERA SCENE DUMP OUT.npz`: GraspNetEval(root, camera, split='custom').eval_scene itself."""
+    from graspnetAPI import GraspNetEval
+
+    root, camera, scene, dump, out = argv
+    np.random.seed(0)  # Sdf3D draws its off-grid surface sample from the global numpy RNG
+    ge = GraspNetEval(root, camera, split="custom")
+    t0 = time.perf_counter()
+    acc = np.asarray(ge.eval_scene(int(scene), dump, return_list=False))
+    secs = time.perf_counter() - t0
+    print(f"\neval_scene({scene}): {acc.shape[0]} annotations, AP {100 * acc.mean():.4f} in {secs:.0f} s", flush=True)
+    np.savez(out, acc=acc, secs=secs)
+    return 0
+
+
 def main(argv) -> int:
     from graspnetAPI import GraspNetEval
 
+    if argv and argv[0] == "eval-scene":
+        return eval_scene(argv[1:])
     root, camera, inp, out = argv
     data = np.load(inp)
     scenes = data["scene"]

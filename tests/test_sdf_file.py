@@ -111,3 +111,29 @@ def test_make_sdf_many_meshes_into_a_folder(tmp_path):
     objs = [str(tmp_path / n / "textured.obj") for n in ("000", "001")]
     assert main(["make-sdf", *objs, "--dim", "16", "--padding", "2", "--out", str(tmp_path / "out")]) == 0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["000_textured.sdf", "001_textured.sdf"]
+
+
+def test_store_meta_records_the_contact_model_and_sdf_hashes(tmp_path):
+    from gtg_data.graspnet.sdf import sdf_file_hash
+    from gtg_data.pipeline import sink
+    from gtg_data.pipeline.config import config_from_recipe_dict
+    from gtg_data.store import open_store
+
+    root = tmp_path / "root"
+    (root / "scenes").mkdir(parents=True)
+    (root / "models" / "000").mkdir(parents=True)
+    f = write_sdf(root / "models" / "000" / "textured.sdf", small_grid())
+    store = tmp_path / "s.zarr"
+    cfg = config_from_recipe_dict({"root": str(root), "store": str(store)})
+    sink.open_writer(str(store), cfg)
+    assert open_store(store).meta.label_inputs == {"contacts": "sdf", "sdf": {"000": sdf_file_hash(f)}}
+    write_sdf(f, small_grid(shape=(4, 4, 4), seed=1))  # a new SDF: recorded once the next run holds the lock
+    w = sink.open_writer(str(store), cfg)
+    w.acquire_lock(heartbeat=False)
+    w.release_lock()
+    assert open_store(store).meta.label_inputs["sdf"] == {"000": sdf_file_hash(f)}
+    mesh = config_from_recipe_dict({"root": str(root), "store": str(store), "label": {"contacts": "mesh"}})
+    w = sink.open_writer(str(store), mesh)
+    w.acquire_lock(heartbeat=False)
+    w.release_lock()
+    assert open_store(store).meta.label_inputs == {"contacts": "mesh"}

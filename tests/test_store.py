@@ -18,7 +18,8 @@ import pytest
 from gtg_data.errors import SchemaError, StoreError
 from gtg_data.graphs import CSRGraphs
 from gtg_data.store import Store, StoreMeta, StoreWriter, break_lock, open_store, read_lock
-from gtg_data.store.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS
+from gtg_data.store.layout import FORMAT_VERSION
+from gtg_data.store.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS, OPTIONAL_META_FIELDS
 from gtg_data.testing.graphs import STORE_UNITS, fill_store, random_unit, small_layout
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
@@ -219,7 +220,10 @@ def test_not_a_store_and_version_errors(tmp_path):
     meta["format_version"] = "2.7"  # a newer MINOR version stays readable
     meta_path.write_text(json.dumps(meta))
     assert Store(url).meta.format_version == "2.7"
-    meta["extra"] = 1
+    meta["extra"] = 1  # ... and the fields a newer MINOR adds are ignored
+    meta_path.write_text(json.dumps(meta))
+    assert Store(url).meta.format_version == "2.7"
+    meta["format_version"] = FORMAT_VERSION  # at this reader's own version an unknown field is damage
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(SchemaError, match="unknown field"):
         Store(url)
@@ -282,7 +286,21 @@ def test_json_schemas_match_the_code():
     entry_schema = json.loads((SCHEMAS / "manifest_entry.schema.json").read_text())
     import dataclasses
 
-    assert set(meta_schema["required"]) == {f.name for f in dataclasses.fields(StoreMeta)}
+    assert set(meta_schema["required"]) == {f.name for f in dataclasses.fields(StoreMeta)} - set(OPTIONAL_META_FIELDS)
     assert set(meta_schema["properties"]) == {f.name for f in dataclasses.fields(StoreMeta)}
     assert set(entry_schema["required"]) == set(MANIFEST_FIELDS) - set(OPTIONAL_MANIFEST_FIELDS)
     assert set(entry_schema["properties"]) == set(MANIFEST_FIELDS)
+
+
+def test_meta_of_an_older_minor_lacks_label_inputs_and_a_newer_minor_may_add_fields():
+    import json
+
+    from gtg_data.errors import SchemaError
+
+    doc = json.loads(StoreMeta().to_json())
+    old = {k: v for k, v in doc.items() if k != "label_inputs"} | {"format_version": "2.0"}
+    assert StoreMeta.from_json(json.dumps(old)).label_inputs == {}
+    newer = doc | {"format_version": "2.99", "a_later_field": [1]}
+    assert StoreMeta.from_json(json.dumps(newer)).format_version == "2.99"
+    with pytest.raises(SchemaError, match="unknown field"):
+        StoreMeta.from_json(json.dumps(doc | {"a_later_field": [1]}))

@@ -18,7 +18,7 @@ from gtg_data.store import Store, StoreWriter, open_store
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.index import SCORE_BIN_EDGES
 from gtg_data.store.journal import list_changes
-from gtg_data.store.layout import index_part_path
+from gtg_data.store.layout import FORMAT_VERSION, index_part_path
 from gtg_data.store.manifest import read_catalog
 from gtg_data.testing.graphs import STORE_UNITS as UNITS
 from gtg_data.testing.graphs import fill_store, small_layout
@@ -185,9 +185,9 @@ def test_migrate_a_format_1_store(url, capsys):
     with pytest.raises(StoreError, match="gtg-data migrate"):
         StoreWriter(url)
     assert main(["migrate", url]) == 0
-    assert "format 1.0 -> 2.0; 6 units, 6 converted" in capsys.readouterr().out
+    assert f"format 1.0 -> {FORMAT_VERSION}; 6 units, 6 converted" in capsys.readouterr().out
     s = open_store(url)
-    assert s.meta.format_version == "2.0" and not StoreFS(url).exists("index.parquet")
+    assert s.meta.format_version == FORMAT_VERSION and not StoreFS(url).exists("index.parquet")
     assert len(s.units) == 5 and s.failed_units == ["s0009_kinect_f0000"]
     for u in s.units:
         grasps, prov, labels, graphs = units[(u.scene, u.camera, u.frame)]
@@ -241,9 +241,9 @@ def test_interrupted_migration_resumes(tmp_path, monkeypatch):
         open_store(url)
     monkeypatch.setattr(mig, "_migrate_unit", real)
     done = [json.loads(p.read_text())["format_version"] for p in (tmp_path / "s" / "manifest").glob("*.json")]
-    assert 2 <= done.count("2.0") <= 4
+    assert 2 <= done.count(FORMAT_VERSION) <= 4
     r = mig.migrate_store(url, threads=1, show_progress=False)
-    assert r["units"] == 5 and r["migrated"] == 5 - done.count("2.0")  # units converted before are skipped
+    assert r["units"] == 5 and r["migrated"] == 5 - done.count(FORMAT_VERSION)  # units converted before are skipped
     s = open_store(url)
     assert s.num_graphs == sum(10 + i for i in range(5))
     assert pq.read_table(StoreFS(url).path("manifest.parquet")).num_rows == 5

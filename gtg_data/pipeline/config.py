@@ -144,11 +144,20 @@ class PipelineConfig:
         label = _content_fields(to_dict(self.label))
         label.pop("gripper")  # by content below: renaming or moving a gripper file changes nothing
         doc = {"label": label, "gripper": grip.digest}
+        inputs = self.label_inputs()
+        if "sdf" in inputs:
+            doc["sdf"] = inputs["sdf"]
+        return config_hash(doc)
+
+    def label_inputs(self) -> dict[str, Any]:
+        """What the labels are computed from besides the settings, as gtg_meta.json `label_inputs` records it:
+        the contact model and, with "sdf", {"XXX": content hash of models/XXX/textured.sdf} of the root."""
+        out: dict[str, Any] = {"contacts": self.label.contacts}
         if self.label.contacts == "sdf" and self.root:
             from gtg_data.graspnet.sdf import sdf_file_hashes
 
-            doc["sdf"] = sdf_file_hashes(self.root)
-        return config_hash(doc)
+            out["sdf"] = sdf_file_hashes(self.root)
+        return out
 
     def to_recipe_dict(self) -> dict[str, Any]:
         """The resolved recipe as a TOML-shaped dict (the store path sits in the [store] table as `path`)."""

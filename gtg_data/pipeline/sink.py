@@ -47,7 +47,8 @@ def open_writer(url: str, cfg):
     recipe = cfg.to_recipe_dict()
     recipe.pop("run", None)  # execution settings (workers, scheduler) are not part of the dataset's identity
     return StoreWriter(
-        url, pipeline_config=recipe, source=_source(cfg), gripper=cfg.label.gripper, layout=cfg.store_layout,
+        url, pipeline_config=recipe, source=_source(cfg), gripper=cfg.label.gripper, label_inputs=cfg.label_inputs(),
+        layout=cfg.store_layout,
         graph_k=int(cfg.graph.k), graph_max_nodes=int(cfg.graph.max_nodes), allow_config_change=True,
         heartbeat_s=float(cfg.run.heartbeat_s), stale_after_s=float(cfg.run.stale_lock_s),
     )

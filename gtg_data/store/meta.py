@@ -15,6 +15,7 @@ from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store.layout import FORMAT_NAME, FORMAT_VERSION, MIGRATE_COMMAND, StoreLayout
 
 SOURCE_KINDS = ("real", "synthetic", "unknown")
+OPTIONAL_META_FIELDS = ("label_inputs",)  # added in format 2.1; absent in 2.0 documents
 UNIT_STATUSES = ("committed", "failed")
 
 
@@ -64,6 +65,8 @@ class StoreMeta:
     counts: dict[str, int] = field(default_factory=_empty_counts)  # as of the last finalize()
     class_counts: dict[str, int] = field(default_factory=_empty_classes)  # as of the last finalize()
     finalized: str | None = None  # time of the last finalize() (index.parquet, stats.json current then)
+    # contact model + content hash of each model's textured.sdf the labels were made with (format 2.1; {}: unknown)
+    label_inputs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         self.validate()
@@ -73,6 +76,7 @@ class StoreMeta:
             "format": str, "format_version": str, "code_version": str, "created": str, "updated": str,
             "source": dict, "pipeline_config": dict, "config_hash": str, "gripper": (str, dict), "layout": dict,
             "graph": dict, "counts": dict, "class_counts": dict, "finalized": (str, type(None)),
+            "label_inputs": dict,
         }, source)
         if self.format != FORMAT_NAME:
             raise SchemaError(source, f"format is {self.format!r}, expected {FORMAT_NAME!r}")
@@ -106,8 +110,8 @@ class StoreMeta:
             raise SchemaError(source, "must be a JSON object")
         if data.get("format") != FORMAT_NAME:
             raise StoreError(f"{source}: not a gtg-data store document (format={data.get('format')!r})")
-        major, _ = parse_version(data.get("format_version", ""), source)
-        ours, _ = parse_version(FORMAT_VERSION, "gtg_data")
+        major, minor = parse_version(data.get("format_version", ""), source)
+        ours, our_minor = parse_version(FORMAT_VERSION, "gtg_data")
         if major != ours and major not in (accept_majors or ()):
             store = source.rsplit("/", 1)[0] if "/" in source else "STORE"
             hint = (f"convert it with `{MIGRATE_COMMAND.replace('STORE', store)}`" if major < ours
@@ -118,12 +122,17 @@ class StoreMeta:
             )
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - fields)
-        if unknown:
+        if unknown and (major, minor) > (ours, our_minor):  # a newer MINOR only adds optional fields: ignore them
+            data = {k: v for k, v in data.items() if k in fields}
+        elif unknown:
             raise SchemaError(source, f"unknown field(s) {unknown}")
-        missing = sorted(f for f in fields if f not in data)
+        missing = sorted(f for f in fields if f not in data and f not in OPTIONAL_META_FIELDS)
         if missing:
             raise SchemaError(source, f"missing field(s) {missing}")
         meta = cls.__new__(cls)
+        for f in dataclasses.fields(cls):  # fields added in a minor version: their default when absent
+            if f.name in OPTIONAL_META_FIELDS and f.name not in data:
+                setattr(meta, f.name, f.default_factory())
         for k, v in data.items():
             setattr(meta, k, v)
         meta.validate(source)

@@ -99,6 +99,7 @@ class StoreWriter:
     """
 
     def __init__(self, url, *, pipeline_config=None, source: dict | None = None, gripper=None,
+                 label_inputs: dict | None = None,
                  layout: StoreLayout | None = None, graph_k: int = 5, graph_max_nodes: int = 140,
                  run_id: str | None = None, allow_config_change: bool = False,
                  stale_after_s: float = STALE_AFTER_S, heartbeat_s: float = 30.0):
@@ -128,6 +129,9 @@ class StoreWriter:
                 if g != self.meta.gripper:
                     self.meta.gripper = g
                     self._meta_dirty = True
+            if pipeline_config is not None and label_inputs is not None and label_inputs != self.meta.label_inputs:
+                self.meta.label_inputs = dict(label_inputs)
+                self._meta_dirty = True
         else:
             if not self.fs.is_empty_or_missing() and not self.fs.exists(LOCK_FILE):
                 raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}); refusing to write into it")
@@ -136,6 +140,7 @@ class StoreWriter:
             src = {"root": str(src.get("root", "")), "kind": src.get("kind", "unknown")}
             self.meta = StoreMeta(
                 source=src, pipeline_config=cfg, config_hash=config_hash(cfg), gripper=_gripper_field(gripper),
+                label_inputs=dict(label_inputs or {}),
                 layout=dataclasses.asdict(layout or StoreLayout()),
                 graph={"k": int(graph_k), "max_nodes": int(graph_max_nodes)},
             )
