@@ -113,7 +113,8 @@ def test_make_sdf_many_meshes_into_a_folder(tmp_path):
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["000_textured.sdf", "001_textured.sdf"]
 
 
-def test_store_meta_records_the_contact_model_and_sdf_hashes(tmp_path):
+def test_store_meta_records_the_contact_model_and_sdf_hashes(tmp_path, capsys):
+    from gtg_data.cli.main import main
     from gtg_data.graspnet.sdf import sdf_file_hash
     from gtg_data.pipeline import sink
     from gtg_data.pipeline.config import config_from_recipe_dict
@@ -137,3 +138,8 @@ def test_store_meta_records_the_contact_model_and_sdf_hashes(tmp_path):
     w.acquire_lock(heartbeat=False)
     w.release_lock()
     assert open_store(store).meta.label_inputs == {"contacts": "mesh"}
+    w = sink.open_writer(str(store), cfg)
+    w.acquire_lock(heartbeat=False)
+    w.release_lock()
+    assert main(["info", str(store)]) == 0
+    assert "labels       contacts sdf on 1 textured.sdf files" in capsys.readouterr().out

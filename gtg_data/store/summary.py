@@ -33,6 +33,7 @@ def format_summary(store, stats: dict, from_file: bool, *, name: str | None = No
         f"format       {m.format_version} (written by gtg-data {m.code_version}); created {m.created}, "
         f"updated {m.updated}",
         f"source       {m.source['root'] or '?'} ({m.source['kind']}); config hash {m.config_hash}",
+        *_label_inputs_line(m.label_inputs),
         f"units        {len(store.units)} committed, {len(failed_keys)} failed",
         f"graphs       {store.num_graphs:,}; {'size on disk' if du else 'unit data'} {size / 2**20:,.1f} MiB"
         + ("" if from_file else "  (stats computed now: run finalize to refresh stats.json)"),
@@ -54,3 +55,15 @@ def format_summary(store, stats: dict, from_file: bool, *, name: str | None = No
     if len(failed_keys) > len(bad):
         lines.append(f"failed       ... and {len(failed_keys) - len(bad)} more")
     return "\n".join(lines)
+
+
+def _label_inputs_line(inputs: dict) -> list[str]:
+    """`labels       contacts sdf on 12 textured.sdf files (3 models without one)`; nothing for a 2.0 store."""
+    if not inputs:
+        return []
+    sdf = inputs.get("sdf")
+    text = f"contacts {inputs.get('contacts', '?')}"
+    if sdf is not None:
+        missing = sum(v is None for v in sdf.values())
+        text += f" on {len(sdf) - missing} textured.sdf files" + (f" ({missing} models without one)" if missing else "")
+    return [f"labels       {text}"]
