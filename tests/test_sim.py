@@ -189,3 +189,23 @@ def test_bad_inputs_are_named(box_world):
         DecompConfig(method="vhacd")
     with pytest.raises(ValueError, match="rotation"):
         run_trial(box_world, np.diag([1.0, 1.0, -1.0]), np.zeros(3), 0.05, 0.02, 7, 0.8)
+
+
+def test_coupled_fingers_stay_symmetric():
+    """HandConfig.coupled: one equality constraint keeps the jaws mirrored about the hand's centre, so an
+    off-centre box is pushed to the centre and lifted with both fingers at the same travel."""
+    from gtg_data.sim import HandConfig
+
+    box = trimesh.creation.box([0.04, 0.06, 0.08])
+    T = np.eye(4)
+    T[2, 3] = 0.04
+    fingers = {}
+    for coupled in (False, True):
+        w = SimWorld([body_from_mesh(7, box, T, 500.0, NO_CACHE)], np.eye(4), HandConfig(coupled=coupled))
+        assert w.model.neq == int(coupled)
+        r = run_trial(w, TOP_DOWN_X, np.array([0.012, 0.0, 0.06]), 0.08, 0.02, 7, 0.8)
+        assert r.success, r
+        fingers[coupled] = w.data.qpos[w.finger_qadr].copy()
+    assert abs(fingers[True][0] - fingers[True][1]) < 5e-4
+    with pytest.raises(ValueError, match="coupling_solref"):
+        HandConfig(coupling_solref=(0.0, 1.0))

@@ -30,6 +30,10 @@ class HandConfig:
     wrist_kp: float = 20000.0  # N/m, wrist position gain per axis (free-floating wrist, 3 actuated slides)
     wrist_kv: float = 600.0  # N s/m, wrist damping
     max_opening: float = 0.1  # widths are clipped to [0, max_opening] like the evaluator (max_width 0.1)
+    coupled: bool = False  # True: the fingers mirror each other (an equality constraint, like a parallel-jaw
+    # gripper's linkage), so a gripped object cannot drift along the closing axis; False: each finger has its own
+    # force limit. Measured on 240 calibration trials: the same success verdict on 235 (docs/physics.md)
+    coupling_solref: tuple[float, float] = (0.004, 1.0)  # coupling constraint stiffness (as the contacts)
 
     def __post_init__(self):
         for name in ("finger_width", "height", "depth_base", "palm_thickness", "grip_force", "finger_kp",
@@ -38,6 +42,8 @@ class HandConfig:
                 raise ValueError(f"HandConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.stem_length < 0:
             raise ValueError(f"HandConfig.stem_length must be >= 0, got {self.stem_length}")
+        if not self.coupling_solref[0] > 0:
+            raise ValueError(f"HandConfig.coupling_solref time constant must be > 0, got {self.coupling_solref}")
 
 
 @dataclass(frozen=True)

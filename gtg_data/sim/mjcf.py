@@ -100,7 +100,13 @@ def world_xml(bodies: list[BodySpec], table_pose: np.ndarray | None, hand: HandC
             "        </body>",
         ]
     lines += ["      </body>", "    </body>", "  </worldbody>",
-              '  <contact><exclude body1="finger_l_body" body2="finger_r_body"/></contact>', "  <actuator>"]
+              '  <contact><exclude body1="finger_l_body" body2="finger_r_body"/></contact>']
+    if h.coupled:  # finger_l = finger_r: the jaws stay symmetric about the hand's centre, like a linkage
+        lines += ["  <equality>",
+                  f'    <joint name="finger_coupling" joint1="finger_l" joint2="finger_r" polycoef="0 1 0 0 0" '
+                  f'solref="{_f(h.coupling_solref)}"/>',
+                  "  </equality>"]
+    lines.append("  <actuator>")
     for ax in "xyz":
         lines.append(f'    <position name="wrist_{ax}" joint="wrist_{ax}" kp="{h.wrist_kp:.9g}" kv="{h.wrist_kv:.9g}"/>')
     for side in "lr":
