@@ -67,52 +67,60 @@ def main() -> int:
     ap.add_argument("--max-grasps", type=int, default=400, help="collision-free candidates per frame compared")
     ap.add_argument("--camera", default="kinect")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--keep", type=Path, help="keep the root and the exchanged .npz files here (reused when present)")
+    ap.add_argument("--contacts", action="store_true",
+                    help="diagnose: compare close_fingers' contacts (points, normals) grasp by grasp instead of "
+                         "the scores and AP (one official contact search per grasp instead of six)")
+    ap.add_argument("--side-seed", type=int, default=0,
+                    help="numpy global seed of the side before loading models (its off-grid surface sample)")
+    ap.add_argument("--off-grid", choices=("surface_sample", "surface_all"), default="surface_sample",
+                    help="off-grid SDF lookup on both sides: the evaluator's 1,000 random surface cells, or all")
     args = ap.parse_args()
     py = side_python(args.side_python)
     if py is None:
         print("skipped: no side environment with graspnetAPI (give --side-python or GTG_GRASPNETAPI_PYTHON)")
         return 0
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+        tmp = args.keep or Path(tmp)
+        tmp.mkdir(parents=True, exist_ok=True)
         root = args.root
+        if root is None and (tmp / "root" / "models").is_dir():
+            root = tmp / "root"
         if root is None:
             root = tmp / "root"
             t0 = time.perf_counter()
             synthesize(root, num_scenes=args.scenes, frames=args.frames, seed=args.seed, cameras=(args.camera,),
                        noise=False, config=SynthConfig(min_objects=args.objects, max_objects=args.objects))
             print(f"synthesized {args.scenes} scene(s) x {args.frames} frame(s) in {time.perf_counter() - t0:.0f} s")
-        rng = np.random.default_rng(args.seed)
-        payload, ours = {"scene": [], "ann": []}, []
+        inp = tmp / "in.npz"
+        out = tmp / (f"contacts_{args.off_grid}_seed{args.side_seed}.npz" if args.contacts else "out.npz")
         cache: dict = {}
-        for f, (sid, fid, frame, r) in enumerate(frames_of(root, args.camera)):
-            cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, DualCloudConfig(),
-                                          args.seed).grasps
-            scene = SceneModel.from_frame(frame, r, cache=cache)
-            lab = relabel(cands, scene, LabelConfig())  # widths clipped at 0.1 as both evaluators do
-            free = np.nonzero(~lab.collision & ~lab.empty)[0]
-            free = free[rng.permutation(len(free))[: args.max_grasps]]
-            g = cands[free]
-            a = g.array.astype(np.float64).copy()
-            a[:, 1] = np.clip(a[:, 1], 0, 0.1)
-            dump = cands.array.astype(np.float64).copy()
-            dump[:, 0] = rng.permutation(len(dump)) / len(dump) + 1e-3  # distinct confidences: no ties
-            payload["scene"].append(sid)
-            payload["ann"].append(fid)
-            payload[f"cands_{f}"] = a
-            payload[f"dump_{f}"] = dump
-            ours.append((scene, a, dump))
-        inp, out = tmp / "in.npz", tmp / "out.npz"
-        np.savez(inp, **{k: np.asarray(v) for k, v in payload.items()})
-        t0 = time.perf_counter()
-        proc = subprocess.run([py, str(SIDE), str(root), args.camera, str(inp), str(out)], text=True,
-                              capture_output=True)
-        if proc.returncode != 0:
-            print(proc.stdout[-2000:], proc.stderr[-4000:])
-            print("graspnetAPI side run failed")
-            return 1
-        print(proc.stdout.strip())
-        print(f"graspnetAPI side run: {time.perf_counter() - t0:.0f} s")
+        if args.keep and inp.is_file():  # the kept frames: same grasps, no GPG rerun
+            payload = dict(np.load(inp))
+            r = GraspNetRoot(root)
+            ours = []
+            for f, (sid, fid) in enumerate(zip(payload["scene"], payload["ann"])):
+                frame = r.scene(int(sid)).camera(args.camera).frame(int(fid))
+                ours.append((SceneModel.from_frame(frame, r, cache=cache), payload[f"cands_{f}"], payload[f"dump_{f}"]))
+            print(f"reusing the {len(ours)} frames of {inp}")
+        else:
+            payload, ours = make_frames(root, args, cache)
+            np.savez(inp, **{k: np.asarray(v) for k, v in payload.items()})
+        if not (args.keep and out.is_file()):  # a kept side answer is reused
+            side_flags = ["--seed", str(args.side_seed), "--off-grid", args.off_grid] + (
+                ["--contacts"] if args.contacts else [])
+            t0 = time.perf_counter()
+            proc = subprocess.run([py, str(SIDE), *side_flags, str(root), args.camera, str(inp), str(out)], text=True,
+                                  capture_output=True)
+            if proc.returncode != 0:
+                print(proc.stdout[-2000:], proc.stderr[-4000:])
+                print("graspnetAPI side run failed")
+                return 1
+            print(proc.stdout.strip())
+            print(f"graspnetAPI side run: {time.perf_counter() - t0:.0f} s")
         res = np.load(out)
+        if args.contacts:
+            return compare_contacts(ours, res, args.off_grid)
         rows = {"sdf": [], "mesh": []}
         t_ours, t_off, n_scored = 0.0, 0.0, 0
         aps = []
@@ -161,6 +169,78 @@ def main() -> int:
         if n_scored:
             print(f"speed: ours (sdf) {t_ours / n_ours * 1e3:.3f} ms/grasp, official get_grasp_score "
                   f"{t_off / n_scored * 1e3:.1f} ms/grasp -> {t_off / n_scored / (t_ours / n_ours):.0f}x")
+    return 0
+
+
+def make_frames(root: Path, args, cache: dict):
+    """Per frame: GPG candidates, the collision-free ones compared (at most --max-grasps), a tie-free dump."""
+    rng = np.random.default_rng(args.seed)
+    payload, ours = {"scene": [], "ann": []}, []
+    for f, (sid, fid, frame, r) in enumerate(frames_of(root, args.camera)):
+        cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, DualCloudConfig(),
+                                      args.seed).grasps
+        scene = SceneModel.from_frame(frame, r, cache=cache)
+        lab = relabel(cands, scene, LabelConfig())  # widths clipped at 0.1 as both evaluators do
+        free = np.nonzero(~lab.collision & ~lab.empty)[0]
+        free = free[rng.permutation(len(free))[: args.max_grasps]]
+        a = cands[free].array.astype(np.float64).copy()
+        a[:, 1] = np.clip(a[:, 1], 0, 0.1)
+        a = a.astype(np.float32).astype(np.float64)  # both sides get the very same numbers (ours are float32)
+        dump = cands.array.astype(np.float64).copy()
+        dump[:, 0] = rng.permutation(len(dump)) / len(dump) + 1e-3  # distinct confidences: no ties
+        dump = dump.astype(np.float32).astype(np.float64)
+        payload["scene"].append(sid)
+        payload["ann"].append(fid)
+        payload[f"cands_{f}"] = a
+        payload[f"dump_{f}"] = dump
+        ours.append((scene, a, dump))
+    return payload, ours
+
+
+def compare_contacts(ours, res, off_grid: str) -> int:
+    """Friction-grid labels from our contacts vs from close_fingers' contacts, and why each differing grasp differs."""
+    from gtg_data.grasp import GraspArray
+    from gtg_data.labels.contacts import Contacts, min_friction
+    from gtg_data.labels.sdf_contacts import SdfContactConfig, sdf_jaws
+
+    cfg = SdfContactConfig(off_grid=off_grid)
+    same = total = 0
+    for f, (scene, a, _) in enumerate(ours):
+        g = GraspArray(a.astype(np.float32))
+        owner, ok = res[f"owner_{f}"].astype(np.int64), ~res[f"coll_{f}"]
+        found, P, N = res[f"found_{f}"], res[f"pts_{f}"], res[f"nrm_{f}"]
+        off = Contacts(P[:, 0], N[:, 0], found[:, 0], P[:, 1], N[:, 1], found[:, 1])
+        q_off = quantize_mu(min_friction(off), FC)
+        R, t = g.rotations.astype(np.float64), g.translations.astype(np.float64)
+        centers = t + g.depths.astype(np.float64)[:, None] * R[:, :, 0]
+        q_ours = np.full(len(g), -1.0)
+        mine = Contacts(np.zeros((len(g), 3)), np.zeros((len(g), 3)), np.zeros(len(g), bool),
+                        np.zeros((len(g), 3)), np.zeros((len(g), 3)), np.zeros(len(g), bool))
+        for k in np.unique(owner):
+            sel = np.nonzero(owner == k)[0]
+            field = scene.sdf_field(int(k), cfg)
+            T = scene.poses[k]
+            c_obj = (centers[sel] - T[:3, 3]) @ T[:3, :3]
+            ax = R[sel, :, 1] @ T[:3, :3]
+            jaws = sdf_jaws(field, c_obj, ax, g.widths[sel].astype(np.float64))
+            for name in ("p1", "n1", "hit1", "p2", "n2", "hit2"):
+                getattr(mine, name)[sel] = getattr(jaws, name)
+            q_ours[sel] = quantize_mu(min_friction(jaws), FC)
+        same += int(np.sum(ok & (q_ours == q_off)))
+        total += int(ok.sum())
+        for b in np.nonzero(ok & (q_ours != q_off))[0]:
+            parts = []
+            for j, (p, n, h) in enumerate((("p1", "n1", "hit1"), ("p2", "n2", "hit2"))):
+                ho, hf = bool(getattr(mine, h)[b]), bool(found[b, j])
+                if ho and hf:
+                    d = np.linalg.norm(getattr(mine, p)[b] - P[b, j]) * 1e3
+                    ang = np.degrees(np.arccos(min(1.0, abs(float(getattr(mine, n)[b] @ N[b, j])))))
+                    parts.append(f"jaw{j + 1}: both found, {d:.3f} mm apart, normals {ang:.2f} deg")
+                else:
+                    parts.append(f"jaw{j + 1}: ours {'found' if ho else 'none'}, official {'found' if hf else 'none'}")
+            print(f"  frame {f} grasp {b}: ours {q_ours[b]}, official {q_off[b]}, width {a[b, 1]:.4f}; " + "; ".join(parts))
+    print(f"friction-grid label from contacts (off-grid {off_grid}): {100 * same / max(total, 1):.2f} % equal "
+          f"({same}/{total} collision-free grasps)")
     return 0
 
 

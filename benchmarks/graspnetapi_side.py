@@ -5,6 +5,7 @@ an .npz of answers. Per frame: (1) the official score of every given grasp (the 
 model point assignment, collision_detection with dex-net grasps, get_grasp_score on the mu list), timed per
 grasp; (2) eval_grasp on the frame's dump and the frame's (50, 6) accuracy matrix as eval_scene computes it.
 Usage (side venv python): graspnetapi_side.py ROOT CAMERA IN.npz OUT.npz
+                          graspnetapi_side.py [--contacts] [--seed N] [--off-grid surface_all] ROOT CAMERA IN OUT
                           graspnetapi_side.py eval-scene ROOT CAMERA SCENE DUMP OUT.npz  (official eval_scene)
 """
 
@@ -74,6 +75,40 @@ def official_scores(grasps, sampled, dexmodels, poses, table, chunk=100):
     return owner, coll, empty, score, secs
 
 
+def official_contacts(grasps, sampled, dexmodels, poses, table, chunk=100):
+    """Per grasp: object, collision|empty, and close_fingers' two contacts (object frame point, normal, found)."""
+    from graspnetAPI.utils.eval_utils import collision_detection, compute_closest_points, transform_points
+
+    models_cam = [transform_points(m, p) for m, p in zip(sampled, poses)]
+    seg = np.concatenate([np.full(len(m), i) for i, m in enumerate(models_cam)])
+    scene = np.concatenate(models_cam)
+    owner = seg[compute_closest_points(grasps[:, 13:16], scene)]
+    full_scene = np.concatenate([scene, table])
+    n = len(grasps)
+    coll = np.zeros(n, bool)
+    pts = np.zeros((n, 2, 3))
+    nrm = np.zeros((n, 2, 3))
+    found = np.zeros((n, 2), bool)
+    for i in range(len(models_cam)):
+        idx = np.nonzero(owner == i)[0]
+        for s in range(0, len(idx), chunk):
+            sel = idx[s:s + chunk]
+            gl = [grasps[sel] if j == i else np.zeros((0, 17)) for j in range(len(models_cam))]
+            cm, em, dg = collision_detection(gl, models_cam, dexmodels, poses, full_scene, outlier=0.05,
+                                             return_dexgrasps=True)
+            coll[sel] = np.asarray(cm[i]) | np.asarray(em[i])
+            for k, g in enumerate(sel):
+                if coll[g] or dg[i][k] is None:
+                    continue
+                _, cs = dg[i][k].close_fingers(dexmodels[i], check_approach=False)
+                for j, c in enumerate(cs):
+                    if c is not None and c.normal is not None:
+                        found[g, j] = True
+                        pts[g, j] = np.asarray(c.point).ravel()
+                        nrm[g, j] = np.asarray(c.normal).ravel()
+    return owner, coll, found, pts, nrm
+
+
 def frame_accuracy(dump, sampled, dexmodels, poses, table, top_k=50):
     from graspnetAPI.grasp import GraspGroup
     from graspnetAPI.utils.config import get_config
@@ -115,6 +150,15 @@ def main(argv) -> int:
 
     if argv and argv[0] == "eval-scene":
         return eval_scene(argv[1:])
+    mode, seed, off_grid = "score", 0, "surface_sample"
+    while argv and argv[0].startswith("--"):  # --contacts, --seed N, --off-grid surface_all
+        flag = argv.pop(0)
+        if flag == "--contacts":
+            mode = "contacts"
+        elif flag == "--seed":
+            seed = int(argv.pop(0))
+        elif flag == "--off-grid":
+            off_grid = argv.pop(0)
     root, camera, inp, out = argv
     data = np.load(inp)
     scenes = data["scene"]
@@ -123,8 +167,17 @@ def main(argv) -> int:
     cache = {}
     res = {}
     for f, (sid, ann) in enumerate(zip(scenes, anns)):
-        np.random.seed(0)  # Sdf3D draws its off-grid surface sample from the global numpy RNG
+        np.random.seed(seed)  # Sdf3D draws its off-grid surface sample from the global numpy RNG
         sampled, dexmodels, poses, table = frame_inputs(ge, int(sid), int(ann), cache)
+        if off_grid == "surface_all":  # the whole surface instead of the 1,000-cell random sample
+            for dm in dexmodels:
+                dm.sdf.surface_for_signed_val = dm.sdf.surface_points(grid_basis=True)[0]
+        if mode == "contacts":
+            owner, coll, found, pts, nrm = official_contacts(data[f"cands_{f}"], sampled, dexmodels, poses, table)
+            res[f"owner_{f}"], res[f"coll_{f}"], res[f"found_{f}"] = owner, coll, found
+            res[f"pts_{f}"], res[f"nrm_{f}"] = pts, nrm
+            print(f"frame {f}: scene {sid} ann {ann}: contacts of {len(owner)} grasps", flush=True)
+            continue
         owner, coll, empty, score, secs = official_scores(data[f"cands_{f}"], sampled, dexmodels, poses, table)
         res[f"owner_{f}"], res[f"coll_{f}"], res[f"empty_{f}"] = owner, coll, empty
         res[f"score_{f}"], res[f"secs_{f}"] = score, secs

@@ -26,7 +26,7 @@ def test_round_trip_and_x_fastest_order(tmp_path):
     i, j, k = 3, 1, 2  # line 4 + i + nx * (j + ny * k) holds cell (i, j, k)
     assert float(lines[3 + i + 4 * (j + 3 * k)]) == pytest.approx(float(g.data[i, j, k]), abs=5e-8)
     r = read_sdf(path)
-    assert r.dims == (4, 3, 5) and r.data.dtype == np.float32
+    assert r.dims == (4, 3, 5) and r.data.dtype == np.float64  # as the evaluator parses them
     np.testing.assert_allclose(r.data, g.data, atol=5.1e-8)
     np.testing.assert_array_equal(r.origin, g.origin)
     assert r.resolution == g.resolution

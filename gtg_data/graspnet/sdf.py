@@ -32,7 +32,10 @@ SDF_DECIMALS = 7  # written values: fixed point, 0.1 um (SDFGen prints 6 signifi
 
 @dataclass(frozen=True, eq=False)
 class SdfGrid:
-    """data (nx, ny, nz) float32 signed distances (m), origin (3,) float64 of cell (0,0,0), cell size res (m)."""
+    """data (nx, ny, nz) float64 signed distances (m), origin (3,) float64 of cell (0,0,0), cell size res (m).
+
+    float64 as the evaluator parses them: its contact search rejects fits whose quadratic coefficient is below
+    1e-10 (§c.8.8), a scale at which float32 rounding of ~1e-3 m values (~1e-10) flips the answer."""
 
     data: np.ndarray
     origin: np.ndarray
@@ -54,12 +57,12 @@ class SdfGrid:
 
     @cached_property
     def content_hash(self) -> str:
-        """sha256 (16 hex digits) of dims, origin, cell size and the float32 values: what the contact model sees."""
+        """sha256 (16 hex digits) of dims, origin, cell size and the float64 values: what the contact model sees."""
         h = hashlib.sha256()
         h.update(np.asarray(self.dims, np.int64).tobytes())
         h.update(self.origin.astype(np.float64).tobytes())
         h.update(np.float64(self.resolution).tobytes())
-        h.update(np.ascontiguousarray(self.data, np.float32).tobytes())
+        h.update(np.ascontiguousarray(self.data, np.float64).tobytes())
         return h.hexdigest()[:16]
 
     def to_grid(self, points: np.ndarray) -> np.ndarray:
@@ -109,7 +112,7 @@ def read_sdf(path: str | Path) -> SdfGrid:
 
 
 def _parse_values(path: Path, body: bytes, n: int) -> np.ndarray:
-    """The n values after the header (one per line), float32; a bad or missing value names its line."""
+    """The n values after the header (one per line), float64; a bad or missing value names its line."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
@@ -118,14 +121,14 @@ def _parse_values(path: Path, body: bytes, n: int) -> np.ndarray:
             io.BytesIO(body),
             read_options=pcsv.ReadOptions(column_names=["v"]),
             parse_options=pcsv.ParseOptions(delimiter="\x01"),
-            convert_options=pcsv.ConvertOptions(column_types={"v": pa.float32()}),
+            convert_options=pcsv.ConvertOptions(column_types={"v": pa.float64()}),
         )
         vals = table.column(0).to_numpy(zero_copy_only=False)
         ok = len(vals) == n and np.all(np.isfinite(vals))
     except (pa.ArrowInvalid, ValueError):
         ok = False
     if ok:
-        return vals.astype(np.float32, copy=False)
+        return vals.astype(np.float64, copy=False)
     # slow path, only to say where the file is wrong
     lines = body.split(b"\n")
     if lines and lines[-1].strip() == b"":
@@ -143,7 +146,7 @@ def _parse_values(path: Path, body: bytes, n: int) -> np.ndarray:
 
 
 _CACHE: OrderedDict = OrderedDict()
-_CACHE_SIZE = int(os.environ.get("GTG_SDF_CACHE", "32"))  # grids kept per process (~4 MB each at dim 100)
+_CACHE_SIZE = int(os.environ.get("GTG_SDF_CACHE", "32"))  # grids kept per process (~8 MB each at dim 100)
 
 
 def load_sdf(path: str | Path) -> SdfGrid:
@@ -303,7 +306,7 @@ def sdf_from_mesh(mesh, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_ba
     if exact_band is None:
         idx = np.indices(dims).reshape(3, -1).T
         data = signed(idx).reshape(dims)
-        return SdfGrid(data.astype(np.float32), origin, res, source)
+        return SdfGrid(data.astype(np.float64), origin, res, source)
     band = surface_band(V[F], origin, res, dims, float(exact_band))
     data = np.zeros(dims, np.float64)
     bidx = np.argwhere(band)
@@ -318,7 +321,7 @@ def sdf_from_mesh(mesh, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_ba
         region_sign = np.sign(signed(np.asarray(reps, np.int64).reshape(-1, 3)))
         region_sign[region_sign == 0] = 1.0
         data[far] = (region_sign[labels[far] - 1] * mag[far])
-    return SdfGrid(data.astype(np.float32), origin, res, source)
+    return SdfGrid(data.astype(np.float64), origin, res, source)
 
 
 _MESH_CACHE: OrderedDict = OrderedDict()
