@@ -13,7 +13,10 @@ graphs + 50,000 collision + 50,000 low-quality), and keeps the checkpoint of low
 graph of its held-out scenes (natural class mix, the default) or on a rebalanced draw of them (--select-on);
 both validation MSEs are logged.
 Writes DIR/member_<i>/{best.pt,last.pt,metrics.csv,loss_curve.png}, DIR/loss_curves.png and DIR/ensemble.json.
---resume continues an interrupted run from each member's last checkpoint (model, optimizer, sampler, epoch)."""
+--resume continues an interrupted run from each member's last checkpoint (model, optimizer, sampler, epoch).
+Under torchrun (`torchrun --nproc-per-node N -m gtg_data.cli.main train ...`) each member trains over the N
+processes with DistributedDataParallel (--batch-size per process), the members one after another; rank 0
+writes the files and prints the summary."""
 
 
 def register(subparsers) -> None:
@@ -37,6 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("--parallel", type=int,
                    help="members trained at once, one process each pinned to its share of the cores (default 1)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto: CUDA when present")
+    p.add_argument("--dist-backend", choices=("auto", "gloo", "nccl"),
+                   help="torch.distributed backend under torchrun (default auto: nccl on CUDA, else gloo)")
     p.add_argument("--select-on", choices=("natural", "rebalanced"),
                    help="validation set the best epoch is chosen on (default natural: every held-out graph)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoints")
@@ -54,7 +59,7 @@ def build_config(args):
     return override(cfg, {
         "epochs": args.epochs, "ensemble": args.ensemble, "lr": args.lr, "seed": args.seed,
         "num_workers": args.workers, "device": args.device, "select_on": args.select_on,
-        "parallel": args.parallel,
+        "parallel": args.parallel, "dist_backend": args.dist_backend,
         "loader.batch_size": args.batch_size, "loader.resample_every": args.resample_every,
         "loader.num_collision": args.num_collision, "loader.num_low_quality": args.num_low_quality,
         "loader.inside_only": True if args.inside_only else None, "model.hidden": args.hidden,
@@ -64,14 +69,22 @@ def build_config(args):
 def run(args) -> int:
     from gtg_data.ids import parse_ids
     from gtg_data.store import open_store
-    from gtg_data.train import train_ensemble
+    from gtg_data.train import distributed, train_ensemble
 
     cfg = build_config(args)
     store = open_store(args.store)
     scenes = list(parse_ids(args.scenes, "--scenes")) if args.scenes else None
-    man = train_ensemble(store, args.out, cfg, resume=args.resume, scenes=scenes)
+    info, owned = distributed.init_from_env(cfg.dist_backend, cfg.device)  # torchrun: join its job
+    try:
+        man = train_ensemble(store, args.out, cfg, resume=args.resume, scenes=scenes)
+    finally:
+        if owned:
+            distributed.shutdown()
+    if not info.main:
+        return 0
     rows = [{"member": m["index"], "val_scenes": m["val_scenes"], "best_epoch": m["best_epoch"],
              "best_val_mse": m["best_val_mse"]} for m in man["members"]]
-    print(json.dumps({"out": str(args.out), "device": man["device"], "num_parameters_total": man["num_parameters_total"],
+    print(json.dumps({"out": str(args.out), "device": man["device"], "world_size": man["world_size"],
+                      "num_parameters_total": man["num_parameters_total"],
                       "members": rows}, indent=2))
     return 0

@@ -20,6 +20,8 @@ class TrainConfig:
     device: str = "auto"  # "auto" (CUDA when present), "cpu" or "cuda"
     num_workers: int = 0  # DataLoader worker processes for the training stream (0: in-process)
     parallel: int = 1  # members trained at once, one process each pinned to its own share of the cores
+    # torch.distributed backend under torchrun (one member over all ranks): "auto" = nccl on CUDA, else gloo
+    dist_backend: str = "auto"
     plot_every: int = 10  # rewrite the loss-curve PNG every this many epochs (and at the end)
     # validation set the best epoch is selected on: "natural" = every graph of the member's held-out scenes,
     # in their natural class mix (paper: "lowest MSE on its validation set"); "rebalanced" = drawn like the
@@ -39,6 +41,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.device must be auto, cpu or cuda[:N], got {self.device!r}")
         if self.select_on not in ("natural", "rebalanced"):
             raise ValueError(f"TrainConfig.select_on must be 'natural' or 'rebalanced', got {self.select_on!r}")
+        if self.dist_backend not in ("auto", "gloo", "nccl"):
+            raise ValueError(f"TrainConfig.dist_backend must be auto, gloo or nccl, got {self.dist_backend!r}")
         if self.parallel < 1:
             raise ValueError(f"TrainConfig.parallel must be >= 1, got {self.parallel}")
         if self.num_workers < 0 or self.plot_every < 1:

@@ -7,9 +7,10 @@ from pathlib import Path
 
 from gtg_data.files import atomic_path
 
-# val_mse is the MSE the best epoch is selected on (TrainConfig.select_on); both validation MSEs are logged
+# val_mse is the MSE the best epoch is selected on (TrainConfig.select_on); both validation MSEs are logged;
+# seconds: the whole epoch, train_seconds: its training pass only (graphs/s = train_graphs / train_seconds)
 FIELDS = ("epoch", "train_mse", "val_mse", "best_val_mse", "val_mse_natural", "val_mse_rebalanced", "train_graphs",
-          "val_graphs", "val_graphs_natural", "val_graphs_rebalanced", "lr", "seconds")
+          "val_graphs", "val_graphs_natural", "val_graphs_rebalanced", "lr", "seconds", "train_seconds")
 _INT_FIELDS = ("epoch", "train_graphs", "val_graphs", "val_graphs_natural", "val_graphs_rebalanced")
 
 

@@ -1,5 +1,8 @@
 """Ensemble training (paper, sub:m5): per member its own seed and scene fold, Adam + MSE on the score,
-rebalanced streaming batches, the checkpoint with the lowest validation MSE kept, exact resume."""
+rebalanced streaming batches, the checkpoint with the lowest validation MSE kept, exact resume.
+
+Under torchrun (WORLD_SIZE > 1) each member trains on every rank with DistributedDataParallel (train/ddp.py):
+each rank streams its shard of the epoch, validation sums are added over the ranks, rank 0 alone writes."""
 
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ from gtg_data.loader import GraphStream, RebalancedSampler
 from gtg_data.model import GtGNet, load_model, read_checkpoint, save_checkpoint
 from gtg_data.model.checkpoint import CheckpointError
 from gtg_data.progress import progress
+from gtg_data.train import ddp, distributed
 from gtg_data.train.config import TrainConfig
 from gtg_data.train.folds import Fold, scene_folds
 from gtg_data.train.metrics import plot_loss_curves, read_metrics_csv, write_metrics_csv
@@ -52,8 +56,8 @@ def store_hash(store) -> str:
     return h.hexdigest()[:16]
 
 
-def _run_epoch(model, batches, device, opt=None) -> tuple[float, int]:
-    """One pass; trains when `opt` is given. Returns (MSE over graphs, graphs seen)."""
+def _epoch_sums(model, batches, device, opt=None) -> tuple[float, int]:
+    """One pass; trains when `opt` is given. Returns (sum of squared errors, graphs seen)."""
     sse, n = 0.0, 0
     model.train(opt is not None)
     with torch.set_grad_enabled(opt is not None):
@@ -76,7 +80,31 @@ def _run_epoch(model, batches, device, opt=None) -> tuple[float, int]:
                 opt.step()
             sse += float(loss.detach()) * len(y)
             n += len(y)
-    return (sse / n if n else math.nan), n
+    return sse, n
+
+
+def _mse(sse: float, n: int) -> tuple[float, int]:
+    return (sse / n if n else math.nan), int(n)
+
+
+def _run_epoch(model, batches, device, opt=None) -> tuple[float, int]:
+    """One pass; trains when `opt` is given. Returns (MSE over graphs, graphs seen)."""
+    return _mse(*_epoch_sums(model, batches, device, opt))
+
+
+def _validate(model, stream, device, info) -> tuple[float, int]:
+    """(MSE, graphs) of a validation stream; under DDP each rank scores its shard and the sums are added."""
+    if not info.active:
+        return _run_epoch(model, stream, device)
+    sse, n = distributed.all_sum(info, _epoch_sums(model, stream, device), agree=True)
+    return _mse(sse, int(n))
+
+
+def _read_resume(last_path: Path, csv_path: Path, map_location):
+    """(last.pt blob, metrics rows) of an earlier run, or (None, [])."""
+    if not last_path.is_file():
+        return None, []
+    return read_checkpoint(last_path, map_location=map_location), read_metrics_csv(csv_path)
 
 
 def validation_streams(store, loader_config, seed: int, val_scenes) -> dict[str, GraphStream]:
@@ -108,20 +136,26 @@ def _loader(stream: GraphStream, workers: int):
 
 def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: bool = False,
                  show_progress: bool = True) -> dict:
-    """Train one member on its fold; returns its manifest entry. Files in out_dir/member_<i>/."""
+    """Train one member on its fold; returns its manifest entry. Files in out_dir/member_<i>/ (rank 0 writes)."""
+    info = distributed.current()
     mdir = Path(out_dir) / f"member_{fold.index}"
-    mdir.mkdir(parents=True, exist_ok=True)
+    if info.main:
+        mdir.mkdir(parents=True, exist_ok=True)
     last_path, best_path, csv_path = mdir / "last.pt", mdir / "best.pt", mdir / "metrics.csv"
-    device = resolve_device(config.device)
+    device = distributed.rank_device(info, config.device) if info.active else resolve_device(config.device)
     seed = config.seed + 1000 * fold.index
     torch.manual_seed(seed)
     model = GtGNet(config.model).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    # under torch.distributed both streams shard by rank; the epoch sets are a function of the seed alone
     train = GraphStream(store, config=config.loader, seed=seed, scenes=fold.train_scenes)
     vals = validation_streams(store, config.loader, seed, fold.val_scenes)
     start, best, best_epoch, rows = 0, math.inf, -1, []
-    if resume and last_path.is_file():
-        blob = read_checkpoint(last_path, map_location=device)
+    blob = None
+    if resume:  # rank 0 reads, every rank loads the same state
+        blob, rows = distributed.on_main(info, _read_resume, last_path, csv_path,
+                                         "cpu" if info.active else device)
+    if blob is not None:
         if blob.get("arch") != model.arch():
             raise CheckpointError(last_path, f"architecture {blob.get('arch')} differs from the configured {model.arch()}")
         model.load_state_dict(blob["state_dict"])
@@ -129,34 +163,48 @@ def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: 
         train.load_state_dict(blob["loader"])
         torch.set_rng_state(blob["torch_rng"])
         start, best, best_epoch = int(blob["epoch"]) + 1, float(blob["best_val_mse"]), int(blob["best_epoch"])
-        rows = [r for r in read_metrics_csv(csv_path) if r["epoch"] < start]
+        rows = [r for r in rows if r["epoch"] < start]
+        if int(blob.get("world_size", 1)) != info.world_size:
+            log.warning("member %d: run was trained with %s processes, resumed with %d: each rank's share of "
+                        "the data changes, so the weights will differ from an uninterrupted run", fold.index,
+                        blob.get("world_size", 1), info.world_size)
         log.info("member %d: resuming at epoch %d (best val MSE %.5f at epoch %d)", fold.index, start, best, best_epoch)
+    net = ddp.wrap(model, device) if info.active else model
     bar = progress(range(start, config.epochs), total=config.epochs - start, desc=f"member {fold.index}",
-                   disable=None if show_progress else True, unit="epoch")
+                   disable=None if show_progress and info.main else True, unit="epoch")
     for epoch in bar:
         t0 = time.perf_counter()
         train.set_epoch(epoch)
-        train_mse, n_train = _run_epoch(model, _loader(train, config.num_workers), device, opt)
-        val = {name: _run_epoch(model, s, device) for name, s in vals.items()}
+        if info.active:
+            train_mse, n_train = _mse(*ddp.train_epoch(net, _loader(train, config.num_workers), device, opt, info))
+            t_train = time.perf_counter() - t0
+            ddp.sync_buffers(model, info)  # identical BatchNorm running statistics before validation and saving
+        else:
+            train_mse, n_train = _run_epoch(model, _loader(train, config.num_workers), device, opt)
+            t_train = time.perf_counter() - t0
+        val = {name: _validate(model, s, device, info) for name, s in vals.items()}
         val_mse, n_val = val[config.select_on]
         improved = n_val > 0 and val_mse < best
         if improved:
             best, best_epoch = val_mse, epoch
-            save_checkpoint(best_path, model, epoch=epoch, val_mse=val_mse, seed=seed,
-                            train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
+            if info.main:
+                save_checkpoint(best_path, model, epoch=epoch, val_mse=val_mse, seed=seed,
+                                train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
         rows.append({"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse, "best_val_mse": best,
                      "val_mse_natural": val["natural"][0], "val_mse_rebalanced": val["rebalanced"][0],
                      "train_graphs": n_train, "val_graphs": n_val, "val_graphs_natural": val["natural"][1],
                      "val_graphs_rebalanced": val["rebalanced"][1], "lr": config.lr,
-                     "seconds": time.perf_counter() - t0})
-        write_metrics_csv(csv_path, rows)
-        save_checkpoint(last_path, model, optimizer=opt.state_dict(), loader=train.state_dict(), epoch=epoch,
-                        best_val_mse=best, best_epoch=best_epoch, torch_rng=torch.get_rng_state(), seed=seed)
-        if (epoch + 1) % config.plot_every == 0 or epoch + 1 == config.epochs:
-            plot_loss_curves(mdir / "loss_curve.png", {f"member {fold.index}": rows})
+                     "seconds": time.perf_counter() - t0, "train_seconds": t_train})
+        if info.main:
+            write_metrics_csv(csv_path, rows)
+            save_checkpoint(last_path, model, optimizer=opt.state_dict(), loader=train.state_dict(), epoch=epoch,
+                            best_val_mse=best, best_epoch=best_epoch, torch_rng=torch.get_rng_state(), seed=seed,
+                            world_size=info.world_size)
+            if (epoch + 1) % config.plot_every == 0 or epoch + 1 == config.epochs:
+                plot_loss_curves(mdir / "loss_curve.png", {f"member {fold.index}": rows})
         if hasattr(bar, "set_postfix"):
             bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val_mse:.4f}", best=f"{best:.4f}")
-    if not best_path.is_file():  # no validation graph at all: keep the last weights
+    if info.main and not best_path.is_file():  # no validation graph at all: keep the last weights
         save_checkpoint(best_path, model, epoch=config.epochs - 1, val_mse=math.nan, seed=seed,
                         train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
     final = rows[-1] if rows else {}
@@ -183,38 +231,62 @@ def _check_out_dir(out: Path, resume: bool, manifest_base: dict) -> None:
         oc.pop("device", None), nc.pop("device", None)
         oc.pop("num_workers", None), nc.pop("num_workers", None)
         oc.pop("parallel", None), nc.pop("parallel", None)
+        oc.pop("dist_backend", None), nc.pop("dist_backend", None)
         if oc != nc:
             diff = sorted(k for k in set(oc) | set(nc) if oc.get(k) != nc.get(k))
             raise GtgDataError(f"{mpath}: cannot resume with a different config (differs in {diff})")
 
 
+_NOT_HASHED = ("epochs", "device", "num_workers", "parallel", "dist_backend")  # may change on --resume
+
+
 def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bool = False,
                    scenes=None, show_progress: bool = True) -> dict:
-    """Train the ensemble on `store` (optionally only on `scenes`) into out_dir; returns the manifest dict."""
+    """Train the ensemble on `store` (optionally only on `scenes`) into out_dir; returns the manifest dict.
+
+    Launched by torchrun (WORLD_SIZE > 1), or with a torch.distributed group already initialised, each member
+    trains over all ranks with DistributedDataParallel, the members one after another; every rank returns
+    the manifest, rank 0 alone writes files.
+    """
     config = config or TrainConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    info, owned = distributed.init_from_env(config.dist_backend, config.device)
+    try:
+        return _train_ensemble(store, Path(out_dir), config, resume, scenes, show_progress, info)
+    finally:
+        if owned:
+            distributed.shutdown()
+
+
+def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes, show_progress: bool,
+                    info: distributed.DistInfo) -> dict:
+    if info.main:
+        out.mkdir(parents=True, exist_ok=True)
     all_scenes = np.unique(store.column("scene")) if scenes is None else np.unique(np.asarray(list(scenes)))
     folds = scene_folds(all_scenes, config.ensemble, config.val_fraction, config.seed)
     base = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "config": to_dict(config),
-            "config_hash": config_hash({k: v for k, v in to_dict(config).items()
-                                        if k not in ("epochs", "device", "num_workers", "parallel")}),
+            "config_hash": config_hash({k: v for k, v in to_dict(config).items() if k not in _NOT_HASHED}),
             "store": str(store.url), "store_hash": store_hash(store),
             "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
             "scenes": [int(s) for s in all_scenes],
             # the recipe the store was built with: inference rebuilds candidates and graphs the same way
             "pipeline_config": store.meta.pipeline_config or None}
-    _check_out_dir(out, resume, base)
-    device = resolve_device(config.device)
+    distributed.on_main(info, _check_out_dir, out, resume, base)
+    if info.active and config.parallel > 1:
+        raise GtgDataError(f"--parallel {config.parallel} cannot be combined with torchrun (WORLD_SIZE "
+                           f"{info.world_size}): under torchrun the members train one after another, each on "
+                           "every rank; launch separate jobs to train members at once")
+    device = distributed.rank_device(info, config.device) if info.active else resolve_device(config.device)
     members = []
 
     def record(entry):
         members.append(entry)
         members.sort(key=lambda m: m["index"])
-        manifest = {**base, "device": str(device), "members": list(members),
+        manifest = {**base, "device": str(device), "world_size": info.world_size,
+                    "dist_backend": info.backend or None, "members": list(members),
                     "num_parameters_total": int(sum(m["num_parameters"] for m in members)),
                     "complete": len(members) == len(folds)}
-        _write_json(out / MANIFEST_FILE, manifest)
+        if info.main:
+            _write_json(out / MANIFEST_FILE, manifest)
         return manifest
 
     if config.parallel > 1 and len(folds) > 1:
@@ -222,11 +294,14 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
             manifest = record(entry)
     else:
         for fold in folds:
-            log.info("member %d/%d on %s: %d training scenes, validation scenes %s", fold.index + 1, len(folds),
-                     device, len(fold.train_scenes), list(fold.val_scenes))
+            if info.main:
+                log.info("member %d/%d on %s x %d: %d training scenes, validation scenes %s", fold.index + 1,
+                         len(folds), device, info.world_size, len(fold.train_scenes), list(fold.val_scenes))
             manifest = record(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
-    curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
-    plot_loss_curves(out / "loss_curves.png", curves)
+    if info.main:
+        curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
+        plot_loss_curves(out / "loss_curves.png", curves)
+    distributed.barrier(info)  # every rank returns once rank 0's files are complete
     return manifest
 
 
