@@ -120,6 +120,8 @@ def test_two_ranks_identical_weights_split_epochs_rank0_writes(store, runs):
         assert np.array_equal(np.sort(np.concatenate([a, b])), ids), e
         skipped = sum(len(x) for x in r0["seen"][e] + r1["seen"][e] if len(x) < 2)
         assert int(rows[e]["train_graphs"]) == len(ids) - skipped
+    # the shards differ by whole blocks here, so the rank with fewer batches took zero-weight steps
+    assert any(len(r0["seen"][e]) != len(r1["seen"][e]) for e in ref)
     assert r1["writes"] == []
     written = {Path(p).name for _, p in r0["writes"]}
     assert {"best.pt", "last.pt", "metrics.csv", "ensemble.json", "loss_curves.png"} <= written
@@ -167,3 +169,22 @@ def test_torchrun_cli_two_members(tmp_path):
     man = json.loads((tmp_path / "run" / "ensemble.json").read_text())
     assert man["complete"] and man["world_size"] == 2
     assert all((tmp_path / "run" / m["checkpoint"]).is_file() for m in man["members"])
+
+
+def test_launch_environment_errors(monkeypatch):
+    from gtg_data.train import distributed
+
+    for v in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+        monkeypatch.delenv(v, raising=False)
+    assert distributed.init_from_env() == (distributed.SINGLE, False)  # not under torchrun: one process
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    with pytest.raises(GtgDataError, match="MASTER_ADDR"):
+        distributed.init_from_env()
+    monkeypatch.setenv("WORLD_SIZE", "two")
+    with pytest.raises(GtgDataError, match="not an integer"):
+        distributed.init_from_env()
+    assert distributed.resolve_backend("auto", "cpu") == "gloo"
+    with pytest.raises(GtgDataError, match="backend"):
+        distributed.resolve_backend("mpi", "cpu")
+    with pytest.raises(ValueError, match="dist_backend"):
+        TrainConfig(dist_backend="mpi")

@@ -107,10 +107,12 @@ def _read_resume(last_path: Path, csv_path: Path, map_location):
     return read_checkpoint(last_path, map_location=map_location), read_metrics_csv(csv_path)
 
 
-def validation_streams(store, loader_config, seed: int, val_scenes) -> dict[str, GraphStream]:
+def validation_streams(store, loader_config, seed: int, val_scenes, rank: int | None = None,
+                       world_size: int | None = None) -> dict[str, GraphStream]:
     """{"natural": every graph of the validation scenes, "rebalanced": a draw like the training set's}.
 
-    Both are fixed (epoch 0 of their samplers), so every epoch is scored on the same graphs.
+    Both are fixed (epoch 0 of their samplers), so every epoch is scored on the same graphs; with
+    rank/world_size each stream delivers that rank's shard.
     """
     import dataclasses
 
@@ -121,8 +123,8 @@ def validation_streams(store, loader_config, seed: int, val_scenes) -> dict[str,
     nat_cfg = dataclasses.replace(loader_config, num_collision=counts[CLASS_COLLISION],
                                   num_low_quality=counts[CLASS_LOW_QUALITY])
     nat = RebalancedSampler.from_store(store, nat_cfg, seed=seed, scenes=val_scenes, require_feasible=False)
-    out = {"natural": GraphStream(store, sampler=nat, config=loader_config),
-           "rebalanced": GraphStream(store, sampler=reb, config=loader_config)}
+    out = {"natural": GraphStream(store, sampler=nat, config=loader_config, rank=rank, world_size=world_size),
+           "rebalanced": GraphStream(store, sampler=reb, config=loader_config, rank=rank, world_size=world_size)}
     for s in out.values():
         s.set_epoch(0)
     return out
@@ -147,9 +149,10 @@ def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: 
     torch.manual_seed(seed)
     model = GtGNet(config.model).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
-    # under torch.distributed both streams shard by rank; the epoch sets are a function of the seed alone
-    train = GraphStream(store, config=config.loader, seed=seed, scenes=fold.train_scenes)
-    vals = validation_streams(store, config.loader, seed, fold.val_scenes)
+    # under DDP every stream delivers this rank's shard; the epoch sets are a function of the seed alone
+    shard = {"rank": info.rank, "world_size": info.world_size} if info.active else {}
+    train = GraphStream(store, config=config.loader, seed=seed, scenes=fold.train_scenes, **shard)
+    vals = validation_streams(store, config.loader, seed, fold.val_scenes, **shard)
     start, best, best_epoch, rows = 0, math.inf, -1, []
     blob = None
     if resume:  # rank 0 reads, every rank loads the same state
