@@ -201,7 +201,8 @@ def compare_contacts(ours, res, off_grid: str) -> int:
     """Friction-grid labels from our contacts vs from close_fingers' contacts, and why each differing grasp differs."""
     from gtg_data.grasp import GraspArray
     from gtg_data.labels.contacts import Contacts, min_friction
-    from gtg_data.labels.sdf_contacts import SdfContactConfig, sdf_jaws
+    from gtg_data.labels.physics import jaw_contacts
+    from gtg_data.labels.sdf_contacts import SdfContactConfig
 
     cfg = SdfContactConfig(off_grid=off_grid)
     same = total = 0
@@ -211,18 +212,10 @@ def compare_contacts(ours, res, off_grid: str) -> int:
         found, P, N = res[f"found_{f}"], res[f"pts_{f}"], res[f"nrm_{f}"]
         off = Contacts(P[:, 0], N[:, 0], found[:, 0], P[:, 1], N[:, 1], found[:, 1])
         q_off = quantize_mu(min_friction(off), FC)
-        R, t = g.rotations.astype(np.float64), g.translations.astype(np.float64)
-        centers = t + g.depths.astype(np.float64)[:, None] * R[:, :, 0]
         q_ours = np.full(len(g), -1.0)
         mine = Contacts(np.zeros((len(g), 3)), np.zeros((len(g), 3)), np.zeros(len(g), bool),
                         np.zeros((len(g), 3)), np.zeros((len(g), 3)), np.zeros(len(g), bool))
-        for k in np.unique(owner):
-            sel = np.nonzero(owner == k)[0]
-            field = scene.sdf_field(int(k), cfg)
-            T = scene.poses[k]
-            c_obj = (centers[sel] - T[:3, 3]) @ T[:3, :3]
-            ax = R[sel, :, 1] @ T[:3, :3]
-            jaws = sdf_jaws(field, c_obj, ax, g.widths[sel].astype(np.float64))
+        for sel, jaws in jaw_contacts(g, scene, owner, np.ones(len(g), bool), sdf_config=cfg):
             for name in ("p1", "n1", "hit1", "p2", "n2", "hit2"):
                 getattr(mine, name)[sel] = getattr(jaws, name)
             q_ours[sel] = quantize_mu(min_friction(jaws), FC)

@@ -144,9 +144,39 @@ def test_trilinear_values_and_corners_beyond_the_grid_count_zero():
     pts = np.array([[0.0011, -0.0023, 0.0004], [-0.004, 0.001, 0.0035]])
     np.testing.assert_allclose(field.values(field.to_grid(pts)), pts @ [1, 2, -3], atol=1e-12)
     n = grid.dims[0]
-    edge = np.array([[n - 1 + 0.5 - 1e-9, 2.0, 2.0]])  # beyond the last cell: upper corners count 0
+    edge = np.array([[n - 1 + 0.5 - 1e-9, 2.0, 2.0]])  # in the last cell layer: snapped to the last plane
     lo = grid.data[n - 1, 2, 2]
-    assert field.values(edge)[0] == pytest.approx(0.5 * lo, rel=1e-6)
+    assert field.values(edge)[0] == pytest.approx(lo, rel=1e-9)
+    inner = np.array([[n - 1.5, 2.25, 2.0]])  # between planes n-2 and n-1: a plain blend
+    want = 0.5 * (0.75 * grid.data[n - 2, 2, 2] + 0.25 * grid.data[n - 2, 3, 2]) + \
+        0.5 * (0.75 * grid.data[n - 1, 2, 2] + 0.25 * grid.data[n - 1, 3, 2])
+    assert field.values(inner)[0] == pytest.approx(want, rel=1e-9)
+    unsnapped = SdfField(grid, SdfContactConfig(snap_to_grid=False))  # without the snap: upper corners count 0
+    assert unsnapped.values(edge)[0] == pytest.approx(0.5 * lo, rel=1e-6)
+
+
+def test_float32_poses_move_grasps_as_the_evaluator_does():
+    from gtg_data.labels.physics import _to_object_float32_pose
+
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    T = np.eye(4)
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    T[:3, 3] = [0.1, -0.2, 0.65]
+    c, a = rng.normal(scale=0.1, size=(5, 3)), rng.normal(size=(5, 3))
+    c_obj, a_obj = _to_object_float32_pose(T, c, a)
+    T32 = T.astype(np.float32)
+    inv32 = np.linalg.inv(T32)
+    assert inv32.dtype == np.float32  # the evaluator's inverse is computed in float32
+    want = (inv32.astype(np.float64) @ np.c_[c, np.ones(5)].T).T[:, :3]  # eval_utils.transform_points
+    np.testing.assert_allclose(c_obj, want, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(a_obj, (T32[:3, :3].T.astype(np.float64) @ a.T).T, rtol=0, atol=1e-15)
+    exact = (c - T[:3, 3]) @ T[:3, :3]
+    assert 0 < np.abs(c_obj - exact).max() < 1e-6  # ~1e-8 m away from the exact transform
 
 
 def test_relabel_uses_the_sdf_by_default_and_mesh_on_request():

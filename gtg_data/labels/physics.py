@@ -108,13 +108,21 @@ def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, to
     contacts="sdf": the evaluator's contact search on the object's signed distance grid (labels.sdf_contacts,
     configured by `sdf_config`); "mesh": rays cast on the mesh, face normals (labels.contacts.cast_jaws).
     """
+    mu = np.full(len(grasps), np.inf)
+    for sel, jaws in jaw_contacts(grasps, scene, object_index, todo, contact_at_fingertip, contacts, sdf_config):
+        mu[sel] = min_friction(jaws)
+    return mu
+
+
+def jaw_contacts(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, todo: np.ndarray,
+                 contact_at_fingertip: bool = True, contacts: str = "sdf", sdf_config=None):
+    """Yields (grasp indices, their Contacts on the object) per assigned object of the grasps in `todo`."""
     if contacts not in CONTACT_MODELS:
         raise ValueError(f"contacts must be one of {CONTACT_MODELS}, got {contacts!r}")
     if contacts == "sdf":
         from gtg_data.labels.sdf_contacts import SdfContactConfig, sdf_jaws
 
         sdf_config = sdf_config or SdfContactConfig()
-    mu = np.full(len(grasps), np.inf)
     R, t = grasps.rotations.astype(np.float64), grasps.translations.astype(np.float64)
     off = grasps.depths.astype(np.float64) if contact_at_fingertip else np.zeros(len(grasps))
     centers = t + off[:, None] * R[:, :, 0]
@@ -126,12 +134,25 @@ def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, to
             continue
         sel = np.nonzero(todo & (object_index == k))[0]
         T = scene.poses[k]
-        c_obj = np.einsum("ni,ij->nj", centers[sel] - T[:3, 3], T[:3, :3])  # R_obj^T (c - t_obj)
-        axis_obj = np.einsum("ni,ij->nj", R[sel, :, 1], T[:3, :3])
+        if contacts == "sdf" and sdf_config.float32_poses:
+            c_obj, axis_obj = _to_object_float32_pose(T, centers[sel], R[sel, :, 1])
+        else:
+            c_obj = np.einsum("ni,ij->nj", centers[sel] - T[:3, 3], T[:3, :3])  # R_obj^T (c - t_obj)
+            axis_obj = np.einsum("ni,ij->nj", R[sel, :, 1], T[:3, :3])
         w = grasps.widths[sel].astype(np.float64)
-        jaws = cast_jaws(geom, c_obj, axis_obj, w) if contacts == "mesh" else sdf_jaws(geom, c_obj, axis_obj, w)
-        mu[sel] = min_friction(jaws)
-    return mu
+        yield sel, (cast_jaws(geom, c_obj, axis_obj, w) if contacts == "mesh" else sdf_jaws(geom, c_obj, axis_obj, w))
+
+
+def _to_object_float32_pose(T: np.ndarray, centers: np.ndarray, axes: np.ndarray):
+    """Grasp centres and closing axes into the object frame as the evaluator moves them: its object poses are
+    float32 matrices (eval_utils.parse_posevector), the centre goes through their float32 inverse
+    (np.linalg.inv of a float32 matrix), the axis through the transposed float32 rotation. The ~1e-8 m this
+    differs from the exact transform decides borderline contact searches (SdfContactConfig.float32_poses)."""
+    T32 = np.asarray(T).astype(np.float32)
+    Tinv = np.linalg.inv(T32).astype(np.float64)
+    c_obj = centers @ Tinv[:3, :3].T + Tinv[:3, 3]
+    axis_obj = axes @ T32[:3, :3].astype(np.float64)
+    return c_obj, axis_obj
 
 
 def grasp_physics(

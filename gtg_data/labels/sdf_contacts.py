@@ -8,8 +8,9 @@ What the official evaluator does for one collision-free grasp (graspnet.md §c.5
   quadratic through (i-1, i, i+1) ((0,1,2) at the start, the last three at the end), take the last real
   root in [0, 10] (else the vertex), reject the fit when |a| < 1e-10 (an exactly linear SDF: no contact),
   when |t| > 1, or when the next point's |sdf| is smaller (then keep walking);
-- the SDF value: trilinear over the 8 corner cells, corners outside the grid count 0; a point outside the
-  grid takes the distance to the nearest of 1000 random surface cells plus that cell's value;
+- the SDF value: trilinear over the 8 corner cells, corners outside the grid count 0, coordinates in the last
+  cell layer [dims - 1, dims) snapped to dims - 1 first; a point outside the grid takes the distance to the
+  nearest of 1000 random surface cells plus that cell's value;
 - the contact normal (Sdf3D.surface_normal): the 27 points coords + 1.5 * unit(dx, dy, dz), those on the
   surface, sorted by value; the normal is the last left-singular vector of the centred points; the contact
   is lost (no further search) if the contact point is not on the surface;
@@ -60,6 +61,9 @@ class SdfContactConfig:
     off_grid_samples: int = 1000  # Sdf3D.surface_for_signed_val (drawn with replacement)
     off_grid_seed: int = 0  # the evaluator draws them unseeded; ours are drawn from this seed
     float32_points: bool = True  # points pass through float32 on every grid<->object transform (autolab_core PointCloud)
+    snap_to_grid: bool = True  # coordinates in [dims - 1, dims) snap to dims - 1 before the trilinear lookup (Sdf3D)
+    float32_poses: bool = True  # object poses are float32 matrices, the grasp centre enters the object frame through
+    # their float32 inverse (eval_utils.parse_posevector / collision_detection); False: the exact float64 transform
     chunk: int = 2048  # grasps per vectorised block
 
     def __post_init__(self):
@@ -114,7 +118,9 @@ class SdfField:
         oob = np.any(c < 0, axis=1) | np.any(c >= self.dims, axis=1)
         inb = ~oob
         if inb.any():
-            ci = c[inb]
+            # Sdf3D._signed_distance snaps coordinates to [0, dims - 1] before interpolating: a point in the last
+            # cell layer [dims - 1, dims) takes the values of the last grid plane, not a blend towards 0
+            ci = np.minimum(c[inb], self.dims - 1) if self.config.snap_to_grid else c[inb]
             lo = np.floor(ci).astype(np.int64)
             acc = np.zeros(len(ci))
             for bits in _CORNERS:  # the evaluator's corner order, so the sum rounds the same way
