@@ -122,7 +122,7 @@ def main() -> int:
         figures = {
             "frames": int(official.shape[0]), "grasps": n, "ap_official": 100 * float(official.mean()),
             "ap_ours": 100 * float(ours.mean()), "ap_abs_diff_points": 100 * abs(float(ours.mean() - official.mean())),
-            "max_cell_diff": float(diff.max()), "frames_differing": int(np.sum(diff.max(axis=(1, 2)) > 1e-9)),
+            "max_cell_diff": float(diff.max()), "frames_differing": int(np.sum(diff.max(axis=(1, 2)) > 1e-6)),  # evaluate --out rounds to 1e-8
             "official_s": round(t_off, 1), "ours_s": round(t_ours, 1),
         }
         print(f"eval_scene on a synthesized root: AP official {figures['ap_official']:.4f}, gtg-data evaluate "
