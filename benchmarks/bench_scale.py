@@ -229,7 +229,10 @@ def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int,
     n_graphs = n_units * graphs_per_unit
     res["bookkeeping_bytes"] = {name: w.fs.size_bytes(rel) for name, rel in (
         ("manifest_records", "manifest"), ("manifest.parquet", "manifest.parquet"), ("index_parts", "index"),
-        ("column_segments", "columns"), ("stats.json", "stats.json"), ("unit_arrays", "units"))}
+        ("column_segments", "columns"), ("stats.json", "stats.json"))}
+    # the unit arrays by their commit records' stored_bytes (measured at each commit): walking ~30 files per unit
+    # would take longer than every measured step together
+    res["bookkeeping_bytes"]["unit_arrays"] = Store(url).stored_bytes
     res["bookkeeping_bytes_per_unit"] = {k: round(v / n_units, 1) for k, v in res["bookkeeping_bytes"].items()}
     res["bookkeeping_bytes_per_graph"] = {k: round(v / n_graphs, 2) for k, v in res["bookkeeping_bytes"].items()}
     # touch: half rewritten, half relabelled, spread over the store
