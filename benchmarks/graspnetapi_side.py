@@ -30,22 +30,33 @@ def frame_inputs(ge, scene_id, ann_id, models_cache):
     return sampled, dexmodels, pose_list, table_trans
 
 
-def official_scores(grasps, sampled, dexmodels, poses, table, chunk=100):
-    """Per grasp: (object index, collision|empty, empty, score, seconds in get_grasp_score)."""
-    from graspnetAPI.utils.config import get_config
-    from graspnetAPI.utils.dexnet.grasping.grasp_quality_config import GraspQualityConfigFactory
-    from graspnetAPI.utils.eval_utils import (
-        collision_detection,
-        compute_closest_points,
-        get_grasp_score,
-        transform_points,
-    )
+def _dexgrasps_by_object(grasps, sampled, dexmodels, poses, table, chunk):
+    """eval_grasp's assignment (nearest model point) and collision_detection per object in chunks: yields
+    (object index, grasp indices, collision mask, empty mask, dex-net grasps) as graspnetAPI computes them."""
+    from graspnetAPI.utils.eval_utils import collision_detection, compute_closest_points, transform_points
 
     models_cam = [transform_points(m, p) for m, p in zip(sampled, poses)]
     seg = np.concatenate([np.full(len(m), i) for i, m in enumerate(models_cam)])
     scene = np.concatenate(models_cam)
     owner = seg[compute_closest_points(grasps[:, 13:16], scene)]
     full_scene = np.concatenate([scene, table])
+    yield owner
+    for i in range(len(models_cam)):
+        idx = np.nonzero(owner == i)[0]
+        for s in range(0, len(idx), chunk):
+            sel = idx[s:s + chunk]
+            gl = [grasps[sel] if j == i else np.zeros((0, 17)) for j in range(len(models_cam))]
+            cm, em, dg = collision_detection(gl, models_cam, dexmodels, poses, full_scene, outlier=0.05,
+                                             return_dexgrasps=True)
+            yield i, sel, np.asarray(cm[i], bool), np.asarray(em[i], bool), dg[i]
+
+
+def official_scores(grasps, sampled, dexmodels, poses, table, chunk=100):
+    """Per grasp: (object index, collision|empty, empty, score, seconds in get_grasp_score)."""
+    from graspnetAPI.utils.config import get_config
+    from graspnetAPI.utils.dexnet.grasping.grasp_quality_config import GraspQualityConfigFactory
+    from graspnetAPI.utils.eval_utils import get_grasp_score
+
     config = get_config()
     fc_list = np.array([1.2, 1.0, 0.8, 0.6, 0.4, 0.2])
     fc_cfg = {}
@@ -58,54 +69,39 @@ def official_scores(grasps, sampled, dexmodels, poses, table, chunk=100):
     empty = np.zeros(n, bool)
     score = np.full(n, -1.0)
     secs = np.zeros(n)
-    for i in range(len(models_cam)):
-        idx = np.nonzero(owner == i)[0]
-        for s in range(0, len(idx), chunk):
-            sel = idx[s:s + chunk]
-            gl = [grasps[sel] if j == i else np.zeros((0, 17)) for j in range(len(models_cam))]
-            cm, em, dg = collision_detection(gl, models_cam, dexmodels, poses, full_scene, outlier=0.05,
-                                             return_dexgrasps=True)
-            coll[sel], empty[sel] = cm[i], em[i]
-            for k, g in enumerate(sel):
-                if cm[i][k] or dg[i][k] is None:
-                    continue
-                t0 = time.perf_counter()
-                score[g] = get_grasp_score(dg[i][k], dexmodels[i], fc_list, fc_cfg)
-                secs[g] = time.perf_counter() - t0
+    blocks = _dexgrasps_by_object(grasps, sampled, dexmodels, poses, table, chunk)
+    owner = next(blocks)
+    for i, sel, cm, em, dg in blocks:
+        coll[sel], empty[sel] = cm, em
+        for k, g in enumerate(sel):
+            if cm[k] or dg[k] is None:
+                continue
+            t0 = time.perf_counter()
+            score[g] = get_grasp_score(dg[k], dexmodels[i], fc_list, fc_cfg)
+            secs[g] = time.perf_counter() - t0
     return owner, coll, empty, score, secs
 
 
 def official_contacts(grasps, sampled, dexmodels, poses, table, chunk=100):
     """Per grasp: object, collision|empty, and close_fingers' two contacts (object frame point, normal, found)."""
-    from graspnetAPI.utils.eval_utils import collision_detection, compute_closest_points, transform_points
-
-    models_cam = [transform_points(m, p) for m, p in zip(sampled, poses)]
-    seg = np.concatenate([np.full(len(m), i) for i, m in enumerate(models_cam)])
-    scene = np.concatenate(models_cam)
-    owner = seg[compute_closest_points(grasps[:, 13:16], scene)]
-    full_scene = np.concatenate([scene, table])
     n = len(grasps)
     coll = np.zeros(n, bool)
     pts = np.zeros((n, 2, 3))
     nrm = np.zeros((n, 2, 3))
     found = np.zeros((n, 2), bool)
-    for i in range(len(models_cam)):
-        idx = np.nonzero(owner == i)[0]
-        for s in range(0, len(idx), chunk):
-            sel = idx[s:s + chunk]
-            gl = [grasps[sel] if j == i else np.zeros((0, 17)) for j in range(len(models_cam))]
-            cm, em, dg = collision_detection(gl, models_cam, dexmodels, poses, full_scene, outlier=0.05,
-                                             return_dexgrasps=True)
-            coll[sel] = np.asarray(cm[i]) | np.asarray(em[i])
-            for k, g in enumerate(sel):
-                if coll[g] or dg[i][k] is None:
-                    continue
-                _, cs = dg[i][k].close_fingers(dexmodels[i], check_approach=False)
-                for j, c in enumerate(cs):
-                    if c is not None and c.normal is not None:
-                        found[g, j] = True
-                        pts[g, j] = np.asarray(c.point).ravel()
-                        nrm[g, j] = np.asarray(c.normal).ravel()
+    blocks = _dexgrasps_by_object(grasps, sampled, dexmodels, poses, table, chunk)
+    owner = next(blocks)
+    for i, sel, cm, em, dg in blocks:
+        coll[sel] = cm | em
+        for k, g in enumerate(sel):
+            if coll[g] or dg[k] is None:
+                continue
+            _, cs = dg[k].close_fingers(dexmodels[i], check_approach=False)
+            for j, c in enumerate(cs):
+                if c is not None and c.normal is not None:
+                    found[g, j] = True
+                    pts[g, j] = np.asarray(c.point).ravel()
+                    nrm[g, j] = np.asarray(c.normal).ravel()
     return owner, coll, found, pts, nrm
 
 
