@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -29,7 +30,7 @@ PAPER = {"inside_only": 45.29, "inside_outside": 48.57, "ensemble": 53.69}  # ta
 # name: (train+val scenes, test scenes, frames per scene, GPG samples, epochs, ensemble size, hidden width)
 SIZES = {
     "smoke": dict(train=3, test=1, frames=1, samples=60, epochs=3, ensemble=2, hidden=16, batch=64, per_class=500),
-    "cpu": dict(train=8, test=2, frames=2, samples=200, epochs=40, ensemble=3, hidden=71, batch=256, per_class=4000),
+    "cpu": dict(train=8, test=2, frames=2, samples=200, epochs=12, ensemble=3, hidden=71, batch=256, per_class=1000),
     "full": dict(train=60, test=10, frames=8, samples=1000, epochs=300, ensemble=5, hidden=71, batch=256,
                  per_class=50000),
 }
@@ -50,7 +51,7 @@ def build(out: Path, size: dict, objects, seed: int) -> tuple[Path, str]:
         "root": str(root), "store": str(store),
         "candidates": {"gpg": {"num_samples": size["samples"]}},
         "load": {"scenes": f"0-{n - 1}", "cameras": ["realsense"], "frames": f"0-{size['frames'] - 1}"},
-        "run": {"workers": 1},
+        "run": {"workers": os.cpu_count() or 1},
     }, "benchmarks/ablation.py")
     summary = run_pipeline(cfg, show_progress=True)
     if not summary.ok:

@@ -292,7 +292,8 @@ def main() -> None:
     ap.add_argument("--touch", type=int, default=10, help="units rewritten/relabelled before the incremental finalize")
     ap.add_argument("--fs", default="local,memory", help="comma separated: local, memory")
     ap.add_argument("--no-baselines", action="store_true", help="skip the format-1.0 baselines")
-    ap.add_argument("--out", default=None, help="folder of the local store (default: a temporary folder, removed)")
+    ap.add_argument("--out", default=None, help="folder (created) that holds the local store's temporary folder (default: the system's)")
+    ap.add_argument("--keep", action="store_true", help="keep the local store after the run (its path is printed)")
     add_json_arg(ap)
     ap.add_argument("--detail-json", type=Path, default=None, help="also write every nested figure here as JSON")
     ap.add_argument("--seed", type=int, default=0)
@@ -302,12 +303,17 @@ def main() -> None:
     results = {"argv": sys.argv[1:]}
     for kind in args.fs.split(","):
         if kind == "local":
+            if args.out:
+                os.makedirs(args.out, exist_ok=True)
             tmp = tempfile.mkdtemp(prefix="gtg_bench_scale_", dir=args.out)
             try:
                 results["local"] = run_one(str(Path(tmp) / "store.zarr"), args.units, args.graphs_per_unit,
                                            args.touch, args.seed, not args.no_baselines, args.write_workers)
             finally:
-                shutil.rmtree(tmp, ignore_errors=True)
+                if args.keep:
+                    print(f"kept the local store: {Path(tmp) / 'store.zarr'}", file=sys.stderr)
+                else:
+                    shutil.rmtree(tmp, ignore_errors=True)
         elif kind == "memory":
             url = f"countmem://gtg-bench-{uuid.uuid4().hex[:8]}/store.zarr"
             results["memory"] = run_one(url, args.memory_units, args.graphs_per_unit, args.touch, args.seed,

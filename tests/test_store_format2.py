@@ -175,6 +175,31 @@ def test_finalize_repairs_a_missing_part_and_keeps_units_in_flight(tmp_path):
     assert comparable(s.stats()) == stats_from_columns(s)
 
 
+def test_finalize_folds_the_journal_in_batches(tmp_path, monkeypatch):
+    """A finalize holds one batch of commit records at a time; the result does not depend on the batch."""
+    import gtg_data.store.finalize as fin
+
+    results, real = {}, fin.entries_table
+    for batch in (1000, 2):
+        url = str(tmp_path / f"b{batch}")
+        w, _ = fill_store(url)
+        w.write_unit((5, "realsense", 0), *make_unit(np.random.default_rng(4), 4))
+        StoreFS(url).delete("manifest/s0005_realsense_f0000.json")  # died before its commit: stays pending
+        monkeypatch.setattr(fin, "FOLD_BATCH", batch)
+        calls = []
+        monkeypatch.setattr(fin, "entries_table", lambda entries: calls.append(len(entries)) or real(entries))
+        w.finalize(show_progress=False)
+        assert w.last_finalize["touched_units"] == len(UNITS) + 1 and w.last_finalize["pending_units"] == 1
+        assert max(calls) <= batch and sum(calls) == len(UNITS)
+        s = open_store(url)
+        assert comparable(s.stats()) == stats_from_columns(s)
+        results[batch] = (read_catalog(StoreFS(url)).drop_columns(["record"]), s.stats()["class_counts"])
+        w.finalize(show_progress=False, full=True)  # the full rebuild batches the same way
+        assert read_catalog(StoreFS(url)).drop_columns(["record"]).equals(results[batch][0])
+    assert results[2][0].drop_columns(["stored_bytes"]).equals(results[1000][0].drop_columns(["stored_bytes"]))
+    assert results[2][1] == results[1000][1]
+
+
 def test_migrate_a_format_1_store(url, capsys):
     rng = np.random.default_rng(0)
     units = {u: make_unit(rng, n) for u, n in zip(UNITS, (40, 0, 75, 33, 21))}

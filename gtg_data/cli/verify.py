@@ -18,7 +18,8 @@ def register(subparsers) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("store", help="store path or fsspec URL")
-    p.add_argument("--units", help="only these unit keys, comma separated (e.g. s0000_kinect_f0000,s0001_kinect_f0000)")
+    p.add_argument("--units", help="only these unit keys, comma separated (e.g. s0000_kinect_f0000,s0001_kinect_f0000); the "
+                        "store-level checks then cover their index parts and stats.json")
     p.add_argument("--workers", type=int, default=0, help="parallel dask threads (0 = CPU cores)")
     p.add_argument("--scheduler", help="address of an existing dask scheduler (tcp://HOST:8786): verify there")
     p.add_argument("--mark-damaged", action="store_true",

@@ -44,16 +44,21 @@ def read_entry(fs: StoreFS, key: str) -> dict | None:
     return entry
 
 
+def list_record_keys(fs: StoreFS) -> list[str]:
+    """The keys of every per-unit record file under manifest/ (one listing), in canonical unit order."""
+    keys = [name[: -len(".json")] for name in fs.listdir(MANIFEST_DIR)
+            if name.endswith(".json") and ".tmp-" not in name]  # skip temporary files of interrupted writes
+    return sorted(keys, key=UnitSpec.parse)
+
+
 def read_manifest(fs: StoreFS) -> dict[str, dict]:
     """Every per-unit record (committed and failed) by listing manifest/, in canonical unit order."""
     entries = {}
-    for name in fs.listdir(MANIFEST_DIR):
-        if not name.endswith(".json") or ".tmp-" in name:
-            continue  # temporary files of an interrupted atomic write
-        entry = read_entry(fs, name[: -len(".json")])
+    for key in list_record_keys(fs):
+        entry = read_entry(fs, key)
         if entry is not None:
             entries[entry["key"]] = entry
-    return {k: entries[k] for k in sorted(entries, key=UnitSpec.parse)}
+    return entries
 
 
 # ---------------------------------------------------------------- manifest.parquet
@@ -114,11 +119,12 @@ def write_catalog(fs: StoreFS, table: pa.Table) -> None:
     fs.write_bytes(COMPACT_MANIFEST, buf.getvalue().to_pybytes())
 
 
-def merge(old: pa.Table, entries, drop_keys) -> pa.Table:
-    """`old` without the rows of drop_keys, plus rows of `entries`, in canonical order with row_start renumbered."""
-    drop = sorted(set(drop_keys) | {e["key"] for e in entries})
+def merge(old: pa.Table, new: pa.Table, drop_keys) -> pa.Table:
+    """`old` without the rows of drop_keys, plus the rows `new` (see `entries_table`), in canonical order with
+    row_start renumbered."""
+    drop = sorted(set(drop_keys) | set(new.column("key").to_pylist()))
     kept = old.filter(pc.invert(pc.is_in(old.column("key"), pa.array(drop, pa.string())))) if drop else old
-    new = entries_table(entries).select(old.column_names)
+    new = new.select(old.column_names)
     table = pa.concat_tables([kept, new]) if len(new) else kept
     if len(table):
         table = table.sort_by([("scene", "ascending"), ("camera", "ascending"), ("frame", "ascending")])
@@ -145,5 +151,5 @@ def current_catalog(fs: StoreFS, columns=None) -> tuple[pa.Table, dict[str, list
     changes = list_changes(fs)
     touched = {key: read_entry(fs, key) for key in changes}
     if changes:
-        table = merge(table, [e for e in touched.values() if e is not None], changes)
+        table = merge(table, entries_table(e for e in touched.values() if e is not None), changes)
     return table, changes, touched

@@ -278,6 +278,16 @@ class Store:
             self._records = records_of(table)
         return dict(self._records)
 
+    def record(self, key) -> dict | None:
+        """The commit record of one unit (one small read of manifest/<key>.json unless the whole catalogue
+        was loaded by `manifest()`); None when the unit has none."""
+        from gtg_data.store.manifest import read_entry
+
+        key = UnitSpec.parse(key).key
+        if self._records is not None:
+            return self._records.get(key)
+        return read_entry(self.fs, key)
+
     @property
     def failed_units(self) -> list[str]:
         """Keys of the units recorded as failed."""
@@ -337,8 +347,7 @@ class Store:
         if files is None:
             from gtg_data.store.manifest import read_entry
 
-            entry = self._records.get(key) if self._records is not None else read_entry(self.fs, key)
-            files = (entry or {}).get("files") or {}
+            files = (self.record(key) or {}).get("files") or {}
             self._files[key] = files
         return files
 

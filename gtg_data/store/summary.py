@@ -25,8 +25,7 @@ def format_summary(store, stats: dict, from_file: bool, *, name: str | None = No
     The size is the unit data recorded at each commit (no listing); du=True walks the store instead."""
     m = store.meta
     failed_keys = store.failed_units
-    records = store.manifest() if failed_keys and failed > 0 else {}
-    bad = [records[k] for k in failed_keys[:failed]]
+    bad = [r for r in (store.record(k) for k in failed_keys[:max(failed, 0)]) if r is not None]  # a few reads
     size = store.size_bytes() if du else store.stored_bytes
     lines = [
         f"store        {name or store.url}",

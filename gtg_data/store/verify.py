@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from time import perf_counter
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute  # noqa: F401 - pa.compute
 
 from gtg_data.errors import GtgDataError, StoreError
 from gtg_data.label_classes import CLASS_NAMES
@@ -92,7 +94,7 @@ def verify_unit(url: str, key: str, deep: bool = False) -> UnitVerdict:
     The decoded content hashes (sha256 over every decoded byte, the slowest check) are recomputed for 1.0
     units, whose files carry no checksums, and with `deep` for all units."""
     store = _store(url)
-    entry = store.manifest()[key]
+    entry = store.record(key)
     v = UnitVerdict(key, legacy=not entry.get("files"))
     for rel, expected in sorted((entry.get("files") or {}).items()):
         try:
@@ -187,20 +189,26 @@ def csr_problems(key: str, g: dict[str, np.ndarray], k: int) -> list[Problem]:
     return out
 
 
-def store_problems(store) -> list[Problem]:
-    """The committed units' index parts (index/) and stats.json against the commit records (manifest.parquet
-    overlaid with the journal): stale or damaged derived files."""
+def store_problems(store, keys=None) -> list[Problem]:
+    """The committed units' index parts (index/; only those of `keys` when given, a sampled verify) and
+    stats.json against the commit records (manifest.parquet overlaid with the journal): stale or damaged
+    derived files. Reads the catalogue's count columns, not the full records."""
     import io
 
     import pyarrow.parquet as pq
 
+    from gtg_data.store.manifest import current_catalog
+
     out = []
-    committed = [e for e in store.manifest().values() if e["status"] == "committed"]
-    graphs = sum(int(e["num_graphs"]) for e in committed)
-    for e in committed:  # format 2: each committed unit has its index part with one row per graph
-        if not int(e["num_graphs"]):
+    table, _, _ = current_catalog(store.fs, ["collision", "low_quality", "feasible"])
+    table = table.filter(pa.compute.equal(table.column("status"), "committed"))
+    n_graphs = dict(zip(table.column("key").to_pylist(), table.column("num_graphs").to_pylist()))
+    graphs = sum(n_graphs.values())
+    wanted = n_graphs if keys is None else {k: n_graphs[k] for k in keys if k in n_graphs}
+    for key, n in wanted.items():  # format 2: each committed unit has its index part with one row per graph
+        if not int(n):
             continue
-        part = index_part_path(e["key"])
+        part = index_part_path(key)
         try:
             rows = pq.ParquetFile(io.BytesIO(store.fs.read_bytes(part))).metadata.num_rows
         except FileNotFoundError:
@@ -209,16 +217,16 @@ def store_problems(store) -> list[Problem]:
         except Exception as exc:  # noqa: BLE001 - any unreadable Parquet file
             out.append(Problem(None, f"{part} is unreadable: {type(exc).__name__}: {exc}", file=part))
             continue
-        if rows != int(e["num_graphs"]):
-            out.append(Problem(None, f"{part} has {rows} rows, the unit holds {e['num_graphs']} graphs "
+        if rows != int(n):
+            out.append(Problem(None, f"{part} has {rows} rows, the unit holds {n} graphs "
                                          "(stale or damaged: `gtg-data run` finalizes it again)", file=part))
     if store.fs.exists(STATS_FILE):
         try:
             stats = store.stats()
-            want = {name: sum(int(e["class_counts"][name]) for e in committed) for name in CLASS_NAMES.values()}
-            if stats["graphs"] != graphs or stats["units"]["committed"] != len(committed):
+            want = {name: int(pa.compute.sum(table.column(name)).as_py() or 0) for name in CLASS_NAMES.values()}
+            if stats["graphs"] != graphs or stats["units"]["committed"] != len(n_graphs):
                 out.append(Problem(None, f"{STATS_FILE} counts {stats['graphs']} graphs in {stats['units']['committed']}"
-                                         f" units, the manifest {graphs} in {len(committed)}", file=STATS_FILE))
+                                         f" units, the manifest {graphs} in {len(n_graphs)}", file=STATS_FILE))
             elif {k: int(v) for k, v in stats["class_counts"]["all"].items()} != want:
                 out.append(Problem(None, f"{STATS_FILE} class counts {stats['class_counts']['all']} differ from the "
                                          f"manifest's {want}", file=STATS_FILE))
@@ -279,7 +287,7 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
                     verdicts[r.key] = r
     finally:
         bar.close()
-    found = store_problems(store)
+    found = store_problems(store, keys if units else None)
     return VerifyReport(url, [verdicts[k] for k in keys], found, perf_counter() - t0)
 
 
