@@ -46,10 +46,15 @@ def test_class_shares_and_best_epoch(tmp_path):
     from gtg_data.store.index import _class_share_text, plot_score_histogram
     from gtg_data.train.metrics import plot_loss_curves
 
-    stats = {"class_counts": {"kinect": {"collision": 6, "low_quality": 3, "feasible": 1}},
+    stats = {"class_counts": {"kinect": {"collision": 6, "low_quality": 3, "feasible": 1},
+                              "realsense": {"collision": 0, "low_quality": 0, "feasible": 0},
+                              "all": {"collision": 6, "low_quality": 3, "feasible": 1}},
              "score_histogram": {"bin_edges": np.linspace(-1, 1, 11).tolist(), "kinect": [6, 0, 0, 0, 3, 0, 0, 0, 1, 0]}}
     text = _class_share_text(stats)
-    assert text == "kinect: collision 60.0 %, low_quality 30.0 %, feasible 10.0 % (n=10)"
+    assert text == "kinect: collision 60.0 %, low_quality 30.0 %, feasible 10.0 % (n=10)"  # one camera: no "all"
+    both = {"class_counts": {**stats["class_counts"], "realsense": {"collision": 1, "low_quality": 0, "feasible": 1},
+                             "all": {"collision": 7, "low_quality": 3, "feasible": 2}}}
+    assert _class_share_text(both).splitlines()[-1] == "all: collision 58.3 %, low_quality 25.0 %, feasible 16.7 % (n=12)"
     plot_score_histogram(stats, tmp_path / "h.png")
     assert (tmp_path / "h.png").stat().st_size > 5000
     rows = [{"epoch": e, "train_mse": 1 / (e + 1), "val_mse": v} for e, v in enumerate([0.5, 0.3, 0.35, float("nan")])]

@@ -118,10 +118,14 @@ def _index_types() -> dict:
 def _class_share_text(stats: dict) -> str:
     """Lines "camera: collision 62.1 %, low_quality 20.0 %, feasible 17.9 % (n)" from stats["class_counts"]."""
     lines = []
-    for cam, counts in stats.get("class_counts", {}).items():
+    per = {cam: c for cam, c in stats.get("class_counts", {}).items() if sum(c.values())}
+    if len([cam for cam in per if cam != "all"]) == 1:
+        per.pop("all", None)  # one camera: "all" would repeat its line
+    for cam, counts in per.items():
         n = sum(counts.values())
-        if n:
-            lines.append(f"{cam}: " + ", ".join(f"{k} {100 * v / n:.1f} %" for k, v in counts.items()) + f" (n={n})")
+        order = [k for k in ("collision", "low_quality", "feasible") if k in counts] + \
+            [k for k in counts if k not in ("collision", "low_quality", "feasible")]
+        lines.append(f"{cam}: " + ", ".join(f"{k} {100 * counts[k] / n:.1f} %" for k in order) + f" (n={n:,})")
     return "\n".join(lines)
 
 
@@ -139,16 +143,18 @@ def plot_score_histogram(stats: dict, out_png, title: str = "Score distribution 
     top = 1.0
     for i, name in enumerate(CAMERAS):
         counts = np.asarray(hist.get(name, np.zeros(len(edges) - 1)), float)
+        if not counts.any():
+            continue  # a camera the store has no graphs of gets no legend entry
         top = max(top, counts.max(initial=0))
         ax.stairs(counts, edges, label=labels.get(name, name), fill=True, alpha=0.35, color=f"C{i}")
         ax.stairs(counts, edges, linewidth=1.2, color=f"C{i}")
-    ax.set_ylim(0.8, top * 2)
+    ax.set_ylim(0.8, top * 30)  # head room above the bars for the class shares and the legend
     ax.set_yscale("log")
     ax.set_xlim(-1.1, 1.1)
     ax.set_xlabel("grasp score (-1 collision, -0.5 low quality, 0..1 feasible)")
     ax.set_ylabel("number of grasps (log)")
     ax.set_title(title)
-    ax.legend()
+    ax.legend(loc="upper right", bbox_to_anchor=(1.0, 0.84))  # below the class-share box
     shares = _class_share_text(stats)
     if shares:
         ax.text(0.02, 0.97, shares, transform=ax.transAxes, va="top", ha="left", fontsize=8, family="monospace",
