@@ -206,6 +206,18 @@ def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, gr
                  str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K.npy"), "--plot-top", "0",
                  "--recipe", str(recipe)]) == 0
     assert (tmp_path / "d2" / "scene_0000" / "realsense" / "0000.npy").is_file()
+    # --sample-on objects: GPG samples off the (fitted) table plane, so the grasps sit higher above the table
+    assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d2o"), "--depth",
+                 str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K.npy"), "--plot-top", "0",
+                 "--recipe", str(recipe), "--sample-on", "objects"]) == 0
+    T = np.asarray(fr.camera_pose_table, float)  # table <- camera
+
+    def heights(dump):
+        g = np.load(dump / "scene_0000" / "realsense" / "0000.npy")
+        return (g[:, 13:16] @ T[:3, :3].T + T[:3, 3])[:, 2]
+
+    low_cloud, low_objects = (np.mean(heights(d) < 0.01) for d in (tmp_path / "d2", tmp_path / "d2o"))
+    assert low_objects < low_cloud
     K[0, 0] *= 1.3
     np.save(tmp_path / "K2.npy", K)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d3"), "--depth",

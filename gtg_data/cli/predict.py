@@ -43,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("--factor-depth", type=float, default=1000.0, help="depth PNG units per metre (default 1000)")
     p.add_argument("--cloud", type=Path, help="camera-frame point cloud .npy (P,3) or .ply")
     p.add_argument("--recipe", type=Path, help="pipeline recipe TOML for candidates/graphs (default: recorded)")
+    p.add_argument("--sample-on", choices=("cloud", "objects"), default=None,
+                   help="where GPG draws its samples: the whole cloud (the paper's) or points off the table plane "
+                        "and away from the workspace border (default: the recipe's [candidates.gpg] sample_on)")
     p.add_argument("--batch-size", type=int, default=64, help="graphs per scoring batch (default 64)")
     p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
@@ -122,6 +125,8 @@ def _run(args, timer) -> int:
     cfg = override(PredictConfig(), {"batch_size": args.batch_size, "seed": args.seed, "device": args.device,
                                      "inside_only": inside_only, "plot_top": args.plot_top})
     pcfg = resolve_pipeline_config(args.recipe, manifest)
+    if args.sample_on is not None:
+        pcfg = _with_sample_on(pcfg, args.sample_on)
     if args.root:
         if args.scenes:
             scenes = list(parse_ids(args.scenes, "--scenes"))
@@ -162,6 +167,14 @@ def _run(args, timer) -> int:
         out = _single_out(args, grasps, points, scene, frame, camera, what, rgb, K)
     print(json.dumps(out, indent=2))
     return 0
+
+
+def _with_sample_on(pcfg, sample_on: str):
+    """The pipeline configuration with [candidates.gpg] sample_on replaced (graphs and labels unchanged)."""
+    import dataclasses
+
+    gpg = dataclasses.replace(pcfg.candidates.gpg, sample_on=sample_on)
+    return dataclasses.replace(pcfg, candidates=dataclasses.replace(pcfg.candidates, gpg=gpg))
 
 
 def _read_depth_inputs(args):
