@@ -187,7 +187,7 @@ def test_finalize_folds_the_journal_in_batches(tmp_path, monkeypatch):
         StoreFS(url).delete("manifest/s0005_realsense_f0000.json")  # died before its commit: stays pending
         monkeypatch.setattr(fin, "FOLD_BATCH", batch)
         calls = []
-        monkeypatch.setattr(fin, "entries_table", lambda entries: calls.append(len(entries)) or real(entries))
+        monkeypatch.setattr(fin, "entries_table", lambda entries, calls=calls: calls.append(len(entries)) or real(entries))
         w.finalize(show_progress=False)
         assert w.last_finalize["touched_units"] == len(UNITS) + 1 and w.last_finalize["pending_units"] == 1
         assert max(calls) <= batch and sum(calls) == len(UNITS)

@@ -124,9 +124,7 @@ def _run(args, timer) -> int:
     inside_only = trained_inside_only(manifest)
     cfg = override(PredictConfig(), {"batch_size": args.batch_size, "seed": args.seed, "device": args.device,
                                      "inside_only": inside_only, "plot_top": args.plot_top})
-    pcfg = resolve_pipeline_config(args.recipe, manifest)
-    if args.sample_on is not None:
-        pcfg = _with_sample_on(pcfg, args.sample_on)
+    pcfg = override(resolve_pipeline_config(args.recipe, manifest), {"candidates.gpg.sample_on": args.sample_on})
     if args.root:
         if args.scenes:
             scenes = list(parse_ids(args.scenes, "--scenes"))
@@ -167,14 +165,6 @@ def _run(args, timer) -> int:
         out = _single_out(args, grasps, points, scene, frame, camera, what, rgb, K)
     print(json.dumps(out, indent=2))
     return 0
-
-
-def _with_sample_on(pcfg, sample_on: str):
-    """The pipeline configuration with [candidates.gpg] sample_on replaced (graphs and labels unchanged)."""
-    import dataclasses
-
-    gpg = dataclasses.replace(pcfg.candidates.gpg, sample_on=sample_on)
-    return dataclasses.replace(pcfg, candidates=dataclasses.replace(pcfg.candidates, gpg=gpg))
 
 
 def _read_depth_inputs(args):

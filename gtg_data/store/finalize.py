@@ -18,8 +18,15 @@ import pyarrow as pa
 from gtg_data.progress import progress
 from gtg_data.store.journal import clear_changes, list_changes
 from gtg_data.store.layout import FORMAT_VERSION, STATS_FILE, UnitSpec, index_part_path
-from gtg_data.store.manifest import (CATALOG_SCHEMA, entries_table, list_record_keys, merge, read_catalog,
-                                     read_entry, write_catalog)
+from gtg_data.store.manifest import (
+    CATALOG_SCHEMA,
+    entries_table,
+    list_record_keys,
+    merge,
+    read_catalog,
+    read_entry,
+    write_catalog,
+)
 from gtg_data.store.meta import now_iso
 
 log = logging.getLogger(__name__)
@@ -60,7 +67,7 @@ def _fold_records(fs, keys: list, changes: dict, max_nodes: int, show_progress: 
     """Read and complete the records of `keys`, `batch` at a time, into manifest rows.
 
     Only one batch of records is held as Python objects (about 50 KB each); what accumulates is their
-    Arrow rows (about 5.5 KB a unit), so a finalize from scratch of 97k units stays well under 1 GB.
+    Arrow rows (about 5.5 KB a unit). manifest.parquet itself is still merged whole (docs/scale.md).
     """
     batch = batch or FOLD_BATCH
     out, tables = _Folded(rows=CATALOG_SCHEMA.empty_table()), []
@@ -75,7 +82,6 @@ def _fold_records(fs, keys: list, changes: dict, max_nodes: int, show_progress: 
             out.partitions |= {(e["scene"], e["camera"]) for e in entries}
             out.record_keys |= {e["key"] for e in entries}
             tables.append(entries_table(entries))
-            del records, entries
             bar.update(len(chunk))
     bar.close()
     if tables:
@@ -109,9 +115,8 @@ def finalize_store(writer, show_progress: bool = True, full: bool = False) -> di
         parts_touched |= {(int(s), c) for s, c in zip(table.column("scene").to_pylist(),
                                                        table.column("camera").to_pylist())}
     by_part: dict[tuple, list] = {}
-    for k, st, sc, cam, n, lh in zip(table.column("key").to_pylist(), table.column("status").to_pylist(),
-                                     table.column("scene").to_pylist(), table.column("camera").to_pylist(), table.column("num_graphs").to_pylist(),
-                                     table.column("label_hash").to_pylist()):
+    columns = ("key", "status", "scene", "camera", "num_graphs", "label_hash")
+    for k, st, sc, cam, n, lh in zip(*(table.column(c).to_pylist() for c in columns)):
         if st == "committed" and (sc, cam) in parts_touched:
             by_part.setdefault((sc, cam), []).append((k, int(n), lh))
 

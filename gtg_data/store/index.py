@@ -123,8 +123,8 @@ def _class_share_text(stats: dict) -> str:
         per.pop("all", None)  # one camera: "all" would repeat its line
     for cam, counts in per.items():
         n = sum(counts.values())
-        order = [k for k in ("collision", "low_quality", "feasible") if k in counts] + \
-            [k for k in counts if k not in ("collision", "low_quality", "feasible")]
+        known = [k for k in CLASS_NAMES.values() if k in counts]  # collision, low_quality, feasible
+        order = known + [k for k in counts if k not in known]
         lines.append(f"{cam}: " + ", ".join(f"{k} {100 * counts[k] / n:.1f} %" for k in order) + f" (n={n:,})")
     return "\n".join(lines)
 

@@ -345,8 +345,6 @@ class Store:
             return None
         files = self._files.get(key)
         if files is None:
-            from gtg_data.store.manifest import read_entry
-
             files = (self.record(key) or {}).get("files") or {}
             self._files[key] = files
         return files

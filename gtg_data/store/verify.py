@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 from time import perf_counter
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute  # noqa: F401 - pa.compute
+import pyarrow.compute as pc
 
 from gtg_data.errors import GtgDataError, StoreError
 from gtg_data.label_classes import CLASS_NAMES
@@ -201,7 +200,7 @@ def store_problems(store, keys=None) -> list[Problem]:
 
     out = []
     table, _, _ = current_catalog(store.fs, ["collision", "low_quality", "feasible"])
-    table = table.filter(pa.compute.equal(table.column("status"), "committed"))
+    table = table.filter(pc.equal(table.column("status"), "committed"))
     n_graphs = dict(zip(table.column("key").to_pylist(), table.column("num_graphs").to_pylist()))
     graphs = sum(n_graphs.values())
     wanted = n_graphs if keys is None else {k: n_graphs[k] for k in keys if k in n_graphs}
@@ -223,7 +222,7 @@ def store_problems(store, keys=None) -> list[Problem]:
     if store.fs.exists(STATS_FILE):
         try:
             stats = store.stats()
-            want = {name: int(pa.compute.sum(table.column(name)).as_py() or 0) for name in CLASS_NAMES.values()}
+            want = {name: int(pc.sum(table.column(name)).as_py() or 0) for name in CLASS_NAMES.values()}
             if stats["graphs"] != graphs or stats["units"]["committed"] != len(n_graphs):
                 out.append(Problem(None, f"{STATS_FILE} counts {stats['graphs']} graphs in {stats['units']['committed']}"
                                          f" units, the manifest {graphs} in {len(n_graphs)}", file=STATS_FILE))
