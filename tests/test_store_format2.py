@@ -272,3 +272,121 @@ def test_interrupted_migration_resumes(tmp_path, monkeypatch):
     s = open_store(url)
     assert s.num_graphs == sum(10 + i for i in range(5))
     assert pq.read_table(StoreFS(url).path("manifest.parquet")).num_rows == 5
+
+
+def _catalog_chunk(keys: list[str]):
+    """Manifest rows of unit keys (only the columns the merge orders by)."""
+    import pyarrow as pa
+
+    from gtg_data.store.layout import UnitSpec
+
+    specs = [UnitSpec.parse(k) for k in keys]
+    return pa.table({"key": keys, "scene": pa.array([s.scene for s in specs], pa.int16()),
+                     "camera": [s.camera for s in specs], "frame": pa.array([s.frame for s in specs], pa.int16())})
+
+
+def test_merge_sorted_interleaves_sorted_streams():
+    """Two streams of chunks in canonical order, disjoint keys, any chunk sizes: one stream in canonical order,
+    holding at most one chunk of each."""
+    from gtg_data.store.layout import UnitSpec
+    from gtg_data.store.manifest import merge_sorted
+
+    rng = np.random.default_rng(7)
+    for trial in range(30):
+        units = {UnitSpec(int(rng.integers(0, 12)), CAMERAS[int(rng.integers(0, 2))], int(rng.integers(0, 40)))
+                 for _ in range(int(rng.integers(0, 120)))}
+        keys = [u.key for u in sorted(units)]
+        side = rng.random(len(keys)) < rng.random()
+
+        def chunks(ks, size):
+            return [_catalog_chunk(ks[i:i + size]) for i in range(0, len(ks), size)]
+
+        a = [k for k, s in zip(keys, side) if s]
+        b = [k for k, s in zip(keys, side) if not s]
+        size_a, size_b = int(rng.integers(1, 9)), int(rng.integers(1, 9))
+        out = list(merge_sorted(iter(chunks(a, size_a)), iter(chunks(b, size_b))))
+        assert [k for c in out for k in c.column("key").to_pylist()] == keys, trial
+        assert all(0 < len(c) <= size_a + size_b for c in out)
+    assert list(merge_sorted(iter(()), iter(()))) == []
+
+
+def _store_of_many_partitions(url, seed=0):
+    rng = np.random.default_rng(seed)
+    w = StoreWriter(url, pipeline_config={"graphs": {"k": 5}}, source={"root": "/data", "kind": "real"}, layout=SMALL)
+    units = [(sc, cam, f) for sc in (4, 0, 2) for cam in CAMERAS for f in (3, 0, 1)]
+    for i, unit in enumerate(units):
+        w.write_unit(unit, *make_unit(rng, int(rng.integers(0, 9)) if i % 5 else 0))
+    w.write_failure((2, "kinect", 7), "RuntimeError: boom")
+    return w, units
+
+
+def test_finalize_streams_the_manifest_in_row_groups(tmp_path, monkeypatch):
+    """With tiny chunks, finalize merges manifest.parquet chunk by chunk (many row groups, no chunk beyond one
+    per stream) and gives the same catalogue, stats and segments as in one piece; incremental == full."""
+    import gtg_data.store.finalize as fin
+    import gtg_data.store.manifest as man
+
+    results = {}
+    for batch in (1000, 2):
+        url = str(tmp_path / f"b{batch}")
+        monkeypatch.setattr(fin, "FOLD_BATCH", batch)
+        monkeypatch.setattr(man, "CATALOG_BATCH", batch)
+        sizes, real = [], man.merge_sorted
+
+        def spy(*streams, sizes=sizes, real=real):
+            for chunk in real(*streams):
+                sizes.append(len(chunk))
+                yield chunk
+
+        monkeypatch.setattr(fin, "merge_sorted", spy)
+        w, units = _store_of_many_partitions(url)
+        w.finalize(show_progress=False)
+        rng = np.random.default_rng(9)  # touch three units in three partitions, one of them emptied
+        for unit, n in (((0, "realsense", 1), 6), ((4, "kinect", 0), 0), ((2, "realsense", 3), 8)):
+            w.write_unit(unit, *make_unit(rng, n))
+        w.write_unit((5, "kinect", 0), *make_unit(rng, 5))  # a new partition
+        w.finalize(show_progress=False)
+        assert w.last_finalize["touched_units"] == 4 and w.last_finalize["partitions"] == 4
+        fs = StoreFS(url)
+        meta = pq.ParquetFile(fs.path("manifest.parquet")).metadata
+        assert meta.num_rows == len(units) + 2
+        if batch == 2:
+            assert meta.num_row_groups > 5 and max(sizes) <= 4
+        s = open_store(url)
+        assert comparable(s.stats()) == stats_from_columns(s) and s.current_stats() == s.stats()
+        for name in ("cls", "score"):
+            np.testing.assert_array_equal(s.column(name), zarr_column(s, name))
+        assert [u.row_start for u in s.units] == list(np.cumsum([0] + [u.num_graphs for u in s.units])[:-1])
+        cat = read_catalog(fs).drop_columns(["record", "stored_bytes"])
+        w.finalize(show_progress=False, full=True)
+        assert read_catalog(fs).drop_columns(["record", "stored_bytes"]).equals(cat)
+        results[batch] = (cat, s.stats())
+    assert results[2][0].equals(results[1000][0]) and results[2][1] == results[1000][1]
+
+
+def test_a_failed_finalize_leaves_the_manifest_and_the_journal(url, monkeypatch):
+    """An error while the new manifest.parquet is being written keeps the old one whole (no partial file,
+    no temporary left) and the journal markers, so the next finalize does the work."""
+    import gtg_data.store.manifest as man
+
+    w, _ = fill_store(url)
+    w.finalize(show_progress=False)
+    fs = StoreFS(url)
+    before = fs.read_bytes("manifest.parquet")
+    w.write_unit((7, "kinect", 0), *make_unit(np.random.default_rng(1), 6))
+    real = man.CatalogWriter.write
+
+    def failing(self, chunk):
+        real(self, chunk)
+        raise OSError("disk full")
+
+    monkeypatch.setattr(man.CatalogWriter, "write", failing)
+    with pytest.raises(OSError, match="disk full"):
+        w.finalize(show_progress=False)
+    assert fs.read_bytes("manifest.parquet") == before
+    assert not [n for n in fs.listdir("") if ".tmp-" in n]
+    assert list(list_changes(fs)) == ["s0007_kinect_f0000"]
+    monkeypatch.setattr(man.CatalogWriter, "write", real)
+    w.finalize(show_progress=False)
+    s = open_store(url)
+    assert "s0007_kinect_f0000" in [u.key for u in s.units] and comparable(s.stats()) == stats_from_columns(s)

@@ -1,10 +1,11 @@
-"""finalize: fold the units touched since the last finalize into the store-wide files, in O(touched units).
+"""finalize: fold the units touched since the last finalize into the store-wide files, in O(touched units) requests
+and the memory of a few chunks.
 
-Steps (schemas/store.md, "Finalize"): list changes/ -> read the touched units' commit records (repairing a
-missing index part or partial stats from the arrays) -> merge them into manifest.parquet -> stats.json
-summed from the partial stats -> rebuild the column segments of the touched partitions -> gtg_meta.json
-counts -> delete the journal markers folded in. A crash at any step leaves the markers, so the next
-finalize redoes the work; every step is idempotent.
+Steps (schemas/store.md, "Finalize"): list changes/ -> read the touched units' commit records in batches
+(repairing a missing index part or partial stats from the arrays) -> one streamed pass that merges them
+with the old manifest.parquet row group by row group into the new one, sums stats.json and rebuilds the
+column segments of the touched partitions -> gtg_meta.json counts -> delete the journal markers folded in.
+A crash at any step leaves the markers, so the next finalize redoes the work; every step is idempotent.
 """
 
 from __future__ import annotations
@@ -19,13 +20,12 @@ from gtg_data.progress import progress
 from gtg_data.store.journal import clear_changes, list_changes
 from gtg_data.store.layout import FORMAT_VERSION, STATS_FILE, UnitSpec, index_part_path
 from gtg_data.store.manifest import (
-    CATALOG_SCHEMA,
+    CatalogWriter,
     entries_table,
+    iter_catalog,
     list_record_keys,
-    merge,
-    read_catalog,
+    merge_sorted,
     read_entry,
-    write_catalog,
 )
 from gtg_data.store.meta import now_iso
 
@@ -53,89 +53,128 @@ def _complete(fs, entry: dict, max_nodes: int, part_known: bool = False) -> dict
 
 
 @dataclass
-class _Folded:
-    """What folding the journal produced: the new manifest rows and what the later steps need to know."""
+class _Fold:
+    """Folding the journal: yields the touched units' manifest rows batch by batch, in canonical order, and
+    records which journalled keys had no record (in flight, or died before their commit)."""
 
-    rows: pa.Table
-    pending: list = field(default_factory=list)  # journalled keys with no record (in flight, or died)
-    partitions: set = field(default_factory=set)  # (scene, camera) of the records read
-    record_keys: set = field(default_factory=set)
+    fs: object
+    keys: list
+    changes: dict
+    max_nodes: int
+    show_progress: bool
+    batch: int | None = None
+    pending: list = field(default_factory=list)
+
+    def __iter__(self):
+        batch = self.batch or FOLD_BATCH
+        bar = progress(total=len(self.keys), desc="finalize", unit="unit", disable=None if self.show_progress else True)
+        with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:  # small reads: latency-bound on object stores
+            for start in range(0, len(self.keys), batch):
+                chunk = self.keys[start:start + batch]
+                records = list(pool.map(lambda k: read_entry(self.fs, k), chunk))
+                self.pending += [k for k, e in zip(chunk, records) if e is None and k in self.changes]
+                entries = list(pool.map(lambda e: _complete(self.fs, e, self.max_nodes)
+                                        if e["status"] == "committed" else e, [e for e in records if e is not None]))
+                bar.update(len(chunk))
+                if entries:
+                    yield entries_table(entries)
+        bar.close()
 
 
-def _fold_records(fs, keys: list, changes: dict, max_nodes: int, show_progress: bool,
-                  batch: int | None = None) -> _Folded:
-    """Read and complete the records of `keys`, `batch` at a time, into manifest rows.
+class _Segments:
+    """Rebuilds the column segments of the touched partitions while the merged manifest streams past.
 
-    Only one batch of records is held as Python objects (about 50 KB each); what accumulates is their
-    Arrow rows (about 5.5 KB a unit). manifest.parquet itself is still merged whole (docs/scale.md).
+    The stream is in canonical order, so each partition's units arrive together: one partition's unit list
+    is held at a time, and its segment is rewritten as soon as the stream moves on.
     """
-    batch = batch or FOLD_BATCH
-    out, tables = _Folded(rows=CATALOG_SCHEMA.empty_table()), []
-    bar = progress(total=len(keys), desc="finalize", unit="unit", disable=None if show_progress else True)
-    with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:  # small reads: latency-bound on object stores
-        for start in range(0, len(keys), batch):
-            chunk = keys[start:start + batch]
-            records = list(pool.map(lambda k: read_entry(fs, k), chunk))
-            out.pending += [k for k, e in zip(chunk, records) if e is None and k in changes]
-            entries = list(pool.map(lambda e: _complete(fs, e, max_nodes) if e["status"] == "committed" else e,
-                                    [e for e in records if e is not None]))
-            out.partitions |= {(e["scene"], e["camera"]) for e in entries}
-            out.record_keys |= {e["key"] for e in entries}
-            tables.append(entries_table(entries))
-            bar.update(len(chunk))
-    bar.close()
-    if tables:
-        out.rows = pa.concat_tables(tables)
-    return out
+
+    def __init__(self, fs, partitions: set, touched_keys):
+        self.fs, self.partitions, self.touched = fs, partitions, touched_keys
+        self.current, self.units, self.done, self.unit_reads = None, [], set(), 0
+
+    def add(self, chunk: pa.Table) -> None:
+        cols = ("key", "status", "scene", "camera", "num_graphs", "label_hash")
+        for k, st, sc, cam, n, lh in zip(*(chunk.column(c).to_pylist() for c in cols)):
+            if (sc, cam) != self.current:
+                self._flush()
+                self.current = (sc, cam)
+            if st == "committed" and (sc, cam) in self.partitions:
+                self.units.append((k, int(n), lh))
+
+    def _flush(self) -> None:
+        if self.current is not None and self.current in self.partitions:
+            self._update(*self.current, self.units)
+        self.current, self.units = None, []
+
+    def close(self) -> None:
+        self._flush()
+        for sc, cam in sorted(self.partitions - self.done):  # partitions left without any unit
+            self._update(sc, cam, [])
+
+    def _update(self, scene, camera, units) -> None:
+        from gtg_data.store.partials import read_index_part
+        from gtg_data.store.segments import update_segment
+
+        def read_unit(key):
+            t = read_index_part(self.fs, key, ["cls", "score"])
+            return {"cls": t.column("cls").to_numpy(), "score": t.column("score").to_numpy()}
+
+        self.unit_reads += update_segment(self.fs, scene, camera, units, self.touched, read_unit)
+        self.done.add((scene, camera))
+
+
+class _All:
+    """A set holding every key (a full finalize treats every unit as touched)."""
+
+    def __contains__(self, key) -> bool:
+        return True
+
+
+def _partition(key: str) -> tuple[int, str]:
+    spec = UnitSpec.parse(key)
+    return int(spec.scene), spec.camera
 
 
 def finalize_store(writer, show_progress: bool = True, full: bool = False) -> dict:
-    """See StoreWriter.finalize. Returns stats.json's content; `writer.last_finalize` says what it did."""
-    from gtg_data.store.index import stats_from_catalog
-    from gtg_data.store.partials import read_index_part
-    from gtg_data.store.segments import update_segment
+    """See StoreWriter.finalize. Returns stats.json's content; `writer.last_finalize` says what it did.
+
+    One pass: the old manifest.parquet (without the touched rows) and the touched units' new rows, both in
+    canonical order, are merged chunk by chunk into the new manifest.parquet; stats.json is summed and the
+    touched partitions' segments are rebuilt from the same stream. Memory: one fold batch of records, one
+    row group of the old table and one partition's unit list, whatever the size of the store.
+    """
+    from gtg_data.store.index import StatsSum
 
     fs, max_nodes = writer.fs, writer.meta.graph["max_nodes"]
     changes = list_changes(fs)
-    old = read_catalog(fs)
     keys = sorted(set(changes) | set(list_record_keys(fs)) if full else set(changes), key=UnitSpec.parse)
-    folded = _fold_records(fs, keys, changes, max_nodes, show_progress)
-    drop = set(keys) | (set(old.column("key").to_pylist()) if full else set())
-    pending = folded.pending
-    table = merge(old, folded.rows, drop)
-    folded.rows = old = None  # the merged table is what stays
-    write_catalog(fs, table)
-    stats = stats_from_catalog(table, max_nodes)
+    partitions = {_partition(k) for k in keys}
+    if full:  # every old unit is dropped and rebuilt from its record; their partitions are rewritten
+        partitions |= {_partition(k) for chunk in iter_catalog(fs, ["key"]) for k in chunk.column("key").to_pylist()}
+        old = iter(())
+    else:
+        old = iter_catalog(fs, drop=keys)
+    fold = _Fold(fs, keys, changes, max_nodes, show_progress)
+    stats = StatsSum(max_nodes)
+    segments = _Segments(fs, partitions, _All() if full else set(keys))
+    with CatalogWriter(fs) as out:
+        for chunk in merge_sorted(old, fold):
+            chunk = out.write(chunk)
+            stats.add(chunk)
+            segments.add(chunk)
+    segments.close()
+    stats = stats.result()
     fs.write_json(STATS_FILE, stats)
-
-    # column segments of the touched partitions
-    parts_touched = set(folded.partitions)
-    parts_touched |= {(int(k[1:5]), k.split("_")[1]) for k in drop if k not in folded.record_keys}
-    if full:
-        parts_touched |= {(int(s), c) for s, c in zip(table.column("scene").to_pylist(),
-                                                       table.column("camera").to_pylist())}
-    by_part: dict[tuple, list] = {}
-    columns = ("key", "status", "scene", "camera", "num_graphs", "label_hash")
-    for k, st, sc, cam, n, lh in zip(*(table.column(c).to_pylist() for c in columns)):
-        if st == "committed" and (sc, cam) in parts_touched:
-            by_part.setdefault((sc, cam), []).append((k, int(n), lh))
-
-    def read_unit(key):
-        t = read_index_part(fs, key, ["cls", "score"])
-        return {"cls": t.column("cls").to_numpy(), "score": t.column("score").to_numpy()}
-
-    unit_reads = 0
-    touched_keys = set(keys) if not full else set(table.column("key").to_pylist())
-    for sc, cam in sorted(parts_touched):
-        unit_reads += update_segment(fs, sc, cam, by_part.get((sc, cam), []), touched_keys, read_unit)
 
     writer.meta.counts = {"units_committed": stats["units"]["committed"], "units_failed": stats["units"]["failed"],
                           "graphs": int(stats["graphs"]), "nodes": int(stats["nodes_per_graph"]["total"])}
     writer.meta.class_counts = {k: int(v) for k, v in stats["class_counts"]["all"].items()}
     writer.meta.finalized = now_iso()
     writer._write_meta()
+    pending = set(fold.pending)
     done = [name for key, names in changes.items() if key not in pending for name in names]
     clear_changes(fs, done)
     writer.last_finalize = {"touched_units": len(keys), "pending_units": len(pending),
-                            "partitions": len(parts_touched), "segment_unit_reads": unit_reads, "full": bool(full)}
+                            "partitions": len(partitions), "segment_unit_reads": segments.unit_reads,
+                            "full": bool(full)}
     return stats

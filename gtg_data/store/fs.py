@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
 
 import fsspec
@@ -70,6 +71,35 @@ class StoreFS:
             os.replace(tmp, target)
         else:
             self.fs.pipe_file(target, data)
+
+    @contextmanager
+    def write_stream(self, rel: str):
+        """A binary file to write a document in pieces, replacing rel atomically when the block ends.
+
+        The pieces go to a temporary object next to rel; only a block that ends without an exception moves
+        it over rel (os.replace locally, one copy on object stores), so readers never see a partial file and
+        a failure leaves rel as it was.
+        """
+        target = self.path(rel)
+        tmp = f"{target}.tmp-{uuid.uuid4().hex}"
+        if self.local:
+            os.makedirs(os.path.dirname(target), exist_ok=True)
+        try:
+            with (open(tmp, "wb") if self.local else self.fs.open(tmp, "wb")) as fh:
+                yield fh
+                if self.local:
+                    fh.flush()
+                    os.fsync(fh.fileno())
+        except BaseException:
+            try:
+                os.remove(tmp) if self.local else self.fs.rm(tmp)
+            except (FileNotFoundError, OSError):
+                pass
+            raise
+        if self.local:
+            os.replace(tmp, target)
+        else:
+            self.fs.mv(tmp, target)
 
     def write_json(self, rel: str, obj) -> None:
         self.write_bytes(rel, json.dumps(obj, indent=2, sort_keys=True, default=str).encode())

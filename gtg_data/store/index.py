@@ -31,45 +31,78 @@ def _list_matrix(col, width: int, what: str) -> np.ndarray:
     return pc.list_flatten(col).to_numpy(zero_copy_only=False).astype(np.int64).reshape(len(lengths), width)
 
 
+class StatsSum:
+    """stats.json as a running sum over chunks of commit records (manifest.parquet rows, STATS_COLUMNS).
+
+    Finalize feeds it the merged manifest one row group at a time, so the statistics of any number of units
+    are summed in the memory of one chunk.
+    """
+
+    def __init__(self, max_nodes: int):
+        self.max_nodes = int(max_nodes)
+        classes = len(CLASS_NAMES)
+        self.committed = self.failed = self.graphs = self.nodes = self.inside = self.empty = 0
+        self.class_counts = {c: np.zeros(classes, np.int64) for c in ("all", *CAMERAS)}
+        self.score_h = {c: np.zeros(len(SCORE_BIN_EDGES) - 1, np.int64) for c in CAMERAS}
+        self.nodes_h = np.zeros(self.max_nodes + 1, np.int64)
+        self.sources = np.zeros(len(SOURCES), np.int64)
+        self.nodes_min: int | None = None
+        self.nodes_max: int | None = None
+
+    def add(self, table: pa.Table) -> StatsSum:
+        status = table.column("status").to_numpy(zero_copy_only=False)
+        self.failed += int((status == "failed").sum())
+        t = table.filter(pa.array(status == "committed"))
+        if not len(t):
+            return self
+        cam = t.column("camera").to_numpy(zero_copy_only=False)
+        graphs = t.column("num_graphs").to_numpy().astype(np.int64)
+        cc = np.stack([t.column(name).to_numpy().astype(np.int64) for name in CLASS_NAMES.values()], axis=1)
+        score_h = _list_matrix(t.column("score_histogram"), len(SCORE_BIN_EDGES) - 1, "score_histogram")
+        nodes_h = _list_matrix(t.column("nodes_histogram"), self.max_nodes + 1, "nodes_histogram")
+        self.sources += _list_matrix(t.column("source_counts"), len(SOURCES), "source_counts").sum(axis=0)
+        self.committed += len(t)
+        self.graphs += int(graphs.sum())
+        self.nodes += int(t.column("num_nodes").to_numpy().astype(np.int64).sum())
+        self.inside += int(t.column("inside_total").to_numpy().astype(np.int64).sum())
+        self.nodes_h += nodes_h.sum(axis=0)
+        self.class_counts["all"] += cc.sum(axis=0)
+        for c in CAMERAS:
+            self.class_counts[c] += cc[cam == c].sum(axis=0)
+            self.score_h[c] += score_h[cam == c].sum(axis=0)
+        has = graphs > 0
+        if has.any():
+            lo, hi = int(t.column("nodes_min").to_numpy()[has].min()), int(t.column("nodes_max").to_numpy()[has].max())
+            self.nodes_min = lo if self.nodes_min is None else min(self.nodes_min, lo)
+            self.nodes_max = hi if self.nodes_max is None else max(self.nodes_max, hi)
+        return self
+
+    def result(self) -> dict:
+        n, total = self.graphs, self.nodes
+        names = list(CLASS_NAMES.values())
+        return {
+            "units": {"committed": int(self.committed), "failed": int(self.failed)},
+            "graphs": int(n),
+            "class_counts": {c: {name: int(v[i]) for i, name in enumerate(names)} for c, v in self.class_counts.items()},
+            "source_counts": {name: int(self.sources[i]) for i, name in enumerate(SOURCES)},
+            "score_histogram": {"bin_edges": SCORE_BIN_EDGES.tolist(),
+                                **{c: self.score_h[c].astype(int).tolist() for c in CAMERAS}},
+            "nodes_per_graph": {
+                "total": int(total),
+                "min": self.nodes_min or 0,
+                "max": self.nodes_max or 0,
+                "mean": total / n if n else 0.0,
+                "mean_inside": self.inside / n if n else 0.0,
+                "mean_outside": (total - self.inside) / n if n else 0.0,
+                "empty_graphs": int(self.nodes_h[0]),
+                "histogram": self.nodes_h.astype(int).tolist(),
+            },
+        }
+
+
 def stats_from_catalog(table: pa.Table, max_nodes: int) -> dict:
     """stats.json from the commit records (manifest.parquet rows): sums of the units' partial stats."""
-    status = table.column("status").to_numpy(zero_copy_only=False)
-    t = table.filter(pa.array(status == "committed"))
-    cam = t.column("camera").to_numpy(zero_copy_only=False)
-    graphs = t.column("num_graphs").to_numpy().astype(np.int64)
-    cc = np.stack([t.column(name).to_numpy().astype(np.int64) for name in CLASS_NAMES.values()], axis=1) \
-        if len(t) else np.zeros((0, len(CLASS_NAMES)), np.int64)
-    score_h = _list_matrix(t.column("score_histogram"), len(SCORE_BIN_EDGES) - 1, "score_histogram")
-    nodes_h = _list_matrix(t.column("nodes_histogram"), int(max_nodes) + 1, "nodes_histogram")
-    src = _list_matrix(t.column("source_counts"), len(SOURCES), "source_counts")
-    total = int(t.column("num_nodes").to_numpy().astype(np.int64).sum())
-    n = int(graphs.sum())
-    has = graphs > 0
-    inside = int(t.column("inside_total").to_numpy().astype(np.int64).sum())
-
-    def class_counts(mask):
-        s = cc[mask].sum(axis=0)
-        return {name: int(s[i]) for i, name in enumerate(CLASS_NAMES.values())}
-
-    everything = np.ones(len(t), bool)
-    return {
-        "units": {"committed": int(len(t)), "failed": int((status == "failed").sum())},
-        "graphs": n,
-        "class_counts": {"all": class_counts(everything), **{c: class_counts(cam == c) for c in CAMERAS}},
-        "source_counts": {name: int(src[:, i].sum()) for i, name in enumerate(SOURCES)},
-        "score_histogram": {"bin_edges": SCORE_BIN_EDGES.tolist(),
-                            **{c: score_h[cam == c].sum(axis=0).astype(int).tolist() for c in CAMERAS}},
-        "nodes_per_graph": {
-            "total": total,
-            "min": int(t.column("nodes_min").to_numpy()[has].min()) if has.any() else 0,
-            "max": int(t.column("nodes_max").to_numpy()[has].max()) if has.any() else 0,
-            "mean": total / n if n else 0.0,
-            "mean_inside": inside / n if n else 0.0,
-            "mean_outside": (total - inside) / n if n else 0.0,
-            "empty_graphs": int(nodes_h[:, 0].sum()),
-            "histogram": nodes_h.sum(axis=0).astype(int).tolist(),
-        },
-    }
+    return StatsSum(max_nodes).add(table).result()
 
 
 def index_dataset(fs, paths=None):

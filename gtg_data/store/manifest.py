@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from gtg_data.cameras import CAMERAS
 from gtg_data.errors import SchemaError
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.journal import list_changes
@@ -114,9 +116,131 @@ def read_catalog(fs: StoreFS, columns=None) -> pa.Table:
 
 
 def write_catalog(fs: StoreFS, table: pa.Table) -> None:
-    buf = pa.BufferOutputStream()
-    pq.write_table(table, buf, compression="zstd")
-    fs.write_bytes(COMPACT_MANIFEST, buf.getvalue().to_pybytes())
+    """Write a whole manifest table (row_start as given) as manifest.parquet."""
+    with CatalogWriter(fs, renumber=False) as out:
+        out.write(table)
+
+
+# ------------------------------------------------------------ streaming: finalize in the memory of a few chunks
+CATALOG_BATCH = 1000  # manifest.parquet rows per row group, and per chunk when it is read back in a stream
+_FRAMES = 1 << 14  # frame < 10000 (UnitSpec)
+_CAMERA_ORDER = sorted(CAMERAS)
+
+
+def canonical_order(table: pa.Table) -> np.ndarray:
+    """int64 sort key of manifest rows equal to the canonical unit order (scene, camera, frame)."""
+    cam = pc.index_in(table.column("camera"), pa.array(_CAMERA_ORDER)).to_numpy(zero_copy_only=False)
+    return ((table.column("scene").to_numpy().astype(np.int64) * len(_CAMERA_ORDER) + cam.astype(np.int64))
+            * _FRAMES + table.column("frame").to_numpy().astype(np.int64))
+
+
+def iter_catalog(fs: StoreFS, columns=None, drop=(), batch_rows: int | None = None) -> Iterator[pa.Table]:
+    """manifest.parquet as a stream of chunks in canonical order (rows of `drop` keys left out).
+
+    Holds one row group at a time: finalize and the stale-stats path of `info` never load the whole table.
+    """
+    names = list(columns) if columns is not None else CATALOG_SCHEMA.names
+    drop = pa.array(sorted(drop), pa.string()) if drop else None
+    try:
+        fh = fs.open(COMPACT_MANIFEST, "rb")
+    except FileNotFoundError:
+        return
+    with fh:
+        try:
+            batches = pq.ParquetFile(fh).iter_batches(batch_size=batch_rows or CATALOG_BATCH, columns=names)
+            for batch in batches:
+                chunk = pa.Table.from_batches([batch])
+                if drop is not None:
+                    chunk = chunk.filter(pc.invert(pc.is_in(chunk.column("key"), drop)))
+                if len(chunk):
+                    yield chunk
+        except (pa.ArrowInvalid, KeyError) as exc:
+            raise SchemaError(f"{fs.url}/{COMPACT_MANIFEST}", f"not a manifest table: {exc}") from exc
+
+
+def merge_sorted(*streams: Iterable[pa.Table]) -> Iterator[pa.Table]:
+    """Merge streams of manifest chunks, each in canonical order and with disjoint keys, into one such stream.
+
+    Each step emits every buffered row up to the smallest "last key seen" of the streams still running:
+    no later chunk can sort before it. At most one chunk per stream is buffered.
+    """
+    its = [iter(s) for s in streams]
+    bufs: list[pa.Table | None] = [None] * len(its)
+    done = [False] * len(its)
+    while True:
+        for i, it in enumerate(its):
+            while not done[i] and (bufs[i] is None or not len(bufs[i])):
+                try:
+                    bufs[i] = next(it)
+                except StopIteration:
+                    done[i] = True
+        live = [i for i, b in enumerate(bufs) if b is not None and len(b)]
+        if not live:
+            return
+        orders = {i: canonical_order(bufs[i]) for i in live}
+        running = [orders[i][-1] for i in live if not done[i]]
+        bound = min(running) if running else np.iinfo(np.int64).max
+        out = []
+        for i in live:
+            n = int(np.searchsorted(orders[i], bound, side="right"))
+            if n:
+                out.append((orders[i][:n], bufs[i].slice(0, n)))
+                bufs[i] = bufs[i].slice(n)
+        if len(out) == 1:
+            yield out[0][1]
+        else:
+            names = out[0][1].column_names
+            chunk = pa.concat_tables([t.select(names) for _, t in out])
+            yield chunk.take(pa.array(np.argsort(np.concatenate([o for o, _ in out]), kind="stable")))
+
+
+class CatalogWriter:
+    """Writes manifest.parquet chunk by chunk, numbering row_start with a running offset, in row groups of
+    CATALOG_BATCH rows; the file replaces the old one only when the writer closes without an error."""
+
+    def __init__(self, fs: StoreFS, renumber: bool = True, row_group: int | None = None):
+        self.fs, self.renumber, self.row_group = fs, renumber, row_group or CATALOG_BATCH
+        self.next_row = 0  # global id of the next committed unit's first graph
+        self.rows = 0
+        self._pending: list[pa.Table] = []
+        self._pending_rows = 0
+
+    def __enter__(self) -> CatalogWriter:
+        self._stream = self.fs.write_stream(COMPACT_MANIFEST)
+        self._writer = pq.ParquetWriter(self._stream.__enter__(), CATALOG_SCHEMA, compression="zstd")
+        return self
+
+    def write(self, chunk: pa.Table) -> pa.Table:
+        """Append rows (in canonical order, after those already written); returns them with row_start set."""
+        chunk = chunk.select(CATALOG_SCHEMA.names)
+        if self.renumber and len(chunk):
+            committed = pc.equal(chunk.column("status"), "committed").to_numpy(zero_copy_only=False)
+            n = np.where(committed, chunk.column("num_graphs").to_numpy(), 0).astype(np.int64)
+            starts = self.next_row + np.cumsum(n) - n
+            self.next_row += int(n.sum())
+            chunk = chunk.set_column(chunk.schema.get_field_index("row_start"), "row_start",
+                                     pa.array(np.where(committed, starts, -1), pa.int64()))
+        self._pending.append(chunk)
+        self._pending_rows += len(chunk)
+        self.rows += len(chunk)
+        if self._pending_rows >= self.row_group:
+            self._flush()
+        return chunk
+
+    def _flush(self) -> None:
+        if self._pending_rows:
+            self._writer.write_table(pa.concat_tables(self._pending).cast(CATALOG_SCHEMA), row_group_size=self.row_group)
+        self._pending, self._pending_rows = [], 0
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if exc_type is None:
+                self._flush()
+            self._writer.close()
+        except BaseException as err:
+            self._stream.__exit__(type(err), err, err.__traceback__)
+            raise
+        return self._stream.__exit__(exc_type, exc, tb)
 
 
 def merge(old: pa.Table, new: pa.Table, drop_keys) -> pa.Table:

@@ -544,10 +544,16 @@ class Store:
 
     def current_stats(self) -> dict:
         """The statistics of the units committed now, summed from their partial stats (no unit data read)."""
-        from gtg_data.store.index import STATS_COLUMNS, stats_from_catalog
+        from gtg_data.store.index import STATS_COLUMNS, StatsSum
+        from gtg_data.store.journal import list_changes
+        from gtg_data.store.manifest import entries_table, iter_catalog, read_entry
 
-        table, _, _ = current_catalog(self.fs, STATS_COLUMNS)
-        return stats_from_catalog(table, self.meta.graph["max_nodes"])
+        changes = list_changes(self.fs)  # rows as of the last finalize, streamed, then the touched units' records
+        total = StatsSum(self.meta.graph["max_nodes"])
+        for chunk in iter_catalog(self.fs, ("key", *STATS_COLUMNS), drop=changes):
+            total.add(chunk)
+        touched = [e for e in (read_entry(self.fs, k) for k in changes) if e is not None]
+        return total.add(entries_table(touched)).result()
 
     def size_bytes(self) -> int:
         """Bytes under the store root: walks every file (slow on an object store; see stored_bytes)."""
