@@ -390,3 +390,28 @@ def test_a_failed_finalize_leaves_the_manifest_and_the_journal(url, monkeypatch)
     w.finalize(show_progress=False)
     s = open_store(url)
     assert "s0007_kinect_f0000" in [u.key for u in s.units] and comparable(s.stats()) == stats_from_columns(s)
+
+
+def test_a_damaged_manifest_parquet_is_named_and_rebuilt_from_the_records(url):
+    """manifest.parquet is derived: a damaged one is a SchemaError naming it (finalize changes nothing), and
+    finalize(full=True) rebuilds it from the per-unit records alone."""
+    from gtg_data.errors import SchemaError
+
+    w, _ = fill_store(url)
+    w.finalize(show_progress=False)
+    s = open_store(url)
+    want = (comparable(s.stats()), [(u.key, u.row_start) for u in s.units])
+    fs = StoreFS(url)
+    fs.write_bytes("manifest.parquet", b"PAR1 not really")
+    with pytest.raises(SchemaError, match="manifest.parquet"):
+        open_store(url)
+    w.write_unit((7, "kinect", 0), *make_unit(np.random.default_rng(1), 6))
+    with pytest.raises(SchemaError, match="manifest.parquet"):
+        w.finalize(show_progress=False)
+    assert fs.read_bytes("manifest.parquet") == b"PAR1 not really" and "s0007_kinect_f0000" in list_changes(fs)
+    fs.delete("manifest/s0007_kinect_f0000.json")  # and the new unit dies before its commit: pending
+    w.finalize(show_progress=False, full=True)
+    s = open_store(url)
+    assert (comparable(s.stats()), [(u.key, u.row_start) for u in s.units]) == want
+    for name in ("cls", "score"):
+        np.testing.assert_array_equal(s.column(name), zarr_column(s, name))

@@ -144,13 +144,14 @@ def finalize_store(writer, show_progress: bool = True, full: bool = False) -> di
     row group of the old table and one partition's unit list, whatever the size of the store.
     """
     from gtg_data.store.index import StatsSum
+    from gtg_data.store.segments import list_segment_partitions
 
     fs, max_nodes = writer.fs, writer.meta.graph["max_nodes"]
     changes = list_changes(fs)
     keys = sorted(set(changes) | set(list_record_keys(fs)) if full else set(changes), key=UnitSpec.parse)
     partitions = {_partition(k) for k in keys}
-    if full:  # every old unit is dropped and rebuilt from its record; their partitions are rewritten
-        partitions |= {_partition(k) for chunk in iter_catalog(fs, ["key"]) for k in chunk.column("key").to_pylist()}
+    if full:  # rebuilt from the records alone (manifest.parquet is not read: it may be the damaged part);
+        partitions |= list_segment_partitions(fs)  # segments of partitions without a record go
         old = iter(())
     else:
         old = iter_catalog(fs, drop=keys)

@@ -115,12 +115,6 @@ def read_catalog(fs: StoreFS, columns=None) -> pa.Table:
         raise SchemaError(f"{fs.url}/{COMPACT_MANIFEST}", f"not a manifest table: {exc}") from exc
 
 
-def write_catalog(fs: StoreFS, table: pa.Table) -> None:
-    """Write a whole manifest table (row_start as given) as manifest.parquet."""
-    with CatalogWriter(fs, renumber=False) as out:
-        out.write(table)
-
-
 # ------------------------------------------------------------ streaming: finalize in the memory of a few chunks
 CATALOG_BATCH = 1000  # manifest.parquet rows per row group, and per chunk when it is read back in a stream
 _FRAMES = 1 << 14  # frame < 10000 (UnitSpec)
@@ -198,8 +192,8 @@ class CatalogWriter:
     """Writes manifest.parquet chunk by chunk, numbering row_start with a running offset, in row groups of
     CATALOG_BATCH rows; the file replaces the old one only when the writer closes without an error."""
 
-    def __init__(self, fs: StoreFS, renumber: bool = True, row_group: int | None = None):
-        self.fs, self.renumber, self.row_group = fs, renumber, row_group or CATALOG_BATCH
+    def __init__(self, fs: StoreFS, row_group: int | None = None):
+        self.fs, self.row_group = fs, row_group or CATALOG_BATCH
         self.next_row = 0  # global id of the next committed unit's first graph
         self.rows = 0
         self._pending: list[pa.Table] = []
@@ -213,7 +207,7 @@ class CatalogWriter:
     def write(self, chunk: pa.Table) -> pa.Table:
         """Append rows (in canonical order, after those already written); returns them with row_start set."""
         chunk = chunk.select(CATALOG_SCHEMA.names)
-        if self.renumber and len(chunk):
+        if len(chunk):
             committed = pc.equal(chunk.column("status"), "committed").to_numpy(zero_copy_only=False)
             n = np.where(committed, chunk.column("num_graphs").to_numpy(), 0).astype(np.int64)
             starts = self.next_row + np.cumsum(n) - n
@@ -245,7 +239,7 @@ class CatalogWriter:
 
 def merge(old: pa.Table, new: pa.Table, drop_keys) -> pa.Table:
     """`old` without the rows of drop_keys, plus the rows `new` (see `entries_table`), in canonical order with
-    row_start renumbered."""
+    row_start renumbered. In memory: for the small overlay of an open (finalize streams, see merge_sorted)."""
     drop = sorted(set(drop_keys) | set(new.column("key").to_pylist()))
     kept = old.filter(pc.invert(pc.is_in(old.column("key"), pa.array(drop, pa.string())))) if drop else old
     new = new.select(old.column_names)

@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import segment_path
+from gtg_data.store.layout import SEGMENTS_DIR, segment_path
 
 SEGMENT_COLUMNS = ("cls", "score")
 _SCHEMA = pa.schema([("cls", pa.int8()), ("score", pa.float32())])
@@ -38,6 +38,18 @@ def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS
         table = pq.read_table(fh, columns=list(columns))
     units = [tuple(u) for u in json.loads((table.schema.metadata or {}).get(_META_KEY, b"[]"))]
     return units, {name: table.column(name).to_numpy() for name in columns}
+
+
+def list_segment_partitions(fs: StoreFS) -> set[tuple[int, str]]:
+    """(scene, camera) of every segment file under columns/ (one listing per camera folder)."""
+    out = set()
+    for cam_dir in fs.listdir(SEGMENTS_DIR):
+        if not cam_dir.startswith("camera="):
+            continue
+        for name in fs.listdir(f"{SEGMENTS_DIR}/{cam_dir}"):
+            if name.startswith("scene=") and name.endswith(".parquet") and name[6:-8].isdigit():
+                out.add((int(name[6:-8]), cam_dir[len("camera="):]))
+    return out
 
 
 def write_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], columns: dict[str, np.ndarray]) -> None:
