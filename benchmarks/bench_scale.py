@@ -201,6 +201,76 @@ def write_parallel(url: str, specs: list[UnitSpec], graphs_per_unit: int, seed: 
             print(f"  written {done}/{len(specs)} units", file=sys.stderr, flush=True)
 
 
+# ------------------------------------------------------------------ the catalogue pass alone, up to the full dataset
+def bench_catalog(sizes: list[int], graphs_per_unit: int, seed: int, out_dir: str | None, touch: int) -> dict:
+    """Finalize's streamed pass over manifest.parquet (merge + row_start + stats.json, `finalize.py`) on
+    catalogues of N units, up to the 97,280 of GraspNet-1Billion without writing that many units: one real
+    commit record (a unit written by StoreWriter) is cloned under N keys laid out like GraspNet. Measures the
+    pass after `touch` touched units: wall seconds and peak RSS over the process (VmHWM reset before it)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from gtg_data.store.fs import StoreFS
+    from gtg_data.store.index import StatsSum, stats_from_catalog
+    from gtg_data.store.manifest import (
+        CatalogWriter,
+        entries_table,
+        iter_catalog,
+        merge,
+        merge_sorted,
+        read_catalog,
+        read_entry,
+    )
+
+    base = tempfile.mkdtemp(prefix="gtg_bench_catalog_", dir=out_dir)
+    try:
+        w = StoreWriter(str(Path(base) / "one.zarr"), layout=StoreLayout(graph_chunk=64, graph_shard=64 * 64),
+                        graph_max_nodes=140)
+        spec0 = unit_specs(1)[0]
+        w.write_unit(spec0, *cheap_unit(np.random.default_rng(seed), graphs_per_unit))
+        record = read_entry(w.fs, spec0.key)
+
+        def rows(specs):
+            return entries_table({**record, "key": s.key, "scene": s.scene, "camera": s.camera, "frame": s.frame}
+                                 for s in specs)
+
+        out = {}
+        for n in sizes:
+            fs = StoreFS(str(Path(base) / f"catalog{n}"))
+            specs = unit_specs(n)
+            with CatalogWriter(fs) as cat:
+                for i in range(0, n, 1000):
+                    cat.write(rows(specs[i:i + 1000]))
+            picks = [specs[i] for i in np.linspace(0, n - 1, touch).astype(int)]
+
+            def one_pass(fs=fs, picks=picks):
+                total = StatsSum(140)
+                with CatalogWriter(fs) as cat:
+                    for chunk in merge_sorted(iter_catalog(fs, drop=[s.key for s in picks]), iter([rows(picks)])):
+                        total.add(cat.write(chunk))
+                return total.result()
+
+            def whole_table(fs=fs, picks=picks):  # the baseline: the table handled whole (finalize before streaming)
+                table = merge(read_catalog(fs), rows(picks), [s.key for s in picks])
+                buf = pa.BufferOutputStream()
+                pq.write_table(table, buf, compression="zstd")
+                fs.write_bytes("manifest.parquet", buf.getvalue().to_pybytes())
+                return stats_from_catalog(table, 140)
+
+            res: dict = {}
+            stats = measure(res, "pass", one_pass)
+            assert stats["units"]["committed"] == n and measure(res, "whole", whole_table) == stats
+            extra = {k: round(res[k]["peak_rss_mib"] - res[k]["rss_before_mib"], 1) for k in ("pass", "whole")}
+            out[str(n)] = {**res["pass"], "extra_mib": extra["pass"], "baseline_whole_table_s": res["whole"]["s"],
+                           "baseline_whole_table_extra_mib": extra["whole"],
+                           "manifest_parquet_bytes": os.path.getsize(fs.path("manifest.parquet"))}
+            print(f"  catalogue pass over {n} units: {out[str(n)]['s']:.2f} s, +{extra['pass']} MiB "
+                  f"(whole-table baseline {res['whole']['s']:.2f} s, +{extra['whole']} MiB)", file=sys.stderr, flush=True)
+        return out
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
+
+
 # ------------------------------------------------------------------ one file system
 def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int, do_baselines: bool,
             write_workers: int = 1) -> dict:
@@ -290,18 +360,21 @@ def main() -> None:
                     help="units of the memory-fs store (fsspec's memory fs lists in O(objects), so keep it smaller)")
     ap.add_argument("--graphs-per-unit", type=int, default=40)
     ap.add_argument("--touch", type=int, default=10, help="units rewritten/relabelled before the incremental finalize")
-    ap.add_argument("--fs", default="local,memory", help="comma separated: local, memory")
+    ap.add_argument("--fs", default="local,memory", help="comma separated: local, memory (empty: only the catalogue pass)")
     ap.add_argument("--no-baselines", action="store_true", help="skip the format-1.0 baselines")
     ap.add_argument("--out", default=None, help="folder (created) that holds the local store's temporary folder (default: the system's)")
     ap.add_argument("--keep", action="store_true", help="keep the local store after the run (its path is printed)")
     add_json_arg(ap)
     ap.add_argument("--detail-json", type=Path, default=None, help="also write every nested figure here as JSON")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--catalog-units", default="1000,10000,97280",
+                    help="comma separated unit counts of the catalogue-only pass (finalize's merge of manifest.parquet "
+                         "and stats.json on cloned records; 97280 = GraspNet-1Billion); empty to skip")
     ap.add_argument("--write-workers", type=int, default=os.cpu_count() or 1,
                     help="processes writing the local store (setup only; the measured steps run in this process)")
     args = ap.parse_args()
     results = {"argv": sys.argv[1:]}
-    for kind in args.fs.split(","):
+    for kind in filter(None, args.fs.split(",")):
         if kind == "local":
             if args.out:
                 os.makedirs(args.out, exist_ok=True)
@@ -321,6 +394,10 @@ def main() -> None:
         else:
             raise SystemExit(f"--fs: unknown file system {kind!r} (local, memory)")
         print(json.dumps({kind: results[kind]}, indent=1), flush=True)
+    if args.catalog_units:
+        sizes = [int(v) for v in args.catalog_units.split(",") if v]
+        results["catalog"] = bench_catalog(sizes, args.graphs_per_unit, args.seed, args.out, args.touch)
+        print(json.dumps({"catalog": results["catalog"]}, indent=1), flush=True)
     if args.detail_json:
         args.detail_json.write_text(json.dumps(results, indent=1))
     write_json(args.json, "scale", flat_figures(results, args.touch), JSON_KEYS)
@@ -330,7 +407,9 @@ STEPS = ("finalize_scratch", "finalize_after_touch", "finalize_nothing_changed",
          "verify_sample_20_units", "sampler_startup", "loader_startup", "first_batch", "baseline_finalize")
 JSON_KEYS = tuple(f"{fs}_{k}" for fs in ("local", "memory") for k in (
     "units", "graphs", *(f"{step}_s" for step in STEPS), "peak_rss_mib",
-    "finalize_after_touch_requests", "open_requests", "sampler_startup_requests"))
+    "finalize_after_touch_requests", "open_requests", "sampler_startup_requests")) + tuple(
+    f"catalog_{n}_{k}" for n in (1000, 10000, 97280)
+    for k in ("pass_s", "extra_mib", "baseline_whole_table_s", "baseline_whole_table_extra_mib"))
 
 
 def flat_figures(results: dict, touch: int) -> dict:
@@ -351,6 +430,11 @@ def flat_figures(results: dict, touch: int) -> dict:
             req = r.get(step, {}).get("requests") if isinstance(r.get(step), dict) else None
             if req:
                 out[f"{fs}_{step}_requests"] = sum(req.values())
+    for n, r in results.get("catalog", {}).items():
+        if f"catalog_{n}_pass_s" in JSON_KEYS:
+            out[f"catalog_{n}_pass_s"], out[f"catalog_{n}_extra_mib"] = r["s"], r["extra_mib"]
+            out[f"catalog_{n}_baseline_whole_table_s"] = r["baseline_whole_table_s"]
+            out[f"catalog_{n}_baseline_whole_table_extra_mib"] = r["baseline_whole_table_extra_mib"]
     return out
 
 
