@@ -27,8 +27,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-STAGES = ("start-up", "load model", "read inputs", "cloud + normals", "gpg", "inpaint", "nms", "scene cloud",
-          "graphs", "scoring", "write dump + plot")
+STAGES = ("start-up", "imports", "load model", "read inputs", "cloud + normals", "gpg", "inpaint", "nms", "scene cloud",
+          "graphs", "scoring", "write dump + plot",
+          "(outside the stages)")
 FRAME_KEYS = ("cli_wall_s", "candidates", "scoring_plain_s", "scoring_fused_s",
               *(re.sub(r"\W+", "_", s).strip("_") + "_s" for s in STAGES))
 KEYS = ("members", *(f"{f}_{k}" for f in ("real", "synth") for k in FRAME_KEYS))

@@ -34,10 +34,15 @@ class StageTimer:
         return time.perf_counter() - self._t0
 
     def table(self, total: float | None = None) -> str:
-        """One line per stage (seconds and share of `total`, default the sum of the stages)."""
-        total = sum(self.seconds.values()) if total is None else float(total)
+        """One line per stage (seconds and share of `total`, default the sum of the stages); time of `total` that
+        no stage covers gets its own line, so the table always adds up."""
+        staged = sum(self.seconds.values())
+        total = staged if total is None else float(total)
+        rows = dict(self.seconds)
+        if total - staged >= 0.0005:
+            rows["(outside the stages)"] = total - staged
         lines = [f"{'stage':<24} {'seconds':>8} {'share':>6}"]
-        for name, s in self.seconds.items():
+        for name, s in rows.items():
             lines.append(f"{name:<24} {s:8.3f} {100 * s / total if total > 0 else 0:5.1f}%")
         lines.append(f"{'total':<24} {total:8.3f}")
         return "\n".join(lines)

@@ -110,7 +110,7 @@ def test_predict_cli_cloud_and_depth(synth_store, tmp_path, capsys):
     b = np.load(tmp_path / "d2" / "scene_0000" / "realsense" / "0000.npy")
     assert b.shape[1] == 17 and len(b) > 0
     err = capsys.readouterr().err  # --timings: one line per stage on stderr, stdout stays JSON
-    for stage in ("start-up", "load model", "read inputs", "cloud + normals", "gpg", "inpaint", "scene cloud",
+    for stage in ("start-up", "imports", "load model", "read inputs", "cloud + normals", "gpg", "inpaint", "scene cloud",
                   "graphs", "scoring", "total"):
         assert any(line.startswith(stage) for line in err.splitlines()), (stage, err)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d3")]) == 2  # no input

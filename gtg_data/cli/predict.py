@@ -95,20 +95,21 @@ def run(args) -> int:
 
 
 def _run(args, timer) -> int:
-    import numpy as np
+    with timer.stage("imports"):  # gtg_data.predict pulls in torch: seconds on a small machine, so timed apart
+        import numpy as np
 
-    from gtg_data.config import override
-    from gtg_data.ids import parse_ids
-    from gtg_data.predict import (
-        PredictConfig,
-        load_cloud_file,
-        predict_cloud,
-        predict_depth,
-        predict_frames,
-        resolve_pipeline_config,
-        trained_inside_only,
-    )
-    from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
+        from gtg_data.config import override
+        from gtg_data.ids import parse_ids
+        from gtg_data.predict import (
+            PredictConfig,
+            load_cloud_file,
+            predict_cloud,
+            predict_depth,
+            predict_frames,
+            resolve_pipeline_config,
+            trained_inside_only,
+        )
+        from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
 
     modes = [bool(args.root), bool(args.frame_dir), bool(args.depth), bool(args.cloud)]
     if sum(modes) != 1:
