@@ -14,6 +14,7 @@ import logging
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+import numpy as np
 import pyarrow as pa
 
 from gtg_data.progress import progress
@@ -25,6 +26,8 @@ from gtg_data.store.manifest import (
     iter_catalog,
     list_record_keys,
     merge_sorted,
+    partition_code,
+    partition_codes,
     read_entry,
 )
 from gtg_data.store.meta import now_iso
@@ -62,11 +65,10 @@ class _Fold:
     changes: dict
     max_nodes: int
     show_progress: bool
-    batch: int | None = None
     pending: list = field(default_factory=list)
 
     def __iter__(self):
-        batch = self.batch or FOLD_BATCH
+        batch = FOLD_BATCH
         bar = progress(total=len(self.keys), desc="finalize", unit="unit", disable=None if self.show_progress else True)
         with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:  # small reads: latency-bound on object stores
             for start in range(0, len(self.keys), batch):
@@ -90,15 +92,21 @@ class _Segments:
 
     def __init__(self, fs, partitions: set, touched_keys):
         self.fs, self.partitions, self.touched = fs, partitions, touched_keys
+        self._codes = np.array(sorted(partition_code(*p) for p in partitions), np.int64)
         self.current, self.units, self.done, self.unit_reads = None, [], set(), 0
 
     def add(self, chunk: pa.Table) -> None:
+        """Take the rows of touched partitions (selected in Arrow; the rest of the store is never a Python
+        object), flushing each partition's segment when its rows end."""
+        rows = np.flatnonzero(np.isin(partition_codes(chunk), self._codes))
+        if not len(rows):
+            return
         cols = ("key", "status", "scene", "camera", "num_graphs", "label_hash")
-        for k, st, sc, cam, n, lh in zip(*(chunk.column(c).to_pylist() for c in cols)):
+        for k, st, sc, cam, n, lh in zip(*(chunk.column(c).take(pa.array(rows)).to_pylist() for c in cols)):
             if (sc, cam) != self.current:
                 self._flush()
                 self.current = (sc, cam)
-            if st == "committed" and (sc, cam) in self.partitions:
+            if st == "committed":
                 self.units.append((k, int(n), lh))
 
     def _flush(self) -> None:

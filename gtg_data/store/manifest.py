@@ -128,7 +128,16 @@ def canonical_order(table: pa.Table) -> np.ndarray:
             * _FRAMES + table.column("frame").to_numpy().astype(np.int64))
 
 
-def iter_catalog(fs: StoreFS, columns=None, drop=(), batch_rows: int | None = None) -> Iterator[pa.Table]:
+def partition_codes(table: pa.Table) -> np.ndarray:
+    """int64 code of each row's (scene, camera) partition, in canonical order (see partition_code)."""
+    return canonical_order(table) // _FRAMES
+
+
+def partition_code(scene: int, camera: str) -> int:
+    return int(scene) * len(_CAMERA_ORDER) + _CAMERA_ORDER.index(camera)
+
+
+def iter_catalog(fs: StoreFS, columns=None, drop=()) -> Iterator[pa.Table]:
     """manifest.parquet as a stream of chunks in canonical order (rows of `drop` keys left out).
 
     Holds one row group at a time: finalize and the stale-stats path of `info` never load the whole table.
@@ -141,7 +150,7 @@ def iter_catalog(fs: StoreFS, columns=None, drop=(), batch_rows: int | None = No
         return
     with fh:
         try:
-            batches = pq.ParquetFile(fh).iter_batches(batch_size=batch_rows or CATALOG_BATCH, columns=names)
+            batches = pq.ParquetFile(fh).iter_batches(batch_size=CATALOG_BATCH, columns=names)
             for batch in batches:
                 chunk = pa.Table.from_batches([batch])
                 if drop is not None:
@@ -195,7 +204,6 @@ class CatalogWriter:
     def __init__(self, fs: StoreFS, row_group: int | None = None):
         self.fs, self.row_group = fs, row_group or CATALOG_BATCH
         self.next_row = 0  # global id of the next committed unit's first graph
-        self.rows = 0
         self._pending: list[pa.Table] = []
         self._pending_rows = 0
 
@@ -216,7 +224,6 @@ class CatalogWriter:
                                      pa.array(np.where(committed, starts, -1), pa.int64()))
         self._pending.append(chunk)
         self._pending_rows += len(chunk)
-        self.rows += len(chunk)
         if self._pending_rows >= self.row_group:
             self._flush()
         return chunk

@@ -44,11 +44,13 @@ def list_segment_partitions(fs: StoreFS) -> set[tuple[int, str]]:
     """(scene, camera) of every segment file under columns/ (one listing per camera folder)."""
     out = set()
     for cam_dir in fs.listdir(SEGMENTS_DIR):
-        if not cam_dir.startswith("camera="):
+        camera = cam_dir.removeprefix("camera=")
+        if camera == cam_dir:
             continue
         for name in fs.listdir(f"{SEGMENTS_DIR}/{cam_dir}"):
-            if name.startswith("scene=") and name.endswith(".parquet") and name[6:-8].isdigit():
-                out.add((int(name[6:-8]), cam_dir[len("camera="):]))
+            scene = name.removeprefix("scene=").removesuffix(".parquet")
+            if scene.isdigit() and name == f"scene={scene}.parquet":
+                out.add((int(scene), camera))
     return out
 
 
