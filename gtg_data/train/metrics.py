@@ -41,7 +41,7 @@ def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    fig, ax = plt.subplots(figsize=(9, 4.5), dpi=110)
     for i, (name, rows) in enumerate(curves.items()):
         if not rows:
             continue
@@ -59,7 +59,7 @@ def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
     ax.set_ylabel("MSE")
     ax.set_yscale("log")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)  # beside the curves
     ax.set_title("GtG 2.0 ensemble training")
     fig.tight_layout()
     fig.savefig(path)
