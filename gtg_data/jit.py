@@ -1,0 +1,79 @@
+"""Compiled hot loops: numba's ``njit`` with an on-disk cache every process can reuse.
+
+Every kernel in gtg-data is a module-level function decorated with :func:`kernel` (or
+:func:`parallel_kernel`), written next to the NumPy reference it must equal (the tests compare them on
+seeded data). Compiled machine code is cached on disk (``cache=True``), so a user pays numba's
+compilation once per machine and version, not once per process, and dask workers load the cached code
+on their first task instead of recompiling per task (the dispatchers live at module level, so a worker
+process compiles or loads each kernel at most once).
+
+Where the cache goes: numba writes next to the source (``__pycache__``) when that folder is writable.
+For a read-only install (a system site-packages, a container image), and when ``NUMBA_CACHE_DIR`` is
+not set, this module points numba at ``$XDG_CACHE_HOME/gtg-data/numba`` (``~/.cache/gtg-data/numba``)
+before numba is imported; an explicit ``NUMBA_CACHE_DIR`` always wins.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def user_cache_dir() -> Path:
+    """The fallback cache folder for compiled kernels: ``$XDG_CACHE_HOME/gtg-data/numba``."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "gtg-data" / "numba"
+
+
+def _configure_cache_dir() -> None:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    if os.access(_PACKAGE_DIR, os.W_OK):
+        return
+    folder = user_cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # numba then falls back to its own user-wide locator, or compiles without a cache
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+
+
+_configure_cache_dir()
+
+import numba  # noqa: E402  (after the cache folder is chosen: numba reads it at import)
+
+prange = numba.prange
+
+
+def kernel(fn=None, **options):
+    """``numba.njit`` with the project's defaults: cached on disk, GIL released (threads can share work).
+
+    Use as ``@kernel`` or ``@kernel(fastmath=False, ...)``. ``fastmath`` is never on by default: kernels
+    must give the NumPy reference's results, bit for bit where the callers say so.
+    """
+    settings = {"cache": True, "nogil": True, **options}
+    if fn is None:
+        return lambda f: numba.njit(**settings)(f)
+    return numba.njit(**settings)(fn)
+
+
+def parallel_kernel(fn=None, **options):
+    """:func:`kernel` with ``parallel=True``: loops written with :data:`prange` run on numba's threads.
+
+    The thread count follows :func:`set_threads` (default: numba's, i.e. the cores it sees).
+    """
+    return kernel(fn, parallel=True, **options)
+
+
+def set_threads(n: int | None) -> int:
+    """Cap the threads parallel kernels use (None: every core numba sees); returns the count in force."""
+    if n is not None:
+        numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    return numba.get_num_threads()
+
+
+def cache_dir() -> str | None:
+    """Where compiled kernels are cached when not next to the source (None: beside the source)."""
+    return os.environ.get("NUMBA_CACHE_DIR") or None
