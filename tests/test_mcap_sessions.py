@@ -249,3 +249,38 @@ def test_replay_of_an_incomplete_session_exits_nonzero_with_a_partial_table(tmp_
     (tmp_path / "empty.mcap").write_bytes(b"")
     assert main(["replay", str(tmp_path / "empty.mcap"), "--summary-only"]) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+
+
+def _chunk_holding(path: Path, log_time: int):
+    with open(path, "rb") as fh:
+        return next(c for c in make_reader(fh).get_summary().chunk_indexes if c.message_start_time == log_time)
+
+
+def test_export_scene_of_an_incomplete_session_exits_nonzero_naming_what_was_written(tmp_path, capsys):
+    from gtg_data.cli.main import main
+    from gtg_data.graspnet import GraspNetRoot
+
+    full = tmp_path / "s.mcap"
+    write_session(full, attempts=3, scenes=3)  # one capture per scene
+    assert main(["export-scene", str(full), str(tmp_path / "whole"), "--fit", "native"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert GraspNetRoot(tmp_path / "whole").scene_ids == [0, 1, 2]
+    # the chunk holding the second capture's images damaged in the middle of the file
+    ci = _chunk_holding(full, random_capture(1, np.random.default_rng(0)).timestamp_ns)
+    data = bytearray(full.read_bytes())
+    data[ci.chunk_start_offset + 60] ^= 0xFF
+    (tmp_path / "bad.mcap").write_bytes(bytes(data))
+    assert main(["export-scene", str(tmp_path / "bad.mcap"), str(tmp_path / "bad"), "--fit", "native"]) == 3
+    err = capsys.readouterr().err
+    assert "incomplete (damaged)" in err and "2 frame(s) in 2 scene(s)" in err
+    assert f"bytes {ci.chunk_start_offset}.." in err
+    # the third capture stays in the third scene (not shifted into the second by the lost one)
+    root = GraspNetRoot(tmp_path / "bad")
+    assert root.scene_ids == [0, 2]
+    png = "scenes/scene_0002/kinect/depth/0000.png"
+    assert (tmp_path / "bad" / png).read_bytes() == (tmp_path / "whole" / png).read_bytes()
+    # a truncated copy: the intact captures before the cut, exit 3
+    (tmp_path / "cut.mcap").write_bytes(bytes(full.read_bytes()[:ci.chunk_start_offset + 100]))
+    assert main(["export-scene", str(tmp_path / "cut.mcap"), str(tmp_path / "cut"), "--fit", "native"]) == 3
+    err = capsys.readouterr().err
+    assert "is incomplete" in err and "1 frame(s) in 1 scene(s)" in err and "stopped at byte" in err

@@ -4,6 +4,7 @@ camera_poses.npy, cam0_wrt_table.npy."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -11,7 +12,7 @@ import numpy as np
 import scipy.io
 
 from gtg_data.geometry import invert_transform
-from gtg_data.sessions.reader import SessionLogError, read_session
+from gtg_data.sessions.reader import SessionLog, SessionLogError, read_session
 
 GRASPNET_SIZE = (1280, 720)  # (width, height) the GraspNet reader requires (graspnet.md §a.2)
 
@@ -41,27 +42,58 @@ def _scaled_K(K: np.ndarray, s, pad) -> np.ndarray:
     return K2
 
 
-def export_scene(session: str | Path, out_root: str | Path, fit: str = "graspnet", camera: str = "kinect") -> list[Path]:
-    """Export every capture; returns the written scene folders. fit: 'graspnet' (resample into 1280x720,
-    the reader's required size, intrinsics adjusted) or 'native' (as captured, e.g. 640x480)."""
+@dataclass
+class SceneExport:
+    """What export_scene wrote: the scene folders, frames per folder, and the SessionLog read (its
+    `complete` False: only the intact captures were written, its `notes` and `lost` say what was lost)."""
+
+    folders: list[Path]
+    frames: list[int]
+    log: SessionLog
+
+    @property
+    def complete(self) -> bool:
+        return self.log.complete
+
+    @property
+    def summary(self) -> str:
+        return f"{sum(self.frames)} frame(s) in {len(self.folders)} scene(s)"
+
+
+def _scene_of_captures(caps, candidates) -> list[int]:
+    """The session scene of each capture: that of the first candidates message logged at or after it (the
+    cell logs a capture, then its candidates). By time, not by capture index, so a capture lost to damage
+    does not shift the later ones into the wrong scene."""
+    if not candidates:
+        return [1] * len(caps)
+    times = np.array([c.log_time for c in candidates], np.int64)
+    scenes = [c.scene for c in candidates]
+    at = np.searchsorted(times, np.array([c.timestamp_ns for c in caps], np.int64), side="left")
+    return [scenes[min(int(i), len(scenes) - 1)] for i in at]
+
+
+def export_scene(session: str | Path, out_root: str | Path, fit: str = "graspnet", camera: str = "kinect") -> SceneExport:
+    """Export every capture; returns the written scene folders and whether the session was complete.
+    fit: 'graspnet' (resample into 1280x720, the reader's required size, intrinsics adjusted) or 'native'
+    (as captured, e.g. 640x480). A truncated or damaged session exports its intact captures
+    (SceneExport.complete False, the losses in .notes)."""
     if fit not in ("graspnet", "native"):
         raise ValueError(f"fit must be 'graspnet' or 'native', got {fit!r}")
     log = read_session(session)
     caps = log.captures()
     if not caps:
-        raise SessionLogError(session, "the session contains no captures to export")
-    scene_of = {c.capture_index: c.scene for c in log.candidates()}
+        raise SessionLogError(session, "the session contains no captures to export"
+                              + (f"; {log.notes[-1]}" if log.notes else ""))
     cal = log.metadata.get("gtg.calibration") or {}
     table_z = float(cal.get("table_z", 0.0))
     T_table_base = np.eye(4)
     T_table_base[2, 3] = -table_z
     groups: dict[int, list] = {}
-    current = 1
-    for i, c in enumerate(caps):
-        current = scene_of.get(i, current)
-        groups.setdefault(current, []).append(c)
+    cands = sorted(log.candidates(), key=lambda c: c.log_time)
+    for c, scene_no in zip(caps, _scene_of_captures(caps, cands)):
+        groups.setdefault(scene_no, []).append(c)
     out_root = Path(out_root)
-    written = []
+    written, frames = [], []
     for scene_no, group in sorted(groups.items()):
         folder = out_root / "scenes" / f"scene_{scene_no - 1:04d}" / camera
         for sub in ("depth", "rgb", "label", "meta"):
@@ -96,4 +128,5 @@ def export_scene(session: str | Path, out_root: str | Path, fit: str = "graspnet
         np.save(folder / "camera_poses.npy", np.asarray(poses))
         np.save(folder / "cam0_wrt_table.npy", T_table_base @ T0)  # T_table<-cam0 (table top at z = 0)
         written.append(folder.parent)
-    return written
+        frames.append(len(group))
+    return SceneExport(written, frames, log)

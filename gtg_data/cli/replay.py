@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-EXIT_INCOMPLETE = 3  # documented exit status of a replay of an incomplete (truncated or damaged) session
+from gtg_data.cli._incomplete import EXIT_INCOMPLETE, warn_incomplete
 
 
 def register(subparsers) -> None:
@@ -24,15 +24,7 @@ def register(subparsers) -> None:
 
 
 def _warn_incomplete(log) -> int:
-    import sys
-
-    if log.complete:
-        return 0
-    print(f"gtg-data replay: warning: session {log.path} is incomplete "
-          f"({'damaged' if log.lost else 'truncated'}); replayed what was intact:", file=sys.stderr)
-    for n in log.notes:
-        print(f"  {n}", file=sys.stderr)
-    return EXIT_INCOMPLETE
+    return warn_incomplete(log, "replay", "replayed what was intact")
 
 
 def run(args) -> int:

@@ -34,8 +34,9 @@ def topdown_grasps(n: int, rng) -> GraspArray:
     return GraspArray.from_components(R, rng.uniform(-0.1, 0.1, (n, 3)), 0.1)
 
 
-def write_session(path: Path, attempts: int = 4, flush_each: bool = True) -> dict:
-    """A seeded session of `attempts` attempts through every SessionWriter log call; returns its counts per topic."""
+def write_session(path: Path, attempts: int = 4, flush_each: bool = True, *, scenes: int = 1) -> dict:
+    """A seeded session of `attempts` attempts through every SessionWriter log call, split in order over
+    `scenes` scenes (1..scenes); returns its counts per topic."""
     rng = np.random.default_rng(0)
     driver = SimulatedDeltaDriver(DeltaGeometry().scaled(2.0), clock=iter(range(2_000_000_000, 3_000_000_000, 1000)).__next__)
     expected = {}
@@ -48,13 +49,14 @@ def write_session(path: Path, attempts: int = 4, flush_each: bool = True) -> dic
             scores = rng.uniform(-1, 1, 30).astype(np.float32)
             ns = cap.timestamp_ns + 1000
             w.log_cloud(rng.normal(size=(100, 3)).astype(np.float32), ns)
-            w.log_candidates(g, scores, np.ones(30, bool), ns, scene=1, attempt=i + 1, capture_index=i,
+            scene = 1 + i * scenes // attempts
+            w.log_candidates(g, scores, np.ones(30, bool), ns, scene=scene, attempt=i + 1, capture_index=i,
                              scorer="test", chosen_index=int(np.argmax(scores)), markers=5)
             st = driver.move_joints(np.deg2rad([30.0, 40.0, 50.0]))
             w.log_joint_command(ns + 1, i + 1, "above", st.theta, 0.1, st.xyz)
             w.log_joint_state(st, i + 1)
             w.log_gripper(driver.close_gripper(), i + 1)
-            w.log_outcome(ns + 5, {"scene": 1, "attempt": i + 1, "success": bool(i % 2), "reason": "x",
+            w.log_outcome(ns + 5, {"scene": scene, "attempt": i + 1, "success": bool(i % 2), "reason": "x",
                                    "objects_remaining": 3})
             if flush_each:
                 w.flush()
