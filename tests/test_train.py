@@ -163,3 +163,33 @@ def test_parallel_members_train_as_they_would_alone(store, tmp_path):
             torch.testing.assert_close(wa[k], wb[k], rtol=1e-4, atol=1e-5)
     with pytest.raises(ValueError, match="parallel"):
         TrainConfig(parallel=0)
+
+
+def test_damaged_run_folder_is_refused_naming_the_file(store, tmp_path):
+    """Fault injection on a fresh run: a manifest pointing out of its folder, a last.pt with NaN weights."""
+    from gtg_data.errors import CheckpointError
+
+    run = tmp_path / "run"
+    train_ensemble(store, run, _cfg(epochs=1, ensemble=1), show_progress=False)
+    manifest = json.loads((run / "ensemble.json").read_text())
+    (tmp_path / "elsewhere.pt").write_bytes((run / "member_0" / "best.pt").read_bytes())  # loadable if followed
+    outside = {"../elsewhere.pt": "", str(tmp_path / "elsewhere.pt"): "", "/etc/passwd": "",
+               "member_0/../../elsewhere.pt": ""}
+    (run / "link.pt").symlink_to(tmp_path / "elsewhere.pt")
+    outside["link.pt"] = ""
+    for bad in outside:
+        manifest["members"][0]["checkpoint"] = bad
+        (run / "ensemble.json").write_text(json.dumps(manifest))
+        with pytest.raises(CheckpointError, match=r"ensemble.json: member 0: checkpoint .* resolves outside the run"):
+            load_trained_ensemble(run)
+    manifest["members"][0]["checkpoint"] = "member_0/./best.pt"  # inside: still loads
+    (run / "ensemble.json").write_text(json.dumps(manifest))
+    assert len(load_trained_ensemble(run).models) == 1
+    # resume from a last.pt whose weights went NaN: the checkpoint is named, not the store
+    last = run / "member_0" / "last.pt"
+    blob = torch.load(last, weights_only=True)
+    key = next(iter(blob["state_dict"]))
+    blob["state_dict"][key].view(-1)[0] = float("nan")
+    torch.save(blob, last)
+    with pytest.raises(CheckpointError, match=rf"last\.pt: weights {key!r} hold 1 non-finite .* cannot resume"):
+        train_ensemble(store, run, _cfg(epochs=2, ensemble=1), resume=True, show_progress=False)

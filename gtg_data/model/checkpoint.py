@@ -49,6 +49,21 @@ def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
     return blob
 
 
+def check_finite(path: str | Path, tensors, what: str, *, action: str = "refusing to load this member") -> None:
+    """CheckpointError naming `path` and the first floating tensor (nested dicts/lists walked, e.g. an
+    optimizer state) that holds NaN or inf: such a checkpoint would poison every later step silently."""
+    stack = [("", tensors)]
+    while stack:
+        name, t = stack.pop()
+        if isinstance(t, dict):
+            stack.extend((f"{name}.{k}" if name else str(k), v) for k, v in reversed(list(t.items())))
+        elif isinstance(t, (list, tuple)):
+            stack.extend((f"{name}[{i}]", v) for i, v in reversed(list(enumerate(t))))
+        elif torch.is_tensor(t) and t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise CheckpointError(path, f"{what} {name!r} hold {int((~torch.isfinite(t)).sum())} non-finite "
+                                        f"value(s) (NaN/inf): {action}")
+
+
 def load_model(path: str | Path, expect_arch: dict | None = None, map_location="cpu") -> GtGNet:
     """A GtGNet from a checkpoint; `expect_arch` (a model.arch() dict) must match when given."""
     blob = read_checkpoint(path, map_location)
@@ -69,10 +84,7 @@ def load_model(path: str | Path, expect_arch: dict | None = None, map_location="
         model.load_state_dict(blob["state_dict"])
     except (RuntimeError, KeyError) as exc:
         raise CheckpointError(path, f"weights do not fit architecture {model.arch()}: {str(exc).splitlines()[0]}") from exc
-    for name, t in blob["state_dict"].items():
-        if torch.is_tensor(t) and t.is_floating_point() and not bool(torch.isfinite(t).all()):
-            raise CheckpointError(path, f"weights {name!r} hold {int((~torch.isfinite(t)).sum())} non-finite "
-                                        "value(s) (NaN/inf): refusing to load this member")
+    check_finite(path, blob["state_dict"], "weights")
     model.eval()
     return model
 

@@ -21,7 +21,7 @@ from gtg_data.errors import GtgDataError
 from gtg_data.files import write_json
 from gtg_data.loader import GraphStream, RebalancedSampler
 from gtg_data.model import GtGNet, load_model, read_checkpoint, save_checkpoint
-from gtg_data.model.checkpoint import CheckpointError
+from gtg_data.model.checkpoint import CheckpointError, check_finite
 from gtg_data.progress import progress
 from gtg_data.train import ddp, distributed
 from gtg_data.train.config import TrainConfig
@@ -104,7 +104,11 @@ def _read_resume(last_path: Path, csv_path: Path, map_location):
     """(last.pt blob, metrics rows) of an earlier run, or (None, [])."""
     if not last_path.is_file():
         return None, []
-    return read_checkpoint(last_path, map_location=map_location), read_metrics_csv(csv_path)
+    blob = read_checkpoint(last_path, map_location=map_location)
+    action = "cannot resume from it (delete it to retrain this member from the start)"
+    check_finite(last_path, blob.get("state_dict"), "weights", action=action)
+    check_finite(last_path, blob.get("optimizer"), "optimizer state", action=action)
+    return blob, read_metrics_csv(csv_path)
 
 
 def validation_streams(store, loader_config, seed: int, val_scenes, rank: int | None = None,
@@ -392,11 +396,28 @@ def load_trained_ensemble(path, map_location="cpu", members=None):
     if not entries:
         raise GtgDataError(f"{base}: no member {members} in the manifest (has {[e['index'] for e in m['members']]})")
     arch = m["architecture"]
-    models = [load_model(base / e["checkpoint"], expect_arch=arch, map_location=map_location) for e in entries]
+    files = [member_checkpoint(base, e) for e in entries]
+    models = [load_model(f, expect_arch=arch, map_location=map_location) for f in files]
     ens = Ensemble(models).eval()
-    ens.sources = [f"member_{e['index']}: {base / e['checkpoint']}" for e in entries]
+    ens.sources = [f"member_{e['index']}: {f}" for e, f in zip(entries, files)]
     return ens
 
 
-__all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "read_manifest", "resolve_device",
-           "store_hash"]
+def member_checkpoint(base, entry) -> Path:
+    """The checkpoint file of a manifest member entry, which must resolve inside the run folder `base`
+    (no absolute path, no `..` out of it, no symlink out of it): a manifest never makes gtg-data open
+    another file. CheckpointError naming the manifest and the entry otherwise."""
+    base = Path(base)
+    where = base / MANIFEST_FILE
+    name = entry.get("checkpoint") if isinstance(entry, dict) else None
+    member = entry.get("index", "?") if isinstance(entry, dict) else "?"
+    if not isinstance(name, str) or not name:
+        raise CheckpointError(where, f"member {member}: no checkpoint path (got {name!r})")
+    if Path(name).is_absolute() or not (base / name).resolve().is_relative_to(base.resolve()):
+        raise CheckpointError(where, f"member {member}: checkpoint {name!r} resolves outside the run folder "
+                                     f"{base}; a manifest's checkpoints must lie inside its folder")
+    return base / name
+
+
+__all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "member_checkpoint", "read_manifest",
+           "resolve_device", "store_hash"]
