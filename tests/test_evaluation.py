@@ -207,3 +207,22 @@ def test_ties_that_decide_the_evaluated_set_are_reported():
     a[2, 0] = 0.9  # the far grasp alone on top, the tie stays between the NMS neighbours
     res = evaluate_frame(GraspArray(a), scene, MESH)
     assert any("2 grasp(s)" in w for w in res.warnings) and res.num_evaluated == 2
+
+
+def test_dump_checked_in_blocks_reports_the_same_rows(tmp_path, monkeypatch):
+    import gtg_data.evaluation.dump as dump_mod
+
+    p = tmp_path / "0000.npy"
+    a = np.tile(_good(1), (10, 1))
+    a[[2, 7], 1] = -0.01
+    a[8, 5] = np.nan
+    np.save(p, a)
+    whole = read_dump_file(p, [5], on_invalid="skip")
+    monkeypatch.setattr(dump_mod, "_BLOCK", 3)
+    blocks = read_dump_file(p, [5], on_invalid="skip")
+    assert np.array_equal(whole[0].array, blocks[0].array) and len(blocks[0]) == 7
+    assert whole[1] == blocks[1] and "skipped 2 row(s) (first row 2): width (column 1) is negative" in blocks[1][1]
+    with pytest.raises(DumpFormatError, match=r"row 2: width"):
+        read_dump_file(p, [5])
+    with pytest.raises(DumpFormatError, match=r"10 grasps exceed the limit of 9 per frame"):
+        read_dump_file(p, [5], max_grasps=9)

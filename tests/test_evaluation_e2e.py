@@ -101,3 +101,25 @@ def test_evaluate_dump_and_cli(synth_root, tmp_path):
     np.save(dump_path(dump, 0, "kinect", 1), np.zeros((4, 12), np.float32))
     rc = main(["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0"])
     assert rc == 2
+
+
+def test_damaged_dump_is_refused_by_the_cli_naming_file_row_and_limit(synth_root, tmp_path, capsys):
+    """Fault injection on a freshly written dump: negative widths, and more rows than --max-grasps."""
+    from gtg_data.cli.main import main
+
+    dump = tmp_path / "dump"
+    _write_dump(dump, synth_root, [0])
+    args = ["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0", "--frames", "0"]
+    p = dump_path(dump, 0, "kinect", 0)
+    good = np.load(p)
+    bad = good.copy()
+    bad[3:, 1] = -0.05  # every width from row 3 on negative: the evaluator's clip would score them 0
+    np.save(p, bad)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "0000.npy, row 3: width (column 1) is negative" in err
+    assert main(args + ["--skip-invalid"]) == 0
+    np.save(p, good)
+    assert main(args + ["--max-grasps", str(len(good) - 1)]) == 2
+    assert f"{len(good):,} grasps exceed the limit of {len(good) - 1:,} per frame" in capsys.readouterr().err
+    assert main(args + ["--max-grasps", str(len(good))]) == 0

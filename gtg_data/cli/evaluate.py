@@ -11,7 +11,9 @@ DESCRIPTION = """Evaluate predictions in the graspnet-baseline dump layout (DUMP
 (N,17) GraspGroup arrays) with the GraspNet-1Billion protocol: width clip, NMS 3 cm / 30 deg, nearest-object
 assignment, top 10 per object, top-50 cut, collision/empty with the evaluator's gripper, force closure on
 mu = 0.2..1.2, Precision@k for k = 1..50, AP, AP0.8, AP0.4 per frame, scene and split. The evaluator's
-quirks are mirrored unless switched off. Prints a table; --out writes every per-frame number as JSON."""
+quirks are mirrored unless switched off. Rows the evaluator would silently mis-score (NaN, negative width,
+a rotation that is not one, an unknown object id) stop the run naming file and row (--skip-invalid drops
+them with a warning). Prints a table; --out writes every per-frame number as JSON."""
 
 
 def register(subparsers) -> None:
@@ -29,6 +31,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", type=Path, help="write the full results as JSON here")
     p.add_argument("--skip-invalid", action="store_true",
                    help="drop malformed rows with a warning instead of stopping with an error")
+    p.add_argument("--max-grasps", type=int, default=None,
+                   help="refuse a dump file of more rows than this, unread (default 1,000,000: ~68 MB; a "
+                        "frame's file is evaluated in memory)")
     p.add_argument("--gripper", default="evaluator", help="gripper model name or TOML path (default evaluator)")
     p.add_argument("--no-ties", action="store_true", help="cut exactly 50 grasps (switch quirk 6 off)")
     p.add_argument("--drop-collided", action="store_true",
@@ -78,6 +83,7 @@ def run(args) -> int:
         "contact_at_fingertip": not args.contact_at_grasp_point,
         "assign_max_distance": args.max_assign_distance,
         "contacts": args.contacts,
+        "max_grasps": args.max_grasps,
     })
     res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
                         workers=args.workers, config=config,

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gtg_data.evaluation.ap import ap_summary, precision_matrix
+from gtg_data.evaluation.dump import MAX_GRASPS
 from gtg_data.grasp import COL_SCORE, COL_WIDTH, GraspArray
 from gtg_data.labels.contacts import quantize_mu
 from gtg_data.labels.gripper import load_gripper
@@ -49,6 +50,7 @@ class EvalConfig:
     empty_frame: str = "zero"  # quirk 9: a frame with no grasps scores 0 with a warning ("error": raise)
     contacts: str = "sdf"  # force-closure contacts on textured.sdf as the evaluator finds them; "mesh": ray casting
     sdf: SdfContactConfig = field(default_factory=SdfContactConfig)  # the evaluator's SDF contact quirks (§c.5)
+    max_grasps: int = MAX_GRASPS  # resource limit, not the evaluator's: a dump file of more rows is refused unread
 
     def __post_init__(self):
         object.__setattr__(self, "mu_list", tuple(float(x) for x in self.mu_list))
@@ -62,6 +64,8 @@ class EvalConfig:
         for name in ("top_k", "top_per_object"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"EvalConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if int(self.max_grasps) < 1:
+            raise ValueError(f"EvalConfig.max_grasps must be >= 1, got {self.max_grasps}")
         if not self.max_width > 0:
             raise ValueError(f"EvalConfig.max_width must be > 0, got {self.max_width}")
         if self.empty_points not in ("all", "object"):

@@ -47,7 +47,7 @@ def run_task(task: FrameTask) -> dict:
     root, cache = _root(task.root)
     frame = root.scene(task.scene_id).camera(task.camera).frame(task.frame_id)
     path = dump_path(task.dump, task.scene_id, task.camera, task.frame_id)
-    grasps, warnings = read_dump_file(path, frame.object_ids, task.on_invalid)
+    grasps, warnings = read_dump_file(path, frame.object_ids, task.on_invalid, max_grasps=task.config.max_grasps)
     for w in warnings:
         log.warning(w)
     scene = SceneModel.from_frame(frame, root, voxel_size=task.config.voxel_size,
