@@ -144,7 +144,7 @@ def test_synthesize_writes_objects_json(fixtures_dir, tmp_path):
     doc = json.loads((out / "models" / "objects.json").read_text())
     validate(doc, load_schema("objects.schema.json"), "objects.json")
     rows = {o["file"]: o for o in doc["objects"]}
-    assert doc["format_version"] == 1 and [o["id"] for o in doc["objects"]] == [0, 1, 2, 3]
+    assert doc["format_version"] == 2 and doc["refused"] == [] and [o["id"] for o in doc["objects"]] == [0, 1, 2, 3]
     assert rows["block_mm.stl"]["scale"] == 0.001 and rows["tube.stl"]["repaired"].startswith("filled")
     assert rows["tube.stl"]["watertight"] is False and rows["seam_box.obj"]["watertight"] is True
     np.testing.assert_allclose(rows["two_boxes.ply"]["volume"], 2 * 0.06 * 0.04 * 0.04 - 0.03 ** 3, rtol=1e-6)
@@ -171,3 +171,141 @@ def test_cli_check_and_units(fixtures_dir, tmp_path, capsys):
     assert "block_mm.stl" in text and "refused" in text and "50 m" not in text and "5e+03 cm" in text
     assert main(["synth", str(tmp_path / "x"), "--objects", str(fixtures_dir), "--units", "m", "--scale", "2"]) != 0
     assert "not both" in capsys.readouterr().err
+
+
+def t_junction_box(ext=(0.06, 0.05, 0.04)) -> trimesh.Trimesh:
+    """A watertight box as many STL exports write it: one edge split by a vertex on one side only, the
+    T-junction closed by a zero-area face (dropping that face would open the surface)."""
+    b = trimesh.creation.box(ext)
+    v, f = b.vertices.copy(), b.faces.copy()
+    edges = {}
+    for fi, tri in enumerate(f):
+        for k in range(3):
+            edges.setdefault(tuple(sorted((tri[k], tri[(k + 1) % 3]))), []).append(fi)
+    (a, c), (f1, _) = next((e, o) for e, o in edges.items() if len(o) == 2)
+    m = len(v)
+    v = np.vstack([v, (v[a] + v[c]) / 2])
+    t = list(f[f1])
+    i = next(x for x in t if x not in (a, c))
+    if t[(t.index(a) + 1) % 3] == c:
+        new = [[a, m, i], [m, c, i], [a, c, m]]
+    else:
+        new = [[c, m, i], [m, a, i], [c, a, m]]
+    return trimesh.Trimesh(v, np.vstack([np.delete(f, f1, axis=0), new]), process=False)
+
+
+def test_watertight_stl_with_zero_area_faces_kept_watertight(tmp_path):
+    d = tmp_path / "m"
+    d.mkdir()
+    t_junction_box().export(d / "tjunction.stl")
+    raw = load_mesh(d / "tjunction.stl", process=False)
+    merged = raw.copy()
+    merged.merge_vertices()
+    assert merged.is_watertight and (~merged.nondegenerate_faces()).sum() == 1  # the fixture as intended
+    (o,) = ingest_objects(d)
+    assert o.watertight and o.repaired is None  # as given: not opened by the clean-up, nothing to repair
+    assert o.mesh.is_watertight and o.mesh.is_winding_consistent
+    np.testing.assert_allclose(o.mesh.volume, 0.06 * 0.05 * 0.04, rtol=1e-6)  # STL: float32
+
+
+def test_skip_refused_goes_on_and_records(fixtures_dir, tmp_path, capsys):
+    from gtg_data.cli.main import main
+
+    (fixtures_dir / "broken.stl").write_text("solid broken\nendsolid broken\n")
+    out = tmp_path / "strict"
+    with pytest.raises(ObjectsError, match="broken.stl"):  # strict by default
+        synthesize(out, num_scenes=1, frames=1, cameras=("kinect",), objects_dir=fixtures_dir, noise=False)
+    assert not out.exists()
+    out = tmp_path / "root"
+    assert main(["synth", str(out), "--objects", str(fixtures_dir), "--skip-refused", "--scenes", "1", "--frames",
+                 "1", "--cameras", "kinect", "--no-noise"]) == 0
+    text = capsys.readouterr().out
+    assert "4 accepted" in text and "1 refused and left out (broken.stl" in text
+    doc = json.loads((out / "models" / "objects.json").read_text())
+    validate(doc, load_schema("objects.schema.json"), "objects.json")
+    assert [o["file"] for o in doc["objects"]] == ["block_mm.stl", "seam_box.obj", "tube.stl", "two_boxes.ply"]
+    assert [r["file"] for r in doc["refused"]] == ["broken.stl"] and "holds no" in doc["refused"][0]["reason"]
+    only_bad = tmp_path / "bad"
+    only_bad.mkdir()
+    (only_bad / "broken.stl").write_text("solid broken\nendsolid broken\n")
+    with pytest.raises(ObjectsError, match="no usable object"):
+        ingest_objects(only_bad, ObjectsConfig(skip_refused=True))
+
+
+def test_graspable_size_warnings_name_the_fix(tmp_path):
+    d = tmp_path / "m"
+    d.mkdir()
+    trimesh.creation.box((2, 2, 0.2)).export(d / "plate.stl")  # 2 x 2 x 0.2 cm as cm: small, 2 mm thick
+    trimesh.creation.box((0.3, 0.25, 0.2)).export(d / "crate.stl")  # 20 cm at its thinnest: wider than the jaws
+    trimesh.creation.box((0.05, 0.04, 0.03)).export(d / "block.stl")
+    tray = trimesh.boolean.difference([trimesh.creation.box((0.12, 0.1, 0.04)),
+                                       trimesh.creation.box((0.116, 0.096, 0.04)).apply_translation((0, 0, 0.002))],
+                                      engine="manifold")
+    tray.export(d / "tray.stl")  # a 2 mm-walled tray of a plausible size: only the walls are odd
+    trimesh.creation.box((12, 8, 6)).export(d / "small_mm.stl")
+    (d / "objects.toml").write_text('[[object]]\nfile = "small_mm.stl"\nunits = "mm"\n')
+    objs = {o.file: o for o in ingest_objects(d)}
+    assert objs["block.stl"].warnings == []
+    (w,) = objs["plate.stl"].warnings
+    assert "2 x 2 x 0.2 cm" in w and "finger height" in w and "2 mm thick" in w and "scale = " in w
+    np.testing.assert_allclose(objs["plate.stl"].wall, 0.002, rtol=0.05)
+    (w,) = objs["crate.stl"].warnings
+    assert "wider than the evaluator gripper opens (10 cm)" in w and "scale = 0.26 for it in objects.toml" in w
+    (w,) = objs["small_mm.stl"].warnings  # units = "mm" in objects.toml for a file in cm: 1.2 cm
+    assert "1.2 x 0.8 x 0.6 cm" in w and "as cm it would be 12 x 8 x 6 cm: --units cm, or units = \"cm\"" in w
+    (w,) = objs["tray.stl"].warnings
+    assert "2 mm thick" in w and "finger" not in w and "opens" not in w and "meant to be thin" in w
+    np.testing.assert_allclose(objs["tray.stl"].wall, 0.002, rtol=0.1)
+
+
+def test_nan_vertex_named(tmp_path):
+    d = tmp_path / "m"
+    d.mkdir()
+    tet = trimesh.creation.box((0.05, 0.05, 0.05))
+    v = tet.vertices.copy()
+    v[3] = np.nan
+    (d / "nan.obj").write_text("\n".join(f"v {a} {b} {c}" for a, b, c in v) + "\n"
+                               + "\n".join(f"f {a + 1} {b + 1} {c + 1}" for a, b, c in tet.faces) + "\n")
+    with pytest.raises(ObjectsError) as err:
+        ingest_objects(d)
+    msg = str(err.value)
+    assert "nan.obj" in msg and "NaN" in msg and "vertex 3" in msg and "holes" not in msg
+
+
+def test_symlinks_outside_and_dangling_refused(fixtures_dir, tmp_path, capsys):
+    from gtg_data.cli.main import main
+
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    trimesh.creation.box((0.05, 0.04, 0.03)).export(outside / "far.stl")
+    (fixtures_dir / "far_link.stl").symlink_to(outside / "far.stl")
+    (fixtures_dir / "dangling.stl").symlink_to(tmp_path / "nothing.stl")
+    (fixtures_dir / "inside_link.stl").symlink_to(fixtures_dir / "block_mm.stl")  # inside: fine
+    _, problems, rows = inspect_objects(fixtures_dir)
+    status = {r[0]: (r[1], r[2]) for r in rows}
+    assert status["inside_link.stl"][0] == "accepted"
+    assert status["far_link.stl"][0] == "refused" and "outside the objects folder" in status["far_link.stl"][1]
+    assert "--follow-links" in status["far_link.stl"][1]
+    assert status["dangling.stl"][0] == "refused" and "dangling" in status["dangling.stl"][1]
+    assert len(problems) == 2
+    assert main(["synth", str(tmp_path / "x"), "--objects", str(fixtures_dir), "--check"]) == 1
+    text = capsys.readouterr().out
+    assert "dangling.stl" in text and "far_link.stl" in text and "2 refused" in text
+    _, problems, rows = inspect_objects(fixtures_dir, ObjectsConfig(follow_links=True))
+    assert [r[0] for r in rows if r[1] == "refused"] == ["dangling.stl"]
+
+
+def test_messages_printed_once(fixtures_dir, tmp_path, capsys, caplog):
+    from gtg_data.cli.main import main
+
+    trimesh.creation.box((2, 2, 0.2)).export(fixtures_dir / "plate.stl")
+    assert main(["synth", str(tmp_path / "x"), "--objects", str(fixtures_dir), "--check"]) == 0
+    cap = capsys.readouterr()
+    assert (cap.out + cap.err + caplog.text).count("filled 2 planar hole") == 1
+    assert (cap.out + cap.err + caplog.text).count("odd size for grasping") == 1
+    caplog.clear()
+    assert main(["synth", str(tmp_path / "r"), "--objects", str(fixtures_dir), "--scenes", "1", "--frames", "1",
+                 "--cameras", "kinect", "--no-noise"]) == 0
+    cap = capsys.readouterr()
+    assert (cap.out + cap.err + caplog.text).count("filled 2 planar hole") == 1
+    assert (cap.out + cap.err + caplog.text).count("odd size for grasping") == 1

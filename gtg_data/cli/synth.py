@@ -36,6 +36,11 @@ def register(subparsers) -> None:
                    help="file units -> metres factor for every --objects mesh (instead of --units)")
     p.add_argument("--no-repair", action="store_true",
                    help="refuse open or multi-body --objects meshes instead of repairing them")
+    p.add_argument("--skip-refused", action="store_true",
+                   help="go on with the usable --objects meshes; the refused ones are listed with their reasons "
+                        "(summary and models/objects.json). Default: any refused file stops the run")
+    p.add_argument("--follow-links", action="store_true",
+                   help="accept symbolic links in the --objects folder that point outside it (refused otherwise)")
     p.add_argument("--check", action="store_true",
                    help="only check the --objects folder: one line per file (accepted / repaired / refused and "
                         "why); writes nothing; exit status 1 when a file is refused")
@@ -75,9 +80,12 @@ def run(args: argparse.Namespace) -> int:
     cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
     if args.scale is not None and args.units != "auto":
         raise ValueError("give --units or --scale, not both (--scale is the file units -> metres factor)")
-    if args.objects is None and (args.scale is not None or args.units != "auto" or args.no_repair):
-        raise ValueError("--units, --scale and --no-repair apply to --objects meshes only")
-    objects_config = ObjectsConfig(units=args.units, scale=args.scale, repair=not args.no_repair)
+    if args.objects is None and (args.scale is not None or args.units != "auto" or args.no_repair
+                                 or args.skip_refused or args.follow_links):
+        raise ValueError("--units, --scale, --no-repair, --skip-refused and --follow-links apply to --objects "
+                         "meshes only")
+    objects_config = ObjectsConfig(units=args.units, scale=args.scale, repair=not args.no_repair,
+                                   skip_refused=args.skip_refused, follow_links=args.follow_links)
     if args.check:
         if not args.objects:
             raise ValueError("--check needs --objects DIR")
@@ -100,14 +108,14 @@ def run(args: argparse.Namespace) -> int:
 
         from gtg_data.synth.objects import OBJECTS_JSON
 
-        doc = json.loads((Path(args.out) / "models" / OBJECTS_JSON).read_text())["objects"]
+        path = Path(args.out) / "models" / OBJECTS_JSON
+        full = json.loads(path.read_text())
+        doc, refused = full["objects"], full.get("refused", [])
         rep = [o for o in doc if o["repaired"]]
-        print(f"objects: {len(doc)} accepted ({len(doc) - len(rep)} as given, {len(rep)} repaired), "
-              f"recorded in {Path(args.out) / 'models' / OBJECTS_JSON}")
+        print(f"objects: {len(doc)} accepted ({len(doc) - len(rep)} as given, {len(rep)} repaired)"
+              + (f", {len(refused)} refused and left out ({', '.join(r['file'] for r in refused)}; reasons above)"
+                 if refused else "") + f", recorded in {path}")
         for o in rep:
             print(f"  repaired {o['file']}: {o['repaired']}")
-        for o in doc:
-            for w in o["warnings"]:
-                print(f"  warning {o['file']}: {w}")
     print(f"wrote scenes {ids[0]}..{ids[-1]} ({len(cameras)} camera(s) x {args.frames} frame(s)) to {args.out}")
     return 0

@@ -19,7 +19,7 @@ from gtg_data.synth.cameras import frame_indices, rs_wrt_kn, trajectory
 from gtg_data.synth.config import SensorConfig, SynthConfig
 from gtg_data.synth.objects import (
     ObjectsConfig,
-    ingest_objects,
+    load_objects,
     objects_document,
     summary,
     write_objects_json,
@@ -43,14 +43,15 @@ _CAMERA_STREAM = {"kinect": 1, "realsense": 2}
 
 class Catalogue:
     """Object models by id: procedural ones built on first use, or user objects (objects_dir), all validated
-    up front by gtg_data.synth.objects.ingest_objects and densified on first use; cached."""
+    up front by gtg_data.synth.objects.load_objects and densified on first use; cached."""
 
     def __init__(self, config: SynthConfig, seed: int, objects_dir: str | Path | None = None,
                  objects_config: ObjectsConfig | None = None):
         self.config = config
         self.seed = seed
         self.objects_dir = objects_dir
-        self.objects = ingest_objects(objects_dir, objects_config) if objects_dir is not None else None
+        self.objects, self.refused = (load_objects(objects_dir, objects_config) if objects_dir is not None
+                                      else (None, []))
         self.size = len(self.objects) if self.objects is not None else config.num_models
         self._cache: dict[int, tuple[str, object, CollisionModel]] = {}
 
@@ -105,11 +106,11 @@ def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0,
     if catalogue.objects is not None:
         from gtg_data.synth.objects import check_objects_json
 
-        check_objects_json(out_root / "models", objects_document(catalogue.objects, objects_dir))
-        log.info("objects: %s", summary(catalogue.objects))
+        check_objects_json(out_root / "models", objects_document(catalogue.objects, objects_dir, catalogue.refused))
+        log.debug("objects: %s", summary(catalogue.objects, catalogue.refused))
     scenes_dir.mkdir(parents=True, exist_ok=True)
     if catalogue.objects is not None:
-        write_objects_json(out_root / "models", catalogue.objects, objects_dir)
+        write_objects_json(out_root / "models", catalogue.objects, objects_dir, catalogue.refused)
     for sid in progress(ids, total=len(ids), desc="synth scenes", unit="scene"):
         write_scene(out_root, sid, catalogue, frames, cams, noise, seed, config)
         _write_marker(out_root, [sid], seed)

@@ -1,9 +1,14 @@
 """User object meshes for `synth --objects DIR`: validate the whole folder, fix units, repair what is sound.
 
-Every file is checked before anything is written, and every problem is reported at once (ObjectsError).
+Every file is checked before anything is written, and every problem is reported at once (ObjectsError);
+with skip_refused the usable objects go on and the refused files are recorded with their reasons.
 Per file:
+0. The entry itself: a symbolic link must point to a file inside the folder (follow_links allows others);
+   a dangling link is refused. Every vertex coordinate must be finite (a NaN vertex is named).
 1. Geometry only: vertices are merged by position, so UV and normal seams of textured exports do not
-   count as open edges; degenerate and duplicate faces are dropped.
+   count as open edges; degenerate (zero-area) and duplicate faces are dropped only where that does not
+   open the surface: a mesh is never made worse than it came (a zero-area face that closes a T-junction
+   stays), and it is judged and repaired as merged.
 2. Units: metres = file units x scale, the scale from objects.toml, else --scale, else --units
    (m, cm, mm; `auto` picks the unit that gives a tabletop size and warns when more than one does).
    A largest extent outside min_extent..max_extent (1-40 cm) is refused with the size and the fix.
@@ -13,6 +18,9 @@ Per file:
    - several closed bodies in one file (unions of overlapping convex pieces): merged by a boolean union
      (manifold3d); bodies that stay apart after the union are refused.
 4. The result must be a watertight, consistently wound solid of positive volume.
+5. Graspable for the evaluator's gripper (warnings, not refusals): its smallest extent fits the jaws'
+   opening, its largest is not below twice the fingers' height, its walls are not thinner than
+   min_wall; each warning says which --units or objects.toml value would fix it.
 `objects.json` (schemas/objects.schema.json) records what was done to each object.
 """
 
@@ -35,7 +43,7 @@ UNIT_FACTORS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 UNITS = ("auto", *UNIT_FACTORS)
 OBJECTS_TOML = "objects.toml"
 OBJECTS_JSON = "objects.json"
-OBJECTS_FORMAT_VERSION = 1
+OBJECTS_FORMAT_VERSION = 2  # 2: "refused" (files left out with --skip-refused)
 _TOML_KEYS = {"file", "scale", "name", "units"}
 
 
@@ -51,6 +59,12 @@ class ObjectsConfig:
     max_fill_fraction: float = 0.35  # filled hole area / mesh surface above which a fill is refused
     hole_planarity: float = 0.02  # max distance of a hole's vertices from its plane / the hole's diameter
     touch_tolerance: float = 0.0005  # pieces of one file closer than this (m) touch (convex decompositions)
+    skip_refused: bool = False  # go on with the usable objects; refused files are recorded in objects.json
+    follow_links: bool = False  # accept symbolic links to files outside the folder
+    # graspable ranges for the evaluator's gripper (warnings): None takes them from the gripper / labels
+    grasp_opening: float | None = None  # widest jaw opening (None: LabelConfig.max_width, 0.1 m)
+    finger_height: float | None = None  # fingers' height (None: the evaluator gripper's inner z span, 0.02 m)
+    min_wall: float = 0.005  # thinner walls (m) are blurred by depth noise (mm) and the SDF, unlike GraspNet's
 
     def __post_init__(self):
         if self.units not in UNITS:
@@ -59,6 +73,24 @@ class ObjectsConfig:
             raise ValueError(f"scale must be a positive number, got {self.scale}")
         if not 0 < self.min_extent < self.max_extent:
             raise ValueError(f"need 0 < min_extent < max_extent, got {self.min_extent}, {self.max_extent}")
+        for k in ("grasp_opening", "finger_height", "min_wall"):
+            v = getattr(self, k)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"ObjectsConfig.{k} must be a positive number, got {v}")
+
+    def graspable_ranges(self) -> tuple[float, float, float]:
+        """(jaw opening, finger height, min wall thickness) in metres, the evaluator's where not set."""
+        opening, height = self.grasp_opening, self.finger_height
+        if opening is None:
+            from gtg_data.labels.config import LabelConfig
+
+            opening = float(LabelConfig().max_width or 0.1)
+        if height is None:
+            from gtg_data.labels.gripper import load_gripper
+
+            b = load_gripper("evaluator").inner.bounds([opening], [0.02], [0.02])[0]
+            height = float(b[5] - b[4])
+        return opening, height, float(self.min_wall)
 
 
 @dataclass
@@ -84,6 +116,7 @@ class UserObject:
     repaired: str | None  # what repair made it a closed solid, None if nothing was needed
     source_faces: int
     warnings: list[str] = field(default_factory=list)
+    wall: float | None = None  # median wall thickness (m), rays from the surface inwards
 
     def record(self, obj_id: int) -> dict:
         """Its objects.json entry."""
@@ -91,12 +124,32 @@ class UserObject:
         return {"id": int(obj_id), "name": self.name, "file": self.file, "scale": float(self.scale),
                 "units": self.units, "watertight": bool(self.watertight), "repaired": self.repaired,
                 "extents": [round(float(x), 6) for x in m.extents], "volume": float(m.volume),
-                "faces": int(len(m.faces)), "source_faces": int(self.source_faces), "warnings": list(self.warnings)}
+                "faces": int(len(m.faces)), "source_faces": int(self.source_faces), "warnings": list(self.warnings),
+                "wall": None if self.wall is None else round(float(self.wall), 6)}
 
 
 def list_mesh_files(folder: Path) -> list[Path]:
-    """Mesh files of the folder in sorted name order (other files, e.g. textures, are ignored)."""
-    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    """Mesh entries of the folder in sorted name order: files and symbolic links (dangling ones too, so that
+    they are reported) with a mesh suffix; other files, e.g. textures, are ignored."""
+    return sorted(p for p in Path(folder).iterdir()
+                  if p.suffix.lower() in MESH_SUFFIXES and (p.is_symlink() or p.is_file()))
+
+
+def link_problem(path: Path, folder: Path, config: ObjectsConfig) -> str | None:
+    """Why a mesh entry that is a symbolic link is refused (dangling, or pointing outside the folder without
+    follow_links), else None."""
+    if not path.is_symlink():
+        return None
+    target = path.readlink()
+    resolved = path.resolve()
+    if not resolved.exists():
+        return f"dangling symbolic link (to {target}, which does not exist)"
+    if not resolved.is_file():
+        return f"symbolic link to {target}, which is not a file"
+    if not config.follow_links and not resolved.is_relative_to(Path(folder).resolve()):
+        return (f"symbolic link to {resolved}, outside the objects folder; copy the file into the folder, or "
+                "allow links out of it (--follow-links)")
+    return None
 
 
 def read_objects_toml(folder: Path, files: list[Path]) -> tuple[dict[str, ObjectSpec], list[str]]:
@@ -149,13 +202,33 @@ def read_objects_toml(folder: Path, files: list[Path]) -> tuple[dict[str, Object
     return specs, problems
 
 
+def _bad_edges(m: trimesh.Trimesh) -> int:
+    """Edges not shared by exactly two faces (open or non-manifold)."""
+    if len(m.faces) == 0:
+        return 0
+    counts = np.unique(trimesh.grouping.hashable_rows(m.edges_sorted), return_counts=True)[1]
+    return int((counts != 2).sum())
+
+
 def _clean(vertices, faces) -> trimesh.Trimesh:
-    """Triangle geometry with vertices merged by position (UV and normal seams ignored), degenerate and
-    duplicate faces dropped."""
+    """Triangle geometry with vertices merged by position (UV and normal seams ignored); degenerate
+    (zero-area) and duplicate faces dropped, each step only where it does not add open or non-manifold
+    edges. A zero-area face can close a T-junction (a vertex lying on a neighbour's edge), as in many STL
+    exports: dropping it would open a watertight mesh."""
     m = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False)
     m.merge_vertices(merge_tex=True, merge_norm=True)
-    m.update_faces(m.nondegenerate_faces())
-    m.update_faces(m.unique_faces())
+    for keep in (m.nondegenerate_faces, m.unique_faces):
+        mask = keep()
+        if isinstance(mask, np.ndarray) and mask.dtype != bool:
+            full = np.zeros(len(m.faces), bool)
+            full[mask] = True
+            mask = full
+        if mask.all() or not mask.any():
+            continue
+        trial = m.copy()
+        trial.update_faces(mask)
+        if _bad_edges(trial) <= _bad_edges(m):
+            m = trial
     m.remove_unreferenced_vertices()
     return m
 
@@ -171,8 +244,15 @@ def _geometry(path: Path) -> tuple[trimesh.Trimesh, list[trimesh.Trimesh], int]:
     if len(raw.faces) == 0:
         raise GraspNetFormatError(path, "file holds no triangles")
     faces = np.asarray(raw.faces)
+    v = np.asarray(raw.vertices, np.float64)
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        kinds = [k for k, hit in (("NaN", np.isnan(v[bad]).any()), ("infinite", np.isinf(v[bad]).any())) if hit]
+        first = ", ".join(str(i) for i in np.flatnonzero(bad)[:5]) + (" ..." if bad.sum() > 5 else "")
+        raise GraspNetFormatError(path, f"{int(bad.sum())} vertex(es) with {' or '.join(kinds)} coordinates "
+                                        f"(vertex {first}, counting from 0): fix or remove them in the file")
     m = _clean(raw.vertices, faces)
-    if len(m.faces) == 0:
+    if len(m.faces) == 0 or float(m.area) <= 0:
         raise GraspNetFormatError(path, "every triangle is degenerate")
     comps = trimesh.graph.connected_component_labels(raw.edges_sorted, node_count=len(raw.vertices))
     face_comp = comps[faces[:, 0]]
@@ -205,19 +285,79 @@ def choose_scale(extent: float, spec: ObjectSpec, config: ObjectsConfig) -> tupl
     fits = [u for u, f in UNIT_FACTORS.items() if config.min_extent <= extent * f <= config.max_extent]
     if not fits:
         return 1.0, "m (auto: no unit fits)", []
-    if len(fits) == 1:
-        u = fits[0]
-        size = extent * UNIT_FACTORS[u]
-        near = size < 2 * config.min_extent or size > 0.75 * config.max_extent
-        return UNIT_FACTORS[u], f"{u} (auto)", [
-            f"units guessed from the size alone: largest extent {size * 100:.3g} cm as {u}, near the plausible "
-            f"limits; set --units or a scale in {OBJECTS_TOML} if that is wrong"] if near else []
+    if len(fits) == 1:  # an odd size for the gripper is warned by graspable_warnings
+        return UNIT_FACTORS[fits[0]], f"{fits[0]} (auto)", []
     # several units give a tabletop size: the one nearest (in log size) to 8 cm, with a warning
     u = min(fits, key=lambda k: abs(np.log(extent * UNIT_FACTORS[k] / 0.08)))
     alts = ", ".join(f"{extent * UNIT_FACTORS[k] * 100:.3g} cm as {k}" for k in fits if k != u)
     return UNIT_FACTORS[u], f"{u} (auto)", [
         f"units ambiguous: largest extent {extent:.4g} file units is {extent * UNIT_FACTORS[u] * 100:.3g} cm as {u} "
         f"(chosen) or {alts}; set --units or a scale in {OBJECTS_TOML}"]
+
+
+def wall_thickness(mesh: trimesh.Trimesh, samples: int = 400) -> float | None:
+    """Median wall thickness (m) of a closed mesh: rays from seeded surface samples inwards (against the
+    outward face normal) to the opposite surface (Open3D ray casting). None when no ray finds one."""
+    import open3d as o3d
+
+    pts, fidx = trimesh.sample.sample_surface(mesh, samples, seed=0)
+    n = mesh.face_normals[fidx]
+    eps = 1e-7 * max(float(mesh.extents.max()), 1e-9)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    rays = np.hstack([pts - eps * n, -n]).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+    t = t[np.isfinite(t)]
+    return float(np.median(t)) + eps if len(t) else None
+
+
+def _fix_hint(lo: float, hi: float, scale: float, extents_m: np.ndarray) -> str:
+    """Which --units / objects.toml value brings the scale into [lo, hi] (the scales that make it graspable)."""
+    if lo > hi:
+        return "no scale fits the gripper in every direction (its proportions): check the file"
+
+    def dims(s):
+        return " x ".join(f"{x * s / scale * 100:.3g}" for x in extents_m) + " cm"
+
+    units = [u for u, f in UNIT_FACTORS.items() if lo <= f <= hi and f != scale]
+    if units:
+        u = units[0]
+        return f"as {u} it would be {dims(UNIT_FACTORS[u])}: --units {u}, or units = \"{u}\" for it in {OBJECTS_TOML}"
+    if lo <= scale <= hi:  # only the walls or the proportions are odd at this size
+        return "no other units fit better; check the model"
+    target = float(f"{np.sqrt(lo * hi):.2g}")
+    return f"scale = {target:g} for it in {OBJECTS_TOML} would make it {dims(target)}"
+
+
+def graspable_warnings(mesh: trimesh.Trimesh, scale: float, how: str, wall: float | None,
+                       config: ObjectsConfig) -> list[str]:
+    """Warnings for a size the evaluator's gripper cannot grasp well (mesh in metres, after `scale`): the
+    smallest extent wider than the jaws open, the largest below twice the fingers' height, walls thinner
+    than min_wall. Each says which --units or objects.toml value would make it graspable."""
+    opening, height, min_wall = config.graspable_ranges()
+    ext = np.sort(np.asarray(mesh.extents, np.float64))
+    dims = " x ".join(f"{x * 100:.3g}" for x in mesh.extents) + " cm"
+    problems = []
+    if ext[0] > opening:
+        problems.append(f"its smallest extent {ext[0] * 100:.3g} cm is wider than the evaluator gripper opens "
+                        f"({opening * 100:.3g} cm): no grasp closes on it")
+    if ext[2] < 2 * height:
+        problems.append(f"its largest extent {ext[2] * 100:.3g} cm is under twice the evaluator gripper's finger "
+                        f"height ({2 * height * 100:.3g} cm): few grasps fit it")
+    if wall is not None and wall < min_wall:
+        problems.append(f"its walls are about {wall * 1000:.2g} mm thick, thinner than {min_wall * 1000:g} mm: "
+                        "depth noise and the SDF blur them")
+    if not problems:
+        return []
+    # the file-unit -> metre factors that would pass every check (all sizes scale with it)
+    f = 1.0 / scale
+    lo = max(2 * height / ext[2], (min_wall / wall) if wall else 0.0, config.min_extent / ext[2]) / f
+    hi = min(opening / ext[0], config.max_extent / ext[2]) / f
+    hint = _fix_hint(lo, hi, scale, np.asarray(mesh.extents, np.float64))
+    if len(problems) == 1 and wall is not None and wall < min_wall:
+        hint += " (if the walls are meant to be thin, e.g. a cup, ignore this)"
+    return [f"odd size for grasping ({dims}, units {how}): " + "; ".join(problems) + "; " + hint]
 
 
 def _boundary_loops(mesh: trimesh.Trimesh) -> list[np.ndarray] | str:
@@ -396,8 +536,10 @@ def load_object(path: Path, spec: ObjectSpec, config: ObjectsConfig) -> UserObje
         mesh.invert()
     if not (mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0):
         raise GraspNetFormatError(path, "mesh is not a consistently wound closed solid after repair")
+    wall = wall_thickness(mesh)
+    warnings = warnings + graspable_warnings(mesh, scale, how, wall, config)
     return UserObject(spec.name, path.name, mesh, scale, how, watertight, "; ".join(repairs) or None,
-                      source_faces, warnings)
+                      source_faces, warnings, wall)
 
 
 def inspect_objects(folder, config: ObjectsConfig | None = None):
@@ -416,6 +558,9 @@ def inspect_objects(folder, config: ObjectsConfig | None = None):
     for path in files:
         spec = specs.get(path.name, ObjectSpec(path.name, path.stem))
         try:
+            why = link_problem(path, folder, config)
+            if why:
+                raise GraspNetFormatError(path, why)
             o = load_object(path, spec, config)
         except GraspNetFormatError as exc:
             problems.append(f"{path.name}: {exc.problem}")
@@ -435,40 +580,59 @@ def inspect_objects(folder, config: ObjectsConfig | None = None):
     return objects, problems, rows
 
 
-def ingest_objects(folder, config: ObjectsConfig | None = None) -> list[UserObject]:
-    """Validate every mesh of `folder` (ids 0..M-1 in sorted name order); ObjectsError listing every problem
-    at once. Warnings (ambiguous units) and repairs are logged."""
+def load_objects(folder, config: ObjectsConfig | None = None) -> tuple[list[UserObject], list[dict]]:
+    """(usable objects, refused files [{"file", "reason"}]) of `folder`, ids 0..M-1 in sorted name order.
+    ObjectsError listing every problem at once, unless config.skip_refused: then refused files are left
+    out (problems that are not one file's, e.g. in objects.toml or clashing names, still raise, as does a
+    folder with no usable object). Warnings are logged once; repairs at debug level (the CLI prints them)."""
+    config = config or ObjectsConfig()
     objects, problems, rows = inspect_objects(folder, config)
-    if problems:
+    refused = [{"file": name, "reason": detail} for name, status, detail in rows if status == "refused"]
+    file_problems = {f"{r['file']}: {r['reason']}" for r in refused}
+    other = [p for p in problems if p not in file_problems]
+    if problems and (not config.skip_refused or other or not objects):
+        if config.skip_refused and not objects and not other:
+            problems = problems + ["no usable object is left (--skip-refused needs at least one)"]
         raise ObjectsError(folder, len(rows), problems)
     for o in objects:
         for w in o.warnings:
             log.warning("%s: %s", o.file, w)
         if o.repaired:
-            log.info("%s: repaired: %s", o.file, o.repaired)
-    return objects
+            log.debug("%s: repaired: %s", o.file, o.repaired)
+    for r in refused:
+        log.warning("%s: refused and left out (--skip-refused): %s", r["file"], r["reason"])
+    return objects, refused
 
 
-def summary(objects: list[UserObject]) -> str:
-    """One line: how many accepted as given, repaired (and how)."""
+def ingest_objects(folder, config: ObjectsConfig | None = None) -> list[UserObject]:
+    """Validate every mesh of `folder` (ids 0..M-1 in sorted name order); ObjectsError listing every problem
+    at once (see load_objects, which also returns the files skip_refused left out)."""
+    return load_objects(folder, config)[0]
+
+
+def summary(objects: list[UserObject], refused: list[dict] = ()) -> str:
+    """One line: how many accepted as given, repaired (and how), refused and left out."""
     rep = [o for o in objects if o.repaired]
     s = f"{len(objects)} object(s): {len(objects) - len(rep)} accepted as given, {len(rep)} repaired"
     if rep:
         s += " (" + "; ".join(f"{o.file}: {o.repaired}" for o in rep) + ")"
+    if refused:
+        s += f"; {len(refused)} refused and left out (" + ", ".join(r["file"] for r in refused) + ")"
     return s
 
 
-def objects_document(objects: list[UserObject], folder) -> dict:
+def objects_document(objects: list[UserObject], folder, refused: list[dict] = ()) -> dict:
     return {"format_version": OBJECTS_FORMAT_VERSION, "source_folder": Path(folder).name,
-            "objects": [o.record(i) for i, o in enumerate(objects)]}
+            "objects": [o.record(i) for i, o in enumerate(objects)],
+            "refused": [{"file": r["file"], "reason": r["reason"]} for r in refused]}
 
 
-def write_objects_json(models_dir: Path, objects: list[UserObject], folder) -> Path:
+def write_objects_json(models_dir: Path, objects: list[UserObject], folder, refused: list[dict] = ()) -> Path:
     """models/objects.json (atomic). An existing one must describe the same files and scales (the ids of
     the models already written depend on it)."""
     models_dir = Path(models_dir)
     path = models_dir / OBJECTS_JSON
-    doc = objects_document(objects, folder)
+    doc = objects_document(objects, folder, refused)
     check_objects_json(models_dir, doc)
     models_dir.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
