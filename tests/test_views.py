@@ -139,6 +139,42 @@ def test_where_refuses_anything_else(expr, problem):
         evaluate_where(expr, cols)
 
 
+def test_where_bounds_nesting_and_every_value_it_builds():
+    from gtg_data.views.where import MAX_DEPTH, MAX_LENGTH
+
+    cols = {"cls": np.array([0, 1]), "part_name": np.array(["palm", ""], dtype=object)}
+    refused = {
+        "not " * 5000 + "cls == 1": f"too long: at most {MAX_LENGTH:,} characters",  # a RecursionError in ast before
+        "not " * 400 + "cls == 1": f"nests 404 levels deep; at most {MAX_DEPTH}",
+        "-" * 1500 + "cls == 1": "levels deep",
+        "(" * 300 + "cls" + ")" * 300 + " == 1": "too many nested parentheses",
+        "part_name == 'palm' * 1000": "arithmetic takes numbers and numeric columns, not the str 'palm'",
+        "part_name * 1000 == 'palm'": "not a object column",
+        "cls in [0] * 1000": "not the list",
+        "cls == 'a' + 'b'": "not the str",
+        "cls == 1 / 0": "ZeroDivisionError",
+        "cls == 9" + "9" * 400 + " * cls": "cannot be evaluated",
+    }
+    for expr, problem in refused.items():
+        with pytest.raises(WhereError, match=re.escape(problem)):
+            evaluate_where(expr, cols)
+    deep = "not " * 40 + "cls == 1"  # within the limits: still evaluated
+    assert evaluate_where(deep, cols).tolist() == [False, True]
+    assert evaluate_where("cls * 2.5 + (cls - 1) * 3 >= 0", cols).tolist() == [False, True]
+
+
+def test_view_with_a_hostile_where_is_a_one_line_error(tiny, tmp_path, capsys):
+    from gtg_data.cli.main import main
+
+    _, store_path, _, _, _ = tiny
+    for expr in ("not " * 5000 + "cls == 1", "not " * 400 + "cls == 1", "part_name == 'palm' * 1000"):
+        out = tmp_path / "v.mcap"
+        assert main(["view", str(store_path), "--unit", UNIT, "--where", expr, "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("gtg-data view: invalid argument: --where") and "\n" not in err and len(err) < 300
+        assert not out.exists()
+
+
 def test_select_rows_where_sample_top():
     from gtg_data.views.unit import select_rows
 

@@ -4,7 +4,9 @@ The text is parsed with Python's `ast` (mode "eval") and only a whitelist of nod
 column names, numbers, strings, booleans, lists/tuples of constants, comparisons (== != < <= > >= in,
 not in, chained), `and` / `or` / `not` (and `&` `|` `~`), unary minus, + - * / and abs(). Nothing is
 ever passed to eval(); anything else (attributes, calls other than abs, subscripts, lambdas...) is
-refused with a one-line error naming the offending piece.
+refused with a one-line error naming the offending piece. Every value the grammar can build is bounded:
+the text is at most MAX_LENGTH characters and nests at most MAX_DEPTH levels, and arithmetic takes only
+numbers and numeric columns (so no `'palm' * 1000000000` or `[0] * 10**9` is ever built).
 
     cls == 0 and part == 'palm'        score > 0.5        object_id in [3, 7]        not empty
 """
@@ -20,6 +22,8 @@ _CMP = {ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast.Lt
         ast.Gt: operator.gt, ast.GtE: operator.ge}
 _ARITH = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv}
 _BITS = {ast.BitAnd: np.logical_and, ast.BitOr: np.logical_or}
+MAX_LENGTH = 2000  # characters of an expression [design choice: a filter is a line, not a program]
+MAX_DEPTH = 50  # nesting levels of its syntax tree (e.g. `not not ... x`, parentheses, a + b + ... terms)
 
 
 class WhereError(ValueError):
@@ -27,7 +31,8 @@ class WhereError(ValueError):
 
     def __init__(self, expr: str, problem: str):
         self.expr, self.problem = expr, problem
-        super().__init__(f"--where {expr!r}: {problem}")
+        shown = expr if len(expr) <= 80 else f"{expr[:60]}... ({len(expr):,} characters)"
+        super().__init__(f"--where {shown!r}: {problem}")
 
     def __reduce__(self):
         return (type(self), (self.expr, self.problem))
@@ -35,10 +40,18 @@ class WhereError(ValueError):
 
 def parse_where(expr: str) -> ast.Expression:
     """The checked syntax tree of expr (WhereError if it is not in the grammar)."""
+    text = str(expr).strip()
+    if len(text) > MAX_LENGTH:
+        raise WhereError(text, f"too long: at most {MAX_LENGTH:,} characters are accepted")
     try:
-        tree = ast.parse(str(expr).strip(), mode="eval")
+        tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
         raise WhereError(expr, f"not a valid expression ({exc.msg})") from None
+    except (RecursionError, MemoryError):
+        raise WhereError(expr, f"nests too deeply to parse; at most {MAX_DEPTH} levels are accepted") from None
+    depth = _depth(tree)
+    if depth > MAX_DEPTH:
+        raise WhereError(expr, f"nests {depth} levels deep; at most {MAX_DEPTH} are accepted")
     for node in ast.walk(tree):
         ok = isinstance(node, (ast.Expression, ast.BoolOp, ast.And, ast.Or, ast.UnaryOp, ast.Not, ast.USub,
                                ast.UAdd, ast.Invert, ast.Compare, ast.Name, ast.Load, ast.Constant, ast.List,
@@ -51,6 +64,23 @@ def parse_where(expr: str) -> ast.Expression:
             raise WhereError(expr, f"{type(node).__name__} is not allowed (use column names, numbers, strings, "
                                    "comparisons, in [...], and/or/not, + - * / and abs())")
     return tree
+
+
+def _depth(tree: ast.AST) -> int:
+    """Nesting depth of a syntax tree, without recursion."""
+    deepest, stack = 0, [(tree, 1)]
+    while stack:
+        node, d = stack.pop()
+        deepest = max(deepest, d)
+        stack.extend((c, d + 1) for c in ast.iter_child_nodes(node))
+    return deepest
+
+
+def _numeric(v) -> bool:
+    """A number (bool included) or a numeric/bool array: what arithmetic may take."""
+    if isinstance(v, np.ndarray):
+        return v.dtype.kind in "biuf"
+    return isinstance(v, (bool, int, float, np.number, np.bool_))
 
 
 def column_names(expr: str) -> set[str]:
@@ -93,6 +123,10 @@ def evaluate_where(expr: str, columns: dict[str, np.ndarray], length: int | None
             a, b = ev(node.left), ev(node.right)
             if type(node.op) in _BITS:
                 return _BITS[type(node.op)](a, b)
+            for v in (a, b):
+                if not _numeric(v):
+                    what = f"a {v.dtype} column" if isinstance(v, np.ndarray) else f"the {type(v).__name__} {v!r:.40}"
+                    raise WhereError(expr, f"arithmetic takes numbers and numeric columns, not {what}")
             return _ARITH[type(node.op)](a, b)
         if isinstance(node, ast.BoolOp):
             vals = [np.asarray(ev(v), bool) for v in node.values]
@@ -123,8 +157,8 @@ def evaluate_where(expr: str, columns: dict[str, np.ndarray], length: int | None
         mask = ev(tree)
     except WhereError:
         raise
-    except (TypeError, ValueError) as exc:
-        raise WhereError(expr, f"cannot be evaluated ({exc})") from None
+    except (TypeError, ValueError, ArithmeticError) as exc:  # ArithmeticError: 1/0, an int too large for numpy
+        raise WhereError(expr, f"cannot be evaluated ({type(exc).__name__}: {exc})") from None
     mask = np.asarray(mask)
     if mask.dtype != bool:
         raise WhereError(expr, f"does not give a true/false value per row (got {mask.dtype})")
