@@ -1,7 +1,9 @@
 """Candidate graphs (paper subsec:m2): gripper-frame crop -> inside/outside -> FPS 70+70 -> kNN 5 -> CSRGraphs.
 
-build_graphs is the batched implementation used by the pipeline; build_graph_single is the plain
-per-candidate reference it is tested (and benchmarked) against.
+build_graphs is the batched implementation used by the pipeline: its crop, FPS and kNN are compiled
+kernels (graphs/kernels.py). build_graphs(..., compiled=False) runs the same batched algorithm in NumPy
+(the kernels' reference), and build_graph_single is the plain per-candidate reference both are tested (and
+benchmarked) against; all three give bit-identical graphs.
 """
 
 from __future__ import annotations
@@ -12,7 +14,14 @@ import numpy as np
 
 from gtg_data.graphs.config import GraphConfig
 from gtg_data.graphs.csr import REGION_INSIDE, REGION_OUTSIDE, CSRGraphs
-from gtg_data.graphs.regions import PointIndex, classify_points, crop_regions, region_boxes, to_gripper_frame
+from gtg_data.graphs.regions import (
+    PointIndex,
+    classify_points,
+    crop_regions,
+    crop_regions_reference,
+    region_boxes,
+    to_gripper_frame,
+)
 from gtg_data.graphs.sampling import fps_planes, knn_planes, pad_planes, sq_dist, take_planes
 from gtg_data.grasp import GraspArray
 
@@ -90,13 +99,15 @@ def _assemble(planes: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: in
     return CSRGraphs(node_xyz, node_region, nbr[valid].astype(np.uint8), ptr, n_in.astype(np.int16))
 
 
-def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig()) -> CSRGraphs:
+def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig(), *,
+                 compiled: bool = True) -> CSRGraphs:
     """One graph per candidate grasp from a camera-frame scene cloud (P, 3), batched over candidates.
 
     Graph i belongs to grasps[i]; its nodes are gripper-frame points (q = R^T (p - t)): up to
     config.max_inside FPS-sampled inside points, then up to config.max_outside outside points, with a
     kNN (k = config.k) graph over their union. A candidate with no points in either region gets a
-    graph with zero nodes (kept, so rows stay aligned with the candidates).
+    graph with zero nodes (kept, so rows stay aligned with the candidates). `compiled=False` runs the
+    NumPy implementation of the same steps (slower; identical graphs).
     """
     pts, grasps = _check_inputs(points, grasps)
     n = len(grasps)
@@ -107,17 +118,32 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
     index = PointIndex(pts, config.crop_cell, config.crop_slots)
     size = min(config.crop_chunk, -(-n // config.threads))  # at least one chunk per thread
     chunks = [grasps[a:a + size] for a in range(0, n, size)]
+    build = _build_chunk if compiled else _build_chunk_numpy
     if config.threads == 1 or len(chunks) == 1:
-        parts = [_build_chunk(index, chunk, config) for chunk in chunks]
-    else:  # numpy releases the GIL in its loops; the Open3D search is serialised by the index's lock
+        parts = [build(index, chunk, config) for chunk in chunks]
+    else:  # the kernels and numpy release the GIL; the Open3D search is serialised by the index's lock
         with ThreadPoolExecutor(config.threads) as pool:
-            parts = list(pool.map(lambda chunk: _build_chunk(index, chunk, config), chunks))
+            parts = list(pool.map(lambda chunk: build(index, chunk, config), chunks))
     return CSRGraphs.concat(parts)
 
 
 def _build_chunk(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> CSRGraphs:
-    """Graphs of one chunk of candidates: crop, FPS of each region, union + kNN."""
+    """Graphs of one chunk of candidates with the compiled kernels: crop, FPS of each region, union + kNN."""
+    from gtg_data.graphs.kernels import assemble_kernel, fps_groups_kernel
+
     crop = crop_regions(index, chunk, config)
+    g = len(chunk)
+    sel_in = fps_groups_kernel(crop.planes, crop.starts, crop.inside, True, config.max_inside,
+                               np.empty((g, config.max_inside), np.int64))
+    sel_out = fps_groups_kernel(crop.planes, crop.starts, crop.inside, False, config.max_outside,
+                                np.empty((g, config.max_outside), np.int64))
+    xyz, region, nbr, ptr, n_in = assemble_kernel(crop.planes, sel_in, sel_out, config.k)
+    return CSRGraphs(xyz, region, nbr, ptr, n_in.astype(np.int16))
+
+
+def _build_chunk_numpy(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> CSRGraphs:
+    """_build_chunk in NumPy (the kernels' reference): padded sub-batches of FPS and kNN."""
+    crop = crop_regions_reference(index, chunk, config)
     g = len(chunk)
     idx_in = np.flatnonzero(crop.inside)
     idx_out = np.flatnonzero(crop.outside)

@@ -91,6 +91,7 @@ class CropResult:
     group: np.ndarray  # (F,) int64 grasp index within the chunk (ascending)
     inside: np.ndarray  # (F,) bool
     outside: np.ndarray  # (F,) bool
+    starts: np.ndarray | None = None  # (G + 1,) int64 first survivor of each grasp (None: not computed)
 
     @property
     def q(self) -> np.ndarray:
@@ -143,7 +144,9 @@ class PointIndex:
         self.slots = slots
         self.rows_flat = rows.reshape(-1)  # (row, slot) -> scene index (P for padding)
         # coordinates of slot j of every row, per axis: crops gather these by row (good locality)
-        self.row_coords = [[np.ascontiguousarray(self.planes[i][rows[:, j]]) for j in range(slots)] for i in range(3)]
+        # (rows, slots, 3) coordinates of every row's points, row-major: what the compiled crop reads
+        self.row_xyz = np.ascontiguousarray(np.stack([self.planes[i][rows] for i in range(3)], axis=-1))
+        self._row_coords = None
         self._radius = None
         self._lock = threading.Lock()  # one search at a time (build_graphs may crop chunks in threads)
         try:
@@ -154,6 +157,14 @@ class PointIndex:
         except (ImportError, OSError, RuntimeError):  # pragma: no cover - open3d is a dependency
             self._o3d = None
             self._tree = cKDTree(self.cell_centres)
+
+    @property
+    def row_coords(self) -> list[list[np.ndarray]]:
+        """Coordinates of slot j of every row, per axis ([axis][slot] -> (rows,)): the NumPy crop's layout."""
+        if self._row_coords is None:
+            self._row_coords = [[np.ascontiguousarray(self.row_xyz[:, j, i]) for j in range(self.slots)]
+                                for i in range(3)]
+        return self._row_coords
 
     @property
     def num_points(self) -> int:
@@ -208,14 +219,8 @@ def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: 
     return np.repeat(group, nrows), ragged_arange(np.take(index.row_start, cell), nrows)
 
 
-def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
-    """Grid-cell prefilter around each grasp's outside box, then vectorised box tests in the gripper frame.
-
-    The prefilter keeps every point of the box (see _candidate_rows) and is tight, so the three
-    gripper-frame coordinates of every candidate are computed on dense (pairs, slots) blocks with the
-    grasp's values broadcast per pair, then one compaction. Survivors are sorted by (grasp, scene
-    index), which makes ties independent of the search.
-    """
+def _crop_setup(index: PointIndex, grasps: GraspArray, config: GraphConfig):
+    """Boxes, float32 rotations and axis offsets of the grasps, and their prefiltered (group, row) pairs."""
     boxes = region_boxes(grasps, config)
     R = grasps.rotations.astype(np.float32)
     t = grasps.translations.astype(np.float32)
@@ -225,6 +230,33 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     R64 = R.astype(np.float64)
     centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R64, centre_local)
     group, row = _candidate_rows(index, R64, centre, half)
+    return boxes, R, c, group, row
+
+
+def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
+    """Grid-cell prefilter around each grasp's outside box, then the gripper-frame box tests (compiled).
+
+    The prefilter keeps every point of the box (see _candidate_rows); the compiled pass computes the three
+    gripper-frame coordinates of each candidate point in gripper_axis's float32 order, keeps those in the
+    outside box and orders each grasp's survivors by scene index, which makes ties independent of the
+    search. Bit-identical to crop_regions_reference.
+    """
+    from gtg_data.graphs.kernels import crop_kernel
+
+    boxes, R, c, group, row = _crop_setup(index, grasps, config)
+    planes, grp, inside, starts = crop_kernel(
+        group, row, index.row_xyz, np.ascontiguousarray(R), np.ascontiguousarray(c), boxes.outer_lo, boxes.outer_hi,
+        boxes.inner_lo, boxes.inner_hi, index.rows_flat, len(grasps))
+    return CropResult(planes, grp, inside, ~inside, starts)
+
+
+def crop_regions_reference(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
+    """crop_regions in NumPy (the reference the compiled crop is tested against): vectorised box tests.
+
+    The gripper-frame coordinates of every candidate are computed on dense (pairs, slots) blocks with the
+    grasp's values broadcast per pair, then one compaction and a sort by (grasp, scene index).
+    """
+    boxes, R, c, group, row = _crop_setup(index, grasps, config)
     # (slots, pairs) blocks: the inner (contiguous) axis runs over pairs, so per-pair grasp values
     # broadcast along rows of full length (a short inner axis would make numpy's loops overhead-bound)
     px, py, pz = (np.stack([np.take(r, row) for r in axis_rows]) for axis_rows in index.row_coords)
