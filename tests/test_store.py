@@ -193,7 +193,7 @@ def test_lock_refusal_and_stale_recovery(tmp_path, caplog):
     worker = StoreWriter(url, run_id="remote")
     with pytest.raises(StoreError, match="not by this run"):
         worker.write_unit((0, "kinect", 0), *random_unit(np.random.default_rng(0), 3))
-    assert break_lock(c.fs).run_id == c.run_id and read_lock(c.fs) is None
+    assert break_lock(c.fs, force=True).run_id == c.run_id and read_lock(c.fs) is None  # its holder is alive
 
 
 def test_not_a_store_and_version_errors(tmp_path):
@@ -274,6 +274,7 @@ def test_extra_provenance_columns(tmp_path):
 def test_writer_pickles_for_dask_tasks(tmp_path):
     url = tmp_path / "s"
     w = StoreWriter(url, run_id="run1")
+    w.acquire_lock(heartbeat=False)  # a task writes for the driver's run while that run holds the lock
     w2 = pickle.loads(pickle.dumps(w))
     assert w2.url == w.url and w2.run_id == "run1"
     data = random_unit(np.random.default_rng(2), 4)

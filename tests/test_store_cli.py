@@ -38,7 +38,9 @@ def test_info_recomputes_outdated_stats_and_breaks_lock(tmp_path, capsys):
     w.acquire_lock(heartbeat=False)
     assert main(["info", url]) == 0
     assert "stats computed now" in capsys.readouterr().out
-    assert main(["info", url, "--break-lock"]) == 0
+    assert main(["info", url, "--break-lock"]) == 2  # its holder (this process) is alive: refused
+    assert "refusing to break the lock of a live writer" in capsys.readouterr().err and read_lock(w.fs) is not None
+    assert main(["info", url, "--break-lock", "--force"]) == 0
     assert "removed the lock of run" in capsys.readouterr().out
     assert read_lock(w.fs) is None
 

@@ -27,14 +27,18 @@ def register(subparsers) -> None:
                    help="measure the size on disk by listing every file (slow on object stores); default: the "
                         "unit data sizes recorded at commit")
     p.add_argument("--break-lock", action="store_true",
-                   help="remove lock.json (only when its writer is known to be dead, e.g. on another host)")
+                   help="remove lock.json of a dead writer; refused while its holder may be alive (this host: its "
+                        "process exists; another host: a heartbeat fresher than the stale limit) unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="with --break-lock: remove the lock even of a holder that looks alive (its run then stops "
+                        "before its next commit)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     store = Store(args.store)
     if args.break_lock:
-        held = break_lock(store.fs)
+        held = break_lock(store.fs, force=args.force)
         print(f"removed the lock of {held.describe()}" if held else "no lock to remove")
     stats, from_file = current_stats(store)
     if args.histogram:

@@ -241,6 +241,7 @@ def _execute(client, writer, todo, job: UnitJob, token: str, retries: int, show_
                     log.error("could not record the failure of %s in the manifest: %s", unit.key, rec_exc)
             bar.update(1)
             fut.release()
+            writer.check_lock()  # lock removed or taken: stop here (the tasks left commit nothing either)
     finally:
         bar.close()
     return reports, failures

@@ -59,6 +59,19 @@ def read_lock(fs: StoreFS) -> LockInfo | None:
         return LockInfo("?", -1, "unreadable-lock", 0.0, 0.0)
 
 
+def holder_alive(lock: LockInfo, stale_after_s: float = STALE_AFTER_S) -> tuple[bool, str]:
+    """Whether the lock's writer may still be running: on this host its process exists (whatever the heartbeat
+    says: a busy writer may beat late); on another host its heartbeat is fresh (no older than stale_after_s)."""
+    age = time.time() - lock.heartbeat
+    if lock.host == socket.gethostname() and lock.pid > 0:
+        if pid_alive(lock.pid):
+            return True, f"process {lock.pid} on this host is running"
+        return False, f"process {lock.pid} on this host is gone"
+    if age <= stale_after_s:
+        return True, f"its heartbeat is {age:.0f} s old (fresh: <= {stale_after_s:.0f} s)"
+    return False, f"no heartbeat for {age:.0f} s (> {stale_after_s:.0f} s)"
+
+
 def is_stale(lock: LockInfo, stale_after_s: float) -> tuple[bool, str]:
     """Stale when its process is gone (same host) or its heartbeat is older than stale_after_s."""
     if lock.host == socket.gethostname() and lock.pid > 0 and not pid_alive(lock.pid):
@@ -81,12 +94,14 @@ class StoreLock:
         self.info: LockInfo | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.lost: str | None = None  # why this run no longer holds the lock (set by a heartbeat or a check)
 
     def _payload(self) -> bytes:
         return json.dumps(asdict(self.info), indent=2).encode()
 
     def acquire(self, heartbeat: bool = True) -> LockInfo:
         now = time.time()
+        self.lost = None
         self.info = LockInfo(socket.gethostname(), os.getpid(), self.run_id, now, now)
         for _ in range(3):
             if self.fs.create_exclusive(LOCK_FILE, self._payload()):
@@ -119,16 +134,28 @@ class StoreLock:
         while not self._stop.wait(self.heartbeat_s):
             try:
                 self.heartbeat()
-            except Exception as exc:  # a failed heartbeat must not kill the run; staleness will tell
+            except StoreError as exc:  # the lock is gone or taken: this run commits nothing more
+                log.error("%s; this run stops before its next commit", exc)
+                return
+            except Exception as exc:  # a failed heartbeat (I/O) must not kill the run; staleness will tell
                 log.warning("lock heartbeat on %s failed: %s", self.fs.url, exc)
 
     def heartbeat(self) -> None:
         """Refresh the heartbeat; StoreError if another run has taken the lock."""
-        held = read_lock(self.fs)
-        if held is None or held.run_id != self.run_id:
-            raise StoreError(f"lost the lock of {self.fs.url}: now held by {held.describe() if held else 'nobody'}")
+        self.check()
         self.info.heartbeat = time.time()
         self.fs.write_bytes(LOCK_FILE, self._payload())
+
+    def check(self) -> None:
+        """StoreError when this run no longer holds lock.json (removed, or taken by another run); once lost, the
+        lock stays lost for this run (a writer must not resume beside whoever broke it)."""
+        if self.lost is None:
+            held = read_lock(self.fs)
+            if held is None or held.run_id != self.run_id:
+                self.lost = (f"lost the lock of {self.fs.url}: now held by "
+                             f"{held.describe() if held else 'nobody (lock.json was removed)'}")
+        if self.lost is not None:
+            raise StoreError(self.lost)
 
     def release(self) -> None:
         self._stop.set()
@@ -141,9 +168,18 @@ class StoreLock:
         self.info = None
 
 
-def break_lock(fs: StoreFS) -> LockInfo | None:
-    """Remove lock.json whoever holds it (for a dead writer on another host); returns what was removed."""
+def break_lock(fs: StoreFS, *, force: bool = False, stale_after_s: float = STALE_AFTER_S) -> LockInfo | None:
+    """Remove lock.json of a dead writer; returns what was removed (None: no lock).
+
+    A holder that may be alive (this host: its process exists; another host: a heartbeat no older than
+    stale_after_s) is refused with a StoreError unless `force`: its run would go on writing beside the next
+    one. (A writer that finds its lock broken stops before its next commit.)"""
     held = read_lock(fs)
-    if held is not None:
-        fs.delete(LOCK_FILE)
+    if held is None:
+        return None
+    alive, why = holder_alive(held, stale_after_s)
+    if alive and not force:
+        raise StoreError(f"{fs.url}: refusing to break the lock of a live writer, {held.describe()}: {why}; stop "
+                         "that run first, or pass --force if you know it is dead")
+    fs.delete(LOCK_FILE)
     return held

@@ -106,6 +106,7 @@ class StoreWriter:
         self.url = str(url)
         self.fs = StoreFS(url)
         self.run_id = run_id
+        self._given_run_id = run_id  # a task's writer works for this run; None: lock-less unless acquire_lock
         self._lock = StoreLock(self.fs, run_id, stale_after_s, heartbeat_s)
         self._init_args = dict(stale_after_s=stale_after_s, heartbeat_s=heartbeat_s)
         cfg = {} if pipeline_config is None else (
@@ -192,6 +193,8 @@ class StoreWriter:
 
     def release_lock(self) -> None:
         self._lock.release()
+        self._lock.lost = None
+        self.run_id = self._given_run_id
 
     def heartbeat(self) -> None:
         self._lock.heartbeat()
@@ -203,13 +206,26 @@ class StoreWriter:
     def __exit__(self, *exc) -> None:
         self.release_lock()
 
-    def _check_run(self):
-        self._flush_pending()
+    def check_lock(self) -> None:
+        """StoreError unless this writer's run still holds lock.json (a writer without a run id: no check).
+
+        Called before every commit: a run whose lock was removed (`gtg-data info --break-lock --force`) or
+        taken over by another run commits nothing more."""
         if self.run_id is None:
             return
-        held = read_lock(self.fs)
-        if held is not None and held.run_id != self.run_id:
+        if self._lock.info is not None or self._lock.lost is not None:  # the driver: it acquired the lock itself
+            self._lock.check()
+            return
+        held = read_lock(self.fs)  # a task's writer: the driver's run must still hold it
+        if held is None:
+            raise StoreError(f"store {self.url} is no longer locked by this run {self.run_id} (lock.json was removed): "
+                             "committing nothing more")
+        if held.run_id != self.run_id:
             raise StoreError(f"store {self.url} is now locked by {held.describe()}, not by this run {self.run_id}")
+
+    def _check_run(self):
+        self.check_lock()
+        self._flush_pending()
 
     # ---------------------------------------------------------------- units
     def _unit_group(self, key: str) -> str:
@@ -292,6 +308,7 @@ class StoreWriter:
             stored_bytes=self.fs.size_bytes(self._unit_group(key)),
             files=files,
         )
+        self.check_lock()  # the lock may have gone while the arrays were written
         self.fs.write_json(manifest_path(key), entry)  # the commit
         # the index part follows the commit, so index/ never shows an uncommitted unit; a crash before it
         # leaves the journal marker, and finalize writes the missing part from the arrays
@@ -368,6 +385,7 @@ class StoreWriter:
         if old and old != new:  # the new labels' bytes are on disk now; the old ones go after the commit
             entry["stored_bytes"] = self.fs.size_bytes(self._unit_group(key)) - self.fs.size_bytes(
                 f"{self._unit_group(key)}/labels/{old}")
+        self.check_lock()
         self.fs.write_json(manifest_path(key), entry)  # the commit
         write_index_part(self.fs, key, part)
         if old and old != new:
