@@ -1,8 +1,10 @@
-"""Small rigid-transform and point-cloud helpers used everywhere (pure numpy)."""
+"""Small rigid-transform and point-cloud helpers used everywhere (numpy; one compiled voxel kernel)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from gtg_data.jit import kernel
 
 
 def quat_wxyz_to_matrix(q) -> np.ndarray:
@@ -73,7 +75,30 @@ def voxel_downsample_mean(points: np.ndarray, voxel: float) -> np.ndarray:
     """Open3D's voxel_down_sample semantics: grid anchored at min(points) - voxel/2, one mean point per voxel.
 
     This is what the GraspNet evaluator applies (voxel 0.008) to the model vertices (graspnet.md §c.1).
+    Voxels come out in lexicographic (ix, iy, iz) order, each the mean of its points summed in input
+    order: a compiled hash-grid pass (:func:`_voxel_sums_kernel`), bit for bit
+    :func:`voxel_downsample_mean_reference`.
     """
+    points = np.ascontiguousarray(points, np.float64)
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {points.shape}")
+    voxel = float(voxel)
+    lo, hi = _bounds_kernel(points)  # (NaN propagates as in numpy's min/max)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all() and np.isfinite(voxel) and voxel > 0):
+        return voxel_downsample_mean_reference(points, voxel)  # NaN/inf rows or a bad size: numpy's own semantics
+    origin = lo - voxel * 0.5
+    dims = np.floor((hi - origin) / voxel) + 1
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) >= 2.0**62:  # astronomically large extent
+        return voxel_downsample_mean_reference(points, voxel)
+    keys, sums, counts = _voxel_sums_kernel(points, origin, voxel, dims.astype(np.int64))
+    order = np.argsort(keys)  # the linear key sorts as (ix, iy, iz) lexicographically; keys are unique
+    return sums[order] / counts[order, None]
+
+
+def voxel_downsample_mean_reference(points: np.ndarray, voxel: float) -> np.ndarray:
+    """NumPy reference of :func:`voxel_downsample_mean` (row-wise ``np.unique`` and ``np.add.at``)."""
     points = np.asarray(points, np.float64)
     if len(points) == 0:
         return points.reshape(0, 3)
@@ -84,6 +109,76 @@ def voxel_downsample_mean(points: np.ndarray, voxel: float) -> np.ndarray:
     sums = np.zeros((len(counts), 3))
     np.add.at(sums, inverse, points)
     return sums / counts[:, None]
+
+
+@kernel
+def _bounds_kernel(points):
+    """Per-axis min and max of (N, 3) points in one pass (any NaN makes that axis NaN)."""
+    lo = points[0].copy()
+    hi = points[0].copy()
+    for i in range(1, points.shape[0]):
+        for a in range(3):
+            v = points[i, a]
+            if v < lo[a] or v != v:
+                lo[a] = v if v == v else np.nan
+            if v > hi[a] or v != v:
+                hi[a] = v if v == v else np.nan
+    for a in range(3):
+        if np.isnan(lo[a]) or np.isnan(hi[a]):
+            lo[a] = np.nan
+            hi[a] = np.nan
+    return lo, hi
+
+
+@kernel
+def _voxel_sums_kernel(points, origin, voxel, dims):
+    """Per-voxel sums and counts through an open-addressing hash of the key (ix * dy + iy) * dz + iz.
+
+    Returns (keys, sums, counts) of the voxels in first-appearance order; each voxel's sum runs over its
+    points in input order, as ``np.add.at`` does. Buffers are allocated empty and written on first use
+    (no page is touched for voxels that do not exist).
+    """
+    n = points.shape[0]
+    bits = 1
+    while (1 << bits) < 2 * n:
+        bits += 1
+    shift = np.uint64(64 - bits)
+    mask = (np.int64(1) << bits) - 1
+    table = np.full(mask + 1, -1, np.int32)  # slot -> voxel id
+    keys = np.empty(n, np.int64)  # voxel id -> key
+    sums = np.empty((n, 3))
+    counts = np.empty(n, np.int64)
+    nv = 0
+    last_key = np.int64(-1)
+    v = 0
+    for i in range(n):
+        ix = np.int64(np.floor((points[i, 0] - origin[0]) / voxel))
+        iy = np.int64(np.floor((points[i, 1] - origin[1]) / voxel))
+        iz = np.int64(np.floor((points[i, 2] - origin[2]) / voxel))
+        key = (ix * dims[1] + iy) * dims[2] + iz
+        if key != last_key:  # neighbouring pixels mostly share a voxel: probe only on a change
+            h = np.int64((np.uint64(key) * np.uint64(11400714819323198485)) >> shift)  # Fibonacci hashing
+            while True:
+                v = table[h]
+                if v < 0:
+                    v = nv
+                    table[h] = v
+                    keys[v] = key
+                    sums[v, 0] = 0.0
+                    sums[v, 1] = 0.0
+                    sums[v, 2] = 0.0
+                    counts[v] = 0
+                    nv += 1
+                    break
+                if keys[v] == key:
+                    break
+                h = (h + 1) & mask
+            last_key = key
+        sums[v, 0] += points[i, 0]
+        sums[v, 1] += points[i, 1]
+        sums[v, 2] += points[i, 2]
+        counts[v] += 1
+    return keys[:nv], sums[:nv], counts[:nv]
 
 
 def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None):

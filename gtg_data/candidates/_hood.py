@@ -43,6 +43,9 @@ class CellGrid:
         self.count = np.diff(np.r_[first, len(key)])
         bmin = np.minimum.reduceat(self.points, first, axis=0)
         bmax = np.maximum.reduceat(self.points, first, axis=0)
+        # float64 boxes (centre, half extent) for the compiled search's own conservative cell tests
+        self.box_c64 = np.ascontiguousarray((bmin + bmax) / 2)
+        self.box_h64 = np.ascontiguousarray((bmax - bmin) / 2)
         # float32 copies for the dense box tests (coordinates relative to the cloud's corner keep them small)
         self.lo = lo
         self.margin = max(_BOX_MARGIN, 1e-6 * float(np.max(points.max(axis=0) - lo)))

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtg_data.candidates.normals import radius_normals
 from gtg_data.geometry import backproject
 
 log = logging.getLogger(__name__)
@@ -170,18 +171,29 @@ def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, min_
     """Unit normals from the covariance of all points within `radius` (PCL NormalEstimation), n.(p-cam) < 0.
 
     Returns (normals (N,3), ok (N,) bool); ok is False where fewer than `min_neighbors` points lie within
-    the radius (the plane fit is undefined there).
+    the radius (the plane fit is undefined there). The unoriented normals are Open3D's radius estimate,
+    computed by the compiled hash-grid pass of :mod:`gtg_data.candidates.normals`.
     """
-    import open3d as o3d
+    raw, counts = radius_normals(points, radius)
+    return orient_normals(raw, counts >= min_neighbors, points, camera)
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamRadius(radius))
-    normals = np.asarray(pcd.normals).copy()
+
+def estimate_normals_open3d(points: np.ndarray, radius: float, camera: np.ndarray, min_neighbors: int = 3):
+    """Reference of :func:`estimate_normals`: Open3D's estimate and a cKDTree k-th neighbour test."""
     from scipy.spatial import cKDTree
+
+    from gtg_data.candidates.normals import open3d_normals
 
     # >= min_neighbors points (itself included) within the radius <=> the min_neighbors-th NN is inside it
     kth, _ = cKDTree(points).query(points, k=[min_neighbors])
-    ok = (kth[:, 0] <= radius) & np.isfinite(normals).all(axis=1)
+    return orient_normals(open3d_normals(points, radius), kth[:, 0] <= radius, points, camera)
+
+
+def orient_normals(normals: np.ndarray, ok: np.ndarray, points: np.ndarray, camera: np.ndarray):
+    """Normalise the rows flagged `ok` (clearing it where a normal is degenerate) and turn every normal
+    towards the camera; returns (normals, ok)."""
+    normals = np.array(normals, np.float64)
+    ok = ok & np.isfinite(normals).all(axis=1)
     norm = np.linalg.norm(normals, axis=1)
     ok &= norm > 0.5
     normals[ok] /= norm[ok, None]

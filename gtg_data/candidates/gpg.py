@@ -3,10 +3,11 @@
 Per sample: Darboux frame from the normals within 1 cm (§3), K orientations about the curvature axis
 (§4), the finger-placement search with the middle free placement pushed forward in 5 mm steps
 (§5), rejection when the closing region is empty, antipodal flags (§6), and the GraspNet 17-column
-pose (§9). All samples of a chunk and all orientations are processed together: the cropped
-neighbourhoods come from a cell grid with conservative box tests (_hood.CellGrid, no KD-tree lists)
-as one sample-major array, and every test is a vectorised (orientation, point) operation followed by
-a segment reduction per (orientation, sample).
+pose (§9). The hand search runs as a compiled kernel, parallel over samples
+(candidates/hand_search.py); its NumPy reference, `_search_chunk`, processes a chunk of samples and all
+orientations together: the cropped neighbourhoods come from a cell grid with conservative box tests
+(_hood.CellGrid, no KD-tree lists) as one sample-major array, and every test is a vectorised
+(orientation, point) operation followed by a segment reduction per (orientation, sample).
 
 GraspNet translation convention: t = top - graspnet_depth * approach, where `top` is the fingertip
 centre on the mid-plane between the fingers (gpg.md §9). With depth = hd - 0.02 = 0.04 the GraspNet
@@ -24,6 +25,7 @@ from scipy.spatial import cKDTree
 from gtg_data.candidates._hood import CellGrid
 from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
 from gtg_data.candidates.cloud import PreparedCloud
+from gtg_data.candidates.hand_search import search_hands
 from gtg_data.grasp import GraspArray
 
 log = logging.getLogger(__name__)
@@ -65,7 +67,7 @@ class GPGConfig:
     sample_on: str = "cloud"
     object_min_height: float = 0.01  # "objects": min height above the table plane (m)
     border_margin_px: int = 15  # "objects": min distance inside the workspace mask (pixels; depth frames only)
-    chunk_samples: int = 128  # samples batched together (memory/speed trade-off only)
+    chunk_samples: int = 128  # samples per chunk of the numpy reference search (memory/speed only)
     hood_cell: float = 0.02  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
 
     def __post_init__(self):
@@ -246,7 +248,8 @@ def hand_frames(normal, binormal, axis, angles, paired: bool = False) -> np.ndar
 
 
 def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config: GPGConfig):
-    """Hand search for one chunk of samples and all orientations. Returns a dict of (K, S) arrays.
+    """NumPy reference of the hand search (the compiled :func:`~gtg_data.candidates.hand_search.search_hands`
+    must equal it): one chunk of samples and all orientations. Returns a dict of (K, S) arrays.
 
     Stage 0 crops every sample's neighbourhood to the slab |q_z| < hh (CellGrid.crop) and projects the
     points on the sample frame once: (d.n, d.b) give every orientation's coordinates by a 2-D rotation.
@@ -399,6 +402,15 @@ def _search_chunk(grid: CellGrid, samples, normal, binormal, axis, n_all, config
     return res
 
 
+def search_hands_reference(grid: CellGrid, samples, normal, binormal, axis, n_all, config: GPGConfig) -> dict:
+    """NumPy reference of :func:`~gtg_data.candidates.hand_search.search_hands`: `_search_chunk` over
+    chunks of `config.chunk_samples` samples, concatenated into (K, S) arrays."""
+    cs = int(config.chunk_samples)
+    parts = [_search_chunk(grid, samples[a:a + cs], normal[a:a + cs], binormal[a:a + cs], axis[a:a + cs],
+                           n_all[a:a + cs], config) for a in range(0, len(samples), cs)]
+    return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
+
+
 def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
                  source: int = SOURCE_RAW, sample_indices: np.ndarray | None = None) -> CandidateSet:
     """GPG candidates on a prepared cloud, in GraspNet form (score 0, object id -1) with provenance.
@@ -437,17 +449,11 @@ def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
         n_all = tree.query_ball_point(cloud.points[samples], config.hand_radius, return_length=True)
     else:
         n_all = np.zeros(len(samples), np.int64)
-    parts = []
-    cs = int(config.chunk_samples)
-    for a in range(0, len(samples), cs):
-        sl = slice(a, a + cs)
-        r = _search_chunk(grid, samples[sl], normal[sl], binormal[sl], axis[sl], n_all[sl], config)
-        # (K, S) -> (S, K) so the output is sample-major
-        r = {k: np.asarray(v).T for k, v in r.items()}
-        s_i, k_i = np.nonzero(r["valid"])
-        H = hand_frames(normal[sl][s_i], binormal[sl][s_i], axis[sl][s_i], config.angles[k_i], paired=True)
-        parts.append(dict(sample=samples[sl][s_i], k=k_i, H=H, **{k: v[s_i, k_i] for k, v in r.items()}))
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    r = search_hands(grid, samples, normal, binormal, axis, n_all, config)
+    r = {k: np.asarray(v).T for k, v in r.items()}  # (K, S) -> (S, K) so the output is sample-major
+    s_i, k_i = np.nonzero(r["valid"])
+    H = hand_frames(normal[s_i], binormal[s_i], axis[s_i], config.angles[k_i], paired=True)
+    cat = dict(sample=samples[s_i], k=k_i, H=H, **{k: v[s_i, k_i] for k, v in r.items()})
     if len(cat["sample"]) == 0:
         log.info("generate_gpg: no feasible candidate among %d samples", len(samples))
         return CandidateSet.empty(extra)

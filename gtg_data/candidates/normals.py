@@ -1,0 +1,383 @@
+"""Radius-PCA surface normals of a cloud (compiled), equal bit for bit to Open3D's ``estimate_normals``.
+
+GPG estimates one normal per point from the covariance of every point within ``radius`` (3 cm) of it
+(gpg.md §2). The compiled pass buckets the cloud in a uniform grid of cells of side ``radius``, so a
+point's neighbours lie in the 27 cells around its own, and then follows Open3D's radius estimation
+(``KDTreeSearchParamRadius``, fast normal computation) step by step, in float64 without fastmath:
+
+- the neighbours are the points with squared distance ``((dx^2 + dy^2) + dz^2) < radius^2`` (strict,
+  as nanoflann's radius search), the point itself included, in increasing distance (ties: in the grid's order);
+- fewer than 3 neighbours give the identity covariance, otherwise the covariance is the
+  ``E[p p^T] - E[p] E[p]^T`` of the running sums (x, y, z, xx, xy, xz, yy, yz, zz) in that order;
+- the normal is the eigenvector of the smallest eigenvalue by the closed-form symmetric 3x3 solver
+  (D. Eberly, "A Robust Eigensolver for 3x3 Symmetric Matrices", geometrictools.com), which Open3D
+  uses for ``fast_normal_computation``; a zero covariance gives (0, 0, 1) like a zero normal there.
+
+Only the order of two distinct neighbours at exactly the same float64 distance is the KD-tree's own
+(nanoflann sorts by distance alone); the pass flags such points and takes their neighbour order from
+Open3D's KD-tree (``KDTreeFlann.search_radius_vector_3d``, the search ``estimate_normals`` runs), or,
+when they are very many (noise-free renders of planes), uses Open3D's whole-cloud estimate. The normals
+are therefore Open3D's bit for bit; :func:`open3d_normals` is the reference the tests compare with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gtg_data.jit import kernel, parallel_kernel, prange
+
+_TWO_THIRDS_PI = 2.09439510239319549
+# Points whose neighbours include two distinct points at exactly the same distance take their order from
+# Open3D's KD-tree, one query each, up to this many (or this fraction of the cloud); beyond, Open3D's
+# whole-cloud estimate is used.
+TIE_LIST_MAX = 2000
+TIE_LIST_FRACTION = 0.02
+
+
+def open3d_normals(points: np.ndarray, radius: float) -> np.ndarray:
+    """Reference: Open3D's radius normals (unoriented, as ``PointCloud.estimate_normals`` leaves them)."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamRadius(radius))
+    return np.asarray(pcd.normals).copy()
+
+
+def radius_normals(points: np.ndarray, radius: float, min_neighbors: int = 3):
+    """Unoriented radius-PCA normals (N, 3) and the neighbour counts within ``radius`` (N,).
+
+    ``counts[i]`` is the number of points p (itself included) with ``sqrt(|p - p_i|^2) <= radius``, the
+    test a KD-tree's k-th-neighbour distance makes (used to drop points with too few neighbours).
+    """
+    pts = np.ascontiguousarray(points, np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    radius = float(radius)
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"normal radius must be > 0, got {radius}")
+    if len(pts) == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    if not np.isfinite(pts).all():
+        raise ValueError("radius_normals: points must be finite")
+    order, cell_keys, cell_start, ijk, dims = _cell_grid(pts, radius)
+    normals, counts, ties = _normals_kernel(np.ascontiguousarray(pts[order]), order, cell_keys, cell_start,
+                                            np.ascontiguousarray(ijk[order]), dims, radius * radius,
+                                            sqrt_le_bound(radius))
+    tied = np.flatnonzero(ties)
+    if len(tied) == 0:
+        return normals, counts
+    if len(tied) > max(TIE_LIST_MAX, TIE_LIST_FRACTION * len(pts)):
+        # (noise-free renders of planes: distances repeat everywhere) Open3D's own pass is the faster exact one
+        return open3d_normals(pts, radius), counts
+    normals[tied] = _tied_normals(pts, tied, radius)
+    return normals, counts
+
+
+def _tied_normals(pts: np.ndarray, rows: np.ndarray, radius: float) -> np.ndarray:
+    """Normals of `rows` with the neighbour order of Open3D's own KD-tree (ties kept in its order)."""
+    import open3d as o3d
+
+    tree = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)))
+    lists = [np.asarray(tree.search_radius_vector_3d(pts[i], radius)[1], np.int64) for i in rows]
+    ptr = np.zeros(len(rows) + 1, np.int64)
+    np.cumsum([len(x) for x in lists], out=ptr[1:])
+    return _normals_of_lists(pts, np.concatenate(lists), ptr)
+
+
+def sqrt_le_bound(radius: float) -> float:
+    """The largest float64 t with sqrt(t) <= radius (sqrt is correctly rounded, so monotone)."""
+    t = radius * radius
+    while np.sqrt(t) > radius:
+        t = np.nextafter(t, -np.inf)
+    while np.sqrt(np.nextafter(t, np.inf)) <= radius:
+        t = np.nextafter(t, np.inf)
+    return float(t)
+
+
+def _cell_grid(pts: np.ndarray, cell: float):
+    """Points bucketed in cubic cells of side `cell`: sorted order, unique cell keys, CSR starts, cell ijk."""
+    lo = pts.min(axis=0)
+    ijk = np.floor((pts - lo) / cell).astype(np.int64)
+    dims = ijk.max(axis=0) + 3  # one empty layer each side, so a neighbour cell index never wraps
+    ijk += 1
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    first = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+    cell_start = np.r_[first, len(sk)].astype(np.int64)
+    return order.astype(np.int64), sk[first], cell_start, ijk, dims.astype(np.int64)
+
+
+@kernel
+def _eigenvector0(a00, a01, a02, a11, a12, a22, eval0):
+    """Unit eigenvector of eigenvalue eval0 (largest cross product of the rows of A - eval0 I)."""
+    r0x, r0y, r0z = a00 - eval0, a01, a02
+    r1x, r1y, r1z = a01, a11 - eval0, a12
+    r2x, r2y, r2z = a02, a12, a22 - eval0
+    c01x, c01y, c01z = r0y * r1z - r0z * r1y, r0z * r1x - r0x * r1z, r0x * r1y - r0y * r1x
+    c02x, c02y, c02z = r0y * r2z - r0z * r2y, r0z * r2x - r0x * r2z, r0x * r2y - r0y * r2x
+    c12x, c12y, c12z = r1y * r2z - r1z * r2y, r1z * r2x - r1x * r2z, r1x * r2y - r1y * r2x
+    d0 = c01x * c01x + c01y * c01y + c01z * c01z
+    d1 = c02x * c02x + c02y * c02y + c02z * c02z
+    d2 = c12x * c12x + c12y * c12y + c12z * c12z
+    dmax = d0
+    imax = 0
+    if d1 > dmax:
+        dmax = d1
+        imax = 1
+    if d2 > dmax:
+        imax = 2
+    if imax == 0:
+        s = np.sqrt(d0)
+        return c01x / s, c01y / s, c01z / s
+    if imax == 1:
+        s = np.sqrt(d1)
+        return c02x / s, c02y / s, c02z / s
+    s = np.sqrt(d2)
+    return c12x / s, c12y / s, c12z / s
+
+
+@kernel
+def _eigenvector1(a00, a01, a02, a11, a12, a22, e0, e1, e2, eval1):
+    """Unit eigenvector of eval1, orthogonal to the eigenvector (e0, e1, e2), in the plane (U, V) normal to it."""
+    if abs(e0) > abs(e1):
+        inv = 1.0 / np.sqrt(e0 * e0 + e2 * e2)
+        ux, uy, uz = -e2 * inv, 0.0, e0 * inv
+    else:
+        inv = 1.0 / np.sqrt(e1 * e1 + e2 * e2)
+        ux, uy, uz = 0.0, e2 * inv, -e1 * inv
+    vx, vy, vz = e1 * uz - e2 * uy, e2 * ux - e0 * uz, e0 * uy - e1 * ux
+    aux = a00 * ux + a01 * uy + a02 * uz
+    auy = a01 * ux + a11 * uy + a12 * uz
+    auz = a02 * ux + a12 * uy + a22 * uz
+    avx = a00 * vx + a01 * vy + a02 * vz
+    avy = a01 * vx + a11 * vy + a12 * vz
+    avz = a02 * vx + a12 * vy + a22 * vz
+    m00 = ux * aux + uy * auy + uz * auz - eval1
+    m01 = ux * avx + uy * avy + uz * avz
+    m11 = vx * avx + vy * avy + vz * avz - eval1
+    am00, am01, am11 = abs(m00), abs(m01), abs(m11)
+    if am00 >= am11:
+        if max(am00, am01) > 0:
+            if am00 >= am01:
+                m01 /= m00
+                m00 = 1.0 / np.sqrt(1.0 + m01 * m01)
+                m01 *= m00
+            else:
+                m00 /= m01
+                m01 = 1.0 / np.sqrt(1.0 + m00 * m00)
+                m00 *= m01
+            return m01 * ux - m00 * vx, m01 * uy - m00 * vy, m01 * uz - m00 * vz
+        return ux, uy, uz
+    if max(am11, am01) > 0:
+        if am11 >= am01:
+            m01 /= m11
+            m11 = 1.0 / np.sqrt(1.0 + m01 * m01)
+            m01 *= m11
+        else:
+            m11 /= m01
+            m01 = 1.0 / np.sqrt(1.0 + m11 * m11)
+            m11 *= m01
+        return m11 * ux - m01 * vx, m11 * uy - m01 * vy, m11 * uz - m01 * vz
+    return ux, uy, uz
+
+
+@kernel
+def _smallest_eigenvector(c00, c01, c02, c11, c12, c22):
+    """Eigenvector of the smallest eigenvalue of a symmetric 3x3 matrix (closed form, scaled by its max entry)."""
+    mx = max(c00, c01, c02, c11, c12, c22)
+    if mx == 0:
+        return 0.0, 0.0, 0.0
+    a00, a01, a02, a11, a12, a22 = c00 / mx, c01 / mx, c02 / mx, c11 / mx, c12 / mx, c22 / mx
+    norm = a01 * a01 + a02 * a02 + a12 * a12
+    if norm > 0:
+        q = (a00 + a11 + a22) / 3
+        b00, b11, b22 = a00 - q, a11 - q, a22 - q
+        p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + norm * 2) / 6)
+        d00 = b11 * b22 - a12 * a12
+        d01 = a01 * b22 - a12 * a02
+        d02 = a01 * a12 - b11 * a02
+        det = (b00 * d00 - a01 * d01 + a02 * d02) / (p * p * p)
+        half_det = min(max(det * 0.5, -1.0), 1.0)
+        angle = np.arccos(half_det) / 3.0
+        beta2 = np.cos(angle) * 2
+        beta0 = np.cos(angle + _TWO_THIRDS_PI) * 2
+        beta1 = -(beta0 + beta2)
+        ev0, ev1, ev2 = q + p * beta0, q + p * beta1, q + p * beta2
+        if half_det >= 0:
+            x2, y2, z2 = _eigenvector0(a00, a01, a02, a11, a12, a22, ev2)
+            if ev2 < ev0 and ev2 < ev1:
+                return x2, y2, z2
+            x1, y1, z1 = _eigenvector1(a00, a01, a02, a11, a12, a22, x2, y2, z2, ev1)
+            if ev1 < ev0 and ev1 < ev2:
+                return x1, y1, z1
+            return y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2
+        x0, y0, z0 = _eigenvector0(a00, a01, a02, a11, a12, a22, ev0)
+        if ev0 < ev1 and ev0 < ev2:
+            return x0, y0, z0
+        x1, y1, z1 = _eigenvector1(a00, a01, a02, a11, a12, a22, x0, y0, z0, ev1)
+        if ev1 < ev0 and ev1 < ev2:
+            return x1, y1, z1
+        return y0 * z1 - z0 * y1, z0 * x1 - x0 * z1, x0 * y1 - y0 * x1
+    # diagonal matrix: the axis of the smallest diagonal entry (compared after scaling back, as Open3D does)
+    b00, b11, b22 = a00 * mx, a11 * mx, a22 * mx
+    if b00 < b11 and b00 < b22:
+        return 1.0, 0.0, 0.0
+    if b11 < b00 and b11 < b22:
+        return 0.0, 1.0, 0.0
+    return 0.0, 0.0, 1.0
+
+
+@kernel
+def _bucket_order(d2, k, r2, buf_key, buf_out, heads, nxt):
+    """Order of d2[:k] (values in [0, r2)) by increasing value, ties in their given order.
+
+    A bucket sort (k buckets uniform in d2, insertion inside each bucket): linear on average, where a
+    comparison sort of the few hundred neighbours would dominate the normal estimation.
+    """
+    nb = k
+    for b in range(nb):
+        heads[b] = 0
+    for t in range(k):
+        b = np.int64(d2[t] / r2 * nb)
+        if b >= nb:
+            b = nb - 1
+        buf_key[t] = b
+        heads[b] += 1
+    # exclusive prefix sum -> bucket starts
+    acc = 0
+    for b in range(nb):
+        c = heads[b]
+        heads[b] = acc
+        acc += c
+    for t in range(k):
+        b = buf_key[t]
+        nxt[heads[b]] = t
+        heads[b] += 1
+    # heads[b] is now the end of bucket b; stable insertion sort inside each bucket
+    start = 0
+    for b in range(nb):
+        end = heads[b]
+        for u in range(start + 1, end):
+            t = nxt[u]
+            v = d2[t]
+            w = u - 1
+            while w >= start and d2[nxt[w]] > v:
+                nxt[w + 1] = nxt[w]
+                w -= 1
+            nxt[w + 1] = t
+        start = end
+    for u in range(k):
+        buf_out[u] = nxt[u]
+
+
+@kernel
+def _ordered_normal(pts, nb, k):
+    """Open3D's normal of the neighbours pts[nb[:k]] summed in that order (k >= 3)."""
+    sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
+    for u in range(k):
+        t = nb[u]
+        x, y, z = pts[t, 0], pts[t, 1], pts[t, 2]
+        sx += x
+        sy += y
+        sz += z
+        sxx += x * x
+        sxy += x * y
+        sxz += x * z
+        syy += y * y
+        syz += y * z
+        szz += z * z
+    f = float(k)
+    sx /= f
+    sy /= f
+    sz /= f
+    sxx /= f
+    sxy /= f
+    sxz /= f
+    syy /= f
+    syz /= f
+    szz /= f
+    x0, y0, z0 = _smallest_eigenvector(sxx - sx * sx, sxy - sx * sy, sxz - sx * sz,
+                                       syy - sy * sy, syz - sy * sz, szz - sz * sz)
+    if x0 == 0.0 and y0 == 0.0 and z0 == 0.0:
+        return 0.0, 0.0, 1.0
+    return x0, y0, z0
+
+
+@parallel_kernel
+def _normals_of_lists(pts, flat, ptr):
+    """Normals of given ordered neighbour lists (CSR): the exact path for points with distance ties."""
+    n = ptr.shape[0] - 1
+    out = np.empty((n, 3))
+    for i in prange(n):
+        k = ptr[i + 1] - ptr[i]
+        if k < 3:
+            out[i, 0], out[i, 1], out[i, 2] = _smallest_eigenvector(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+        else:
+            out[i, 0], out[i, 1], out[i, 2] = _ordered_normal(pts, flat[ptr[i]:ptr[i + 1]], k)
+    return out
+
+
+@parallel_kernel
+def _normals_kernel(spts, order, cell_keys, cell_start, sijk, dims, r2, le_r2):
+    """One normal per point from its radius neighbours, found in the 27 cells around the point's cell.
+
+    Works on the cloud sorted by cell (`spts`, `sijk`; `order` maps back to input rows), so a point's
+    candidate neighbours are a few contiguous runs of memory. `le_r2` is the largest float64 whose square
+    root is <= radius: ``d2 <= le_r2`` is the test ``sqrt(d2) <= radius``.
+    """
+    n = spts.shape[0]
+    normals = np.empty((n, 3))
+    counts = np.empty(n, np.int64)
+    ties = np.zeros(n, np.bool_)
+    for s in prange(n):
+        qx, qy, qz = spts[s, 0], spts[s, 1], spts[s, 2]
+        ci, cj, ck = sijk[s, 0], sijk[s, 1], sijk[s, 2]
+        starts = np.empty(9, np.int64)
+        ends = np.empty(9, np.int64)
+        m = 0
+        total = 0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                base = ((ci + di) * dims[1] + (cj + dj)) * dims[2] + ck
+                c0 = np.searchsorted(cell_keys, base - 1)
+                c1 = np.searchsorted(cell_keys, base + 2)
+                if c1 > c0:  # cells base-1 .. base+1 are contiguous in the sorted cloud
+                    starts[m] = cell_start[c0]
+                    ends[m] = cell_start[c1]
+                    total += ends[m] - starts[m]
+                    m += 1
+        d2s = np.empty(total)
+        idx = np.empty(total, np.int64)
+        k = 0
+        n_le = 0
+        for b in range(m):
+            for t in range(starts[b], ends[b]):
+                dx = qx - spts[t, 0]
+                dy = qy - spts[t, 1]
+                dz = qz - spts[t, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 <= le_r2:
+                    n_le += 1
+                if d2 < r2:
+                    d2s[k] = d2
+                    idx[k] = t
+                    k += 1
+        row = order[s]
+        counts[row] = n_le
+        if k < 3:  # Open3D: identity covariance
+            normals[row, 0], normals[row, 1], normals[row, 2] = _smallest_eigenvector(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+            continue
+        srt = np.empty(k, np.int64)
+        _bucket_order(d2s, k, r2, np.empty(k, np.int64), srt, np.empty(k, np.int64), np.empty(k, np.int64))
+        nb = np.empty(k, np.int64)
+        tie = False
+        for u in range(k):
+            nb[u] = idx[srt[u]]
+            if u > 0 and d2s[srt[u]] == d2s[srt[u - 1]]:
+                p, q = nb[u], nb[u - 1]
+                if spts[p, 0] != spts[q, 0] or spts[p, 1] != spts[q, 1] or spts[p, 2] != spts[q, 2]:
+                    tie = True  # two distinct points at the same distance: the KD-tree's order decides
+        ties[row] = tie
+        normals[row, 0], normals[row, 1], normals[row, 2] = _ordered_normal(spts, nb, k)
+    return normals, counts, ties
