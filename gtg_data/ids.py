@@ -46,3 +46,19 @@ def parse_ids(value, what: str = "ids") -> tuple[int, ...]:
     if not out:
         raise ValueError(f"{what}: the list is empty")
     return tuple(sorted(out))
+
+
+def format_ids(ids) -> str:
+    """The short form parse_ids reads back: [0, 1, 2, 5, 7, 8] -> "0-2,5,7-8" ("none" when empty)."""
+    vals = sorted({int(i) for i in ids})
+    if not vals:
+        return "none"
+    parts, start, prev = [], vals[0], vals[0]
+    for v in vals[1:] + [None]:
+        if v is not None and v == prev + 1:
+            prev = v
+            continue
+        parts.append(str(start) if start == prev else f"{start}-{prev}")
+        if v is not None:
+            start = prev = v
+    return ",".join(parts)

@@ -169,7 +169,15 @@ def test_simulate_cli_on_a_store(sim_store, tmp_path, capsys):
     lo, hi = b["ci95"]
     assert 0 <= lo <= b["rate"] <= hi <= 1
     assert (out / "calibration.png").stat().st_size > 1000
-    assert "friction" in capsys.readouterr().out
+    # throughput counts each unit's whole wall time (set-up included), not only the seconds inside the trials
+    assert s["unit_seconds"] >= s["trial_seconds"] > 0
+    assert s["trials_per_second_per_worker"] == pytest.approx(s["trials"] / s["unit_seconds"])
+    assert s["trials_per_second_per_worker"] <= s["physics_trials_per_second"]
+    assert s["trials_per_second"] == pytest.approx(s["trials"] / s["wall_seconds"])
+    cap = capsys.readouterr()
+    assert "simulate: unit 1/1" in cap.err and f"trials={s['trials']}" in cap.err  # a progress line off a TTY
+    assert "FC agreement =" in cap.out and "-0.5 =" in cap.out  # the table's columns are explained
+    assert f"{s['trials_per_second_per_worker']:.2f} trials/s per worker" in cap.out
 
 
 def test_wilson_interval_values():

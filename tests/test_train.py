@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import re
+import warnings
 
 import numpy as np
 import pytest
@@ -109,20 +111,39 @@ def test_training_reduces_validation_error(tmp_path):
     assert float(rows[-1]["train_mse"]) < float(rows[0]["train_mse"])
 
 
-def test_train_cli_on_zarr_store(tmp_path, capsys):
+def test_train_cli_on_zarr_store(tmp_path, capsys, caplog):
     from gtg_data.cli.main import main
     from gtg_data.testing.graphs import write_random_store
 
     write_random_store(tmp_path / "s.zarr", units=3, per_unit=150, seed=3)
     argv = ["train", str(tmp_path / "s.zarr"), "--out", str(tmp_path / "run"), "--epochs", "1", "--ensemble", "2",
-            "--hidden", "16", "--batch-size", "64", "--num-collision", "80", "--num-low-quality", "80",
+            "--hidden", "16", "--batch-size", "64", "--num-collision", "80", "--num-low-quality", "500",
             "--device", "cpu"]
-    assert main(argv) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert len(out["members"]) == 2 and out["device"] == "cpu"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(argv) == 0
+    cap = capsys.readouterr()
+    # progress off a terminal: one line per member and epoch on stderr, with the losses
+    assert re.search(r"member 0: epoch 1/1  train_mse=\d+\.\d+ val_mse=\d+\.\d+", cap.err)
+    assert "member 1: epoch 1/1" in cap.err
+    # the store has fewer negatives than the epoch sets ask: said once for the run, not per member and set
+    assert not [w for w in caught if "fewer than" in str(w.message)]
+    said = [r for r in caplog.records if "asked per epoch set" in r.getMessage()]
+    assert len(said) == 1 and said[0].levelname == "WARNING" and "--num-low-quality" in said[0].getMessage()
+    assert "member(s) 0,1" in said[0].getMessage()
+    # a human summary, not JSON
+    assert cap.out.startswith("trained 2 member(s)") and "member 1:" in cap.out and "best validation MSE" in cap.out
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(cap.out)
+    man = json.loads((tmp_path / "run" / "ensemble.json").read_text())
+    assert f"{man['members'][0]['best_val_mse']:.4f} at epoch 1/1" in cap.out
     assert main(argv) == 2  # refuses to overwrite without --resume
     assert "--resume" in capsys.readouterr().err
-    assert main(argv[:5] + ["2"] + argv[6:] + ["--resume"]) == 0  # extend to 2 epochs
+    assert main(argv[:5] + ["2"] + argv[6:] + ["--resume", "--json"]) == 0  # extend to 2 epochs
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert len(out["members"]) == 2 and out["device"] == "cpu"
+    assert "member 0: epoch 2/2" in cap.err and "epoch 1/" not in cap.err  # resumed: counts from epoch 2
     man = json.loads((tmp_path / "run" / "ensemble.json").read_text())
     assert [m["epochs_done"] for m in man["members"]] == [2, 2]
 

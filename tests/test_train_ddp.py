@@ -161,7 +161,7 @@ def test_torchrun_cli_two_members(tmp_path):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
            "-m", "gtg_data.cli.main", "train", str(tmp_path / "s.zarr"), "--out", str(tmp_path / "run"),
            "--epochs", "1", "--ensemble", "2", "--hidden", "16", "--batch-size", "64", "--num-collision", "80",
-           "--num-low-quality", "80", "--device", "cpu", "--dist-backend", "gloo"]
+           "--num-low-quality", "80", "--device", "cpu", "--dist-backend", "gloo", "--json"]
     res = subprocess.run(cmd, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout)  # rank 0 alone prints the summary

@@ -31,8 +31,8 @@ def register(subparsers) -> None:
     src.add_argument("--root", help="GraspNet(-layout) dataset root")
     src.add_argument("--scene", type=int, help="scene id (with --root)")
     src.add_argument("--camera", default=None,
-                     help="kinect | realsense (default: kinect with --root; with --frame-dir the camera whose "
-                          "intrinsics meta.mat holds)")
+                     help="kinect | realsense (default: with --root the root's only camera, required when it holds "
+                          "both; with --frame-dir the camera whose intrinsics meta.mat holds)")
     src.add_argument("--frame", type=int, default=0, help="frame id (default 0)")
     src.add_argument("--frame-dir", help="lone frame folder: color.png, depth.png, meta.mat[, workspace_mask.png]")
     src.add_argument("--cloud", help=".npy (N,3) or .ply point cloud in the camera frame")
@@ -82,7 +82,10 @@ def _load_frame(args):
 
     if args.scene is None:
         raise ValueError("--root needs --scene")
-    return GraspNetRoot(args.root).scene(args.scene).camera(args.camera or "kinect").frame(args.frame)
+    from gtg_data.cameras import resolve_camera
+
+    camera = resolve_camera(args.camera, args.root, scenes=[args.scene])
+    return GraspNetRoot(args.root).scene(args.scene).camera(camera).frame(args.frame)
 
 
 def run(args: argparse.Namespace) -> int:

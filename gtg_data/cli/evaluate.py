@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gtg_data.cameras import CAMERAS
+from gtg_data.cameras import CAMERA_HELP, CAMERAS
 
 DESCRIPTION = """Evaluate predictions in the graspnet-baseline dump layout (DUMP/scene_XXXX/<camera>/NNNN.npy,
 (N,17) GraspGroup arrays) with the GraspNet-1Billion protocol: width clip, NMS 3 cm / 30 deg, nearest-object
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dump", type=Path, help="dump folder holding scene_XXXX/<camera>/NNNN.npy")
     p.add_argument("--root", type=Path, required=True, help="GraspNet root (real or synthesized)")
-    p.add_argument("--camera", choices=CAMERAS, required=True)
+    p.add_argument("--camera", choices=CAMERAS, help=CAMERA_HELP)
     sel = p.add_mutually_exclusive_group()
     sel.add_argument("--scenes", help="scene ids, e.g. '100-102,110' (default: every scene of the dump)")
     sel.add_argument("--split", choices=("test_seen", "test_similar", "test_novel", "test", "train"),
@@ -85,6 +85,10 @@ def run(args) -> int:
         "contacts": args.contacts,
         "max_grasps": args.max_grasps,
     })
+    from gtg_data.cameras import resolve_camera
+
+    args.camera = resolve_camera(args.camera, args.root,
+                                 scenes=parse_ids(args.scenes, "--scenes") if args.scenes else None)
     res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
                         workers=args.workers, config=config,
                         on_invalid="skip" if args.skip_invalid else "error")

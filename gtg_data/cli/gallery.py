@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -15,7 +15,7 @@ def register(subparsers) -> None:
             "confusion cell (original validity -> recomputed class) with the relabeller's scene points, points "
             "inside a gripper box and the first colliding part highlighted. Captions give the label and mu; "
             "OUT/index.html lays the PNGs out in a grid."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("store", nargs="?", default=None, help="gtg-data store (with --unit)")
     p.add_argument("--unit", default=None, help="SCENE/CAMERA/FRAME of the store, e.g. 0/kinect/0")

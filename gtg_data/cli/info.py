@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
+from gtg_data.cli._help import DefaultsHelpFormatter
 from gtg_data.store import Store, break_lock
 from gtg_data.store.index import plot_score_histogram
 from gtg_data.store.summary import current_stats, format_summary
@@ -17,7 +17,7 @@ def register(subparsers) -> None:
                     "class and camera, nodes per graph, size on disk and the writer lock. Uses stats.json when it "
                     "is current, otherwise sums the units' partial statistics (no unit data is read). --histogram writes the score histogram per camera "
                     "with log counts (paper fig:data_hist).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("store", help="store path or fsspec URL")
     p.add_argument("--histogram", metavar="OUT.png", help="write the score histogram per camera (log y) as PNG")
@@ -41,12 +41,27 @@ def run(args) -> int:
         held = break_lock(store.fs, force=args.force)
         print(f"removed the lock of {held.describe()}" if held else "no lock to remove")
     stats, from_file = current_stats(store)
-    if args.histogram:
-        plot_score_histogram(stats, args.histogram, title=f"Score distribution per camera: {args.store}")
     if args.json:
         print(json.dumps(stats, indent=2))
-        return 0
-    print(format_summary(store, stats, from_file, name=args.store, failed=args.failed, du=args.du))
-    if args.histogram:
-        print(f"histogram    {args.histogram}")
+    else:
+        print(format_summary(store, stats, from_file, name=args.store, failed=args.failed, du=args.du))
+    if args.histogram:  # after the summary, so a bad --histogram path never costs the user the summary
+        _write_histogram(stats, args.histogram, args.store, quiet=args.json)
     return 0
+
+
+def _write_histogram(stats: dict, path: str, name: str, quiet: bool) -> None:
+    """The score histogram PNG at `path`, its folder created; GtgDataError naming the path when it cannot be."""
+    from pathlib import Path
+
+    from gtg_data.errors import GtgDataError
+
+    out = Path(path)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        plot_score_histogram(stats, out, title=f"Score distribution per camera: {name}")
+    except OSError as exc:
+        raise GtgDataError(f"--histogram {path}: cannot write the PNG ({exc.strerror or exc}); "
+                           "the summary above is complete") from exc
+    if not quiet:
+        print(f"histogram    {path}")

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
+from gtg_data.cli._help import DefaultsHelpFormatter
 from gtg_data.graspnet.models import load_mesh
 from gtg_data.graspnet.sdf import SDF_DIM, SDF_PADDING, read_sdf, sdf_from_mesh, write_sdf
 from gtg_data.progress import progress
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
                     ".sdf (models/XXX/textured.obj -> models/XXX/textured.sdf) unless --out is given "
                     "(a folder for several meshes: STEM.sdf, or PARENT_STEM.sdf when stems repeat). To make "
                     "grasp labels for new objects, use `gtg-data synth --objects DIR --dense-labels`.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("meshes", nargs="+", type=Path, metavar="MESH", help="closed triangle mesh file(s)")
     p.add_argument("--dim", type=int, default=SDF_DIM, help="grid cells per axis")

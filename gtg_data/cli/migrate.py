@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -13,7 +13,7 @@ def register(subparsers) -> None:
                     "stats.json and the loader's column segments. Unit arrays are not rewritten. Takes the "
                     "store lock; an interrupted migration resumes where it stopped. A current store is left "
                     "as it is.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("store", help="store path or fsspec URL")
     p.add_argument("--threads", type=int, default=4, help="units converted concurrently (I/O bound)")

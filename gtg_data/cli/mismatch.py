@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -20,11 +20,13 @@ def register(subparsers) -> None:
             "and gripper part, skipped objects) and the figures OUT/mismatch.png and OUT/label_histogram.png. "
             "Units (scene x camera x frames) run in parallel with dask."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--root", required=True, help="GraspNet root (scenes/, models/, grasp_label/, collision_label/)")
     p.add_argument("--scenes", required=True, help="scene ids, e.g. 0-9 or 0,5,100-102")
-    p.add_argument("--camera", default="kinect", help="camera(s): kinect, realsense or kinect,realsense")
+    p.add_argument("--camera", default=None,
+                   help="camera(s): kinect, realsense or kinect,realsense (default: the root's only camera; "
+                        "required when the scenes hold both)")
     p.add_argument("--frames", default="0", help="frame (annotation) ids, e.g. 0 or 0-255")
     p.add_argument("--gripper", default="full_body", help="evaluator | baseline | full_body | path to a gripper TOML")
     p.add_argument("--sample", type=int, default=d.sample, help="grasps drawn per scene (0 = every entry)")
@@ -56,12 +58,12 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from gtg_data.analysis import MismatchConfig, run_mismatch
+    from gtg_data.cameras import resolve_cameras
     from gtg_data.config import override
     from gtg_data.ids import parse_ids
 
-    cameras = [c.strip() for c in args.camera.split(",") if c.strip()]
-    if not cameras:
-        raise ValueError("--camera: no camera given")
+    scenes = list(parse_ids(args.scenes, "--scenes"))
+    cameras = list(resolve_cameras(args.camera, args.root, scenes=scenes))
     config = override(MismatchConfig(), {
         "sample": args.sample, "sampling": args.sampling, "valid_fraction": args.valid_fraction, "seed": args.seed,
         "fric_thresh": args.fric_thresh, "chunk": args.chunk, "frames_per_unit": args.frames_per_unit,
@@ -70,7 +72,7 @@ def run(args) -> int:
         raise ValueError(f"--workers must be >= 0, got {args.workers}")
     if args.mcap and args.mcap_per_cell < 0:
         raise ValueError(f"--mcap-per-cell must be >= 0, got {args.mcap_per_cell}")
-    s = run_mismatch(args.root, list(parse_ids(args.scenes, "--scenes")), args.out, cameras=cameras,
+    s = run_mismatch(args.root, scenes, args.out, cameras=cameras,
                      frames=list(parse_ids(args.frames, "--frames")), gripper=args.gripper, config=config,
                      workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
     ov = s["originally_valid"]

@@ -14,14 +14,17 @@ DESCRIPTION = """Predict grasps with a trained ensemble (the run folder of `gtg-
                                             [, workspace_mask.png]; intrinsics and depth factor from meta.mat)
   a depth image          --depth depth.png --intrinsics K.npy [--mask mask.png] [--factor-depth 1000]
   a point cloud          --cloud cloud.npy|cloud.ply --camera C       (GPG on the cloud only, no inpainting)
-Camera (the dump's <camera> folder): --camera, else realsense for --root, else the GraspNet camera whose
-intrinsics the frame has (--frame-dir, --depth); a cloud needs --camera.
+Camera (the dump's <camera> folder): --camera, else for --root the root's only camera (required when it holds
+both), else the GraspNet camera whose intrinsics the frame has (--frame-dir, --depth); a cloud needs --camera.
 Candidates: dual-cloud GPG + NMS (depth inputs); graphs: inside/outside FPS 70+70, kNN 5, as the store's
 recipe (recorded in the ensemble manifest; --recipe overrides); score: mean of the ensemble. Writes
 DUMP/scene_XXXX/<camera>/NNNN.npy ((N,17) float32, sorted by score, score column = ensemble score) that
 `gtg-data evaluate` and the official evaluator read, and NNNN.png beside it: the top grasps drawn on the
 colour image (on the cloud for --depth/--cloud), coloured on a fixed -1..1 score scale, titled with what
-the frame is. Lone inputs are written as scene --scene (default 0), frame --frame (default 0)."""
+the frame is. Lone inputs are written as scene --scene (default 0), frame --frame (default 0).
+The summary (JSON on stdout) says what the model was trained on ("model": members, epochs, graphs, real or
+synthesized scenes, recipe) and, in "hint" and on stderr, when the input differs from that (a model trained on
+synthesized scenes scoring a real frame) or the training was brief."""
 
 
 def register(subparsers) -> None:
@@ -31,7 +34,8 @@ def register(subparsers) -> None:
     p.add_argument("--dump", type=Path, required=True, help="output dump folder")
     p.add_argument("--root", type=Path, help="GraspNet root (real or synthesized)")
     p.add_argument("--camera", choices=CAMERAS, default=None,
-                   help="camera (default: realsense with --root, else from the intrinsics; needed with --cloud)")
+                   help="camera (default: with --root the root's only camera, required when it holds both; "
+                        "else from the intrinsics; needed with --cloud)")
     p.add_argument("--scene", type=int, help="scene id (with --root)")
     p.add_argument("--frame", type=int, help="frame id (with --root and --scene)")
     p.add_argument("--scenes", help="many scenes, e.g. '100-109' (with --root)")
@@ -75,6 +79,19 @@ def _camera_from_k(args, K, what: str) -> str:
     if cam is None:
         raise ValueError(f"{what}: the intrinsics are neither GraspNet camera's; name the camera with --camera")
     return cam
+
+
+def _trained_on(manifest: dict, input_kind: str) -> dict:
+    """{"model": what the ensemble was trained on, "hint": ...} for the summary; the hint also goes to stderr."""
+    import sys
+
+    from gtg_data.train.provenance import data_hint, training_summary
+
+    trained = training_summary(manifest)
+    hint = data_hint(trained, input_kind)
+    if hint:
+        print(f"gtg-data predict: note: {hint}", file=sys.stderr)
+    return {"model": trained["text"], **({"hint": hint} if hint else {})}
 
 
 def run(args) -> int:
@@ -134,9 +151,14 @@ def _run(args, timer) -> int:
         else:
             raise ValueError("--root needs --scene (and --frame) or --scenes")
         frames = list(parse_ids(args.frames, "--frames")) if args.frames else ([args.frame] if args.frame is not None else None)
-        out = predict_frames(args.root, scenes, args.camera or "realsense", frames, ens, pcfg, args.dump, cfg,
-                             device=device)
-        print(json.dumps({"dump": str(args.dump), "frames": out}, indent=2))
+        from gtg_data.cameras import resolve_camera
+
+        camera = resolve_camera(args.camera, args.root, scenes=scenes)
+        out = predict_frames(args.root, scenes, camera, frames, ens, pcfg, args.dump, cfg, device=device)
+        from gtg_data.synth.dataset import is_synthetic_root
+
+        kind = "synthetic" if is_synthetic_root(args.root) else "real"
+        print(json.dumps({"dump": str(args.dump), "frames": out, **_trained_on(manifest, kind)}, indent=2))
         return 0
     scene = args.scene if args.scene is not None else 0
     frame = args.frame if args.frame is not None else 0
@@ -164,7 +186,7 @@ def _run(args, timer) -> int:
         what = f"cloud {args.cloud.name} ({camera})"
     with timer.stage("write dump + plot"):
         out = _single_out(args, grasps, points, scene, frame, camera, what, rgb, K)
-    print(json.dumps(out, indent=2))
+    print(json.dumps({**out, **_trained_on(manifest, "real")}, indent=2))  # a lone input: a capture, taken as real
     return 0
 
 

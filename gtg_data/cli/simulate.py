@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def _floats(text: str, what: str) -> tuple[float, ...]:
@@ -23,9 +23,9 @@ def register(subparsers) -> None:
                     "execute each with a simulated parallel-jaw hand (evaluator gripper dimensions, force-limited "
                     "fingers, free-floating wrist) at every friction: approach, close, lift 10 cm, hold. Writes "
                     "OUT/sim.parquet (one row per trial), OUT/summary.json (success per class and score bin with "
-                    "95%% Wilson intervals, agreement with force closure) and OUT/calibration.png. Units run in "
+                    "95 % Wilson intervals, agreement with force closure) and OUT/calibration.png. Units run in "
                     "parallel with dask. See docs/physics.md.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=DefaultsHelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--store", help="a gtg-data store: its committed units, grasps and labels")
     src.add_argument("--root", help="a GraspNet root: candidates are generated and labelled per frame")
@@ -33,7 +33,9 @@ def register(subparsers) -> None:
                                                        "(default: the root recorded in the store)")
     p.add_argument("--units", default=None, help="comma-separated unit keys, e.g. s0000_kinect_f0000 (default: all)")
     p.add_argument("--scenes", default=None, help="with --root: scene ids, e.g. 0-2 (default: every scene)")
-    p.add_argument("--camera", default="kinect", help="with --root: camera(s), kinect and/or realsense")
+    p.add_argument("--camera", default=None,
+                   help="with --root: camera(s), kinect and/or realsense (default: the root's only camera; "
+                        "required when the scenes hold both)")
     p.add_argument("--frames", default="0", help="with --root: frame ids, e.g. 0-1")
     p.add_argument("--sample", type=int, default=20, help="grasps per label class and unit (0 = every grasp)")
     p.add_argument("--friction", default="0.2,0.4,0.8,1.2", help="frictions, one trial per grasp each")
@@ -58,7 +60,7 @@ def run(args) -> int:
 
     from gtg_data.ids import parse_ids
     from gtg_data.sim.config import SimConfig
-    from gtg_data.sim.run import format_summary, run_simulate
+    from gtg_data.sim.run import format_summary, format_throughput, run_simulate
 
     if args.workers < 0:
         raise ValueError(f"--workers must be >= 0, got {args.workers}")
@@ -72,14 +74,17 @@ def run(args) -> int:
     cfg = replace(cfg, decomp=replace(cfg.decomp, method=args.decomposition,
                                       **({} if args.cache_dir is None else {"cache_dir": args.cache_dir})))
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
-    cameras = tuple(c.strip() for c in args.camera.split(",") if c.strip())
+    scenes = parse_ids(args.scenes, "--scenes") if args.scenes else None
+    cameras = ()
+    if args.root:
+        from gtg_data.cameras import resolve_cameras
+
+        cameras = resolve_cameras(args.camera, args.root, scenes=scenes)
     s = run_simulate(args.out, store=args.store, root=args.root if args.root else args.model_root, units=units,
-                     scenes=parse_ids(args.scenes, "--scenes") if args.scenes else None, cameras=cameras,
+                     scenes=scenes, cameras=cameras,
                      frames=parse_ids(args.frames, "--frames"), sample=args.sample, config=cfg,
                      score_edges=_floats(args.bins, "bins"), seed=args.seed,
                      workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
     print(format_summary(s))
-    rate = s["trials_per_second_per_worker"]
-    print(f"{s['trials']} trials of {s['grasps']} grasps in {s['wall_seconds']:.1f} s"
-          + (f" ({rate:.1f} trials/s per worker)" if rate else "") + f" -> {args.out}")
+    print(f"{format_throughput(s)} -> {args.out}")
     return 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import time
 from pathlib import Path
 
 DESCRIPTION = """Train the ensemble of GtG 2.0 scorers on a gtg-data store. Each member has its own seed and
@@ -16,7 +18,9 @@ Writes DIR/member_<i>/{best.pt,last.pt,metrics.csv,loss_curve.png}, DIR/loss_cur
 --resume continues an interrupted run from each member's last checkpoint (model, optimizer, sampler, epoch).
 Under torchrun (`torchrun --nproc-per-node N -m gtg_data.cli.main train ...`) each member trains over the N
 processes with DistributedDataParallel (--batch-size per process), the members one after another; rank 0
-writes the files and prints the summary."""
+writes the files and prints the summary.
+Progress: a bar per member on a terminal, else one line per epoch on stderr (train and validation MSE, best so
+far). The summary on stdout is text; --json prints it as JSON instead."""
 
 
 def register(subparsers) -> None:
@@ -45,6 +49,7 @@ def register(subparsers) -> None:
     p.add_argument("--select-on", choices=("natural", "rebalanced"),
                    help="validation set the best epoch is chosen on (default natural: every held-out graph)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoints")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON (out, device, members...)")
     p.set_defaults(func=run)
 
 
@@ -71,6 +76,7 @@ def run(args) -> int:
     from gtg_data.store import open_store
     from gtg_data.train import distributed, train_ensemble
 
+    t0 = time.perf_counter()
     cfg = build_config(args)
     store = open_store(args.store)
     scenes = list(parse_ids(args.scenes, "--scenes")) if args.scenes else None
@@ -84,7 +90,32 @@ def run(args) -> int:
         return 0
     rows = [{"member": m["index"], "val_scenes": m["val_scenes"], "best_epoch": m["best_epoch"],
              "best_val_mse": m["best_val_mse"]} for m in man["members"]]
-    print(json.dumps({"out": str(args.out), "device": man["device"], "world_size": man["world_size"],
-                      "num_parameters_total": man["num_parameters_total"],
-                      "members": rows}, indent=2))
+    if args.json:
+        print(json.dumps({"out": str(args.out), "device": man["device"], "world_size": man["world_size"],
+                          "num_parameters_total": man["num_parameters_total"],
+                          "members": rows}, indent=2))
+    else:
+        print(format_summary(man, args.out, time.perf_counter() - t0))
     return 0
+
+
+def format_summary(man: dict, out, seconds: float) -> str:
+    """A few lines for a person: what was trained on what, each member's best validation MSE, where it went."""
+    from gtg_data.ids import format_ids
+
+    members = man["members"]
+    cfg = man.get("config", {})
+    procs = f" x {man['world_size']} processes" if man.get("world_size", 1) > 1 else ""
+    lines = [f"trained {len(members)} member(s) of {man['num_parameters_total'] // max(1, len(members)):,} "
+             f"parameters for {cfg.get('epochs')} epoch(s) on {man['store']} ({man['store_num_graphs']:,} graphs, "
+             f"scenes {format_ids(man['scenes'])}) on {man['device']}{procs} in {seconds:.1f} s",
+             f"best validation MSE per member (on the {cfg.get('select_on', 'natural')} held-out set; "
+             "lower is better, scores lie in -1..1):"]
+    for m in members:
+        mse = m["best_val_mse"]
+        best = "none (no validation graph)" if mse is None or (isinstance(mse, float) and math.isnan(mse)) \
+            else f"{mse:.4f} at epoch {m['best_epoch'] + 1}/{m['epochs_done']}"
+        lines.append(f"  member {m['index']}: {best}  (validation scenes {format_ids(m['val_scenes'])})")
+    lines.append(f"-> {out}: ensemble.json, loss_curves.png, member_<i>/{{best.pt,metrics.csv}}")
+    lines.append(f"next: gtg-data predict --model {out} ...  (docs/training.md)")
+    return "\n".join(lines)

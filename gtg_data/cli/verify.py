@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -15,7 +15,7 @@ def register(subparsers) -> None:
                     "Prints a verdict per unit; exit status 1 when anything is damaged, each finding naming "
                     "unit, array and file. --mark-damaged records the damaged units as failed, so the next "
                     "`gtg-data run` rebuilds exactly those.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("store", help="store path or fsspec URL")
     p.add_argument("--units", help="only these unit keys, comma separated (e.g. s0000_kinect_f0000,s0001_kinect_f0000); the "

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -18,7 +18,7 @@ def register(subparsers) -> None:
             "(candidate id, label, score, mu_min, object id, colliding part), the inside/outside graph of each "
             "grasp as its own entity, the object models at their poses, and /tf frames. "
             "Colours, topics and frames: docs/inspection.md."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("store", help="gtg-data store (path or URL)")
     p.add_argument("--unit", required=True, help="SCENE/CAMERA/FRAME, e.g. 0/kinect/0 (or a key s0000_kinect_f0000)")

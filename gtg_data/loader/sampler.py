@@ -24,6 +24,10 @@ _SALT_DRAW = 0x5E7  # separates the random streams of set draws and epoch orders
 _SALT_ORDER = 0x0BD
 
 
+class FewerGraphsWarning(UserWarning):
+    """A class holds fewer graphs than an epoch set asks for: every one of them is taken."""
+
+
 @dataclass
 class EpochPlan:
     """Read plan of one epoch: windows of blocks, and the graph ids of each window in emission order."""
@@ -156,7 +160,7 @@ class RebalancedSampler:
             if n <= want:
                 if n < want and not self._warned:
                     warnings.warn(f"{self.name}: only {n} {label} graphs, fewer than the {want} asked; "
-                                  "taking all of them", stacklevel=2)
+                                  "taking all of them", FewerGraphsWarning, stacklevel=2)
                 parts.append(self._pool_ids(c))
             else:  # rng.choice(pool, k) draws the same positions as rng.choice(len(pool), k): same sets as before
                 parts.append(self._pool_ids(c, rng.choice(n, size=want, replace=False)))

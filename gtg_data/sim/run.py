@@ -69,28 +69,55 @@ def plan_units(store: str | None, root: str | None, units=None, scenes=None, cam
 
 
 def _execute(tasks: list[SimTask], workers: int | None, scheduler: str | None) -> list[dict]:
+    """Run the units (in this process, or on dask); a bar per unit on a terminal, else a line per unit on
+    stderr with the trials done so far."""
     from gtg_data.cluster import scheduler_address
 
+    bar = progress(total=len(tasks), desc="simulate", unit="unit", lines=True)
+    out: list[dict] = []
+
+    def done(report: dict) -> None:
+        out.append(report)
+        bar.set_postfix(trials=sum(r["trials"] for r in out), last=report["unit"])
+        bar.update(1)
+
     if workers is None and scheduler_address(scheduler) is None:
-        return [run_unit(t) for t in progress(tasks, total=len(tasks), desc="simulate", unit="unit")]
+        for t in tasks:
+            done(run_unit(t))
+        bar.close()
+        return out
     from distributed import as_completed
 
     from gtg_data.cluster import dask_client
 
-    out = []
     with dask_client(workers=workers or 0, scheduler=scheduler) as client:
         futures = client.map(run_unit, tasks, key=[t.key for t in tasks], pure=False)
         try:
-            bar = progress(total=len(futures), desc="simulate", unit="unit")
             for fut in as_completed(futures):
-                out.append(fut.result())  # gtg-data errors pickle: a worker's error is raised here
+                done(fut.result())  # gtg-data errors pickle: a worker's error is raised here
                 fut.release()
-                bar.update(1)
             bar.close()
         except BaseException:
             client.cancel(futures)
             raise
     return out
+
+
+def throughput(reports: list[dict], trials: int, wall: float) -> dict:
+    """Throughput figures of a run from its unit reports (each unit runs whole on one worker).
+
+    trials_per_second: trials / the run's wall time; trials_per_second_per_worker: trials / the summed wall
+    time of the units (what one worker process does per second, set-up included: reading the frame,
+    generating and labelling candidates, convex decomposition of the objects, building the world);
+    physics_trials_per_second: trials / the seconds spent inside the trials alone.
+    """
+    unit_s = float(sum(r["wall_s"] for r in reports))
+    trial_s = float(sum(r["trial_wall_s"] for r in reports))
+    return {"wall_seconds": wall, "unit_seconds": unit_s, "trial_seconds": trial_s,
+            "setup_seconds": max(0.0, unit_s - trial_s),
+            "trials_per_second": trials / wall if wall > 0 else None,
+            "trials_per_second_per_worker": trials / unit_s if unit_s > 0 else None,
+            "physics_trials_per_second": trials / trial_s if trial_s > 0 else None}
 
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
@@ -126,6 +153,10 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
     root, todo = plan_units(store, root, units, scenes, cameras, frames)
     if not todo:
         raise ValueError("nothing to simulate: no units")
+    where = "in this process" if workers is None and scheduler is None else "on dask"
+    log.info("simulate: %d unit(s) %s, up to %s grasps per label class each, %d friction(s); a unit's first "
+             "trials wait for its objects' convex decomposition (%s, cached after the first time)", len(todo), where,
+             sample or "all", len(config.frictions), config.decomp.method)
     tasks = [SimTask(root, s, c, f, str(parts), config, sample, edges, seed, store, pipeline) for s, c, f in todo]
     reports = _execute(tasks, workers, scheduler)
     wall = time.perf_counter() - t0
@@ -141,7 +172,6 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
     from gtg_data.sim.stats import summarize
 
     cols = read_table(out / TABLE_NAME)
-    trial_s = float(sum(r["trial_wall_s"] for r in reports))
     summary = {
         "format": "gtg-data-sim/1",
         "source": {"store": store, "root": root},
@@ -153,9 +183,7 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
         "config": to_dict(config),
         "grasps": int(sum(r["grasps"] for r in reports)),
         "trials": int(table.num_rows),
-        "wall_seconds": wall,
-        "trial_seconds": trial_s,
-        "trials_per_second_per_worker": table.num_rows / trial_s if trial_s > 0 else None,
+        **throughput(reports, int(table.num_rows), wall),
         "table": TABLE_NAME,
         "by_friction": summarize(cols, config.frictions, edges),
     }
@@ -168,14 +196,38 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
 
 
 def format_summary(summary: dict) -> str:
-    """Success rate per class and feasible bin at each friction, as a text table."""
+    """Success rate per class and feasible bin at each friction, as a text table with a legend of its columns."""
     from gtg_data.sim.stats import bin_labels
 
     heads = ["-1", "-0.5", *bin_labels(summary["score_bin_edges"])]
-    lines = ["friction  " + "  ".join(f"{h:>14}" for h in heads) + "  FC agreement"]
+    lines = ["lifted / trials (success rate) per label class and feasible score bin, one row per friction:",
+             "friction  " + "  ".join(f"{h:>14}" for h in heads) + "  FC agreement"]
     for mu, s in summary["by_friction"].items():
         cells = [*s["by_class"].values()][:2] + list(s["by_score_bin"].values())
         txt = [f"{c['successes']}/{c['n']}" + (f" {100 * c['rate']:.0f}%" if c["rate"] is not None else "") for c in cells]
         agree = s["force_closure_agreement"]["agreement"]
-        lines.append(f"{mu:>8}  " + "  ".join(f"{t:>14}" for t in txt) + f"  {100 * agree:.0f}%")
+        lines.append(f"{mu:>8}  " + "  ".join(f"{t:>14}" for t in txt)
+                     + (f"  {100 * agree:12.0f}%" if agree is not None else f"  {'-':>13}"))
+    lines += [
+        "columns: -1 = grasps labelled collision or empty; -0.5 = collision-free but no force closure up to the",
+        "  labels' largest friction; [a, b) = feasible grasps whose label score lies in [a, b) (higher: force",
+        "  closure at a lower friction); FC agreement = share of trials whose outcome (lifted or not) matches the",
+        "  analytic verdict at that friction (force closure: collision-free, not empty, mu_min <= friction).",
+    ]
     return "\n".join(lines)
+
+
+def format_throughput(summary: dict) -> str:
+    """One line: trials, time, and trials per second over the run and per worker (set-up included)."""
+    parts = [f"{summary['trials']} trials of {summary['grasps']} grasps in {summary['wall_seconds']:.1f} s"]
+    rate, per, phys = (summary.get(k) for k in ("trials_per_second", "trials_per_second_per_worker",
+                                                "physics_trials_per_second"))
+    if rate:
+        parts.append(f"{rate:.2f} trials/s")
+    if per:
+        setup = summary.get("setup_seconds", 0.0)
+        parts.append(f"{per:.2f} trials/s per worker ({summary['unit_seconds']:.1f} s of worker time, "
+                     f"{setup:.1f} s of it set-up: frames, labels, convex decomposition)")
+    if phys:
+        parts.append(f"{phys:.1f} trials/s in the physics alone")
+    return "; ".join(parts)

@@ -11,6 +11,7 @@ import json
 import logging
 import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from gtg_data.config import config_hash, to_dict
 from gtg_data.errors import GtgDataError
 from gtg_data.files import write_json
 from gtg_data.loader import GraphStream, RebalancedSampler
+from gtg_data.loader.sampler import FewerGraphsWarning
 from gtg_data.model import GtGNet, load_model, read_checkpoint, save_checkpoint
 from gtg_data.model.checkpoint import CheckpointError, check_finite
 from gtg_data.progress import progress
@@ -142,7 +144,18 @@ def _loader(stream: GraphStream, workers: int):
 
 def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: bool = False,
                  show_progress: bool = True) -> dict:
-    """Train one member on its fold; returns its manifest entry. Files in out_dir/member_<i>/ (rank 0 writes)."""
+    """Train one member on its fold; returns its manifest entry. Files in out_dir/member_<i>/ (rank 0 writes).
+
+    Progress: a bar per member on a terminal, else one line per epoch on stderr (epoch, train and validation
+    MSE, best so far). A class with fewer graphs than an epoch set asks is not warned about here (every member,
+    fold and validation draw would repeat it): `train_ensemble` warns once for the run.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FewerGraphsWarning)
+        return _train_member(store, out_dir, fold, config, resume, show_progress)
+
+
+def _train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: bool, show_progress: bool) -> dict:
     info = distributed.current()
     mdir = Path(out_dir) / f"member_{fold.index}"
     if info.main:
@@ -177,8 +190,8 @@ def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: 
                         blob.get("world_size", 1), info.world_size)
         log.info("member %d: resuming at epoch %d (best val MSE %.5f at epoch %d)", fold.index, start, best, best_epoch)
     net = ddp.wrap(model, device) if info.active else model
-    bar = progress(range(start, config.epochs), total=config.epochs - start, desc=f"member {fold.index}",
-                   disable=None if show_progress and info.main else True, unit="epoch")
+    bar = progress(range(start, config.epochs), total=config.epochs, initial=start, desc=f"member {fold.index}",
+                   disable=None if show_progress and info.main else True, unit="epoch", lines=True)
     for epoch in bar:
         t0 = time.perf_counter()
         train.set_epoch(epoch)
@@ -209,8 +222,8 @@ def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: 
                             world_size=info.world_size)
             if (epoch + 1) % config.plot_every == 0 or epoch + 1 == config.epochs:
                 plot_loss_curves(mdir / "loss_curve.png", {f"member {fold.index}": rows})
-        if hasattr(bar, "set_postfix"):
-            bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val_mse:.4f}", best=f"{best:.4f}")
+        bar.set_postfix(train_mse=f"{train_mse:.4f}", val_mse=f"{val_mse:.4f}",
+                        best=f"{best:.4f}@{best_epoch + 1}" if best_epoch >= 0 else "none")
     if info.main and not best_path.is_file():  # no validation graph at all: keep the last weights
         save_checkpoint(best_path, model, epoch=config.epochs - 1, val_mse=math.nan, seed=seed,
                         train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
@@ -274,6 +287,8 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
             "config_hash": config_hash({k: v for k, v in to_dict(config).items() if k not in _NOT_HASHED}),
             "store": str(store.url), "store_hash": store_hash(store),
             "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
+            # where the store's frames came from ({"root", "kind": real|synthetic}): predict reports it
+            "store_source": dict(getattr(store.meta, "source", None) or {}) or None,
             "scenes": [int(s) for s in all_scenes],
             # the recipe the store was built with: inference rebuilds candidates and graphs the same way
             "pipeline_config": store.meta.pipeline_config or None}
@@ -283,6 +298,8 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
                            f"{info.world_size}): under torchrun the members train one after another, each on "
                            "every rank; launch separate jobs to train members at once")
     device = distributed.rank_device(info, config.device) if info.active else resolve_device(config.device)
+    if info.main:
+        warn_fewer_graphs(store, config, folds)
     members = []
 
     def record(entry):
@@ -302,14 +319,40 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
     else:
         for fold in folds:
             if info.main:
-                log.info("member %d/%d on %s x %d: %d training scenes, validation scenes %s", fold.index + 1,
-                         len(folds), device, info.world_size, len(fold.train_scenes), list(fold.val_scenes))
+                log.info("member %d (%d of %d) on %s x %d: %d training scenes, validation scenes %s", fold.index,
+                         fold.index + 1, len(folds), device, info.world_size, len(fold.train_scenes),
+                         list(fold.val_scenes))
             manifest = record(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
     if info.main:
         curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
         plot_loss_curves(out / "loss_curves.png", curves)
     distributed.barrier(info)  # every rank returns once rank 0's files are complete
     return manifest
+
+
+def warn_fewer_graphs(store, config: TrainConfig, folds) -> dict[str, tuple[int, int]]:
+    """Warn once for the whole run when members' training scenes hold fewer collision or low-quality graphs
+    than an epoch set asks for (each such epoch set then takes all of them); returns {class: (fewest graphs
+    of a member, graphs asked)} of the short classes. Validation draws are not checked: a held-out fold is
+    small by design."""
+    from gtg_data.label_classes import CLASS_COLLISION, CLASS_LOW_QUALITY
+
+    scene, cls = np.asarray(store.column("scene")), np.asarray(store.column("cls"))
+    scenes, idx = np.unique(scene, return_inverse=True)
+    ok = (cls >= 0) & (cls < 3)
+    per_scene = np.bincount(idx[ok] * 3 + cls[ok].astype(np.int64), minlength=3 * len(scenes)).reshape(-1, 3)
+    short, flags = {}, {"collision": "--num-collision", "low-quality": "--num-low-quality"}
+    for c, want, name in ((CLASS_COLLISION, config.loader.num_collision, "collision"),
+                          (CLASS_LOW_QUALITY, config.loader.num_low_quality, "low-quality")):
+        have = {f.index: int(per_scene[np.isin(scenes, list(f.train_scenes)), c].sum()) for f in folds}
+        low = {i: n for i, n in have.items() if n < want}
+        if low:
+            short[name] = (min(low.values()), want)
+            lo, hi = min(low.values()), max(low.values())
+            log.warning("%s: the training scenes of member(s) %s hold only %s %s graphs (%s asked per epoch set, "
+                        "%s); every epoch set takes all of them", store.url, ",".join(map(str, sorted(low))),
+                        f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}", name, f"{want:,}", flags[name])
+    return short
 
 
 def _pin_worker(core_sets) -> None:
@@ -420,4 +463,4 @@ def member_checkpoint(base, entry) -> Path:
 
 
 __all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "member_checkpoint", "read_manifest",
-           "resolve_device", "store_hash"]
+           "resolve_device", "store_hash", "warn_fewer_graphs"]
