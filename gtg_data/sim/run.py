@@ -154,9 +154,10 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
     if not todo:
         raise ValueError("nothing to simulate: no units")
     where = "in this process" if workers is None and scheduler is None else "on dask"
-    log.info("simulate: %d unit(s) %s, up to %s grasps per label class each, %d friction(s); a unit's first "
-             "trials wait for its objects' convex decomposition (%s, cached after the first time)", len(todo), where,
-             sample or "all", len(config.frictions), config.decomp.method)
+    log.info("simulate: %d unit(s) %s, %s grasps per label class each, %d friction(s)%s", len(todo), where,
+             sample or "all", len(config.frictions),
+             "; a unit's first trials wait for the CoACD decomposition of its objects (minutes for some shapes, "
+             "cached after the first time)" if config.decomp.method == "coacd" else "")
     tasks = [SimTask(root, s, c, f, str(parts), config, sample, edges, seed, store, pipeline) for s, c, f in todo]
     reports = _execute(tasks, workers, scheduler)
     wall = time.perf_counter() - t0
