@@ -108,12 +108,16 @@ def stats_from_catalog(table: pa.Table, max_nodes: int) -> dict:
 def index_dataset(fs, paths=None):
     """The hive-partitioned index parts as one pyarrow dataset (all of index/, or the given part paths)."""
     import pyarrow.dataset as ds
+    import pyarrow.fs as pafs
 
     part = ds.partitioning(pa.schema([("camera", pa.string()), ("scene", pa.int16())]), flavor="hive")
     base = fs.path(INDEX_DIR)
+    # a local store is scanned with Arrow's own file system: an fsspec one wraps every read in Python
+    # buffers, which Arrow's I/O threads may release after the scan, racing interpreter exit (parquet_bytes.py)
+    filesystem = pafs.LocalFileSystem() if fs.local else fs.fs
     if paths is None:
-        return ds.dataset(base, format="parquet", filesystem=fs.fs, partitioning=part)
-    return ds.dataset([fs.path(p) for p in paths], format="parquet", filesystem=fs.fs, partitioning=part,
+        return ds.dataset(base, format="parquet", filesystem=filesystem, partitioning=part)
+    return ds.dataset([fs.path(p) for p in paths], format="parquet", filesystem=filesystem, partitioning=part,
                       partition_base_dir=base)
 
 

@@ -8,7 +8,6 @@ only for `finalize(full=True)` and `gtg-data migrate`.
 
 from __future__ import annotations
 
-import io
 import json
 from collections.abc import Iterable, Iterator
 
@@ -23,6 +22,7 @@ from gtg_data.store.fs import StoreFS
 from gtg_data.store.journal import list_changes
 from gtg_data.store.layout import COMPACT_MANIFEST, MANIFEST_DIR, UnitSpec
 from gtg_data.store.meta import validate_manifest_entry
+from gtg_data.store.parquet_bytes import read_parquet_bytes
 
 
 def manifest_path(key: str) -> str:
@@ -110,7 +110,7 @@ def read_catalog(fs: StoreFS, columns=None) -> pa.Table:
     except FileNotFoundError:
         return CATALOG_SCHEMA.empty_table().select(names)
     try:
-        return pq.read_table(io.BytesIO(data), columns=names)
+        return read_parquet_bytes(data, columns=names)
     except (pa.ArrowInvalid, KeyError) as exc:
         raise SchemaError(f"{fs.url}/{COMPACT_MANIFEST}", f"not a manifest table: {exc}") from exc
 

@@ -66,9 +66,9 @@ def write_index_part(fs: StoreFS, unit, table: pa.Table) -> None:
 
 def read_index_part(fs: StoreFS, unit, columns=None) -> pa.Table:
     """A unit's index part (only `columns` when given)."""
-    import io
+    from gtg_data.store.parquet_bytes import read_parquet_bytes
 
-    return pq.read_table(io.BytesIO(fs.read_bytes(index_part_path(unit))), columns=columns)
+    return read_parquet_bytes(fs.read_bytes(index_part_path(unit)), columns=columns)
 
 
 def partial_stats(cls: np.ndarray, score: np.ndarray, source: np.ndarray, node_ptr: np.ndarray,

@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.layout import SEGMENTS_DIR, segment_path
+from gtg_data.store.parquet_bytes import read_parquet_bytes
 
 SEGMENT_COLUMNS = ("cls", "score")
 _SCHEMA = pa.schema([("cls", pa.int8()), ("score", pa.float32())])
@@ -31,11 +32,10 @@ def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS
 
     Only the column chunks of `columns` are read (plus the footer)."""
     try:
-        fh = fs.open(segment_path(scene, camera), "rb")
+        data = fs.read_bytes(segment_path(scene, camera))
     except FileNotFoundError:
         return None
-    with fh:
-        table = pq.read_table(fh, columns=list(columns))
+    table = read_parquet_bytes(data, columns=list(columns))
     units = [tuple(u) for u in json.loads((table.schema.metadata or {}).get(_META_KEY, b"[]"))]
     return units, {name: table.column(name).to_numpy() for name in columns}
 
