@@ -63,6 +63,10 @@ class LineProgress:
         fields = {**(ordered_dict or {}), **kwargs}
         self._postfix = " ".join(f"{k}={v}" for k, v in fields.items())
 
+    def refresh(self) -> None:
+        """Write the current line now (tqdm redraws its bar): for news that is not a step, e.g. a unit done."""
+        self._write()
+
     def close(self) -> None:
         if self.n != self._written:
             self._write()

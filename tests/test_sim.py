@@ -175,7 +175,11 @@ def test_simulate_cli_on_a_store(sim_store, tmp_path, capsys):
     assert s["trials_per_second_per_worker"] <= s["physics_trials_per_second"]
     assert s["trials_per_second"] == pytest.approx(s["trials"] / s["wall_seconds"])
     cap = capsys.readouterr()
-    assert "simulate: unit 1/1" in cap.err and f"trials={s['trials']}" in cap.err  # a progress line off a TTY
+    # progress lines off a TTY: the unit's planned trials as it starts, the trials as they run, the unit done
+    err = cap.err.splitlines()
+    assert any(e.startswith(f"simulate: trial 0/{s['trials']}  units=0/1 started=s0000_kinect_f0000") for e in err)
+    assert any(e.startswith(f"simulate: trial {s['trials']}/{s['trials']}  units=1/1 last=s0000_kinect_f0000")
+               for e in err), err
     assert "FC agreement =" in cap.out and "-0.5 =" in cap.out  # the table's columns are explained
     assert f"{s['trials_per_second_per_worker']:.2f} trials/s per worker" in cap.out
 

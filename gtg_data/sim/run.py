@@ -68,34 +68,82 @@ def plan_units(store: str | None, root: str | None, units=None, scenes=None, cam
     return str(root), sorted(todo)
 
 
+class _TrialProgress:
+    """One bar over the trials of every unit (total known as units plan theirs); units done in its postfix.
+    Off a terminal a line on stderr at most every PROGRESS_LINE_S seconds, and always for the first and last."""
+
+    def __init__(self, units: int):
+        self.bar = progress(desc="simulate", unit="trial", lines=True, min_interval=PROGRESS_LINE_S)
+        self.units, self.done_units, self.planned = units, 0, {}
+
+    def event(self, e: dict) -> None:
+        if "planned" in e:
+            self.planned[e["unit"]] = int(e["planned"])
+            self.bar.total = sum(self.planned.values())
+            self.bar.set_postfix(units=f"{self.done_units}/{self.units}", started=e["unit"])
+            self.bar.refresh()
+        if e.get("trials"):
+            self.bar.set_postfix(units=f"{self.done_units}/{self.units}")
+            self.bar.update(int(e["trials"]))
+
+    def unit_done(self, report: dict) -> None:
+        self.done_units += 1
+        self.bar.set_postfix(units=f"{self.done_units}/{self.units}", last=report["unit"])
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+PROGRESS_LINE_S = 10.0  # seconds between progress lines off a terminal
+
+
 def _execute(tasks: list[SimTask], workers: int | None, scheduler: str | None) -> list[dict]:
-    """Run the units (in this process, or on dask); a bar per unit on a terminal, else a line per unit on
-    stderr with the trials done so far."""
+    """Run the units (in this process, or on dask) with a progress bar over their trials: the units report
+    each trial (dask workers through a distributed Queue), so a long unit is not silent."""
     from gtg_data.cluster import scheduler_address
 
-    bar = progress(total=len(tasks), desc="simulate", unit="unit", lines=True)
+    bar = _TrialProgress(len(tasks))
     out: list[dict] = []
 
     def done(report: dict) -> None:
         out.append(report)
-        bar.set_postfix(trials=sum(r["trials"] for r in out), last=report["unit"])
-        bar.update(1)
+        bar.unit_done(report)
 
     if workers is None and scheduler_address(scheduler) is None:
         for t in tasks:
-            done(run_unit(t))
+            done(run_unit(t, report=bar.event))
         bar.close()
         return out
-    from distributed import as_completed
+    import dataclasses
+    import uuid
+
+    from distributed import Queue, wait
 
     from gtg_data.cluster import dask_client
 
     with dask_client(workers=workers or 0, scheduler=scheduler) as client:
+        queue = Queue(f"gtg-sim-progress-{uuid.uuid4().hex}", client=client)
+        tasks = [dataclasses.replace(t, progress_queue=queue.name) for t in tasks]
         futures = client.map(run_unit, tasks, key=[t.key for t in tasks], pure=False)
+
+        def drain() -> None:
+            if queue.qsize():
+                for e in queue.get(batch=True):
+                    bar.event(e)
+
         try:
-            for fut in as_completed(futures):
-                done(fut.result())  # gtg-data errors pickle: a worker's error is raised here
-                fut.release()
+            pending = set(futures)
+            while pending:
+                try:
+                    finished, pending = wait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    finished = set()
+                drain()
+                for fut in finished:
+                    done(fut.result())  # gtg-data errors pickle: a worker's error is raised here
+                    fut.release()
+            drain()
             bar.close()
         except BaseException:
             client.cancel(futures)
@@ -208,7 +256,7 @@ def format_summary(summary: dict) -> str:
         txt = [f"{c['successes']}/{c['n']}" + (f" {100 * c['rate']:.0f}%" if c["rate"] is not None else "") for c in cells]
         agree = s["force_closure_agreement"]["agreement"]
         lines.append(f"{mu:>8}  " + "  ".join(f"{t:>14}" for t in txt)
-                     + (f"  {100 * agree:12.0f}%" if agree is not None else f"  {'-':>13}"))
+                     + (f"  {100 * agree:11.0f}%" if agree is not None else f"  {'-':>12}"))
     lines += [
         "columns: -1 = grasps labelled collision or empty; -0.5 = collision-free but no force closure up to the",
         "  labels' largest friction; [a, b) = feasible grasps whose label score lies in [a, b) (higher: force",
@@ -228,7 +276,7 @@ def format_throughput(summary: dict) -> str:
     if per:
         setup = summary.get("setup_seconds", 0.0)
         parts.append(f"{per:.2f} trials/s per worker ({summary['unit_seconds']:.1f} s of worker time, "
-                     f"{setup:.1f} s of it set-up: frames, labels, convex decomposition)")
+                     f"{setup:.1f} s of it set-up: frame, candidates and labels, convex decomposition)")
     if phys:
         parts.append(f"{phys:.1f} trials/s in the physics alone")
     return "; ".join(parts)

@@ -34,6 +34,7 @@ class SimTask:
     seed: int = 0
     store: str | None = None  # read grasps + labels from this store; None: generate them on the frame
     pipeline: object = None  # PipelineConfig of the candidate/label stages when generating (None: defaults)
+    progress_queue: str | None = None  # name of a distributed Queue the unit reports its trials to (on dask)
 
     @property
     def key(self) -> str:
@@ -79,8 +80,27 @@ def force_closure_at(cls, mu_min, mu) -> np.ndarray:
     return (np.asarray(cls) != CLASS_COLLISION) & (np.asarray(mu_min, np.float64) <= float(mu) + 1e-9)
 
 
-def run_unit(task: SimTask) -> dict:
-    """Simulate the sampled grasps of one unit at every friction; write the part file; return counts."""
+def _reporter(task: SimTask, report):
+    """Where the unit's progress events go: `report` (in-process), the task's distributed Queue, or nowhere."""
+    if report is not None or task.progress_queue is None:
+        return report
+    try:
+        from distributed import Queue
+
+        return Queue(task.progress_queue).put
+    except (ImportError, ValueError, RuntimeError):  # not inside a dask worker: no progress to send
+        return None
+
+
+REPORT_EVERY_S = 1.0  # a unit reports its finished trials at most this often (one message for many trials)
+
+
+def run_unit(task: SimTask, report=None) -> dict:
+    """Simulate the sampled grasps of one unit at every friction; write the part file; return counts.
+
+    Progress events go to `report(event)` (in-process) or the task's progress queue (dask): {"unit", "planned":
+    trials} once the grasps are sampled, then {"unit", "trials": n} for trials finished since the last event."""
+    report = _reporter(task, report)
     from gtg_data.graspnet import GraspNetRoot
     from gtg_data.sim.frame import frame_bodies, grasps_to_world
     from gtg_data.sim.trial import run_trial
@@ -101,6 +121,9 @@ def run_unit(task: SimTask) -> dict:
     R, t = wg.rotations.astype(np.float64), wg.translations.astype(np.float64)
     W, D = wg.widths.astype(np.float64), wg.depths.astype(np.float64)
     rows: dict[str, list] = {k: [] for k in ROW_COLUMNS}
+    if report:
+        report({"unit": task.unit_key, "planned": int(len(idx) * len(cfg.frictions))})
+    unsent, last_sent = 0, perf_counter()
     for mu in cfg.frictions:
         trial_rng = np.random.default_rng([task.seed, task.scene, task.frame, int(round(mu * 1000))])
         fc = force_closure_at(labels["cls"][idx], labels["mu_min"][idx], mu)
@@ -115,6 +138,12 @@ def run_unit(task: SimTask) -> dict:
                 rows[k].append(v)
             for k, v in r.to_dict().items():
                 rows[k].append(v)
+            unsent += 1
+            if report and perf_counter() - last_sent >= REPORT_EVERY_S:
+                report({"unit": task.unit_key, "trials": unsent})
+                unsent, last_sent = 0, perf_counter()
+    if report and unsent:
+        report({"unit": task.unit_key, "trials": unsent})
     write_part(task.part_path(), rows)
     return {"unit": task.unit_key, "grasps": int(len(idx)), "trials": int(len(idx) * len(cfg.frictions)),
             "wall_s": perf_counter() - t0, "trial_wall_s": float(np.sum(rows["wall_time"])) if rows["wall_time"] else 0.0}
