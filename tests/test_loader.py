@@ -92,7 +92,7 @@ def test_windows_are_bounded_and_chunk_aligned():
 
 
 def _collect(stream):
-    out = {"ids": [], "y": [], "x": [], "mask": []}
+    out = {"ids": [], "y": [], "x": [], "mask": [], "nbr": []}
     for b in stream:
         for k in out:
             out[k].append(b[k])
@@ -114,6 +114,7 @@ def test_stream_delivers_epoch_set_once_with_correct_content(cache):
     ref = densify(store.read_rows(0, store.num_graphs), 140)
     assert torch.equal(got["x"], torch.from_numpy(ref["x"][ids]))
     assert torch.equal(got["mask"], torch.from_numpy(ref["mask"][ids]))
+    assert torch.equal(got["nbr"], torch.from_numpy(ref["nbr"][ids]))
 
 
 @pytest.mark.parametrize("cache", [True, False])

@@ -203,8 +203,59 @@ def densify(csr: CSRGraphs, max_nodes: int = 140, inside_only: bool = False, k: 
     Padding slots have zero features, neighbours pointing to themselves and mask False, so they are inert
     under max aggregation once masked; real nodes only ever point at real nodes. With `inside_only`, outside
     nodes are dropped and the kNN graph is rebuilt among the inside nodes (the ablation's "inside points
-    only" input). Built as one row gather per array (np.take), several times faster than scattering.
+    only" input). One compiled pass writes the batch (graphs/kernels.py; densify_reference is the NumPy
+    form it equals).
     """
+    if inside_only:
+        keep = np.flatnonzero(csr.node_region == REGION_INSIDE)
+        b = csr.num_graphs
+        counts = np.bincount(csr.graph_of_node()[keep], minlength=b).astype(np.int64)
+        first = np.zeros(b, np.int64)
+        np.cumsum(counts[:-1], out=first[1:])
+        xyz, region = csr.node_xyz[keep], csr.node_region[keep]
+        kk = csr.k if k is None else k
+        d = dense_rows(xyz, region, None, first, counts, max_nodes, kk)
+        d["nbr"] = _knn_real(np.ascontiguousarray(d["x"][:, :, :3]), counts, kk)
+        return d
+    if k is not None and k != csr.k:
+        raise ValueError(f"densify: k={k} differs from the graphs' k={csr.k} (only inside_only rebuilds neighbours)")
+    ptr = csr.node_ptr
+    return dense_rows(csr.node_xyz, csr.node_region, csr.nbr, ptr[:-1], np.diff(ptr), max_nodes, csr.k)
+
+
+def dense_rows(xyz, region, nbr, first, counts, max_nodes: int, k: int) -> dict[str, np.ndarray]:
+    """Padded batch of the graphs whose nodes are rows first[i] : first[i] + counts[i] of the node arrays.
+
+    xyz (M, 3) float32, region (M,) uint8, nbr (M, k) uint8 or None (then the batch's nbr is left to the
+    caller). The graphs may be any rows of a CSR (a batch gathered straight from a cache, no copy of the
+    CSR first). Raises ValueError when a graph has more than max_nodes nodes.
+    """
+    from gtg_data.graphs.kernels import densify_kernel
+
+    first = np.ascontiguousarray(first, np.int64)
+    counts = np.ascontiguousarray(counts, np.int64)
+    b = len(first)
+    if b and counts.max(initial=0) > max_nodes:
+        worst = int(np.argmax(counts))
+        raise ValueError(f"graph {worst} has {int(counts[worst])} nodes, more than max_nodes={max_nodes}")
+    x = np.empty((b, max_nodes, 5), np.float32)
+    nb = np.empty((b, max_nodes, k), np.int64)
+    mask = np.empty((b, max_nodes), bool)
+    src_nbr = np.zeros((0, k), np.uint8) if nbr is None else _plain(nbr)
+    if nbr is not None and src_nbr.shape[1] != k:
+        raise ValueError(f"dense_rows: nbr has {src_nbr.shape[1]} columns, expected k={k}")
+    densify_kernel(_plain(xyz), _plain(region), src_nbr, first, counts, max_nodes, k, x, nb, mask)
+    return {"x": x, "nbr": nb, "mask": mask}
+
+
+def _plain(a: np.ndarray) -> np.ndarray:
+    """a as a plain ndarray (a view of a memory map keeps its data, drops the subclass numba does not type)."""
+    return a.view(np.ndarray) if type(a) is not np.ndarray else a
+
+
+def densify_reference(csr: CSRGraphs, max_nodes: int = 140, inside_only: bool = False,
+                      k: int | None = None) -> dict[str, np.ndarray]:
+    """densify in NumPy (the reference the compiled densify is tested against): one np.take row gather per array."""
     ptr = csr.node_ptr
     b = len(ptr) - 1
     reg = csr.node_region

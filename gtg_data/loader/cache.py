@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gtg_data.graphs.csr import CSRGraphs
+from gtg_data.graphs.csr import CSRGraphs, _plain
 
 
 def window_rows(n_rows: int, block_rows: int, shuffle_buffer: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -63,6 +63,8 @@ class RoundCache:
     def build(cls, store, ids: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray, directory: Path,
               k: int, prefetch: bool = True, threads: int = 2) -> RoundCache:
         """Read the blocks holding `ids` (sorted) once, in storage order, and write their graphs compactly."""
+        from gtg_data.graphs.kernels import gather_graphs_kernel
+
         directory = Path(directory)
         tmp = directory.with_name(directory.name + f".tmp{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
@@ -72,26 +74,32 @@ class RoundCache:
         cuts = np.append(cuts, len(ids))
         fh = {name: open(tmp / f"{name}.bin", "wb") for name in ("xyz", "region", "nbr")}
         counts, nodes = [], 0
-        read = lambda b: store.read_rows(int(block_starts[b]), int(block_stops[b]))  # noqa: E731
-        # blocks are read (and Blosc-decoded, without the GIL) by `threads` background readers, at most
-        # threads + 1 blocks ahead, while this thread selects and writes: bounded memory, both cores busy
+
+        def read(i):  # one store block, decoded, and its selected graphs gathered compactly (both GIL-free)
+            b = used[i]
+            csr = store.read_rows(int(block_starts[b]), int(block_stops[b]))
+            sel = np.ascontiguousarray(ids[cuts[i]:cuts[i + 1]] - int(block_starts[b]), np.int64)
+            return gather_graphs_kernel(_plain(csr.node_xyz), _plain(csr.node_region), _plain(csr.nbr),
+                                        np.ascontiguousarray(csr.node_ptr, np.int64), sel)
+
+        # blocks are read, decoded and gathered by `threads` background workers, at most threads + 1 blocks
+        # ahead, while this thread writes them in order: bounded memory, both cores busy
         threads = max(1, int(threads)) if prefetch and len(used) > 1 else 0
         pool = ThreadPoolExecutor(max_workers=threads) if threads else None
         try:
-            ahead = deque(pool.submit(read, b) for b in used[:threads + 1]) if pool else None
-            for i, b in enumerate(used):
+            ahead = deque(pool.submit(read, i) for i in range(min(threads + 1, len(used)))) if pool else None
+            for i in range(len(used)):
                 if pool:
-                    csr = ahead.popleft().result()
+                    xyz, region, nbr, cnt = ahead.popleft().result()
                     if i + threads + 1 < len(used):
-                        ahead.append(pool.submit(read, used[i + threads + 1]))
+                        ahead.append(pool.submit(read, i + threads + 1))
                 else:
-                    csr = read(b)
-                part = csr.take(ids[cuts[i]:cuts[i + 1]] - int(block_starts[b]))
-                fh["xyz"].write(np.ascontiguousarray(part.node_xyz, np.float32).tobytes())
-                fh["region"].write(np.ascontiguousarray(part.node_region, np.uint8).tobytes())
-                fh["nbr"].write(np.ascontiguousarray(part.nbr, np.uint8).tobytes())
-                counts.append(np.diff(part.node_ptr))
-                nodes += int(part.node_ptr[-1])
+                    xyz, region, nbr, cnt = read(i)
+                fh["xyz"].write(np.ascontiguousarray(xyz, np.float32).data)
+                fh["region"].write(np.ascontiguousarray(region, np.uint8).data)
+                fh["nbr"].write(np.ascontiguousarray(nbr, np.uint8).data)
+                counts.append(cnt)
+                nodes += len(xyz)
         finally:
             for f in fh.values():
                 f.close()

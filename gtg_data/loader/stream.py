@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gtg_data.graphs.csr import CSRGraphs, densify
+from gtg_data.graphs.csr import CSRGraphs, dense_rows, densify
 from gtg_data.loader.cache import RoundCache, window_rows
 from gtg_data.loader.config import LoaderConfig
 from gtg_data.loader.sampler import RebalancedSampler
@@ -70,6 +70,7 @@ class GraphStream(torch.utils.data.IterableDataset):
         self._cache, self._cache_key = None, None
         self._k = int(store.meta.graph.get("k", self.config.k))
         self._cache_root = None
+        _load_kernels(self._k)
         if self.config.round_cache:
             base = Path(self.config.cache_dir) if self.config.cache_dir else Path(tempfile.gettempdir())
             base.mkdir(parents=True, exist_ok=True)
@@ -225,7 +226,32 @@ class GraphStream(torch.utils.data.IterableDataset):
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
 
+    def _cached_batches(self):
+        """The epoch's batches gathered straight from the round cache: each batch is one compiled pass from
+        the cache's memory-mapped node arrays into the dense batch (no intermediate CSR copy of a window).
+        Batches are consecutive runs of the epoch order (the windows concatenated), as in the general path."""
+        cache = self._round_cache(self.epoch)
+        wins = self._cache_windows(self.epoch, len(cache.ids))
+        order = np.concatenate(wins)[self._offset:] if wins else np.zeros(0, np.int64)
+        csr, bs = cache.csr, self.config.batch_size
+        ptr = csr.node_ptr
+        for a in range(0, len(order), bs):
+            rows = order[a:a + bs]
+            if len(rows) < bs and self.config.drop_last:
+                return
+            first = ptr[rows]
+            d = dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, ptr[rows + 1] - first,
+                           self.config.max_nodes, csr.k)
+            ids = cache.ids[rows]
+            d["y"] = self._y[ids]
+            d["ids"] = ids
+            self._delivered += len(rows)
+            yield to_torch(d)
+
     def __iter__(self):
+        if self.config.round_cache and not self.config.inside_only:
+            yield from self._cached_batches()
+            return
         bs = self.config.batch_size
         carry_csr, carry_ids = None, np.zeros(0, np.int64)
         for csr, ids in self._windows():
@@ -243,6 +269,21 @@ class GraphStream(torch.utils.data.IterableDataset):
             batch = self._make_batch(carry_csr, carry_ids)
             self._delivered += len(carry_ids)
             yield batch
+
+
+def _load_kernels(k: int) -> None:
+    """Load the batch path's compiled kernels (numba's on-disk cache; a one-off compile on a new machine) now,
+    at construction, for the argument types the epochs use: the store's arrays (writable) in the round-cache
+    build, the cache's read-only memory maps in the batches."""
+    from gtg_data.graphs.kernels import gather_graphs_kernel
+
+    xyz, region, nbr, ptr = np.zeros((1, 3), np.float32), np.zeros(1, np.uint8), np.zeros((1, k), np.uint8), \
+        np.array([0, 1], np.int64)
+    gather_graphs_kernel(xyz, region, nbr, ptr, np.zeros(1, np.int64))
+    dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], 1, k)
+    for a in (xyz, region, nbr):
+        a.flags.writeable = False
+    dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], 1, k)
 
 
 def _remove_cache(root: Path, owner: int) -> None:
