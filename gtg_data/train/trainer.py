@@ -222,8 +222,8 @@ def _train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume:
                             world_size=info.world_size)
             if (epoch + 1) % config.plot_every == 0 or epoch + 1 == config.epochs:
                 plot_loss_curves(mdir / "loss_curve.png", {f"member {fold.index}": rows})
-        bar.set_postfix(train_mse=f"{train_mse:.4f}", val_mse=f"{val_mse:.4f}",
-                        best=f"{best:.4f}@{best_epoch + 1}" if best_epoch >= 0 else "none")
+        bar.set_postfix({"train_mse": f"{train_mse:.4f}", "val_mse": f"{val_mse:.4f}",  # in this order
+                         "best": f"{best:.4f}@{best_epoch + 1}" if best_epoch >= 0 else "none"})
     if info.main and not best_path.is_file():  # no validation graph at all: keep the last weights
         save_checkpoint(best_path, model, epoch=config.epochs - 1, val_mse=math.nan, seed=seed,
                         train_scenes=list(fold.train_scenes), val_scenes=list(fold.val_scenes))
