@@ -90,6 +90,29 @@ def test_truncated_copy_replays_its_complete_part(session, tmp_path):
     assert all(c.same_grasp for c in rep.comparisons)
 
 
+def test_replay_with_a_lost_capture_compares_each_attempt_with_its_own_capture(session, tmp_path):
+    from mcap.reader import make_reader
+
+    out, report = session
+    if report.scenes[0].attempts < 2:
+        pytest.skip("needs two attempts")
+    path = out / "session.mcap"
+    first = read_session(path).topic(topics.DEPTH)[0].log_time
+    with open(path, "rb") as fh:
+        ci = next(c for c in make_reader(fh).get_summary().chunk_indexes if c.message_start_time == first)
+    data = bytearray(path.read_bytes())
+    data[ci.chunk_start_offset + 60] ^= 0xFF  # the first capture's depth image is lost
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log = read_session(bad)
+    assert not log.complete and len(log.captures()) == len(read_session(path).captures()) - 1
+    rep = replay_session(bad, show_progress=False)
+    # attempt 1 has no capture any more: skipped, not scored on the capture of attempt 2
+    assert [c.attempt for c in rep.comparisons] == list(range(2, report.scenes[0].attempts + 1))
+    assert all(c.same_grasp and c.new_index == c.logged_index for c in rep.comparisons)
+    assert any("attempt 1: capture 0 missing" in n for n in rep.notes)
+
+
 def test_session_without_captures_is_refused(tmp_path):
     from gtg_data.sessions import SessionWriter
 

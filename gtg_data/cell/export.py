@@ -12,7 +12,7 @@ import numpy as np
 import scipy.io
 
 from gtg_data.geometry import invert_transform
-from gtg_data.sessions.reader import SessionLog, SessionLogError, read_session
+from gtg_data.sessions.reader import SessionLog, SessionLogError, candidates_of_captures, read_session
 
 GRASPNET_SIZE = (1280, 720)  # (width, height) the GraspNet reader requires (graspnet.md §a.2)
 
@@ -61,15 +61,11 @@ class SceneExport:
 
 
 def _scene_of_captures(caps, candidates) -> list[int]:
-    """The session scene of each capture: that of the first candidates message logged at or after it (the
-    cell logs a capture, then its candidates). By time, not by capture index, so a capture lost to damage
-    does not shift the later ones into the wrong scene."""
+    """The session scene of each capture: that of its candidates message (sessions.candidates_of_captures,
+    by log time); a capture after the last candidates message takes the last scene."""
     if not candidates:
         return [1] * len(caps)
-    times = np.array([c.log_time for c in candidates], np.int64)
-    scenes = [c.scene for c in candidates]
-    at = np.searchsorted(times, np.array([c.timestamp_ns for c in caps], np.int64), side="left")
-    return [scenes[min(int(i), len(scenes) - 1)] for i in at]
+    return [candidates[j].scene for j in candidates_of_captures(caps, candidates)]  # -1: the last one
 
 
 def export_scene(session: str | Path, out_root: str | Path, fit: str = "graspnet", camera: str = "kinect") -> SceneExport:

@@ -15,7 +15,7 @@ from gtg_data.config import from_dict
 from gtg_data.progress import progress
 from gtg_data.robot.delta import DeltaGeometry
 from gtg_data.robot.plan import ToolConfig, grasp_yaw
-from gtg_data.sessions.reader import SessionLogError, read_session
+from gtg_data.sessions.reader import SessionLogError, capture_of_candidates, read_session
 
 
 @dataclass(frozen=True)
@@ -112,25 +112,28 @@ def replay_session(path: str | Path, ensemble_dir=None, tolerance: ReplayToleran
         for c in captures:
             if c.camera_to_base is not None and np.abs(c.camera_to_base - calib).max() < 1e-6:
                 c.camera_to_base = calib.copy()
-    cap_by_index = {i: c for i, c in enumerate(captures)}
     outcomes = {(int(o["scene"]), int(o["attempt"])): o for o in log.outcomes()}
-    cands = [c for c in log.candidates() if c.chosen_index >= 0]
+    every = sorted(log.candidates(), key=lambda c: c.log_time)
+    # the capture of each candidates message by log time: after a lost capture, the logged capture index
+    # no longer counts the captures read back
+    cap_of = dict(zip(map(id, every), capture_of_candidates(captures, every)))
+    cands = [c for c in every if c.chosen_index >= 0]
     comps: list[AttemptComparison] = []
     failed: dict[int, list] = {}
     notes = list(log.notes)
     for lc in progress(cands, total=len(cands), desc="replay", disable=not show_progress or None):
-        cap = cap_by_index.get(lc.capture_index)
-        if cap is None:
-            notes.append(f"scene {lc.scene} attempt {lc.attempt}: capture {lc.capture_index} missing; skipped")
-            continue
         prior = np.array(failed.get(lc.scene, []), np.float32).reshape(-1, 17)
-        plan = plan_attempt(cap, scorer=scorer, table_z=table_z, cloud_config=cloud_cfg, topdown_config=topdown,
-                            geometry=geometry, tool=tool, policy=policy, failed=prior,
-                            seed=_attempt_seed(seed, lc.scene, lc.attempt))
         out = outcomes.get((lc.scene, lc.attempt))
         logged = lc.grasps[lc.chosen_index]
-        if out is not None and not out.get("success", False):
+        if out is not None and not out.get("success", False):  # later attempts avoid it, replayed or not
             failed.setdefault(lc.scene, []).append(logged.array[0].copy())
+        i = cap_of[id(lc)]
+        if i is None:
+            notes.append(f"scene {lc.scene} attempt {lc.attempt}: capture {lc.capture_index} missing; skipped")
+            continue
+        plan = plan_attempt(captures[i], scorer=scorer, table_z=table_z, cloud_config=cloud_cfg,
+                            topdown_config=topdown, geometry=geometry, tool=tool, policy=policy, failed=prior,
+                            seed=_attempt_seed(seed, lc.scene, lc.attempt))
         if plan.chosen_index < 0:
             comps.append(AttemptComparison(lc.scene, lc.attempt, lc.chosen_index, -1, False, float("nan"), float("nan"),
                                            float(lc.scores[lc.chosen_index]), float("nan"), float("nan"),

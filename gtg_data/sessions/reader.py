@@ -115,6 +115,27 @@ class SessionLog:
         return [m.data for m in self.topic(topics.SCENE_SUMMARY)]
 
 
+def candidates_of_captures(captures, candidates) -> np.ndarray:
+    """For each capture, the index of the candidates message planned on it, or -1 (none logged after it).
+
+    The cell logs a capture, then its candidates: a capture belongs to the first candidates message logged
+    at or after it. Matched by log time, not by the logged capture index, so a capture lost to damage does
+    not shift the later ones onto the wrong candidates; `candidates` must be in log-time order."""
+    times = np.array([c.log_time for c in candidates], np.int64)
+    at = np.searchsorted(times, np.array([c.timestamp_ns for c in captures], np.int64), side="left")
+    return np.where(at < len(times), at, -1).astype(np.int64)
+
+
+def capture_of_candidates(captures, candidates) -> list[int | None]:
+    """For each candidates message (log-time order), the index of the capture it was planned on, or None
+    when that capture was lost (the latest capture before it belongs to an earlier candidates message)."""
+    out: list[int | None] = [None] * len(candidates)
+    for i, j in enumerate(candidates_of_captures(captures, candidates)):
+        if j >= 0:
+            out[j] = i  # the latest capture logged before candidates j
+    return out
+
+
 def _decode_metadata(rec: Metadata) -> dict:
     out = {}
     for k, v in rec.metadata.items():
