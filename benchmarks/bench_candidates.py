@@ -5,7 +5,12 @@ ray cast with Open3D. The baseline GPG below follows gpg.md §3-§6 one sample a
 time (numpy per candidate, Python loops over fingers and deepen steps), as a straightforward port of
 GPG's C++ loops would; it runs on the same samples and its candidates are compared with the batched ones.
 
-Run: python benchmarks/bench_candidates.py [--samples 1000] [--baseline-samples 100]
+The compiled kernels are also timed against their references in the same process: the hand search vs
+the NumPy search (`search_hands_reference`), the radius normals vs Open3D's `estimate_normals` (on the
+synthetic cloud and, when present, the real example frame), and `voxel_downsample_mean` vs its NumPy
+reference on the real frame's workspace cloud (3 mm), each with the count of differing results.
+
+Run: python benchmarks/bench_candidates.py [--samples 1000] [--baseline-samples 100] [--example DIR]
 """
 
 from __future__ import annotations
@@ -29,15 +34,23 @@ from gtg_data.candidates import (
     grasp_nms,
     prepare_cloud,
 )
+from gtg_data.candidates import gpg as gpg_mod
+from gtg_data.candidates.cloud import crop_box, voxel_grid
 from gtg_data.candidates.gpg import local_frames
 from gtg_data.candidates.nms import grasp_nms_reference
+from gtg_data.candidates.normals import open3d_normals, radius_normals
 from gtg_data.candidates.raycast import render_depth
+from gtg_data.geometry import voxel_downsample_mean, voxel_downsample_mean_reference
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchjson import add_json_arg, write_json  # noqa: E402
 
 KEYS = ("samples", "gpg_hypotheses_s", "gpg_baseline_hypotheses_s", "gpg_speedup", "gpg_candidates",
-        "gpg_differing", "nms_paper_ms", "nms_grid_vs_bruteforce")
+        "gpg_differing", "nms_paper_ms", "nms_grid_vs_bruteforce",
+        "gpg_numpy_hypotheses_s", "gpg_numpy_differing", "normals_s", "normals_open3d_s", "normals_differing",
+        "real_normals_s", "real_normals_open3d_s", "real_normals_differing",
+        "real_voxel_s", "real_voxel_reference_s", "real_voxel_identical")
+REPO = Path(__file__).resolve().parent.parent
 K = np.array([[631.55, 0, 638.44], [0, 631.21, 366.50], [0, 0, 1]])
 H, W = 720, 1280
 
@@ -150,6 +163,51 @@ def baseline_gpg(cloud, samples, cfg: GPGConfig, frames=None):
     return out
 
 
+def time_normals(points, repeats):
+    """(kernel s, Open3D s, rows not bit-equal): best of `repeats`, interleaved."""
+    radius_normals(points[:2000], 0.03)  # compiled (or loaded from the cache) outside the timing
+    dt_k = dt_o = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        mine, _ = radius_normals(points, 0.03)
+        dt_k = min(dt_k, time.perf_counter() - t)
+        t = time.perf_counter()
+        ref = open3d_normals(points, 0.03)
+        dt_o = min(dt_o, time.perf_counter() - t)
+    return dt_k, dt_o, int((mine != ref).any(axis=1).sum())
+
+
+def real_frame_figures(example: Path, repeats: int) -> dict:
+    """Normals and voxel_downsample_mean on the real example frame (skipped when it is absent)."""
+    if not (example / "meta.mat").is_file():
+        print(f"real frame: {example} not present, skipped")
+        return {}
+    from gtg_data.graspnet import load_frame_dir
+
+    frame = load_frame_dir(example)
+    cfg = CloudConfig()
+    pts = cloud_from_depth(frame.depth, frame.intrinsics, frame.workspace_mask)
+    pts = voxel_grid(pts[crop_box(pts, cfg.workspace_min, cfg.workspace_max)], cfg.voxel_size, cfg.voxel_output)
+    dt_k, dt_o, diff = time_normals(pts, repeats)
+    print(f"real frame normals ({len(pts)} points, 3 cm): kernel {dt_k:.3f} s, Open3D {dt_o:.3f} s "
+          f"({dt_o / dt_k:.1f}x), {diff} rows not bit-equal")
+    ws = np.asarray(frame.point_cloud(mask="workspace").points, np.float32)
+    voxel_downsample_mean(ws[:1000], 0.003)
+    dt_v = dt_r = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        got = voxel_downsample_mean(ws, 0.003)
+        dt_v = min(dt_v, time.perf_counter() - t)
+        t = time.perf_counter()
+        ref = voxel_downsample_mean_reference(ws, 0.003)
+        dt_r = min(dt_r, time.perf_counter() - t)
+    same = got.tobytes() == ref.tobytes()
+    print(f"real frame voxel_downsample_mean ({len(ws)} -> {len(got)} points, 3 mm): kernel {dt_v * 1000:.1f} ms, "
+          f"NumPy reference {dt_r * 1000:.0f} ms ({dt_r / dt_v:.0f}x), identical: {same}")
+    return dict(real_normals_s=dt_k, real_normals_open3d_s=dt_o, real_normals_differing=diff,
+                real_voxel_s=dt_v, real_voxel_reference_s=dt_r, real_voxel_identical=same)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=1000)
@@ -157,6 +215,8 @@ def main():
     ap.add_argument("--nms", type=int, default=20000)
     ap.add_argument("--nms-ref", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3, help="timing runs of each GPG implementation (best is kept)")
+    ap.add_argument("--example", type=Path, default=REPO.parent / "shared" / "data" / "graspnet_example",
+                    help="the GraspNet example frame folder (default ../shared/data/graspnet_example)")
     add_json_arg(ap)
     args = ap.parse_args()
     fig = {"samples": args.samples}
@@ -169,6 +229,12 @@ def main():
     t2 = time.perf_counter()
     print(f"scene: {W}x{H}, {len(pts)} points -> {len(cloud)} after 3 mm voxel grid "
           f"(render {t1 - t0:.2f} s, prepare_cloud incl. normals {t2 - t1:.2f} s)")
+    dt_k, dt_o, diff = time_normals(cloud.points, args.repeats)
+    print(f"normals ({len(cloud)} points, 3 cm): kernel {dt_k:.3f} s, Open3D {dt_o:.3f} s ({dt_o / dt_k:.1f}x), "
+          f"{diff} rows not bit-equal (a noise-free render: most points have distance ties, so Open3D's own "
+          f"pass is used)")
+    fig.update(normals_s=dt_k, normals_open3d_s=dt_o, normals_differing=diff)
+    fig.update(real_frame_figures(args.example, args.repeats))
 
     cfg = GPGConfig(num_samples=args.samples)
     rng = np.random.default_rng(0)
@@ -185,7 +251,20 @@ def main():
         t = time.perf_counter()
         ref = baseline_gpg(cloud, sub, cfg)
         dt_base = min(dt_base, time.perf_counter() - t)
+    # the NumPy hand search (the compiled kernel's reference), same samples
+    search = gpg_mod.search_hands
+    gpg_mod.search_hands = gpg_mod.search_hands_reference
+    try:
+        t = time.perf_counter()
+        cs_np = generate_gpg(cloud, cfg, sample_indices=samples)
+        dt_np = time.perf_counter() - t
+    finally:
+        gpg_mod.search_hands = search
+    np_diff = int(len(cs_np) != len(cs) or cs_np.grasps.array.tobytes() != cs.grasps.array.tobytes())
     hyp = args.samples * cfg.num_orientations
+    print(f"NumPy GPG   : {len(cs_np)} candidates in {dt_np:.3f} s = {hyp / dt_np:,.0f} hypotheses/s "
+          f"(the compiled search is {dt_np / dt_fast:.1f}x faster; identical candidates: {not np_diff})")
+    fig.update(gpg_numpy_hypotheses_s=hyp / dt_np, gpg_numpy_differing=np_diff)
     print(f"batched GPG : {args.samples} samples x {cfg.num_orientations} orientations = {hyp} hypotheses -> "
           f"{len(cs)} candidates in {dt_fast:.3f} s = {hyp / dt_fast:,.0f} hypotheses/s, {len(cs) / dt_fast:,.0f} candidates/s")
     hyp_b = len(sub) * cfg.num_orientations
@@ -233,8 +312,12 @@ def main():
           f"brute force at {n} extrapolated (n^2): {dt_ref * (n / m) ** 2:.0f} s")
     fig.update(gpg_differing=differing, nms_grid_vs_bruteforce=dt_ref / dt_f)
     write_json(args.json, "candidates", fig, KEYS)
-    if differing:
-        raise SystemExit(f"FAILED: {differing} candidates differ between the batched GPG and the loop baseline")
+    normals_diff = fig["normals_differing"] + (fig.get("real_normals_differing") or 0)
+    if differing or np_diff or normals_diff or fig.get("real_voxel_identical") is False:
+        raise SystemExit(f"FAILED: {differing} candidates differ between the batched GPG and the loop baseline "
+                         f"(compiled vs NumPy search differ: {bool(np_diff)}; normals not bit-equal to Open3D: "
+                         f"{normals_diff}; voxel identical: "
+                         f"{fig.get('real_voxel_identical')})")
 
 
 if __name__ == "__main__":

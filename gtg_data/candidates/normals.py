@@ -16,7 +16,8 @@ point's neighbours lie in the 27 cells around its own, and then follows Open3D's
 Only the order of two distinct neighbours at exactly the same float64 distance is the KD-tree's own
 (nanoflann sorts by distance alone); the pass flags such points and takes their neighbour order from
 Open3D's KD-tree (``KDTreeFlann.search_radius_vector_3d``, the search ``estimate_normals`` runs), or,
-when they are very many (noise-free renders of planes), uses Open3D's whole-cloud estimate. The normals
+when they are very many (noise-free renders of planes; a probe of every 32nd point tells first), uses
+Open3D's whole-cloud estimate. The normals
 are therefore Open3D's bit for bit; :func:`open3d_normals` is the reference the tests compare with.
 """
 
@@ -59,15 +60,23 @@ def radius_normals(points: np.ndarray, radius: float, min_neighbors: int = 3):
         return np.zeros((0, 3)), np.zeros(0, np.int64)
     if not np.isfinite(pts).all():
         raise ValueError("radius_normals: points must be finite")
+    n = len(pts)
     order, cell_keys, cell_start, ijk, dims = _cell_grid(pts, radius)
-    normals, counts, ties = _normals_kernel(np.ascontiguousarray(pts[order]), order, cell_keys, cell_start,
-                                            np.ascontiguousarray(ijk[order]), dims, radius * radius,
-                                            sqrt_le_bound(radius))
+    spts, sijk = np.ascontiguousarray(pts[order]), np.ascontiguousarray(ijk[order])
+    grid = (cell_keys, cell_start, sijk, dims, radius * radius, sqrt_le_bound(radius))
+    tie_limit = max(TIE_LIST_MAX, TIE_LIST_FRACTION * n)
+    # A probe of every 32nd point first: where distance ties are everywhere (noise-free renders of planes)
+    # Open3D's own whole-cloud pass is the faster exact route, and the compiled pass only counts.
+    probe = np.arange(0, n, 32)
+    _, _, probe_ties = _normals_kernel(spts, probe, np.arange(len(probe)), len(probe), *grid, False)
+    if probe_ties.mean() * n > 2 * tie_limit:
+        counts = _normals_kernel(spts, np.arange(n), order, n, *grid, True)[1]
+        return open3d_normals(pts, radius), counts
+    normals, counts, ties = _normals_kernel(spts, np.arange(n), order, n, *grid, False)
     tied = np.flatnonzero(ties)
     if len(tied) == 0:
         return normals, counts
-    if len(tied) > max(TIE_LIST_MAX, TIE_LIST_FRACTION * len(pts)):
-        # (noise-free renders of planes: distances repeat everywhere) Open3D's own pass is the faster exact one
+    if len(tied) > tie_limit:
         return open3d_normals(pts, radius), counts
     normals[tied] = _tied_normals(pts, tied, radius)
     return normals, counts
@@ -229,46 +238,47 @@ def _smallest_eigenvector(c00, c01, c02, c11, c12, c22):
 
 
 @kernel
-def _bucket_order(d2, k, r2, buf_key, buf_out, heads, nxt):
-    """Order of d2[:k] (values in [0, r2)) by increasing value, ties in their given order.
+def _bucket_order(d2, idx, k, r2, heads, out_d2, out_i):
+    """`d2[:k]`, `idx[:k]` sorted by increasing `d2` (values in [0, r2)) into `out_d2`, `out_i`; ties keep
+    their given order.
 
-    A bucket sort (k buckets uniform in d2, insertion inside each bucket): linear on average, where a
-    comparison sort of the few hundred neighbours would dominate the normal estimation.
+    A bucket sort (k buckets uniform in d2, stable insertion inside each): linear on average (the d2 of
+    points on a surface patch are close to uniform), where a comparison sort of the few hundred
+    neighbours would dominate the normal estimation. `heads` needs k + 1 entries.
     """
     nb = k
-    for b in range(nb):
+    scale = nb / r2
+    for b in range(nb + 1):
         heads[b] = 0
     for t in range(k):
-        b = np.int64(d2[t] / r2 * nb)
+        b = np.int64(d2[t] * scale)
         if b >= nb:
             b = nb - 1
-        buf_key[t] = b
-        heads[b] += 1
-    # exclusive prefix sum -> bucket starts
-    acc = 0
+        heads[b + 1] += 1
     for b in range(nb):
-        c = heads[b]
-        heads[b] = acc
-        acc += c
-    for t in range(k):
-        b = buf_key[t]
-        nxt[heads[b]] = t
-        heads[b] += 1
-    # heads[b] is now the end of bucket b; stable insertion sort inside each bucket
+        heads[b + 1] += heads[b]
+    for t in range(k):  # stable scatter; heads[b] ends at bucket b's end
+        b = np.int64(d2[t] * scale)
+        if b >= nb:
+            b = nb - 1
+        u = heads[b]
+        out_d2[u] = d2[t]
+        out_i[u] = idx[t]
+        heads[b] = u + 1
     start = 0
     for b in range(nb):
         end = heads[b]
-        for u in range(start + 1, end):
-            t = nxt[u]
-            v = d2[t]
+        for u in range(start + 1, end):  # stable insertion sort of the bucket
+            v = out_d2[u]
+            j = out_i[u]
             w = u - 1
-            while w >= start and d2[nxt[w]] > v:
-                nxt[w + 1] = nxt[w]
+            while w >= start and out_d2[w] > v:
+                out_d2[w + 1] = out_d2[w]
+                out_i[w + 1] = out_i[w]
                 w -= 1
-            nxt[w + 1] = t
+            out_d2[w + 1] = v
+            out_i[w + 1] = j
         start = end
-    for u in range(k):
-        buf_out[u] = nxt[u]
 
 
 @kernel
@@ -319,65 +329,83 @@ def _normals_of_lists(pts, flat, ptr):
 
 
 @parallel_kernel
-def _normals_kernel(spts, order, cell_keys, cell_start, sijk, dims, r2, le_r2):
+def _normals_kernel(spts, sel, out_rows, n_out, cell_keys, cell_start, sijk, dims, r2, le_r2, counts_only):
     """One normal per point from its radius neighbours, found in the 27 cells around the point's cell.
 
-    Works on the cloud sorted by cell (`spts`, `sijk`; `order` maps back to input rows), so a point's
-    candidate neighbours are a few contiguous runs of memory. `le_r2` is the largest float64 whose square
-    root is <= radius: ``d2 <= le_r2`` is the test ``sqrt(d2) <= radius``.
+    Works on the cloud sorted by cell (`spts`, `sijk`), so a point's candidate neighbours are a few
+    contiguous runs of memory; runs of consecutive points share scratch buffers (grown when a point has
+    more candidates). Processes the sorted positions `sel` and writes the results of ``sel[o]`` at row
+    ``out_rows[o]`` of (n_out,) outputs. `le_r2` is the largest float64 whose square root is <= radius:
+    ``d2 <= le_r2`` is the test ``sqrt(d2) <= radius``. Returns (normals, counts, ties); `ties` flags points
+    with two distinct neighbours at exactly the same distance. `counts_only`: the counts alone.
     """
-    n = spts.shape[0]
-    normals = np.empty((n, 3))
-    counts = np.empty(n, np.int64)
-    ties = np.zeros(n, np.bool_)
-    for s in prange(n):
-        qx, qy, qz = spts[s, 0], spts[s, 1], spts[s, 2]
-        ci, cj, ck = sijk[s, 0], sijk[s, 1], sijk[s, 2]
+    n = sel.shape[0]
+    normals = np.zeros((n_out, 3))
+    counts = np.empty(n_out, np.int64)
+    ties = np.zeros(n_out, np.bool_)
+    chunk = 64
+    n_chunks = (n + chunk - 1) // chunk
+    for c in prange(n_chunks):
+        cap = 1024
+        d2s = np.empty(cap)
+        idx = np.empty(cap, np.int64)
+        heads = np.empty(cap + 1, np.int64)
+        tmp_d2 = np.empty(cap)
+        nb = np.empty(cap, np.int64)
         starts = np.empty(9, np.int64)
         ends = np.empty(9, np.int64)
-        m = 0
-        total = 0
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                base = ((ci + di) * dims[1] + (cj + dj)) * dims[2] + ck
-                c0 = np.searchsorted(cell_keys, base - 1)
-                c1 = np.searchsorted(cell_keys, base + 2)
-                if c1 > c0:  # cells base-1 .. base+1 are contiguous in the sorted cloud
-                    starts[m] = cell_start[c0]
-                    ends[m] = cell_start[c1]
-                    total += ends[m] - starts[m]
-                    m += 1
-        d2s = np.empty(total)
-        idx = np.empty(total, np.int64)
-        k = 0
-        n_le = 0
-        for b in range(m):
-            for t in range(starts[b], ends[b]):
-                dx = qx - spts[t, 0]
-                dy = qy - spts[t, 1]
-                dz = qz - spts[t, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 <= le_r2:
-                    n_le += 1
-                if d2 < r2:
-                    d2s[k] = d2
-                    idx[k] = t
-                    k += 1
-        row = order[s]
-        counts[row] = n_le
-        if k < 3:  # Open3D: identity covariance
-            normals[row, 0], normals[row, 1], normals[row, 2] = _smallest_eigenvector(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
-            continue
-        srt = np.empty(k, np.int64)
-        _bucket_order(d2s, k, r2, np.empty(k, np.int64), srt, np.empty(k, np.int64), np.empty(k, np.int64))
-        nb = np.empty(k, np.int64)
-        tie = False
-        for u in range(k):
-            nb[u] = idx[srt[u]]
-            if u > 0 and d2s[srt[u]] == d2s[srt[u - 1]]:
-                p, q = nb[u], nb[u - 1]
-                if spts[p, 0] != spts[q, 0] or spts[p, 1] != spts[q, 1] or spts[p, 2] != spts[q, 2]:
-                    tie = True  # two distinct points at the same distance: the KD-tree's order decides
-        ties[row] = tie
-        normals[row, 0], normals[row, 1], normals[row, 2] = _ordered_normal(spts, nb, k)
+        for o in range(c * chunk, min(n, (c + 1) * chunk)):
+            s = sel[o]
+            qx, qy, qz = spts[s, 0], spts[s, 1], spts[s, 2]
+            ci, cj, ck = sijk[s, 0], sijk[s, 1], sijk[s, 2]
+            m = 0
+            total = 0
+            for di in range(-1, 2):
+                for dj in range(-1, 2):
+                    base = ((ci + di) * dims[1] + (cj + dj)) * dims[2] + ck
+                    c0 = np.searchsorted(cell_keys, base - 1)
+                    c1 = np.searchsorted(cell_keys, base + 2)
+                    if c1 > c0:  # cells base-1 .. base+1 are contiguous in the sorted cloud
+                        starts[m] = cell_start[c0]
+                        ends[m] = cell_start[c1]
+                        total += ends[m] - starts[m]
+                        m += 1
+            if total > cap:
+                cap = max(total, 2 * cap)
+                d2s = np.empty(cap)
+                idx = np.empty(cap, np.int64)
+                heads = np.empty(cap + 1, np.int64)
+                tmp_d2 = np.empty(cap)
+                nb = np.empty(cap, np.int64)
+            k = 0
+            n_le = 0
+            for b in range(m):
+                for t in range(starts[b], ends[b]):
+                    dx = qx - spts[t, 0]
+                    dy = qy - spts[t, 1]
+                    dz = qz - spts[t, 2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 <= le_r2:
+                        n_le += 1
+                    if d2 < r2:
+                        d2s[k] = d2
+                        idx[k] = t
+                        k += 1
+            row = out_rows[o]
+            counts[row] = n_le
+            if counts_only:
+                continue
+            if k < 3:  # Open3D: identity covariance
+                normals[row, 0], normals[row, 1], normals[row, 2] = _smallest_eigenvector(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+                continue
+            _bucket_order(d2s, idx, k, r2, heads, tmp_d2, nb)
+            tie = False
+            for u in range(1, k):
+                if tmp_d2[u] == tmp_d2[u - 1]:
+                    p, q = nb[u], nb[u - 1]
+                    if spts[p, 0] != spts[q, 0] or spts[p, 1] != spts[q, 1] or spts[p, 2] != spts[q, 2]:
+                        tie = True  # two distinct points at the same distance: the KD-tree's order decides
+                        break
+            ties[row] = tie
+            normals[row, 0], normals[row, 1], normals[row, 2] = _ordered_normal(spts, nb, k)
     return normals, counts, ties
