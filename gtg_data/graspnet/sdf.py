@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
+from gtg_data.jit import kernel
 
 SDF_DIM = 100  # dex-net mesh processor's sdf_dim (cfg: sdf_dim: 100)
 SDF_PADDING = 5  # dex-net mesh processor's sdf_padding (cfg: sdf_padding: 5)
@@ -111,8 +112,110 @@ def read_sdf(path: str | Path) -> SdfGrid:
     return SdfGrid(np.ascontiguousarray(data), np.array(origin), res, source=str(path))
 
 
+_POW10 = np.array([10.0**k for k in range(23)])  # exact doubles 1e0 .. 1e22
+
+
+@kernel
+def _parse_decimal_lines(buf, n, pow10, out):
+    """Parse one decimal number per line (sign, digits, '.', digits, optional exponent) into out (n,).
+
+    Returns the count parsed, or -1 when a line is not a plain decimal or is outside the exact fast path
+    (more than 2^53 in its digits, or a power of ten beyond 1e22): then the caller parses with pyarrow.
+    On the fast path m / 10^k (or m * 10^k) of two exact doubles is one correctly rounded operation, so the
+    result equals any correctly rounded parser's (pyarrow's, Python's float)."""
+    i = 0
+    L = buf.shape[0]
+    count = 0
+    while i < L:
+        while i < L and (buf[i] == 32 or buf[i] == 9):  # spaces, tabs
+            i += 1
+        if i >= L:
+            break
+        if buf[i] == 10 or buf[i] == 13:  # blank line: only allowed at the end
+            while i < L and (buf[i] == 10 or buf[i] == 13 or buf[i] == 32 or buf[i] == 9):
+                i += 1
+            if i < L:
+                return -1
+            break
+        neg = False
+        if buf[i] == 45 or buf[i] == 43:
+            neg = buf[i] == 45
+            i += 1
+        m = 0
+        frac = 0
+        digits = 0
+        big = False
+        while i < L and 48 <= buf[i] <= 57:
+            m = m * 10 + (buf[i] - 48)
+            if m > 9007199254740992:
+                big = True
+                m = 0
+            digits += 1
+            i += 1
+        if i < L and buf[i] == 46:
+            i += 1
+            while i < L and 48 <= buf[i] <= 57:
+                m = m * 10 + (buf[i] - 48)
+                if m > 9007199254740992:
+                    big = True
+                    m = 0
+                frac += 1
+                digits += 1
+                i += 1
+        if digits == 0 or big:
+            return -1
+        e = 0
+        if i < L and (buf[i] == 101 or buf[i] == 69):
+            i += 1
+            eneg = False
+            if i < L and (buf[i] == 45 or buf[i] == 43):
+                eneg = buf[i] == 45
+                i += 1
+            ed = 0
+            while i < L and 48 <= buf[i] <= 57:
+                e = e * 10 + (buf[i] - 48)
+                ed += 1
+                i += 1
+                if e > 1000:
+                    return -1
+            if ed == 0:
+                return -1
+            if eneg:
+                e = -e
+        while i < L and (buf[i] == 32 or buf[i] == 9 or buf[i] == 13):
+            i += 1
+        if i < L and buf[i] != 10:
+            return -1
+        i += 1  # the newline
+        if count >= n:
+            return -1
+        k = frac - e
+        v = float(m)
+        if k > 22 or k < -22:
+            if m != 0:
+                return -1
+        elif k >= 0:
+            v = v / pow10[k]
+        else:
+            v = v * pow10[-k]
+        out[count] = -v if neg else v
+        count += 1
+    return count
+
+
 def _parse_values(path: Path, body: bytes, n: int) -> np.ndarray:
-    """The n values after the header (one per line), float64; a bad or missing value names its line."""
+    """The n values after the header (one per line), float64; a bad or missing value names its line.
+
+    A compiled exact parser takes the plain decimals SDFGen writes; anything else goes through pyarrow's CSV
+    reader (both correctly rounded, so the values are the same either way)."""
+    fast = np.empty(n, np.float64)
+    if n > 0 and _parse_decimal_lines(np.frombuffer(body, np.uint8), n, _POW10, fast) == n:
+        return fast
+    return _parse_values_arrow(path, body, n)
+
+
+def _parse_values_arrow(path: Path, body: bytes, n: int) -> np.ndarray:
+    """_parse_values through pyarrow's CSV reader (and the error path naming the bad line)."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 

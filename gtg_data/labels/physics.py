@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gtg_data.grasp import GraspArray
-from gtg_data.labels.collision import count_points
+from gtg_data.labels.collision import count_points_compiled, count_points_reference
 from gtg_data.labels.contacts import cast_jaws, min_friction
 from gtg_data.labels.gripper import Gripper
 from gtg_data.labels.scene import SceneModel
@@ -62,12 +62,14 @@ def collision_and_empty(
     *,
     empty_points: str = "all",
     chunk: int = 128,
+    compiled: bool = True,
 ):
     """(collision, empty, part) of each grasp against all object points plus the table points.
 
     With the evaluator's workspace rule ("object_aabb") the points tested for a grasp of object i are those
     strictly inside object i's AABB grown by the gripper's margin; "reach" keeps every scene point.
     empty_points="object" counts only the assigned object's points between the jaws (switches quirk §c.8.5 off).
+    compiled=False: the NumPy reference (per object, chunked), which the compiled kernel equals.
     """
     n = len(grasps)
     collision = np.zeros(n, bool)
@@ -79,6 +81,21 @@ def collision_and_empty(
     aabbs = scene.object_aabbs() if len(scene) else None
     R, t = grasps.rotations, grasps.translations
     w, d, h = grasps.widths, grasps.depths, grasps.heights
+    if compiled:
+        sel = np.nonzero(object_index >= 0)[0]  # grasps without an object (an empty scene) stay empty
+        if len(sel) == 0:
+            return collision, empty, part
+        k = object_index[sel]
+        ws_lo = ws_hi = None
+        if gripper.workspace_rule == "object_aabb":
+            ws_lo = np.stack([aabbs[i, 0] - gripper.workspace_margin for i in range(len(aabbs))])[k]
+            ws_hi = np.stack([aabbs[i, 1] + gripper.workspace_margin for i in range(len(aabbs))])[k]
+        inner_k = None if empty_points == "all" else k
+        c = count_points_compiled(R[sel], t[sel], w[sel], d[sel], h[sel], pts, gripper, ws_lo=ws_lo, ws_hi=ws_hi,
+                                  owner=owner, inner_k=inner_k)
+        col, emp = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
+        collision[sel], empty[sel], part[sel] = col, emp, np.where(col, c.part, -1)
+        return collision, empty, part
     for k in np.unique(object_index):
         sel = np.nonzero(object_index == k)[0]
         if k < 0:  # no object at all in the scene: nothing to grasp
@@ -90,7 +107,7 @@ def collision_and_empty(
         else:
             ws = np.ones(len(pts), bool)
         inner_pts = None if empty_points == "all" else (owner[ws] == k)
-        c = count_points(R[sel], t[sel], w[sel], d[sel], h[sel], pts[ws], gripper, inner_pts, chunk)
+        c = count_points_reference(R[sel], t[sel], w[sel], d[sel], h[sel], pts[ws], gripper, inner_pts, chunk)
         col, emp = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
         collision[sel] = col
         empty[sel] = emp

@@ -9,6 +9,7 @@ z in [-0.05, 0] of the table frame, moved into the camera with inv(cam0_wrt_tabl
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +69,7 @@ class SceneModel:
         self.poses = np.asarray(poses, np.float64).reshape(K, 4, 4)
         if len(model_points) != K:
             raise ValueError(f"SceneModel: {len(model_points)} model point arrays for {K} objects")
-        self.meshes = list(meshes) if meshes is not None else [None] * K
+        self.meshes = meshes if isinstance(meshes, LazyMeshes) else (list(meshes) if meshes is not None else [None] * K)
         if len(self.meshes) != K:
             raise ValueError(f"SceneModel: {len(self.meshes)} meshes for {K} objects")
         self.voxel_size = voxel_size
@@ -103,19 +104,22 @@ class SceneModel:
             frame.check_objects()  # labels need every object of the frame: its files must agree
         ids = [int(i) for i in np.asarray(frame.object_ids).reshape(-1)]
         cache = {} if cache is None else cache
-        pts, meshes, sdfs = [], [], []
+        pts, models, sdfs = [], [], []
         for i in ids:
             key = (i, voxel_size)
             if key not in cache:
                 model = root.model(i)
                 p = np.asarray(model.points, np.float64)
                 sdf = model.sdf_path if model.sdf_path.is_file() else None
-                cache[key] = (voxel_downsample_mean(p, voxel_size) if voxel_size else p, model.mesh, sdf)
+                cache[key] = (voxel_downsample_mean(p, voxel_size) if voxel_size else p, model, sdf)
             pts.append(cache[key][0])
-            meshes.append(cache[key][1])
+            models.append(cache[key][1])
             sdfs.append(cache[key][2])
         table_to_camera = invert_transform(np.asarray(frame.camera_pose_table, np.float64))
-        return cls(ids, frame.object_poses, pts, meshes, table_to_camera, voxel_size=None, table=table, sdfs=sdfs)
+        # meshes are read when first used (mesh contacts, exact collisions, an object without textured.sdf):
+        # the default SDF model needs only the points and the SDF files
+        return cls(ids, frame.object_poses, pts, LazyMeshes(models), table_to_camera, voxel_size=None, table=table,
+                   sdfs=sdfs)
 
     def __len__(self) -> int:
         return len(self.object_ids)
@@ -205,3 +209,18 @@ class SceneModel:
 
 
 _WARNED: set = set()
+
+
+class LazyMeshes(Sequence):
+    """The objects' meshes (ObjectModel.mesh), each read on first access and kept by its model."""
+
+    def __init__(self, models):
+        self._models = list(models)
+
+    def __len__(self) -> int:
+        return len(self._models)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [m.mesh for m in self._models[index]]
+        return self._models[index].mesh

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gtg_data.graspnet.sdf import SdfGrid
+from gtg_data.jit import kernel
 from gtg_data.labels.contacts import Contacts
 
 OFF_GRID = ("surface_sample", "surface_all")
@@ -75,28 +76,86 @@ class SdfContactConfig:
             raise ValueError("SdfContactConfig: surface_factor and normal_delta must be > 0")
 
 
+@kernel
+def _trilinear_kernel(data, coords, snap, out, oob):
+    """SdfField.values' in-grid part: per point the 8 corners in dex-net's order, corners beyond the grid = 0.
+
+    The same operations in the same order as `_trilinear_reference` (bit for bit); oob[i] marks points off the
+    grid (left for the off-grid lookup)."""
+    nx, ny, nz = data.shape
+    dims = (nx, ny, nz)
+    for i in range(coords.shape[0]):
+        x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
+        if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz or not (x == x and y == y and z == z):
+            oob[i] = x == x and y == y and z == z
+            out[i] = 0.0
+            continue
+        oob[i] = False
+        if snap:
+            x = min(x, float(nx - 1))
+            y = min(y, float(ny - 1))
+            z = min(z, float(nz - 1))
+        lx, ly, lz = int(np.floor(x)), int(np.floor(y)), int(np.floor(z))
+        acc = 0.0
+        for k in range(8):
+            bx, by, bz = _CORNERS_K[k, 0], _CORNERS_K[k, 1], _CORNERS_K[k, 2]
+            px, py, pz = lx + bx, ly + by, lz + bz
+            w = ((1.0 - abs(px - x)) * (1.0 - abs(py - y))) * (1.0 - abs(pz - z))
+            v = 0.0
+            if px < dims[0] and py < dims[1] and pz < dims[2]:
+                v = data[px, py, pz]
+            acc = acc + w * v
+        out[i] = acc
+
+
+_CORNERS_K = _CORNERS.astype(np.int64)
+
+
+def _trilinear_reference(data: np.ndarray, c: np.ndarray, snap: bool) -> np.ndarray:
+    """In-grid SDF values in NumPy (c: (K,3) grid coordinates inside the grid), the kernel's reference."""
+    dims = np.asarray(data.shape, np.int64)
+    ci = np.minimum(c, dims - 1) if snap else c
+    lo = np.floor(ci).astype(np.int64)
+    acc = np.zeros(len(ci))
+    for bits in _CORNERS:  # the evaluator's corner order, so the sum rounds the same way
+        p = lo + bits
+        ok = np.all(p < dims, axis=1)
+        pc = np.minimum(p, dims - 1)
+        v = np.where(ok, data[pc[:, 0], pc[:, 1], pc[:, 2]], 0.0)
+        w = np.prod(1.0 - np.abs(p - ci), axis=1)
+        acc = acc + w * v
+    return acc
+
+
 class SdfField:
     """One object's SdfGrid with what the contact search needs: threshold, surface cells, off-grid lookup."""
 
-    def __init__(self, grid: SdfGrid, config: SdfContactConfig = SdfContactConfig()):
+    def __init__(self, grid: SdfGrid, config: SdfContactConfig = SdfContactConfig(), *, compiled: bool = True):
         from scipy.spatial import cKDTree
 
+        self.compiled = compiled  # False: the NumPy reference of every lookup (tests)
         self.grid = grid
         self.config = config
-        self.data = np.asarray(grid.data, np.float64)
+        self.data = np.ascontiguousarray(grid.data, np.float64)
         self.dims = np.asarray(self.data.shape, np.int64)
         self.res = float(grid.resolution)
         self.origin = np.asarray(grid.origin, np.float64)
         self.thresh = self.res * config.surface_factor
-        surf = np.argwhere(np.abs(self.data) < self.thresh)
-        if len(surf) == 0:
-            raise ValueError(f"{grid.source}: the SDF has no surface cells (|value| < {self.thresh:.3g} m)")
-        if config.off_grid == "surface_sample":
-            rng = np.random.default_rng(config.off_grid_seed)
-            surf = surf[rng.choice(len(surf), int(config.off_grid_samples))]
-        self._surf = surf
-        self._surf_val = self.data[surf[:, 0], surf[:, 1], surf[:, 2]]
-        self._tree = cKDTree(surf.astype(np.float64))
+        # the surface cells, their off-grid sample and its KD-tree depend only on the grid and these numbers:
+        # built once per grid object (load_sdf caches grids per process), not once per frame's SceneModel
+        key = (config.surface_factor, config.off_grid, int(config.off_grid_samples), config.off_grid_seed)
+        cache = vars(grid).setdefault("_gtg_surface", {})
+        if key not in cache:
+            surf = np.argwhere(np.abs(self.data) < self.thresh)
+            if len(surf) == 0:
+                raise ValueError(f"{grid.source}: the SDF has no surface cells (|value| < {self.thresh:.3g} m)")
+            if config.off_grid == "surface_sample":
+                rng = np.random.default_rng(config.off_grid_seed)
+                surf = surf[rng.choice(len(surf), int(config.off_grid_samples))]
+            cache[key] = (surf, self.data[surf[:, 0], surf[:, 1], surf[:, 2]], cKDTree(surf.astype(np.float64)))
+        self._surf, self._surf_val, self._tree = cache[key]
+        self._surf_lo = self._surf.min(axis=0).astype(np.float64)  # box of the sampled cells (skip_far's bound)
+        self._surf_hi = self._surf.max(axis=0).astype(np.float64)
 
     # -- transforms (autolab_core: PointCloud data is float32; the similarity transform runs in float64)
     def _f32(self, x: np.ndarray) -> np.ndarray:
@@ -109,34 +168,55 @@ class SdfField:
     def to_object(self, x: np.ndarray) -> np.ndarray:
         return self.res * self._f32(x) + self.origin
 
-    def values(self, coords: np.ndarray) -> np.ndarray:
-        """SDF at grid coordinates (..., 3): trilinear in the grid (corners beyond it = 0), off-grid lookup outside."""
+    def values(self, coords: np.ndarray, *, skip_far: bool = False) -> np.ndarray:
+        """SDF at grid coordinates (..., 3): trilinear in the grid (corners beyond it = 0), off-grid lookup outside.
+
+        skip_far (compiled fields only): off-grid points that cannot be on the surface (a lower bound of their
+        value, the distance to the box of the sampled surface cells plus their smallest value, is >= the surface
+        threshold)
+        get NaN instead of the nearest-surface-cell lookup; callers fill the few they read (fill_off_grid)."""
         c = np.asarray(coords, np.float64)
         shape = c.shape[:-1]
         c = c.reshape(-1, 3)
-        out = np.empty(len(c))
-        oob = np.any(c < 0, axis=1) | np.any(c >= self.dims, axis=1)
-        inb = ~oob
-        if inb.any():
-            # Sdf3D._signed_distance snaps coordinates to [0, dims - 1] before interpolating: a point in the last
-            # cell layer [dims - 1, dims) takes the values of the last grid plane, not a blend towards 0
-            ci = np.minimum(c[inb], self.dims - 1) if self.config.snap_to_grid else c[inb]
-            lo = np.floor(ci).astype(np.int64)
-            acc = np.zeros(len(ci))
-            for bits in _CORNERS:  # the evaluator's corner order, so the sum rounds the same way
-                p = lo + bits
-                ok = np.all(p < self.dims, axis=1)
-                pc = np.minimum(p, self.dims - 1)
-                v = np.where(ok, self.data[pc[:, 0], pc[:, 1], pc[:, 2]], 0.0)
-                w = np.prod(1.0 - np.abs(p - ci), axis=1)
-                acc = acc + w * v
-            out[inb] = acc
-        if oob.any():
-            co = c[oob]
-            _, k = self._tree.query(co)
-            s = self._surf[k]
-            out[oob] = np.linalg.norm(self.to_object(s) - self.to_object(co), axis=1) + self._surf_val[k]
+        if self.compiled:
+            c = np.ascontiguousarray(c)
+            out = np.empty(len(c))
+            oob = np.empty(len(c), bool)
+            _trilinear_kernel(self.data, c, bool(self.config.snap_to_grid), out, oob)
+        else:
+            out = np.empty(len(c))
+            oob = np.any(c < 0, axis=1) | np.any(c >= self.dims, axis=1)
+            inb = ~oob
+            if inb.any():
+                # Sdf3D._signed_distance snaps coordinates to [0, dims - 1] before interpolating: a point in the
+                # last cell layer [dims - 1, dims) takes the values of the last grid plane, not a blend towards 0
+                out[inb] = _trilinear_reference(self.data, c[inb], self.config.snap_to_grid)
+        idx = np.nonzero(oob)[0]
+        if len(idx) and skip_far and self.compiled:
+            co = c[idx]
+            e = np.maximum(np.maximum(self._surf_lo - co, co - self._surf_hi), 0.0)
+            slack = 1e-6 * (1.0 + np.abs(co).max(axis=1))  # float32 rounding of the point in to_object
+            bound = self.res * (np.sqrt((e * e).sum(axis=1)) - slack) + self._surf_val.min()
+            far = bound >= self.thresh
+            out[idx[far]] = np.nan
+            idx = idx[~far]
+        if len(idx):
+            out[idx] = self._off_grid(c[idx])
         return out.reshape(shape)
+
+    def _off_grid(self, co: np.ndarray) -> np.ndarray:
+        """Sdf3D's value off the grid: distance to the nearest sampled surface cell plus that cell's value."""
+        _, k = self._tree.query(co)
+        s = self._surf[k]
+        return np.linalg.norm(self.to_object(s) - self.to_object(co), axis=1) + self._surf_val[k]
+
+    def fill_off_grid(self, coords: np.ndarray, vals: np.ndarray) -> np.ndarray:
+        """vals with the NaN that values(skip_far=True) left replaced by the exact off-grid values."""
+        bad = np.isnan(vals)
+        if bad.any():
+            vals = vals.copy()
+            vals[bad] = self._off_grid(np.asarray(coords, np.float64)[bad])
+        return vals
 
 
 def _quadratic_zero(x1, y1, x2, y2, x3, y3, cfg: SdfContactConfig):
@@ -206,7 +286,7 @@ def find_contacts(field: SdfField, starts: np.ndarray, dirs: np.ndarray, lengths
     p_obj = starts[:, None, :] + t[..., None] * dirs[:, None, :]
     g = field.to_grid(p_obj.reshape(-1, 3)).reshape(L, nmax, 3)
     g = np.where(valid[..., None], g, 0.0)
-    s = field.values(g)
+    s = field.values(g, skip_far=True)  # NaN: off the grid and not on the surface (filled below where read)
     on = valid & (np.abs(s) < field.thresh)
     li, si = np.nonzero(on)
     if len(li) == 0:
@@ -215,10 +295,11 @@ def find_contacts(field: SdfField, starts: np.ndarray, dirs: np.ndarray, lengths
     first = si == 0
     lastp = si == n - 1
     i0 = np.where(first, 0, np.where(lastp, si - 2, si - 1))
-    ok, zc = _quadratic_zero(g[li, i0], s[li, i0], g[li, i0 + 1], s[li, i0 + 1], g[li, i0 + 2], s[li, i0 + 2], cfg)
+    nxt = np.minimum(si + 1, n - 1)
+    y = [field.fill_off_grid(g[li, i], s[li, i]) for i in (i0, i0 + 1, i0 + 2, nxt)]
+    ok, zc = _quadratic_zero(g[li, i0], y[0], g[li, i0 + 1], y[1], g[li, i0 + 2], y[2], cfg)
     if cfg.next_smaller_rejects:
-        nxt = np.minimum(si + 1, n - 1)
-        ok &= lastp | (np.abs(s[li, nxt]) >= np.abs(s[li, si]))
+        ok &= lastp | (np.abs(y[3]) >= np.abs(s[li, si]))
     li, zc = li[ok], zc[ok]
     # first accepted sample of each line (nonzero() is in row-major order, so the first per line comes first)
     uniq, pos = np.unique(li, return_index=True)
@@ -234,11 +315,11 @@ def surface_normals(field: SdfField, coords: np.ndarray):
     normals = np.zeros((K, 3))
     if K == 0:
         return np.zeros(0, bool), normals
-    v0 = field.values(coords)
+    v0 = field.values(coords, skip_far=True)
     ok = np.abs(v0) < field.thresh
     off = _normal_offsets(cfg.normal_delta)
     P = coords[:, None, :] + off[None]
-    vals = field.values(P)
+    vals = field.values(P, skip_far=True)  # only values on the surface are read
     on = np.abs(vals) < field.thresh
     key = np.where(on, vals, np.inf)
     order = np.argsort(key, axis=1, kind="stable")  # X.sort(key=value): stable, surface points first
