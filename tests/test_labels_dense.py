@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+import trimesh
 
 from gtg_data.grasp import GraspArray
 from gtg_data.graspnet.views import dense_to_grasps, label_angles, label_depths
@@ -19,9 +20,19 @@ LABEL_GRID = tuple(round(0.1 * i, 1) for i in range(1, 11))
 
 @pytest.fixture(scope="module")
 def box_labels():
+    """A box with mesh contacts (its faces are exactly flat: the SDF search finds no contact on them, quirk 8)."""
     mesh = box_mesh()
     pts = surface_points(mesh)
-    return mesh, pts, object_dense_labels(mesh, pts, 3, load_gripper("evaluator"), seed=1)
+    return mesh, pts, object_dense_labels(mesh, pts, 3, load_gripper("evaluator"), seed=1,
+                                          config=DenseLabelConfig(contacts="mesh"))
+
+
+@pytest.fixture(scope="module")
+def capsule_labels():
+    """A capsule (curved everywhere) with the default SDF contacts, as relabel finds them."""
+    mesh = trimesh.creation.capsule(height=0.05, radius=0.025, count=(24, 24))
+    pts = surface_points(mesh)
+    return mesh, pts, object_dense_labels(mesh, pts, 3, load_gripper("evaluator"), seed=2)
 
 
 def test_dense_label_shapes_and_offsets(box_labels):
@@ -41,8 +52,9 @@ def test_dense_label_shapes_and_offsets(box_labels):
     assert lab["collision"].any() and (~lab["collision"]).any()
 
 
-def test_dense_label_reproduces_with_relabel(box_labels):
-    mesh, pts, lab = box_labels
+@pytest.mark.parametrize("which, contacts", [("box_labels", "mesh"), ("capsule_labels", "sdf")])
+def test_dense_label_reproduces_with_relabel(which, contacts, request):
+    mesh, pts, lab = request.getfixturevalue(which)
     pose = np.eye(4)
     pose[:3, 3] = (0.1, -0.05, 0.5)
     scene = SceneModel([0], [pose], [pts], [mesh], None)
@@ -51,7 +63,7 @@ def test_dense_label_reproduces_with_relabel(box_labels):
     rng = np.random.default_rng(0)
     pick = ok[rng.choice(len(ok), 200, replace=False)]
     g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *pick.T, object_id=0)
-    r = relabel(GraspArray(g), scene, LabelConfig(max_width=None, contacts="mesh"))
+    r = relabel(GraspArray(g), scene, LabelConfig(max_width=None, contacts=contacts))
     assert not r.collision.any()
     mu = lab["scores"][tuple(pick.T)]
     live = ~r.empty
@@ -60,7 +72,7 @@ def test_dense_label_reproduces_with_relabel(box_labels):
     # a label marked as self-colliding is a collision for relabel as well
     bad = np.argwhere(lab["collision"])[:100]
     gb = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *bad.T, object_id=0)
-    assert relabel(GraspArray(gb), scene, LabelConfig(max_width=None, contacts="mesh")).collision.all()
+    assert relabel(GraspArray(gb), scene, LabelConfig(max_width=None, contacts=contacts)).collision.all()
 
 
 def test_boxes_hit_table_exact_slab():

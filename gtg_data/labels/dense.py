@@ -4,13 +4,17 @@ grasp_label/XXX_labels.npz per object of models/: points (Np,3) surface points, 
 [angle, depth, width], collision (Np,300,12,4) object self-collision with the gripper, scores (Np,300,12,4)
 the smallest friction coefficient on GraspNet's 0.1..1.0 grid at which the grasp is force closure (-1 none).
 collision_label/scene_XXXX/collision_labels.npz: arr_i per object in object_id_list order, True = the grasp
-collides with the table, another object or the object itself in that scene (self-collision included because
-graspnetAPI's loadGrasp and the baseline read only this mask).
+collides with the table, another object or the object itself in that scene, or is empty there (self-collision
+included because graspnetAPI's loadGrasp and the baseline read only this mask).
+
+Both follow the relabeller's model, so relabelling the labels with the same gripper reproduces them: force
+closure from the evaluator's SDF contact search (labels.sdf_contacts, on the object's textured.sdf) on the
+grasps as `dense_to_grasps` expands them; the scene mask from the evaluator's point test (collision_and_empty:
+voxelised objects, the 8 mm table lattice, the object's workspace box, the empty rule) in frame 0's camera.
 
 Width per grasp: the jaw opening needed, 2 * max |y| of the object's voxelised points inside the finger
 slab (the gripper's inner x/z range at that depth) plus `width_margin`, clipped to `max_width`; a slab with
-no object point gets max_width. Table collisions in collision_labels use the exact slab geometry
-(boxes_hit_table) instead of the evaluator's 8 mm table lattice (deviation, for speed).
+no object point gets max_width.
 """
 
 from __future__ import annotations
@@ -24,19 +28,21 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from gtg_data.geometry import voxel_downsample_mean
+from gtg_data.geometry import invert_transform, voxel_downsample_mean
+from gtg_data.grasp import GraspArray
 from gtg_data.graspnet.views import (
     NUM_ANGLES,
     NUM_DEPTHS,
     NUM_VIEWS,
+    dense_to_grasps,
     fibonacci_views,
     label_angles,
     label_depths,
     viewpoint_to_matrix,
 )
-from gtg_data.labels.collision import boxes_hit_table, count_points
 from gtg_data.labels.contacts import cast_jaws, min_friction, quantize_mu
-from gtg_data.labels.gripper import Gripper, load_gripper, reach_of_bounds
+from gtg_data.labels.gripper import Gripper, load_gripper
+from gtg_data.labels.sdf_contacts import SdfContactConfig, sdf_jaws
 from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
@@ -57,8 +63,12 @@ class DenseLabelConfig:
     height: float = 0.02  # grasp height written/used (GraspNet's fixed 0.02, §b.1)
     camera: str = "kinect"  # camera whose frame-0 poses place the objects for collision_labels
     chunk: int = 512  # grasps per block in the scene-collision point test
+    contacts: str = "sdf"  # force-closure contacts: "sdf" (the evaluator's, as relabel) or "mesh" (ray casting)
+    sdf: SdfContactConfig = field(default_factory=SdfContactConfig)  # the SDF search (relabel's default)
 
     def __post_init__(self):
+        if self.contacts not in ("sdf", "mesh"):
+            raise ValueError(f"DenseLabelConfig.contacts must be 'sdf' or 'mesh', got {self.contacts!r}")
         object.__setattr__(self, "mu_grid", tuple(float(x) for x in self.mu_grid))
         if any(m <= 0 for m in self.mu_grid) or list(self.mu_grid) != sorted(self.mu_grid):
             raise ValueError(f"DenseLabelConfig.mu_grid must be increasing positive values, got {self.mu_grid}")
@@ -109,16 +119,25 @@ def _pair_hits(qc: np.ndarray, b: np.ndarray, f_idx: np.ndarray, gripper: Grippe
 
 
 def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_points: int, gripper: Gripper,
-                        seed: int = 0, config: DenseLabelConfig = DenseLabelConfig(), raycaster=None) -> dict:
-    """Dense labels of one object in its own frame: dict(points, offsets, collision, scores)."""
-    if raycaster is None:
+                        seed: int = 0, config: DenseLabelConfig = DenseLabelConfig(), raycaster=None,
+                        *, sdf=None) -> dict:
+    """Dense labels of one object in its own frame: dict(points, offsets, collision, scores).
+
+    sdf: the object's SdfGrid for contacts="sdf" (None: built from the mesh, as relabel does without a file)."""
+    if config.contacts == "sdf":
+        from gtg_data.graspnet.sdf import mesh_sdf
+        from gtg_data.labels.sdf_contacts import SdfField
+
+        field_ = SdfField(sdf if sdf is not None else mesh_sdf(mesh), config.sdf)
+    elif raycaster is None:
         import open3d as o3d
 
         raycaster = o3d.t.geometry.RaycastingScene()
         raycaster.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
                                 o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
     vox = voxel_downsample_mean(np.asarray(model_points, np.float64), config.voxel_size).astype(np.float32)
-    pts = sample_label_points(mesh, num_points, seed)
+    # the points as the label file stores them (float32): every test below sees what a reader will expand
+    pts = sample_label_points(mesh, num_points, seed).astype(np.float32).astype(np.float64)
     Rf, angles = _frames()
     F, D = len(Rf), NUM_DEPTHS
     depths = label_depths()
@@ -165,16 +184,25 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
         hit = _pair_hits(qc, b, f_idx, gripper, closed, D)
         kk, jj = np.nonzero(hit)
         collision[i, f_idx[kk], jj] = True
-    # contacts along the fingertip line for every grasp at once
     n = len(pts)
-    axes = np.broadcast_to(Rf[None, :, None, :, 1], (n, F, D, 3)).reshape(-1, 3)
-    centers = (pts[:, None, None, :] + depths[None, None, :, None] * Rf[None, :, None, :, 0]).reshape(-1, 3)
-    mu = min_friction(cast_jaws(raycaster, centers, axes, widths.reshape(-1).astype(np.float64)))
-    scores = quantize_mu(mu, config.mu_grid).reshape(n, NUM_VIEWS, NUM_ANGLES, D).astype(np.float32)
     offsets = np.empty((n, NUM_VIEWS, NUM_ANGLES, D, 3), np.float32)
     offsets[..., 0] = angles.reshape(NUM_VIEWS, NUM_ANGLES)[None, :, :, None]
     offsets[..., 1] = depths[None, None, None, :]
     offsets[..., 2] = widths.reshape(n, NUM_VIEWS, NUM_ANGLES, D)
+    if config.contacts == "sdf":  # the grasps exactly as a reader expands them, the contact line as relabel does
+        mu = np.empty(n * F * D)
+        per = F * D
+        for i in range(n):
+            g = expand_object_grasps(pts, offsets, np.eye(4), [i])
+            R = g.rotations.astype(np.float64)
+            centers = g.translations.astype(np.float64) + g.depths.astype(np.float64)[:, None] * R[:, :, 0]
+            mu[i * per:(i + 1) * per] = min_friction(sdf_jaws(field_, centers, R[:, :, 1],
+                                                              g.widths.astype(np.float64)))
+    else:
+        axes = np.broadcast_to(Rf[None, :, None, :, 1], (n, F, D, 3)).reshape(-1, 3)
+        centers = (pts[:, None, None, :] + depths[None, None, :, None] * Rf[None, :, None, :, 0]).reshape(-1, 3)
+        mu = min_friction(cast_jaws(raycaster, centers, axes, widths.reshape(-1).astype(np.float64)))
+    scores = quantize_mu(mu, config.mu_grid).reshape(n, NUM_VIEWS, NUM_ANGLES, D).astype(np.float32)
     return {
         "points": pts.astype(np.float32),
         "offsets": offsets,
@@ -183,46 +211,48 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
     }
 
 
-def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], object_points: list[np.ndarray],
+def expand_object_grasps(points: np.ndarray, offsets: np.ndarray, pose: np.ndarray, point_idx) -> GraspArray:
+    """Every (view, angle, depth) grasp of the given label points, in the frame of `pose` (dense_to_grasps)."""
+    p, v, a, d = np.meshgrid(np.asarray(point_idx, np.int64), np.arange(NUM_VIEWS), np.arange(NUM_ANGLES),
+                             np.arange(NUM_DEPTHS), indexing="ij")
+    zeros = np.zeros(offsets.shape[:4], np.float32)
+    return GraspArray(dense_to_grasps(np.asarray(points, np.float32), offsets, zeros, pose, p.ravel(), v.ravel(),
+                                      a.ravel(), d.ravel(), -1, views=_VIEWS))
+
+
+_VIEWS = fibonacci_views()
+
+
+def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], model_points: list[np.ndarray],
                            camera_to_table: np.ndarray | None, gripper: Gripper,
                            config: DenseLabelConfig = DenseLabelConfig()) -> list[np.ndarray]:
-    """arr_i per object: (Np,300,12,4) True where the grasp hits the table, another object or itself.
+    """arr_i per object: (Np,300,12,4) True where the grasp hits the table, another object or itself, or is empty.
 
-    labels: each object's dense labels (object frame); poses: T_cam<-obj; object_points: voxelised camera-frame
-    model points per object.
+    The relabeller's test (collision_and_empty on a SceneModel of the scene: voxelised object points, the
+    evaluator's table lattice, object i's workspace box) on the grasps as a reader expands them into the
+    camera frame. labels: each object's dense labels (object frame); poses: T_cam<-obj; model_points: each
+    object's model points (object frame, voxelised here at config.voxel_size); camera_to_table: T_table<-cam.
+    The object's own self-collision flag (labels' `collision`) is folded in: graspnetAPI's loadGrasp and the
+    baseline read only this mask, never the per-object key (graspnet.md §d.2).
     """
-    Rf, _ = _frames()
-    depths = label_depths()
+    from gtg_data.labels.physics import collision_and_empty
+    from gtg_data.labels.relabel import clip_widths
+    from gtg_data.labels.scene import SceneModel
+
+    table = None if camera_to_table is None else invert_transform(np.asarray(camera_to_table, np.float64))
+    scene = SceneModel(list(range(len(poses))), poses, model_points, None, table, voxel_size=config.voxel_size)
     out = []
     for i, (lab, T) in enumerate(zip(labels, poses)):
         n = len(lab["points"])
-        F, D = len(Rf), NUM_DEPTHS
-        R = np.broadcast_to((T[:3, :3] @ Rf)[None, :, None], (n, F, D, 3, 3)).reshape(-1, 3, 3)
-        t = np.broadcast_to((lab["points"].astype(np.float64) @ T[:3, :3].T + T[:3, 3])[:, None, None, :],
-                            (n, F, D, 3)).reshape(-1, 3)
-        w = lab["offsets"][..., 2].reshape(-1).astype(np.float64)
-        d = np.broadcast_to(depths, (n, F, D)).reshape(-1)
-        h = np.full(len(w), config.height)
-        # the object's own self-collision is part of "collides with the scene": graspnetAPI's loadGrasp and
-        # the baseline read only this mask, never the per-object `collision` key (graspnet.md §d.2)
         hit = np.asarray(lab["collision"], bool).reshape(-1).copy()
-        b = gripper.all_bounds(w, d, h)
-        if camera_to_table is not None:
-            hit |= boxes_hit_table(R, t, b[:, : len(gripper.boxes)], camera_to_table).any(axis=1)
-        others = [p for k, p in enumerate(object_points) if k != i]
-        if others:
-            pts = np.concatenate(others)
-            reach = reach_of_bounds(b)
-            near = np.zeros(len(t), bool)
-            for o in others:  # only grasps whose bounding sphere reaches a neighbour's box are tested
-                lo, hi = o.min(axis=0), o.max(axis=0)
-                near |= np.all((t + reach[:, None] > lo) & (t - reach[:, None] < hi), axis=1)
-            sel = np.nonzero(near & ~hit)[0]
-            if len(sel):
-                c = count_points(R[sel], t[sel], w[sel], d[sel], h[sel], pts, gripper, chunk=config.chunk)
-                col, _ = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
-                hit[sel] |= col
-        out.append(hit.reshape(n, NUM_VIEWS, NUM_ANGLES, D))
+        per = NUM_VIEWS * NUM_ANGLES * NUM_DEPTHS
+        for s0 in range(n):
+            # expanded in the object frame and moved out as the mismatch analysis does; widths clipped as relabel
+            g = clip_widths(expand_object_grasps(lab["points"], np.asarray(lab["offsets"]), np.eye(4), [s0])
+                            .transformed(T), config.max_width)
+            col, emp, _ = collision_and_empty(g, scene, gripper, np.full(len(g), i, np.int64), chunk=config.chunk)
+            hit[s0 * per:(s0 + 1) * per] |= col | emp
+        out.append(hit.reshape(n, NUM_VIEWS, NUM_ANGLES, NUM_DEPTHS))
     return out
 
 
@@ -259,7 +289,8 @@ def write_dense_labels(root, scene_ids, *, points_per_object: int = 64, gripper:
         if path.is_file() and not overwrite:
             continue
         model = groot.model(oid)
-        lab = object_dense_labels(model.mesh, model.points, points_per_object, grip, seed + oid, config)
+        sdf = model.sdf if (config.contacts == "sdf" and model.sdf_path.is_file()) else None
+        lab = object_dense_labels(model.mesh, model.points, points_per_object, grip, seed + oid, config, sdf=sdf)
         _atomic_savez(path, lab)
         labels[oid] = lab
         written.append(path)
@@ -278,8 +309,7 @@ def write_dense_labels(root, scene_ids, *, points_per_object: int = 64, gripper:
                 labels[oid] = {"points": g.points, "offsets": np.asarray(g.offsets), "collision": g.collision}
             labs.append(labels[oid])
             poses.append(np.asarray(frame.object_poses[oid], np.float64))
-            vox = voxel_downsample_mean(np.asarray(groot.model(oid).points, np.float64), config.voxel_size)
-            opts.append(vox @ poses[-1][:3, :3].T + poses[-1][:3, 3])
+            opts.append(np.asarray(groot.model(oid).points, np.float64))
         camera_to_table = np.asarray(frame.camera_pose_table, np.float64)  # T_table<-cam
         masks = scene_collision_labels(labs, poses, opts, camera_to_table, grip, config)
         _atomic_savez(path, {f"arr_{i}": m for i, m in enumerate(masks)})

@@ -36,6 +36,9 @@ OFF_GRID = ("surface_sample", "surface_all")
 _CORNERS = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 1]])
 
 
+_CORNERS_K = _CORNERS.astype(np.int64)
+
+
 def _normal_offsets(delta: float) -> np.ndarray:
     """The 27 offsets of Sdf3D.surface_normal in its loop order (dx outer, dz inner), nonzero ones of length delta."""
     d = np.array([-delta, 0.0, delta])
@@ -77,38 +80,86 @@ class SdfContactConfig:
 
 
 @kernel
+def _trilinear_at(data, x, y, z, snap):
+    """The in-grid SDF value at grid coordinates (x, y, z) (0 <= x < nx, ...), as _trilinear_reference."""
+    nx, ny, nz = data.shape
+    if snap:
+        x = min(x, float(nx - 1))
+        y = min(y, float(ny - 1))
+        z = min(z, float(nz - 1))
+    lx, ly, lz = int(np.floor(x)), int(np.floor(y)), int(np.floor(z))
+    acc = 0.0
+    for k in range(8):
+        px, py, pz = lx + _CORNERS_K[k, 0], ly + _CORNERS_K[k, 1], lz + _CORNERS_K[k, 2]
+        w = ((1.0 - abs(px - x)) * (1.0 - abs(py - y))) * (1.0 - abs(pz - z))
+        v = 0.0
+        if px < nx and py < ny and pz < nz:
+            v = data[px, py, pz]
+        acc = acc + w * v
+    return acc
+
+
+@kernel
 def _trilinear_kernel(data, coords, snap, out, oob):
     """SdfField.values' in-grid part: per point the 8 corners in dex-net's order, corners beyond the grid = 0.
 
     The same operations in the same order as `_trilinear_reference` (bit for bit); oob[i] marks points off the
     grid (left for the off-grid lookup)."""
     nx, ny, nz = data.shape
-    dims = (nx, ny, nz)
     for i in range(coords.shape[0]):
         x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-        if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz or not (x == x and y == y and z == z):
-            oob[i] = x == x and y == y and z == z
+        finite = x == x and y == y and z == z
+        if not finite or x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
+            oob[i] = finite
             out[i] = 0.0
             continue
         oob[i] = False
-        if snap:
-            x = min(x, float(nx - 1))
-            y = min(y, float(ny - 1))
-            z = min(z, float(nz - 1))
-        lx, ly, lz = int(np.floor(x)), int(np.floor(y)), int(np.floor(z))
-        acc = 0.0
-        for k in range(8):
-            bx, by, bz = _CORNERS_K[k, 0], _CORNERS_K[k, 1], _CORNERS_K[k, 2]
-            px, py, pz = lx + bx, ly + by, lz + bz
-            w = ((1.0 - abs(px - x)) * (1.0 - abs(py - y))) * (1.0 - abs(pz - z))
-            v = 0.0
-            if px < dims[0] and py < dims[1] and pz < dims[2]:
-                v = data[px, py, pz]
-            acc = acc + w * v
-        out[i] = acc
+        out[i] = _trilinear_at(data, x, y, z, snap)
 
 
-_CORNERS_K = _CORNERS.astype(np.int64)
+@kernel
+def _walk_kernel(starts, dirs, lengths, n_samples, f32, inv, inv_origin, data, snap, thresh, surf_lo, surf_hi,
+                 res, min_surf_val, cand, cand_n):
+    """find_contact's walk for L lines: the indices of the samples that may be on the surface, in order.
+
+    The sample points are computed as find_contacts does (np.linspace, float32 round trip, to_grid). A sample
+    in the grid is a candidate when |sdf| < thresh; one off the grid when the lower bound of its off-grid value
+    (distance to the box of the sampled surface cells + their smallest value) is below thresh (its exact value
+    is looked up by the caller). cand (L, K) receives the first K; cand_n[r] = K + 1 flags a line with more."""
+    K = cand.shape[1]
+    nx, ny, nz = data.shape
+    g = np.empty(3)
+    for r in range(starts.shape[0]):
+        n = n_samples[r]
+        step = lengths[r] / (n - 1)
+        cnt = 0
+        for j in range(n):
+            t = lengths[r] if j == n - 1 else j * step
+            for k in range(3):
+                p = starts[r, k] + t * dirs[r, k]
+                if f32:
+                    p = np.float64(np.float32(p))
+                g[k] = inv * p - inv_origin[k]
+            x, y, z = g[0], g[1], g[2]
+            if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
+                e2 = 0.0
+                amax = 0.0
+                for k in range(3):
+                    e = max(surf_lo[k] - g[k], g[k] - surf_hi[k], 0.0)
+                    e2 += e * e
+                    amax = max(amax, abs(g[k]))
+                maybe = res * (np.sqrt(e2) - 1e-6 * (1.0 + amax)) + min_surf_val < thresh
+            else:
+                maybe = abs(_trilinear_at(data, x, y, z, snap)) < thresh
+            if maybe:
+                if cnt == K:
+                    cnt = K + 1
+                    break
+                cand[r, cnt] = j
+                cnt += 1
+        cand_n[r] = cnt
+
+
 
 
 def _trilinear_reference(data: np.ndarray, c: np.ndarray, snap: bool) -> np.ndarray:
@@ -266,10 +317,71 @@ def _quadratic_zero(x1, y1, x2, y2, x3, y3, cfg: SdfContactConfig):
     return ok, x1 + np.nan_to_num(t)[:, None] * v
 
 
+_MAX_CANDIDATES = 16  # candidate samples per line the compiled walk hands over (more: the line goes the NumPy way)
+
+
+def _line_points(field: SdfField, starts, dirs, lengths, n_samples, li, j) -> np.ndarray:
+    """Grid coordinates of sample j of line li (arrays), computed exactly as find_contacts' dense form does."""
+    step = lengths[li] / (n_samples[li] - 1)
+    t = np.where(j == n_samples[li] - 1, lengths[li], j * step)
+    return field.to_grid(starts[li] + t[:, None] * dirs[li])
+
+
 def find_contacts(field: SdfField, starts: np.ndarray, dirs: np.ndarray, lengths: np.ndarray, n_samples: np.ndarray):
     """find_contact for L lines at once (object frame start, unit direction, length, samples per line).
 
-    Returns (found (L,) bool, zero crossing (L,3) in grid coordinates)."""
+    Returns (found (L,) bool, zero crossing (L,3) in grid coordinates). A compiled field walks the lines in a
+    kernel that lists each line's possible surface samples; the fits run on those only (the same arithmetic as
+    the dense NumPy form, which a reference field uses and lines with many candidates fall back to)."""
+    if not field.compiled or len(starts) == 0:
+        return _find_contacts_dense(field, starts, dirs, lengths, n_samples)
+    cfg = field.config
+    L = len(starts)
+    starts = np.ascontiguousarray(starts, np.float64)
+    dirs = np.ascontiguousarray(dirs, np.float64)
+    lengths = np.ascontiguousarray(lengths, np.float64)
+    n_samples = np.ascontiguousarray(n_samples, np.int64)
+    inv = 1.0 / field.res
+    cand = np.empty((L, _MAX_CANDIDATES), np.int64)
+    cand_n = np.empty(L, np.int64)
+    _walk_kernel(starts, dirs, lengths, n_samples, bool(cfg.float32_points), inv, inv * field.origin, field.data,
+                 bool(cfg.snap_to_grid), field.thresh, field._surf_lo, field._surf_hi, field.res,
+                 float(field._surf_val.min()), cand, cand_n)
+    found = np.zeros(L, bool)
+    pts = np.zeros((L, 3))
+    over = cand_n > _MAX_CANDIDATES
+    if over.any():
+        idx = np.nonzero(over)[0]
+        found[idx], pts[idx] = _find_contacts_dense(field, starts[idx], dirs[idx], lengths[idx], n_samples[idx])
+    keep = (np.arange(_MAX_CANDIDATES)[None, :] < cand_n[:, None]) & ~over[:, None]
+    li, k = np.nonzero(keep)  # row-major: each line's candidates in walk order
+    if len(li) == 0:
+        return found, pts
+    si = cand[li, k]
+    s_on = field.values(_line_points(field, starts, dirs, lengths, n_samples, li, si))
+    on = np.abs(s_on) < field.thresh  # exact values (off-grid candidates were only possibly on the surface)
+    li, si, s_on = li[on], si[on], s_on[on]
+    if len(li) == 0:
+        return found, pts
+    n = n_samples[li]
+    first = si == 0
+    lastp = si == n - 1
+    i0 = np.where(first, 0, np.where(lastp, si - 2, si - 1))
+    nxt = np.minimum(si + 1, n - 1)
+    x = [_line_points(field, starts, dirs, lengths, n_samples, li, i) for i in (i0, i0 + 1, i0 + 2, nxt)]
+    y = [field.values(xx) for xx in x]
+    ok, zc = _quadratic_zero(x[0], y[0], x[1], y[1], x[2], y[2], cfg)
+    if cfg.next_smaller_rejects:
+        ok &= lastp | (np.abs(y[3]) >= np.abs(s_on))
+    li, zc = li[ok], zc[ok]
+    uniq, pos = np.unique(li, return_index=True)
+    found[uniq] = True
+    pts[uniq] = zc[pos]
+    return found, pts
+
+
+def _find_contacts_dense(field: SdfField, starts, dirs, lengths, n_samples):
+    """find_contacts in NumPy over all (line, sample) pairs at once: the reference form."""
     cfg = field.config
     L = len(starts)
     nmax = int(n_samples.max(initial=0))
