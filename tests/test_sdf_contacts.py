@@ -212,3 +212,37 @@ def test_config_checks_and_round_trip():
         SdfContactConfig(off_grid="clamp")
     cfg = LabelConfig(sdf=SdfContactConfig(linear_threshold=0.0))
     assert from_dict(LabelConfig, to_dict(cfg)) == cfg
+
+
+def test_faceted_cylinder_loses_contacts_to_the_linear_sdf_quirk():
+    """A 32-facet elliptic cylinder (the shape of pybullet's toys/cylinder.obj: 11.6 x 5.8 cm section, 7.7 cm
+    long). Grasps feasible with mesh contacts that the evaluator's SDF search rejects (mu_min = inf) lose their
+    contact to quirk 8 alone: along a flat facet or cap the signed distance is exactly linear and graspnetAPI's
+    find_zero_crossing_quadratic returns None for |a| < 1e-10 even when the fit has a root. With the quirk off
+    the contacts are found (all but 1 of 273 at GraspNet's 100^3 grid and 12 label points; most on the coarser
+    grid used here); dense labels made with the SDF model label those grasps -1, as relabel does."""
+    from gtg_data.graspnet.sdf import sdf_from_mesh
+    from gtg_data.labels import load_gripper
+    from gtg_data.labels.dense import DenseLabelConfig, expand_object_grasps, object_dense_labels
+
+    mesh = trimesh.creation.cylinder(radius=1.0, height=0.077, sections=32)
+    mesh.apply_transform(np.diag([0.0578, 0.0289, 1.0, 1.0]))
+    pts, _ = trimesh.sample.sample_surface(mesh, 8000, seed=0)
+    grip = load_gripper("evaluator")
+    grid = sdf_from_mesh(mesh, dim=60)
+    by_mesh = object_dense_labels(mesh, pts, 2, grip, seed=0, config=DenseLabelConfig(contacts="mesh"))
+    by_sdf = object_dense_labels(mesh, pts, 2, grip, seed=0, sdf=grid)
+    np.testing.assert_array_equal(by_mesh["offsets"], by_sdf["offsets"])
+    feasible = np.argwhere(~by_mesh["collision"] & (by_mesh["scores"] > 0))
+    g = expand_object_grasps(by_mesh["points"], by_mesh["offsets"], np.eye(4), range(2))
+    flat = np.ravel_multi_index(tuple(feasible.T), by_mesh["scores"].shape)
+    R = g.rotations[flat].astype(np.float64)
+    centres = g.translations[flat].astype(np.float64) + g.depths[flat].astype(np.float64)[:, None] * R[:, :, 0]
+    widths = g.widths[flat].astype(np.float64)
+    mu = min_friction(sdf_jaws(SdfField(grid), centres, R[:, :, 1], widths))
+    lost = np.isinf(mu)
+    assert lost.sum() >= 5  # contacts the evaluator does not find
+    mu_lin = min_friction(sdf_jaws(SdfField(grid, SdfContactConfig(linear_threshold=0.0)), centres, R[:, :, 1],
+                                   widths))
+    assert np.isfinite(mu_lin[lost]).mean() >= 0.75  # ... mostly found once exactly linear fits are accepted
+    assert (by_sdf["scores"][tuple(feasible[lost].T)] == -1).all()  # the SDF labels say so, as relabel will

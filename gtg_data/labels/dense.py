@@ -250,8 +250,11 @@ def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], model_po
             # expanded in the object frame and moved out as the mismatch analysis does; widths clipped as relabel
             g = clip_widths(expand_object_grasps(lab["points"], np.asarray(lab["offsets"]), np.eye(4), [s0])
                             .transformed(T), config.max_width)
-            col, emp, _ = collision_and_empty(g, scene, gripper, np.full(len(g), i, np.int64), chunk=config.chunk)
-            hit[s0 * per:(s0 + 1) * per] |= col | emp
+            block = hit[s0 * per:(s0 + 1) * per]
+            todo = np.nonzero(~block)[0]  # self-colliding grasps are already True
+            col, emp, _ = collision_and_empty(g[todo], scene, gripper, np.full(len(todo), i, np.int64),
+                                              chunk=config.chunk)
+            block[todo] = col | emp
         out.append(hit.reshape(n, NUM_VIEWS, NUM_ANGLES, NUM_DEPTHS))
     return out
 
