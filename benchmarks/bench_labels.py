@@ -2,7 +2,8 @@
 
 A 10-object synthesized scene (gtg_data.synth, textured.sdf at GraspNet's 100^3), 10,000 candidate grasps
 around the object surfaces. relabel() runs with both contact models ("sdf", the evaluator's, the default;
-"mesh", ray casting). The mesh mode is compared against a plain per-grasp loop (kept here as the baseline:
+"mesh", ray casting). The label physics (collision test, SDF contacts) runs through the compiled kernels and
+through their NumPy references on the same grasps, checked bitwise identical. The mesh mode is compared against a plain per-grasp loop (kept here as the baseline:
 one grasp at a time, workspace crop, box tests, two rays) run in the same process on a subset, and the two
 are checked to agree; the sdf mode's speed against the official per-grasp path is measured by
 benchmarks/agree_graspnetapi.py. Also printed: the time to build each object's SDF from its mesh (Open3D)
@@ -120,7 +121,37 @@ def baseline_loop(grasps: GraspArray, scene: SceneModel, config: LabelConfig) ->
 
 
 KEYS = ("grasps", "relabel_grasps_s", "baseline_grasps_s", "speedup", "identical_scores_pct",
-        "identical_collision_pct", "exact_disagree_pct", "evaluator_s_per_frame")
+        "identical_collision_pct", "exact_disagree_pct", "evaluator_s_per_frame", "kernel_physics_s",
+        "reference_physics_s", "kernel_speedup", "identical_kernel_pct")
+
+
+def kernels_vs_reference(g: GraspArray, scene: SceneModel) -> dict:
+    """The label physics (evaluator collision test + SDF contacts, mu_min) through the compiled kernels and
+    through their NumPy references, same grasps, same process: seconds and bitwise identical rows."""
+    from gtg_data.labels.physics import assign_objects, collision_and_empty, friction
+    from gtg_data.labels.relabel import clip_widths
+    from gtg_data.labels.sdf_contacts import SdfContactConfig, SdfField
+
+    grip = load_gripper("evaluator")
+    cfg = SdfContactConfig()
+    g = clip_widths(g, 0.1)
+    ref_scene = SceneModel(scene.object_ids, scene.poses, scene.model_points, scene.meshes, scene.table_to_camera,
+                           voxel_size=None, sdfs=scene.sdfs)
+    for k in range(len(scene)):  # the reference scene's contact fields run the NumPy forms
+        ref_scene._fields[(k, cfg)] = SdfField(scene.sdf_grid(k), cfg, compiled=False)
+    out, secs = [], []
+    for sc, compiled in ((scene, True), (ref_scene, False)):
+        t0 = time.perf_counter()
+        obj = assign_objects(g.translations, sc)
+        col, emp, part = collision_and_empty(g, sc, grip, obj, compiled=compiled)
+        mu = friction(g, sc, obj, ~emp & (obj >= 0), sdf_config=cfg)
+        secs.append(time.perf_counter() - t0)
+        out.append(np.stack([col, emp, part, mu]))
+    same = np.all((out[0] == out[1]) | (np.isinf(out[0]) & np.isinf(out[1])), axis=0)
+    print(f"label physics, compiled kernels: {secs[0]:.2f} s, NumPy reference: {secs[1]:.2f} s "
+          f"({secs[1] / secs[0]:.1f}x); {same.mean() * 100:.1f} % of {len(g)} grasps bitwise identical")
+    return {"kernel_physics_s": secs[0], "reference_physics_s": secs[1], "kernel_speedup": secs[1] / secs[0],
+            "identical_kernel_pct": same.mean() * 100}
 
 
 def main() -> None:
@@ -139,6 +170,8 @@ def main() -> None:
               f"{len(scene.table_points)} table points (built in {time.perf_counter() - t0:.1f} s)")
         sdf_times(scene, root)
         g = make_grasps(scene, args.grasps)
+        kernel_figures = kernels_vs_reference(g[:200], scene)  # warm-up: compiled code loaded, SDFs read
+        kernel_figures = kernels_vs_reference(g, scene)
         out = {}
         for mode in ("sdf", "mesh"):
             cfg = LabelConfig(contacts=mode)
@@ -181,7 +214,7 @@ def main() -> None:
             "grasps": len(g), "relabel_grasps_s": len(g) / t_vec, "baseline_grasps_s": nb / t_base,
             "speedup": (len(g) / t_vec) / (nb / t_base), "identical_scores_pct": agree,
             "identical_collision_pct": np.mean(c_base == r.collision[:nb]) * 100, "exact_disagree_pct": dis,
-            "evaluator_s_per_frame": float(np.mean(times))}, KEYS)
+            "evaluator_s_per_frame": float(np.mean(times)), **kernel_figures}, KEYS)
 
 
 if __name__ == "__main__":
