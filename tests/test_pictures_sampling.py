@@ -43,7 +43,8 @@ def test_projection_and_plots(tmp_path):
 
 
 def test_class_shares_and_best_epoch(tmp_path):
-    from gtg_data.store.index import _class_share_text, plot_score_histogram
+    from gtg_data.plots.histogram import class_share_text as _class_share_text
+    from gtg_data.plots.histogram import plot_score_histogram
     from gtg_data.train.metrics import plot_loss_curves
 
     stats = {"class_counts": {"kinect": {"collision": 6, "low_quality": 3, "feasible": 1},

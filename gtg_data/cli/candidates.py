@@ -49,7 +49,7 @@ def register(subparsers) -> None:
                                         "else a RANSAC fit of the dominant plane")
     p.add_argument("--config", metavar="TOML", help="TOML with [candidates] (DualCloudConfig: nested [candidates.gpg], "
                                                     "[candidates.cloud], [candidates.inpaint]) and [topdown] tables")
-    p.add_argument("--max-plot", type=int, default=80, help="grasps drawn in the PNG (default 80)")
+    p.add_argument("--max-plot", type=int, default=40, help="grasps drawn in the PNG, spread over the scene (default 40)")
     p.add_argument("--label", action="store_true",
                    help="with --root: label the candidates with the evaluator's physics (gtg_data.labels), colour "
                         "the PNG by class and print each class's share")

@@ -20,7 +20,7 @@ Candidates: dual-cloud GPG + NMS (depth inputs); graphs: inside/outside FPS 70+7
 recipe (recorded in the ensemble manifest; --recipe overrides); score: mean of the ensemble. Writes
 DUMP/scene_XXXX/<camera>/NNNN.npy ((N,17) float32, sorted by score, score column = ensemble score) that
 `gtg-data evaluate` and the official evaluator read, and NNNN.png beside it: the top grasps drawn on the
-colour image (on the cloud for --depth/--cloud), coloured on a fixed -1..1 score scale, titled with what
+colour image (on the cloud for --depth/--cloud), coloured over the drawn grasps' score range, titled with what
 the frame is. Lone inputs are written as scene --scene (default 0), frame --frame (default 0).
 The summary (JSON on stdout) says what the model was trained on ("model": members, epochs, graphs, real or
 synthesized scenes, recipe) and, in "hint" and on stderr, when the input differs from that (a model trained on

@@ -154,7 +154,8 @@ def load_cloud_file(path) -> np.ndarray:
 def plot_top_grasps(path, points: np.ndarray, grasps: GraspArray, top: int = 30, title: str = "",
                     rgb: np.ndarray | None = None, K: np.ndarray | None = None) -> None:
     """PNG of the `top` best grasps (sorted by score) on the RGB image (rgb + K) or else on the cloud, coloured
-    by score on a fixed -1..1 scale with the scores' range printed (gtg_data.candidates.plot)."""
+    by score over the drawn grasps' range (stated in the title and colour bar), cropped to the workspace the
+    cloud `points` covers (gtg_data.candidates.plot)."""
     from gtg_data.candidates.plot import plot_grasps
 
     plot_grasps(path, grasps, rgb=rgb, K=K, points=points, select=np.arange(min(top, len(grasps))),

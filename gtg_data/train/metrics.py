@@ -33,13 +33,22 @@ def read_metrics_csv(path: Path) -> list[dict]:
                 for r in csv.DictReader(fh)]
 
 
-def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
+def loss_curves_title(curves: dict[str, list[dict]]) -> str:
+    """"GtG 2.0 training: member 0" for one member's curves, "GtG 2.0 ensemble training (3 members)" else."""
+    if len(curves) == 1:
+        return f"GtG 2.0 training: {next(iter(curves))}"
+    return f"GtG 2.0 ensemble training ({len(curves)} members)"
+
+
+def plot_loss_curves(path: Path, curves: dict[str, list[dict]], title: str | None = None) -> None:
     """PNG of train/validation MSE per epoch for each member (log scale); a star marks each member's best
-    validation epoch (the checkpoint it keeps)."""
+    validation epoch (the checkpoint it keeps). Epoch ticks are whole epochs; the title names the member
+    when there is one (loss_curves_title), else says how many."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(9, 4.5), dpi=110)
     for i, (name, rows) in enumerate(curves.items()):
@@ -60,7 +69,11 @@ def plot_loss_curves(path: Path, curves: dict[str, list[dict]]) -> None:
     ax.set_yscale("log")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)  # beside the curves
-    ax.set_title("GtG 2.0 ensemble training")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # whole epochs, also for a 2-epoch run
+    epochs = [r["epoch"] for rows in curves.values() for r in rows]
+    if epochs and max(epochs) == min(epochs):
+        ax.set_xlim(min(epochs) - 0.5, max(epochs) + 0.5)
+    ax.set_title(title or loss_curves_title(curves))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
