@@ -277,7 +277,7 @@ def main():
     differing = 0
     for check in (cfg, GPGConfig(num_samples=args.samples, num_finger_placements=20)):
         fast_sub = generate_gpg(cloud, check, sample_indices=sub)
-        fn, fb, fa, _ = local_frames(cloud, sub, cKDTree(cloud.points), check)
+        fn, fb, fa, _ = local_frames(cloud, sub, check)
         ref = baseline_gpg(cloud, sub, check, frames={int(s): (fn[i], fb[i], fa[i]) for i, s in enumerate(sub)})
         p = fast_sub.provenance
         mine = set(zip(p["sample_index"].tolist(), p["orientation_index"].tolist(),

@@ -99,6 +99,27 @@ def test_estimate_normals_equal_open3d_path():
     assert n1.tobytes() == n2.tobytes()
 
 
+def test_ball_lists_equal_kdtree():
+    from scipy.spatial import cKDTree
+
+    from gtg_data.candidates.ball import ball_lists
+    from gtg_data.candidates.gpg import _flatten
+
+    pts = _voxel_cloud(3, noise=0.0002)
+    rng = np.random.default_rng(5)
+    queries = np.concatenate([pts[rng.choice(len(pts), 200, replace=False)],
+                              rng.uniform(-0.3, 0.8, (50, 3))])  # also queries off the cloud
+    tree = cKDTree(pts)
+    for radius in (0.01, 0.03, 0.11):
+        flat, ptr = ball_lists(pts, queries, radius)
+        ref_flat, ref_ptr = _flatten(tree.query_ball_point(queries, radius))
+        np.testing.assert_array_equal(ptr, ref_ptr)
+        np.testing.assert_array_equal(flat, ref_flat)
+    # a point exactly on the sphere counts (<=), as in the KD-tree
+    on = np.array([[0.0, 0, 0], [0.5, 0, 0]])
+    assert ball_lists(on, on[:1], 0.5)[1].tolist() == [0, 2]
+
+
 @pytest.mark.parametrize("cfg", [
     GPGConfig(),
     GPGConfig(num_finger_placements=20),  # touching/overlapping fingers: the per-finger test
@@ -110,7 +131,7 @@ def test_hand_search_equals_numpy_reference(cfg):
     cloud = prepare_cloud(cloud_from_depth(_scene_depth(4), K))
     tree = cKDTree(cloud.points)
     samples = np.random.default_rng(0).choice(len(cloud), 300, replace=False)
-    normal, binormal, axis, ok = gpg_mod.local_frames(cloud, samples, tree, cfg)
+    normal, binormal, axis, ok = gpg_mod.local_frames(cloud, samples, cfg)
     samples, normal, binormal, axis = samples[ok], normal[ok], binormal[ok], axis[ok]
     grid = CellGrid(cloud.points, cloud.normals, cfg.hood_cell)
     n_all = tree.query_ball_point(cloud.points[samples], cfg.hand_radius, return_length=True)

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gtg_data.candidates._hood import CellGrid
+from gtg_data.candidates.ball import ball_lists
 from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
 from gtg_data.candidates.cloud import PreparedCloud
 from gtg_data.candidates.hand_search import search_hands
@@ -203,11 +204,14 @@ def _group_ptr(keys_sorted: np.ndarray, n: int) -> np.ndarray:
     return ptr
 
 
-def local_frames(cloud: PreparedCloud, sample_idx: np.ndarray, tree: cKDTree, config: GPGConfig):
-    """Darboux frames (gpg.md §3): returns (normal, binormal, axis) each (S,3) and an ok mask (S,)."""
+def local_frames(cloud: PreparedCloud, sample_idx: np.ndarray, config: GPGConfig):
+    """Darboux frames (gpg.md §3): returns (normal, binormal, axis) each (S,3) and an ok mask (S,).
+
+    The normals within `frame_radius` of each sample come from the compiled grid search
+    (:func:`~gtg_data.candidates.ball.ball_lists`: the KD-tree ball query's lists, in index order).
+    """
     pts, nrm = cloud.points, cloud.normals
-    lists = tree.query_ball_point(pts[sample_idx], config.frame_radius)
-    flat, ptr = _flatten(lists)
+    flat, ptr = ball_lists(pts, pts[sample_idx], config.frame_radius)
     counts = np.diff(ptr)
     n = nrm[flat]
     outer = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)
@@ -434,8 +438,7 @@ def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
         samples = np.asarray(sample_indices, np.int64).reshape(-1)
         if samples.size and (samples.min() < 0 or samples.max() >= n_pts):
             raise ValueError(f"sample_indices must lie in [0, {n_pts}), got range [{samples.min()}, {samples.max()}]")
-    tree = cKDTree(cloud.points)
-    normal, binormal, axis, ok = local_frames(cloud, samples, tree, config)
+    normal, binormal, axis, ok = local_frames(cloud, samples, config)
     if not ok.all():
         log.debug("generate_gpg: %d samples with < %d frame neighbours skipped", int((~ok).sum()),
                   config.min_frame_neighbors)
@@ -446,7 +449,7 @@ def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
 
     grid = CellGrid(cloud.points, cloud.normals, config.hood_cell)
     if config.quirk_duplicate_first_neighbor:  # quirk 3 weighs the sample by its uncropped neighbourhood size
-        n_all = tree.query_ball_point(cloud.points[samples], config.hand_radius, return_length=True)
+        n_all = cKDTree(cloud.points).query_ball_point(cloud.points[samples], config.hand_radius, return_length=True)
     else:
         n_all = np.zeros(len(samples), np.int64)
     r = search_hands(grid, samples, normal, binormal, axis, n_all, config)

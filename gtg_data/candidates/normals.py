@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gtg_data.candidates.ball import cell_grid
 from gtg_data.jit import kernel, parallel_kernel, prange
 
 _TWO_THIRDS_PI = 2.09439510239319549
@@ -61,7 +62,7 @@ def radius_normals(points: np.ndarray, radius: float, min_neighbors: int = 3):
     if not np.isfinite(pts).all():
         raise ValueError("radius_normals: points must be finite")
     n = len(pts)
-    order, cell_keys, cell_start, ijk, dims = _cell_grid(pts, radius)
+    order, cell_keys, cell_start, ijk, dims = cell_grid(pts, radius)
     spts, sijk = np.ascontiguousarray(pts[order]), np.ascontiguousarray(ijk[order])
     grid = (cell_keys, cell_start, sijk, dims, radius * radius, sqrt_le_bound(radius))
     tie_limit = max(TIE_LIST_MAX, TIE_LIST_FRACTION * n)
@@ -101,20 +102,6 @@ def sqrt_le_bound(radius: float) -> float:
     while np.sqrt(np.nextafter(t, np.inf)) <= radius:
         t = np.nextafter(t, np.inf)
     return float(t)
-
-
-def _cell_grid(pts: np.ndarray, cell: float):
-    """Points bucketed in cubic cells of side `cell`: sorted order, unique cell keys, CSR starts, cell ijk."""
-    lo = pts.min(axis=0)
-    ijk = np.floor((pts - lo) / cell).astype(np.int64)
-    dims = ijk.max(axis=0) + 3  # one empty layer each side, so a neighbour cell index never wraps
-    ijk += 1
-    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    first = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-    cell_start = np.r_[first, len(sk)].astype(np.int64)
-    return order.astype(np.int64), sk[first], cell_start, ijk, dims.astype(np.int64)
 
 
 @kernel
