@@ -38,13 +38,15 @@ def test_info_and_view_read_parquet_without_python_backed_buffers(tmp_path, monk
         return dataset(source, *a, filesystem=filesystem, **k)
 
     def spy_parquet_file(self, source, *a, pre_buffer=False, **k):
-        if pre_buffer and _python_backed(source):
-            offending.append(f"pq.ParquetFile({type(source).__name__}, pre_buffer=True)")
+        if _python_backed(source):
+            offending.append(f"pq.ParquetFile({type(source).__name__})")
         return parquet_file(self, source, *a, pre_buffer=pre_buffer, **k)
 
     monkeypatch.setattr(pq, "read_table", spy_read_table)
     monkeypatch.setattr(ds, "dataset", spy_dataset)
     monkeypatch.setattr(pq.ParquetFile, "__init__", spy_parquet_file)
+    assert main(["info", str(store)]) == 0
+    (store / "stats.json").unlink()  # stale statistics: info streams manifest.parquet (iter_catalog)
     assert main(["info", str(store)]) == 0
     assert main(["view", str(store), "--unit", "0/kinect/0", "--no-graphs", "--out", str(tmp_path / "v.mcap")]) == 0
     assert "graphs" in capsys.readouterr().out

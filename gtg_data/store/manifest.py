@@ -144,8 +144,8 @@ def iter_catalog(fs: StoreFS, columns=None, drop=()) -> Iterator[pa.Table]:
     """
     names = list(columns) if columns is not None else CATALOG_SCHEMA.names
     drop = pa.array(sorted(drop), pa.string()) if drop else None
-    try:
-        fh = fs.open(COMPACT_MANIFEST, "rb")
+    try:  # a local file through Arrow's own reader: no Python-backed buffers (parquet_bytes.py)
+        fh = pa.OSFile(fs.path(COMPACT_MANIFEST)) if fs.local else fs.open(COMPACT_MANIFEST, "rb")
     except FileNotFoundError:
         return
     with fh:
