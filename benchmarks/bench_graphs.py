@@ -1,5 +1,8 @@
 """Graph stage throughput: batched build_graphs vs the per-candidate loop (build_graph_single), same run.
 
+The batched builder runs its compiled kernels; its NumPy form (build_graphs(compiled=False), the kernels'
+reference) is timed on 1 thread beside it, and all outputs are checked equal.
+
 Synthetic scene: ~50k points (a table plane with boxes and cylinders on it), 2,000 grasps at surface
 points with random orientations. The baseline runs on the first --baseline-n candidates (it is slow)
 and its rate is compared per graph; both outputs are checked equal on that subset. The batched builder
@@ -25,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchjson import add_json_arg, write_json  # noqa: E402
 
 KEYS = ("grasps", "graphs_s_1_thread", "graphs_s_2_threads", "graphs_s_baseline", "speedup_best",
-        "identical_to_reference", "identical_across_threads", "mean_nodes")
+        "identical_to_reference", "identical_across_threads", "mean_nodes", "speedup_1_thread",
+        "graphs_s_numpy_1_thread", "identical_to_numpy")
 
 
 def synthetic_scene(n_points: int, rng) -> np.ndarray:
@@ -95,6 +99,9 @@ def main() -> None:
         results[threads] = _timed(lambda c=c: build_graphs(pts, grasps, c), args.repeat)
     batched = results[args.threads[0]][2]
     same_threads = all(r[2].equals(batched) for r in results.values())
+    c1 = replace(cfg, threads=1)
+    t_np, med_np, numpy_out = _timed(lambda: build_graphs(pts, grasps, c1, compiled=False), max(1, args.repeat - 1))
+    same_numpy = numpy_out.equals(batched)
     nb = min(args.baseline_n, args.grasps)
     t_ref, _, ref = _timed(lambda: build_graphs_reference(pts, grasps[:nb], cfg), 1)
     same = batched.take(np.arange(nb)).equals(ref)
@@ -104,14 +111,18 @@ def main() -> None:
     for threads, (best, med, _) in results.items():
         print(f"batched build_graphs, threads={threads}: {best:6.2f} s  {args.grasps / best:8.1f} graphs/s "
               f"(median of {args.repeat}: {args.grasps / med:8.1f})  speed-up {args.grasps / best / rate_r:5.1f}x")
+    print(f"batched, NumPy form, threads=1:  {t_np:6.2f} s  {args.grasps / t_np:8.1f} graphs/s  "
+          f"speed-up {args.grasps / t_np / rate_r:5.1f}x")
     print(f"per-candidate loop ({nb:>5}):       {t_ref:6.2f} s  {rate_r:8.1f} graphs/s")
     print(f"outputs identical to the per-candidate reference on the baseline subset: {same}; "
-          f"identical across thread counts: {same_threads}")
+          f"identical across thread counts: {same_threads}; identical to the NumPy form: {same_numpy}")
     rates = {t: args.grasps / r[0] for t, r in results.items()}
     write_json(args.json, "graphs", {
         "grasps": args.grasps, "graphs_s_1_thread": rates.get(1), "graphs_s_2_threads": rates.get(2),
         "graphs_s_baseline": rate_r, "speedup_best": max(rates.values()) / rate_r, "identical_to_reference": same,
-        "identical_across_threads": same_threads, "mean_nodes": float(batched.num_nodes.mean())}, KEYS)
+        "identical_across_threads": same_threads, "mean_nodes": float(batched.num_nodes.mean()),
+        "speedup_1_thread": rates[1] / rate_r if 1 in rates else None,
+        "graphs_s_numpy_1_thread": args.grasps / t_np, "identical_to_numpy": same_numpy}, KEYS)
 
 
 if __name__ == "__main__":

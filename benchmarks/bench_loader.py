@@ -22,7 +22,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 KEYS = ("graphs", "epoch_graphs", "first_epoch_graphs_s", "cached_epoch_graphs_s", "round_graphs_s",
-        "pyg_graphs_s", "vs_pyg", "peak_alloc_mib", "store_mib")
+        "pyg_graphs_s", "vs_pyg", "peak_alloc_mib", "store_mib", "kernel_load_s")
 
 def bench_stream(store, cfg, epochs: int, trace: bool = False) -> tuple[list[float], int, float]:
     """graphs/s of each epoch (epoch 0 builds the round cache from the store, later epochs of the round read
@@ -136,6 +136,12 @@ def main() -> None:
         print(f"store: {store.num_graphs} graphs, {store.size_bytes() / 2**20:.0f} MiB on disk, "
               f"chunk_graphs {store.chunk_graphs}, written in {time.perf_counter() - t0:.1f} s")
         cfg = LoaderConfig(batch_size=args.batch_size)
+        t0 = time.perf_counter()
+        from gtg_data.loader.stream import _load_kernels
+
+        _load_kernels(5)  # what the first GraphStream of a process pays at construction (numba's cache)
+        kernel_load = time.perf_counter() - t0
+        print(f"batch kernels loaded in {kernel_load:.2f} s (once a process, at the first stream's construction)")
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         rates, n, _ = bench_stream(store, cfg, args.epochs)
         rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -172,7 +178,7 @@ def main() -> None:
             "cached_epoch_graphs_s": rate if len(rates) > 1 else None,
             "round_graphs_s": cfg.resample_every / (1 / rates[0] + (cfg.resample_every - 1) / rate),
             "pyg_graphs_s": pyg, "vs_pyg": rate / pyg, "peak_alloc_mib": peak,
-            "store_mib": store.size_bytes() / 2**20}, KEYS)
+            "store_mib": store.size_bytes() / 2**20, "kernel_load_s": kernel_load}, KEYS)
 
 
 if __name__ == "__main__":

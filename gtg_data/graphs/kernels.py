@@ -109,7 +109,7 @@ def crop_kernel(group, row, row_xyz, rot, off, outer_lo, outer_hi, inner_lo, inn
         ihi0, ihi1, ihi2 = inner_hi[g, 0], inner_hi[g, 1], inner_hi[g, 2]
         while p < npairs and group[p] == g:
             r = row[p]
-            for j in range(slots):
+            for j in range(slots):  # branch-free: every candidate is written, the count advances if it passes
                 x = row_xyz[r, j, 0]
                 y = row_xyz[r, j, 1]
                 z = row_xyz[r, j, 2]
@@ -117,26 +117,21 @@ def crop_kernel(group, row, row_xyz, rot, off, outer_lo, outer_hi, inner_lo, inn
                 q0 += y * r10
                 q0 += z * r20
                 q0 -= c0
-                if not (q0 > olo0 and q0 < ohi0):
-                    continue
                 q1 = x * r01
                 q1 += y * r11
                 q1 += z * r21
                 q1 -= c1
-                if not (q1 > olo1 and q1 < ohi1):
-                    continue
                 q2 = x * r02
                 q2 += y * r12
                 q2 += z * r22
                 q2 -= c2
-                if not (q2 > olo2 and q2 < ohi2):
-                    continue
+                ok = (q0 > olo0) & (q0 < ohi0) & (q1 > olo1) & (q1 < ohi1) & (q2 > olo2) & (q2 < ohi2)
                 qx[n] = q0
                 qy[n] = q1
                 qz[n] = q2
                 scene[n] = rows_flat[r * slots + j]
-                ins[n] = (q0 > ilo0 and q0 < ihi0 and q1 > ilo1 and q1 < ihi1 and q2 > ilo2 and q2 < ihi2)
-                n += 1
+                ins[n] = (q0 > ilo0) & (q0 < ihi0) & (q1 > ilo1) & (q1 < ihi1) & (q2 > ilo2) & (q2 < ihi2)
+                n += np.int64(ok)
             p += 1
         starts[g + 1] = n - first  # counts for now
         if n - first > 1:  # order the grasp's survivors by scene index (unique within a grasp)
