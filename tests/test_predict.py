@@ -176,7 +176,7 @@ def test_one_scorer_for_predict_and_the_cell_respects_inside_only(synth_store, t
     np.testing.assert_allclose(np.sort(pred.scores), np.sort(got), rtol=1e-5, atol=1e-6)
 
 
-def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, graspnet_example_dir):
+def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, graspnet_example_dir, capsys):
     """--frame-dir (graspnet-baseline demo layout): K and depth factor from meta.mat, the camera from K (the
     example is a Kinect frame, so kinect/), the PNG beside the npy and titled with the frame folder."""
     from gtg_data.cli.main import main
@@ -189,6 +189,11 @@ def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, gr
     recipe.write_text("[candidates.gpg]\nnum_samples = 40\n")
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(dump), "--frame-dir",
                  str(graspnet_example_dir), "--plot-top", "10", "--recipe", str(recipe)]) == 0
+    cap = capsys.readouterr()
+    summary = json.loads(cap.out)
+    # a model trained briefly on synthesized scenes, scoring the real frame: said in the summary and on stderr
+    assert "synthesized scenes" in summary["model"] and "epoch(s)" in summary["model"]
+    assert "synthesized scenes only and scores a real frame" in summary["hint"] and "note:" in cap.err
     out = dump / "scene_0000" / "kinect" / "0000.npy"
     a = np.load(out)
     assert a.shape[1] == 17 and len(a) > 0 and (out.with_suffix(".png")).stat().st_size > 10000
