@@ -39,8 +39,8 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from gtg_data.pipeline import run_pipeline
     from gtg_data.pipeline.demo import demo_config
-    from gtg_data.store import open_store
     from gtg_data.plots.histogram import plot_score_histogram
+    from gtg_data.store import open_store
     from gtg_data.store.summary import current_stats, format_summary
 
     out = Path(args.out)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 from gtg_data.cli._help import DefaultsHelpFormatter
-from gtg_data.store import Store, break_lock
 from gtg_data.plots.histogram import plot_score_histogram
+from gtg_data.store import Store, break_lock
 from gtg_data.store.summary import current_stats, format_summary
 
 
