@@ -358,14 +358,25 @@ def _png_size(path: Path) -> tuple[int, int]:
     return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
 
 
-def test_gallery_of_a_store_unit(tiny, tmp_path):
+def test_gallery_of_a_store_unit(tiny, tmp_path, monkeypatch):
     import json
 
     from gtg_data.store import open_store
+    from gtg_data.views import gallery
 
-    _, store_path, _, _, _ = tiny
+    root, store_path, _, _, _ = tiny
     out = tmp_path / "gal"
-    assert main(["gallery", str(store_path), "--unit", UNIT, "--per-cell", "1", "--out", str(out)]) == 0
+    drawn = []
+    real = gallery.render_item
+    monkeypatch.setattr(gallery, "render_item", lambda item, path: drawn.append(item) or real(item, path))
+    assert main(["gallery", str(store_path), "--unit", UNIT, "--per-cell", "1", "--out", str(out),
+                 "--root", str(root)]) == 0
+    # the scene points that decide the label are drawn: a collision close-up has points inside a gripper box
+    # (circled), and every close-up has the graph nodes and a legend in the PNG
+    for item in drawn:
+        assert item.nodes is not None and len(item.nodes) and item.legend
+        assert bool(item.point_emphasis.any()) == (item.section == "collision")
+    assert any(item.section == "collision" for item in drawn)
     cls = open_store(store_path).read_columns("s0000_kinect_f0000", ["cls"])["cls"]
     info = json.loads((out / "gallery.json").read_text())
     html = (out / "index.html").read_text()
@@ -374,7 +385,7 @@ def test_gallery_of_a_store_unit(tiny, tmp_path):
         assert len(names) == min(1, int((cls == code).sum()))
         for png in names:
             w, h = _png_size(out / png)
-            assert (w, h) == (720, 264)
+            assert (w, h) == (720, 300)  # three views and the legend row under them
             assert f'src="{png}"' in html and name in info["captions"][png] and "mu_min" in info["captions"][png]
     assert html.count("<figure>") == sum(len(v) for v in info["sections"].values())
 
@@ -391,8 +402,12 @@ def test_gallery_of_a_mismatch_run(tiny, tmp_path):
     for png in info["sections"]["valid->collision"]:
         cap = info["captions"][png]
         assert cap.startswith("valid->collision") and "-> collision" in cap and "part none" not in cap
-        assert _png_size(out / png) == (720, 264)
+        assert _png_size(out / png) == (720, 300)
     assert main(["gallery", "--mismatch", str(mm), "--unit", UNIT, "--out", str(out)]) == 2
+    # cell colours stand apart from the point colours drawn with them
+    jaw, around = np.asarray(cm.NODE_COLORS[0][:3]), np.asarray(cm.POINT_AROUND_COLOR[:3])
+    assert np.abs(np.asarray(cm.cell_color("invalid->feasible")[:3]) - jaw).max() > 0.3
+    assert np.abs(np.asarray(cm.cell_color("invalid->collision")[:3]) - around).max() > 0.5
     assert main(["gallery", "--out", str(out)]) == 2
 
 

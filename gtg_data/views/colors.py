@@ -33,9 +33,11 @@ SCORE_RAMP = np.array([
 MISMATCH_CELLS: dict[tuple[bool, int], tuple[str, tuple[float, float, float, float]]] = {
     (True, CLASS_COLLISION): ("valid->collision", (0.90, 0.12, 0.12, GRASP_ALPHA)),  # red: mismatch
     (True, CLASS_LOW_QUALITY): ("valid->low_quality", (1.00, 0.60, 0.00, GRASP_ALPHA)),  # orange: mismatch
-    (False, CLASS_FEASIBLE): ("invalid->feasible", (0.15, 0.45, 0.95, GRASP_ALPHA)),  # blue: mismatch
+    (False, CLASS_FEASIBLE): ("invalid->feasible", (0.55, 0.20, 0.85, GRASP_ALPHA)),  # purple: mismatch (not the
+    # blue of the points between the jaws)
     (True, CLASS_FEASIBLE): ("valid->feasible", (0.10, 0.75, 0.25, GRASP_ALPHA)),  # green: agree
-    (False, CLASS_COLLISION): ("invalid->collision", (0.35, 0.35, 0.35, GRASP_ALPHA)),  # dark grey: agree
+    (False, CLASS_COLLISION): ("invalid->collision", (0.05, 0.05, 0.05, GRASP_ALPHA)),  # black: agree (not grey
+    # on the grey points around)
     (False, CLASS_LOW_QUALITY): ("invalid->low_quality", (0.70, 0.70, 0.70, GRASP_ALPHA)),  # light grey: agree
 }
 MISMATCH_CELL_NAMES = tuple(name for name, _ in MISMATCH_CELLS.values())
@@ -45,7 +47,8 @@ HIGHLIGHT_COLOR = (1.00, 0.00, 1.00, 0.95)  # magenta: the gripper part that col
 # graph nodes and points in the gripper frame
 NODE_COLORS = {0: (0.10, 0.45, 1.00, 1.0), 1: (0.55, 0.55, 0.55, 1.0)}  # 0 inside blue, 1 outside grey
 EDGE_COLOR = (0.30, 0.30, 0.30, 0.5)
-POINT_IN_BOX_COLOR = HIGHLIGHT_COLOR  # gallery: a point inside a collision box of the gripper
+POINT_IN_BOX_COLOR = HIGHLIGHT_COLOR  # gallery: a point inside a collision box of the gripper (circled)
+POINT_AROUND_COLOR = (0.72, 0.72, 0.72, 1.0)  # gallery: a scene point near the gripper, neither in a box nor between
 
 # object models: a fixed 10-colour palette (matplotlib tab10) indexed by object id mod 10, half transparent
 OBJECT_PALETTE = np.array([
