@@ -353,16 +353,34 @@ def find_contacts(field: SdfField, starts: np.ndarray, dirs: np.ndarray, lengths
     if over.any():
         idx = np.nonzero(over)[0]
         found[idx], pts[idx] = _find_contacts_dense(field, starts[idx], dirs[idx], lengths[idx], n_samples[idx])
-    keep = (np.arange(_MAX_CANDIDATES)[None, :] < cand_n[:, None]) & ~over[:, None]
-    li, k = np.nonzero(keep)  # row-major: each line's candidates in walk order
-    if len(li) == 0:
-        return found, pts
-    si = cand[li, k]
+    cand_n = np.where(over, 0, cand_n)
+    # rounds over the candidates' ranks: round r fits the r-th candidate of every line still without a contact
+    # (each fit is independent of the others in its batch, so this equals fitting all candidates at once)
+    todo = np.nonzero(cand_n > 0)[0]
+    for r in range(_MAX_CANDIDATES):
+        todo = todo[cand_n[todo] > r]
+        if len(todo) == 0:
+            break
+        acc, zc = _fit_candidates(field, starts, dirs, lengths, n_samples, todo, cand[todo, r])
+        found[todo[acc]] = True
+        pts[todo[acc]] = zc[acc]
+        todo = todo[~acc]
+    return found, pts
+
+
+def _fit_candidates(field: SdfField, starts, dirs, lengths, n_samples, li, si):
+    """find_contact's test of sample si of line li (arrays): (accepted (K,), zero crossing (K,3) grid coords).
+
+    The candidate's exact value decides whether it is on the surface (off-grid candidates were only possibly
+    on it), then the quadratic fit through it and its neighbours and the next-point rule."""
+    cfg = field.config
     s_on = field.values(_line_points(field, starts, dirs, lengths, n_samples, li, si))
-    on = np.abs(s_on) < field.thresh  # exact values (off-grid candidates were only possibly on the surface)
-    li, si, s_on = li[on], si[on], s_on[on]
-    if len(li) == 0:
-        return found, pts
+    acc = np.abs(s_on) < field.thresh
+    zc = np.zeros((len(li), 3))
+    sel = np.nonzero(acc)[0]
+    if len(sel) == 0:
+        return acc, zc
+    li, si = li[sel], si[sel]
     n = n_samples[li]
     first = si == 0
     lastp = si == n - 1
@@ -370,14 +388,12 @@ def find_contacts(field: SdfField, starts: np.ndarray, dirs: np.ndarray, lengths
     nxt = np.minimum(si + 1, n - 1)
     x = [_line_points(field, starts, dirs, lengths, n_samples, li, i) for i in (i0, i0 + 1, i0 + 2, nxt)]
     y = [field.values(xx) for xx in x]
-    ok, zc = _quadratic_zero(x[0], y[0], x[1], y[1], x[2], y[2], cfg)
+    ok, z = _quadratic_zero(x[0], y[0], x[1], y[1], x[2], y[2], cfg)
     if cfg.next_smaller_rejects:
-        ok &= lastp | (np.abs(y[3]) >= np.abs(s_on))
-    li, zc = li[ok], zc[ok]
-    uniq, pos = np.unique(li, return_index=True)
-    found[uniq] = True
-    pts[uniq] = zc[pos]
-    return found, pts
+        ok &= lastp | (np.abs(y[3]) >= np.abs(s_on[sel]))
+    acc[sel] = ok
+    zc[sel] = z
+    return acc, zc
 
 
 def _find_contacts_dense(field: SdfField, starts, dirs, lengths, n_samples):
