@@ -324,6 +324,81 @@ def _knn_rows(x, y, z, n, k, dist, row, nbr, base):
 
 
 @kernel
+def _knn_sweep(x, y, z, n, k, xs, ys, zs, js, pos, dist, idx, nbr, base):
+    """_knn_rows' result by a sweep along the widest axis: the nodes sorted along it (xs, ys, zs, original
+    index js), each node scans outwards on both sides and stops a side once the squared coordinate
+    difference along that axis alone exceeds its k-th kept distance.
+
+    Exact: that term is one of the float32 distance's non-negative summands and rounding is monotone, so
+    every node beyond the stop is at least as far; kept entries are ordered by (distance, original index), as
+    the index-order scan does. pos (n,): each node's place in the sorted order. Needs n >= 2.
+    """
+    lo = np.empty(3, np.float32)
+    hi = np.empty(3, np.float32)
+    for a, c in enumerate((x, y, z)):
+        lo[a] = c[0]
+        hi[a] = c[0]
+        for i in range(n):
+            lo[a] = min(lo[a], c[i])
+            hi[a] = max(hi[a], c[i])
+    axis = 0  # sweep along the widest axis (fewest nodes inside the stopping slab)
+    for a in range(1, 3):
+        if hi[a] - lo[a] > hi[axis] - lo[axis]:
+            axis = a
+    key = x if axis == 0 else (y if axis == 1 else z)
+    order = np.argsort(key[:n])
+    for q in range(n):
+        o = order[q]
+        xs[q] = x[o]
+        ys[q] = y[o]
+        zs[q] = z[o]
+        js[q] = o
+        pos[o] = q
+    ks = xs if axis == 0 else (ys if axis == 1 else zs)
+    real = min(k, n - 1)
+    last = real - 1
+    for i in range(n):
+        xi = x[i]
+        yi = y[i]
+        zi = z[i]
+        ki = key[i]
+        cnt = 0
+        p = pos[i]
+        for side in range(2):
+            q = p + 1 if side == 0 else p - 1
+            step = 1 if side == 0 else -1
+            while 0 <= q < n:
+                t = ki - ks[q]
+                if cnt == real and t * t > dist[last]:
+                    break  # the rest of this side is farther still
+                t = xi - xs[q]
+                d = t * t
+                t = yi - ys[q]
+                d = d + t * t
+                t = zi - zs[q]
+                d = d + t * t
+                j = js[q]
+                q += step
+                if cnt < real:
+                    at = cnt
+                    cnt += 1
+                elif d < dist[last] or (d == dist[last] and j < idx[last]):
+                    at = last
+                else:
+                    continue
+                while at > 0 and (d < dist[at - 1] or (d == dist[at - 1] and j < idx[at - 1])):
+                    dist[at] = dist[at - 1]
+                    idx[at] = idx[at - 1]
+                    at -= 1
+                dist[at] = d
+                idx[at] = j
+        for s in range(real):
+            nbr[base + i, s] = idx[s]
+        for s in range(real, k):
+            nbr[base + i, s] = idx[0]
+
+
+@kernel
 def assemble_kernel(planes, sel_in, sel_out, k):
     """CSR arrays of the graphs: inside picks then outside picks of each grasp, kNN over their union.
 
@@ -354,6 +429,12 @@ def assemble_kernel(planes, sel_in, sel_out, k):
     z = np.empty(width, np.float32)
     dist = np.empty(max(k, 1), np.float32)
     x_row = np.empty(width, np.float32)
+    xs = np.empty(width, np.float32)
+    ys = np.empty(width, np.float32)
+    zs = np.empty(width, np.float32)
+    js = np.empty(width, np.int64)
+    pos = np.empty(width, np.int64)
+    idx = np.empty(max(k, 1), np.int64)
     for g in range(g_count):
         base = ptr[g]
         n = ptr[g + 1] - base
@@ -366,7 +447,9 @@ def assemble_kernel(planes, sel_in, sel_out, k):
             xyz[base + a, 1] = y[a]
             xyz[base + a, 2] = z[a]
             region[base + a] = 0 if a < n_in[g] else 1
-        if n > 0:
+        if n > 1:
+            _knn_sweep(x, y, z, n, k, xs, ys, zs, js, pos, dist, idx, nbr, base)
+        elif n == 1:
             _knn_rows(x, y, z, n, k, dist, x_row, nbr, base)
     return xyz, region, nbr, ptr, n_in
 
