@@ -209,6 +209,7 @@ def test_not_a_store_and_version_errors(tmp_path):
     StoreWriter(url)
     meta_path = url / "gtg_meta.json"
     meta = json.loads(meta_path.read_text())
+    del meta["checksum"]  # hand edits below: a document without its checksum (as before format 2.2) is not checked
     meta["format_version"] = "3.0"
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(StoreError, match="format version 3.0.*use a newer gtg-data"):
@@ -298,8 +299,12 @@ def test_meta_of_an_older_minor_lacks_label_inputs_and_a_newer_minor_may_add_fie
 
     from gtg_data.errors import SchemaError
 
-    doc = json.loads(StoreMeta().to_json())
-    old = {k: v for k, v in doc.items() if k != "label_inputs"} | {"format_version": "2.0"}
+    signed = json.loads(StoreMeta().to_json())
+    assert StoreMeta.from_json(json.dumps(signed)).checksum == signed["checksum"]
+    with pytest.raises(StoreError, match="edited or damaged"):  # 2.2: an edit no longer matches its checksum
+        StoreMeta.from_json(json.dumps(signed | {"graph": {"k": 3, "max_nodes": 140}}))
+    doc = {k: v for k, v in signed.items() if k != "checksum"}  # the edits below: documents without a checksum
+    old = {k: v for k, v in doc.items() if k not in ("label_inputs", "files")} | {"format_version": "2.0"}
     assert StoreMeta.from_json(json.dumps(old)).label_inputs == {}
     newer = doc | {"format_version": "2.99", "a_later_field": [1]}
     assert StoreMeta.from_json(json.dumps(newer)).format_version == "2.99"

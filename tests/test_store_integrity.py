@@ -179,14 +179,14 @@ def test_stale_index_and_stats_are_store_problems(store_url, capsys):
     stats["graphs"] += 1  # and stats.json no longer agrees with the commit records
     stats_path.write_text(json.dumps(stats))
     report = verify_store(store_url, show_progress=False)
-    files = sorted(p.file for p in report.store_problems)
+    files = sorted({p.file for p in report.store_problems})  # stats.json: its checksum and its counts
     assert files == [part, "stats.json"] and s.num_graphs == 200 and report.ok is False
     assert main(["verify", store_url, "--quiet"]) == 1
     assert "DAMAGED  store: " in capsys.readouterr().out
     # a sampled verify checks the index parts of its sample only (stats.json always)
     other = next(u.key for u in s.units if u.key != key)
-    assert [p.file for p in verify_store(store_url, units=[other], show_progress=False).store_problems] == ["stats.json"]
-    assert sorted(p.file for p in verify_store(store_url, units=[key], show_progress=False).store_problems) == \
+    assert {p.file for p in verify_store(store_url, units=[other], show_progress=False).store_problems} == {"stats.json"}
+    assert sorted({p.file for p in verify_store(store_url, units=[key], show_progress=False).store_problems}) == \
         [part, "stats.json"]
 
 

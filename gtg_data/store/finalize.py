@@ -10,6 +10,7 @@ A crash at any step leaves the markers, so the next finalize redoes the work; ev
 
 from __future__ import annotations
 
+import json
 import logging
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -18,8 +19,9 @@ import numpy as np
 import pyarrow as pa
 
 from gtg_data.progress import progress
+from gtg_data.store.integrity import file_checksum
 from gtg_data.store.journal import clear_changes, list_changes
-from gtg_data.store.layout import FORMAT_VERSION, STATS_FILE, UnitSpec, index_part_path
+from gtg_data.store.layout import COMPACT_MANIFEST, FORMAT_VERSION, STATS_FILE, UnitSpec, index_part_path
 from gtg_data.store.manifest import (
     CatalogWriter,
     entries_table,
@@ -37,22 +39,39 @@ READ_THREADS = 16  # concurrent record reads / part checks of a finalize
 FOLD_BATCH = 1000  # commit records held in memory at once while folding the journal
 
 
-def _complete(fs, entry: dict, max_nodes: int, part_known: bool = False) -> dict:
-    """A committed record with its index part present and partial stats filled (repaired from the arrays)."""
-    from gtg_data.store.partials import write_index_part
+def _part_ok(fs, entry: dict, check: bool) -> bool:
+    """The unit's index part exists (and, with check, matches the record's `index_part` checksum)."""
+    from gtg_data.errors import StoreError
+    from gtg_data.store.partials import read_index_part
+
+    if not check or not entry.get("index_part"):
+        return fs.exists(index_part_path(entry["key"]))
+    try:
+        read_index_part(fs, entry["key"], ["row"], expected=entry["index_part"])
+        return True
+    except (FileNotFoundError, StoreError):
+        return False
+
+
+def _complete(fs, entry: dict, max_nodes: int, check: bool = False) -> dict:
+    """A committed record with its index part present (with check: intact) and partial stats filled (repaired
+    from the arrays); the record's `index_part` checksum follows a rebuilt part."""
+    from gtg_data.store.partials import table_bytes, write_index_part
     from gtg_data.store.repair import unit_part_and_stats
 
-    has_part = part_known or fs.exists(index_part_path(entry["key"]))
-    if entry["partial_stats"] is not None and has_part:
+    if entry["partial_stats"] is not None and _part_ok(fs, entry, check):
         return entry
     part, ps, nbytes = unit_part_and_stats(fs, entry, max_nodes)
     log.warning("unit %s of %s: rebuilt its %s from the arrays", entry["key"], fs.url,
                 "index part" if entry["partial_stats"] is not None else "partial stats and index part")
-    write_index_part(fs, entry["key"], part)
+    checksum = write_index_part(fs, entry["key"], table_bytes(part))
+    new = dict(entry)
     if entry["partial_stats"] is None:
-        entry = {**entry, "partial_stats": ps, "stored_bytes": nbytes, "format_version": FORMAT_VERSION}
-        fs.write_json(f"manifest/{entry['key']}.json", entry)
-    return entry
+        new.update(partial_stats=ps, stored_bytes=nbytes, format_version=FORMAT_VERSION)
+    new["index_part"] = checksum
+    if new != entry:
+        fs.write_json(f"manifest/{entry['key']}.json", new)
+    return new
 
 
 @dataclass
@@ -65,6 +84,7 @@ class _Fold:
     changes: dict
     max_nodes: int
     show_progress: bool
+    check_parts: bool = False
     pending: list = field(default_factory=list)
 
     def __iter__(self):
@@ -75,7 +95,7 @@ class _Fold:
                 chunk = self.keys[start:start + batch]
                 records = list(pool.map(lambda k: read_entry(self.fs, k), chunk))
                 self.pending += [k for k, e in zip(chunk, records) if e is None and k in self.changes]
-                entries = list(pool.map(lambda e: _complete(self.fs, e, self.max_nodes)
+                entries = list(pool.map(lambda e: _complete(self.fs, e, self.max_nodes, self.check_parts)
                                         if e["status"] == "committed" else e, [e for e in records if e is not None]))
                 bar.update(len(chunk))
                 if entries:
@@ -90,10 +110,14 @@ class _Segments:
     is held at a time, and its segment is rewritten as soon as the stream moves on.
     """
 
-    def __init__(self, fs, partitions: set, touched_keys):
-        self.fs, self.partitions, self.touched = fs, partitions, touched_keys
+    def __init__(self, fs, partitions: set, touched_keys, old_files: dict):
+        """touched_keys None: every segment is rebuilt from the index parts (a full finalize); old_files: the
+        recorded [size, crc32c] of the old segments (gtg_meta.json `files`); `files` collects the new ones."""
+        self.fs, self.partitions, self.touched, self.old_files = fs, partitions, touched_keys, old_files
         self._codes = np.array(sorted(partition_code(*p) for p in partitions), np.int64)
         self.current, self.units, self.done, self.unit_reads = None, [], set(), 0
+        self.parts: dict[str, list | None] = {}  # key -> its record's index_part checksum
+        self.files: dict[str, list | None] = {}  # segment path -> new [size, crc32c] (None: deleted)
 
     def add(self, chunk: pa.Table) -> None:
         """Take the rows of touched partitions (selected in Arrow; the rest of the store is never a Python
@@ -101,18 +125,21 @@ class _Segments:
         rows = np.flatnonzero(np.isin(partition_codes(chunk), self._codes))
         if not len(rows):
             return
-        cols = ("key", "status", "scene", "camera", "num_graphs", "label_hash")
-        for k, st, sc, cam, n, lh in zip(*(chunk.column(c).take(pa.array(rows)).to_pylist() for c in cols)):
+        import json
+
+        cols = ("key", "status", "scene", "camera", "num_graphs", "label_hash", "record")
+        for k, st, sc, cam, n, lh, rec in zip(*(chunk.column(c).take(pa.array(rows)).to_pylist() for c in cols)):
             if (sc, cam) != self.current:
                 self._flush()
                 self.current = (sc, cam)
             if st == "committed":
                 self.units.append((k, int(n), lh))
+                self.parts[k] = json.loads(rec).get("index_part")
 
     def _flush(self) -> None:
         if self.current is not None and self.current in self.partitions:
             self._update(*self.current, self.units)
-        self.current, self.units = None, []
+        self.current, self.units, self.parts = None, [], {}
 
     def close(self) -> None:
         self._flush()
@@ -120,22 +147,20 @@ class _Segments:
             self._update(sc, cam, [])
 
     def _update(self, scene, camera, units) -> None:
+        from gtg_data.store.layout import segment_path
         from gtg_data.store.partials import read_index_part
         from gtg_data.store.segments import update_segment
 
-        def read_unit(key):
-            t = read_index_part(self.fs, key, ["cls", "score"])
+        def read_unit(key):  # the part is checked against its record: a damaged part never reaches a segment
+            t = read_index_part(self.fs, key, ["cls", "score"], expected=self.parts.get(key))
             return {"cls": t.column("cls").to_numpy(), "score": t.column("score").to_numpy()}
 
-        self.unit_reads += update_segment(self.fs, scene, camera, units, self.touched, read_unit)
+        path = segment_path(scene, camera)
+        reads, checksum = update_segment(self.fs, scene, camera, units, self.touched, read_unit,
+                                         expected=self.old_files.get(path))
+        self.unit_reads += reads
+        self.files[path] = checksum
         self.done.add((scene, camera))
-
-
-class _All:
-    """A set holding every key (a full finalize treats every unit as touched)."""
-
-    def __contains__(self, key) -> bool:
-        return True
 
 
 def _partition(key: str) -> tuple[int, str]:
@@ -163,17 +188,27 @@ def finalize_store(writer, show_progress: bool = True, full: bool = False) -> di
         old = iter(())
     else:
         old = iter_catalog(fs, drop=keys)
-    fold = _Fold(fs, keys, changes, max_nodes, show_progress)
+    fold = _Fold(fs, keys, changes, max_nodes, show_progress, check_parts=full)
     stats = StatsSum(max_nodes)
-    segments = _Segments(fs, partitions, _All() if full else set(keys))
+    files = {} if full else dict(writer.meta.files)  # gtg_meta.json `files`: checksums of the store-wide files
+    segments = _Segments(fs, partitions, None if full else set(keys), files)
     with CatalogWriter(fs) as out:
         for chunk in merge_sorted(old, fold):
             chunk = out.write(chunk)
             stats.add(chunk)
             segments.add(chunk)
     segments.close()
+    files[COMPACT_MANIFEST] = out.checksum
+    for path, checksum in segments.files.items():
+        if checksum is None:
+            files.pop(path, None)
+        else:
+            files[path] = checksum
     stats = stats.result()
-    fs.write_json(STATS_FILE, stats)
+    stats_bytes = json.dumps(stats, indent=2, sort_keys=True).encode()
+    fs.write_bytes(STATS_FILE, stats_bytes)
+    files[STATS_FILE] = file_checksum(stats_bytes)
+    writer.meta.files = dict(sorted(files.items()))
 
     writer.meta.counts = {"units_committed": stats["units"]["committed"], "units_failed": stats["units"]["failed"],
                           "graphs": int(stats["graphs"]), "nodes": int(stats["nodes_per_graph"]["total"])}

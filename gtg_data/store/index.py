@@ -128,7 +128,10 @@ def global_index(store) -> pa.Table:
     units = [u for u in store.units if u.num_graphs]
     if not units:
         return pa.table({name: pa.array([], t) for name, t in _index_types().items()})
-    table = index_dataset(store.fs, [index_part_path(u.key) for u in units]).to_table()
+    if getattr(store, "verify", False):  # each part checked against its commit record's `index_part`
+        table = _checked_parts(store, units)
+    else:
+        table = index_dataset(store.fs, [index_part_path(u.key) for u in units]).to_table()
     keys = [u.key for u in units]
     uidx = pc.index_in(table.column("unit"), pa.array(keys)).to_numpy().astype(np.int64)
     row = table.column("row").to_numpy().astype(np.int64)
@@ -143,6 +146,23 @@ def global_index(store) -> pa.Table:
     types = _index_types()
     return pa.table({name: cols[name] if name in cols else table.column(name).cast(types[name])
                      for name in INDEX_COLUMNS})
+
+
+def _checked_parts(store, units) -> pa.Table:
+    """The units' index parts with their partition columns, each checked against its record's checksum."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from gtg_data.store.partials import read_index_part
+
+    def one(u):
+        record = store.record(u.key) or {}
+        t = read_index_part(store.fs, u.key, expected=record.get("index_part"))
+        n = len(t)
+        return t.append_column("camera", pa.array([u.camera] * n, pa.string())).append_column(
+            "scene", pa.array(np.full(n, u.scene, np.int16)))
+
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        return pa.concat_tables(list(pool.map(one, units)))
 
 
 def _index_types() -> dict:

@@ -102,3 +102,29 @@ def array_files(files: dict, rel_array: str) -> dict[str, list]:
     """The listed files of one array (its zarr.json and shards), given its path relative to the unit group."""
     prefix = rel_array.strip("/") + "/"
     return {rel: v for rel, v in files.items() if rel.startswith(prefix)}
+
+
+def file_checksum(data) -> list:
+    """[size in bytes, crc32c hex] of a file's bytes (the form of every checksum the store records)."""
+    return [len(data), crc32c_hex(data)]
+
+
+def bytes_problem(data, expected) -> str | None:
+    """Why `data` does not match a recorded [size, crc32c], or None."""
+    size, crc = int(expected[0]), str(expected[1])
+    if len(data) != size:
+        return f"{len(data)} bytes, recorded {size} (store damaged)"
+    got = crc32c_hex(data)
+    if got != crc:
+        return f"{CHECKSUM} checksum {got} does not match the recorded {crc} (store damaged)"
+    return None
+
+
+def check_bytes(data, expected, where: str, recorded_in: str) -> None:
+    """StoreError naming `where` (a file) when data does not match its [size, crc32c] recorded in `recorded_in`."""
+    if expected is None:
+        return
+    problem = bytes_problem(data, expected)
+    if problem:
+        raise StoreError(f"{where}: {problem.replace('recorded', f'{recorded_in} records')}; run `gtg-data verify`, "
+                         "`gtg-data repair` rebuilds it")

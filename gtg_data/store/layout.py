@@ -10,7 +10,7 @@ import numpy as np
 from gtg_data.cameras import CAMERAS  # camera code in the store = position (0 kinect, 1 realsense)
 
 FORMAT_NAME = "gtg-data-store"  # magic in gtg_meta.json and the root group's attributes
-FORMAT_VERSION = "2.1"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md); commit records may carry `files` checksums
+FORMAT_VERSION = "2.2"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md); 2.2: checksums of every file
 MIGRATE_COMMAND = "gtg-data migrate STORE"  # the verb that converts a store of another format (docs/store.md)
 META_FILE = "gtg_meta.json"
 LOCK_FILE = "lock.json"

@@ -17,6 +17,7 @@ from gtg_data.store.layout import LOCK_FILE
 
 log = logging.getLogger(__name__)
 
+_LOCK_BYTES = 1024  # lock.json is padded to this size (JSON allows trailing blanks)
 STALE_AFTER_S = 300.0  # a lock without heartbeat for this long is stale (and may be taken over); one value for all
 
 
@@ -97,7 +98,8 @@ class StoreLock:
         self.lost: str | None = None  # why this run no longer holds the lock (set by a heartbeat or a check)
 
     def _payload(self) -> bytes:
-        return json.dumps(asdict(self.info), indent=2).encode()
+        """lock.json's bytes, padded to a fixed size so a heartbeat rewrites them in place (see heartbeat)."""
+        return json.dumps(asdict(self.info), indent=2).encode().ljust(_LOCK_BYTES)
 
     def acquire(self, heartbeat: bool = True) -> LockInfo:
         now = time.time()
@@ -141,10 +143,36 @@ class StoreLock:
                 log.warning("lock heartbeat on %s failed: %s", self.fs.url, exc)
 
     def heartbeat(self) -> None:
-        """Refresh the heartbeat; StoreError if another run has taken the lock."""
-        self.check()
-        self.info.heartbeat = time.time()
-        self.fs.write_bytes(LOCK_FILE, self._payload())
+        """Refresh the heartbeat; StoreError if the lock was removed or another run has taken it.
+
+        On a local disk the file is rewritten in place through a descriptor opened without O_CREAT, after
+        checking its run id through that same descriptor: a lock removed (or replaced by a take-over, a new
+        file) meanwhile is never brought back, as a check-then-replace could."""
+        if not self.fs.local:
+            self.check()
+            self.info.heartbeat = time.time()
+            self.fs.write_bytes(LOCK_FILE, self._payload())
+            return
+        if self.lost is not None:
+            raise StoreError(self.lost)
+        try:
+            fd = os.open(self.fs.path(LOCK_FILE), os.O_RDWR)
+        except FileNotFoundError:
+            self.check()  # gone: records why and raises
+            raise
+        try:
+            try:
+                held = json.loads(os.pread(fd, 1 << 16, 0))
+            except ValueError:
+                held = {}
+            if held.get("run_id") != self.run_id:
+                self.check()  # taken: records why and raises
+                self.lost = f"lost the lock of {self.fs.url}"
+                raise StoreError(self.lost)
+            self.info.heartbeat = time.time()
+            os.pwrite(fd, self._payload(), 0)
+        finally:
+            os.close(fd)
 
     def check(self) -> None:
         """StoreError when this run no longer holds lock.json (removed, or taken by another run); once lost, the

@@ -102,16 +102,19 @@ def entries_table(entries) -> pa.Table:
     return pa.table({f.name: pa.array(cols[f.name], f.type) for f in CATALOG_SCHEMA}, schema=CATALOG_SCHEMA)
 
 
-def read_catalog(fs: StoreFS, columns=None) -> pa.Table:
-    """manifest.parquet (only `columns` when given); an empty table when the store has none yet."""
+def read_catalog(fs: StoreFS, columns=None, on_bytes=None) -> pa.Table:
+    """manifest.parquet (only `columns` when given); an empty table when the store has none yet.
+    on_bytes(data) sees the file's bytes first (a reader checks them against gtg_meta.json)."""
     names = list(columns) if columns is not None else CATALOG_SCHEMA.names
     try:
         data = fs.read_bytes(COMPACT_MANIFEST)
     except FileNotFoundError:
         return CATALOG_SCHEMA.empty_table().select(names)
+    if on_bytes is not None:
+        on_bytes(data)
     try:
         return read_parquet_bytes(data, columns=names)
-    except (pa.ArrowInvalid, KeyError) as exc:
+    except (OSError, pa.ArrowException, KeyError) as exc:
         raise SchemaError(f"{fs.url}/{COMPACT_MANIFEST}", f"not a manifest table: {exc}") from exc
 
 
@@ -150,14 +153,15 @@ def iter_catalog(fs: StoreFS, columns=None, drop=()) -> Iterator[pa.Table]:
         return
     with fh:
         try:
-            batches = pq.ParquetFile(fh).iter_batches(batch_size=CATALOG_BATCH, columns=names)
+            batches = pq.ParquetFile(fh, page_checksum_verification=True).iter_batches(batch_size=CATALOG_BATCH,
+                                                                                        columns=names)
             for batch in batches:
                 chunk = pa.Table.from_batches([batch])
                 if drop is not None:
                     chunk = chunk.filter(pc.invert(pc.is_in(chunk.column("key"), drop)))
                 if len(chunk):
                     yield chunk
-        except (pa.ArrowInvalid, KeyError) as exc:
+        except (OSError, pa.ArrowException, KeyError) as exc:
             raise SchemaError(f"{fs.url}/{COMPACT_MANIFEST}", f"not a manifest table: {exc}") from exc
 
 
@@ -197,6 +201,40 @@ def merge_sorted(*streams: Iterable[pa.Table]) -> Iterator[pa.Table]:
             yield chunk.take(pa.array(np.argsort(np.concatenate([o for o, _ in out]), kind="stable")))
 
 
+class _ChecksummedFile:
+    """A binary file that keeps the size and crc32c of everything written through it (no second read)."""
+
+    def __init__(self, fh):
+        import google_crc32c
+
+        self._fh, self.size, self.crc = fh, 0, google_crc32c.Checksum()
+
+    def write(self, data) -> int:
+        data = bytes(data)
+        self.crc.update(data)
+        self.size += len(data)
+        return self._fh.write(data)
+
+    def hexdigest(self) -> str:
+        return self.crc.hexdigest().decode()
+
+    def tell(self) -> int:
+        return self.size
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def close(self) -> None:  # the stream closes the file itself
+        pass
+
+    @property
+    def closed(self) -> bool:
+        return False
+
+    def writable(self) -> bool:
+        return True
+
+
 class CatalogWriter:
     """Writes manifest.parquet chunk by chunk, numbering row_start with a running offset, in row groups of
     CATALOG_BATCH rows; the file replaces the old one only when the writer closes without an error."""
@@ -209,8 +247,14 @@ class CatalogWriter:
 
     def __enter__(self) -> CatalogWriter:
         self._stream = self.fs.write_stream(COMPACT_MANIFEST)
-        self._writer = pq.ParquetWriter(self._stream.__enter__(), CATALOG_SCHEMA, compression="zstd")
+        self._out = _ChecksummedFile(self._stream.__enter__())
+        self._writer = pq.ParquetWriter(self._out, CATALOG_SCHEMA, compression="zstd", write_page_checksum=True)
         return self
+
+    @property
+    def checksum(self) -> list:
+        """[size, crc32c] of the file written (complete once the writer has closed): gtg_meta.json `files`."""
+        return [self._out.size, self._out.hexdigest()]
 
     def write(self, chunk: pa.Table) -> pa.Table:
         """Append rows (in canonical order, after those already written); returns them with row_start set."""
@@ -262,7 +306,8 @@ def merge(old: pa.Table, new: pa.Table, drop_keys) -> pa.Table:
     return table
 
 
-def current_catalog(fs: StoreFS, columns=None) -> tuple[pa.Table, dict[str, list[str]], dict[str, dict | None]]:
+def current_catalog(fs: StoreFS, columns=None, on_bytes=None
+                    ) -> tuple[pa.Table, dict[str, list[str]], dict[str, dict | None]]:
     """The store's commit records now: manifest.parquet overlaid with the units the journal names.
 
     Returns (table in canonical order, {key: journal markers}, {touched key: its record or None}).
@@ -272,7 +317,7 @@ def current_catalog(fs: StoreFS, columns=None) -> tuple[pa.Table, dict[str, list
     for needed in ("key", "scene", "camera", "frame", "status", "num_graphs"):
         if needed not in names:
             names.append(needed)
-    table = read_catalog(fs, names)
+    table = read_catalog(fs, names, on_bytes)
     changes = list_changes(fs)
     touched = {key: read_entry(fs, key) for key in changes}
     if changes:

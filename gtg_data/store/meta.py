@@ -15,7 +15,7 @@ from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store.layout import FORMAT_NAME, FORMAT_VERSION, MIGRATE_COMMAND, StoreLayout
 
 SOURCE_KINDS = ("real", "synthetic", "unknown")
-OPTIONAL_META_FIELDS = ("label_inputs",)  # added in format 2.1; absent in 2.0 documents
+OPTIONAL_META_FIELDS = ("label_inputs", "files", "checksum")  # added in format 2.1 / 2.2; absent in older documents
 UNIT_STATUSES = ("committed", "failed")
 
 
@@ -67,6 +67,9 @@ class StoreMeta:
     finalized: str | None = None  # time of the last finalize() (index.parquet, stats.json current then)
     # contact model + content hash of each model's textured.sdf the labels were made with (format 2.1; {}: unknown)
     label_inputs: dict[str, Any] = field(default_factory=dict)
+    # format 2.2: [size, crc32c] of the store-wide files finalize writes (manifest.parquet, stats.json, columns/...)
+    files: dict[str, list] = field(default_factory=dict)
+    checksum: str | None = None  # format 2.2: crc32c of this document without it (set by to_json)
 
     def __post_init__(self):
         self.validate()
@@ -76,7 +79,7 @@ class StoreMeta:
             "format": str, "format_version": str, "code_version": str, "created": str, "updated": str,
             "source": dict, "pipeline_config": dict, "config_hash": str, "gripper": (str, dict), "layout": dict,
             "graph": dict, "counts": dict, "class_counts": dict, "finalized": (str, type(None)),
-            "label_inputs": dict,
+            "label_inputs": dict, "files": dict, "checksum": (str, type(None)),
         }, source)
         if self.format != FORMAT_NAME:
             raise SchemaError(source, f"format is {self.format!r}, expected {FORMAT_NAME!r}")
@@ -97,11 +100,17 @@ class StoreMeta:
         return StoreLayout(**self.layout)
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True, default=str)
+        """The document, with `checksum` set to the crc32c of its canonical JSON (so an edit is detected)."""
+        body = json.loads(json.dumps({k: v for k, v in dataclasses.asdict(self).items() if k != "checksum"},
+                                     default=str))
+        self.checksum = meta_checksum(body)
+        return json.dumps({**body, "checksum": self.checksum}, indent=2, sort_keys=True)
 
     @classmethod
-    def from_json(cls, text: str | bytes, source: str = "gtg_meta.json", accept_majors=None) -> StoreMeta:
-        """Parse and validate; a MAJOR format version other than this code's (or `accept_majors`) is a StoreError."""
+    def from_json(cls, text: str | bytes, source: str = "gtg_meta.json", accept_majors=None,
+                  check_checksum: bool = True) -> StoreMeta:
+        """Parse and validate; a MAJOR format version other than this code's (or `accept_majors`) is a StoreError,
+        and so (with check_checksum) is a document whose `checksum` does not match its content (edited or damaged)."""
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -120,6 +129,10 @@ class StoreMeta:
                 f"{source}: store format version {data.get('format_version')} is not readable by gtg-data "
                 f"{gtg_data.__version__} (format {FORMAT_VERSION}); {hint}"
             )
+        if check_checksum:  # after the version: another MAJOR may checksum differently
+            problem = checksum_problem(data)
+            if problem:
+                raise StoreError(f"{source}: {problem}")
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - fields)
         if unknown and (major, minor) > (ours, our_minor):  # a newer MINOR only adds optional fields: ignore them
@@ -132,11 +145,31 @@ class StoreMeta:
         meta = cls.__new__(cls)
         for f in dataclasses.fields(cls):  # fields added in a minor version: their default when absent
             if f.name in OPTIONAL_META_FIELDS and f.name not in data:
-                setattr(meta, f.name, f.default_factory())
+                setattr(meta, f.name, f.default if f.default_factory is dataclasses.MISSING else f.default_factory())
         for k, v in data.items():
             setattr(meta, k, v)
         meta.validate(source)
         return meta
+
+
+def meta_checksum(body: dict) -> str:
+    """crc32c (8 hex) of a gtg_meta.json document without its `checksum`, in canonical JSON."""
+    from gtg_data.store.integrity import crc32c_hex
+
+    text = json.dumps({k: v for k, v in body.items() if k != "checksum"}, sort_keys=True, separators=(",", ":"))
+    return crc32c_hex(text.encode())
+
+
+def checksum_problem(data: dict) -> str | None:
+    """Why a parsed gtg_meta.json does not match its own checksum, or None (also None without one: format < 2.2)."""
+    want = data.get("checksum")
+    if want is None:
+        return None
+    got = meta_checksum(data)
+    if got != want:
+        return (f"crc32c checksum {got} of its content does not match its recorded checksum {want}: edited or "
+                "damaged (run `gtg-data verify STORE`; `gtg-data repair STORE` rebuilds it)")
+    return None
 
 
 MANIFEST_FIELDS: dict[str, type | tuple] = {
@@ -145,7 +178,7 @@ MANIFEST_FIELDS: dict[str, type | tuple] = {
     "config_hashes": dict, "timings": dict, "class_counts": dict, "error": (str, type(None)),
     "traceback": (str, type(None)), "written": str, "relabelled": (str, type(None)), "host": str, "pid": int,
     "run_id": (str, type(None)), "code_version": str, "extra_columns": dict, "partial_stats": (dict, type(None)),
-    "stored_bytes": int, "files": dict,
+    "stored_bytes": int, "files": dict, "index_part": (list, type(None)),
 }
 
 
@@ -153,7 +186,7 @@ MANIFEST_FIELDS: dict[str, type | tuple] = {
 # records written before checksums: files), filled on load; format 2 writers always write them (a committed
 # record without partial_stats is repaired by finalize; one without files is checked by content hash)
 OPTIONAL_MANIFEST_FIELDS: dict[str, object] = {"extra_columns": {}, "partial_stats": None, "stored_bytes": 0,
-                                               "files": {}}
+                                               "files": {}, "index_part": None}
 PARTIAL_STATS_FIELDS = ("score_histogram", "source_counts", "nodes_histogram", "nodes_min", "nodes_max",
                         "inside_total")
 

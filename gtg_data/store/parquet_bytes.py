@@ -27,7 +27,8 @@ def arrow_owned(data) -> pa.Buffer:
 
 def read_parquet_bytes(data, columns=None) -> pa.Table:
     """The table of a Parquet file's bytes (only `columns` when given; KeyError naming an absent one)."""
-    f = pq.ParquetFile(pa.BufferReader(arrow_owned(data)), pre_buffer=False)
+    f = pq.ParquetFile(pa.BufferReader(arrow_owned(data)), pre_buffer=False,
+                       page_checksum_verification=True)  # the store writes page checksums (format 2.2)
     if columns is not None:
         missing = [c for c in columns if c not in f.schema_arrow.names]
         if missing:

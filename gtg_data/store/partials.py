@@ -54,21 +54,44 @@ def relabel_index_table(table: pa.Table, labels: dict[str, np.ndarray]) -> pa.Ta
 
 
 def table_bytes(table: pa.Table) -> bytes:
+    """A Parquet file of the table (zstd, with page checksums, so a flipped byte fails its page's crc on read)."""
     buf = pa.BufferOutputStream()
-    pq.write_table(table, buf, compression="zstd")
+    pq.write_table(table, buf, compression="zstd", write_page_checksum=True)
     return buf.getvalue().to_pybytes()
 
 
-def write_index_part(fs: StoreFS, unit, table: pa.Table) -> None:
-    """Write a unit's index part (one PUT; a temporary file + rename on local disks)."""
-    fs.write_bytes(index_part_path(unit), table_bytes(table))
+def write_index_part(fs: StoreFS, unit, table: pa.Table | bytes) -> list:
+    """Write a unit's index part (one PUT; a temporary file + rename on local disks); returns its [size, crc32c]
+    (the commit record's `index_part`)."""
+    from gtg_data.store.integrity import file_checksum
+
+    data = table if isinstance(table, bytes) else table_bytes(table)
+    fs.write_bytes(index_part_path(unit), data)
+    return file_checksum(data)
 
 
-def read_index_part(fs: StoreFS, unit, columns=None) -> pa.Table:
-    """A unit's index part (only `columns` when given)."""
+def parquet_table(data: bytes, where: str, columns=None) -> pa.Table:
+    """Parse a Parquet file of the store (page checksums verified); StoreError naming `where` when it does not read."""
+    from gtg_data.errors import StoreError
     from gtg_data.store.parquet_bytes import read_parquet_bytes
 
-    return read_parquet_bytes(fs.read_bytes(index_part_path(unit)), columns=columns)
+    try:
+        return read_parquet_bytes(data, columns=columns)
+    except (OSError, pa.ArrowException, ValueError, KeyError) as exc:
+        raise StoreError(f"{where}: unreadable Parquet ({type(exc).__name__}: {exc}); store damaged, run "
+                         "`gtg-data verify`, `gtg-data repair` rebuilds it") from None
+
+
+def read_index_part(fs: StoreFS, unit, columns=None, expected=None) -> pa.Table:
+    """A unit's index part (only `columns` when given), checked against its commit record's `index_part`
+    [size, crc32c] when given; StoreError naming the file when damaged."""
+    from gtg_data.store.integrity import check_bytes
+
+    path = index_part_path(unit)
+    data = fs.read_bytes(path)
+    where = f"{fs.url}/{path}"
+    check_bytes(data, expected, where, "the commit record")
+    return parquet_table(data, where, columns)
 
 
 def partial_stats(cls: np.ndarray, score: np.ndarray, source: np.ndarray, node_ptr: np.ndarray,

@@ -16,6 +16,7 @@ from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.layout import (
     CANDIDATE_COLUMNS,
+    COMPACT_MANIFEST,
     LABEL_COLUMNS,
     META_FILE,
     STATS_FILE,
@@ -215,7 +216,8 @@ class Store:
         if not self.fs.exists(META_FILE):
             what = "does not exist" if not self.fs.exists() else f"has no {META_FILE}"
             raise StoreError(f"{self.url} is not a gtg-data store: it {what}")
-        self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
+        self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}",
+                                        check_checksum=self.verify)
         self._arrays: dict[str, zarr.Array] = {}
         self._direct: dict[str, _ShardSliceReader | None] = {}
         self._ptr: dict[str, np.ndarray] = {}
@@ -229,7 +231,10 @@ class Store:
         Reads manifest.parquet (one object: every record as of the last finalize) and the records of the
         units the journal names as touched since; never lists manifest/.
         """
-        table, changes, _ = current_catalog(self.fs, OPEN_COLUMNS)
+        seen = []
+        table, changes, _ = current_catalog(self.fs, OPEN_COLUMNS, on_bytes=seen.append if self.verify else None)
+        if seen and not changes:  # with journal markers a finalize may be rewriting it and gtg_meta.json now
+            self._check_derived(COMPACT_MANIFEST, seen[0])
         self._touched = set(changes)
         status = table.column("status").to_numpy(zero_copy_only=False)
         committed = table.filter(pa.array(status == "committed"))
@@ -254,6 +259,26 @@ class Store:
         self._ptr.clear()
         self._checked = set()
         self._files = {}
+
+    def _recorded(self, rel: str, fresh: bool = False):
+        """[size, crc32c] of a store-wide file in gtg_meta.json `files` (fresh: re-read gtg_meta.json first, as a
+        finalize writes the files before the metadata that records them); None when not recorded (< 2.2)."""
+        if fresh:
+            try:
+                self.meta.files = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}",
+                                                      check_checksum=self.verify).files
+            except FileNotFoundError:
+                pass
+        return self.meta.files.get(rel)
+
+    def _check_derived(self, rel: str, data: bytes) -> None:
+        """A store-wide file's bytes against gtg_meta.json `files` (re-read once on a mismatch); StoreError naming it."""
+        from gtg_data.store.integrity import bytes_problem, check_bytes
+
+        expected = self._recorded(rel)
+        if expected is not None and bytes_problem(data, expected):
+            expected = self._recorded(rel, fresh=True)
+        check_bytes(data, expected, f"{self.url}/{rel}", "gtg_meta.json")
 
     # ---------------------------------------------------------------- catalogue
     @property
@@ -345,7 +370,13 @@ class Store:
             return None
         files = self._files.get(key)
         if files is None:
-            files = (self.record(key) or {}).get("files") or {}
+            record = self.record(key)
+            if record is None:  # listed in manifest.parquet, but its own record is gone: nothing to check against
+                from gtg_data.store.manifest import manifest_path
+
+                raise StoreError(f"unit {key}, file {self.url}/{manifest_path(key)}: its commit record is missing "
+                                 "(store damaged; run `gtg-data verify`, `gtg-data repair` restores or marks it)")
+            files = record.get("files") or {}
             self._files[key] = files
         return files
 
@@ -458,9 +489,14 @@ class Store:
         for u in self._units:
             groups.setdefault((u.scene, u.camera), []).append(u)
 
+        from gtg_data.store.layout import segment_path
+
         def load(part):
             units = groups[part]
-            seg = None if any(u.key in self._touched for u in units) else read_segment(self.fs, *part, columns=(name,))
+            path = segment_path(*part)
+            seg = None if any(u.key in self._touched for u in units) else read_segment(
+                self.fs, *part, columns=(name,), expected=self._recorded(path) if self.verify else None,
+                on_mismatch=lambda: self._recorded(path, fresh=True))
             if seg is not None and seg[0] == [(u.key, u.num_graphs, u.label_hash) for u in units]:
                 return seg[1][name]
             return np.concatenate([self.read_columns(u.key, [name])[name] for u in units]) if units else None
@@ -538,9 +574,13 @@ class Store:
 
     def stats(self) -> dict:
         """stats.json as of the last finalize (StoreError before the first)."""
-        if not self.fs.exists(STATS_FILE):
-            raise StoreError(f"{self.url} has no {STATS_FILE}: run StoreWriter.finalize() first")
-        return self.fs.read_json(STATS_FILE)
+        try:
+            data = self.fs.read_bytes(STATS_FILE)
+        except FileNotFoundError:
+            raise StoreError(f"{self.url} has no {STATS_FILE}: run StoreWriter.finalize() first") from None
+        if self.verify:
+            self._check_derived(STATS_FILE, data)
+        return json.loads(data)
 
     def current_stats(self) -> dict:
         """The statistics of the units committed now, summed from their partial stats (no unit data read)."""

@@ -19,24 +19,38 @@ import pyarrow.parquet as pq
 
 from gtg_data.store.fs import StoreFS
 from gtg_data.store.layout import SEGMENTS_DIR, segment_path
-from gtg_data.store.parquet_bytes import read_parquet_bytes
 
 SEGMENT_COLUMNS = ("cls", "score")
 _SCHEMA = pa.schema([("cls", pa.int8()), ("score", pa.float32())])
 _META_KEY = b"gtg_units"
 
 
-def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS
-                 ) -> tuple[list[tuple], dict[str, np.ndarray]] | None:
+def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS, expected=None,
+                 on_mismatch=None) -> tuple[list[tuple], dict[str, np.ndarray]] | None:
     """(units [(key, num_graphs, label_hash)], {column: values}) of a partition's segment, or None if absent.
 
-    Only the column chunks of `columns` are read (plus the footer)."""
+    The whole file is read and checked against `expected` [size, crc32c] (gtg_meta.json `files`) when given:
+    a mismatch calls on_mismatch() for a fresh expectation (a finalize may have just rewritten both) and
+    then is a StoreError naming the file; so is a file that does not parse (page checksums verified)."""
+    from gtg_data.store.integrity import bytes_problem, check_bytes
+    from gtg_data.store.partials import parquet_table
+
+    path = segment_path(scene, camera)
     try:
-        data = fs.read_bytes(segment_path(scene, camera))
+        data = fs.read_bytes(path)
     except FileNotFoundError:
         return None
-    table = read_parquet_bytes(data, columns=list(columns))
-    units = [tuple(u) for u in json.loads((table.schema.metadata or {}).get(_META_KEY, b"[]"))]
+    where = f"{fs.url}/{path}"
+    if expected is not None and bytes_problem(data, expected) and on_mismatch is not None:
+        expected = on_mismatch()
+    check_bytes(data, expected, where, "gtg_meta.json")
+    table = parquet_table(data, where, list(columns))
+    try:
+        units = [tuple(u) for u in json.loads((table.schema.metadata or {}).get(_META_KEY, b"[]"))]
+    except (ValueError, TypeError) as exc:
+        from gtg_data.errors import StoreError
+
+        raise StoreError(f"{where}: unit list in its metadata is unreadable ({exc}); store damaged") from None
     return units, {name: table.column(name).to_numpy() for name in columns}
 
 
@@ -54,26 +68,32 @@ def list_segment_partitions(fs: StoreFS) -> set[tuple[int, str]]:
     return out
 
 
-def write_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], columns: dict[str, np.ndarray]) -> None:
+def write_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], columns: dict[str, np.ndarray]) -> list:
+    """Write a partition's segment; returns its [size, crc32c] (recorded in gtg_meta.json `files`)."""
+    from gtg_data.store.integrity import file_checksum
+
     meta = {_META_KEY: json.dumps([list(u) for u in units]).encode()}
     table = pa.table({name: pa.array(np.asarray(columns[name]), _SCHEMA.field(name).type) for name in SEGMENT_COLUMNS},
                      schema=_SCHEMA.with_metadata(meta))
     buf = pa.BufferOutputStream()
-    pq.write_table(table, buf, compression="zstd")
-    fs.write_bytes(segment_path(scene, camera), buf.getvalue().to_pybytes())
+    pq.write_table(table, buf, compression="zstd", write_page_checksum=True)
+    data = buf.getvalue().to_pybytes()
+    fs.write_bytes(segment_path(scene, camera), data)
+    return file_checksum(data)
 
 
-def update_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], touched: set[str], read_unit) -> int:
+def update_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], touched, read_unit,
+                   expected=None) -> tuple[int, list | None]:
     """Rewrite one partition's segment for its committed `units` [(key, num_graphs, label_hash)] in order.
 
-    Rows of untouched units whose (num_graphs, label_hash) did not change come from the old segment;
-    the others from read_unit(key) -> {"cls", "score"}. No unit left: the segment is deleted.
-    Returns the number of units read.
+    Rows of untouched units whose (num_graphs, label_hash) did not change come from the old segment (checked
+    against `expected`, its recorded [size, crc32c]); the others from read_unit(key) -> {"cls", "score"}.
+    No unit left: the segment is deleted. Returns (units read, the new segment's [size, crc32c] or None).
     """
     if not units:
         fs.delete(segment_path(scene, camera))
-        return 0
-    old = read_segment(fs, scene, camera)
+        return 0, None
+    old = read_segment(fs, scene, camera, expected=expected) if touched is not None else None
     slices = {}
     if old is not None:
         start = 0
@@ -84,7 +104,7 @@ def update_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], tou
     read = 0
     for key, n, lh in units:
         prev = slices.get(key)
-        if prev is not None and key not in touched and prev[0] == n and prev[1] == lh:
+        if prev is not None and touched is not None and key not in touched and prev[0] == n and prev[1] == lh:
             s = prev[2]
             for name in SEGMENT_COLUMNS:
                 parts[name].append(old[1][name][s:s + n])
@@ -96,5 +116,5 @@ def update_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], tou
                 if len(a) != n:
                     raise ValueError(f"unit {key}: {len(a)} rows of {name!r} for {n} graphs")
                 parts[name].append(a)
-    write_segment(fs, scene, camera, units, {name: np.concatenate(p) for name, p in parts.items()})
-    return read
+    checksum = write_segment(fs, scene, camera, units, {name: np.concatenate(p) for name, p in parts.items()})
+    return read, checksum

@@ -36,6 +36,7 @@ class Problem:
     what: str
     array: str | None = None
     file: str | None = None
+    derived: bool = False  # in a file rebuilt from the unit's intact arrays (its index part), not in its data
 
     def line(self) -> str:
         where = describe(self.unit, self.array, self.file) if self.unit else "store"
@@ -87,31 +88,58 @@ def _store(url: str):
     return Store(url, verify=False)  # files are checked here, explicitly, once
 
 
-def verify_unit(url: str, key: str, deep: bool = False) -> UnitVerdict:
+def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) -> UnitVerdict:
     """All checks of one committed unit (module docstring); never raises for damage, records it.
 
     The decoded content hashes (sha256 over every decoded byte, the slowest check) are recomputed for 1.0
-    units, whose files carry no checksums, and with `deep` for all units."""
+    units, whose files carry no checksums, and with `deep` for all units. k: the neighbours per node the
+    arrays must have (default gtg_meta.json's; verify_store passes the units' own when the metadata is wrong)."""
+    from gtg_data.store.manifest import manifest_path
+
     store = _store(url)
-    entry = store.record(key)
+    try:
+        entry = store.record(key)
+    except GtgDataError as exc:  # unreadable JSON or schema
+        return UnitVerdict(key, [Problem(key, f"file {manifest_path(key)}: its commit record is unreadable: {exc}")])
+    if entry is None:
+        return UnitVerdict(key, [Problem(key, f"file {manifest_path(key)}: its commit record is missing (manifest.parquet "
+                                              "still lists the unit); `gtg-data repair` restores it from there")])
     v = UnitVerdict(key, legacy=not entry.get("files"))
+    v.problems.extend(_part_problems(store, entry))
     for rel, expected in sorted((entry.get("files") or {}).items()):
         try:
             v.bytes_checked += check_file(store.fs, key, rel, expected, verify=True)
             v.files_checked += 1
         except StoreError as exc:
             v.problems.append(Problem(key, str(exc).split(": ", 1)[-1], _array_of(rel), f"{UNITS_GROUP}/{key}/{rel}"))
-    if v.problems:  # the decoded checks below would only repeat the damage of these files
+    if any(not p.derived for p in v.problems):  # the decoded checks below would only repeat the damage of these files
         return v
-    _check_content(store, entry, v, hashes=deep or v.legacy)
+    _check_content(store, entry, v, hashes=deep or v.legacy, k=k)
     return v
+
+
+def _part_problems(store, entry: dict) -> list[Problem]:
+    """The unit's index part against its record's `index_part` [size, crc32c] (format 2.2 records)."""
+    from gtg_data.store.integrity import bytes_problem
+
+    expected = entry.get("index_part")
+    if not expected or not entry["num_graphs"]:
+        return []
+    key, part = entry["key"], index_part_path(entry["key"])
+    try:
+        data = store.fs.read_bytes(part)
+    except FileNotFoundError:
+        return [Problem(key, f"file {part}: index part is missing", derived=True)]
+    problem = bytes_problem(data, expected)
+    return [Problem(key, f"file {part}: {problem.replace('recorded', 'its commit record has')}",
+                    derived=True)] if problem else []
 
 
 def _array_of(rel: str) -> str:
     return array_name(rel.split("/c/", 1)[0] if "/c/" in rel else rel.rsplit("/", 1)[0])
 
 
-def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True) -> None:
+def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True, k: int | None = None) -> None:
     key, n, m = entry["key"], int(entry["num_graphs"]), int(entry["num_nodes"])
     base = f"{UNITS_GROUP}/{key}"
     lab_base = f"{base}/labels/{entry['label_hash']}"
@@ -148,7 +176,7 @@ def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True) -> N
     if hashes and content_hash(labels) != entry["label_hash"]:
         v.problems.append(Problem(key, f"decoded label arrays do not give the manifest's label_hash "
                                        f"{entry['label_hash']}", "labels"))
-    v.problems.extend(csr_problems(key, graph, int(store.meta.graph["k"])))
+    v.problems.extend(csr_problems(key, graph, int(store.meta.graph["k"] if k is None else k)))
     cls = labels["cls"].astype(np.int64)
     if n and (cls.min() < 0 or cls.max() >= len(CLASS_NAMES)):
         v.problems.append(Problem(key, f"class codes outside 0..{len(CLASS_NAMES) - 1}", "labels/cls"))
@@ -234,18 +262,135 @@ def store_problems(store, keys=None) -> list[Problem]:
     return out
 
 
+def _units_k(store, sample: int = 8) -> int | None:
+    """Neighbours per node of the units' nbr arrays (their zarr.json shape; the most common over a few units)."""
+    import json
+    from collections import Counter
+
+    seen = Counter()
+    for u in [u for u in store.units if u.num_nodes][:sample]:
+        try:
+            doc = json.loads(store.fs.read_bytes(f"{UNITS_GROUP}/{u.key}/graphs/nbr/zarr.json"))
+            seen[int(doc["shape"][1])] += 1
+        except (FileNotFoundError, ValueError, KeyError, IndexError, TypeError):
+            continue
+    return seen.most_common(1)[0][0] if seen else None
+
+
+def meta_problems(store) -> tuple[list[Problem], int]:
+    """gtg_meta.json against its own checksum, the arrays (graph.k), the commit records (graph.max_nodes) and
+    the catalogue (counts, class counts, as of the last finalize). Returns (problems, the k the units have)."""
+    from gtg_data.store.layout import META_FILE
+    from gtg_data.store.meta import checksum_problem
+
+    out = []
+    meta = store.meta
+    try:
+        problem = checksum_problem(store.fs.read_json(META_FILE))
+    except (OSError, ValueError) as exc:
+        problem = f"unreadable: {exc}"
+    if problem:
+        out.append(Problem(None, f"{META_FILE}: {problem}", file=META_FILE))
+    k = int(meta.graph["k"])
+    units_k = _units_k(store)
+    if units_k is not None and units_k != k:
+        out.append(Problem(None, f"{META_FILE}: graph.k is {k}, the units' nbr arrays have {units_k} neighbours per "
+                                 "node (the metadata is wrong, not the units)", file=META_FILE))
+        k = units_k
+    table = _catalog(store)
+    committed = table.filter(pc.equal(table.column("status"), "committed"))
+    lengths = pc.list_value_length(committed.column("nodes_histogram")).to_numpy(zero_copy_only=False)
+    lengths = lengths[lengths > 0]
+    max_nodes = int(meta.graph["max_nodes"])
+    biggest = int(pc.max(committed.column("nodes_max")).as_py() or 0) if len(committed) else 0
+    if len(lengths) and (lengths != max_nodes + 1).any():
+        out.append(Problem(None, f"{META_FILE}: graph.max_nodes is {max_nodes}, the units' partial statistics were "
+                                 f"made with {int(lengths[0]) - 1}", file=META_FILE))
+    elif biggest > max_nodes:
+        out.append(Problem(None, f"{META_FILE}: graph.max_nodes is {max_nodes}, a unit holds a graph of {biggest} "
+                                 "nodes", file=META_FILE))
+    from gtg_data.store.journal import list_changes
+
+    if meta.finalized is not None and not list_changes(store.fs):  # counts are as of the last finalize
+        status = table.column("status").to_numpy(zero_copy_only=False)
+        want = {"units_committed": len(committed), "units_failed": int((status == "failed").sum()),
+                "graphs": int(pc.sum(committed.column("num_graphs")).as_py() or 0),
+                "nodes": int(pc.sum(committed.column("num_nodes")).as_py() or 0)}
+        if {k_: int(v) for k_, v in meta.counts.items()} != want:
+            out.append(Problem(None, f"{META_FILE}: counts {meta.counts} differ from the catalogue's {want}",
+                               file=META_FILE))
+        classes = {name: int(pc.sum(committed.column(name)).as_py() or 0) for name in CLASS_NAMES.values()}
+        if {k_: int(v) for k_, v in meta.class_counts.items()} != classes:
+            out.append(Problem(None, f"{META_FILE}: class_counts {meta.class_counts} differ from the catalogue's "
+                                     f"{classes}", file=META_FILE))
+    return out, k
+
+
+def _catalog(store):
+    from gtg_data.store.manifest import current_catalog
+
+    table, _, _ = current_catalog(store.fs, ["num_nodes", "collision", "low_quality", "feasible", "nodes_histogram",
+                                             "nodes_max"])
+    return table
+
+
+def derived_file_problems(store) -> list[Problem]:
+    """manifest.parquet, stats.json and every column segment against gtg_meta.json `files` (format 2.2), and
+    every segment parses; a segment on disk that the metadata does not list is named too."""
+    from gtg_data.store.integrity import bytes_problem
+    from gtg_data.store.layout import COMPACT_MANIFEST, segment_path
+    from gtg_data.store.segments import list_segment_partitions
+
+    out = []
+    files = dict(store.meta.files)
+    on_disk = {segment_path(*p) for p in list_segment_partitions(store.fs)}
+    names = sorted(set(files) | on_disk)
+    for rel in names:
+        try:
+            data = store.fs.read_bytes(rel)
+        except FileNotFoundError:
+            if rel == COMPACT_MANIFEST or rel.startswith("columns/"):
+                out.append(Problem(None, f"{rel} is missing (gtg_meta.json records it)", file=rel))
+            continue
+        expected = files.get(rel)
+        if expected is None:
+            if files:  # a 2.2 store records every segment it writes
+                out.append(Problem(None, f"{rel} is not recorded in gtg_meta.json files (not written by finalize)",
+                                   file=rel))
+            problem = None
+        else:
+            problem = bytes_problem(data, expected)
+        if problem:
+            out.append(Problem(None, f"{rel}: {problem.replace('recorded', 'gtg_meta.json records')}", file=rel))
+        elif rel.startswith("columns/"):
+            from gtg_data.store.partials import parquet_table
+
+            try:
+                parquet_table(data, rel)
+            except StoreError as exc:
+                out.append(Problem(None, str(exc), file=rel))
+    return out
+
+
 def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None = None,
                  show_progress: bool | None = None, deep: bool = False) -> VerifyReport:
     """Verify the committed units (all, or the keys in `units`) with dask: threads in this process (Blosc,
     crc32c and sha256 release the GIL), or the tasks of an existing scheduler (`scheduler` address)."""
     import os
 
+    from gtg_data.errors import SchemaError
     from gtg_data.progress import progress
     from gtg_data.store.layout import UnitSpec
 
     url = str(url)
     _store.cache_clear()
-    store = _store(url)
+    t0 = perf_counter()
+    try:
+        store = _store(url)
+    except SchemaError as exc:  # e.g. a truncated manifest.parquet: no unit can be listed, the file is named
+        return VerifyReport(url, [], [Problem(None, f"{exc} (`gtg-data repair` rebuilds it from the commit records)",
+                                              file=str(exc).split(":", 1)[0])], perf_counter() - t0)
+    meta_found, k = meta_problems(store)
     committed = [u.key for u in store.units]
     if units:
         wanted = [UnitSpec.parse(u).key for u in units]
@@ -255,7 +400,6 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
         keys = wanted
     else:
         keys = committed
-    t0 = perf_counter()
     bar = progress(total=len(keys), desc="verify", unit="unit",
                    disable=None if show_progress is None else not show_progress)
     verdicts: dict[str, UnitVerdict] = {}
@@ -266,7 +410,7 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
             with dask_client(scheduler=scheduler) as client:
                 from distributed import as_completed
 
-                futs = client.map(verify_unit, [url] * len(keys), keys, deep=deep, pure=False)
+                futs = client.map(verify_unit, [url] * len(keys), keys, deep=deep, k=k, pure=False)
                 for fut in as_completed(futs):
                     r = fut.result()
                     verdicts[r.key] = r
@@ -279,15 +423,16 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
                 def _posttask(self, key, result, dsk, state, worker_id):
                     bar.update(1)
 
-            tasks = [dask.delayed(verify_unit, pure=False)(url, k, deep, dask_key_name=f"verify-{k}") for k in keys]
+            tasks = [dask.delayed(verify_unit, pure=False)(url, key, deep, k, dask_key_name=f"verify-{key}")
+                     for key in keys]
             n = int(workers) or (os.cpu_count() or 1)
             with _Bar():
                 for r in dask.compute(*tasks, scheduler="threads", num_workers=n):
                     verdicts[r.key] = r
     finally:
         bar.close()
-    found = store_problems(store, keys if units else None)
-    return VerifyReport(url, [verdicts[k] for k in keys], found, perf_counter() - t0)
+    found = meta_found + store_problems(store, keys if units else None) + derived_file_problems(store)
+    return VerifyReport(url, [verdicts[key] for key in keys], found, perf_counter() - t0)
 
 
 def mark_damaged(url: str, report: VerifyReport) -> list[str]:

@@ -20,7 +20,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_NAMES
 from gtg_data.store.arrays import content_hash, write_arrays
 from gtg_data.store.fs import StoreFS
-from gtg_data.store.integrity import unit_checksums
+from gtg_data.store.integrity import file_checksum, unit_checksums
 from gtg_data.store.journal import mark_changed
 from gtg_data.store.layout import (
     CANDIDATE_COLUMNS,
@@ -44,6 +44,7 @@ from gtg_data.store.partials import (
     read_index_part,
     relabel_index_table,
     relabelled_partial_stats,
+    table_bytes,
     unit_index_table,
     write_index_part,
 )
@@ -102,7 +103,7 @@ class StoreWriter:
                  label_inputs: dict | None = None,
                  layout: StoreLayout | None = None, graph_k: int = 5, graph_max_nodes: int = 140,
                  run_id: str | None = None, allow_config_change: bool = False,
-                 stale_after_s: float = STALE_AFTER_S, heartbeat_s: float = 30.0):
+                 stale_after_s: float = STALE_AFTER_S, heartbeat_s: float = 30.0, check_meta: bool = True):
         self.url = str(url)
         self.fs = StoreFS(url)
         self.run_id = run_id
@@ -117,7 +118,8 @@ class StoreWriter:
         # told who holds the lock.
         self._meta_dirty = False
         if self.fs.exists(META_FILE):
-            self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
+            self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}",
+                                            check_checksum=check_meta)  # off only for `gtg-data repair`
             if pipeline_config is not None and config_hash(cfg) != self.meta.config_hash:
                 if not allow_config_change:
                     raise StoreError(
@@ -298,6 +300,7 @@ class StoreWriter:
         label_hash = self._write_labels(key, lab)
         part = unit_index_table(spec, lab, cand["source"], graphs.node_ptr, graphs.n_inside)
         files = unit_checksums(self.fs, key)  # what readers and `gtg-data verify` check the unit against
+        part_bytes = table_bytes(part)
         entry = self._entry(
             spec, "committed", num_graphs=n, num_nodes=int(graphs.node_ptr[-1]),
             candidate_hash=content_hash({**graph_arrays, **{f"c_{k}": v for k, v in cand_arrays.items()}}),
@@ -306,13 +309,13 @@ class StoreWriter:
             partial_stats=partial_stats(lab["cls"], lab["score"], cand["source"], graphs.node_ptr, graphs.n_inside,
                                         self.meta.graph["max_nodes"]),
             stored_bytes=self.fs.size_bytes(self._unit_group(key)),
-            files=files,
+            files=files, index_part=file_checksum(part_bytes),
         )
         self.check_lock()  # the lock may have gone while the arrays were written
         self.fs.write_json(manifest_path(key), entry)  # the commit
         # the index part follows the commit, so index/ never shows an uncommitted unit; a crash before it
         # leaves the journal marker, and finalize writes the missing part from the arrays
-        write_index_part(self.fs, spec, part)
+        write_index_part(self.fs, spec, part_bytes)
         return entry
 
     def _candidate_columns(self, spec: UnitSpec, n: int, provenance) -> tuple[dict[str, np.ndarray], dict[str, str]]:
@@ -367,8 +370,8 @@ class StoreWriter:
         old = entry["label_hash"]
         new = self._write_labels(key, lab)
         try:
-            part = relabel_index_table(read_index_part(self.fs, key), lab)
-        except FileNotFoundError:  # part lost (crash after a commit): rebuilt from the arrays
+            part = relabel_index_table(read_index_part(self.fs, key, expected=entry.get("index_part")), lab)
+        except (FileNotFoundError, StoreError):  # part lost (crash after a commit) or damaged: rebuilt from the arrays
             from gtg_data.store.repair import unit_part_and_stats
 
             part = relabel_index_table(unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[0], lab)
@@ -380,6 +383,8 @@ class StoreWriter:
         entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id,
                      partial_stats=relabelled_partial_stats(ps, lab["score"]), format_version=FORMAT_VERSION,
                      files=unit_checksums(self.fs, key, skip_prefixes=(f"labels/{old}/",) if old and old != new else ()))
+        part_bytes = table_bytes(part)
+        entry["index_part"] = file_checksum(part_bytes)
         if config_hashes:
             entry["config_hashes"] = {**entry["config_hashes"], **config_hashes}
         if old and old != new:  # the new labels' bytes are on disk now; the old ones go after the commit
@@ -387,7 +392,7 @@ class StoreWriter:
                 f"{self._unit_group(key)}/labels/{old}")
         self.check_lock()
         self.fs.write_json(manifest_path(key), entry)  # the commit
-        write_index_part(self.fs, key, part)
+        write_index_part(self.fs, key, part_bytes)
         if old and old != new:
             self.fs.delete(f"{self._unit_group(key)}/labels/{old}")
         return entry
@@ -413,14 +418,24 @@ class StoreWriter:
 
     # ---------------------------------------------------------------- metadata, index, stats
     def _write_meta(self) -> None:
+        from gtg_data.store.meta import parse_version
+
+        ours = parse_version(FORMAT_VERSION, "gtg_data")
+        have = parse_version(self.meta.format_version, META_FILE)
+        if have[0] == ours[0] and have < ours:  # this writer adds the newer MINOR's fields (checksum, files)
+            self.meta.format_version = FORMAT_VERSION
         self.meta.updated = now_iso()
         self.meta.code_version = gtg_data.__version__
         self.fs.write_bytes(META_FILE, self.meta.to_json().encode())
 
     def manifest(self) -> dict[str, dict]:
         """Every commit record now (manifest.parquet overlaid with the journal), keyed by unit, canonical order."""
+        from gtg_data.store.manifest import list_record_keys
+
         table, _, _ = current_catalog(self.fs, ["record"])
-        return records_of(table)
+        records = records_of(table)
+        present = set(list_record_keys(self.fs))  # one listing: a unit whose record file was deleted is not committed
+        return {k: e for k, e in records.items() if k in present}
 
     def finalize(self, show_progress: bool = True, full: bool = False) -> dict:
         """Fold the units touched since the last finalize into manifest.parquet, stats.json, the loader's
