@@ -42,7 +42,14 @@ def _configure_cache_dir() -> None:
 
 _configure_cache_dir()
 
+import warnings  # noqa: E402
+
 import numba  # noqa: E402  (after the cache folder is chosen: numba reads it at import)
+
+# numba tries its TBB threading layer first and warns, on every process's first parallel kernel, when the
+# installed TBB is too old; it then runs on the next layer (OpenMP or its own workqueue) and the results
+# are the same, so the warning is only noise for a user.
+warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB version", category=numba.NumbaWarning)
 
 prange = numba.prange
 
