@@ -87,3 +87,37 @@ def test_a_writer_whose_lock_is_broken_commits_nothing_more(tmp_path, how):
     assert list_record_keys(w.fs) == ["s0000_kinect_f0000", "s0000_kinect_f0001"]
     w.release_lock()
     assert [u.key for u in open_store(str(url)).units] == ["s0000_kinect_f0000", "s0000_kinect_f0001"]
+
+
+def test_a_run_whose_lock_is_broken_stops_with_an_error(tmp_path):
+    import threading
+
+    from gtg_data.pipeline import config_from_recipe_dict, run_pipeline
+    from gtg_data.testing.pipeline import FAKE_STAGES, fake_recipe, make_fake_root
+
+    root = make_fake_root(tmp_path / "root")
+    (root / "SLOW").write_text("0.5")  # every unit takes 0.5 s: time to break the lock midway
+    store = tmp_path / "store.zarr"
+    cfg = config_from_recipe_dict(fake_recipe(root, store))
+    broken = {}
+
+    def breaker():
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            if (store / "manifest").is_dir() and any((store / "manifest").glob("*.json")):
+                from gtg_data.store.fs import StoreFS
+
+                broken["at"] = len(list((store / "manifest").glob("*.json")))
+                break_lock(StoreFS(str(store)), force=True)
+                broken["records"] = sorted(p.name for p in (store / "manifest").glob("*.json"))
+                return
+            time.sleep(0.05)
+
+    t = threading.Thread(target=breaker)
+    t.start()
+    with pytest.raises(StoreError, match="lost the lock|no longer locked"):
+        run_pipeline(cfg, stages=FAKE_STAGES, show_progress=False)
+    t.join()
+    after = sorted(p.name for p in (store / "manifest").glob("*.json"))
+    # units in flight when the lock went may have passed their last check; nothing is committed after that
+    assert len(after) < 12 and len(after) <= len(broken["records"]) + 2
