@@ -1,9 +1,12 @@
 """Model throughput against the machine's limit, measured in one process:
 
 * float32 matmul roofline (GFLOP/s of torch.mm on square matrices): the machine's FLOP limit;
-* ensemble scoring graphs/s of the 5 members: the plain Ensemble (per member, BN as a layer, no_grad)
-  and FusedEnsemble (BN folded, members stacked, inference_mode) at several batch sizes; achieved GFLOP/s
-  from the architecture's multiply-add count (GtGNet.matmul_flops) and the share of the roofline;
+* ensemble scoring graphs/s of the 5 members, CSR graphs in, scores out (densifying included, as predict
+  scores): the three forms of gtg_data.model.scorer (plain Ensemble per member; FusedEnsemble, BN folded
+  and members stacked; FlatEnsemble, BN folded, aligned widths, compiled gather/pool kernels on the real
+  nodes) at several batch sizes, and the plan predict takes (choose_plan's first-use measurement, run here
+  against a temporary cache); achieved GFLOP/s from the architecture's multiply-add count
+  (GtGNet.matmul_flops) and the share of the roofline;
 * training graphs/s of the dense gather GtGNet against the same architecture from PyG layers
   (SAGEConv(aggr="max") + global_max_pool) on the same batches and weights.
 
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -23,9 +27,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 KEYS = ("threads", "roofline_gflops", "flops_per_graph_5", "mean_nodes", "score_graphs_s_plain",
-        "score_graphs_s_fused", "score_best_batch", "score_gflops_fused", "score_roofline_share",
-        "score_fused_vs_plain", "score_max_abs_diff", "train_graphs_s_dense", "train_graphs_s_pyg",
-        "train_dense_vs_pyg", "train_max_abs_diff")
+        "score_graphs_s_fused", "score_graphs_s_flat", "score_best_batch", "score_gflops_fused",
+        "score_predict_form", "score_predict_batch", "score_graphs_s_predict", "score_gflops_predict",
+        "score_roofline_share", "score_fused_vs_plain", "score_predict_vs_plain", "score_max_abs_diff",
+        "train_graphs_s_dense", "train_graphs_s_pyg", "train_dense_vs_pyg", "train_max_abs_diff")
 
 
 def _timed(fn, reps: int) -> float:
@@ -50,7 +55,7 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=256, help="training batch (graphs)")
     ap.add_argument("--batches", type=int, default=5, help="timed repetitions per measurement")
     ap.add_argument("--score-graphs", type=int, default=1024, help="graphs scored per timed run")
-    ap.add_argument("--score-batches", type=int, nargs="*", default=[32, 64, 128, 256, 1024],
+    ap.add_argument("--score-batches", type=int, nargs="*", default=[32, 64, 256, 1024],
                     help="scoring batch sizes tried (the best is reported)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--no-train", action="store_true", help="skip the training comparison with PyG")
@@ -61,7 +66,9 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     from gtg_data.loader import densify, to_torch
-    from gtg_data.model import Ensemble, FusedEnsemble, GtGNet
+    from gtg_data.model import Ensemble, GtGNet
+    from gtg_data.model import scorer as scorer_mod
+    from gtg_data.model.scorer import GraphScorer, ScoringPlan
     from gtg_data.testing.graphs import random_csr
 
     fig = {"threads": torch.get_num_threads()}
@@ -77,43 +84,51 @@ def main() -> None:
         with torch.no_grad():
             m.train()(b["x"], b["nbr"], b["mask"])
     ens = Ensemble(models).eval()
-    fused = FusedEnsemble(ens)
     csr = random_csr(args.score_graphs, seed=1, min_nodes=100, max_nodes=140)
-    big = to_torch(densify(csr, 140))
     n = args.score_graphs
     fig["mean_nodes"] = float(csr.num_nodes.mean())
     flops = sum(models[0].matmul_flops(int(c)) for c in csr.num_nodes) * 5 / n
     fig["flops_per_graph_5"] = flops
 
-    def run(model, bs):
-        def go():
-            for a in range(0, n, bs):
-                with torch.inference_mode():
-                    model(big["x"][a:a + bs], big["nbr"][a:a + bs], big["mask"][a:a + bs])
-        return go
+    def rate(scorer) -> float:
+        return n / _timed(lambda: scorer.score(csr), max(1, args.batches // 2))
 
-    with torch.inference_mode():
-        fig["score_max_abs_diff"] = float((ens(big["x"][:256], big["nbr"][:256], big["mask"][:256])
-                                           - fused(big["x"][:256], big["nbr"][:256], big["mask"][:256])).abs().max())
-    print(f"ensemble scoring, 5 members, {n} graphs of 100-140 nodes ({flops / 1e6:.1f} MFLOP per graph):")
-    best = (0.0, None)
-    plain = {}
+    ref = GraphScorer(ens, "cpu", plan=ScoringPlan("plain", 256)).score(csr.slice(0, 256))
+    diff = 0.0
+    print(f"ensemble scoring, 5 members, {n} graphs of 100-140 nodes ({flops / 1e6:.1f} MFLOP per graph), "
+          "graphs/s (CSR in, scores out):")
+    best = {f: (0.0, None) for f in scorer_mod.FORMS}
     for bs in args.score_batches:
-        t_f = _timed(run(fused, bs), max(1, args.batches // 2))
-        t_p = _timed(run(ens, bs), max(1, args.batches // 2))
-        plain[bs] = n / t_p
-        print(f"  batch {bs:5d}: plain {n / t_p:8.0f} graphs/s, fused {n / t_f:8.0f} graphs/s "
-              f"({n / t_f * flops / 1e9:.1f} GFLOP/s = {100 * n / t_f * flops / 1e9 / roof:.0f} % of the roofline)")
-        if n / t_f > best[0]:
-            best = (n / t_f, bs)
-    fig["score_graphs_s_fused"], fig["score_best_batch"] = best
-    fig["score_graphs_s_plain"] = max(plain.values())
-    fig["score_gflops_fused"] = best[0] * flops / 1e9
-    fig["score_roofline_share"] = fig["score_gflops_fused"] / roof
-    fig["score_fused_vs_plain"] = best[0] / fig["score_graphs_s_plain"]
-    print(f"  best fused {best[0]:.0f} graphs/s at batch {best[1]} = {100 * fig['score_roofline_share']:.0f} % of "
-          f"the roofline (target >= 50 %); {fig['score_fused_vs_plain']:.2f}x the best plain; "
-          f"max |diff| {fig['score_max_abs_diff']:.1e}")
+        row = {}
+        for form in scorer_mod.FORMS:
+            sc = GraphScorer(ens, "cpu", plan=ScoringPlan(form, bs))
+            diff = max(diff, float(abs(sc.score(csr.slice(0, 256)) - ref).max()))
+            row[form] = r = rate(sc)
+            if r > best[form][0]:
+                best[form] = (r, bs)
+        print(f"  batch {bs:5d}: " + ", ".join(f"{f} {r:6.0f}" for f, r in row.items())
+              + f"  (best {max(row.values()) * flops / 1e9:.1f} GFLOP/s)")
+    fig["score_max_abs_diff"] = diff
+    fig["score_graphs_s_plain"], fig["score_graphs_s_fused"] = best["plain"][0], best["fused"][0]
+    fig["score_graphs_s_flat"], fig["score_best_batch"] = best["flat"][0], best["fused"][1]
+    fig["score_gflops_fused"] = best["fused"][0] * flops / 1e9
+    fig["score_fused_vs_plain"] = best["fused"][0] / best["plain"][0]
+    # the path predict takes: the plan choose_plan measures at first use (here against a temporary cache)
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ.pop("GTG_DATA_SCORING", None)
+        os.environ["GTG_DATA_SCORING_CACHE"] = str(Path(tmp) / "scoring.json")
+        t0 = time.perf_counter()
+        plan = scorer_mod.choose_plan(ens, "cpu")
+        t_plan = time.perf_counter() - t0
+    fig["score_predict_form"], fig["score_predict_batch"] = plan.form, plan.batch_size
+    fig["score_graphs_s_predict"] = r = rate(GraphScorer(ens, "cpu", plan=plan))
+    fig["score_gflops_predict"] = r * flops / 1e9
+    fig["score_roofline_share"] = fig["score_gflops_predict"] / roof
+    fig["score_predict_vs_plain"] = r / best["plain"][0]
+    print(f"  predict's plan: {plan.form} at batch {plan.batch_size} (measured in {t_plan:.1f} s at first use): "
+          f"{r:.0f} graphs/s = {fig['score_gflops_predict']:.1f} GFLOP/s = {100 * fig['score_roofline_share']:.0f} % "
+          f"of the roofline (target >= 60 %); {fig['score_predict_vs_plain']:.2f}x the best plain; "
+          f"fused {fig['score_fused_vs_plain']:.2f}x plain; max |diff| {diff:.1e}")
 
     if not args.no_train:
         try:

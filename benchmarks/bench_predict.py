@@ -3,10 +3,12 @@ skipped without ../shared/data/graspnet_example) and on a synthesized frame (alw
 table, ray cast at the example's intrinsics), with pipelines/graspnet-gtg2.toml and a 5-member ensemble.
 
 Per frame: the CLI as a user runs it (a fresh interpreter: `python -m gtg_data.cli.main predict --depth ...
---timings`, wall time measured around the process, stages from --timings), then in this process after a
-warm-up the scoring of the same graphs by the plain Ensemble (the per-member baseline) and by the fused
-ensemble that predict uses. The ensemble is a real `gtg-data train` run (1 epoch on random graphs: the
-weights do not change the work done). Target: <= 3 s CLI wall for 5 members on 2 cores.
+--timings`, wall time measured around the process, stages from --timings); the resident Predictor in this
+process (the run loaded once; the third predict_depth call timed stage by stage, the stages plus
+"(outside the stages)" adding up to the call's wall), with every member and with member 0 alone; and the
+scoring of the same graphs in each form (plain Ensemble per member, fused, flat) and in the plan predict
+takes. The ensemble is a real `gtg-data train` run (1 epoch on random graphs: the weights do not change the
+work done). Targets (real frame, 2 cores): warm <= 3.5 s with 5 members, <= 1.2 s with 1; CLI wall <= warm + 2 s.
 
 Usage: python benchmarks/bench_predict.py [--members 5] [--json out/bench/predict.json]
 """
@@ -30,8 +32,11 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 STAGES = ("start-up", "imports", "load model", "read inputs", "cloud + normals", "gpg", "inpaint", "nms", "scene cloud",
           "graphs", "scoring", "write dump + plot",
           "(outside the stages)")
-FRAME_KEYS = ("cli_wall_s", "candidates", "scoring_plain_s", "scoring_fused_s",
-              *(re.sub(r"\W+", "_", s).strip("_") + "_s" for s in STAGES))
+WARM_STAGES = ("cloud + normals", "gpg", "inpaint", "nms", "scene cloud", "graphs", "scoring", "(outside the stages)")
+FRAME_KEYS = ("cli_wall_s", "candidates", "scoring_plain_s", "scoring_fused_s", "scoring_flat_s", "scoring_predict_s",
+              "scoring_predict_form", "warm_s", "warm_1_member_s", "cli_minus_warm_s",
+              *(re.sub(r"\W+", "_", s).strip("_") + "_s" for s in STAGES),
+              *("warm_" + re.sub(r"\W+", "_", s).strip("_") + "_s" for s in WARM_STAGES))
 KEYS = ("members", *(f"{f}_{k}" for f in ("real", "synth") for k in FRAME_KEYS))
 
 
@@ -103,17 +108,31 @@ def run_cli(run: Path, frame, work: Path) -> tuple[float, dict, int]:
     return wall, stages, n
 
 
-def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[float, float, int]:
-    """(plain Ensemble seconds, fused seconds) scoring the frame's graphs, best of reps, after a warm-up."""
-    import torch
+def warm_frame(run: Path, frame, members=None, calls: int = 3) -> tuple[float, dict]:
+    """Wall seconds and stages of the `calls`-th predict_depth of a resident Predictor (run loaded once)."""
+    from gtg_data.predict import Predictor
+    from gtg_data.timing import StageTimer
 
+    depth, K, mask, factor = frame
+    predictor = Predictor(run, members=members, device="cpu", recipe=REPO / "pipelines" / "graspnet-gtg2.toml")
+    d = depth.astype(np.float32) / factor
+    for _ in range(calls):
+        timer = StageTimer()
+        t0 = time.perf_counter()
+        predictor.predict_depth(d, K, mask, timer=timer)
+        wall = time.perf_counter() - t0
+    stages = dict(timer.seconds)
+    stages["(outside the stages)"] = max(0.0, wall - sum(stages.values()))
+    return wall, stages
+
+
+def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[dict, str, int]:
+    """Seconds scoring the frame's graphs in each form and in predict's plan, best of reps, after a warm-up."""
     from gtg_data.candidates import dual_cloud_candidates
     from gtg_data.geometry import backproject, voxel_downsample_mean
     from gtg_data.graphs import build_graphs
-    from gtg_data.loader import dense_batches
-    from gtg_data.model import FusedEnsemble
+    from gtg_data.model.scorer import FORMS, GraphScorer, ScoringPlan
     from gtg_data.pipeline import load_recipe
-    from gtg_data.predict import PredictConfig
     from gtg_data.train import load_trained_ensemble
 
     depth, K, mask, factor = frame
@@ -124,23 +143,20 @@ def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[float, float, int]
     pts = voxel_downsample_mean(pts, float(pcfg.load.cloud_voxel_size))
     csr = build_graphs(pts, cands.grasps, pcfg.graph)
     ens = load_trained_ensemble(run)
-    fused = FusedEnsemble(ens)
-    cfg = PredictConfig()
-
-    def go(model):
-        model.score_batches(dense_batches(csr, cfg.batch_size, cfg.max_nodes, k=csr.k))
-
-    out = []
-    for model in (ens, fused):
-        go(model)
+    predict_scorer = GraphScorer(ens, "cpu")  # the plan predict takes (cached measurement)
+    scorers = {form: GraphScorer(ens, "cpu", plan=ScoringPlan(form, 64)) for form in FORMS}
+    scorers["predict"] = predict_scorer
+    out = {}
+    for name, sc in scorers.items():
+        sc.score(csr)
         best = float("inf")
         for _ in range(reps):
             t0 = time.perf_counter()
-            with torch.inference_mode():
-                go(model)
+            sc.score(csr)
             best = min(best, time.perf_counter() - t0)
-        out.append(best)
-    return out[0], out[1], csr.num_graphs
+        out[name] = best
+    plan = predict_scorer.plan
+    return out, f"{plan.form}:{plan.batch_size}", csr.num_graphs
 
 
 def main() -> None:
@@ -167,16 +183,26 @@ def main() -> None:
             work = tmp / name
             work.mkdir()
             wall, stages, n = run_cli(run, frame, work)
-            t_plain, t_fused, n_graphs = score_inprocess(run, frame)
-            fig.update({f"{name}_cli_wall_s": wall, f"{name}_candidates": n, f"{name}_scoring_plain_s": t_plain,
-                        f"{name}_scoring_fused_s": t_fused})
+            warm, warm_stages = warm_frame(run, frame)
+            warm_1, _ = warm_frame(run, frame, members=[0])
+            times, plan, n_graphs = score_inprocess(run, frame)
+            fig.update({f"{name}_cli_wall_s": wall, f"{name}_candidates": n, f"{name}_warm_s": warm,
+                        f"{name}_warm_1_member_s": warm_1, f"{name}_cli_minus_warm_s": wall - warm,
+                        f"{name}_scoring_predict_form": plan})
+            fig.update({f"{name}_scoring_{form}_s": t for form, t in times.items()})
             fig.update({f"{name}_{_key(s)}": v for s, v in stages.items()})
-            print(f"{name} frame: {n} candidates, `gtg-data predict` wall {wall:.2f} s (target <= 3 s), stages:")
+            fig.update({f"{name}_warm_{_key(s)}": v for s, v in warm_stages.items()})
+            print(f"{name} frame: {n} candidates, `gtg-data predict` wall {wall:.2f} s (target <= warm + 2 s), "
+                  f"resident Predictor, third call: {warm:.2f} s with {args.members} members (target <= 3.5 s), "
+                  f"{warm_1:.2f} s with 1 (target <= 1.2 s)")
+            print(f"  {'stage':<22} {'CLI':>8} {'warm':>8}")
             for s in STAGES:
-                if s in stages:
-                    print(f"  {s:<20} {stages[s]:7.3f} s")
-            print(f"  in-process scoring of the {n_graphs} graphs: plain Ensemble {t_plain:.3f} s, fused "
-                  f"{t_fused:.3f} s ({t_plain / t_fused:.2f}x)")
+                if s in stages or s in warm_stages:
+                    cli = f"{stages[s]:8.3f}" if s in stages else f"{'':8}"
+                    w = f"{warm_stages[s]:8.3f}" if s in warm_stages else f"{'':8}"
+                    print(f"  {s:<22} {cli} {w}")
+            print(f"  in-process scoring of the {n_graphs} graphs: " + ", ".join(
+                f"{form} {t:.3f} s" for form, t in times.items()) + f" (predict's plan: {plan})")
     write_json(args.json, "predict", fig, KEYS)
 
 

@@ -13,11 +13,16 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 from gtg_data.synth import SynthConfig, synthesize
+
+# scoring: one fixed plan in the tests (no first-use measurement, nothing written under the user's cache);
+# tests/test_scorer.py measures explicitly. Subprocesses (CLI tests) inherit it.
+os.environ.setdefault("GTG_DATA_SCORING", "flat:64")
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 SYNTH_FIXTURE_CONFIG = SynthConfig(sdf_dim=32, min_objects=5, max_objects=6)  # 5-6 objects per scene
@@ -44,3 +49,17 @@ def synth_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("synth_root")
     synthesize(root, config=SYNTH_FIXTURE_CONFIG, **SYNTH_FIXTURE_KWARGS)
     return root
+
+
+def pytest_collection_modifyitems(config, items):
+    """`-m cuda` tests need a GPU: skipped (with the reason) where torch sees none."""
+    cuda_items = [item for item in items if item.get_closest_marker("cuda")]
+    if not cuda_items:
+        return
+    import torch
+
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs a CUDA GPU (torch.cuda.is_available() is False)")
+    for item in cuda_items:
+        item.add_marker(skip)

@@ -211,3 +211,88 @@ def test_fused_ensemble_equals_ensemble(relu_last):
     scores = fused.score_batches([{k: v[:10] for k, v in b.items()}, {k: v[10:] for k, v in b.items()}])
     torch.testing.assert_close(scores, want.mean(0), rtol=1e-5, atol=1e-5)
     assert not any(p.requires_grad for p in fused.parameters())
+
+
+def test_max_kernels_equal_their_references():
+    from gtg_data.model.maxops import (
+        _gather_max_arg,
+        _segment_max_arg,
+        gather_max_arg_reference,
+        segment_max_arg_reference,
+    )
+
+    rng = np.random.default_rng(0)
+    h = rng.normal(size=(300, 17)).astype(np.float32)
+    idx = rng.integers(0, 300, (300, 5)).astype(np.int64)
+    out, arg = np.empty((300, 17), np.float32), np.empty((300, 17), np.int32)
+    _gather_max_arg(h, idx, out, arg)
+    ref_out, ref_arg = gather_max_arg_reference(h, idx)
+    np.testing.assert_array_equal(out, ref_out)
+    np.testing.assert_array_equal(arg, ref_arg)
+    ptr = np.array([0, 40, 40, 170, 300], np.int64)  # graph 1 has no nodes
+    out, arg = np.empty((4, 17), np.float32), np.empty((4, 17), np.int32)
+    _segment_max_arg(h, ptr, out, arg)
+    ref_out, ref_arg = segment_max_arg_reference(h, ptr)
+    np.testing.assert_array_equal(out, ref_out)
+    np.testing.assert_array_equal(arg, ref_arg)
+
+
+def _torch_path_grads(m, b, monkeypatch):
+    """Outputs and gradients of GtGNet through the torch reductions (the form CUDA runs)."""
+    import gtg_data.model.net as net
+
+    m.zero_grad()
+
+    def torch_agg(flat, idx):  # the torch form: gathers + a differentiable (M, C) gather
+        with torch.no_grad():
+            vals = flat[idx]  # (M, k, C)
+            j = vals.argmax(dim=1)
+        return flat.gather(0, idx.gather(1, j))
+
+    with monkeypatch.context() as mp:
+        mp.setattr(net.DenseSAGEMax, "aggregate_max", staticmethod(torch_agg))
+        h, pos = m.node_embeddings_flat(b["x"], b["nbr"], b["mask"])
+        grid = h.new_full((b["mask"].numel(), h.shape[-1]), float("-inf")).index_copy(0, pos, h)
+        g = grid.reshape(*b["mask"].shape, -1).amax(dim=1)
+        g = torch.where(b["mask"].any(dim=1, keepdim=True), g, torch.zeros_like(g))
+        for lin, bn in zip(m.pred_lin, m.pred_bn):
+            g = torch.relu(bn(lin(g)))
+        out = m.pred_out(g).squeeze(-1)
+    out.square().sum().backward()
+    return out.detach(), [p.grad.clone() for p in m.parameters()]
+
+
+def test_cpu_training_kernels_give_the_torch_outputs_and_gradients(monkeypatch):
+    torch.manual_seed(3)
+    m = GtGNet().train()
+    b = _batch(12, seed=5)
+    b["mask"][4] = False  # a graph without nodes pools to zeros in both forms
+    ref_out, ref_grads = _torch_path_grads(m, b, monkeypatch)
+    m.zero_grad()
+    out = m(b["x"], b["nbr"], b["mask"])
+    out.square().sum().backward()
+    torch.testing.assert_close(out.detach(), ref_out, rtol=1e-5, atol=1e-6)
+    scale = max(g.abs().max().item() for g in ref_grads)
+    for p, r in zip(m.parameters(), ref_grads):
+        torch.testing.assert_close(p.grad, r, rtol=1e-4, atol=1e-6 * scale)
+
+
+@pytest.mark.cuda
+def test_cuda_training_step_equals_cpu():
+    torch.manual_seed(4)
+    cpu = GtGNet().train()
+    gpu = GtGNet().train()
+    gpu.load_state_dict(cpu.state_dict())
+    gpu = gpu.cuda()
+    b = _batch(16, seed=6)
+    y = torch.rand(16)
+    losses = []
+    for model, dev in ((cpu, "cpu"), (gpu, "cuda")):
+        opt = torch.optim.Adam(model.parameters(), lr=0.01)
+        loss = torch.nn.functional.mse_loss(model(b["x"].to(dev), b["nbr"].to(dev), b["mask"].to(dev)), y.to(dev))
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[0] == pytest.approx(losses[1], rel=1e-4)
+    for p, q in zip(cpu.parameters(), gpu.parameters()):
+        torch.testing.assert_close(p, q.cpu(), rtol=1e-4, atol=1e-5)

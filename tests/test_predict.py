@@ -227,3 +227,56 @@ def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, gr
     np.save(tmp_path / "K2.npy", K)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d3"), "--depth",
                  str(tmp_path / "depth.png"), "--intrinsics", str(tmp_path / "K2.npy"), "--plot-top", "0"]) == 2
+
+
+def _order(arr):
+    return np.lexsort(arr[:, 1:].T[::-1])
+
+
+def _rows(arr):
+    return arr[np.lexsort(arr.T[::-1])]
+
+
+def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path):
+    """A Predictor loads the run once and gives the CLI's functions' grasps, call after call."""
+    from gtg_data.graspnet import GraspNetRoot
+    from gtg_data.predict import (
+        PredictConfig,
+        Predictor,
+        predict_cloud,
+        predict_depth,
+        resolve_pipeline_config,
+    )
+    from gtg_data.timing import StageTimer
+    from gtg_data.train import load_trained_ensemble, read_manifest, train_ensemble
+
+    root, store, _ = synth_store
+    run = tmp_path / "run"
+    train_ensemble(store, run, _tiny_train(), scenes=[0, 1], show_progress=False)
+    p = Predictor(run, device="cpu", threads=1, config=PredictConfig(seed=3))
+    assert p.num_members == 2 and p.threads == 1 and p.pipeline_config.candidates.gpg.num_samples == 60
+    assert p.describe()["form"] == "flat"  # the tests' GTG_DATA_SCORING
+    fr = GraspNetRoot(root).scene(2).camera("realsense").frame(0)
+    ens = load_trained_ensemble(run)
+    pcfg = resolve_pipeline_config(manifest=read_manifest(run))
+    ref, ref_pts = predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, ens, pcfg, PredictConfig(seed=3,
+                                 scoring="plain", batch_size=16))
+    for _ in range(2):  # resident: the second call gives the same as the first
+        timer = StageTimer()
+        got, pts = p.predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, timer=timer)
+        np.testing.assert_array_equal(pts, ref_pts)
+        # the same candidates with the same scores (near-ties may swap places: forms differ in float rounding)
+        np.testing.assert_array_equal(_rows(got.array[:, 1:]), _rows(ref.array[:, 1:]))
+        np.testing.assert_allclose(got.scores, ref.scores, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got.array[_order(got.array), 0], ref.array[_order(ref.array), 0],
+                                   rtol=1e-5, atol=1e-6)
+        assert {"graphs", "scoring", "scene cloud"} <= set(timer.seconds)
+    cloud = fr.point_cloud(mask="workspace").points
+    got, _ = p.predict_cloud(cloud)
+    ref, _ = predict_cloud(cloud, ens, pcfg, PredictConfig(seed=3))
+    np.testing.assert_array_equal(_rows(got.array[:, 1:]), _rows(ref.array[:, 1:]))
+    np.testing.assert_allclose(got.scores, ref.scores, rtol=1e-5, atol=1e-5)
+    one = Predictor(run, members=[1], device="cpu")
+    assert one.num_members == 1
+    with pytest.raises(ValueError, match="threads"):
+        Predictor(run, threads=0)

@@ -209,32 +209,35 @@ class EnsembleScorer(Scorer):
 
     name = "ensemble"
 
-    def __init__(self, ensemble_dir: str | Path, graph_config=None, batch_size: int = 64, device: str = "cpu"):
+    def __init__(self, ensemble_dir: str | Path, graph_config=None, batch_size: int | None = None,
+                 device: str = "cpu"):
         from gtg_data.graphs import GraphConfig
         from gtg_data.model import load_ensemble
+        from gtg_data.predict import PredictConfig, Predictor, graph_scorer
 
         folder = Path(ensemble_dir)
         if not folder.is_dir():
             raise GtgDataError(f"{folder}: ensemble folder not found")
-        self.inside_only = False
+        self.batch_size = batch_size
+        self.device = device
         if (folder / "ensemble.json").is_file():
-            # a `gtg-data train` run: best checkpoint of every member, and the graph settings it was trained on
-            from gtg_data.predict import resolve_pipeline_config, trained_inside_only
-            from gtg_data.train import load_trained_ensemble, read_manifest
-
-            manifest = read_manifest(folder)
-            self.files = [folder / m["checkpoint"] for m in manifest["members"]]
-            self.ensemble = load_trained_ensemble(folder)
-            trained_graph = resolve_pipeline_config(manifest=manifest).graph
-            self.inside_only = trained_inside_only(manifest)
+            # a `gtg-data train` run, loaded once by the resident Predictor: best checkpoint of every member,
+            # the graph settings it was trained on, its inside_only setting, the scoring form for this machine
+            self.predictor = Predictor(folder, device=device, config=PredictConfig(batch_size=batch_size))
+            self.files = [folder / m["checkpoint"] for m in self.predictor.manifest["members"]]
+            self.ensemble = self.predictor.ensemble
+            trained_graph = self.predictor.pipeline_config.graph
+            self.inside_only = self.predictor.config.inside_only
+            self._scorer = self.predictor.scorer
         else:  # a plain folder of checkpoints
+            self.predictor = None
             self.files = _checkpoint_files(folder)
             self.ensemble = load_ensemble(self.files)
             trained_graph = GraphConfig()
+            self.inside_only = False
+            self._scorer = graph_scorer(self.ensemble, PredictConfig(batch_size=batch_size), device)
         # one process on the cell computer: let graph building use both cores (output is identical)
         self.graph_config = graph_config or dataclasses.replace(trained_graph, threads=2)
-        self.batch_size = int(batch_size)
-        self.device = device
         h = hashlib.sha256()
         for f in self.files:
             h.update(f.read_bytes())
@@ -255,7 +258,7 @@ class EnsembleScorer(Scorer):
     def score(self, points, grasps):
         from gtg_data.predict import score_candidates
 
-        return score_candidates(points, grasps, self.ensemble, self.graph_config, self.predict_config(), self.device)
+        return score_candidates(points, grasps, self._scorer, self.graph_config, self.predict_config())
 
 
 def make_scorer(name: str = "auto", ensemble_dir: str | Path | None = None, heuristic: HeuristicConfig = HeuristicConfig()) -> Scorer:

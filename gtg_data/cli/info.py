@@ -5,9 +5,6 @@ from __future__ import annotations
 import json
 
 from gtg_data.cli._help import DefaultsHelpFormatter
-from gtg_data.plots.histogram import plot_score_histogram
-from gtg_data.store import Store, break_lock
-from gtg_data.store.summary import current_stats, format_summary
 
 
 def register(subparsers) -> None:
@@ -36,6 +33,9 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from gtg_data.store import Store, break_lock
+    from gtg_data.store.summary import current_stats, format_summary
+
     store = Store(args.store)
     if args.break_lock:
         held = break_lock(store.fs, force=args.force)
@@ -55,6 +55,7 @@ def _write_histogram(stats: dict, path: str, name: str, quiet: bool) -> None:
     from pathlib import Path
 
     from gtg_data.errors import GtgDataError
+    from gtg_data.plots.histogram import plot_score_histogram
 
     out = Path(path)
     try:

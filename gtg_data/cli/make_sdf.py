@@ -6,9 +6,11 @@ import time
 from pathlib import Path
 
 from gtg_data.cli._help import DefaultsHelpFormatter
-from gtg_data.graspnet.models import load_mesh
-from gtg_data.graspnet.sdf import SDF_DIM, SDF_PADDING, read_sdf, sdf_from_mesh, write_sdf
-from gtg_data.progress import progress
+
+# the mesh and SDF code (trimesh, scipy, Open3D) is imported by run(); the parser's defaults are GraspNet's,
+# gtg_data.graspnet.sdf.SDF_DIM and SDF_PADDING (checked in tests/test_cli_imports.py)
+SDF_DIM_DEFAULT = 100
+SDF_PADDING_DEFAULT = 5
 
 
 def register(subparsers) -> None:
@@ -24,8 +26,8 @@ def register(subparsers) -> None:
         formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("meshes", nargs="+", type=Path, metavar="MESH", help="closed triangle mesh file(s)")
-    p.add_argument("--dim", type=int, default=SDF_DIM, help="grid cells per axis")
-    p.add_argument("--padding", type=int, default=SDF_PADDING, help="cells between the mesh's bounding box and "
+    p.add_argument("--dim", type=int, default=SDF_DIM_DEFAULT, help="grid cells per axis")
+    p.add_argument("--padding", type=int, default=SDF_PADDING_DEFAULT, help="cells between the mesh's bounding box and "
                    "the grid boundary along its largest extent")
     p.add_argument("--out", type=Path, help="output file (one mesh) or folder (several meshes)")
     p.add_argument("--exact", action="store_true", help="exact signed distance in every cell (slow); default: "
@@ -44,6 +46,10 @@ def _target(mesh: Path, out: Path | None, many: bool, unique_stems: bool) -> Pat
 
 
 def run(args) -> int:
+    from gtg_data.graspnet.models import load_mesh
+    from gtg_data.graspnet.sdf import read_sdf, sdf_from_mesh, write_sdf
+    from gtg_data.progress import progress
+
     many = len(args.meshes) > 1
     if args.dim <= 2 * max(args.padding, 1):
         raise ValueError(f"--dim {args.dim} must exceed 2 * --padding ({args.padding})")

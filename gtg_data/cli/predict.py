@@ -50,7 +50,12 @@ def register(subparsers) -> None:
     p.add_argument("--sample-on", choices=("cloud", "objects"), default=None,
                    help="where GPG draws its samples: the whole cloud (the paper's) or points off the table plane "
                         "and away from the workspace border (default: the recipe's [candidates.gpg] sample_on)")
-    p.add_argument("--batch-size", type=int, default=64, help="graphs per scoring batch (default 64)")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="graphs per scoring batch (default: the measured best for this machine)")
+    p.add_argument("--scoring", choices=("auto", "flat", "fused", "plain"), default="auto",
+                   help="scoring form (same scores): auto = the fastest on this machine, measured once and cached "
+                        "(default); flat = CPU kernels; fused = members stacked (GPU); plain = member by member")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads for scoring and the kernels (default: all)")
     p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--plot-top", type=int, default=30, help="grasps drawn in the PNG (0: no PNG; default 30)")
@@ -112,21 +117,15 @@ def run(args) -> int:
 
 
 def _run(args, timer) -> int:
-    with timer.stage("imports"):  # gtg_data.predict pulls in torch: seconds on a small machine, so timed apart
+    with timer.stage("imports"):  # torch and the stages' libraries: seconds on a small machine, so timed apart
         import numpy as np
+        import torch  # noqa: F401  (the Predictor's; imported here so this stage counts it)
 
+        import gtg_data.candidates  # noqa: F401
+        import gtg_data.graphs  # noqa: F401
         from gtg_data.config import override
         from gtg_data.ids import parse_ids
-        from gtg_data.predict import (
-            PredictConfig,
-            load_cloud_file,
-            predict_cloud,
-            predict_depth,
-            predict_frames,
-            resolve_pipeline_config,
-            trained_inside_only,
-        )
-        from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
+        from gtg_data.predict import PredictConfig, Predictor, load_cloud_file, predict_frames
 
     modes = [bool(args.root), bool(args.frame_dir), bool(args.depth), bool(args.cloud)]
     if sum(modes) != 1:
@@ -135,14 +134,12 @@ def _run(args, timer) -> int:
     if args.cloud and not args.camera:
         raise ValueError("--cloud needs --camera kinect|realsense (the dump folder it is written under)")
     with timer.stage("load model"):
-        device = resolve_device(args.device)
-        manifest = read_manifest(args.model)
+        cfg = override(PredictConfig(), {"batch_size": args.batch_size, "seed": args.seed, "device": args.device,
+                                         "plot_top": args.plot_top, "scoring": args.scoring})
         members = parse_ids(args.members, "--members") if args.members else None
-        ens = load_trained_ensemble(args.model, map_location=device, members=members).to(device)
-    inside_only = trained_inside_only(manifest)
-    cfg = override(PredictConfig(), {"batch_size": args.batch_size, "seed": args.seed, "device": args.device,
-                                     "inside_only": inside_only, "plot_top": args.plot_top})
-    pcfg = override(resolve_pipeline_config(args.recipe, manifest), {"candidates.gpg.sample_on": args.sample_on})
+        predictor = Predictor(args.model, members=members, device=args.device, recipe=args.recipe, config=cfg,
+                              threads=args.threads, sample_on=args.sample_on)
+    cfg, pcfg, manifest = predictor.config, predictor.pipeline_config, predictor.manifest
     if args.root:
         if args.scenes:
             scenes = list(parse_ids(args.scenes, "--scenes"))
@@ -154,7 +151,7 @@ def _run(args, timer) -> int:
         from gtg_data.cameras import resolve_camera
 
         camera = resolve_camera(args.camera, args.root, scenes=scenes)
-        out = predict_frames(args.root, scenes, camera, frames, ens, pcfg, args.dump, cfg, device=device)
+        out = predict_frames(args.root, scenes, camera, frames, predictor, pcfg, args.dump, cfg)
         from gtg_data.synth.dataset import is_synthetic_root
 
         kind = "synthetic" if is_synthetic_root(args.root) else "real"
@@ -168,21 +165,19 @@ def _run(args, timer) -> int:
 
         with timer.stage("read inputs"):
             fr = load_frame_dir(args.frame_dir, args.camera)
-        grasps, points = predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, ens, pcfg, cfg,
-                                       device=device, timer=timer)
+        grasps, points = predictor.predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, timer=timer)
         camera, what, rgb, K = fr.camera, fr.description, fr.rgb, fr.intrinsics
     elif args.depth:
         with timer.stage("read inputs"):
             raw, K, mask = _read_depth_inputs(args)
         camera = _camera_from_k(args, K, f"--intrinsics {args.intrinsics}")
-        grasps, points = predict_depth(raw.astype(np.float32) / args.factor_depth, K, mask, ens, pcfg, cfg,
-                                       device=device, timer=timer)
+        grasps, points = predictor.predict_depth(raw.astype(np.float32) / args.factor_depth, K, mask, timer=timer)
         what, K = f"depth {args.depth.name} ({camera})", None  # no colour image: drawn on the cloud
     else:
         camera = args.camera
         with timer.stage("read inputs"):
             cloud = load_cloud_file(args.cloud)
-        grasps, points = predict_cloud(cloud, ens, pcfg, cfg, device=device, timer=timer)
+        grasps, points = predictor.predict_cloud(cloud, timer=timer)
         what = f"cloud {args.cloud.name} ({camera})"
     with timer.stage("write dump + plot"):
         out = _single_out(args, grasps, points, scene, frame, camera, what, rgb, K)

@@ -54,6 +54,10 @@ class DenseSAGEMax(nn.Module):
         m, c = flat.shape
         k = idx.shape[1]
         track = torch.is_grad_enabled() and flat.requires_grad
+        if track and flat.device.type == "cpu" and flat.dtype == torch.float32:
+            from gtg_data.model.maxops import GatherMax  # training on the CPU: one compiled pass each way
+
+            return GatherMax.apply(flat, idx)
         with torch.no_grad():
             best = flat.index_select(0, idx[:, 0])
             arg = torch.zeros(m, c, dtype=torch.uint8, device=flat.device) if track else None
@@ -160,6 +164,17 @@ class GtGNet(nn.Module):
 
     def forward(self, x: torch.Tensor, nbr: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         h, pos = self.node_embeddings_flat(x, nbr, mask)
+        if torch.is_grad_enabled() and h.requires_grad and h.device.type == "cpu" and h.dtype == torch.float32:
+            # training on the CPU: the real nodes are graph-contiguous (pos ascends), so pool per segment in
+            # one compiled pass, the gradient routed to the first maximum (maxops.SegmentMax)
+            from gtg_data.model.maxops import SegmentMax
+
+            ptr = torch.zeros(mask.shape[0] + 1, dtype=torch.long)
+            torch.cumsum(mask.sum(dim=1), 0, out=ptr[1:])
+            g = SegmentMax.apply(h, ptr)
+            for lin, bn in zip(self.pred_lin, self.pred_bn):
+                g = torch.relu(bn(lin(g)))
+            return self.pred_out(g).squeeze(-1)
         # global max pooling over real nodes: scatter into a -inf padded (B*N, C) grid, max per graph
         grid = h.new_full((mask.numel(), h.shape[-1]), float("-inf"))
         grid = grid.index_copy(0, pos, h)

@@ -9,9 +9,11 @@ from dataclasses import dataclass
 class PredictConfig:
     """Inference; the candidate and graph settings come from the pipeline recipe (PipelineConfig)."""
 
-    # graphs scored per ensemble forward pass (memory/speed only): the fused ensemble's per-member node
-    # tensors of a small batch stay in cache (bench_model.py: batch 32-64 beat 256-2048 on 2 cores)
-    batch_size: int = 64
+    # scoring form: auto (the fastest on this device, measured once and cached: gtg_data.model.scorer) |
+    # flat (CPU kernels) | fused (members stacked; GPU) | plain (the Ensemble itself); same scores
+    scoring: str = "auto"
+    # graphs per scoring batch (memory/speed only); None: the measured best for the form
+    batch_size: int | None = None
     seed: int = 0  # base seed of the candidate sampling (per frame: seed, scene, camera, frame as the pipeline)
     device: str = "auto"  # auto (CUDA when present) | cpu | cuda
     inside_only: bool = False  # score graphs with outside nodes dropped (for models trained that way: ablation)
@@ -19,5 +21,7 @@ class PredictConfig:
     max_nodes: int = 140  # dense node slots (70 + 70, paper subsec:m2)
 
     def __post_init__(self):
-        if self.batch_size < 1 or self.max_nodes < 1 or self.plot_top < 0:
+        if (self.batch_size is not None and self.batch_size < 1) or self.max_nodes < 1 or self.plot_top < 0:
             raise ValueError("PredictConfig: batch_size and max_nodes must be >= 1, plot_top >= 0")
+        if self.scoring not in ("auto", "flat", "fused", "plain"):
+            raise ValueError(f"PredictConfig.scoring {self.scoring!r} is not auto, flat, fused or plain")

@@ -13,30 +13,37 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.grasp import GraspArray
-from gtg_data.loader.stream import dense_batches
 from gtg_data.predict.config import PredictConfig
 from gtg_data.timing import NULL_TIMER
 
 log = logging.getLogger(__name__)
 
 
+def graph_scorer(ensemble, config: PredictConfig = PredictConfig(), device=None):
+    """The GraphScorer that scores with `ensemble` (returned as is when it already is one; a Predictor gives
+    its own): the form and batch size of config, else the measured best for the device."""
+    from gtg_data.model.scorer import GraphScorer
+
+    if isinstance(ensemble, GraphScorer):
+        return ensemble
+    if hasattr(ensemble, "scorer") and isinstance(ensemble.scorer, GraphScorer):
+        return ensemble.scorer
+    from gtg_data.model import FusedEnsemble
+
+    if isinstance(ensemble, FusedEnsemble):
+        raise TypeError("score with the Ensemble (or a GraphScorer); the scorer chooses the fused form itself")
+    return GraphScorer(ensemble, device, form=config.scoring, batch_size=config.batch_size)
+
+
 def score_graphs(ensemble, csr, config: PredictConfig = PredictConfig(), device=None) -> np.ndarray:
     """Ensemble mean score of every graph of `csr` (batched), float32 (N,).
 
-    The one scoring path of the project: `gtg-data predict`, the cell's EnsembleScorer, replay and the
-    ablation all score graphs here, densified as in training (inside_only drops the outside nodes).
+    The one scoring path of the project: `gtg-data predict`, the Predictor, the cell's EnsembleScorer, replay
+    and the ablation all score graphs here, densified as in training (inside_only drops the outside nodes).
+    `ensemble`: an Ensemble, or the GraphScorer prepared from one (graph_scorer; keeps it across calls).
     """
-    from gtg_data.model import Ensemble, FusedEnsemble
-
-    n = len(csr.node_ptr) - 1
-    if n == 0:
-        return np.zeros(0, np.float32)
-    device = device or next(ensemble.parameters()).device
-    if isinstance(ensemble, Ensemble):  # BN folded, members stacked: same scores, several times faster
-        ensemble = FusedEnsemble(ensemble).to(device)
-    k = np.asarray(csr.nbr).shape[1]
-    batches = dense_batches(csr, config.batch_size, config.max_nodes, inside_only=config.inside_only, k=k)
-    return ensemble.score_batches(batches, device).numpy().astype(np.float32)
+    return graph_scorer(ensemble, config, device).score(csr, inside_only=config.inside_only,
+                                                        max_nodes=config.max_nodes)
 
 
 def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, graph_config,
@@ -57,7 +64,7 @@ def trained_inside_only(manifest: dict | None) -> bool:
     return bool(((manifest or {}).get("config") or {}).get("loader", {}).get("inside_only", False))
 
 
-def _sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:
+def sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:
     arr = grasps.array.copy()
     arr[:, 0] = scores
     order = np.argsort(-scores, kind="stable")
@@ -71,7 +78,7 @@ def predict_candidates(points: np.ndarray, grasps: GraspArray, ensemble, pipelin
         warnings.warn("no grasp candidates: the prediction is empty (0, 17)", stacklevel=2)
         return GraspArray.empty()
     scores = score_candidates(points, grasps, ensemble, pipeline_cfg.graph, config, device, timer)
-    return _sorted_with_scores(grasps, scores)
+    return sorted_with_scores(grasps, scores)
 
 
 def predict_depth(depth_m: np.ndarray, K: np.ndarray, workspace_mask, ensemble, pipeline_cfg,
@@ -89,15 +96,18 @@ def predict_depth(depth_m: np.ndarray, K: np.ndarray, workspace_mask, ensemble, 
     return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device, timer), points
 
 
-def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None):
+def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,
+                  timer=NULL_TIMER):
     """A dataset Frame through the pipeline's own stages; returns (sorted GraspArray, graph cloud)."""
     from gtg_data.pipeline.stages import make_candidates, scene_points
     from gtg_data.pipeline.units import Unit, unit_seed
 
     seed = unit_seed(config.seed, Unit(int(frame.scene_id), frame.camera, int(frame.frame_id)))
-    cands = make_candidates(frame, pipeline_cfg, seed)
-    points = scene_points(frame, pipeline_cfg)
-    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device), points
+    with timer.stage("candidates"):
+        cands = make_candidates(frame, pipeline_cfg, seed)
+    with timer.stage("scene cloud"):
+        points = scene_points(frame, pipeline_cfg)
+    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device, timer), points
 
 
 def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,

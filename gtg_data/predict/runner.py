@@ -8,8 +8,7 @@ import warnings
 import numpy as np
 
 from gtg_data.predict.config import PredictConfig
-from gtg_data.predict.infer import plot_top_grasps, predict_frame, write_dump
-from gtg_data.progress import progress
+from gtg_data.predict.infer import graph_scorer, plot_top_grasps, predict_frame, write_dump
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +35,7 @@ def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, du
     `frames` None means every frame on disk of each scene. Returns one summary dict per frame.
     """
     from gtg_data.graspnet import GraspNetRoot
+    from gtg_data.progress import progress
 
     groot = GraspNetRoot(root)
     jobs = []
@@ -46,12 +46,13 @@ def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, du
         if missing:
             raise ValueError(f"scene {sid} {camera}: frame(s) {missing} not in {root}")
         jobs += [(int(sid), int(f)) for f in ids]
+    scorer = graph_scorer(ensemble, config, device)  # prepared once for every frame
     out = []
     for sid, fid in progress(jobs, total=len(jobs), desc="predict", unit="frame"):
         frame = groot.scene(sid).camera(camera).frame(fid)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            grasps, points = predict_frame(frame, ensemble, pipeline_cfg, config, device)
+            grasps, points = predict_frame(frame, scorer, pipeline_cfg, config)
         for w in caught:
             log.warning("scene %d %s frame %d: %s", sid, camera, fid, w.message)
         path = write_dump(dump, sid, camera, fid, grasps)

@@ -1,0 +1,230 @@
+"""Scoring forms of an Ensemble and the choice between them, by measurement, once per machine.
+
+An Ensemble can score graphs in three forms, all giving the same scores to float rounding:
+* ``plain``: the Ensemble itself on dense batches (per member, BatchNorm as a layer);
+* ``fused``: FusedEnsemble on dense batches (BN folded, members stacked into batched matmuls), the form
+  that suits a GPU;
+* ``flat``: FlatEnsemble on the real nodes only (BN folded, aligned widths, compiled gather and pooling
+  kernels, members one after another), the form that suits a CPU.
+Which form and batch size is fastest depends on the device, the thread count and the torch build, so the
+first scoring on a machine measures a few (form, batch size) pairs on synthetic graphs of the paper's size
+and records the winner in a small JSON cache, ``$XDG_CACHE_HOME/gtg-data/scoring.json``
+(``~/.cache/gtg-data/scoring.json``), keyed by device, threads, torch version, member count and
+architecture. Later processes read the cache. ``GTG_DATA_SCORING=FORM[:BATCH]`` (e.g. ``flat:64``)
+skips the measurement; ``GTG_DATA_SCORING_CACHE`` names another cache file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+log = logging.getLogger(__name__)
+
+FORMS = ("plain", "fused", "flat")
+# (form, batch size) pairs tried at first use, per device type
+TRIALS = {"cpu": (("flat", 64), ("flat", 256), ("fused", 64), ("plain", 32), ("plain", 128)),
+          "cuda": (("fused", 1024), ("fused", 4096), ("plain", 1024))}
+PROBE_GRAPHS = 256  # synthetic graphs scored per trial (nodes 100-140, as the paper's 70 + 70 graphs)
+_MEMO: dict[str, ScoringPlan] = {}
+
+
+@dataclass(frozen=True)
+class ScoringPlan:
+    """How to score: the form and the graphs per batch."""
+
+    form: str
+    batch_size: int
+
+    def __post_init__(self):
+        if self.form not in FORMS:
+            raise ValueError(f"scoring form {self.form!r} is not one of {FORMS}")
+        if self.batch_size < 1:
+            raise ValueError(f"scoring batch size must be >= 1, got {self.batch_size}")
+
+
+def cache_file() -> Path:
+    """The scoring-plan cache: GTG_DATA_SCORING_CACHE, else $XDG_CACHE_HOME/gtg-data/scoring.json."""
+    if os.environ.get("GTG_DATA_SCORING_CACHE"):
+        return Path(os.environ["GTG_DATA_SCORING_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "gtg-data" / "scoring.json"
+
+
+def plan_key(ensemble, device) -> str:
+    """What the best plan depends on: device, threads, torch version, members, architecture."""
+    device = torch.device(device)
+    name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+    arch = json.dumps(ensemble.models[0].arch(), sort_keys=True)
+    return (f"{device.type}:{name}|threads {torch.get_num_threads()}|torch {torch.__version__}|"
+            f"members {len(ensemble.models)}|{arch}")
+
+
+def plan_from_env() -> ScoringPlan | None:
+    """The plan GTG_DATA_SCORING forces ("FORM" or "FORM:BATCH"), if set."""
+    value = os.environ.get("GTG_DATA_SCORING", "").strip()
+    if not value:
+        return None
+    form, _, batch = value.partition(":")
+    try:
+        return ScoringPlan(form, int(batch) if batch else 64)
+    except ValueError as exc:
+        raise ValueError(f"GTG_DATA_SCORING={value!r}: {exc} (expected FORM[:BATCH], FORM one of {FORMS})") from None
+
+
+def _read_cache(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+        return data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return {}  # absent or damaged: measured again and rewritten
+
+
+def choose_plan(ensemble, device, *, form: str = "auto", batch_size: int | None = None) -> ScoringPlan:
+    """The scoring plan for this ensemble on this device: given values win, else GTG_DATA_SCORING, else the
+    cache, else a measurement (recorded in the cache). A form given without a batch size measures only it."""
+    if form != "auto" and batch_size:
+        return ScoringPlan(form, int(batch_size))
+    forced = plan_from_env()
+    if forced is not None and form in ("auto", forced.form):
+        return ScoringPlan(forced.form, int(batch_size or forced.batch_size))
+    device = torch.device(device)
+    key = plan_key(ensemble, device) + (f"|form {form}" if form != "auto" else "")
+    plan = _MEMO.get(key)
+    path = cache_file()
+    if plan is None:
+        entry = _read_cache(path).get(key)
+        try:
+            plan = ScoringPlan(entry["form"], int(entry["batch_size"])) if isinstance(entry, dict) else None
+        except (KeyError, TypeError, ValueError):
+            plan = None
+    if plan is None:
+        trials = [t for t in TRIALS.get(device.type, TRIALS.get("cuda", ())) if form in ("auto", t[0])]
+        if not trials:
+            trials = [(form, 64)]
+        log.info("measuring the fastest scoring form on %s (once; recorded in %s)", device, path)
+        plan, table = measure(ensemble, device, trials)
+        _write_entry(path, key, {"form": plan.form, "batch_size": plan.batch_size,
+                                 "graphs_per_s": {f"{f}:{b}": round(v, 1) for (f, b), v in table.items()}})
+    _MEMO[key] = plan
+    if batch_size:
+        plan = ScoringPlan(plan.form, int(batch_size))
+    return plan
+
+
+def _write_entry(path: Path, key: str, entry: dict) -> None:
+    from gtg_data.files import write_json
+
+    data = _read_cache(path)
+    data[key] = entry
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_json(path, data)
+    except OSError as exc:  # a read-only home: measured again next process, never an error
+        log.info("scoring plan not cached (%s: %s)", path, exc)
+
+
+def probe_graphs(n: int = PROBE_GRAPHS, seed: int = 0, k: int = 5):
+    """Synthetic CSR graphs of the paper's size (100-140 nodes, local kNN-like neighbours) for timing."""
+    from gtg_data.graphs.csr import CSRGraphs
+
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(100, 141, n)
+    ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    m = int(ptr[-1])
+    local = np.arange(m) - np.repeat(ptr[:-1], counts)
+    size = np.repeat(counts, counts)
+    nbr = (local[:, None] + rng.integers(0, 139, (m, k))) % size[:, None]
+    region = (local >= np.repeat(counts // 2, counts)).astype(np.uint8)
+    return CSRGraphs(rng.normal(0, 0.03, (m, 3)).astype(np.float32), region, nbr.astype(np.uint8), ptr)
+
+
+def measure(ensemble, device, trials) -> tuple[ScoringPlan, dict]:
+    """Best (form, batch) of `trials` by graphs/s on probe graphs (best of two timed runs after a warm-up)."""
+    csr = probe_graphs()
+    table = {}
+    for form, bs in trials:
+        scorer = GraphScorer(ensemble, device, plan=ScoringPlan(form, bs))
+        scorer.score(csr.slice(0, bs))  # warm-up: kernels loaded, caches and allocator primed
+        best = float("inf")
+        for _ in range(2):
+            t0 = time.perf_counter()
+            scorer.score(csr)
+            best = min(best, time.perf_counter() - t0)
+        table[(form, bs)] = len(csr) / best
+    form, bs = max(table, key=table.get)
+    return ScoringPlan(form, bs), table
+
+
+class GraphScorer:
+    """An Ensemble prepared in one form on one device: score(csr) -> (N,) float32 ensemble-mean scores.
+
+    Build it once per loaded ensemble (Predictor does); the weights are copied into the form, so later
+    changes to the Ensemble are not seen. A non-finite score is a GtgDataError, never NaN rows."""
+
+    def __init__(self, ensemble, device=None, *, plan: ScoringPlan | None = None, form: str = "auto",
+                 batch_size: int | None = None):
+        from gtg_data.model.ensemble import Ensemble
+
+        if not isinstance(ensemble, Ensemble):
+            raise TypeError(f"GraphScorer needs an Ensemble, got {type(ensemble).__name__}")
+        self.device = torch.device(device) if device is not None else next(ensemble.parameters()).device
+        if plan is None:
+            plan = choose_plan(ensemble, self.device, form=form, batch_size=batch_size)
+        if plan.form == "flat" and self.device.type != "cpu":
+            plan = ScoringPlan("fused", plan.batch_size)  # the compiled kernels run on the CPU only
+        self.plan = plan
+        self.ensemble = ensemble.eval()
+        self.num_members = len(ensemble.models)
+        if plan.form == "fused":
+            from gtg_data.model.fused import FusedEnsemble
+
+            self.form = FusedEnsemble(ensemble).to(self.device)
+        elif plan.form == "flat":
+            from gtg_data.model.flat import FlatEnsemble
+
+            self.form = FlatEnsemble(ensemble)
+        else:
+            self.form = ensemble.to(self.device)
+
+    def score(self, csr, *, inside_only: bool = False, max_nodes: int = 140, k: int | None = None) -> np.ndarray:
+        """Ensemble mean of every graph of `csr`, float32 (N,), densified as in training."""
+        n = len(csr.node_ptr) - 1
+        if n == 0:
+            return np.zeros(0, np.float32)
+        k = np.asarray(csr.nbr).shape[1] if k is None else k
+        bs = self.plan.batch_size
+        if self.plan.form == "flat":
+            from gtg_data.model.flat import flat_batch
+
+            out = [self.form(flat_batch(csr.slice(a, a + bs), max_nodes=max_nodes, inside_only=inside_only, k=k))
+                   for a in range(0, n, bs)]
+            scores = torch.cat(out)
+            self._check(scores)
+        else:
+            from gtg_data.graphs.csr import densify
+
+            batches = ({key: torch.from_numpy(np.ascontiguousarray(v)) for key, v in
+                        densify(csr.slice(a, a + bs), max_nodes, inside_only=inside_only, k=k).items()}
+                       for a in range(0, n, bs))
+            scores = self.form.score_batches(batches, self.device)  # both forms check for non-finite scores
+        return scores.numpy().astype(np.float32)
+
+    def _check(self, scores: torch.Tensor) -> None:
+        if not bool(torch.isfinite(scores).all()):
+            from gtg_data.errors import GtgDataError
+
+            raise GtgDataError(f"the ensemble gave {int((~torch.isfinite(scores)).sum())} non-finite score(s); "
+                               "its weights or the input are broken, no scores are written")
+
+    def describe(self) -> dict:
+        return {"form": self.plan.form, "batch_size": self.plan.batch_size, "device": str(self.device),
+                "members": self.num_members}
