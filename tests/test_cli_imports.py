@@ -40,5 +40,6 @@ def test_make_sdf_defaults_are_graspnets():
 
 def test_predict_imports_no_training_loader_or_store():
     """The predict verb's run-time imports (the Predictor) stay clear of training, the loader and zarr."""
-    mods = _modules_after("from gtg_data.predict import Predictor\nfrom gtg_data.graspnet import load_frame_dir")
+    mods = _modules_after("from gtg_data.predict import Predictor\nfrom gtg_data.graspnet import load_frame_dir\n"
+                          "import gtg_data.train.provenance")
     assert "zarr" not in mods and "dask" not in mods and "matplotlib" not in mods
