@@ -335,8 +335,8 @@ def _catalog(store):
 
 
 def derived_file_problems(store) -> list[Problem]:
-    """manifest.parquet, stats.json and every column segment against gtg_meta.json `files` (format 2.2), and
-    every segment parses; a segment on disk that the metadata does not list is named too."""
+    """manifest.parquet, stats.json and every column segment against gtg_meta.json `files` (format 2.2; files
+    written before carry no record and are only parsed), and every segment parses."""
     from gtg_data.store.integrity import bytes_problem
     from gtg_data.store.layout import COMPACT_MANIFEST, segment_path
     from gtg_data.store.segments import list_segment_partitions
@@ -352,14 +352,8 @@ def derived_file_problems(store) -> list[Problem]:
             if rel == COMPACT_MANIFEST or rel.startswith("columns/"):
                 out.append(Problem(None, f"{rel} is missing (gtg_meta.json records it)", file=rel))
             continue
-        expected = files.get(rel)
-        if expected is None:
-            if files:  # a 2.2 store records every segment it writes
-                out.append(Problem(None, f"{rel} is not recorded in gtg_meta.json files (not written by finalize)",
-                                   file=rel))
-            problem = None
-        else:
-            problem = bytes_problem(data, expected)
+        expected = files.get(rel)  # None: written before format 2.2 (a full finalize or `repair` records it)
+        problem = None if expected is None else bytes_problem(data, expected)
         if problem:
             out.append(Problem(None, f"{rel}: {problem.replace('recorded', 'gtg_meta.json records')}", file=rel))
         elif rel.startswith("columns/"):
