@@ -182,9 +182,11 @@ def main() -> None:
             frame = load()
             work = tmp / name
             work.mkdir()
-            wall, stages, n = run_cli(run, frame, work)
+            # the resident runs first: their Predictor records the scoring plan (a first use on this machine
+            # measures it), so the CLI below times a user's usual run, not the one-off measurement
             warm, warm_stages = warm_frame(run, frame)
             warm_1, _ = warm_frame(run, frame, members=[0])
+            wall, stages, n = run_cli(run, frame, work)
             times, plan, n_graphs = score_inprocess(run, frame)
             fig.update({f"{name}_cli_wall_s": wall, f"{name}_candidates": n, f"{name}_warm_s": warm,
                         f"{name}_warm_1_member_s": warm_1, f"{name}_cli_minus_warm_s": wall - warm,

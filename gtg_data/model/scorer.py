@@ -29,8 +29,9 @@ import torch
 log = logging.getLogger(__name__)
 
 FORMS = ("plain", "fused", "flat")
-# (form, batch size) pairs tried at first use, per device type
-TRIALS = {"cpu": (("flat", 64), ("flat", 256), ("fused", 64), ("plain", 32), ("plain", 128)),
+# (form, batch size) pairs tried at first use, per device type (kept few: the first use pays for them; the
+# plain form never won on a CPU in bench_model, so it is not tried there)
+TRIALS = {"cpu": (("flat", 64), ("flat", 256), ("fused", 64)),
           "cuda": (("fused", 1024), ("fused", 4096), ("plain", 1024))}
 PROBE_GRAPHS = 256  # synthetic graphs scored per trial (nodes 100-140, as the paper's 70 + 70 graphs)
 _MEMO: dict[str, ScoringPlan] = {}
@@ -148,18 +149,15 @@ def probe_graphs(n: int = PROBE_GRAPHS, seed: int = 0, k: int = 5):
 
 
 def measure(ensemble, device, trials) -> tuple[ScoringPlan, dict]:
-    """Best (form, batch) of `trials` by graphs/s on probe graphs (best of two timed runs after a warm-up)."""
+    """Best (form, batch) of `trials` by graphs/s on probe graphs (one timed run after a one-batch warm-up)."""
     csr = probe_graphs()
     table = {}
     for form, bs in trials:
         scorer = GraphScorer(ensemble, device, plan=ScoringPlan(form, bs))
         scorer.score(csr.slice(0, bs))  # warm-up: kernels loaded, caches and allocator primed
-        best = float("inf")
-        for _ in range(2):
-            t0 = time.perf_counter()
-            scorer.score(csr)
-            best = min(best, time.perf_counter() - t0)
-        table[(form, bs)] = len(csr) / best
+        t0 = time.perf_counter()
+        scorer.score(csr)
+        table[(form, bs)] = len(csr) / (time.perf_counter() - t0)
     form, bs = max(table, key=table.get)
     return ScoringPlan(form, bs), table
 
