@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from gtg_data.cli._help import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -15,7 +15,7 @@ def register(subparsers) -> None:
                     "those), then rebuild manifest.parquet, stats.json, the column segments and the metadata's "
                     "counts and checksums from the records. Prints what it did; exit status 1 when units were "
                     "marked for rebuilding.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("store", help="store path or fsspec URL")
     p.add_argument("--deep", action="store_true", help="verify units with their sha256 content hashes too (slower)")
