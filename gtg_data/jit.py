@@ -54,6 +54,30 @@ warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB 
 prange = numba.prange
 
 
+def _start_thread_pool() -> None:
+    """Start numba's thread pool now, leaving torch's intra-op thread count as it was.
+
+    numba's OpenMP threading layer sets the process's OpenMP thread count when its pool starts (at the first
+    parallel kernel call), and torch shares that OpenMP runtime. A pool started in the middle of a run would
+    silently change torch's thread count: the user's `--threads` is lost, and the float summation order of
+    torch's matmuls changes between two calls of one run (a resumed training then no longer reproduces the
+    uninterrupted one). Starting the pool when this module is imported, with torch's count put back if torch
+    is already loaded, makes the change happen before any computation, and never again.
+    """
+    import sys
+
+    from numba.np.ufunc import parallel
+
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else None
+    parallel._launch_threads()
+    if torch is not None and torch.get_num_threads() != before:
+        torch.set_num_threads(before)
+
+
+_start_thread_pool()
+
+
 def kernel(fn=None, **options):
     """``numba.njit`` with the project's defaults: cached on disk, GIL released (threads can share work).
 

@@ -19,20 +19,6 @@ from torch import nn
 from gtg_data.config import to_dict
 
 
-def _compiled_training_ops(t: torch.Tensor) -> bool:
-    """Whether training reductions take the compiled CPU kernels (gtg_data.model.maxops).
-
-    Only for float32 CPU tensors in a single process: under torch.distributed the torch forms are used,
-    because with the compiled pooling a resumed 2-rank run did not reproduce the uninterrupted one bit for
-    bit (tests/test_train_ddp.py), while the torch forms do.
-    """
-    if t.device.type != "cpu" or t.dtype != torch.float32:
-        return False
-    import torch.distributed as dist
-
-    return not (dist.is_available() and dist.is_initialized())
-
-
 @dataclass
 class GtGNetConfig:
     """Architecture hyper-parameters; the defaults reproduce the paper's parameter counts."""
@@ -68,7 +54,7 @@ class DenseSAGEMax(nn.Module):
         m, c = flat.shape
         k = idx.shape[1]
         track = torch.is_grad_enabled() and flat.requires_grad
-        if track and _compiled_training_ops(flat):
+        if track and flat.device.type == "cpu" and flat.dtype == torch.float32:
             from gtg_data.model.maxops import GatherMax  # training on the CPU: one compiled pass each way
 
             return GatherMax.apply(flat, idx)
@@ -178,7 +164,7 @@ class GtGNet(nn.Module):
 
     def forward(self, x: torch.Tensor, nbr: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         h, pos = self.node_embeddings_flat(x, nbr, mask)
-        if torch.is_grad_enabled() and h.requires_grad and _compiled_training_ops(h):
+        if torch.is_grad_enabled() and h.requires_grad and h.device.type == "cpu" and h.dtype == torch.float32:
             # training on the CPU: the real nodes are graph-contiguous (pos ascends), so pool per segment in
             # one compiled pass, the gradient routed to the first maximum (maxops.SegmentMax)
             from gtg_data.model.maxops import SegmentMax
