@@ -11,17 +11,7 @@ from gtg_data.graphs.kernels import assemble_kernel, crop_kernel, fps_groups_ker
 from gtg_data.graphs.regions import PointIndex, crop_regions, crop_regions_reference
 from gtg_data.graphs.sampling import knn_planes
 from gtg_data.grasp import GraspArray
-
-
-def _rotations(rng, n):
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], 1)
+from gtg_data.testing.scenes import random_rotations
 
 
 def _scene(seed, n_points=6000, n_grasps=40, lattice=False):
@@ -31,11 +21,11 @@ def _scene(seed, n_points=6000, n_grasps=40, lattice=False):
         pts = np.stack(np.meshgrid(g, g, np.arange(-0.03, 0.0301, 0.01), indexing="ij"), -1).reshape(-1, 3)
         pts = np.concatenate([pts, pts[::-1]]).astype(np.float32)
         t = rng.uniform(-0.01, 0.01, (n_grasps, 3)) * (np.arange(n_grasps) > 0)[:, None]
-        R = np.concatenate([np.eye(3)[None], _rotations(rng, n_grasps - 1)])
+        R = np.concatenate([np.eye(3)[None], random_rotations(rng, n_grasps - 1)])
     else:
         pts = rng.uniform([-0.12, -0.12, 0.5], [0.12, 0.12, 0.62], (n_points, 3)).astype(np.float32)
         t = pts[rng.integers(0, len(pts), n_grasps)]
-        R = _rotations(rng, n_grasps)
+        R = random_rotations(rng, n_grasps)
     grasps = GraspArray.from_components(R, t, widths=rng.uniform(0.01, 0.1, n_grasps),
                                         depths=rng.choice([0.01, 0.02, 0.04], n_grasps), heights=0.02)
     return pts, grasps

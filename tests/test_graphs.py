@@ -15,17 +15,7 @@ from gtg_data.graphs import (
 )
 from gtg_data.graphs.sampling import fps_padded, knn_padded
 from gtg_data.grasp import GraspArray
-
-
-def _random_rotations(rng, n):
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], 1)
+from gtg_data.testing.scenes import random_rotations
 
 
 def _identity_grasp(width=0.08, depth=0.02, height=0.02):
@@ -60,7 +50,7 @@ def test_region_membership_at_box_edges():
 
 def test_points_move_into_the_gripper_frame():
     rng = np.random.default_rng(3)
-    R = _random_rotations(rng, 1)[0]
+    R = random_rotations(rng, 1)[0]
     t = np.array([0.1, -0.2, 0.6])
     local = np.array([[0.0, 0.01, 0.0], [0.01, -0.02, 0.005]])  # inside the closing region
     pts = (local @ R.T + t).astype(np.float32)
@@ -113,7 +103,7 @@ def test_knn_true_nearest_and_small_graph_fill():
 
 def _scene(rng, n_points=8000, n_grasps=60):
     pts = rng.uniform([-0.15, -0.15, 0.5], [0.15, 0.15, 0.65], (n_points, 3)).astype(np.float32)
-    R = _random_rotations(rng, n_grasps)
+    R = random_rotations(rng, n_grasps)
     t = pts[rng.integers(0, n_points, n_grasps)]
     grasps = GraspArray.from_components(R, t, widths=rng.uniform(0.01, 0.1, n_grasps),
                                         depths=rng.choice([0.01, 0.02, 0.04], n_grasps), heights=0.02)
@@ -197,7 +187,7 @@ def test_real_frame_batched_equals_reference(graspnet_example_dir):
     rng = np.random.default_rng(2)
     n = 24
     t = pts[rng.integers(0, len(pts), n)]
-    grasps = GraspArray.from_components(_random_rotations(rng, n), t, widths=0.1, depths=0.02, heights=0.02)
+    grasps = GraspArray.from_components(random_rotations(rng, n), t, widths=0.1, depths=0.02, heights=0.02)
     cfg = GraphConfig(batch_size=5)
     batched = build_graphs(pts, grasps, cfg)
     assert batched.equals(build_graphs_reference(pts, grasps, cfg))
@@ -224,7 +214,7 @@ def test_ties_and_duplicates_match_reference():
     pts = np.concatenate([lattice, lattice[::-1]]).astype(np.float32)
     rng = np.random.default_rng(4)
     n = 12
-    R = np.concatenate([np.eye(3)[None], _random_rotations(rng, n - 1)])
+    R = np.concatenate([np.eye(3)[None], random_rotations(rng, n - 1)])
     grasps = GraspArray.from_components(R, rng.uniform(-0.01, 0.01, (n, 3)) * (np.arange(n) > 0)[:, None],
                                         widths=0.06, depths=0.02, heights=0.02)
     cfg = GraphConfig(max_batch_points=2000)

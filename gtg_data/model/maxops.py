@@ -88,6 +88,14 @@ def _np(t: torch.Tensor) -> np.ndarray:
     return t.detach().contiguous().numpy()
 
 
+def _route_to_argmax(ctx, grad):
+    """The backward of both reductions: each output gradient goes to the row that won its maximum."""
+    (arg,) = ctx.saved_tensors
+    out = torch.zeros(ctx.rows, grad.shape[1], dtype=grad.dtype)
+    _scatter_rows(_np(grad), arg.numpy(), out.numpy())
+    return out, None
+
+
 class GatherMax(torch.autograd.Function):
     """out[i] = max_j h[idx[i, j]] per channel; the gradient goes to the first maximum's row."""
 
@@ -102,12 +110,7 @@ class GatherMax(torch.autograd.Function):
         ctx.rows = m
         return out
 
-    @staticmethod
-    def backward(ctx, grad):
-        (arg,) = ctx.saved_tensors
-        out = torch.zeros(ctx.rows, grad.shape[1], dtype=grad.dtype)
-        _scatter_rows(_np(grad), arg.numpy(), out.numpy())
-        return out, None
+    backward = staticmethod(_route_to_argmax)
 
 
 class SegmentMax(torch.autograd.Function):
@@ -124,9 +127,4 @@ class SegmentMax(torch.autograd.Function):
         ctx.rows = vc.shape[0]
         return out
 
-    @staticmethod
-    def backward(ctx, grad):
-        (arg,) = ctx.saved_tensors
-        out = torch.zeros(ctx.rows, grad.shape[1], dtype=grad.dtype)
-        _scatter_rows(_np(grad), arg.numpy(), out.numpy())
-        return out, None
+    backward = staticmethod(_route_to_argmax)

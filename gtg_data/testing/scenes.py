@@ -47,3 +47,15 @@ def grasps(rows) -> GraspArray:
     d = np.array([r[4] for r in rows], float)
     scores = np.linspace(1.0, 0.5, len(rows))
     return GraspArray.from_components(R, t, w, d, 0.02, scores, -1)
+
+
+def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 3, 3) rotation matrices of uniformly random unit quaternions (w, x, y, z) drawn from `rng`."""
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
