@@ -57,6 +57,7 @@ def test_label_fields_follow_the_labels(tmp_path):
 
 
 def test_relabel_only_summary_writes_no_graphs():
-    r = UnitReport("s0000_kinect_f0000", 0, "kinect", 0, "relabelled", 2047, (2000, 40, 7), {"labels": 1.0})
+    r = UnitReport(key="s0000_kinect_f0000", scene=0, camera="kinect", frame=0, action="relabelled", num_graphs=2047,
+                   class_counts=(2000, 40, 7), seconds={"labels": 1.0})
     text = RunSummary(store="x", units=1, reports=[r]).format()
     assert "graphs written this run: 0; labels rewritten for 2047 stored graphs" in text

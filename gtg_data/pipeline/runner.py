@@ -1,23 +1,22 @@
-"""run_pipeline: plan the units of a recipe against the store, run them as dask tasks, record the outcome."""
+"""run_pipeline: plan the units of a recipe against the store, run them through gtg_data.fanout.run_units, record
+the outcome."""
 
 from __future__ import annotations
 
+import functools
 import logging
-import traceback
-import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from time import perf_counter
 
-from gtg_data.cluster import dask_client
 from gtg_data.errors import GtgDataError, StoreError
+from gtg_data.fanout import Outcome, describe_failure, run_units  # noqa: F401 - describe_failure: re-exported
 from gtg_data.pipeline import sink
-from gtg_data.pipeline.config import PipelineConfig
+from gtg_data.pipeline.config import PipelineConfig, RunConfig
 from gtg_data.pipeline.stages import DEFAULT_STAGES, StageFunctions, warm_up
 from gtg_data.pipeline.summary import RunSummary
-from gtg_data.pipeline.tasks import UnitJob, UnitReport, build_unit, relabel_unit
+from gtg_data.pipeline.tasks import UnitJob, UnitReport, build_unit, relabel_unit, run_task
 from gtg_data.pipeline.units import Unit
-from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
 
@@ -44,15 +43,6 @@ def plan_units(units: list[Unit], entries: dict[str, sink.Entry], candidate_hash
         else:
             plan.skip.append(u)
     return plan
-
-
-def describe_failure(exc: BaseException) -> str:
-    """One line naming what went wrong in a task; a worker crash (KilledWorker) says so plainly."""
-    name = type(exc).__name__
-    if name == "KilledWorker":
-        return f"KilledWorker: the worker process died while running this unit ({exc})"
-    text = str(exc).strip().splitlines()
-    return f"{name}: {text[0] if text else '(no message)'}"
 
 
 @contextmanager
@@ -148,7 +138,8 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
                  show_progress: bool | None = None) -> RunSummary:
     """Build (or complete, or relabel) the store `cfg.store` from the GraspNet root `cfg.root`.
 
-    One dask task per unit; a unit that fails (exception, or a worker crash -> KilledWorker) after
+    One task per unit (gtg_data.fanout.run_units: a dask LocalCluster, `run.scheduler`, or "inline" in this
+    process); a unit that fails (exception, or a worker crash -> KilledWorker) after
     `run.retries` retries is recorded in the manifest with its error and the others go on. Returns the
     summary; `summary.ok` is False when any unit failed.
     """
@@ -182,20 +173,9 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
                  len(units), len(plan.build), len(plan.relabel), len(plan.skip))
         todo = [(u, build_unit) for u in plan.build] + [(u, relabel_unit) for u in plan.relabel]
         if todo:
-            t = perf_counter()
             job = UnitJob(cfg=cfg, root=str(cfg.root), store=str(cfg.store), candidate_hash=ch, label_hash=lh,
                           run_id=run_id, gripper=gripper, stages=stages)
-            token = uuid.uuid4().hex[:8]
-            with dask_client(workers=cfg.run.workers, scheduler=cfg.run.scheduler or None,
-                             memory_limit=cfg.run.memory_limit,
-                             allowed_failures=cfg.run.allowed_failures) as client:
-                client.run(warm_up, stages)  # every worker imports the stage libraries in parallel
-                phases["cluster start"] = perf_counter() - t
-                t = perf_counter()
-                reports, failures = _execute(client, writer, todo, job, token, int(cfg.run.retries), show_progress)
-                phases["units"] = perf_counter() - t
-                t = perf_counter()
-            phases["cluster stop"] = perf_counter() - t
+            reports, failures = _execute(writer, todo, job, cfg.run, show_progress, phases)
         t = perf_counter()
         sink.finalize(writer, show_progress)
         phases["finalize"] = perf_counter() - t
@@ -206,42 +186,27 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     )
 
 
-def _execute(client, writer, todo, job: UnitJob, token: str, retries: int, show_progress):
-    from distributed import as_completed
-
-    futures = {}
-    for fn in (build_unit, relabel_unit):
-        units = [u for u, f in todo if f is fn]
-        if not units:
-            continue
-        # one task group per kind (key prefix gtg_build_unit / gtg_relabel_unit): the scheduler then queues
-        # the tasks centrally and hands a worker a new unit only when it is free
-        keys = [f"gtg_{fn.__name__}-{token}-{i}" for i in range(len(units))]
-        for u, fut in zip(units, client.map(fn, units, job=job, key=keys, retries=retries, pure=False)):
-            futures[fut] = u
+def _execute(writer, todo, job: UnitJob, run: RunConfig, show_progress, phases: dict):
+    """Run the tasks through the one runner with the pipeline's policy: a failed unit (after `run.retries`
+    retries; a worker crash is a KilledWorker) is recorded in the store's manifest and the run goes on."""
     reports: list[UnitReport] = []
     failures: dict[str, str] = {}
-    bar = progress(total=len(futures), desc="units", unit="unit", disable=None if show_progress is None
-                   else not show_progress)
-    try:
-        for fut in as_completed(list(futures)):
-            unit = futures[fut]
+
+    def done(outcome: Outcome) -> None:
+        unit = outcome.task[0]
+        if outcome.ok:
+            reports.append(outcome.result)
+        else:
+            failures[unit.key] = outcome.error
+            log.warning("unit %s failed: %s", unit.key, outcome.error)
             try:
-                reports.append(fut.result())
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except Exception as exc:  # noqa: BLE001 - any task failure is recorded, the run goes on
-                message = describe_failure(exc)
-                tb = "".join(traceback.format_exception(exc))
-                failures[unit.key] = message
-                log.warning("unit %s failed: %s", unit.key, message)
-                try:
-                    sink.record_failure(writer, unit, message, tb)
-                except (StoreError, GtgDataError, OSError) as rec_exc:
-                    log.error("could not record the failure of %s in the manifest: %s", unit.key, rec_exc)
-            bar.update(1)
-            fut.release()
-            writer.check_lock()  # lock removed or taken: stop here (the tasks left commit nothing either)
-    finally:
-        bar.close()
+                sink.record_failure(writer, unit, outcome.error, outcome.traceback)
+            except (StoreError, GtgDataError, OSError) as rec_exc:
+                log.error("could not record the failure of %s in the manifest: %s", unit.key, rec_exc)
+        writer.check_lock()  # lock removed or taken: stop here (the tasks left are cancelled and commit nothing)
+
+    run_units(functools.partial(run_task, job=job), todo, workers=run.workers, scheduler=run.scheduler or None,
+              on_error="record", progress=show_progress, desc="units", unit="unit", retries=int(run.retries),
+              allowed_failures=int(run.allowed_failures), memory_limit=run.memory_limit,
+              setup=functools.partial(warm_up, job.stages), on_done=done, phases=phases)
     return reports, failures

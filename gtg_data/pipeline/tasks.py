@@ -1,8 +1,8 @@
 """The two task functions the workers run: build one unit, or relabel one stored unit.
 
 A task is self-contained (it opens the GraspNet root and the store itself), writes only its own
-unit group, and returns a small UnitReport; exceptions propagate so dask can retry the task and the
-runner can record the failure.
+unit group, and returns a small UnitReport; exceptions propagate so the runner (gtg_data.fanout) can retry
+the task and record the failure.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from gtg_data.pipeline.stages import StageFunctions
 from gtg_data.pipeline.units import Unit, unit_seed
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class UnitJob:
     """Everything a task needs besides its unit (one object shared by all tasks of a run)."""
 
@@ -33,7 +33,7 @@ class UnitJob:
     stages: StageFunctions = field(default_factory=StageFunctions)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class UnitReport:
     """What a finished task reports back (small: counts and timings, never arrays)."""
 
@@ -79,7 +79,8 @@ def build_unit(unit: Unit, job: UnitJob) -> UnitReport:
     sink.write_unit(job.store, job.run_id, unit, cands, labels, graphs, job.candidate_hash, job.label_hash,
                     timings=times)
     times["write"] = perf_counter() - t
-    return UnitReport(unit.key, unit.scene, unit.camera, unit.frame, "built", n, _class_counts(labels.cls), times)
+    return UnitReport(key=unit.key, scene=unit.scene, camera=unit.camera, frame=unit.frame, action="built",
+                      num_graphs=n, class_counts=_class_counts(labels.cls), seconds=times)
 
 
 def relabel_unit(unit: Unit, job: UnitJob) -> UnitReport:
@@ -96,5 +97,11 @@ def relabel_unit(unit: Unit, job: UnitJob) -> UnitReport:
     t = perf_counter()
     sink.write_labels(job.store, job.run_id, unit, labels, job.candidate_hash, job.label_hash)
     times["write"] = perf_counter() - t
-    return UnitReport(unit.key, unit.scene, unit.camera, unit.frame, "relabelled", len(grasps),
-                      _class_counts(labels.cls), times)
+    return UnitReport(key=unit.key, scene=unit.scene, camera=unit.camera, frame=unit.frame, action="relabelled",
+                      num_graphs=len(grasps), class_counts=_class_counts(labels.cls), seconds=times)
+
+
+def run_task(task: tuple, *, job: UnitJob) -> UnitReport:
+    """One task of a run: `task` is (unit, build_unit | relabel_unit) (what gtg_data.fanout.run_units maps)."""
+    unit, fn = task
+    return fn(unit, job)

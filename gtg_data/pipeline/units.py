@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-
 import numpy as np
 
 from gtg_data.store.layout import UnitSpec
+from gtg_data.unit_plan import enumerate_units  # the one planner's combination (canonical order)
 
 Unit = UnitSpec  # a task of the pipeline is one unit of the store: one unit key type (scene, camera, frame, .key)
 
@@ -20,6 +19,4 @@ def unit_seed(recipe_seed: int, unit: Unit) -> int:
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
-def enumerate_units(scenes: Iterable[int], cameras: Iterable[str], frames: Iterable[int]) -> list[Unit]:
-    """Every (scene, camera, frame) combination in canonical order (sorted by scene, camera, frame)."""
-    return sorted(Unit(int(s), str(c), int(f)) for s in scenes for c in cameras for f in frames)
+__all__ = ["Unit", "unit_seed", "enumerate_units"]
