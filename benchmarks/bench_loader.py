@@ -66,7 +66,7 @@ def bench_checksums(path: Path, cfg, repeats: int) -> tuple[list[float], list[fl
 def bench_crc(path: Path) -> float:
     """Seconds to read and crc32c every file the manifest lists (the loader's extra work, isolated)."""
     from gtg_data.store import open_store
-    from gtg_data.store.integrity import crc32c_hex
+    from gtg_data.store.format.integrity import crc32c_hex
 
     store = open_store(str(path))
     t0 = time.perf_counter()
@@ -78,7 +78,7 @@ def bench_crc(path: Path) -> float:
 
 def bench_verify(path: Path, workers: int, deep: bool = False) -> tuple[float, float]:
     """`gtg-data verify [--deep]` of the whole store: MB/s of store bytes checked, seconds."""
-    from gtg_data.store.verify import verify_store
+    from gtg_data.store.tools.verify import verify_store
 
     report = verify_store(str(path), workers=workers, show_progress=False, deep=deep)
     assert report.ok, [p.line() for v in report.damaged for p in v.problems][:3]

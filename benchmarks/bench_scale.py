@@ -40,8 +40,8 @@ from fsspec.implementations.memory import MemoryFileSystem
 from gtg_data.graphs import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.store import Store, StoreLayout, StoreWriter
-from gtg_data.store.layout import UnitSpec
-from gtg_data.store.manifest import read_manifest
+from gtg_data.store.format.layout import UnitSpec
+from gtg_data.store.format.manifest import read_manifest
 
 # ------------------------------------------------------------------ request counting memory file system
 REQUESTS: Counter = Counter()
@@ -167,7 +167,7 @@ def baseline_finalize(store: Store) -> int:
 
 
 def baseline_open(url: str) -> int:
-    from gtg_data.store.fs import StoreFS
+    from gtg_data.store.format.fs import StoreFS
 
     return len(read_manifest(StoreFS(url)))
 
@@ -210,9 +210,9 @@ def bench_catalog(sizes: list[int], graphs_per_unit: int, seed: int, out_dir: st
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from gtg_data.store.fs import StoreFS
-    from gtg_data.store.index import StatsSum, stats_from_catalog
-    from gtg_data.store.manifest import (
+    from gtg_data.store.engine.index import StatsSum, stats_from_catalog
+    from gtg_data.store.format.fs import StoreFS
+    from gtg_data.store.format.manifest import (
         CatalogWriter,
         entries_table,
         iter_catalog,

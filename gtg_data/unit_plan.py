@@ -16,7 +16,7 @@ import logging
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from gtg_data.store.layout import UnitSpec
+from gtg_data.store.format.layout import UnitSpec
 
 log = logging.getLogger(__name__)
 

@@ -17,17 +17,17 @@ import pyarrow.parquet as pq
 import zarr
 
 from gtg_data.cameras import CAMERAS
-from gtg_data.store.arrays import content_hash, write_arrays
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import (
+from gtg_data.store.format.arrays import content_hash, write_arrays
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import (
     CANDIDATE_COLUMNS,
     LABEL_COLUMNS,
     PROVENANCE_COLUMNS,
     StoreLayout,
     UnitSpec,
 )
-from gtg_data.store.meta import StoreMeta
-from gtg_data.store.partials import SCORE_BIN_EDGES
+from gtg_data.store.format.meta import StoreMeta
+from gtg_data.store.format.partials import SCORE_BIN_EDGES
 
 V1 = "1.0"
 

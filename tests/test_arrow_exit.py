@@ -2,7 +2,7 @@
 file object or an fsspec file system. Such a read (pq.read_table on io.BytesIO, a dataset on a wrapped fsspec
 file system) leaves futures on Arrow's I/O threads that drop Python-backed buffers after the call returned;
 when that races interpreter exit the process aborts with "terminate called without an active exception"
-(exit 134) after its clean output (gtg_data/store/parquet_bytes.py)."""
+(exit 134) after its clean output (gtg_data/store/format/parquet_bytes.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from gtg_data.cli.main import main
-from gtg_data.store.parquet_bytes import read_parquet_bytes
+from gtg_data.store.format.parquet_bytes import read_parquet_bytes
 from gtg_data.testing.graphs import write_random_store
 
 

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from gtg_data.fanout import resolve_scheduler, run_units
-from gtg_data.store.layout import UnitSpec
+from gtg_data.store.format.layout import UnitSpec
 from gtg_data.testing.fanout import sample_task
 from gtg_data.testing.roots import build_root
 from gtg_data.unit_plan import enumerate_units, plan_units

@@ -10,7 +10,7 @@ import pytest
 
 from gtg_data.errors import StoreError
 from gtg_data.store import open_store
-from gtg_data.store.reader import _ShardSliceReader
+from gtg_data.store.engine.shards import ShardSliceReader
 from gtg_data.testing.graphs import fill_store
 
 
@@ -33,7 +33,7 @@ def test_direct_reads_equal_zarr(store):
     n_direct = 0
     for path in _paths(store):
         ref = store._array(path)[...]
-        n_direct += store._direct.setdefault(path, _ShardSliceReader.for_path(store.fs.root, path)) is not None
+        n_direct += store._direct.setdefault(path, ShardSliceReader.for_path(store.fs.root, path)) is not None
         n = len(ref)
         bounds = [(None, None), (0, n), (-3, None), (5, 2), (0, n + 50), (-n - 9, 7)]
         bounds += [tuple(sorted(rng.integers(0, n + 1, 2).tolist())) for _ in range(6)]
@@ -60,8 +60,8 @@ def test_unknown_layout_falls_back_to_zarr(store, tmp_path):
     path = f"units/{u.key}/graphs/node_xyz"
     meta = json.loads((Path(store.fs.root) / path / "zarr.json").read_text())
     meta["codecs"][0]["configuration"]["index_location"] = "start"
-    assert _ShardSliceReader.from_metadata(meta, store.fs.root, path) is None
-    assert _ShardSliceReader.for_path(store.fs.root, "units/no_such_array") is None
+    assert ShardSliceReader.from_metadata(meta, store.fs.root, path) is None
+    assert ShardSliceReader.for_path(store.fs.root, "units/no_such_array") is None
 
 
 def test_damaged_shard_index_is_an_error(store):

@@ -18,8 +18,8 @@ import pytest
 from gtg_data.errors import SchemaError, StoreError
 from gtg_data.graphs import CSRGraphs
 from gtg_data.store import Store, StoreMeta, StoreWriter, break_lock, open_store, read_lock
-from gtg_data.store.layout import FORMAT_VERSION
-from gtg_data.store.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS, OPTIONAL_META_FIELDS
+from gtg_data.store.format.layout import FORMAT_VERSION
+from gtg_data.store.format.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS, OPTIONAL_META_FIELDS
 from gtg_data.testing.graphs import STORE_UNITS, fill_store, random_unit, small_layout
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"

@@ -15,11 +15,11 @@ from gtg_data.cameras import CAMERAS
 from gtg_data.cli.main import main
 from gtg_data.errors import StoreError
 from gtg_data.store import Store, StoreWriter, open_store
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.index import SCORE_BIN_EDGES
-from gtg_data.store.journal import list_changes
-from gtg_data.store.layout import FORMAT_VERSION, index_part_path
-from gtg_data.store.manifest import read_catalog
+from gtg_data.store.engine.index import SCORE_BIN_EDGES
+from gtg_data.store.format.changes import list_changes
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import FORMAT_VERSION, index_part_path
+from gtg_data.store.format.manifest import read_catalog
 from gtg_data.testing.graphs import STORE_UNITS as UNITS
 from gtg_data.testing.graphs import fill_store, small_layout
 from gtg_data.testing.graphs import random_unit as make_unit
@@ -177,7 +177,7 @@ def test_finalize_repairs_a_missing_part_and_keeps_units_in_flight(tmp_path):
 
 def test_finalize_folds_the_journal_in_batches(tmp_path, monkeypatch):
     """A finalize holds one batch of commit records at a time; the result does not depend on the batch."""
-    import gtg_data.store.finalize as fin
+    import gtg_data.store.engine.finalize as fin
 
     results, real = {}, fin.entries_table
     for batch in (1000, 2):
@@ -234,7 +234,7 @@ def test_migrate_a_format_1_store(url, capsys):
     w.finalize(show_progress=False)
     assert w.last_finalize["touched_units"] == 1 and open_store(url).num_graphs == 169 + 5
     # migrated records carry no file checksums: verify checks them by content hash, the new unit by its files
-    from gtg_data.store.verify import verify_store
+    from gtg_data.store.tools.verify import verify_store
 
     report = verify_store(url, show_progress=False)
     assert not report.store_problems and len(report.verdicts) == 6
@@ -245,7 +245,7 @@ def test_migrate_a_format_1_store(url, capsys):
 
 
 def test_interrupted_migration_resumes(tmp_path, monkeypatch):
-    from gtg_data.store import migrate as mig
+    from gtg_data.store.tools import migrate as mig
 
     url = str(tmp_path / "s")
     rng = np.random.default_rng(1)
@@ -278,7 +278,7 @@ def _catalog_chunk(keys: list[str]):
     """Manifest rows of unit keys (only the columns the merge orders by)."""
     import pyarrow as pa
 
-    from gtg_data.store.layout import UnitSpec
+    from gtg_data.store.format.layout import UnitSpec
 
     specs = [UnitSpec.parse(k) for k in keys]
     return pa.table({"key": keys, "scene": pa.array([s.scene for s in specs], pa.int16()),
@@ -288,8 +288,8 @@ def _catalog_chunk(keys: list[str]):
 def test_merge_sorted_interleaves_sorted_streams():
     """Two streams of chunks in canonical order, disjoint keys, any chunk sizes: one stream in canonical order,
     holding at most one chunk of each."""
-    from gtg_data.store.layout import UnitSpec
-    from gtg_data.store.manifest import merge_sorted
+    from gtg_data.store.format.layout import UnitSpec
+    from gtg_data.store.format.manifest import merge_sorted
 
     rng = np.random.default_rng(7)
     for trial in range(30):
@@ -323,8 +323,8 @@ def _store_of_many_partitions(url, seed=0):
 def test_finalize_streams_the_manifest_in_row_groups(tmp_path, monkeypatch):
     """With tiny chunks, finalize merges manifest.parquet chunk by chunk (many row groups, no chunk beyond one
     per stream) and gives the same catalogue, stats and segments as in one piece; incremental == full."""
-    import gtg_data.store.finalize as fin
-    import gtg_data.store.manifest as man
+    import gtg_data.store.engine.finalize as fin
+    import gtg_data.store.format.manifest as man
 
     results = {}
     for batch in (1000, 2):
@@ -367,7 +367,7 @@ def test_finalize_streams_the_manifest_in_row_groups(tmp_path, monkeypatch):
 def test_a_failed_finalize_leaves_the_manifest_and_the_journal(url, monkeypatch):
     """An error while the new manifest.parquet is being written keeps the old one whole (no partial file,
     no temporary left) and the journal markers, so the next finalize does the work."""
-    import gtg_data.store.manifest as man
+    import gtg_data.store.format.manifest as man
 
     w, _ = fill_store(url)
     w.finalize(show_progress=False)

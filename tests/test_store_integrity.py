@@ -17,8 +17,8 @@ from gtg_data.errors import StoreError
 from gtg_data.graphs import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.store import StoreLayout, StoreWriter, open_store
-from gtg_data.store.layout import index_part_path
-from gtg_data.store.verify import csr_problems, mark_damaged, verify_store
+from gtg_data.store.format.layout import index_part_path
+from gtg_data.store.tools.verify import csr_problems, mark_damaged, verify_store
 
 LAYOUT = StoreLayout(node_chunk=256, node_shard=1024, graph_chunk=16, graph_shard=64)
 UNITS = [(0, "kinect", 0), (0, "realsense", 0), (1, "kinect", 0)]
@@ -63,8 +63,8 @@ def store_url(pristine_store, tmp_path):
 
 def touch(url, key):
     """Journal marker for a hand-edited commit record, so readers overlay it on manifest.parquet."""
-    from gtg_data.store.fs import StoreFS
-    from gtg_data.store.journal import mark_changed
+    from gtg_data.store.format.changes import mark_changed
+    from gtg_data.store.format.fs import StoreFS
 
     mark_changed(StoreFS(url), key)
 
@@ -235,8 +235,8 @@ def test_loader_verifies_on_first_read_with_opt_out(store_url):
 
 
 def test_deep_recomputes_content_hashes_of_checksummed_units(store_url):
-    from gtg_data.store.fs import StoreFS
-    from gtg_data.store.integrity import unit_checksums
+    from gtg_data.store.format.fs import StoreFS
+    from gtg_data.store.format.integrity import unit_checksums
 
     key = "s0001_kinect_f0000"
     arr = zarr.open_array(store=zarr.storage.LocalStore(store_url), path=f"units/{key}/candidates/grasp", mode="r+")

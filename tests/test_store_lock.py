@@ -15,8 +15,8 @@ import pytest
 from gtg_data.cli.main import main
 from gtg_data.errors import StoreError
 from gtg_data.store import StoreWriter, break_lock, open_store, read_lock
-from gtg_data.store.lock import LockInfo, holder_alive
-from gtg_data.store.manifest import list_record_keys
+from gtg_data.store.format.lock import LockInfo, holder_alive
+from gtg_data.store.format.manifest import list_record_keys
 from gtg_data.testing.graphs import random_unit
 
 
@@ -105,7 +105,7 @@ def test_a_run_whose_lock_is_broken_stops_with_an_error(tmp_path):
         deadline = time.time() + 120
         while time.time() < deadline:
             if (store / "manifest").is_dir() and any((store / "manifest").glob("*.json")):
-                from gtg_data.store.fs import StoreFS
+                from gtg_data.store.format.fs import StoreFS
 
                 broken["at"] = len(list((store / "manifest").glob("*.json")))
                 break_lock(StoreFS(str(store)), force=True)

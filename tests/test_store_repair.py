@@ -116,7 +116,7 @@ def test_edited_metadata_is_blamed_not_the_units(store, capsys):
     with pytest.raises(StoreError, match="gtg_meta.json.*edited or damaged"):
         open_store(store)
     # the same edits with a recomputed checksum are still caught by the cross-checks
-    from gtg_data.store.meta import meta_checksum
+    from gtg_data.store.format.meta import meta_checksum
 
     m["checksum"] = meta_checksum(m)
     m["graph"]["max_nodes"] = 10

@@ -11,8 +11,8 @@ from gtg_data.errors import StoreError
 from gtg_data.pipeline.summary import RunSummary
 from gtg_data.pipeline.tasks import UnitReport
 from gtg_data.store import StoreWriter
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.lock import StoreLock
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.lock import StoreLock
 
 
 def test_refused_writer_writes_nothing(tmp_path):

@@ -41,7 +41,7 @@ def run(args) -> int:
     from gtg_data.pipeline.demo import demo_config
     from gtg_data.plots.histogram import plot_score_histogram
     from gtg_data.store import open_store
-    from gtg_data.store.summary import current_stats, format_summary
+    from gtg_data.store.tools.summary import current_stats, format_summary
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -34,7 +34,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from gtg_data.store import Store, break_lock
-    from gtg_data.store.summary import current_stats, format_summary
+    from gtg_data.store.tools.summary import current_stats, format_summary
 
     store = Store(args.store)
     if args.break_lock:

@@ -21,7 +21,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from gtg_data.store.migrate import migrate_store
+    from gtg_data.store.tools.migrate import migrate_store
 
     r = migrate_store(args.store, threads=args.threads)
     if r["units"] is None:

@@ -24,7 +24,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from gtg_data.store.restore import repair_store
+    from gtg_data.store.tools.repair import repair_store
 
     report = repair_store(args.store, deep=args.deep, workers=args.workers)
     for line in report.lines():

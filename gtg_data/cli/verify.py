@@ -31,7 +31,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from gtg_data.store.verify import mark_damaged, verify_store
+    from gtg_data.store.tools.verify import mark_damaged, verify_store
 
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
     report = verify_store(args.store, units=units, workers=args.workers, scheduler=args.scheduler, deep=args.deep)

@@ -12,7 +12,7 @@ from gtg_data.cameras import CAMERAS
 from gtg_data.errors import StoreError
 from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.label_classes import class_of_score
-from gtg_data.store.reader import UnitInfo
+from gtg_data.store.engine.reader import UnitInfo
 
 MemoryUnit = UnitInfo  # the store's unit type: one unit key type for stores on disk and in memory
 
@@ -45,7 +45,7 @@ class InMemoryStore:
         self._cols = cols
         self.chunk_graphs = int(chunk_graphs)
         if meta is None:  # no recipe recorded: the graph shape of the given CSR, default metadata otherwise
-            from gtg_data.store.meta import StoreMeta
+            from gtg_data.store.format.meta import StoreMeta
 
             meta = StoreMeta(graph={"k": int(self._csr.k), "max_nodes": 140})
         self.meta = meta

@@ -27,8 +27,8 @@ from gtg_data.graphs import GraphConfig
 from gtg_data.ids import parse_ids
 from gtg_data.labels import Gripper, LabelConfig, load_gripper
 from gtg_data.pipeline.units import Unit, enumerate_units
-from gtg_data.store.layout import StoreLayout
-from gtg_data.store.lock import STALE_AFTER_S
+from gtg_data.store.format.layout import StoreLayout
+from gtg_data.store.format.lock import STALE_AFTER_S
 
 CLOUD_MASKS = ("workspace", "objects", "none")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gtg_data.store.layout import UnitSpec
+from gtg_data.store.format.layout import UnitSpec
 from gtg_data.unit_plan import enumerate_units  # the one planner's combination (canonical order)
 
 Unit = UnitSpec  # a task of the pipeline is one unit of the store: one unit key type (scene, camera, frame, .key)

@@ -28,7 +28,7 @@ def plan_units(store: str | None, root: str | None, units=None, scenes=None, cam
     """(root, [(scene, camera, frame)]): a store's committed units (optionally filtered by `units` keys), or
     every scene x camera x frame of a root. The root of a store defaults to its recorded source root."""
     from gtg_data.graspnet import GraspNetRoot
-    from gtg_data.store.layout import UnitSpec
+    from gtg_data.store.format.layout import UnitSpec
 
     if store:
         from gtg_data.store import open_store

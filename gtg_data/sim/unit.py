@@ -42,7 +42,7 @@ class SimTask:
 
     @property
     def unit_key(self) -> str:
-        from gtg_data.store.layout import unit_key
+        from gtg_data.store.format.layout import unit_key
 
         return unit_key(self.scene, self.camera, self.frame)
 

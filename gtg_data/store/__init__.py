@@ -1,7 +1,25 @@
 """The gtg-data dataset store (schemas/store.md): zarr v3, one sharded CSR group per unit, manifest commits,
-Parquet index, stats and versioned metadata."""
+Parquet index, stats and versioned metadata.
 
-from gtg_data.store.layout import (
+Three layers, each importing only the layers listed before it:
+
+- `store.format`: the on-disk format, one module per kind of file: `fs` (file access at any fsspec URL),
+  `layout` (unit keys and every path), `meta` (gtg_meta.json), `manifest` (the per-unit commit records
+  manifest/<key>.json and manifest.parquet), `changes` (the changes/ journal), `partials` (a unit's index
+  part and partial stats), `columns` (the loader's columns/ segments), `integrity` (per-file checksums),
+  `lock` (lock.json), `arrays` (the unit arrays' zarr codecs and writes), `parquet_bytes`.
+- `store.engine`: what runs a write or a read: `writer` (a unit's commit), `finalize` (journal -> the
+  store-wide files), `reader` (`Store`) with `shards` (its direct shard decoder), `index` (stats, the
+  Parquet dataset), `rebuild` (a unit's index part and stats recomputed from its arrays).
+- `store.tools`: the whole-store verbs: `verify`, `repair`, `migrate`, `summary` (`gtg-data info`).
+
+Plotting lives in gtg_data.plots: the store imports no matplotlib. Users import the names below from
+`gtg_data.store`.
+"""
+
+from gtg_data.store.engine.reader import Store, UnitInfo, open_store
+from gtg_data.store.engine.writer import StoreWriter
+from gtg_data.store.format.layout import (
     CAMERAS,
     FORMAT_VERSION,
     LABEL_COLUMNS,
@@ -11,10 +29,8 @@ from gtg_data.store.layout import (
     UnitSpec,
     unit_key,
 )
-from gtg_data.store.lock import break_lock, read_lock
-from gtg_data.store.meta import StoreMeta
-from gtg_data.store.reader import Store, UnitInfo, open_store
-from gtg_data.store.writer import StoreWriter
+from gtg_data.store.format.lock import break_lock, read_lock
+from gtg_data.store.format.meta import StoreMeta
 
 __all__ = [
     "StoreWriter", "Store", "open_store", "StoreMeta", "UnitInfo", "UnitSpec", "unit_key", "StoreLayout",

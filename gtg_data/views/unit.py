@@ -69,7 +69,7 @@ class UnitData:
 
 def load_unit(store, unit) -> UnitData:
     """Read one committed unit: grasps plus label, graph and provenance columns, and part names."""
-    from gtg_data.store.layout import PROVENANCE_COLUMNS
+    from gtg_data.store.format.layout import PROVENANCE_COLUMNS
 
     spec = parse_unit(unit) if isinstance(unit, str) else unit
     u = store.unit(spec.key if hasattr(spec, "key") else spec)

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import uuid
 
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import CHANGES_DIR
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import CHANGES_DIR
 
 
 def mark_changed(fs: StoreFS, key: str) -> None:

@@ -10,7 +10,7 @@ import zarr.api.asynchronous as zasync
 from zarr.codecs import BloscCodec
 from zarr.core.sync import sync
 
-from gtg_data.store.layout import StoreLayout
+from gtg_data.store.format.layout import StoreLayout
 
 
 async def _write_one(zstore, name, data, chunk_rows, shard_rows, layout):

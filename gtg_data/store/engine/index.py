@@ -13,8 +13,8 @@ import pyarrow.compute as pc
 from gtg_data.cameras import CAMERAS
 from gtg_data.errors import SchemaError
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.layout import INDEX_DIR, SOURCES
-from gtg_data.store.partials import SCORE_BIN_EDGES
+from gtg_data.store.format.layout import INDEX_DIR, SOURCES
+from gtg_data.store.format.partials import SCORE_BIN_EDGES
 
 INDEX_COLUMNS = ("gid", "unit", "row", "scene", "frame", "camera", "object_id", "cls", "score", "mu_min",
                  "source", "node_start", "num_nodes", "n_inside")
@@ -123,7 +123,7 @@ def index_dataset(fs, paths=None):
 
 def global_index(store) -> pa.Table:
     """One row per committed candidate in global order (columns INDEX_COLUMNS), from the units' index parts."""
-    from gtg_data.store.layout import index_part_path
+    from gtg_data.store.format.layout import index_part_path
 
     units = [u for u in store.units if u.num_graphs]
     if not units:
@@ -152,7 +152,7 @@ def _checked_parts(store, units) -> pa.Table:
     """The units' index parts with their partition columns, each checked against its record's checksum."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from gtg_data.store.partials import read_index_part
+    from gtg_data.store.format.partials import read_index_part
 
     def one(u):
         record = store.record(u.key) or {}

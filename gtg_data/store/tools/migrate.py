@@ -18,12 +18,18 @@ import zarr
 
 from gtg_data.errors import StoreError
 from gtg_data.progress import progress
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.journal import mark_changed
-from gtg_data.store.layout import FORMAT_NAME, FORMAT_VERSION, META_FILE, V1_INDEX_FILE, index_part_path
-from gtg_data.store.lock import StoreLock
-from gtg_data.store.manifest import manifest_path, read_manifest
-from gtg_data.store.meta import StoreMeta, now_iso, parse_version
+from gtg_data.store.format.changes import mark_changed
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    META_FILE,
+    V1_INDEX_FILE,
+    index_part_path,
+)
+from gtg_data.store.format.lock import StoreLock
+from gtg_data.store.format.manifest import manifest_path, read_manifest
+from gtg_data.store.format.meta import StoreMeta, now_iso, parse_version
 
 log = logging.getLogger(__name__)
 MIGRATES_FROM = (1,)  # MAJOR versions this code converts
@@ -31,8 +37,8 @@ MIGRATES_FROM = (1,)  # MAJOR versions this code converts
 
 def _migrate_unit(fs: StoreFS, entry: dict, max_nodes: int) -> bool:
     """Write one unit's index part and 2.0 record; False when it was migrated already."""
-    from gtg_data.store.partials import write_index_part
-    from gtg_data.store.repair import unit_part_and_stats
+    from gtg_data.store.engine.rebuild import unit_part_and_stats
+    from gtg_data.store.format.partials import write_index_part
 
     key = entry["key"]
     done = entry["format_version"].split(".")[0] == FORMAT_VERSION.split(".")[0]
@@ -76,7 +82,7 @@ def migrate_store(url, threads: int = 4, show_progress: bool = True) -> dict:
         fs.write_bytes(META_FILE, meta.to_json().encode())
         root = zarr.open_group(store=fs.zarr_store, mode="a")
         root.attrs.update({"gtg_format": FORMAT_NAME, "format_version": FORMAT_VERSION})
-        from gtg_data.store.writer import StoreWriter
+        from gtg_data.store.engine.writer import StoreWriter
 
         StoreWriter(url).finalize(show_progress=show_progress)
     finally:

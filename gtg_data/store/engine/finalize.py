@@ -19,10 +19,16 @@ import numpy as np
 import pyarrow as pa
 
 from gtg_data.progress import progress
-from gtg_data.store.integrity import file_checksum
-from gtg_data.store.journal import clear_changes, list_changes
-from gtg_data.store.layout import COMPACT_MANIFEST, FORMAT_VERSION, STATS_FILE, UnitSpec, index_part_path
-from gtg_data.store.manifest import (
+from gtg_data.store.format.changes import clear_changes, list_changes
+from gtg_data.store.format.integrity import file_checksum
+from gtg_data.store.format.layout import (
+    COMPACT_MANIFEST,
+    FORMAT_VERSION,
+    STATS_FILE,
+    UnitSpec,
+    index_part_path,
+)
+from gtg_data.store.format.manifest import (
     CatalogWriter,
     entries_table,
     iter_catalog,
@@ -32,7 +38,7 @@ from gtg_data.store.manifest import (
     partition_codes,
     read_entry,
 )
-from gtg_data.store.meta import now_iso
+from gtg_data.store.format.meta import now_iso
 
 log = logging.getLogger(__name__)
 READ_THREADS = 16  # concurrent record reads / part checks of a finalize
@@ -42,7 +48,7 @@ FOLD_BATCH = 1000  # commit records held in memory at once while folding the jou
 def _part_ok(fs, entry: dict, check: bool) -> bool:
     """The unit's index part exists (and, with check, matches the record's `index_part` checksum)."""
     from gtg_data.errors import StoreError
-    from gtg_data.store.partials import read_index_part
+    from gtg_data.store.format.partials import read_index_part
 
     if not check or not entry.get("index_part"):
         return fs.exists(index_part_path(entry["key"]))
@@ -56,8 +62,8 @@ def _part_ok(fs, entry: dict, check: bool) -> bool:
 def _complete(fs, entry: dict, max_nodes: int, check: bool = False) -> dict:
     """A committed record with its index part present (with check: intact) and partial stats filled (repaired
     from the arrays); the record's `index_part` checksum follows a rebuilt part."""
-    from gtg_data.store.partials import table_bytes, write_index_part
-    from gtg_data.store.repair import unit_part_and_stats
+    from gtg_data.store.engine.rebuild import unit_part_and_stats
+    from gtg_data.store.format.partials import table_bytes, write_index_part
 
     if entry["partial_stats"] is not None and _part_ok(fs, entry, check):
         return entry
@@ -147,9 +153,9 @@ class _Segments:
             self._update(sc, cam, [])
 
     def _update(self, scene, camera, units) -> None:
-        from gtg_data.store.layout import segment_path
-        from gtg_data.store.partials import read_index_part
-        from gtg_data.store.segments import update_segment
+        from gtg_data.store.format.columns import update_segment
+        from gtg_data.store.format.layout import segment_path
+        from gtg_data.store.format.partials import read_index_part
 
         def read_unit(key):  # the part is checked against its record: a damaged part never reaches a segment
             t = read_index_part(self.fs, key, ["cls", "score"], expected=self.parts.get(key))
@@ -176,8 +182,8 @@ def finalize_store(writer, show_progress: bool = True, full: bool = False) -> di
     touched partitions' segments are rebuilt from the same stream. Memory: one fold batch of records, one
     row group of the old table and one partition's unit list, whatever the size of the store.
     """
-    from gtg_data.store.index import StatsSum
-    from gtg_data.store.segments import list_segment_partitions
+    from gtg_data.store.engine.index import StatsSum
+    from gtg_data.store.format.columns import list_segment_partitions
 
     fs, max_nodes = writer.fs, writer.meta.graph["max_nodes"]
     changes = list_changes(fs)

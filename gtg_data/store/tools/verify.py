@@ -21,9 +21,15 @@ import pyarrow.compute as pc
 
 from gtg_data.errors import GtgDataError, StoreError
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.arrays import content_hash
-from gtg_data.store.integrity import array_name, check_file, describe
-from gtg_data.store.layout import CANDIDATE_COLUMNS, LABEL_COLUMNS, STATS_FILE, UNITS_GROUP, index_part_path
+from gtg_data.store.format.arrays import content_hash
+from gtg_data.store.format.integrity import array_name, check_file, describe
+from gtg_data.store.format.layout import (
+    CANDIDATE_COLUMNS,
+    LABEL_COLUMNS,
+    STATS_FILE,
+    UNITS_GROUP,
+    index_part_path,
+)
 
 DAMAGED_PREFIX = "damaged (gtg-data verify): "  # error text of a unit marked damaged
 
@@ -83,7 +89,7 @@ class VerifyReport:
 @functools.lru_cache(maxsize=4)
 def _store(url: str):
     """One reader per process and store (tasks in threads share it; dask workers open their own)."""
-    from gtg_data.store.reader import Store
+    from gtg_data.store.engine.reader import Store
 
     return Store(url, verify=False)  # files are checked here, explicitly, once
 
@@ -94,7 +100,7 @@ def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) ->
     The decoded content hashes (sha256 over every decoded byte, the slowest check) are recomputed for 1.0
     units, whose files carry no checksums, and with `deep` for all units. k: the neighbours per node the
     arrays must have (default gtg_meta.json's; verify_store passes the units' own when the metadata is wrong)."""
-    from gtg_data.store.manifest import manifest_path
+    from gtg_data.store.format.manifest import manifest_path
 
     store = _store(url)
     try:
@@ -120,7 +126,7 @@ def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) ->
 
 def _part_problems(store, entry: dict) -> list[Problem]:
     """The unit's index part against its record's `index_part` [size, crc32c] (format 2.2 records)."""
-    from gtg_data.store.integrity import bytes_problem
+    from gtg_data.store.format.integrity import bytes_problem
 
     expected = entry.get("index_part")
     if not expected or not entry["num_graphs"]:
@@ -224,7 +230,7 @@ def store_problems(store, keys=None) -> list[Problem]:
 
     import pyarrow.parquet as pq
 
-    from gtg_data.store.manifest import current_catalog
+    from gtg_data.store.format.manifest import current_catalog
 
     out = []
     table, _, _ = current_catalog(store.fs, ["collision", "low_quality", "feasible"])
@@ -280,8 +286,8 @@ def _units_k(store, sample: int = 8) -> int | None:
 def meta_problems(store) -> tuple[list[Problem], int]:
     """gtg_meta.json against its own checksum, the arrays (graph.k), the commit records (graph.max_nodes) and
     the catalogue (counts, class counts, as of the last finalize). Returns (problems, the k the units have)."""
-    from gtg_data.store.layout import META_FILE
-    from gtg_data.store.meta import checksum_problem
+    from gtg_data.store.format.layout import META_FILE
+    from gtg_data.store.format.meta import checksum_problem
 
     out = []
     meta = store.meta
@@ -309,7 +315,7 @@ def meta_problems(store) -> tuple[list[Problem], int]:
     elif biggest > max_nodes:
         out.append(Problem(None, f"{META_FILE}: graph.max_nodes is {max_nodes}, a unit holds a graph of {biggest} "
                                  "nodes", file=META_FILE))
-    from gtg_data.store.journal import list_changes
+    from gtg_data.store.format.changes import list_changes
 
     if meta.finalized is not None and not list_changes(store.fs):  # counts are as of the last finalize
         status = table.column("status").to_numpy(zero_copy_only=False)
@@ -327,7 +333,7 @@ def meta_problems(store) -> tuple[list[Problem], int]:
 
 
 def _catalog(store):
-    from gtg_data.store.manifest import current_catalog
+    from gtg_data.store.format.manifest import current_catalog
 
     table, _, _ = current_catalog(store.fs, ["num_nodes", "collision", "low_quality", "feasible", "nodes_histogram",
                                              "nodes_max"])
@@ -337,9 +343,9 @@ def _catalog(store):
 def derived_file_problems(store) -> list[Problem]:
     """manifest.parquet, stats.json and every column segment against gtg_meta.json `files` (format 2.2; files
     written before carry no record and are only parsed), and every segment parses."""
-    from gtg_data.store.integrity import bytes_problem
-    from gtg_data.store.layout import COMPACT_MANIFEST, segment_path
-    from gtg_data.store.segments import list_segment_partitions
+    from gtg_data.store.format.columns import list_segment_partitions
+    from gtg_data.store.format.integrity import bytes_problem
+    from gtg_data.store.format.layout import COMPACT_MANIFEST, segment_path
 
     out = []
     files = dict(store.meta.files)
@@ -357,7 +363,7 @@ def derived_file_problems(store) -> list[Problem]:
         if problem:
             out.append(Problem(None, f"{rel}: {problem.replace('recorded', 'gtg_meta.json records')}", file=rel))
         elif rel.startswith("columns/"):
-            from gtg_data.store.partials import parquet_table
+            from gtg_data.store.format.partials import parquet_table
 
             try:
                 parquet_table(data, rel)
@@ -374,7 +380,7 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
 
     from gtg_data.errors import SchemaError
     from gtg_data.progress import progress
-    from gtg_data.store.layout import UnitSpec
+    from gtg_data.store.format.layout import UnitSpec
 
     url = str(url)
     _store.cache_clear()
@@ -432,7 +438,7 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
 def mark_damaged(url: str, report: VerifyReport) -> list[str]:
     """Record every damaged unit of `report` as a failed manifest entry (the lock is held meanwhile), so the
     next `gtg-data run` rebuilds exactly those; readers stop seeing them at once. Returns their keys."""
-    from gtg_data.store.writer import StoreWriter
+    from gtg_data.store.engine.writer import StoreWriter
 
     damaged = report.damaged
     if not damaged:

@@ -12,8 +12,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import SOURCES, UnitSpec, index_part_path
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import SOURCES, UnitSpec, index_part_path
 
 # score histogram: bins of 0.05 centred on -1.0, -0.95, ..., 1.0, so the -1 and -0.5 spikes get their own bin
 SCORE_BIN_EDGES = np.round(np.linspace(-1.025, 1.025, 42), 3)
@@ -63,7 +63,7 @@ def table_bytes(table: pa.Table) -> bytes:
 def write_index_part(fs: StoreFS, unit, table: pa.Table | bytes) -> list:
     """Write a unit's index part (one PUT; a temporary file + rename on local disks); returns its [size, crc32c]
     (the commit record's `index_part`)."""
-    from gtg_data.store.integrity import file_checksum
+    from gtg_data.store.format.integrity import file_checksum
 
     data = table if isinstance(table, bytes) else table_bytes(table)
     fs.write_bytes(index_part_path(unit), data)
@@ -73,7 +73,7 @@ def write_index_part(fs: StoreFS, unit, table: pa.Table | bytes) -> list:
 def parquet_table(data: bytes, where: str, columns=None) -> pa.Table:
     """Parse a Parquet file of the store (page checksums verified); StoreError naming `where` when it does not read."""
     from gtg_data.errors import StoreError
-    from gtg_data.store.parquet_bytes import read_parquet_bytes
+    from gtg_data.store.format.parquet_bytes import read_parquet_bytes
 
     try:
         return read_parquet_bytes(data, columns=columns)
@@ -85,7 +85,7 @@ def parquet_table(data: bytes, where: str, columns=None) -> pa.Table:
 def read_index_part(fs: StoreFS, unit, columns=None, expected=None) -> pa.Table:
     """A unit's index part (only `columns` when given), checked against its commit record's `index_part`
     [size, crc32c] when given; StoreError naming the file when damaged."""
-    from gtg_data.store.integrity import check_bytes
+    from gtg_data.store.format.integrity import check_bytes
 
     path = index_part_path(unit)
     data = fs.read_bytes(path)

@@ -18,11 +18,11 @@ import pyarrow.parquet as pq
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.errors import SchemaError
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.journal import list_changes
-from gtg_data.store.layout import COMPACT_MANIFEST, MANIFEST_DIR, UnitSpec
-from gtg_data.store.meta import validate_manifest_entry
-from gtg_data.store.parquet_bytes import read_parquet_bytes
+from gtg_data.store.format.changes import list_changes
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import COMPACT_MANIFEST, MANIFEST_DIR, UnitSpec
+from gtg_data.store.format.meta import validate_manifest_entry
+from gtg_data.store.format.parquet_bytes import read_parquet_bytes
 
 
 def manifest_path(key: str) -> str:

@@ -17,8 +17,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import SEGMENTS_DIR, segment_path
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import SEGMENTS_DIR, segment_path
 
 SEGMENT_COLUMNS = ("cls", "score")
 _SCHEMA = pa.schema([("cls", pa.int8()), ("score", pa.float32())])
@@ -32,8 +32,8 @@ def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS, 
     The whole file is read and checked against `expected` [size, crc32c] (gtg_meta.json `files`) when given:
     a mismatch calls on_mismatch() for a fresh expectation (a finalize may have just rewritten both) and
     then is a StoreError naming the file; so is a file that does not parse (page checksums verified)."""
-    from gtg_data.store.integrity import bytes_problem, check_bytes
-    from gtg_data.store.partials import parquet_table
+    from gtg_data.store.format.integrity import bytes_problem, check_bytes
+    from gtg_data.store.format.partials import parquet_table
 
     path = segment_path(scene, camera)
     try:
@@ -70,7 +70,7 @@ def list_segment_partitions(fs: StoreFS) -> set[tuple[int, str]]:
 
 def write_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], columns: dict[str, np.ndarray]) -> list:
     """Write a partition's segment; returns its [size, crc32c] (recorded in gtg_meta.json `files`)."""
-    from gtg_data.store.integrity import file_checksum
+    from gtg_data.store.format.integrity import file_checksum
 
     meta = {_META_KEY: json.dumps([list(u) for u in units]).encode()}
     table = pa.table({name: pa.array(np.asarray(columns[name]), _SCHEMA.field(name).type) for name in SEGMENT_COLUMNS},

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.lock import STALE_AFTER_S, is_stale, read_lock
+from gtg_data.store.format.lock import STALE_AFTER_S, is_stale, read_lock
 
 
 def current_stats(store) -> tuple[dict, bool]:

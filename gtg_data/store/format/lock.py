@@ -12,8 +12,8 @@ import uuid
 from dataclasses import asdict, dataclass
 
 from gtg_data.errors import StoreError
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import LOCK_FILE
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import LOCK_FILE
 
 log = logging.getLogger(__name__)
 

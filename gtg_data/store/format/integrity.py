@@ -4,7 +4,7 @@ Every file of a unit group (`zarr.json` documents and shard files) is recorded i
 as `files {path relative to units/<key>/: [size in bytes, crc32c hex]}` (optional in the 2.0 record:
 absent in records migrated from 1.x). Readers check each
 array's files the first time they touch the array: a listed file that is missing is damage, never fill
-values; with `verify` on (the default) its size and crc32c must match too. `gtg_data.store.verify` runs
+values; with `verify` on (the default) its size and crc32c must match too. `gtg_data.store.tools.verify` runs
 the same checks over a whole store, plus the decoded content hashes and the CSR invariants.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import os
 
 from gtg_data.errors import StoreError
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import UNITS_GROUP
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import UNITS_GROUP
 
 CHECKSUM = "crc32c"  # the algorithm of manifest `files` (hardware-accelerated; zarr's shard index uses it too)
 

@@ -12,7 +12,7 @@ import gtg_data
 from gtg_data.config import config_hash
 from gtg_data.errors import SchemaError, StoreError
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.layout import FORMAT_NAME, FORMAT_VERSION, MIGRATE_COMMAND, StoreLayout
+from gtg_data.store.format.layout import FORMAT_NAME, FORMAT_VERSION, MIGRATE_COMMAND, StoreLayout
 
 SOURCE_KINDS = ("real", "synthetic", "unknown")
 OPTIONAL_META_FIELDS = ("label_inputs", "files", "checksum")  # added in format 2.1 / 2.2; absent in older documents
@@ -154,7 +154,7 @@ class StoreMeta:
 
 def meta_checksum(body: dict) -> str:
     """crc32c (8 hex) of a gtg_meta.json document without its `checksum`, in canonical JSON."""
-    from gtg_data.store.integrity import crc32c_hex
+    from gtg_data.store.format.integrity import crc32c_hex
 
     text = json.dumps({k: v for k, v in body.items() if k != "checksum"}, sort_keys=True, separators=(",", ":"))
     return crc32c_hex(text.encode())

@@ -18,11 +18,11 @@ from gtg_data.errors import StoreError
 from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.arrays import content_hash, write_arrays
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.integrity import file_checksum, unit_checksums
-from gtg_data.store.journal import mark_changed
-from gtg_data.store.layout import (
+from gtg_data.store.format.arrays import content_hash, write_arrays
+from gtg_data.store.format.changes import mark_changed
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.integrity import file_checksum, unit_checksums
+from gtg_data.store.format.layout import (
     CANDIDATE_COLUMNS,
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -36,10 +36,10 @@ from gtg_data.store.layout import (
     UnitSpec,
     index_part_path,
 )
-from gtg_data.store.lock import STALE_AFTER_S, StoreLock, read_lock
-from gtg_data.store.manifest import current_catalog, manifest_path
-from gtg_data.store.meta import StoreMeta, now_iso
-from gtg_data.store.partials import (
+from gtg_data.store.format.lock import STALE_AFTER_S, StoreLock, read_lock
+from gtg_data.store.format.manifest import current_catalog, manifest_path
+from gtg_data.store.format.meta import StoreMeta, now_iso
+from gtg_data.store.format.partials import (
     partial_stats,
     read_index_part,
     relabel_index_table,
@@ -361,7 +361,7 @@ class StoreWriter:
         key = UnitSpec.parse(unit).key
         if not self.is_committed(key):
             raise StoreError(f"unit {key} of {self.url} is not committed; cannot relabel it")
-        from gtg_data.store.manifest import read_entry
+        from gtg_data.store.format.manifest import read_entry
 
         entry = read_entry(self.fs, key)
         lab = normalize_labels(labels, entry["num_graphs"], f"unit {key} labels")
@@ -372,12 +372,12 @@ class StoreWriter:
         try:
             part = relabel_index_table(read_index_part(self.fs, key, expected=entry.get("index_part")), lab)
         except (FileNotFoundError, StoreError):  # part lost (crash after a commit) or damaged: rebuilt from the arrays
-            from gtg_data.store.repair import unit_part_and_stats
+            from gtg_data.store.engine.rebuild import unit_part_and_stats
 
             part = relabel_index_table(unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[0], lab)
         ps = entry["partial_stats"]
         if ps is None:
-            from gtg_data.store.repair import unit_part_and_stats
+            from gtg_data.store.engine.rebuild import unit_part_and_stats
 
             ps = unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[1]
         entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id,
@@ -418,7 +418,7 @@ class StoreWriter:
 
     # ---------------------------------------------------------------- metadata, index, stats
     def _write_meta(self) -> None:
-        from gtg_data.store.meta import parse_version
+        from gtg_data.store.format.meta import parse_version
 
         ours = parse_version(FORMAT_VERSION, "gtg_data")
         have = parse_version(self.meta.format_version, META_FILE)
@@ -430,7 +430,7 @@ class StoreWriter:
 
     def manifest(self) -> dict[str, dict]:
         """Every commit record now (manifest.parquet overlaid with the journal), keyed by unit, canonical order."""
-        from gtg_data.store.manifest import list_record_keys
+        from gtg_data.store.format.manifest import list_record_keys
 
         table, _, _ = current_catalog(self.fs, ["record"])
         records = records_of(table)
@@ -441,7 +441,7 @@ class StoreWriter:
         """Fold the units touched since the last finalize into manifest.parquet, stats.json, the loader's
         column segments and the gtg_meta.json counts. O(touched units); `full=True` lists every record
         (after a lost journal, or to check a store). Returns the statistics."""
-        from gtg_data.store.finalize import finalize_store
+        from gtg_data.store.engine.finalize import finalize_store
 
         self._check_run()
         return finalize_store(self, show_progress=show_progress, full=full)

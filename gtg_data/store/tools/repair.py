@@ -7,7 +7,7 @@ Under the writer lock, in this order (each step works from files the previous on
    nodes histograms) and its counts and `files` from the full finalize of step 5;
 3. commit records: a unit listed in manifest.parquet whose `manifest/<key>.json` is gone gets its record back
    from the table's lossless `record` column; a unit folder without any record is marked failed;
-4. every committed unit is verified (`gtg_data.store.verify`): a unit whose only damage is its index part
+4. every committed unit is verified (`gtg_data.store.tools.verify`): a unit whose only damage is its index part
    keeps its data and gets the part rebuilt from its arrays; any other damaged unit is recorded as failed, so
    the next `gtg-data run` rebuilds exactly those;
 5. `finalize(full=True)`: manifest.parquet, stats.json, every column segment and the counts and checksums
@@ -23,8 +23,8 @@ import re
 from dataclasses import dataclass, field
 
 from gtg_data.errors import GtgDataError, StoreError
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import COMPACT_MANIFEST, META_FILE, UNITS_GROUP, index_part_path
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import COMPACT_MANIFEST, META_FILE, UNITS_GROUP, index_part_path
 
 log = logging.getLogger(__name__)
 _STALE = re.compile(r"(\.[0-9a-f]{32}\.partial|\.tmp-[0-9a-f]{32})$")  # zarr's and StoreFS's temporary files
@@ -80,9 +80,9 @@ def _raw_meta(fs: StoreFS) -> dict:
 
 def _fix_meta(writer, report: RepairReport) -> None:
     """Graph settings of gtg_meta.json from the data (counts and `files` follow in the full finalize)."""
-    from gtg_data.store.meta import checksum_problem
-    from gtg_data.store.reader import Store
-    from gtg_data.store.verify import _units_k
+    from gtg_data.store.engine.reader import Store
+    from gtg_data.store.format.meta import checksum_problem
+    from gtg_data.store.tools.verify import _units_k
 
     problem = checksum_problem(_raw_meta(writer.fs))
     if problem:
@@ -106,8 +106,8 @@ def _fix_meta(writer, report: RepairReport) -> None:
 def _restore_records(writer, report: RepairReport) -> None:
     """Records listed in manifest.parquet but gone from manifest/ come back from its `record` column; unit
     folders with no record anywhere are marked failed (their commit cannot be proven)."""
-    from gtg_data.store.journal import mark_changed
-    from gtg_data.store.manifest import list_record_keys, manifest_path, read_catalog
+    from gtg_data.store.format.changes import mark_changed
+    from gtg_data.store.format.manifest import list_record_keys, manifest_path, read_catalog
 
     fs = writer.fs
     present = set(list_record_keys(fs))
@@ -138,8 +138,8 @@ def _restore_records(writer, report: RepairReport) -> None:
 
 def repair_store(url, *, deep: bool = False, workers: int = 0, show_progress: bool | None = None) -> RepairReport:
     """Repair the store at url (module docstring); returns what was done. StoreError where nothing can be."""
-    from gtg_data.store.verify import verify_store
-    from gtg_data.store.writer import StoreWriter
+    from gtg_data.store.engine.writer import StoreWriter
+    from gtg_data.store.tools.verify import verify_store
 
     url = str(url)
     fs = StoreFS(url)

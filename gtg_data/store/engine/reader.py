@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,8 +12,10 @@ import zarr
 from gtg_data.cameras import CAMERAS
 from gtg_data.errors import StoreError
 from gtg_data.graphs.csr import CSRGraphs
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import (
+from gtg_data.store.engine.shards import ShardSliceReader
+from gtg_data.store.format.columns import SEGMENT_COLUMNS, read_segment
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import (
     CANDIDATE_COLUMNS,
     COMPACT_MANIFEST,
     LABEL_COLUMNS,
@@ -23,9 +24,8 @@ from gtg_data.store.layout import (
     UNITS_GROUP,
     UnitSpec,
 )
-from gtg_data.store.manifest import OPEN_COLUMNS, current_catalog
-from gtg_data.store.meta import StoreMeta
-from gtg_data.store.segments import SEGMENT_COLUMNS, read_segment
+from gtg_data.store.format.manifest import OPEN_COLUMNS, current_catalog
+from gtg_data.store.format.meta import StoreMeta
 
 GRAPH_COLUMNS = ("num_nodes", "n_inside")
 
@@ -38,170 +38,6 @@ class UnitInfo(UnitSpec):
     row_start: int  # global id of its first graph
     num_nodes: int = 0
     label_hash: str | None = None
-
-
-_DTYPES = frozenset({"bool", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64",
-                     "float32", "float64"})  # zarr v3 data types the direct reader handles
-_NO_CHUNK = 2**64 - 1  # sharding index entry of a chunk that was never written (reads as the fill value)
-
-
-class _ShardSliceReader:
-    """Row-range reads of one local, sharded zarr v3 array straight from its shard files.
-
-    zarr's generic codec pipeline costs ~4x the Blosc decode itself on the store's small inner chunks
-    (asyncio + a thread hop + buffer wrappers per chunk); the loader's round-cache build is bound by it.
-    This reader handles exactly the layout the store writes (schemas/store.md: one sharding_indexed codec,
-    inner bytes(little)+blosc, index bytes(little)+crc32c at the end, chunked along axis 0 only, default
-    "/" chunk keys) and returns the same values zarr would, checking the index checksum as zarr does.
-    `for_path` returns None for anything else, and the caller falls back to zarr.
-    """
-
-    def __init__(self, root: str, rows: int, shard_rows: int, chunk_rows: int, tail: tuple, dtype, fill):
-        self.root, self.rows = root, rows
-        self.where = root  # message prefix naming unit and array (set by Store)
-        self.strict = False  # True: a missing shard file is damage (units whose commit record lists its files)
-        self.expected: dict[str, list] = {}  # shard "c/<i>/..." -> [size, crc32c] still to check on first read
-        self.shard_rows, self.chunk_rows, self.tail = shard_rows, chunk_rows, tail
-        self.dtype, self.fill = dtype, fill
-        self.n_inner = shard_rows // chunk_rows
-        self.suffix = "/0" * len(tail)  # chunk-grid coordinates of the trailing (unchunked) axes
-        import google_crc32c
-        from numcodecs import Blosc
-
-        self._blosc, self._crc = Blosc(), google_crc32c.value  # Blosc frames carry their own typesize/shuffle
-
-    @classmethod
-    def for_path(cls, root: str, path: str):
-        """The reader of array `path` under local store `root` from its zarr.json, or None (use zarr)."""
-        doc = os.path.join(root, path, "zarr.json")
-        try:
-            with open(doc, "rb") as fh:
-                d = json.loads(fh.read())
-        except OSError:
-            return None  # zarr reports the missing array
-        except ValueError as exc:
-            raise StoreError(f"{doc}: array metadata is not valid JSON ({exc}); store damaged, run `gtg-data verify`") \
-                from None
-        return cls.from_metadata(d, root, path)
-
-    @classmethod
-    def from_metadata(cls, d: dict, root: str, path: str):
-        try:
-            if d.get("zarr_format") != 3 or d["chunk_grid"]["name"] != "regular" or len(d["codecs"]) != 1:
-                return None
-            cke = d["chunk_key_encoding"]
-            if cke["name"] != "default" or cke.get("configuration", {}).get("separator", "/") != "/":
-                return None
-            sh = d["codecs"][0]
-            conf = sh.get("configuration", {})
-            if sh["name"] != "sharding_indexed" or conf.get("index_location", "end") != "end":
-                return None
-            inner = [c["name"] for c in conf["codecs"]]
-            index = [c["name"] for c in conf["index_codecs"]]
-            endian_ok = all(c.get("configuration", {}).get("endian", "little") == "little"
-                            for c in (*conf["codecs"], *conf["index_codecs"]) if c["name"] == "bytes")
-            if inner != ["bytes", "blosc"] or index != ["bytes", "crc32c"] or not endian_ok:
-                return None
-            shape, shard, chunk = d["shape"], d["chunk_grid"]["configuration"]["chunk_shape"], conf["chunk_shape"]
-            tail = tuple(shape[1:])
-            if len(shape) < 1 or tuple(shard[1:]) != tail or tuple(chunk[1:]) != tail or shard[0] % chunk[0]:
-                return None
-            if d.get("node_type") != "array" or d.get("storage_transformers") or d["data_type"] not in _DTYPES:
-                return None
-            dtype = np.dtype(d["data_type"]).newbyteorder("<")
-            fill = d.get("fill_value")
-            if isinstance(fill, str):  # "NaN", "Infinity", "-Infinity" (zarr v3 JSON for special floats)
-                fill = {"NaN": np.nan, "Infinity": np.inf, "-Infinity": -np.inf}[fill]
-            fill = np.asarray(0 if fill is None else fill).astype(dtype)
-        except (AttributeError, KeyError, TypeError, ValueError, OverflowError):
-            return None
-        return cls(os.path.join(root, path), int(shape[0]), int(shard[0]), int(chunk[0]), tail, dtype, fill)
-
-    def read(self, a: int | None, b: int | None) -> np.ndarray:
-        """Rows a:b as a new array (Python/zarr slice semantics: negative and out-of-range bounds clip)."""
-        a, b, _ = slice(a, b).indices(self.rows)
-        b = max(a, b)
-        out = np.empty((b - a, *self.tail), self.dtype)
-        row = a
-        while row < b:
-            s = row // self.shard_rows
-            s0 = s * self.shard_rows
-            hi = min(b, s0 + self.shard_rows)
-            self._read_shard(s, row - s0, hi - s0, out[row - a:hi - a])
-            row = hi
-        return out
-
-    def _verified_bytes(self, fd: int, size: int, rel: str, want, damaged: str) -> memoryview:
-        """The whole shard file, checked against its manifest [size, crc32c] (then never checked again)."""
-        want_size, want_crc = want
-        if size != int(want_size):
-            raise StoreError(f"{damaged}: {size} bytes, the manifest records {want_size} (store damaged; run "
-                             "`gtg-data verify`)")
-        data = os.pread(fd, size, 0)
-        got = f"{self._crc(data):08x}"
-        if len(data) != size or got != want_crc:
-            raise StoreError(f"{damaged}: crc32c checksum {got} does not match the manifest's {want_crc} (store "
-                             "damaged; run `gtg-data verify`)")
-        self.expected.pop(rel, None)
-        return memoryview(data)
-
-    def _read_shard(self, s: int, lo: int, hi: int, out: np.ndarray) -> None:
-        path = f"{self.root}/c/{s}{self.suffix}"
-        damaged = f"{self.where}, file {path}"
-        try:
-            fd = os.open(path, os.O_RDONLY)
-        except FileNotFoundError:
-            if self.strict:
-                raise StoreError(f"{damaged}: shard file is missing (store damaged; run `gtg-data verify`)") from None
-            out[...] = self.fill  # format 1.0: zarr leaves out all-fill shards, read them as the fill value
-            return
-        try:
-            size = os.fstat(fd).st_size
-            ilen = 16 * self.n_inner + 4
-            whole = None
-            rel = f"c/{s}{self.suffix}"
-            want = self.expected.get(rel)
-            if want is not None:  # first read of this shard: check the whole file against the manifest,
-                whole = self._verified_bytes(fd, size, rel, want, damaged)  # then serve this read from its bytes
-            if size < ilen:
-                raise StoreError(f"{damaged}: shard file has {size} bytes, less than its {ilen}-byte index "
-                                 "(store damaged; run `gtg-data verify`)")
-            raw = whole[size - ilen:] if whole is not None else os.pread(fd, ilen, size - ilen)
-            if len(raw) != ilen or self._crc(raw[:-4]).to_bytes(4, "little") != raw[-4:]:
-                raise StoreError(f"{damaged}: shard index checksum mismatch (store damaged; run `gtg-data verify`)")
-            index = np.frombuffer(raw, "<u8", count=2 * self.n_inner).reshape(-1, 2)
-            c0, c1 = lo // self.chunk_rows, -(-hi // self.chunk_rows)
-            ent = index[c0:c1]
-            present = ent[:, 0] != _NO_CHUNK
-            if present.any():  # one read spanning every needed chunk (the writer stores them in order)
-                f0 = int(ent[present, 0].min())
-                f1 = int((ent[present, 0] + ent[present, 1]).max())
-                buf = whole[f0:f1] if whole is not None else os.pread(fd, f1 - f0, f0)
-                if len(buf) != f1 - f0 or f1 > size - ilen:
-                    raise StoreError(f"{damaged}: shard file is truncated (store damaged; run `gtg-data verify`)")
-                view = memoryview(buf)
-        finally:
-            os.close(fd)
-        cr = self.chunk_rows
-        for j, c in enumerate(range(c0, c1)):
-            r0, r1 = max(lo, c * cr), min(hi, (c + 1) * cr)
-            dst = out[r0 - lo:r1 - lo]
-            if not present[j]:
-                if self.strict:
-                    raise StoreError(f"{damaged}: chunk {c} is missing from the shard (store damaged; run "
-                                     "`gtg-data verify`)")
-                dst[...] = self.fill  # format 1.0: zarr left out chunks equal to the fill value
-                continue
-            off, n = int(ent[j, 0]) - f0, int(ent[j, 1])
-            try:
-                if r1 - r0 == cr:  # whole chunk: decode straight into the output
-                    self._blosc.decode(view[off:off + n], out=dst)
-                else:
-                    chunk = np.frombuffer(self._blosc.decode(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
-                    dst[...] = chunk[r0 - c * cr:r1 - c * cr]
-            except (RuntimeError, ValueError, TypeError) as exc:
-                raise StoreError(f"{damaged}: chunk {c} does not decode ({exc}); store damaged, run `gtg-data verify`") \
-                    from None
 
 
 class Store:
@@ -219,7 +55,7 @@ class Store:
         self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}",
                                         check_checksum=self.verify)
         self._arrays: dict[str, zarr.Array] = {}
-        self._direct: dict[str, _ShardSliceReader | None] = {}
+        self._direct: dict[str, ShardSliceReader | None] = {}
         self._ptr: dict[str, np.ndarray] = {}
         self._checked: set[str] = set()
         self._files: dict[str, dict] = {}
@@ -273,7 +109,7 @@ class Store:
 
     def _check_derived(self, rel: str, data: bytes) -> None:
         """A store-wide file's bytes against gtg_meta.json `files` (re-read once on a mismatch); StoreError naming it."""
-        from gtg_data.store.integrity import bytes_problem, check_bytes
+        from gtg_data.store.format.integrity import bytes_problem, check_bytes
 
         expected = self._recorded(rel)
         if expected is not None and bytes_problem(data, expected):
@@ -297,7 +133,7 @@ class Store:
     def manifest(self) -> dict[str, dict]:
         """All commit records, committed and failed, keyed by unit (read on first use: the full records)."""
         if self._records is None:
-            from gtg_data.store.writer import records_of
+            from gtg_data.store.engine.writer import records_of
 
             table, _, _ = current_catalog(self.fs, ["record"])
             self._records = records_of(table)
@@ -306,7 +142,7 @@ class Store:
     def record(self, key) -> dict | None:
         """The commit record of one unit (one small read of manifest/<key>.json unless the whole catalogue
         was loaded by `manifest()`); None when the unit has none."""
-        from gtg_data.store.manifest import read_entry
+        from gtg_data.store.format.manifest import read_entry
 
         key = UnitSpec.parse(key).key
         if self._records is not None:
@@ -346,14 +182,14 @@ class Store:
 
     def _where(self, path: str) -> str:
         """`unit K, array A` of an array path units/<key>/<group>/<name>."""
-        from gtg_data.store.integrity import array_name, describe
+        from gtg_data.store.format.integrity import array_name, describe
 
         parts = path.split("/", 2)
         return describe(parts[1], array_name(parts[2]), None) if len(parts) == 3 else f"{self.url}: {path}"
 
     def _listed_files(self, path: str) -> tuple[str | None, dict]:
         """(unit key, {file relative to the array: [size, crc32c]}) of an array path units/<key>/<rel>."""
-        from gtg_data.store.integrity import array_files
+        from gtg_data.store.format.integrity import array_files
 
         parts = path.split("/", 2)
         files = self._unit_files(parts[1]) if len(parts) == 3 else None
@@ -372,7 +208,7 @@ class Store:
         if files is None:
             record = self.record(key)
             if record is None:  # listed in manifest.parquet, but its own record is gone: nothing to check against
-                from gtg_data.store.manifest import manifest_path
+                from gtg_data.store.format.manifest import manifest_path
 
                 raise StoreError(f"unit {key}, file {self.url}/{manifest_path(key)}: its commit record is missing "
                                  "(store damaged; run `gtg-data verify`, `gtg-data repair` restores or marks it)")
@@ -383,10 +219,10 @@ class Store:
     def _open_array(self, path: str) -> None:
         """First read of an array: its listed files exist and (verify) match their crc32c; the direct reader
         checks each shard on its first read from the same bytes it decodes, the rest is checked here."""
-        from gtg_data.store.integrity import array_name, check_file
+        from gtg_data.store.format.integrity import array_name, check_file
 
         key, listed = self._listed_files(path)
-        reader = _ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
+        reader = ShardSliceReader.for_path(self.fs.root, path) if self.fs.local else None
         if reader is not None:
             reader.where, reader.strict = self._where(path), bool(listed)
         rel_array = path.split("/", 2)[2] if key else ""
@@ -489,7 +325,7 @@ class Store:
         for u in self._units:
             groups.setdefault((u.scene, u.camera), []).append(u)
 
-        from gtg_data.store.layout import segment_path
+        from gtg_data.store.format.layout import segment_path
 
         def load(part):
             units = groups[part]
@@ -562,13 +398,13 @@ class Store:
     def index(self):
         """One row per committed candidate in global order, with gid (schemas/store.md "index"), from the
         units' index parts. O(graphs): for queries use `index_dataset()` or DuckDB/polars on index/."""
-        from gtg_data.store.index import global_index
+        from gtg_data.store.engine.index import global_index
 
         return global_index(self)
 
     def index_dataset(self):
         """The index parts under index/ as one hive-partitioned pyarrow dataset (camera, scene partitions)."""
-        from gtg_data.store.index import index_dataset
+        from gtg_data.store.engine.index import index_dataset
 
         return index_dataset(self.fs)
 
@@ -584,9 +420,9 @@ class Store:
 
     def current_stats(self) -> dict:
         """The statistics of the units committed now, summed from their partial stats (no unit data read)."""
-        from gtg_data.store.index import STATS_COLUMNS, StatsSum
-        from gtg_data.store.journal import list_changes
-        from gtg_data.store.manifest import entries_table, iter_catalog, read_entry
+        from gtg_data.store.engine.index import STATS_COLUMNS, StatsSum
+        from gtg_data.store.format.changes import list_changes
+        from gtg_data.store.format.manifest import entries_table, iter_catalog, read_entry
 
         changes = list_changes(self.fs)  # rows as of the last finalize, streamed, then the touched units' records
         total = StatsSum(self.meta.graph["max_nodes"])

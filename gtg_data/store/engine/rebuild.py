@@ -11,9 +11,9 @@ import pyarrow as pa
 import zarr
 
 from gtg_data.errors import StoreError
-from gtg_data.store.fs import StoreFS
-from gtg_data.store.layout import UNITS_GROUP
-from gtg_data.store.partials import partial_stats, unit_index_table
+from gtg_data.store.format.fs import StoreFS
+from gtg_data.store.format.layout import UNITS_GROUP
+from gtg_data.store.format.partials import partial_stats, unit_index_table
 
 
 def _read(fs: StoreFS, path: str) -> np.ndarray:
