@@ -53,7 +53,7 @@ def random_dense_labels(root: Path, scene_id: int, seed: int, points_per_object:
 def bench_expand(n: int = 2000) -> tuple[float, float]:
     """(vectorised, per-grasp loop) expansion rates in grasps/s on random dense labels."""
     from gtg_data.analysis.expand import expand_entries
-    from gtg_data.graspnet.views import dense_to_grasps
+    from gtg_data.graspnet.approach_views import dense_to_grasps
 
     rng = np.random.default_rng(0)
     npts = 50

@@ -84,10 +84,10 @@ def main(argv=None) -> int:
         if args.model:
             from gtg_data.evaluation import evaluate_dump
             from gtg_data.predict import PredictConfig, predict_frames, resolve_pipeline_config
-            from gtg_data.train import load_trained_ensemble, read_manifest, resolve_device
+            from gtg_data.train import load_trained_ensemble, read_ensemble_json, resolve_device
 
-            manifest = read_manifest(args.model)
-            pcfg = resolve_pipeline_config(None, manifest)
+            ensemble_json = read_ensemble_json(args.model)
+            pcfg = resolve_pipeline_config(None, ensemble_json)
             pcfg = dataclasses.replace(pcfg, candidates=dataclasses.replace(
                 pcfg.candidates, gpg=dataclasses.replace(pcfg.candidates.gpg, num_samples=args.samples,
                                                          sample_on=setting)))

@@ -28,7 +28,7 @@ def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrain
     """Train a tiny ensemble on the store of pipeline config `cfg` (OUT/model, resumed when present), predict
     the recipe's frames of `tc.camera` (OUT/dump) and evaluate them (OUT/eval_<camera>.json).
 
-    Returns {"train": the ensemble manifest, "predict": one dict per frame, "evaluate": the AP results}.
+    Returns {"train": the ensemble.json dict, "predict": one dict per frame, "evaluate": the AP results}.
     """
     from gtg_data.config import override
     from gtg_data.evaluation import evaluate_dump
@@ -45,7 +45,7 @@ def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrain
         "epochs": tc.epochs, "ensemble": tc.ensemble, "seed": tc.seed, "loader.batch_size": tc.batch_size,
         "loader.num_collision": tc.num_collision, "loader.num_low_quality": tc.num_low_quality,
     })
-    manifest = train_ensemble(store, model, train_cfg, resume=(model / "ensemble.json").exists(),
+    ensemble_json = train_ensemble(store, model, train_cfg, resume=(model / "ensemble.json").exists(),
                               show_progress=show_progress)
     device = resolve_device(PredictConfig().device)
     ens = load_trained_ensemble(model, map_location=device).to(device)
@@ -53,4 +53,4 @@ def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrain
                                PredictConfig(seed=tc.seed, plot_top=0), device=device)
     res = evaluate_dump(dump, cfg.root, tc.camera, scenes, frames)
     write_json(out / f"eval_{tc.camera}.json", res, indent=1)
-    return {"train": manifest, "predict": predicted, "evaluate": res}
+    return {"train": ensemble_json, "predict": predicted, "evaluate": res}

@@ -65,6 +65,41 @@ class SessionLogError(FileError):
     """An MCAP session file is missing, not MCAP, or lacks what a command needs."""
 
 
+class NotMcapError(GtgDataError, ValueError):
+    """Bytes given as an MCAP recording do not start with the MCAP magic (the reader names the file)."""
+
+
+class McapRecordError(GtgDataError):
+    """One record of an MCAP file is damaged: cut off, a length past the end, a bad CRC, unreadable content.
+
+    Raised and caught inside the recovering reader (sessions/recovery.py), which skips the record and
+    reports it as a lost range; `offset` is where the record starts, `problem` what is wrong with it."""
+
+    def __init__(self, offset: int, problem: str):
+        self.offset = int(offset)
+        self.problem = problem
+        super().__init__(problem)  # the text the lost range's reason quotes
+
+    def __reduce__(self):
+        return (type(self), (self.offset, self.problem))
+
+
+class CameraError(GtgDataError):
+    """A camera cannot be opened or read (names the device/package and what failed)."""
+
+
+class WhereError(GtgDataError, ValueError):
+    """A --where expression that does not parse, uses a forbidden construct or names an unknown column."""
+
+    def __init__(self, expr: str, problem: str):
+        self.expr, self.problem = expr, problem
+        shown = expr if len(expr) <= 80 else f"{expr[:60]}... ({len(expr):,} characters)"
+        super().__init__(f"--where {shown!r}: {problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.expr, self.problem))
+
+
 class ReachabilityError(GtgDataError):
     """A Cartesian target (or joint vector) the Delta robot cannot reach; names the arm/joint at fault."""
 

@@ -13,7 +13,7 @@ from gtg_data.analysis.figures import plot_label_histogram, plot_mismatch
 from gtg_data.analysis.stats import MismatchStats, figure_x, original_row, original_score
 from gtg_data.analysis.table import COLUMNS, SCHEMA, PartWriter, merge_parts, to_table
 from gtg_data.errors import GraspNetFormatError
-from gtg_data.graspnet.views import dense_to_grasps, fibonacci_views
+from gtg_data.graspnet.approach_views import dense_to_grasps, fibonacci_views
 
 
 def _dense(rng, num_points=3):

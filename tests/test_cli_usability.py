@@ -146,17 +146,17 @@ def test_candidates_and_predict_default_to_the_only_camera(kinect_root, synth_ro
 
 
 def test_training_summary_and_hints(tiny_model):
-    from gtg_data.train import read_manifest
+    from gtg_data.train import read_ensemble_json
     from gtg_data.train.provenance import data_hint, training_summary
 
-    man = read_manifest(tiny_model)
+    man = read_ensemble_json(tiny_model)
     assert man["store_source"] == {"root": "data/synth", "kind": "synthetic"}
     s = training_summary(man)
     assert s["data"] == "synthetic" and s["epochs"] == 1 and s["members"] == 1
     assert "synthesized scenes only and scores a real frame" in data_hint(s, "real")
     assert data_hint({**s, "epochs": 500}, "synthetic") is None
     assert "trained on real scenes" in data_hint({**s, "data": "real", "epochs": 500}, "synthetic")
-    old = {k: v for k, v in man.items() if k != "store_source"}  # manifests of older runs
+    old = {k: v for k, v in man.items() if k != "store_source"}  # ensemble.json of older runs
     assert training_summary(old)["data"] == "unknown" and data_hint({**training_summary(old), "epochs": 500},
                                                                     "real") is None
 

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from gtg_data.grasp import GraspArray
-from gtg_data.graspnet.views import dense_to_grasps, label_angles, label_depths
+from gtg_data.graspnet.approach_views import dense_to_grasps, label_angles, label_depths
 from gtg_data.labels import LabelConfig, SceneModel, load_gripper, quantize_mu, relabel
 from gtg_data.labels.collision import boxes_hit_table
 from gtg_data.labels.dense import DenseLabelConfig, object_dense_labels

@@ -12,7 +12,7 @@ from gtg_data.errors import GtgDataError, SchemaError
 from gtg_data.model import Ensemble, GtGNet, GtGNetConfig
 from gtg_data.model.checkpoint import CheckpointError, load_ensemble, load_model, save_checkpoint
 from gtg_data.pipeline import config_from_recipe_dict
-from gtg_data.train import read_manifest
+from gtg_data.train import read_ensemble_json
 
 SMALL = GtGNetConfig(hidden=8, predictor=(8, 4))
 
@@ -52,7 +52,7 @@ def test_non_finite_scores_name_the_member(tmp_path):
 def test_model_argument_pointing_at_a_checkpoint(tmp_path):
     save_checkpoint(tmp_path / "best.pt", GtGNet(SMALL))
     with pytest.raises(GtgDataError, match="--model expects a training run folder") as err:
-        read_manifest(tmp_path / "best.pt")
+        read_ensemble_json(tmp_path / "best.pt")
     assert "utf-8" not in str(err.value) and "checkpoint" in str(err.value)
 
 

@@ -61,12 +61,12 @@ def synth_store(tmp_path_factory):
 def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     from gtg_data.evaluation import evaluate_dump, read_dump_file
     from gtg_data.predict import PredictConfig, predict_frames, resolve_pipeline_config
-    from gtg_data.train import load_trained_ensemble, read_manifest, train_ensemble
+    from gtg_data.train import load_trained_ensemble, read_ensemble_json, train_ensemble
 
     root, store, cfg = synth_store
     train_ensemble(store, tmp_path / "run", _tiny_train(), scenes=[0, 1], show_progress=False)
-    manifest = read_manifest(tmp_path / "run")
-    pcfg = resolve_pipeline_config(manifest=manifest)
+    ensemble_json = read_ensemble_json(tmp_path / "run")
+    pcfg = resolve_pipeline_config(ensemble_json=ensemble_json)
     assert pcfg.candidates.gpg.num_samples == 60  # the store's recipe travels with the ensemble
     ens = load_trained_ensemble(tmp_path / "run")
     out = predict_frames(root, [2], "realsense", [0], ens, pcfg, tmp_path / "dump",
@@ -248,7 +248,7 @@ def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path)
         resolve_pipeline_config,
     )
     from gtg_data.timing import StageTimer
-    from gtg_data.train import load_trained_ensemble, read_manifest, train_ensemble
+    from gtg_data.train import load_trained_ensemble, read_ensemble_json, train_ensemble
 
     root, store, _ = synth_store
     run = tmp_path / "run"
@@ -258,7 +258,7 @@ def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path)
     assert p.describe()["form"] == "flat"  # the tests' GTG_DATA_SCORING
     fr = GraspNetRoot(root).scene(2).camera("realsense").frame(0)
     ens = load_trained_ensemble(run)
-    pcfg = resolve_pipeline_config(manifest=read_manifest(run))
+    pcfg = resolve_pipeline_config(ensemble_json=read_ensemble_json(run))
     ref, ref_pts = predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, ens, pcfg, PredictConfig(seed=3,
                                  scoring="plain", batch_size=16))
     for _ in range(2):  # resident: the second call gives the same as the first

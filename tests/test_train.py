@@ -1,4 +1,4 @@
-"""Ensemble training: scene folds, best-checkpoint selection, manifest, exact resume."""
+"""Ensemble training: scene folds, best-checkpoint selection, ensemble.json, exact resume."""
 
 from __future__ import annotations
 
@@ -187,24 +187,24 @@ def test_parallel_members_train_as_they_would_alone(store, tmp_path):
 
 
 def test_damaged_run_folder_is_refused_naming_the_file(store, tmp_path):
-    """Fault injection on a fresh run: a manifest pointing out of its folder, a last.pt with NaN weights."""
+    """Fault injection on a fresh run: an ensemble.json pointing out of its folder, a last.pt with NaN weights."""
     from gtg_data.errors import CheckpointError
 
     run = tmp_path / "run"
     train_ensemble(store, run, _cfg(epochs=1, ensemble=1), show_progress=False)
-    manifest = json.loads((run / "ensemble.json").read_text())
+    ensemble_json = json.loads((run / "ensemble.json").read_text())
     (tmp_path / "elsewhere.pt").write_bytes((run / "member_0" / "best.pt").read_bytes())  # loadable if followed
     outside = {"../elsewhere.pt": "", str(tmp_path / "elsewhere.pt"): "", "/etc/passwd": "",
                "member_0/../../elsewhere.pt": ""}
     (run / "link.pt").symlink_to(tmp_path / "elsewhere.pt")
     outside["link.pt"] = ""
     for bad in outside:
-        manifest["members"][0]["checkpoint"] = bad
-        (run / "ensemble.json").write_text(json.dumps(manifest))
+        ensemble_json["members"][0]["checkpoint"] = bad
+        (run / "ensemble.json").write_text(json.dumps(ensemble_json))
         with pytest.raises(CheckpointError, match=r"ensemble.json: member 0: checkpoint .* resolves outside the run"):
             load_trained_ensemble(run)
-    manifest["members"][0]["checkpoint"] = "member_0/./best.pt"  # inside: still loads
-    (run / "ensemble.json").write_text(json.dumps(manifest))
+    ensemble_json["members"][0]["checkpoint"] = "member_0/./best.pt"  # inside: still loads
+    (run / "ensemble.json").write_text(json.dumps(ensemble_json))
     assert len(load_trained_ensemble(run).models) == 1
     # resume from a last.pt whose weights went NaN: the checkpoint is named, not the store
     last = run / "member_0" / "last.pt"

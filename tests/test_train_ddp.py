@@ -67,7 +67,7 @@ def _train_on_rank(store, jobs, probe_errors_in=None):
         man = train_ensemble(store, out, cfg, resume=resume, show_progress=False)
         state = {k: v.detach().clone() for k, v in cur["module"].state_dict().items()}
         results.append({"rank": dist.get_rank(), "seen": cur["seen"], "writes": cur["writes"], "state": state,
-                        "manifest": man})
+                        "ensemble_json": man})
     errors = []
     if probe_errors_in is not None:  # refused on every rank, none left waiting in a collective
         out, cfg = probe_errors_in
@@ -127,7 +127,7 @@ def test_two_ranks_identical_weights_split_epochs_rank0_writes(store, runs):
     assert {"best.pt", "last.pt", "metrics.csv", "ensemble.json", "loss_curves.png"} <= written
     man = json.loads((out / "ensemble.json").read_text())
     assert man["world_size"] == 2 and man["dist_backend"] == "gloo" and man["complete"]
-    assert r0["manifest"]["members"] == r1["manifest"]["members"]  # same best epoch and MSE on both ranks
+    assert r0["ensemble_json"]["members"] == r1["ensemble_json"]["members"]  # same best epoch and MSE on both ranks
     assert man["members"][0]["best_epoch"] == int(np.argmin([float(r["val_mse"]) for r in rows]))
     # both refusals reach both ranks: an existing run without --resume, and --parallel under torchrun
     for e in errors:

@@ -8,7 +8,13 @@ import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.grasp import GraspArray
-from gtg_data.graspnet.views import NUM_ANGLES, NUM_DEPTHS, NUM_VIEWS, dense_to_grasps, fibonacci_views
+from gtg_data.graspnet.approach_views import (
+    NUM_ANGLES,
+    NUM_DEPTHS,
+    NUM_VIEWS,
+    dense_to_grasps,
+    fibonacci_views,
+)
 
 DENSE_SHAPE = (NUM_VIEWS, NUM_ANGLES, NUM_DEPTHS)
 

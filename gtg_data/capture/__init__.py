@@ -1,7 +1,7 @@
 """Depth capture for the 4-DoF cell: real Kinect v1 (freenect), simulated Kinect v1, GraspNet frames;
 and the paper's cloud processing (base frame, weighted kNN denoising, 2 mm voxels)."""
 
-from gtg_data.capture.base import CameraError, Capture, CaptureSource
+from gtg_data.capture.base import Capture, CaptureSource
 from gtg_data.capture.cloud import (
     Calibration,
     CloudProcessConfig,
@@ -21,6 +21,7 @@ from gtg_data.capture.kinect import (
     raw_to_metres,
 )
 from gtg_data.capture.simulated import SimulatedKinect, look_at, render_depth
+from gtg_data.errors import CameraError
 
 __all__ = [
     "CameraError", "Capture", "CaptureSource", "Calibration", "CloudProcessConfig", "load_calibration",

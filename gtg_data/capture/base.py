@@ -8,12 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gtg_data.errors import GtgDataError
-
-
-class CameraError(GtgDataError):
-    """A camera cannot be opened or read (names the device/package and what failed)."""
-
 
 @dataclass
 class Capture:

@@ -7,8 +7,9 @@ import time
 
 import numpy as np
 
-from gtg_data.capture.base import CameraError, Capture, CaptureSource
+from gtg_data.capture.base import Capture, CaptureSource
 from gtg_data.capture.kinect import BURRUS_DISPARITY, DisparityModel, KinectV1Config, raw_to_metres
+from gtg_data.errors import CameraError
 
 
 def _import_freenect():

@@ -224,7 +224,7 @@ class EnsembleScorer(Scorer):
             # a `gtg-data train` run, loaded once by the resident Predictor: best checkpoint of every member,
             # the graph settings it was trained on, its inside_only setting, the scoring form for this machine
             self.predictor = Predictor(folder, device=device, config=PredictConfig(batch_size=batch_size))
-            self.files = [folder / m["checkpoint"] for m in self.predictor.manifest["members"]]
+            self.files = [folder / m["checkpoint"] for m in self.predictor.ensemble_json["members"]]
             self.ensemble = self.predictor.ensemble
             trained_graph = self.predictor.pipeline_config.graph
             self.inside_only = self.predictor.config.inside_only

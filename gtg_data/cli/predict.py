@@ -17,7 +17,7 @@ DESCRIPTION = """Predict grasps with a trained ensemble (the run folder of `gtg-
 Camera (the dump's <camera> folder): --camera, else for --root the root's only camera (required when it holds
 both), else the GraspNet camera whose intrinsics the frame has (--frame-dir, --depth); a cloud needs --camera.
 Candidates: dual-cloud GPG + NMS (depth inputs); graphs: inside/outside FPS 70+70, kNN 5, as the store's
-recipe (recorded in the ensemble manifest; --recipe overrides); score: mean of the ensemble. Writes
+recipe (recorded in the run's ensemble.json; --recipe overrides); score: mean of the ensemble. Writes
 DUMP/scene_XXXX/<camera>/NNNN.npy ((N,17) float32, sorted by score, score column = ensemble score) that
 `gtg-data evaluate` and the official evaluator read, and NNNN.png beside it: the top grasps drawn on the
 colour image (on the cloud for --depth/--cloud), coloured over the drawn grasps' score range, titled with what
@@ -86,13 +86,13 @@ def _camera_from_k(args, K, what: str) -> str:
     return cam
 
 
-def _trained_on(manifest: dict, input_kind: str) -> dict:
+def _trained_on(ensemble_json: dict, input_kind: str) -> dict:
     """{"model": what the ensemble was trained on, "hint": ...} for the summary; the hint also goes to stderr."""
     import sys
 
     from gtg_data.train.provenance import data_hint, training_summary
 
-    trained = training_summary(manifest)
+    trained = training_summary(ensemble_json)
     hint = data_hint(trained, input_kind)
     if hint:
         print(f"gtg-data predict: note: {hint}", file=sys.stderr)
@@ -139,7 +139,7 @@ def _run(args, timer) -> int:
         members = parse_ids(args.members, "--members") if args.members else None
         predictor = Predictor(args.model, members=members, device=args.device, recipe=args.recipe, config=cfg,
                               threads=args.threads, sample_on=args.sample_on)
-    cfg, pcfg, manifest = predictor.config, predictor.pipeline_config, predictor.manifest
+    cfg, pcfg, ensemble_json = predictor.config, predictor.pipeline_config, predictor.ensemble_json
     if args.root:
         if args.scenes:
             scenes = list(parse_ids(args.scenes, "--scenes"))
@@ -155,7 +155,7 @@ def _run(args, timer) -> int:
         from gtg_data.synth.dataset import is_synthetic_root
 
         kind = "synthetic" if is_synthetic_root(args.root) else "real"
-        print(json.dumps({"dump": str(args.dump), "frames": out, **_trained_on(manifest, kind)}, indent=2))
+        print(json.dumps({"dump": str(args.dump), "frames": out, **_trained_on(ensemble_json, kind)}, indent=2))
         return 0
     scene = args.scene if args.scene is not None else 0
     frame = args.frame if args.frame is not None else 0
@@ -181,7 +181,7 @@ def _run(args, timer) -> int:
         what = f"cloud {args.cloud.name} ({camera})"
     with timer.stage("write dump + plot"):
         out = _single_out(args, grasps, points, scene, frame, camera, what, rgb, K)
-    print(json.dumps({**out, **_trained_on(manifest, "real")}, indent=2))  # a lone input: a capture, taken as real
+    print(json.dumps({**out, **_trained_on(ensemble_json, "real")}, indent=2))  # a lone input: a capture, taken as real
     return 0
 
 

@@ -1,5 +1,16 @@
 """GraspNet-1Billion reader (graspnet.md §a): GraspNetRoot -> Scene -> Camera -> Frame, plus the view maths."""
 
+from gtg_data.graspnet.approach_views import (
+    GOLDEN_PHI,
+    NUM_ANGLES,
+    NUM_DEPTHS,
+    NUM_VIEWS,
+    dense_to_grasps,
+    fibonacci_views,
+    label_angles,
+    label_depths,
+    viewpoint_to_matrix,
+)
 from gtg_data.graspnet.constants import (
     CAMERA_INTRINSICS,
     CAMERAS,
@@ -14,17 +25,6 @@ from gtg_data.graspnet.constants import (
 from gtg_data.graspnet.frame import Frame, FramePaths, PointCloud, baseline_workspace_mask
 from gtg_data.graspnet.models import GraspLabel, ObjectModel
 from gtg_data.graspnet.root import Camera, GraspNetRoot, Scene, load_frame_dir
-from gtg_data.graspnet.views import (
-    GOLDEN_PHI,
-    NUM_ANGLES,
-    NUM_DEPTHS,
-    NUM_VIEWS,
-    dense_to_grasps,
-    fibonacci_views,
-    label_angles,
-    label_depths,
-    viewpoint_to_matrix,
-)
 
 __all__ = [
     "CAMERAS", "CAMERA_INTRINSICS", "FACTOR_DEPTH", "IMAGE_SIZE", "NUM_FRAMES", "NUM_SCENES", "SPLITS",

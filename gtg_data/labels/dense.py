@@ -30,7 +30,7 @@ import trimesh
 
 from gtg_data.geometry import invert_transform, voxel_downsample_mean
 from gtg_data.grasp import GraspArray
-from gtg_data.graspnet.views import (
+from gtg_data.graspnet.approach_views import (
     NUM_ANGLES,
     NUM_DEPTHS,
     NUM_VIEWS,

@@ -1,4 +1,4 @@
-"""A training run folder as inference reads it: the ensemble manifest, its members, the device.
+"""A training run folder as inference reads it: its ensemble.json, its members, the device.
 
 Kept apart from gtg_data.train (which imports the loader and the store) so loading a run for inference
 imports only torch and the model."""
@@ -13,9 +13,9 @@ import torch
 from gtg_data.errors import CheckpointError, GtgDataError
 from gtg_data.model.checkpoint import load_model
 
-MANIFEST_FORMAT = "gtg-data/ensemble"
-MANIFEST_VERSION = 1
-MANIFEST_FILE = "ensemble.json"
+ENSEMBLE_FORMAT = "gtg-data/ensemble"
+ENSEMBLE_VERSION = 1
+ENSEMBLE_JSON = "ensemble.json"
 
 
 def resolve_device(device: str) -> torch.device:
@@ -27,27 +27,27 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def read_manifest(path) -> dict:
-    """An ensemble manifest (the run folder or its ensemble.json), format-checked."""
+def read_ensemble_json(path) -> dict:
+    """The ensemble.json of a training run (the run folder or the file itself), format-checked."""
     path = Path(path)
     if path.is_dir():
-        path = path / MANIFEST_FILE
+        path = path / ENSEMBLE_JSON
     expects = "--model expects a training run folder (holding ensemble.json) or its ensemble.json"
     if not path.is_file():
-        raise GtgDataError(f"{path}: no ensemble manifest ({expects}; train with `gtg-data train STORE --out DIR`)")
+        raise GtgDataError(f"{path}: no ensemble.json ({expects}; train with `gtg-data train STORE --out DIR`)")
     try:
         m = json.loads(path.read_text())
     except UnicodeDecodeError:
         hint = " (a member checkpoint: pass its training run folder)" if path.suffix == ".pt" else ""
-        raise GtgDataError(f"{path}: not an ensemble manifest but a binary file{hint}; {expects}") from None
+        raise GtgDataError(f"{path}: not an ensemble.json but a binary file{hint}; {expects}") from None
     except json.JSONDecodeError as exc:
         raise GtgDataError(f"{path}: not valid JSON ({exc}); {expects}") from exc
     if not isinstance(m, dict):
-        raise GtgDataError(f"{path}: not an ensemble manifest (a JSON {type(m).__name__}); {expects}")
-    if m.get("format") != MANIFEST_FORMAT:
-        raise GtgDataError(f"{path}: format {m.get('format')!r} is not {MANIFEST_FORMAT!r}")
-    if m.get("version") != MANIFEST_VERSION:
-        raise GtgDataError(f"{path}: manifest version {m.get('version')} is not {MANIFEST_VERSION}")
+        raise GtgDataError(f"{path}: not an ensemble.json (a JSON {type(m).__name__}); {expects}")
+    if m.get("format") != ENSEMBLE_FORMAT:
+        raise GtgDataError(f"{path}: format {m.get('format')!r} is not {ENSEMBLE_FORMAT!r}")
+    if m.get("version") != ENSEMBLE_VERSION:
+        raise GtgDataError(f"{path}: ensemble.json version {m.get('version')} is not {ENSEMBLE_VERSION}")
     m["_dir"] = str(path.parent)
     return m
 
@@ -56,11 +56,11 @@ def load_trained_ensemble(path, map_location="cpu", members=None):
     """The Ensemble of a training run (best checkpoint of every member, or of the listed member indices)."""
     from gtg_data.model.ensemble import Ensemble
 
-    m = read_manifest(path)
+    m = read_ensemble_json(path)
     base = Path(m["_dir"])
     entries = [e for e in m["members"] if members is None or e["index"] in set(members)]
     if not entries:
-        raise GtgDataError(f"{base}: no member {members} in the manifest (has {[e['index'] for e in m['members']]})")
+        raise GtgDataError(f"{base}: no member {members} in its ensemble.json (has {[e['index'] for e in m['members']]})")
     arch = m["architecture"]
     files = [member_checkpoint(base, e) for e in entries]
     models = [load_model(f, expect_arch=arch, map_location=map_location) for f in files]
@@ -70,16 +70,16 @@ def load_trained_ensemble(path, map_location="cpu", members=None):
 
 
 def member_checkpoint(base, entry) -> Path:
-    """The checkpoint file of a manifest member entry, which must resolve inside the run folder `base`
-    (no absolute path, no `..` out of it, no symlink out of it): a manifest never makes gtg-data open
-    another file. CheckpointError naming the manifest and the entry otherwise."""
+    """The checkpoint file of a member entry of ensemble.json, which must resolve inside the run folder `base`
+    (no absolute path, no `..` out of it, no symlink out of it): an ensemble.json never makes gtg-data open
+    another file. CheckpointError naming the ensemble.json and the entry otherwise."""
     base = Path(base)
-    where = base / MANIFEST_FILE
+    where = base / ENSEMBLE_JSON
     name = entry.get("checkpoint") if isinstance(entry, dict) else None
     member = entry.get("index", "?") if isinstance(entry, dict) else "?"
     if not isinstance(name, str) or not name:
         raise CheckpointError(where, f"member {member}: no checkpoint path (got {name!r})")
     if Path(name).is_absolute() or not (base / name).resolve().is_relative_to(base.resolve()):
         raise CheckpointError(where, f"member {member}: checkpoint {name!r} resolves outside the run folder "
-                                     f"{base}; a manifest's checkpoints must lie inside its folder")
+                                     f"{base}; an ensemble's checkpoints must lie inside its folder")
     return base / name

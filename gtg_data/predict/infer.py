@@ -59,9 +59,9 @@ def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, graph_con
         return score_graphs(ensemble, csr, config, device)
 
 
-def trained_inside_only(manifest: dict | None) -> bool:
+def trained_inside_only(ensemble_json: dict | None) -> bool:
     """Whether a training run's models were trained on inside-only graphs (its loader setting)."""
-    return bool(((manifest or {}).get("config") or {}).get("loader", {}).get("inside_only", False))
+    return bool(((ensemble_json or {}).get("config") or {}).get("loader", {}).get("inside_only", False))
 
 
 def sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:

@@ -31,7 +31,7 @@ class Predictor:
         import torch
 
         from gtg_data.config import override
-        from gtg_data.model.run import load_trained_ensemble, read_manifest, resolve_device
+        from gtg_data.model.run import load_trained_ensemble, read_ensemble_json, resolve_device
         from gtg_data.model.scorer import GraphScorer
         from gtg_data.predict.infer import trained_inside_only
         from gtg_data.predict.runner import resolve_pipeline_config
@@ -46,10 +46,10 @@ class Predictor:
         self.threads = torch.get_num_threads()
         self.run = Path(run)
         self.device = resolve_device(device if device != "auto" else config.device)
-        self.manifest = read_manifest(self.run)
+        self.ensemble_json = read_ensemble_json(self.run)
         self.ensemble = load_trained_ensemble(self.run, map_location=self.device, members=members).to(self.device)
-        self.config = dataclasses.replace(config, inside_only=config.inside_only or trained_inside_only(self.manifest))
-        self.pipeline_config = override(resolve_pipeline_config(recipe, self.manifest),
+        self.config = dataclasses.replace(config, inside_only=config.inside_only or trained_inside_only(self.ensemble_json))
+        self.pipeline_config = override(resolve_pipeline_config(recipe, self.ensemble_json),
                                         {"candidates.gpg.sample_on": sample_on})
         self.scorer = GraphScorer(self.ensemble, self.device, form=self.config.scoring,
                                   batch_size=self.config.batch_size)

@@ -13,7 +13,7 @@ from gtg_data.predict.infer import graph_scorer, plot_top_grasps, predict_frame,
 log = logging.getLogger(__name__)
 
 
-def resolve_pipeline_config(recipe=None, manifest: dict | None = None, store=None):
+def resolve_pipeline_config(recipe=None, ensemble_json: dict | None = None, store=None):
     """PipelineConfig for inference: an explicit recipe, else the store's recorded recipe, else the defaults."""
     from gtg_data.pipeline import PipelineConfig, config_from_recipe_dict, load_recipe
 
@@ -21,8 +21,8 @@ def resolve_pipeline_config(recipe=None, manifest: dict | None = None, store=Non
         return load_recipe(recipe)
     if store is not None and store.meta.pipeline_config:
         return config_from_recipe_dict(store.meta.pipeline_config, f"{store.url} metadata")
-    if manifest and manifest.get("pipeline_config"):
-        return config_from_recipe_dict(manifest["pipeline_config"], f"{manifest.get('_dir')}/ensemble.json")
+    if ensemble_json and ensemble_json.get("pipeline_config"):
+        return config_from_recipe_dict(ensemble_json["pipeline_config"], f"{ensemble_json.get('_dir')}/ensemble.json")
     log.info("no recipe recorded: using the default pipeline configuration for candidates and graphs")
     return PipelineConfig()
 

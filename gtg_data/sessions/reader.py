@@ -16,11 +16,11 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from gtg_data.capture.base import Capture
-from gtg_data.errors import SessionLogError
+from gtg_data.errors import NotMcapError, SessionLogError
 from gtg_data.grasp import GraspArray
 from gtg_data.sessions import foxglove as fx
 from gtg_data.sessions import topics
-from gtg_data.sessions.recovery import NotMcap, recover
+from gtg_data.sessions.recovery import recover
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +166,7 @@ def read_session(path: str | Path, topics_wanted: set[str] | None = None) -> Ses
         data = fh.read()
     try:
         got = recover(data)
-    except NotMcap as exc:
+    except NotMcapError as exc:
         raise SessionLogError(path, f"not an MCAP file ({exc})") from None
     out.lost = got.lost
     out.stopped_at = got.stopped_at

@@ -17,18 +17,12 @@ from dataclasses import dataclass
 from mcap.records import Chunk, ChunkIndex, Footer, Message, MetadataIndex
 from mcap.stream_reader import StreamReader
 
+from gtg_data.errors import McapRecordError, NotMcapError
+
 MAGIC = b"\x89MCAP0\r\n"
 _OP_CHUNK, _OP_FOOTER = 0x06, 0x02
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
 _CHUNK_MIN = 8 + 8 + 8 + 4 + 4 + 8  # chunk fields before the records: times, size, crc, compression, length
-
-
-class NotMcap(ValueError):
-    """The bytes do not start with the MCAP magic."""
-
-
-class _Bad(Exception):
-    pass
 
 
 @dataclass
@@ -67,15 +61,15 @@ def _parse_at(buf, offset: int, end: int | None = None) -> tuple[list, int]:
     """The records of the one top-level record at `offset` (a chunk expanded, CRC checked) and the next offset."""
     n = len(buf)
     if offset + 9 > n:
-        raise _Bad("record header cut off (truncated file)")
+        raise McapRecordError(offset, "record header cut off (truncated file)")
     opcode = buf[offset]
     (length,) = struct.unpack_from("<Q", buf, offset + 1)
     stop = offset + 9 + length
     if stop > n or (end is not None and stop != end):
-        raise _Bad(f"record length {length} runs past the end of the file" if stop > n else
+        raise McapRecordError(offset, f"record length {length} runs past the end of the file" if stop > n else
                    f"record length {length} does not match the chunk index")
     if opcode == _OP_CHUNK and length < _CHUNK_MIN:
-        raise _Bad(f"chunk record of {length} bytes is too short")
+        raise McapRecordError(offset, f"chunk record of {length} bytes is too short")
     bio = io.BytesIO(bytes(buf[offset:stop]))
     records = []
     it = StreamReader(bio, skip_magic=True, validate_crcs=True, record_size_limit=None).records
@@ -86,9 +80,9 @@ def _parse_at(buf, offset: int, end: int | None = None) -> tuple[list, int]:
         pass
     except Exception as exc:  # noqa: BLE001 - EOF after the record is the normal end; anything else is damage
         if bio.tell() != stop - offset or (opcode == _OP_CHUNK and not records):
-            raise _Bad(f"{type(exc).__name__}: {exc or 'unexpected end'}") from None
+            raise McapRecordError(offset, f"{type(exc).__name__}: {exc or 'unexpected end'}") from None
     if opcode == _OP_CHUNK and not records and length > _CHUNK_MIN + 64:
-        raise _Bad("chunk holds no readable records")
+        raise McapRecordError(offset, "chunk holds no readable records")
     return records, stop
 
 
@@ -105,7 +99,7 @@ def _summary(buf):
         return None
     try:
         records, _ = _collect(buf, summary_start, foot)
-    except _Bad:
+    except McapRecordError:
         return None
     chunks = sorted((r for r in records if isinstance(r, ChunkIndex)), key=lambda r: r.chunk_start_offset)
     metas = sorted((r for r in records if isinstance(r, MetadataIndex)), key=lambda r: r.offset)
@@ -134,7 +128,7 @@ def _scan_for_chunk(buf, start: int) -> int | None:
             try:
                 _parse_at(buf, o)
                 return o
-            except _Bad:
+            except McapRecordError:
                 pass
         o += 1
 
@@ -142,7 +136,7 @@ def _scan_for_chunk(buf, start: int) -> int | None:
 def recover(buf) -> Recovered:
     """Every readable record of an MCAP file held in `buf` (bytes or mmap), with what was lost."""
     if bytes(buf[:8]) != MAGIC:
-        raise NotMcap("no MCAP magic at the start of the file")
+        raise NotMcapError("no MCAP magic at the start of the file")
     summary = _summary(buf)
     if summary is not None and summary[1]:
         return _via_index(buf, *summary)
@@ -156,13 +150,13 @@ def _via_index(buf, defs, chunks, metas) -> Recovered:
         try:
             recs, _ = _parse_at(buf, m.offset, m.offset + m.length)
             records.extend((m.offset, r) for r in recs)
-        except _Bad as exc:
+        except McapRecordError as exc:
             lost.append(LostRange(m.offset, m.length, None, None, f"metadata record {m.name!r}: {exc}"))
     for c in chunks:
         try:
             recs, _ = _parse_at(buf, c.chunk_start_offset, c.chunk_start_offset + c.chunk_length)
             records.extend((c.chunk_start_offset, r) for r in recs)
-        except _Bad as exc:
+        except McapRecordError as exc:
             lost.append(LostRange(c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time,
                                   f"damaged chunk ({exc})"))
     records.sort(key=lambda t: t[0])
@@ -175,7 +169,7 @@ def _linear(buf) -> Recovered:
     while o < n:
         try:
             recs, nxt = _parse_at(buf, o)
-        except _Bad as exc:
+        except McapRecordError as exc:
             nxt = _scan_for_chunk(buf, o + 1)
             if nxt is None:
                 stopped = o
@@ -204,4 +198,4 @@ def _last_time(records) -> int | None:
     return None
 
 
-__all__ = ["MAGIC", "LostRange", "NotMcap", "Recovered", "recover", "Chunk"]
+__all__ = ["MAGIC", "LostRange", "Recovered", "recover", "Chunk"]

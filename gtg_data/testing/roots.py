@@ -18,7 +18,7 @@ import scipy.io
 import trimesh
 
 from gtg_data.geometry import invert_transform, make_transform, matrix_to_quat_wxyz
-from gtg_data.graspnet.views import fibonacci_views, viewpoint_to_matrix
+from gtg_data.graspnet.approach_views import fibonacci_views, viewpoint_to_matrix
 
 VIEW, ANGLE, DEPTH = 0, 0, 1  # the dense entry of the designed grasps (depth index 1 = 0.02 m)
 WIDTH = 0.06

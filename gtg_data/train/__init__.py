@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import importlib
 
-_WHERE = {"TrainConfig": "config", "Fold": "folds", "scene_folds": "folds", "MANIFEST_FILE": "trainer",
-          "load_trained_ensemble": "trainer", "read_manifest": "trainer", "resolve_device": "trainer",
+_WHERE = {"TrainConfig": "config", "Fold": "folds", "scene_folds": "folds", "ENSEMBLE_JSON": "trainer",
+          "load_trained_ensemble": "trainer", "read_ensemble_json": "trainer", "resolve_device": "trainer",
           "store_hash": "trainer", "train_ensemble": "trainer", "train_member": "trainer"}
 
 __all__ = ["TrainConfig", "Fold", "scene_folds", "train_ensemble", "train_member", "load_trained_ensemble",
-           "read_manifest", "resolve_device", "store_hash", "MANIFEST_FILE"]
+           "read_ensemble_json", "resolve_device", "store_hash", "ENSEMBLE_JSON"]
 
 
 def __getattr__(name: str):

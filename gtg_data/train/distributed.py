@@ -32,7 +32,7 @@ class DistInfo:
 
     @property
     def main(self) -> bool:
-        """Rank 0: the only process that writes checkpoints, metrics, plots and the manifest."""
+        """Rank 0: the only process that writes checkpoints, metrics, plots and ensemble.json."""
         return self.rank == 0
 
 

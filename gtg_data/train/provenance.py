@@ -9,21 +9,21 @@ PAPER_EPOCHS = 500  # paper, sub:m5 (TrainConfig's default)
 BRIEF_EPOCHS = 50  # fewer epochs than this (a tenth of the paper's): the scores are rough
 
 
-def training_summary(manifest: dict) -> dict:
+def training_summary(ensemble_json: dict) -> dict:
     """{members, epochs, store, store_graphs, scenes, data (real|synthetic|unknown), root, recipe, text}."""
-    members = manifest.get("members", [])
+    members = ensemble_json.get("members", [])
     done = [m.get("epochs_done") for m in members if m.get("epochs_done") is not None]
-    epochs = min(done) if done else manifest.get("config", {}).get("epochs")
-    src = manifest.get("store_source") or {}
+    epochs = min(done) if done else ensemble_json.get("config", {}).get("epochs")
+    src = ensemble_json.get("store_source") or {}
     data = src.get("kind") if src.get("kind") in ("real", "synthetic") else "unknown"
-    recipe = "the store's recorded recipe" if manifest.get("pipeline_config") else "the default recipe"
-    scenes = format_ids(manifest.get("scenes", []))
+    recipe = "the store's recorded recipe" if ensemble_json.get("pipeline_config") else "the default recipe"
+    scenes = format_ids(ensemble_json.get("scenes", []))
     what = {"synthetic": "synthesized scenes", "real": "real GraspNet scenes", "unknown": "scenes"}[data]
-    text = (f"{len(members)} member(s) trained {epochs} epoch(s) on {manifest.get('store_num_graphs', 0):,} graphs of "
-            f"{what} {scenes} (store {manifest.get('store')}"
+    text = (f"{len(members)} member(s) trained {epochs} epoch(s) on {ensemble_json.get('store_num_graphs', 0):,} graphs of "
+            f"{what} {scenes} (store {ensemble_json.get('store')}"
             + (f", root {src['root']}" if src.get("root") else "") + f"), candidates and graphs by {recipe}")
-    return {"members": len(members), "epochs": epochs, "store": manifest.get("store"),
-            "store_graphs": manifest.get("store_num_graphs"), "scenes": scenes, "data": data,
+    return {"members": len(members), "epochs": epochs, "store": ensemble_json.get("store"),
+            "store_graphs": ensemble_json.get("store_num_graphs"), "scenes": scenes, "data": data,
             "root": src.get("root") or None, "recipe": recipe, "text": text}
 
 

@@ -32,14 +32,14 @@ from gtg_data.train.metrics import plot_loss_curves, read_metrics_csv, write_met
 
 log = logging.getLogger(__name__)
 
-# the run folder's manifest and its reading live with the model, so inference does not import training
+# the run folder's ensemble.json and its reading live with the model, so inference does not import training
 from gtg_data.model.run import (  # noqa: E402
-    MANIFEST_FILE,
-    MANIFEST_FORMAT,
-    MANIFEST_VERSION,
+    ENSEMBLE_FORMAT,
+    ENSEMBLE_JSON,
+    ENSEMBLE_VERSION,
     load_trained_ensemble,
     member_checkpoint,
-    read_manifest,
+    read_ensemble_json,
     resolve_device,
 )
 
@@ -142,7 +142,7 @@ def _loader(stream: GraphStream, workers: int):
 
 def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: bool = False,
                  show_progress: bool = True) -> dict:
-    """Train one member on its fold; returns its manifest entry. Files in out_dir/member_<i>/ (rank 0 writes).
+    """Train one member on its fold; returns its entry of ensemble.json. Files in out_dir/member_<i>/ (rank 0 writes).
 
     Progress: a bar per member on a terminal, else one line per epoch on stderr (epoch, train and validation
     MSE, best so far). A class with fewer graphs than an epoch set asks is not warned about here (every member,
@@ -233,17 +233,17 @@ def _train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume:
             "num_parameters": model.num_parameters(), "metrics": f"member_{fold.index}/metrics.csv"}
 
 
-def _check_out_dir(out: Path, resume: bool, manifest_base: dict) -> None:
-    mpath = out / MANIFEST_FILE
+def _check_out_dir(out: Path, resume: bool, ensemble_base: dict) -> None:
+    mpath = out / ENSEMBLE_JSON
     existing = mpath.is_file() or any(out.glob("member_*/last.pt"))
     if existing and not resume:
         raise GtgDataError(f"{out} already holds a training run; pass --resume to continue it or choose another --out")
     if resume and mpath.is_file():
         old = json.loads(mpath.read_text())
-        if old.get("store_hash") != manifest_base["store_hash"]:
+        if old.get("store_hash") != ensemble_base["store_hash"]:
             raise GtgDataError(f"{mpath}: run was trained on store {old.get('store_hash')}, "
-                               f"this store is {manifest_base['store_hash']}")
-        oc, nc = dict(old.get("config", {})), dict(manifest_base["config"])
+                               f"this store is {ensemble_base['store_hash']}")
+        oc, nc = dict(old.get("config", {})), dict(ensemble_base["config"])
         oc.setdefault("select_on", "rebalanced")  # runs of gtg-data 0.1 selected on the rebalanced draw
         oc.pop("epochs", None), nc.pop("epochs", None)  # extending a run's epochs is allowed
         oc.pop("device", None), nc.pop("device", None)
@@ -260,11 +260,11 @@ _NOT_HASHED = ("epochs", "device", "num_workers", "parallel", "dist_backend")  #
 
 def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bool = False,
                    scenes=None, show_progress: bool = True) -> dict:
-    """Train the ensemble on `store` (optionally only on `scenes`) into out_dir; returns the manifest dict.
+    """Train the ensemble on `store` (optionally only on `scenes`) into out_dir; returns the ensemble.json dict.
 
     Launched by torchrun (WORLD_SIZE > 1), or with a torch.distributed group already initialised, each member
     trains over all ranks with DistributedDataParallel, the members one after another; every rank returns
-    the manifest, rank 0 alone writes files.
+    the ensemble.json, rank 0 alone writes files.
     """
     config = config or TrainConfig()
     info, owned = distributed.init_from_env(config.dist_backend, config.device)
@@ -281,7 +281,7 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
         out.mkdir(parents=True, exist_ok=True)
     all_scenes = np.unique(store.column("scene")) if scenes is None else np.unique(np.asarray(list(scenes)))
     folds = scene_folds(all_scenes, config.ensemble, config.val_fraction, config.seed)
-    base = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "config": to_dict(config),
+    base = {"format": ENSEMBLE_FORMAT, "version": ENSEMBLE_VERSION, "config": to_dict(config),
             "config_hash": config_hash({k: v for k, v in to_dict(config).items() if k not in _NOT_HASHED}),
             "store": str(store.url), "store_hash": store_hash(store),
             "store_num_graphs": int(store.num_graphs), "architecture": GtGNet(config.model).arch(),
@@ -303,29 +303,29 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
     def record(entry):
         members.append(entry)
         members.sort(key=lambda m: m["index"])
-        manifest = {**base, "device": str(device), "world_size": info.world_size,
+        ensemble_json = {**base, "device": str(device), "world_size": info.world_size,
                     "dist_backend": info.backend or None, "members": list(members),
                     "num_parameters_total": int(sum(m["num_parameters"] for m in members)),
                     "complete": len(members) == len(folds)}
         if info.main:
-            _write_json(out / MANIFEST_FILE, manifest)
-        return manifest
+            _write_json(out / ENSEMBLE_JSON, ensemble_json)
+        return ensemble_json
 
     if config.parallel > 1 and len(folds) > 1:
         for entry in _train_members_parallel(store, out, folds, config, resume):
-            manifest = record(entry)
+            ensemble_json = record(entry)
     else:
         for fold in folds:
             if info.main:
                 log.info("member %d (%d of %d) on %s x %d: %d training scenes, validation scenes %s", fold.index,
                          fold.index + 1, len(folds), device, info.world_size, len(fold.train_scenes),
                          list(fold.val_scenes))
-            manifest = record(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
+            ensemble_json = record(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
     if info.main:
         curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
         plot_loss_curves(out / "loss_curves.png", curves)
     distributed.barrier(info)  # every rank returns once rank 0's files are complete
-    return manifest
+    return ensemble_json
 
 
 def warn_fewer_graphs(store, config: TrainConfig, folds) -> dict[str, tuple[int, int]]:
@@ -374,7 +374,7 @@ def _member_process(store_ref, out, fold, config, resume):
 
 def _train_members_parallel(store, out: Path, folds, config: TrainConfig, resume: bool):
     """Train the members in `config.parallel` processes at once (each member's own seed and fold, so each
-    trains as it would alone); yields their manifest entries as they finish."""
+    trains as it would alone); yields their ensemble.json entries as they finish."""
     import multiprocessing as mp
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -402,5 +402,5 @@ def _write_json(path: Path, obj: dict) -> None:
     write_json(path, obj, indent=2, default=str)
 
 
-__all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "member_checkpoint", "read_manifest",
+__all__ = ["train_ensemble", "train_member", "load_trained_ensemble", "member_checkpoint", "read_ensemble_json",
            "resolve_device", "store_hash", "warn_fewer_graphs"]

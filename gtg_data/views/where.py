@@ -18,24 +18,14 @@ import operator
 
 import numpy as np
 
+from gtg_data.errors import WhereError
+
 _CMP = {ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast.LtE: operator.le,
         ast.Gt: operator.gt, ast.GtE: operator.ge}
 _ARITH = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv}
 _BITS = {ast.BitAnd: np.logical_and, ast.BitOr: np.logical_or}
 MAX_LENGTH = 2000  # characters of an expression [design choice: a filter is a line, not a program]
 MAX_DEPTH = 50  # nesting levels of its syntax tree (e.g. `not not ... x`, parentheses, a + b + ... terms)
-
-
-class WhereError(ValueError):
-    """A --where expression that does not parse, uses a forbidden construct or names an unknown column."""
-
-    def __init__(self, expr: str, problem: str):
-        self.expr, self.problem = expr, problem
-        shown = expr if len(expr) <= 80 else f"{expr[:60]}... ({len(expr):,} characters)"
-        super().__init__(f"--where {shown!r}: {problem}")
-
-    def __reduce__(self):
-        return (type(self), (self.expr, self.problem))
 
 
 def parse_where(expr: str) -> ast.Expression:
