@@ -62,11 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
+    except ValueError as exc:  # first: an error of the tree that is also a ValueError (WhereError) is an argument
+        print(f"gtg-data {args.command}: invalid argument: {exc}", file=sys.stderr)
+        return 2
     except GtgDataError as exc:
         print(f"gtg-data {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"gtg-data {args.command}: invalid argument: {exc}", file=sys.stderr)
         return 2
 
 
