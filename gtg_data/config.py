@@ -1,4 +1,10 @@
-"""Config dataclasses <-> TOML dictionaries, and the stable config hash written into every output."""
+"""Config dataclasses <-> TOML dictionaries, and the stable config hash written into every output.
+
+A field that only trades memory for speed (a batch size, a cell size of an acceleration grid, a thread
+count) is declared with `non_content(...)`: its value never changes a result, so `to_dict(cfg,
+content_only=True)` (what the pipeline hashes) leaves it out and changing it never forces a rebuild. Every
+other field is content: a new field is hashed unless it is marked, so it cannot silently skip a rebuild.
+"""
 
 from __future__ import annotations
 
@@ -17,12 +23,51 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 
 T = TypeVar("T")
 
+NON_CONTENT = "gtg_data.non_content"  # dataclass field metadata key: why the field does not change results
 
-def to_dict(obj) -> dict[str, Any]:
-    """Plain dict of a (nested) dataclass; tuples become lists so the result is JSON/TOML friendly."""
+
+def non_content(default: Any = dataclasses.MISSING, *, why: str) -> Any:
+    """A dataclass field that does not change results (memory/speed only), so content hashes leave it out.
+
+    `why` says what it trades (kept in the field's metadata, shown by `non_content_fields`)."""
+    if not why:
+        raise ValueError("non_content needs a reason (why=...)")
+    return dataclasses.field(default=default, metadata={NON_CONTENT: why})
+
+
+def is_content_field(f: dataclasses.Field) -> bool:
+    """False for a field declared with non_content()."""
+    return NON_CONTENT not in f.metadata
+
+
+def non_content_fields(cls_or_obj, prefix: str = "") -> dict[str, str]:
+    """{"sub.field": why} of every non_content field of a (nested) config; nested configs are followed through
+    their default values (an instance: through its values)."""
+    out: dict[str, str] = {}
+    obj = cls_or_obj if not isinstance(cls_or_obj, type) else None
+    for f in dataclasses.fields(cls_or_obj):
+        name = f"{prefix}{f.name}"
+        if not is_content_field(f):
+            out[name] = f.metadata[NON_CONTENT]
+        if obj is not None:
+            value = getattr(obj, f.name)
+        elif f.default_factory is not dataclasses.MISSING:
+            value = f.default_factory()
+        else:
+            value = f.default
+        if dataclasses.is_dataclass(value):
+            out.update(non_content_fields(value, f"{name}."))
+    return out
+
+
+def to_dict(obj, *, content_only: bool = False) -> dict[str, Any]:
+    """Plain dict of a (nested) dataclass; tuples become lists so the result is JSON/TOML friendly.
+
+    content_only: leave out the non_content() fields at every depth (what content hashes are computed from)."""
     def conv(v):
         if dataclasses.is_dataclass(v):
-            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)
+                    if not content_only or is_content_field(f)}
         if isinstance(v, (list, tuple)):
             return [conv(x) for x in v]
         if isinstance(v, dict):

@@ -59,7 +59,7 @@ def main() -> None:
         cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg, seed=args.seed)
         scene = SceneModel.from_frame(frame, root)
         for depth in counts:
-            labels = relabel(with_depth(cands.grasps, base_depth, depth), scene, LabelConfig(), gripper="evaluator")
+            labels = relabel(with_depth(cands.grasps, base_depth, depth), scene, LabelConfig())
             counts[depth] += np.bincount(labels.cls.astype(int), minlength=3)
     print(f"GPG candidates relabelled with the evaluator's gripper ({args.scenes} scenes, {args.camera})")
     print(f"{'depth':>6} " + " ".join(f"{CLASS_NAMES[c]:>12}" for c in range(3)) + f" {'total':>7}")

@@ -56,8 +56,8 @@ def test_cell_session_with_the_physics_judge(tmp_path):
     from gtg_data.sessions import read_session, topics
 
     cfg = CellConfig(max_attempts=1, judge="physics", physics=HULL)
-    cfg = replace(cfg, camera=cfg.camera.scaled(0.25))
-    report = run_cell(tmp_path, num_scenes=1, seed=3, objects=(3, 3), config=cfg, show_progress=False)
+    cfg = replace(cfg, camera=cfg.camera.scaled(0.25), scene=replace(cfg.scene, min_objects=3, max_objects=3))
+    report = run_cell(tmp_path, num_scenes=1, seed=3, config=cfg, show_progress=False)
     assert report.total_attempts == 1
     log = read_session(tmp_path / "session.mcap")
     outcomes = log.outcomes()

@@ -14,6 +14,7 @@ from gtg_data.cell.pipeline import PolicyConfig, choose, near_failed
 from gtg_data.cell.replay import summarise_outcomes
 from gtg_data.cell.session import SceneResult
 from gtg_data.cli.main import main
+from gtg_data.config import to_dict
 from gtg_data.grasp import GraspArray
 from gtg_data.sessions import SessionLogError, read_session, topics
 
@@ -22,8 +23,10 @@ from gtg_data.sessions import SessionLogError, read_session, topics
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("cell")
     cfg = CellConfig(max_attempts=2)
-    cfg = replace(cfg, camera=cfg.camera.scaled(0.5))
-    report = run_cell(out, num_scenes=1, seed=3, objects=(5, 5), config=cfg, show_progress=False)
+    cfg = replace(cfg, camera=cfg.camera.scaled(0.5), scene=replace(cfg.scene, min_objects=5, max_objects=5))
+    before = to_dict(cfg)
+    report = run_cell(out, num_scenes=1, seed=3, config=cfg, show_progress=False)
+    assert to_dict(cfg) == before  # the caller's config is read, not changed
     return out, report
 
 

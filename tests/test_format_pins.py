@@ -39,7 +39,7 @@ RECORD_KEYS = ['camera', 'candidate_hash', 'class_counts', 'code_version', 'conf
 @pytest.mark.parametrize("name", sorted(RECIPE_HASHES))
 def test_shipped_recipe_hashes_are_unchanged(name):
     cfg = load_recipe(RECIPES / name)
-    assert (cfg.candidate_hash(), cfg.label_hash()) == RECIPE_HASHES[name]
+    assert (cfg.candidate_config_hash(), cfg.label_config_hash()) == RECIPE_HASHES[name]
 
 
 def test_every_shipped_recipe_is_pinned():
@@ -59,7 +59,7 @@ def fake_store(tmp_path_factory):
 
 def test_store_format_is_unchanged(fake_store):
     cfg, store = fake_store
-    assert (cfg.candidate_hash(), cfg.label_hash()) == FAKE_HASHES
+    assert (cfg.candidate_config_hash(), cfg.label_config_hash()) == FAKE_HASHES
     assert store_content_hash(store) == FAKE_CONTENT
     meta = json.loads((store / "gtg_meta.json").read_text())
     assert (meta["format"], meta["format_version"]) == ("gtg-data-store", "2.2")

@@ -20,7 +20,7 @@ from gtg_data.pipeline import (
     unit_seed,
     with_overrides,
 )
-from gtg_data.pipeline.demo import DEMO_RECIPE_TOML, demo_config, pipelines_dir
+from gtg_data.pipeline.demo import demo_config, packaged_recipe_path, pipelines_dir
 from gtg_data.pipeline.sink import Entry
 
 PIPELINES = Path(__file__).resolve().parents[1] / "pipelines"
@@ -38,26 +38,30 @@ def test_paper_recipe_has_the_paper_settings():
     assert (cfg.graph.max_inside, cfg.graph.max_outside, cfg.graph.k) == (70, 70, 5)
     assert cfg.label.gripper == "evaluator"
     # every value written out in the recipe is the dataclass default
-    assert cfg.candidate_hash() == PipelineConfig().candidate_hash()
-    assert cfg.label_hash() == PipelineConfig().label_hash()
+    assert cfg.candidate_config_hash() == PipelineConfig().candidate_config_hash()
+    assert cfg.label_config_hash() == PipelineConfig().label_config_hash()
 
 
-def test_demo_recipe_file_equals_embedded_copy():
+def test_the_packaged_demo_recipe_is_pipelines_demo_toml():
+    """One source: gtg_data/recipes/demo.toml (package data, so a wheel ships it) is pipelines/demo.toml."""
     assert pipelines_dir() == PIPELINES
-    with open(PIPELINES / "demo.toml", "rb") as fh:
-        assert tomllib.load(fh) == tomllib.loads(DEMO_RECIPE_TOML)
+    assert packaged_recipe_path("demo.toml").read_bytes() == (PIPELINES / "demo.toml").read_bytes()
+    assert packaged_recipe_path("demo.toml").resolve() == (PIPELINES / "demo.toml").resolve()  # a link, not a copy
+    pyproject = tomllib.loads((PIPELINES.parent / "pyproject.toml").read_text())
+    assert "recipes/*.toml" in pyproject["tool"]["setuptools"]["package-data"]["gtg_data"]
     cfg = demo_config("/tmp/x", num_scenes=2, cameras="kinect")
     assert cfg.synth.enabled and cfg.synth.num_scenes == 2
     assert cfg.load.scenes == (0, 1) and cfg.load.cameras == ("kinect",)
     assert cfg.root == "/tmp/x/graspnet" and cfg.store == "/tmp/x/store.zarr"
 
 
-def test_demo_recipe_falls_back_to_embedded(monkeypatch, tmp_path):
+def test_demo_recipe_without_a_checkout_reads_the_packaged_file(monkeypatch, tmp_path):
     import gtg_data.pipeline.demo as demo
 
     monkeypatch.setattr(demo, "pipelines_dir", lambda: tmp_path / "missing")
     cfg, source = demo.demo_recipe()
-    assert source == "embedded"
+    assert source == str(packaged_recipe_path("demo.toml"))
+    assert cfg == load_recipe(PIPELINES / "demo.toml")
     assert cfg.candidates.gpg.num_samples == 60 and cfg.synth.enabled
 
 
@@ -114,20 +118,20 @@ def test_hashes_split_candidate_and_label_settings(tmp_path):
     grip = config_from_recipe_dict({"label": {"gripper": "full_body"}})
     noop = config_from_recipe_dict({"run": {"workers": 3}, "graph": {"batch_size": 7}, "load": {"scenes": "0-1"},
                                     "store": {"graph_chunk": 512, "graph_shard": 1024}})
-    assert relabel.candidate_hash() == base.candidate_hash() != regen.candidate_hash()
-    assert relabel.label_hash() != base.label_hash() == regen.label_hash()
-    assert regraph.candidate_hash() != base.candidate_hash()
-    assert grip.label.gripper == "full_body" and grip.label_hash() != base.label_hash()
-    assert (noop.candidate_hash(), noop.label_hash()) == (base.candidate_hash(), base.label_hash())
+    assert relabel.candidate_config_hash() == base.candidate_config_hash() != regen.candidate_config_hash()
+    assert relabel.label_config_hash() != base.label_config_hash() == regen.label_config_hash()
+    assert regraph.candidate_config_hash() != base.candidate_config_hash()
+    assert grip.label.gripper == "full_body" and grip.label_config_hash() != base.label_config_hash()
+    assert (noop.candidate_config_hash(), noop.label_config_hash()) == (base.candidate_config_hash(), base.label_config_hash())
     # a gripper file is hashed by content: same bytes under another name -> same hash
     evaluator = Path(load_gripper("evaluator").source).read_text()
     a, b = tmp_path / "a.toml", tmp_path / "b.toml"
     a.write_text(evaluator)
     b.write_text(evaluator)
-    ha = config_from_recipe_dict({"label": {"gripper": str(a)}}).label_hash()
-    assert ha == config_from_recipe_dict({"label": {"gripper": str(b)}}).label_hash() == base.label_hash()
+    ha = config_from_recipe_dict({"label": {"gripper": str(a)}}).label_config_hash()
+    assert ha == config_from_recipe_dict({"label": {"gripper": str(b)}}).label_config_hash() == base.label_config_hash()
     b.write_text(evaluator + "\n# edited\n")
-    assert ha != config_from_recipe_dict({"label": {"gripper": str(b)}}).label_hash()
+    assert ha != config_from_recipe_dict({"label": {"gripper": str(b)}}).label_config_hash()
     # the older top-level spelling lands in the same place; two different values are refused
     assert config_from_recipe_dict({"gripper": "full_body"}).label == grip.label
     with pytest.raises(SchemaError, match="gripper given twice"):
@@ -145,13 +149,13 @@ def test_gripper_is_resolved_once_and_hashed_as_used(tmp_path, monkeypatch):
     assert resolve_gripper("evaluator") == builtin
     assert load_gripper("evaluator").name == "evaluator"
     cfg = config_from_recipe_dict({})
-    assert cfg.label_hash() == cfg.label_hash(load_gripper("evaluator"))
+    assert cfg.label_config_hash() == cfg.label_config_hash(load_gripper("evaluator"))
     assert load_gripper("evaluator").digest == content_digest(builtin.read_bytes())
     local = config_from_recipe_dict({"label": {"gripper": "./evaluator"}})
     assert load_gripper("./evaluator").name == "full_body"
-    assert local.label_hash() == config_from_recipe_dict({"label": {"gripper": "full_body"}}).label_hash()
+    assert local.label_config_hash() == config_from_recipe_dict({"label": {"gripper": "full_body"}}).label_config_hash()
     with pytest.raises(SchemaError, match="not found"):
-        config_from_recipe_dict({"label": {"gripper": "nope.toml"}}).label_hash()
+        config_from_recipe_dict({"label": {"gripper": "nope.toml"}}).label_config_hash()
 
 
 def test_overrides():
@@ -161,7 +165,7 @@ def test_overrides():
     assert (cfg.root, cfg.store) == ("R", "memory://s")
     assert [u.key for u in cfg.load.units()] == ["s0004_kinect_f0002", "s0005_kinect_f0002"]
     assert (cfg.run.workers, cfg.run.scheduler) == (3, "tcp://127.0.0.1:1")
-    assert dataclasses.replace(cfg).candidate_hash() == PipelineConfig().candidate_hash()
+    assert dataclasses.replace(cfg).candidate_config_hash() == PipelineConfig().candidate_config_hash()
 
 
 def test_plan_units():

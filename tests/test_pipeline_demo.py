@@ -166,4 +166,4 @@ def test_real_relabel_only_rerun(demo_out, tmp_path):
     assert np.allclose(s0[c0 == 2], grid, atol=1e-5)
     assert np.all(s1[c1 == 2] >= s0[c0 == 2] - 1e-6)  # exact mu_min <= its grid value -> score >= quantised
     assert (c0 == 2).any() and not np.array_equal(s0, s1)  # there were feasible grasps, and they changed
-    assert after.manifest()["s0000_kinect_f0000"]["config_hashes"]["label"] == exact.label_hash()
+    assert after.manifest()["s0000_kinect_f0000"]["config_hashes"]["label"] == exact.label_config_hash()

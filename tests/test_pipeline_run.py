@@ -66,7 +66,7 @@ def test_reference_store_is_complete(reference):
     assert s.num_graphs == sum(u.num_graphs for u in s.units) > 0
     assert len(s.index()) == s.num_graphs  # finalize() wrote the Parquet index
     entry = s.manifest()[ALL_KEYS[0]]
-    assert entry["config_hashes"]["candidate"] == _cfg(root, store).candidate_hash()
+    assert entry["config_hashes"]["candidate"] == _cfg(root, store).candidate_config_hash()
     assert len(digest) == 64
 
 
@@ -139,7 +139,7 @@ def test_relabel_only_when_label_settings_change(reference, tmp_path):
         assert np.array_equal(g0.node_ptr, g1.node_ptr)
     manifest = after.manifest()
     assert {k: e["candidate_hash"] for k, e in manifest.items()} == cand_before
-    assert all(e["config_hashes"]["label"] == cfg.label_hash() and e["relabelled"] for e in manifest.values())
+    assert all(e["config_hashes"]["label"] == cfg.label_config_hash() and e["relabelled"] for e in manifest.values())
     score_after = after.column("score")
     assert score_after.shape == score_before.shape and not np.array_equal(score_after, score_before)
     # the new labels are exactly what a fresh build with these settings gives (fake labels: h -> 1 - h)

@@ -94,12 +94,12 @@ def test_label_hash_follows_the_sdf_files(tmp_path):
     write_sdf(root / "models" / "000" / "textured.sdf", small_grid())
     sdf = config_from_recipe_dict({"root": str(root)})
     mesh = config_from_recipe_dict({"root": str(root), "label": {"contacts": "mesh"}})
-    h_sdf, h_mesh = sdf.label_hash(), mesh.label_hash()
+    h_sdf, h_mesh = sdf.label_config_hash(), mesh.label_config_hash()
     assert h_sdf != h_mesh  # the contact model is part of the label settings
     write_sdf(root / "models" / "000" / "textured.sdf", small_grid(shape=(4, 4, 4), seed=1))
-    assert sdf.label_hash() != h_sdf  # a changed SDF relabels
-    assert mesh.label_hash() == h_mesh  # ... but not the mesh model's labels
-    assert sdf.candidate_hash() == mesh.candidate_hash()
+    assert sdf.label_config_hash() != h_sdf  # a changed SDF relabels
+    assert mesh.label_config_hash() == h_mesh  # ... but not the mesh model's labels
+    assert sdf.candidate_config_hash() == mesh.candidate_config_hash()
 
 
 def test_make_sdf_many_meshes_into_a_folder(tmp_path):

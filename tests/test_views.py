@@ -338,7 +338,7 @@ def test_mismatch_mcap_cells_colours_and_parts(tiny, tmp_path):
     g = expand_rows(run, rows)
     gn = GraspNetRoot(root)
     scene = SceneModel.from_frame(gn.scene(0).camera("kinect").frame(0), gn)
-    res = relabel(g, scene, LabelConfig(), grip)
+    res = relabel(g, scene, LabelConfig(gripper=str(tall)), gripper=grip)
     assert res.cls.tolist() == table.cls.to_numpy()[rows].tolist()
     assert res.part.tolist() == table.part_index.to_numpy()[rows].tolist()
     # the drawn boxes are those grasps' boxes: first box centre = R c + t

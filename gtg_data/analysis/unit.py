@@ -93,7 +93,7 @@ def _relabel_columns(grasps: GraspArray, scene_model, task: MismatchTask, grippe
     keys = ("score", "cls", "mu_min", "collision", "empty", "object_id", "part")
     out = {k: [] for k in keys}
     for start in range(0, len(arr), task.config.chunk):
-        res = relabel(GraspArray(arr[start : start + task.config.chunk]), scene_model, label_config, gripper)
+        res = relabel(GraspArray(arr[start : start + task.config.chunk]), scene_model, label_config, gripper=gripper)
         for k in keys:
             out[k].append(np.asarray(getattr(res, k)))
     cols = {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}

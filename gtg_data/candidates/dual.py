@@ -42,16 +42,8 @@ class DualCloudConfig:
 
 def _gpg(cloud, config: DualCloudConfig, rng, source, K, workspace_mask, table_pose):
     """GPG on one prepared cloud, its samples drawn where config.gpg.sample_on says (candidates/sampling.py)."""
-    if config.gpg.sample_on == "cloud" or len(cloud) == 0:
-        return generate_gpg(cloud, config.gpg, rng, source=source)
-    from gtg_data.candidates.sampling import draw_samples, object_point_mask
-
-    g = config.gpg
-    allowed = object_point_mask(cloud.points, table_pose, K, workspace_mask, g.object_min_height, g.border_margin_px)
-    if not allowed.any():
-        log.warning("sample_on='objects': no point off the table and inside the workspace; no candidates")
-    samples = draw_samples(len(cloud), g.num_samples, rng, allowed)
-    return generate_gpg(cloud, g, rng, source=source, sample_indices=samples)
+    return generate_gpg(cloud, config.gpg, seed=rng, source=source, table_pose=table_pose, K=K,
+                        workspace_mask=workspace_mask)
 
 
 def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np.ndarray | None,

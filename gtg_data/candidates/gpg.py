@@ -27,6 +27,7 @@ from gtg_data.candidates.ball import ball_lists
 from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
 from gtg_data.candidates.cloud import PreparedCloud
 from gtg_data.candidates.hand_search import search_hands
+from gtg_data.config import non_content
 from gtg_data.grasp import GraspArray
 
 log = logging.getLogger(__name__)
@@ -68,8 +69,8 @@ class GPGConfig:
     sample_on: str = "cloud"
     object_min_height: float = 0.01  # "objects": min height above the table plane (m)
     border_margin_px: int = 15  # "objects": min distance inside the workspace mask (pixels; depth frames only)
-    chunk_samples: int = 128  # samples per chunk of the numpy reference search (memory/speed only)
-    hood_cell: float = 0.02  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
+    chunk_samples: int = non_content(128, why="memory: samples per chunk of the numpy reference search")  # samples per chunk of the numpy reference search (memory/speed only)
+    hood_cell: float = non_content(0.02, why="speed: cell of the neighbourhood pre-filter")  # m, cell of the neighbourhood pre-filter (speed only, results do not depend on it)
 
     def __post_init__(self):
         def positive(name):
@@ -415,13 +416,16 @@ def search_hands_reference(grid: CellGrid, samples, normal, binormal, axis, n_al
     return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
 
 
-def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
-                 source: int = SOURCE_RAW, sample_indices: np.ndarray | None = None) -> CandidateSet:
+def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), *, seed=0, source: int = SOURCE_RAW,
+                 sample_indices: np.ndarray | None = None, table_pose: np.ndarray | None = None,
+                 K: np.ndarray | None = None, workspace_mask: np.ndarray | None = None) -> CandidateSet:
     """GPG candidates on a prepared cloud, in GraspNet form (score 0, object id -1) with provenance.
 
     Samples are `num_samples` indices drawn uniformly without replacement (all points if fewer), seeded by
-    `seed` (int or numpy Generator), unless `sample_indices` are given. Order: sample draw order, then
-    orientation.
+    `seed` (int or numpy Generator), where config.sample_on says (candidates.sampling.gpg_samples: with
+    "objects", off the table plane given by `table_pose` T_table<-camera or fitted, and inside the
+    workspace mask when `K` and `workspace_mask` of a depth frame are given), unless `sample_indices` are
+    given. Order: sample draw order, then orientation.
     """
     extra = dict(GPG_EXTRA)
     if not isinstance(cloud, PreparedCloud):
@@ -433,7 +437,9 @@ def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), seed=0,
         return CandidateSet.empty(extra)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if sample_indices is None:
-        samples = rng.choice(n_pts, size=min(int(config.num_samples), n_pts), replace=False)
+        from gtg_data.candidates.sampling import gpg_samples
+
+        samples = gpg_samples(cloud.points, config, rng, table_pose=table_pose, K=K, workspace_mask=workspace_mask)
     else:
         samples = np.asarray(sample_indices, np.int64).reshape(-1)
         if samples.size and (samples.min() < 0 or samples.max() >= n_pts):

@@ -3,8 +3,13 @@
 "objects" keeps the points more than `object_min_height` above the dominant table plane and, for depth
 frames, at least `border_margin_px` pixels inside the workspace mask, so that candidates are not spent on the
 table and along the workspace crop edge. The plane is the frame's table pose when known, else Open3D's RANSAC
-`segment_plane` (gtg_data.candidates.topdown.table_frame_from_plane). Only the samples are restricted:
+`segment_plane` (gtg_data.candidates.topdown.table_frame_from_plane). A bare point cloud (no depth image,
+so no workspace mask and no camera matrix) gets the plane test only. Only the samples are restricted:
 the hand search and its collision tests still see the whole cloud.
+
+`gpg_samples` is the one place that decides: generate_gpg draws its samples through it, so every caller
+(the pipeline, dual_cloud_candidates, `gtg-data candidates`, `gtg-data predict --cloud`) honours
+`[candidates.gpg] sample_on`.
 """
 
 from __future__ import annotations
@@ -47,6 +52,22 @@ def object_point_mask(points: np.ndarray, table_pose: np.ndarray | None = None, 
         inside[ok] = inner[v[ok].astype(np.int64), u[ok].astype(np.int64)]
         keep &= inside
     return keep
+
+
+def gpg_samples(points: np.ndarray, config, rng: np.random.Generator, *, table_pose: np.ndarray | None = None,
+                K: np.ndarray | None = None, workspace_mask: np.ndarray | None = None) -> np.ndarray:
+    """Indices of GPG's samples on `points` where `config.sample_on` (a GPGConfig) says: config.num_samples
+    drawn uniformly without replacement from every point ("cloud") or from object_point_mask ("objects",
+    with the frame's table pose, camera matrix and workspace mask when known)."""
+    n = len(points)
+    if config.sample_on == "cloud":
+        return draw_samples(n, config.num_samples, rng)
+    allowed = object_point_mask(points, table_pose, K, workspace_mask, config.object_min_height,
+                                config.border_margin_px)
+    if not allowed.any():
+        log.warning("sample_on='objects': no point off the table%s; no candidates",
+                    " and inside the workspace" if workspace_mask is not None else "")
+    return draw_samples(n, config.num_samples, rng, allowed)
 
 
 def draw_samples(n_points: int, num_samples: int, rng: np.random.Generator, allowed: np.ndarray | None = None):

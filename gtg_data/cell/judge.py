@@ -21,19 +21,26 @@ class Judgement:
     label: dict  # cls, score, mu_min, collision, empty, part
 
 
-def judge_grasp(grasp: GraspArray, scene, label_config=None, gripper: str = "evaluator") -> Judgement:
+def judge_grasp(grasp: GraspArray, scene, *, label_config=None, gripper=None) -> Judgement:
     """Relabel one grasp against the true scene (base frame) and turn it into an outcome.
 
-    `gripper`: the gripper model (name, TOML path or a loaded Gripper); the cell's own setting (CellConfig),
-    so label_config.gripper is not consulted."""
-    from gtg_data.labels import LabelConfig, load_gripper, relabel
+    The gripper model is label_config.gripper (default LabelConfig(): the evaluator's). `gripper`: that
+    gripper already loaded, or a gripper spec (name or TOML path) that then is the label config's gripper
+    (the cell passes CellConfig.gripper); ValueError when a loaded gripper and label_config name two."""
+    from gtg_data.labels import Gripper, LabelConfig, gripper_for, relabel
 
     if len(grasp) != 1:
         raise ValueError(f"judge_grasp expects one grasp, got {len(grasp)}")
+    label_config = label_config or LabelConfig()
+    if gripper is not None and not isinstance(gripper, Gripper):
+        from gtg_data.config import override
+
+        label_config = override(label_config, {"gripper": str(gripper)})
+        gripper = None
     if len(scene) == 0:
         return Judgement(False, "empty scene", -1, 0.0, {})
-    grip = load_gripper(gripper)  # the packaged grippers are cached; a TOML path is read here, once
-    r = relabel(grasp, scene.scene_model(), label_config or LabelConfig(), grip)
+    grip = gripper_for(label_config.gripper, gripper)  # the packaged grippers are cached; a TOML path is read here
+    r = relabel(grasp, scene.scene_model(), label_config, gripper=grip)
     cls, coll, empty = int(r.cls[0]), bool(r.collision[0]), bool(r.empty[0])
     mu = float(r.mu_min[0])
     oid = int(r.object_id[0])

@@ -132,20 +132,20 @@ def session_metadata(config: CellConfig, scorer, seed: int, num_scenes: int, obj
     }
 
 
-def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, objects: tuple[int, int] = (5, 8),
-             scorer=None, config: CellConfig | None = None, show_progress: bool = True) -> CellReport:
-    """Run a simulated clearing session of `num_scenes` scenes; writes OUT/session.mcap and OUT/attempts.parquet."""
-    from dataclasses import replace
+def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, scorer=None,
+             config: CellConfig | None = None, show_progress: bool = True) -> CellReport:
+    """Run a simulated clearing session of `num_scenes` scenes; writes OUT/session.mcap and OUT/attempts.parquet.
 
+    Everything about the scenes, the objects per scene included (config.scene.min_objects..max_objects),
+    comes from `config`; it is read, never changed."""
     from gtg_data.cell.scoring import HeuristicConfig, HeuristicScorer
 
     config = config or CellConfig()
     if config.judge not in ("analytic", "physics"):
         raise ValueError(f"judge must be 'analytic' or 'physics', got {config.judge!r}")
-    lo, hi = int(objects[0]), int(objects[1])
+    lo, hi = int(config.scene.min_objects), int(config.scene.max_objects)
     if num_scenes < 1:
         raise ValueError(f"--scenes must be >= 1, got {num_scenes}")
-    config.scene = replace(config.scene, min_objects=lo, max_objects=hi)  # validates the range
     scorer = scorer or HeuristicScorer(HeuristicConfig(gripper=config.gripper))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

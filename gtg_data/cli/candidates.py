@@ -43,7 +43,7 @@ def register(subparsers) -> None:
     p.add_argument("--no-inpaint", action="store_true", help="GPG on the raw cloud only (no inpainting / merge)")
     p.add_argument("--sample-on", choices=("cloud", "objects"), default=None,
                    help="where GPG samples: cloud (paper default) or objects (off the table plane, away from "
-                        "the workspace border); [candidates.gpg] sample_on")
+                        "the workspace border; for --cloud off the fitted plane only); [candidates.gpg] sample_on")
     p.add_argument("--graspnet-depth", type=float, default=None, help="GraspNet depth column of GPG grasps (default 0.04)")
     p.add_argument("--table-pose", help="topdown: .npy (4,4) T_table<-camera; default: the frame's table pose, "
                                         "else a RANSAC fit of the dominant plane")
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         table_frame_from_plane,
     )
     from gtg_data.candidates.plot import plot_candidates
-    from gtg_data.config import config_hash, from_dict, load_toml, to_dict
+    from gtg_data.config import config_hash, from_dict, load_toml, override, to_dict
 
     sources = [bool(args.root), bool(args.frame_dir), bool(args.cloud)]
     if sum(sources) != 1:
@@ -111,17 +111,8 @@ def run(args: argparse.Namespace) -> int:
         doc = load_toml(args.config)
         dual = from_dict(DualCloudConfig, doc.get("candidates", {}), f"{args.config}[candidates]")
         topdown = from_dict(TopDownConfig, doc.get("topdown", {}), f"{args.config}[topdown]")
-    gpg_over = {}
-    if args.num_samples is not None:
-        gpg_over["num_samples"] = args.num_samples
-    if args.graspnet_depth is not None:
-        gpg_over["graspnet_depth"] = args.graspnet_depth
-    if args.sample_on is not None:
-        gpg_over["sample_on"] = args.sample_on
-    if gpg_over:
-        dual = from_dict(DualCloudConfig, {**to_dict(dual), "gpg": {**to_dict(dual.gpg), **gpg_over}}, "command line")
-    if args.no_inpaint:
-        dual.use_inpainted = False
+    dual = override(dual, {"gpg.num_samples": args.num_samples, "gpg.graspnet_depth": args.graspnet_depth,
+                           "gpg.sample_on": args.sample_on, "use_inpainted": False if args.no_inpaint else None})
 
     frame = None
     if args.cloud:
@@ -146,15 +137,8 @@ def run(args: argparse.Namespace) -> int:
                                    table_pose=table)
         used = {"candidates": to_dict(dual)}
     else:
-        cloud = prepare_cloud(points, dual.cloud)
-        samples = None
-        if dual.gpg.sample_on == "objects":  # a bare cloud: table plane fitted, no workspace border known
-            from gtg_data.candidates.sampling import draw_samples, object_point_mask
-
-            rng = np.random.default_rng(args.seed)
-            allowed = object_point_mask(cloud.points, min_height=dual.gpg.object_min_height, seed=args.seed)
-            samples = draw_samples(len(cloud), dual.gpg.num_samples, rng, allowed)
-        cs = generate_gpg(cloud, dual.gpg, seed=args.seed, sample_indices=samples)
+        # a bare cloud: sample_on "objects" fits the table plane, no workspace border is known
+        cs = generate_gpg(prepare_cloud(points, dual.cloud), dual.gpg, seed=args.seed)
         used = {"candidates": to_dict(dual)}
 
     out = Path(args.out)

@@ -65,12 +65,13 @@ def run(args) -> int:
         camera_to_base = tuple(load_calibration(args.calibration).camera_to_base.ravel().tolist())
     config = override(CellConfig(), {"gripper": args.gripper, "max_attempts": args.max_attempts,
                                      "scene.camera_to_base": camera_to_base, "judge": args.judge,
+                                     "scene.min_objects": args.objects[0], "scene.max_objects": args.objects[1],
                                      "physics.friction": args.friction,
                                      "physics.sim.decomp.method": args.decomposition})
     if args.image_scale != 1.0:
         config = override(config, {"camera": config.camera.scaled(args.image_scale)})
     scorer = make_scorer(args.scorer, args.ensemble, HeuristicConfig(gripper=args.gripper))
-    report = run_cell(args.out, num_scenes=args.scenes, seed=args.seed, objects=args.objects, scorer=scorer,
+    report = run_cell(args.out, num_scenes=args.scenes, seed=args.seed, scorer=scorer,
                       config=config)
     print(format_table(report.scenes))
     print(f"scorer: {report.scorer}; judge: {args.judge}; session log: {report.mcap_path}")

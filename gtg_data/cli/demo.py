@@ -14,7 +14,7 @@ def register(subparsers) -> None:
         "demo",
         help="the main job end to end on synthetic data: synthesize -> build store -> summary",
         description=(
-            "Runs the demo recipe (pipelines/demo.toml, or its embedded copy in an installed package): "
+            "Runs the demo recipe (pipelines/demo.toml; an installed package ships it as gtg_data/recipes/demo.toml): "
             "synthesizes a few GraspNet-layout scenes into DIR/graspnet, builds the relabelled graph store "
             "DIR/store.zarr with dask, prints the `gtg-data info` summary and writes DIR/score_histogram.png; "
             "then (unless --no-train) trains a tiny 2-model ensemble for 3 epochs (DIR/model), predicts grasps "

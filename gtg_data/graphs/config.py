@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gtg_data.config import non_content
+
 
 @dataclass(frozen=True)
 class GraphConfig:
@@ -25,14 +27,14 @@ class GraphConfig:
     max_inside: int = 70  # FPS keeps at most this many inside points (paper subsec:m2: 70)
     max_outside: int = 70  # FPS keeps at most this many outside points (paper subsec:m2: 70)
     k: int = 5  # neighbours per node of the kNN graph (paper subsec:m2: k = 5)
-    batch_size: int = 256  # most candidates processed together in one padded FPS batch (memory/speed)
-    max_batch_points: int = 65_536  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
-    crop_cell: float = 0.015  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
-    crop_slots: int = 12  # points per stored row of a grid cell (dense crop blocks; speed only)
-    knn_batch: int = 32  # graphs per batched kNN distance matrix (32 x 140 x 140 float32 = 2.5 MB)
-    threads: int = 1  # chunks built in parallel threads (1 in pipeline workers, one process per core; the
+    batch_size: int = non_content(256, why="memory/speed: candidates per FPS batch")  # most candidates processed together in one padded FPS batch (memory/speed)
+    max_batch_points: int = non_content(65_536, why="memory/speed: padded points per FPS batch")  # cap on padded points (batch x region size) per FPS batch: keeps its buffers in L2
+    crop_cell: float = non_content(0.015, why="speed: cell of the crop prefilter grid")  # m, grid cell edge of the crop prefilter (speed only: results do not depend on it)
+    crop_slots: int = non_content(12, why="speed: points per stored row of a crop grid cell")  # points per stored row of a grid cell (dense crop blocks; speed only)
+    knn_batch: int = non_content(32, why="memory/speed: graphs per kNN distance batch")  # graphs per batched kNN distance matrix (32 x 140 x 140 float32 = 2.5 MB)
+    threads: int = non_content(1, why="speed: chunks built in parallel threads")  # chunks built in parallel threads (1 in pipeline workers, one process per core; the
     # on-line cell scorer may use the machine's cores)
-    crop_chunk: int = 1024  # candidates per crop pass (bounds the memory of the crop blocks)
+    crop_chunk: int = non_content(1024, why="memory: candidates per crop pass")  # candidates per crop pass (bounds the memory of the crop blocks)
 
     def __post_init__(self):
         for name in ("hand_depth", "finger_width"):

@@ -6,7 +6,7 @@ gripper model (TOML) -> collision/empty (vectorised point test or exact fcl) -> 
 
 from gtg_data.labels.config import LabelConfig
 from gtg_data.labels.contacts import min_friction, quantize_mu
-from gtg_data.labels.gripper import Box, Gripper, Rule, gripper_from_dict, load_gripper
+from gtg_data.labels.gripper import Box, Gripper, Rule, gripper_for, gripper_from_dict, load_gripper
 from gtg_data.labels.physics import Physics, assign_objects, grasp_physics
 from gtg_data.labels.relabel import LabelResult, label_metadata, relabel, scores_from_mu
 from gtg_data.labels.scene import SceneModel, TableConfig, table_points
@@ -22,6 +22,7 @@ __all__ = [
     "TableConfig",
     "assign_objects",
     "grasp_physics",
+    "gripper_for",
     "gripper_from_dict",
     "label_metadata",
     "load_gripper",

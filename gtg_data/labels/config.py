@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gtg_data.config import non_content
 from gtg_data.labels.sdf_contacts import SdfContactConfig
 
 
@@ -26,7 +27,7 @@ class LabelConfig:
     empty_points: str = "all"  # "all": empty counts all objects + table (§c.8.5); "object": assigned object only
     contact_at_fingertip: bool = True  # contact line at t + depth * approach (§c.4, §c.8.7); False: at t
     collision_mode: str = "points"  # "points": evaluator point test; "exact": python-fcl boxes vs meshes + table box
-    chunk: int = 128  # grasps per vectorised block (memory ~ chunk x local points x 12 bytes)
+    chunk: int = non_content(128, why="memory: grasps per vectorised block")  # grasps per vectorised block (memory ~ chunk x local points x 12 bytes)
     gripper: str = "evaluator"  # gripper model: evaluator | baseline | full_body | path to a TOML (resolve_gripper)
     # "sdf": contacts and normals on the object's textured.sdf exactly as the evaluator finds them (§c.5);
     # "mesh": rays cast on the mesh with its face normals (better geometry, not the evaluator's answer)

@@ -202,3 +202,37 @@ def load_gripper(spec: str | Path | Gripper = "evaluator") -> Gripper:
     if key in BUILTIN:  # only the packaged files are cached; user files are re-read on every call
         _CACHE[key] = gripper
     return gripper
+
+
+def gripper_for(spec: str | Path, gripper: Gripper | None = None) -> Gripper:
+    """The gripper `spec` (a LabelConfig.gripper) names: `gripper` when given, after checking it is that one,
+    else load_gripper(spec).
+
+    A caller that loaded the gripper once (the pipeline driver, the mismatch analysis) passes it beside the
+    config that names it; the two must agree, so labels are never computed with one gripper while the
+    config (and the hashes and metadata written from it) name another. They agree when `gripper` was read
+    from the file `spec` resolves to, or has that file's content digest. ValueError naming both otherwise.
+    """
+    if gripper is None:
+        return load_gripper(spec)
+    if not isinstance(gripper, Gripper):
+        raise TypeError(f"gripper must be a loaded Gripper, got {type(gripper).__name__}; name the gripper "
+                        "model in LabelConfig.gripper instead")
+    path = resolve_gripper(spec)
+    try:
+        same_file = Path(gripper.source).resolve() == path.resolve()
+    except OSError:
+        same_file = False
+    if same_file or (gripper.digest and gripper.digest == _file_digest(path)):
+        return gripper
+    raise ValueError(f"the loaded gripper {gripper.name!r} (from {gripper.source}, {gripper.digest}) is not the "
+                     f"gripper the label config names ({str(spec)!r}: {path}); pass load_gripper(config.gripper) "
+                     "or set the config's gripper to the one loaded")
+
+
+def _file_digest(path: Path) -> str:
+    try:
+        return content_digest(path.read_bytes())
+    except OSError as exc:
+        raise SchemaError(path, f"gripper file unreadable: {exc}") from exc
+

@@ -23,7 +23,7 @@ from gtg_data.label_classes import (
 )
 from gtg_data.labels.config import LabelConfig
 from gtg_data.labels.contacts import quantize_mu
-from gtg_data.labels.gripper import Gripper, load_gripper
+from gtg_data.labels.gripper import Gripper, gripper_for
 from gtg_data.labels.physics import grasp_physics
 from gtg_data.labels.scene import SceneModel
 
@@ -60,15 +60,6 @@ def scores_from_mu(mu_min: np.ndarray, config: LabelConfig) -> np.ndarray:
     return np.where(feasible, s, SCORE_LOW_QUALITY)
 
 
-def _gripper(config: LabelConfig, gripper: Gripper | None) -> Gripper:
-    if gripper is None:
-        return load_gripper(config.gripper)
-    if not isinstance(gripper, Gripper):
-        raise TypeError(f"gripper must be a loaded Gripper, got {type(gripper).__name__}; name the gripper "
-                        "model in LabelConfig.gripper instead")
-    return gripper
-
-
 def clip_widths(grasps: GraspArray, max_width: float | None) -> GraspArray:
     if max_width is None:
         return grasps
@@ -81,14 +72,16 @@ def relabel(
     grasps: GraspArray,
     scene: SceneModel,
     config: LabelConfig = LabelConfig(),
+    *,
     gripper: Gripper | None = None,
 ) -> LabelResult:
     """GtG 2.0 labels of `grasps` (camera frame of `scene`) with the gripper model `config.gripper`.
 
     `gripper`: that gripper already loaded (load_gripper(config.gripper)), so a caller labelling many
-    batches reads its file once.
+    batches reads its file once; ValueError when it is not the gripper config.gripper names
+    (labels.gripper.gripper_for).
     """
-    grip = _gripper(config, gripper)
+    grip = gripper_for(config.gripper, gripper)
     g = clip_widths(grasps if isinstance(grasps, GraspArray) else GraspArray(grasps), config.max_width)
     ph = grasp_physics(
         g, scene, grip,
@@ -116,10 +109,10 @@ def relabel(
     )
 
 
-def label_metadata(config: LabelConfig, gripper: Gripper | None = None, scene: SceneModel | None = None) -> dict:
+def label_metadata(config: LabelConfig, *, gripper: Gripper | None = None, scene: SceneModel | None = None) -> dict:
     """Metadata to store beside labels: the resolved config, the gripper's name, source file and digest, the
     contact model and (given a scene, contacts="sdf") the content hash of each object's SDF."""
-    grip = _gripper(config, gripper)
+    grip = gripper_for(config.gripper, gripper)
     out = {"label_config": to_dict(config),
            "gripper": {"name": grip.name, "source": grip.source, "digest": grip.digest},
            "contacts": config.contacts}

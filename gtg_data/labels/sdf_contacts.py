@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtg_data.config import non_content
 from gtg_data.graspnet.sdf import SdfGrid
 from gtg_data.jit import kernel
 from gtg_data.labels.contacts import Contacts
@@ -68,7 +69,7 @@ class SdfContactConfig:
     snap_to_grid: bool = True  # coordinates in [dims - 1, dims) snap to dims - 1 before the trilinear lookup (Sdf3D)
     float32_poses: bool = True  # object poses are float32 matrices, the grasp centre enters the object frame through
     # their float32 inverse (eval_utils.parse_posevector / collision_detection); False: the exact float64 transform
-    chunk: int = 2048  # grasps per vectorised block
+    chunk: int = non_content(2048, why="memory: grasps per vectorised block")  # grasps per vectorised block
 
     def __post_init__(self):
         if self.off_grid not in OFF_GRID:

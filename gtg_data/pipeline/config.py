@@ -4,10 +4,13 @@ A recipe has one table per stage (`[load]`, `[candidates]`, `[label]`, `[graph]`
 optionally `[synth]`) and a few top-level keys (`name`, `seed`, `root`, `store`). Unknown keys are refused
 with a SchemaError naming the key. Two hashes decide what a rerun must redo:
 
-- candidate_hash: everything that changes the candidates or the graphs (cloud mask, candidate and graph
-  configs, recipe seed). A unit stored with another candidate_hash is rebuilt.
-- label_hash: the labelling settings (LabelConfig, its gripper by content). A unit whose
-  candidate_hash matches but whose label_hash differs is only relabelled.
+- candidate_config_hash: everything that changes the candidates or the graphs (cloud mask, candidate and
+  graph configs, recipe seed). A unit stored with another one is rebuilt.
+- label_config_hash: the labelling settings (LabelConfig, its gripper by content). A unit whose
+  candidate_config_hash matches but whose label_config_hash differs is only relabelled.
+
+Both are hashes of settings, recorded in each commit record's `config_hashes` ({"candidate", "label"});
+the record's own `candidate_hash`/`label_hash` fields are content hashes of the stored arrays.
 
 The gripper is `[label].gripper` (LabelConfig.gripper); a top-level `gripper` key, the older spelling, is
 still read into it.
@@ -25,7 +28,7 @@ from gtg_data.config import config_hash, from_dict, load_toml, override, to_dict
 from gtg_data.errors import SchemaError
 from gtg_data.graphs import GraphConfig
 from gtg_data.ids import parse_ids
-from gtg_data.labels import Gripper, LabelConfig, load_gripper
+from gtg_data.labels import Gripper, LabelConfig, gripper_for
 from gtg_data.pipeline.units import Unit, enumerate_units
 from gtg_data.store.format.layout import StoreLayout
 from gtg_data.store.format.lock import STALE_AFTER_S
@@ -122,17 +125,17 @@ class PipelineConfig:
     synth: SynthStageConfig = field(default_factory=SynthStageConfig)
 
     # -- hashes -------------------------------------------------------------------------------------
-    def candidate_hash(self) -> str:
+    def candidate_config_hash(self) -> str:
         """Hash of everything that changes candidates or graphs."""
         return config_hash({
             "seed": int(self.seed),
             "cloud_mask": self.load.cloud_mask,
             "cloud_voxel_size": float(self.load.cloud_voxel_size),
-            "candidates": _content_fields(to_dict(self.candidates)),
-            "graph": _content_fields(to_dict(self.graph)),
+            "candidates": to_dict(self.candidates, content_only=True),
+            "graph": to_dict(self.graph, content_only=True),
         })
 
-    def label_hash(self, gripper: Gripper | None = None) -> str:
+    def label_config_hash(self, gripper: Gripper | None = None) -> str:
         """Hash of the labelling settings; the gripper by the digest of its TOML's bytes, not by name or path.
 
         `gripper`: label.gripper already loaded (the runner loads it once and labels with that same object),
@@ -140,8 +143,8 @@ class PipelineConfig:
         the content hash of every models/XXX/textured.sdf of the root is included, so a changed SDF makes a
         rerun relabel (the contact model itself is a LabelConfig field).
         """
-        grip = load_gripper(self.label.gripper) if gripper is None else gripper
-        label = _content_fields(to_dict(self.label))
+        grip = gripper_for(self.label.gripper, gripper)  # ValueError when a passed gripper is another one
+        label = to_dict(self.label, content_only=True)
         label.pop("gripper")  # by content below: renaming or moving a gripper file changes nothing
         doc = {"label": label, "gripper": grip.digest}
         inputs = self.label_inputs()
@@ -165,20 +168,6 @@ class PipelineConfig:
         layout = d.pop("store_layout")
         d["store"] = {"path": d["store"], **layout}
         return d
-
-
-# Fields that only trade memory for speed (batch sizes); results do not depend on them, so they are left
-# out of the hashes and changing them never forces a rebuild.
-NON_CONTENT_FIELDS = frozenset({
-    "chunk_samples", "batch_size", "max_batch_points", "chunk",  # memory / batching only
-    "crop_chunk", "crop_cell", "crop_slots", "knn_batch", "threads", "hood_cell",  # speed only: identical output
-})
-
-
-def _content_fields(d):
-    if isinstance(d, dict):
-        return {k: _content_fields(v) for k, v in d.items() if k not in NON_CONTENT_FIELDS}
-    return d
 
 
 _TABLES = {"load", "candidates", "label", "graph", "store", "run", "synth"}

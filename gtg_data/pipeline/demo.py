@@ -1,60 +1,39 @@
 """The demo job (`gtg-data demo`, `make demo`): synthesize scenes -> build a store with the demo recipe.
 
-The recipe is pipelines/demo.toml of the source checkout (Path(gtg_data.__file__).parents[1] /
-"pipelines"); an installed wheel has no pipelines/ folder, so an embedded copy of that recipe
-(DEMO_RECIPE_TOML, kept equal to the file by a test) is used instead.
+The recipe has one source, pipelines/demo.toml. The package ships it as gtg_data/recipes/demo.toml, a link
+to that file in a source checkout and a copy of it in a wheel (package data), so an installed gtg-data
+finds the same recipe.
 """
 
 from __future__ import annotations
 
 import logging
+from importlib import resources
 from pathlib import Path
 
 import gtg_data
-from gtg_data.config import override, tomllib
-from gtg_data.pipeline.config import PipelineConfig, config_from_recipe_dict, load_recipe, with_overrides
+from gtg_data.config import override
+from gtg_data.pipeline.config import PipelineConfig, load_recipe, with_overrides
 
 log = logging.getLogger(__name__)
 
-# Embedded copy of pipelines/demo.toml (the fallback when the file is not there).
-DEMO_RECIPE_TOML = """
-name = "demo"
-seed = 0
-
-[synth]
-enabled = true
-num_scenes = 3
-frames = 1
-seed = 0
-noise = true
-
-[load]
-scenes = "0-2"
-cameras = ["kinect", "realsense"]
-frames = "0"
-
-[candidates.gpg]
-num_samples = 60
-
-[label]
-gripper = "evaluator"
-
-[run]
-retries = 1
-"""
-
 
 def pipelines_dir() -> Path:
-    """The recipes folder of the source checkout (may not exist in an installed wheel)."""
+    """The recipes folder of the source checkout (absent in an installed wheel)."""
     return Path(gtg_data.__file__).resolve().parents[1] / "pipelines"
 
 
+def packaged_recipe_path(name: str = "demo.toml") -> Path:
+    """The recipe as the package ships it (gtg_data/recipes/NAME)."""
+    return Path(str(resources.files("gtg_data") / "recipes" / name))
+
+
 def demo_recipe() -> tuple[PipelineConfig, str]:
-    """The demo recipe and where it came from (the file, or "embedded" when the file is missing)."""
+    """The demo recipe and the file it was read from: pipelines/demo.toml of a checkout, else the package's."""
     path = pipelines_dir() / "demo.toml"
-    if path.is_file():
-        return load_recipe(path), str(path)
-    return config_from_recipe_dict(tomllib.loads(DEMO_RECIPE_TOML), "embedded demo recipe"), "embedded"
+    if not path.is_file():
+        path = packaged_recipe_path("demo.toml")
+    return load_recipe(path), str(path)
 
 
 def demo_config(out: str | Path, *, num_scenes: int | None = None, cameras=None, workers: int | None = None,

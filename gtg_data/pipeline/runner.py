@@ -25,20 +25,20 @@ log = logging.getLogger(__name__)
 class Plan:
     """What a run does with each unit of the recipe."""
 
-    build: list[Unit] = field(default_factory=list)  # not stored, failed before, or other candidate_hash
-    relabel: list[Unit] = field(default_factory=list)  # same candidate_hash, other label_hash
+    build: list[Unit] = field(default_factory=list)  # not stored, failed before, or other candidate_config_hash
+    relabel: list[Unit] = field(default_factory=list)  # same candidate_config_hash, other label_config_hash
     skip: list[Unit] = field(default_factory=list)  # committed with both hashes equal
 
 
-def plan_units(units: list[Unit], entries: dict[str, sink.Entry], candidate_hash: str, label_hash: str,
+def plan_units(units: list[Unit], entries: dict[str, sink.Entry], candidate_config_hash: str, label_config_hash: str,
                force: bool = False) -> Plan:
     """Split `units` by comparing the store's committed manifest entries with this run's two hashes."""
     plan = Plan()
     for u in units:
         e = entries.get(u.key)
-        if force or e is None or not e.committed or e.candidate_hash != candidate_hash:
+        if force or e is None or not e.committed or e.candidate_config_hash != candidate_config_hash:
             plan.build.append(u)
-        elif e.label_hash != label_hash:
+        elif e.label_config_hash != label_config_hash:
             plan.relabel.append(u)
         else:
             plan.skip.append(u)
@@ -157,7 +157,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
         _synthesize_if_needed(cfg)
         phases["synth"] = perf_counter() - t_start
     units = cfg.load.units()
-    ch, lh = cfg.candidate_hash(), cfg.label_hash(gripper)
+    ch, lh = cfg.candidate_config_hash(), cfg.label_config_hash(gripper)
     writer = sink.open_writer(cfg.store, cfg)
     reports: list[UnitReport] = []
     failures: dict[str, str] = {}
@@ -165,7 +165,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
         entries = sink.entries(writer)
         plan = plan_units(units, entries, ch, lh, force)
         wanted = {u.key for u in units}
-        other = sorted(k for k, e in entries.items() if e.committed and k not in wanted and e.candidate_hash != ch)
+        other = sorted(k for k, e in entries.items() if e.committed and k not in wanted and e.candidate_config_hash != ch)
         if other:
             log.warning("store %s holds %d committed unit(s) outside this recipe built with other candidate/graph "
                         "settings (e.g. %s); they stay as they are", cfg.store, len(other), other[0])
@@ -173,7 +173,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
                  len(units), len(plan.build), len(plan.relabel), len(plan.skip))
         todo = [(u, build_unit) for u in plan.build] + [(u, relabel_unit) for u in plan.relabel]
         if todo:
-            job = UnitJob(cfg=cfg, root=str(cfg.root), store=str(cfg.store), candidate_hash=ch, label_hash=lh,
+            job = UnitJob(cfg=cfg, root=str(cfg.root), store=str(cfg.store), candidate_config_hash=ch, label_config_hash=lh,
                           run_id=run_id, gripper=gripper, stages=stages)
             reports, failures = _execute(writer, todo, job, cfg.run, show_progress, phases)
         t = perf_counter()

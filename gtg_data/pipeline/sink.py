@@ -3,7 +3,8 @@
 The driver holds one StoreWriter (it creates the store, holds the lock, records failures, finalizes);
 every task opens its own writer on the same URL with the driver's run id and writes only its unit.
 The pipeline's two config hashes travel in each manifest entry's `config_hashes`
-(`{"candidate": ..., "label": ...}`); the entry's own candidate_hash/label_hash are content hashes.
+(`{"candidate": ..., "label": ...}`); the record's own `candidate_hash`/`label_hash` fields are content hashes
+(of the stored arrays), a different thing.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ class Entry:
     """What the planner needs of one manifest entry."""
 
     committed: bool
-    candidate_hash: str | None  # the pipeline's config hash the unit was built with
-    label_hash: str | None  # the pipeline's label-settings hash its labels were made with
+    candidate_config_hash: str | None  # the pipeline's config hash the unit was built with
+    label_config_hash: str | None  # the pipeline's label-settings hash its labels were made with
 
 
 def _source(cfg) -> dict:
@@ -71,12 +72,12 @@ def _task_writer(url: str, run_id: str | None):
     return StoreWriter(url, run_id=run_id)
 
 
-def write_unit(url: str, run_id, unit, cands, labels, graphs, candidate_hash: str, label_hash: str,
+def write_unit(url: str, run_id, unit, cands, labels, graphs, candidate_config_hash: str, label_config_hash: str,
                timings: dict | None = None) -> dict:
     """Write and commit one unit (its manifest entry is written last, after the data)."""
     return _task_writer(url, run_id).write_unit(
         unit.key, cands, None, labels, graphs,
-        config_hashes={"candidate": candidate_hash, "label": label_hash}, timings=timings,
+        config_hashes={"candidate": candidate_config_hash, "label": label_config_hash}, timings=timings,
     )
 
 
@@ -87,10 +88,10 @@ def read_candidates(url: str, unit) -> np.ndarray:
     return open_store(url).read_columns(unit.key, ["grasp"])["grasp"]
 
 
-def write_labels(url: str, run_id, unit, labels, candidate_hash: str, label_hash: str) -> dict:
+def write_labels(url: str, run_id, unit, labels, candidate_config_hash: str, label_config_hash: str) -> dict:
     """Replace the labels of a committed unit; graphs and candidates are not touched."""
     return _task_writer(url, run_id).write_labels(
-        unit.key, labels, config_hashes={"candidate": candidate_hash, "label": label_hash})
+        unit.key, labels, config_hashes={"candidate": candidate_config_hash, "label": label_config_hash})
 
 
 def record_failure(writer, unit, message: str, traceback: str | None) -> dict:

@@ -58,7 +58,7 @@ _MODEL_CACHE_MAX = 48  # objects kept (a GraspNet scene has <= 20 objects); boun
 def make_labels(grasps, frame, root: str, cfg, gripper=None):
     """Relabel the candidates with the evaluator's collision and force-closure tests -> LabelResult.
 
-    `gripper`: cfg.label.gripper as the driver loaded it (once per run; label_hash was computed from it);
+    `gripper`: cfg.label.gripper as the driver loaded it (once per run; label_config_hash was computed from it);
     None loads it here."""
     from gtg_data.labels import SceneModel, relabel
 
@@ -66,7 +66,7 @@ def make_labels(grasps, frame, root: str, cfg, gripper=None):
     if len(cache) > _MODEL_CACHE_MAX:
         cache.clear()
     scene = SceneModel.from_frame(frame, _root(root), voxel_size=cfg.label.voxel_size, cache=cache)
-    return relabel(grasps, scene, cfg.label, gripper)
+    return relabel(grasps, scene, cfg.label, gripper=gripper)
 
 
 def scene_points(frame, cfg) -> np.ndarray:

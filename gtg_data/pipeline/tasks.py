@@ -26,10 +26,10 @@ class UnitJob:
     cfg: object  # PipelineConfig (typed loosely to keep this module import-light on the workers)
     root: str
     store: str
-    candidate_hash: str
-    label_hash: str
+    candidate_config_hash: str
+    label_config_hash: str
     run_id: str | None = None  # the driver's store-lock run id; a task refuses to write if another run holds the lock
-    gripper: object = None  # cfg.label.gripper loaded once by the driver (a labels.Gripper); label_hash is its digest
+    gripper: object = None  # cfg.label.gripper loaded once by the driver (a labels.Gripper); label_config_hash is its digest
     stages: StageFunctions = field(default_factory=StageFunctions)
 
 
@@ -76,7 +76,7 @@ def build_unit(unit: Unit, job: UnitJob) -> UnitReport:
     n = len(cands)
     _check_lengths(unit, n, labels=len(labels), graphs=len(graphs.node_ptr) - 1)
     t = perf_counter()
-    sink.write_unit(job.store, job.run_id, unit, cands, labels, graphs, job.candidate_hash, job.label_hash,
+    sink.write_unit(job.store, job.run_id, unit, cands, labels, graphs, job.candidate_config_hash, job.label_config_hash,
                     timings=times)
     times["write"] = perf_counter() - t
     return UnitReport(key=unit.key, scene=unit.scene, camera=unit.camera, frame=unit.frame, action="built",
@@ -95,7 +95,7 @@ def relabel_unit(unit: Unit, job: UnitJob) -> UnitReport:
     times["labels"] = perf_counter() - t
     _check_lengths(unit, len(grasps), labels=len(labels))
     t = perf_counter()
-    sink.write_labels(job.store, job.run_id, unit, labels, job.candidate_hash, job.label_hash)
+    sink.write_labels(job.store, job.run_id, unit, labels, job.candidate_config_hash, job.label_config_hash)
     times["write"] = perf_counter() - t
     return UnitReport(key=unit.key, scene=unit.scene, camera=unit.camera, frame=unit.frame, action="relabelled",
                       num_graphs=len(grasps), class_counts=_class_counts(labels.cls), seconds=times)

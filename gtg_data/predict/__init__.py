@@ -2,6 +2,7 @@
 
 from gtg_data.predict.config import PredictConfig
 from gtg_data.predict.infer import (
+    cloud_candidates,
     graph_scorer,
     load_cloud_file,
     plot_top_grasps,
@@ -17,5 +18,5 @@ from gtg_data.predict.infer import (
 from gtg_data.predict.predictor import Predictor
 from gtg_data.predict.runner import predict_frames, resolve_pipeline_config
 
-__all__ = ["PredictConfig", "Predictor", "graph_scorer", "score_graphs", "score_candidates", "trained_inside_only", "predict_candidates", "predict_depth", "predict_frame", "predict_cloud",
+__all__ = ["PredictConfig", "cloud_candidates", "Predictor", "graph_scorer", "score_graphs", "score_candidates", "trained_inside_only", "predict_candidates", "predict_depth", "predict_frame", "predict_cloud",
            "write_dump", "load_cloud_file", "plot_top_grasps", "predict_frames", "resolve_pipeline_config"]

@@ -110,9 +110,11 @@ def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = Predict
     return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device, timer), points
 
 
-def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,
-                  timer=NULL_TIMER):
-    """A bare camera-frame cloud: GPG on it (no depth image, so no inpainted second cloud), scored."""
+def cloud_candidates(points: np.ndarray, pipeline_cfg, *, seed: int = 0, timer=NULL_TIMER):
+    """GPG candidates (a CandidateSet) of a bare camera-frame cloud with the recipe's [candidates] settings.
+
+    No depth image, so no inpainted second cloud and no workspace mask: with `[candidates.gpg] sample_on =
+    "objects"` the samples are the points off the fitted table plane (candidates.sampling.gpg_samples)."""
     from gtg_data.candidates import generate_gpg, prepare_cloud
 
     pts = np.asarray(points, np.float32)
@@ -121,7 +123,14 @@ def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictCon
     with timer.stage("cloud + normals"):
         cloud = prepare_cloud(pts, pipeline_cfg.candidates.cloud)
     with timer.stage("gpg"):
-        cands = generate_gpg(cloud, pipeline_cfg.candidates.gpg, config.seed)
+        return generate_gpg(cloud, pipeline_cfg.candidates.gpg, seed=seed)
+
+
+def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,
+                  timer=NULL_TIMER):
+    """A bare camera-frame cloud: GPG on it (cloud_candidates: sample_on honoured), scored."""
+    pts = np.asarray(points, np.float32)
+    cands = cloud_candidates(pts, pipeline_cfg, seed=config.seed, timer=timer)
     graph_pts = pts
     if pipeline_cfg.load.cloud_voxel_size > 0 and len(pts):
         from gtg_data.geometry import voxel_downsample_mean
