@@ -27,6 +27,7 @@ from gtg_data.store.format.layout import (
     STATS_FILE,
     UnitSpec,
     index_part_path,
+    manifest_path,
 )
 from gtg_data.store.format.manifest import (
     CatalogWriter,
@@ -76,7 +77,7 @@ def _complete(fs, entry: dict, max_nodes: int, check: bool = False) -> dict:
         new.update(partial_stats=ps, stored_bytes=nbytes, format_version=FORMAT_VERSION)
     new["index_part"] = checksum
     if new != entry:
-        fs.write_json(f"manifest/{entry['key']}.json", new)
+        fs.write_json(manifest_path(entry["key"]), new)
     return new
 
 

@@ -21,8 +21,11 @@ from gtg_data.store.format.layout import (
     LABEL_COLUMNS,
     META_FILE,
     STATS_FILE,
-    UNITS_GROUP,
     UnitSpec,
+    candidate_array,
+    graph_array,
+    label_array,
+    unit_path,
 )
 from gtg_data.store.format.manifest import OPEN_COLUMNS, current_catalog
 from gtg_data.store.format.meta import StoreMeta
@@ -208,7 +211,7 @@ class Store:
         if files is None:
             record = self.record(key)
             if record is None:  # listed in manifest.parquet, but its own record is gone: nothing to check against
-                from gtg_data.store.format.manifest import manifest_path
+                from gtg_data.store.format.layout import manifest_path
 
                 raise StoreError(f"unit {key}, file {self.url}/{manifest_path(key)}: its commit record is missing "
                                  "(store damaged; run `gtg-data verify`, `gtg-data repair` restores or marks it)")
@@ -252,13 +255,12 @@ class Store:
                              "run `gtg-data verify`") from None
 
     def _column_path(self, u: UnitInfo, name: str) -> str:
-        base = f"{UNITS_GROUP}/{u.key}"
         if name in LABEL_COLUMNS:
-            return f"{base}/labels/{u.label_hash}/{name}"
+            return unit_path(u.key, label_array(u.label_hash, name))
         if name in CANDIDATE_COLUMNS or name == "grasp" or name in self._extras.get(u.key, ()):
-            return f"{base}/candidates/{name}"
+            return unit_path(u.key, candidate_array(name))
         if name == "n_inside":
-            return f"{base}/graphs/n_inside"
+            return unit_path(u.key, graph_array(name))
         raise StoreError(f"unknown column {name!r}; known: {self.column_names()}")
 
     def column_names(self) -> list[str]:
@@ -273,7 +275,7 @@ class Store:
         """(N+1,) node offsets of a unit (cached: small, and needed for every graph read)."""
         u = self.unit(key)
         if u.key not in self._ptr:
-            path = f"{UNITS_GROUP}/{u.key}/graphs/node_ptr"
+            path = unit_path(u.key, graph_array("node_ptr"))
             ptr = self._rows(path, None, None)
             bad = None
             if len(ptr) != u.num_graphs + 1:
@@ -357,11 +359,11 @@ class Store:
             raise ValueError(f"rows {start}:{stop} out of range for unit {u.key} with {u.num_graphs} graphs")
         ptr = self.node_ptr(u.key)[start:stop + 1]
         a, b = int(ptr[0]), int(ptr[-1])
-        base = f"{UNITS_GROUP}/{u.key}/graphs"
-        return CSRGraphs(
-            self._rows(f"{base}/node_xyz", a, b), self._rows(f"{base}/node_region", a, b),
-            self._rows(f"{base}/nbr", a, b), ptr - a, self._rows(f"{base}/n_inside", start, stop),
-        )
+        def rows(name, lo, hi):
+            return self._rows(unit_path(u.key, graph_array(name)), lo, hi)
+
+        return CSRGraphs(rows("node_xyz", a, b), rows("node_region", a, b), rows("nbr", a, b), ptr - a,
+                         rows("n_inside", start, stop))
 
     def locate(self, global_id: int) -> tuple[UnitInfo, int]:
         """(unit, row) of a global graph id."""

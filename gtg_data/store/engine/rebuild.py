@@ -12,7 +12,7 @@ import zarr
 
 from gtg_data.errors import StoreError
 from gtg_data.store.format.fs import StoreFS
-from gtg_data.store.format.layout import UNITS_GROUP
+from gtg_data.store.format.layout import candidate_array, graph_array, label_array, unit_path
 from gtg_data.store.format.partials import partial_stats, unit_index_table
 
 
@@ -26,15 +26,14 @@ def _read(fs: StoreFS, path: str) -> np.ndarray:
 def unit_part_and_stats(fs: StoreFS, entry: dict, max_nodes: int) -> tuple[pa.Table, dict, int]:
     """(index part, partial_stats, stored_bytes) of a committed unit, read from its arrays."""
     key = entry["key"]
-    base = f"{UNITS_GROUP}/{key}"
-    labels = {name: _read(fs, f"{base}/labels/{entry['label_hash']}/{name}")
+    labels = {name: _read(fs, unit_path(key, label_array(entry["label_hash"], name)))
               for name in ("cls", "score", "mu_min", "object_id")}
-    source = _read(fs, f"{base}/candidates/source")
-    ptr = _read(fs, f"{base}/graphs/node_ptr")
-    n_inside = _read(fs, f"{base}/graphs/n_inside")
+    source = _read(fs, unit_path(key, candidate_array("source")))
+    ptr = _read(fs, unit_path(key, graph_array("node_ptr")))
+    n_inside = _read(fs, unit_path(key, graph_array("n_inside")))
     if len(ptr) != entry["num_graphs"] + 1 or len(labels["cls"]) != entry["num_graphs"]:
         raise StoreError(f"{fs.url}: unit {key} has {len(ptr) - 1} graphs / {len(labels['cls'])} labels, its "
                          f"manifest entry says {entry['num_graphs']} (store damaged?)")
     part = unit_index_table(key, labels, source, ptr, n_inside)
     return part, partial_stats(labels["cls"], labels["score"], source, ptr, n_inside, max_nodes), \
-        fs.size_bytes(base)
+        fs.size_bytes(unit_path(key))

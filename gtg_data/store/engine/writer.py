@@ -34,10 +34,16 @@ from gtg_data.store.format.layout import (
     UNITS_GROUP,
     StoreLayout,
     UnitSpec,
+    candidate_array,
+    graph_array,
     index_part_path,
+    label_array,
+    label_group,
+    manifest_path,
+    unit_path,
 )
 from gtg_data.store.format.lock import STALE_AFTER_S, StoreLock, read_lock
-from gtg_data.store.format.manifest import current_catalog, manifest_path
+from gtg_data.store.format.manifest import current_catalog
 from gtg_data.store.format.meta import StoreMeta, now_iso
 from gtg_data.store.format.partials import (
     partial_stats,
@@ -230,9 +236,6 @@ class StoreWriter:
         self._flush_pending()
 
     # ---------------------------------------------------------------- units
-    def _unit_group(self, key: str) -> str:
-        return f"{UNITS_GROUP}/{key}"
-
     def _entry(self, spec: UnitSpec, status: str, **fields) -> dict:
         entry = {
             "key": spec.key, "scene": int(spec.scene), "camera": spec.camera, "frame": int(spec.frame),
@@ -285,17 +288,17 @@ class StoreWriter:
         mark_changed(self.fs, key)  # the journal first: finalize and readers look at this unit again
         self.fs.delete(manifest_path(key))  # a rewritten unit is invisible until its new commit
         self.fs.delete(index_part_path(key))
-        self.fs.delete(self._unit_group(key))  # leftovers of a crashed attempt
+        self.fs.delete(unit_path(key))  # leftovers of a crashed attempt
         graph_arrays = {"node_xyz": graphs.node_xyz, "node_region": graphs.node_region, "nbr": graphs.nbr,
                         "node_ptr": graphs.node_ptr, "n_inside": graphs.n_inside}
         lay = self.layout
-        base = self._unit_group(key)
         cand_arrays = {"grasp": g.array, **cand}
-        specs = [(f"{base}/graphs/{name}", graph_arrays[name], lay.node_chunk, lay.node_shard)
+        specs = [(unit_path(key, graph_array(name)), graph_arrays[name], lay.node_chunk, lay.node_shard)
                  for name in ("node_xyz", "node_region", "nbr")]
-        specs += [(f"{base}/graphs/{name}", graph_arrays[name], lay.graph_chunk, lay.graph_shard)
+        specs += [(unit_path(key, graph_array(name)), graph_arrays[name], lay.graph_chunk, lay.graph_shard)
                   for name in ("node_ptr", "n_inside")]
-        specs += [(f"{base}/candidates/{name}", a, lay.graph_chunk, lay.graph_shard) for name, a in cand_arrays.items()]
+        specs += [(unit_path(key, candidate_array(name)), a, lay.graph_chunk, lay.graph_shard)
+                  for name, a in cand_arrays.items()]
         write_arrays(self.fs.zarr_store, specs, lay)
         label_hash = self._write_labels(key, lab)
         part = unit_index_table(spec, lab, cand["source"], graphs.node_ptr, graphs.n_inside)
@@ -308,7 +311,7 @@ class StoreWriter:
             timings={k: float(v) for k, v in (timings or {}).items()}, class_counts=_class_counts(lab["cls"]),
             partial_stats=partial_stats(lab["cls"], lab["score"], cand["source"], graphs.node_ptr, graphs.n_inside,
                                         self.meta.graph["max_nodes"]),
-            stored_bytes=self.fs.size_bytes(self._unit_group(key)),
+            stored_bytes=self.fs.size_bytes(unit_path(key)),
             files=files, index_part=file_checksum(part_bytes),
         )
         self.check_lock()  # the lock may have gone while the arrays were written
@@ -352,7 +355,7 @@ class StoreWriter:
         """Write labels into units/<key>/labels/<label_hash>/ (versioned, so a relabel commit is atomic)."""
         h = content_hash(lab)
         lay = self.layout
-        write_arrays(self.fs.zarr_store, [(f"{self._unit_group(key)}/labels/{h}/{name}", a, lay.graph_chunk,
+        write_arrays(self.fs.zarr_store, [(unit_path(key, label_array(h, name)), a, lay.graph_chunk,
                                            lay.graph_shard) for name, a in lab.items()], lay)
         return h
 
@@ -382,19 +385,19 @@ class StoreWriter:
             ps = unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[1]
         entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id,
                      partial_stats=relabelled_partial_stats(ps, lab["score"]), format_version=FORMAT_VERSION,
-                     files=unit_checksums(self.fs, key, skip_prefixes=(f"labels/{old}/",) if old and old != new else ()))
+                     files=unit_checksums(self.fs, key, skip_prefixes=(label_group(old) + "/",) if old and old != new else ()))
         part_bytes = table_bytes(part)
         entry["index_part"] = file_checksum(part_bytes)
         if config_hashes:
             entry["config_hashes"] = {**entry["config_hashes"], **config_hashes}
         if old and old != new:  # the new labels' bytes are on disk now; the old ones go after the commit
-            entry["stored_bytes"] = self.fs.size_bytes(self._unit_group(key)) - self.fs.size_bytes(
-                f"{self._unit_group(key)}/labels/{old}")
+            entry["stored_bytes"] = self.fs.size_bytes(unit_path(key)) - self.fs.size_bytes(
+                unit_path(key, label_group(old)))
         self.check_lock()
         self.fs.write_json(manifest_path(key), entry)  # the commit
         write_index_part(self.fs, key, part_bytes)
         if old and old != new:
-            self.fs.delete(f"{self._unit_group(key)}/labels/{old}")
+            self.fs.delete(unit_path(key, label_group(old)))
         return entry
 
     def write_failure(self, unit, error, traceback: str | None = None, timings: dict | None = None,
@@ -410,7 +413,7 @@ class StoreWriter:
         self.fs.delete(manifest_path(spec.key))
         self.fs.delete(index_part_path(spec.key))
         if not keep_data:
-            self.fs.delete(self._unit_group(spec.key))
+            self.fs.delete(unit_path(spec.key))
         entry = self._entry(spec, "failed", error=text, traceback=traceback,
                             timings={k: float(v) for k, v in (timings or {}).items()})
         self.fs.write_json(manifest_path(spec.key), entry)

@@ -14,7 +14,7 @@ import os
 
 from gtg_data.errors import StoreError
 from gtg_data.store.format.fs import StoreFS
-from gtg_data.store.format.layout import UNITS_GROUP
+from gtg_data.store.format.layout import unit_path
 
 CHECKSUM = "crc32c"  # the algorithm of manifest `files` (hardware-accelerated; zarr's shard index uses it too)
 
@@ -26,7 +26,8 @@ def crc32c_hex(data) -> str:
 
 
 def unit_prefix(key: str) -> str:
-    return f"{UNITS_GROUP}/{key}/"
+    """units/<key>/: the prefix of every file of a unit (checksums are keyed by the path after it)."""
+    return unit_path(key) + "/"
 
 
 def list_unit_files(fs: StoreFS, key: str) -> list[str]:

@@ -1,4 +1,5 @@
-"""Store layout: unit keys, the column schema of every per-candidate array, chunking config (schemas/store.md)."""
+"""Store layout: unit keys, every path of the store (the one place a path is spelled), the column schema of
+every per-candidate array, chunking config (schemas/store.md)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,11 @@ COMPACT_MANIFEST = "manifest.parquet"  # all commit records as of the last final
 CHANGES_DIR = "changes"  # changes/<key>@<nonce>: units touched since the last finalize (the journal)
 INDEX_DIR = "index"  # index/camera=<camera>/scene=<scene>/part-<key>.parquet: hive-partitioned index rows
 SEGMENTS_DIR = "columns"  # columns/camera=<camera>/scene=<scene>.parquet: cls + score per partition (loader)
-UNITS_GROUP = "units"
+UNITS_GROUP = "units"  # units/<key>/: one zarr group per unit, with the sub-groups below
+GRAPHS_GROUP = "graphs"  # units/<key>/graphs/<array>: the CSR graph arrays
+CANDIDATES_GROUP = "candidates"  # units/<key>/candidates/<column>: per-candidate arrays
+LABELS_GROUP = "labels"  # units/<key>/labels/<label_hash>/<column>: one versioned sub-group per labelling
+GRAPH_ARRAYS = ("node_xyz", "node_region", "nbr", "node_ptr", "n_inside")  # graphs/: node arrays, then per-graph
 V1_INDEX_FILE = "index.parquet"  # format 1.x: one index file rebuilt by every finalize (gtg-data migrate removes it)
 
 SOURCES = ("raw", "inpainted")  # source code = position (candidate cloud, gpg.md §11)
@@ -102,6 +107,37 @@ def index_part_path(unit) -> str:
     """index/camera=<camera>/scene=<scene>/part-<key>.parquet of a unit."""
     spec = UnitSpec.parse(unit)
     return f"{INDEX_DIR}/{partition_dir(spec.scene, spec.camera)}/part-{spec.key}.parquet"
+
+
+def manifest_path(key: str) -> str:
+    """manifest/<key>.json: a unit's commit record."""
+    return f"{MANIFEST_DIR}/{key}.json"
+
+
+def unit_path(key: str, rel: str = "") -> str:
+    """units/<key>, the unit's zarr group, or units/<key>/<rel> for a path inside it (rel from graph_array,
+    candidate_array, label_group or label_array)."""
+    return f"{UNITS_GROUP}/{key}/{rel}" if rel else f"{UNITS_GROUP}/{key}"
+
+
+def graph_array(name: str) -> str:
+    """graphs/<name> inside a unit group (node_xyz, node_region, nbr, node_ptr, n_inside)."""
+    return f"{GRAPHS_GROUP}/{name}"
+
+
+def candidate_array(name: str) -> str:
+    """candidates/<name> inside a unit group (grasp, the CANDIDATE_COLUMNS, extra provenance columns)."""
+    return f"{CANDIDATES_GROUP}/{name}"
+
+
+def label_group(label_hash: str) -> str:
+    """labels/<label_hash> inside a unit group: the sub-group of one labelling."""
+    return f"{LABELS_GROUP}/{label_hash}"
+
+
+def label_array(label_hash: str, name: str) -> str:
+    """labels/<label_hash>/<name> inside a unit group (the LABEL_COLUMNS)."""
+    return f"{label_group(label_hash)}/{name}"
 
 
 def segment_path(scene: int, camera: str) -> str:

@@ -20,13 +20,9 @@ from gtg_data.cameras import CAMERAS
 from gtg_data.errors import SchemaError
 from gtg_data.store.format.changes import list_changes
 from gtg_data.store.format.fs import StoreFS
-from gtg_data.store.format.layout import COMPACT_MANIFEST, MANIFEST_DIR, UnitSpec
+from gtg_data.store.format.layout import COMPACT_MANIFEST, MANIFEST_DIR, UnitSpec, manifest_path
 from gtg_data.store.format.meta import validate_manifest_entry
 from gtg_data.store.format.parquet_bytes import read_parquet_bytes
-
-
-def manifest_path(key: str) -> str:
-    return f"{MANIFEST_DIR}/{key}.json"
 
 
 def read_entry(fs: StoreFS, key: str) -> dict | None:

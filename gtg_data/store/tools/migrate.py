@@ -26,9 +26,10 @@ from gtg_data.store.format.layout import (
     META_FILE,
     V1_INDEX_FILE,
     index_part_path,
+    manifest_path,
 )
 from gtg_data.store.format.lock import StoreLock
-from gtg_data.store.format.manifest import manifest_path, read_manifest
+from gtg_data.store.format.manifest import read_manifest
 from gtg_data.store.format.meta import StoreMeta, now_iso, parse_version
 
 log = logging.getLogger(__name__)

@@ -24,7 +24,13 @@ from dataclasses import dataclass, field
 
 from gtg_data.errors import GtgDataError, StoreError
 from gtg_data.store.format.fs import StoreFS
-from gtg_data.store.format.layout import COMPACT_MANIFEST, META_FILE, UNITS_GROUP, index_part_path
+from gtg_data.store.format.layout import (
+    COMPACT_MANIFEST,
+    META_FILE,
+    UNITS_GROUP,
+    index_part_path,
+    manifest_path,
+)
 
 log = logging.getLogger(__name__)
 _STALE = re.compile(r"(\.[0-9a-f]{32}\.partial|\.tmp-[0-9a-f]{32})$")  # zarr's and StoreFS's temporary files
@@ -44,7 +50,7 @@ class RepairReport:
     def lines(self) -> list[str]:
         out = [f"removed      {p}" for p in self.removed_partials]
         out += [f"metadata     {m}" for m in self.meta_fixed]
-        out += [f"restored     manifest/{k}.json (from manifest.parquet)" for k in self.records_restored]
+        out += [f"restored     {manifest_path(k)} (from manifest.parquet)" for k in self.records_restored]
         out += [f"rebuilt      {index_part_path(k)} (from the unit's arrays)" for k in self.parts_rebuilt]
         out += [f"marked       {k}: {why}" for k, why in self.marked.items()]
         out.append("rebuilt      manifest.parquet, stats.json, columns/ and the gtg_meta.json counts and checksums")
@@ -107,7 +113,7 @@ def _restore_records(writer, report: RepairReport) -> None:
     """Records listed in manifest.parquet but gone from manifest/ come back from its `record` column; unit
     folders with no record anywhere are marked failed (their commit cannot be proven)."""
     from gtg_data.store.format.changes import mark_changed
-    from gtg_data.store.format.manifest import list_record_keys, manifest_path, read_catalog
+    from gtg_data.store.format.manifest import list_record_keys, read_catalog
 
     fs = writer.fs
     present = set(list_record_keys(fs))

@@ -25,10 +25,14 @@ from gtg_data.store.format.arrays import content_hash
 from gtg_data.store.format.integrity import array_name, check_file, describe
 from gtg_data.store.format.layout import (
     CANDIDATE_COLUMNS,
+    GRAPH_ARRAYS,
     LABEL_COLUMNS,
     STATS_FILE,
-    UNITS_GROUP,
+    candidate_array,
+    graph_array,
     index_part_path,
+    label_array,
+    unit_path,
 )
 
 DAMAGED_PREFIX = "damaged (gtg-data verify): "  # error text of a unit marked damaged
@@ -100,7 +104,7 @@ def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) ->
     The decoded content hashes (sha256 over every decoded byte, the slowest check) are recomputed for 1.0
     units, whose files carry no checksums, and with `deep` for all units. k: the neighbours per node the
     arrays must have (default gtg_meta.json's; verify_store passes the units' own when the metadata is wrong)."""
-    from gtg_data.store.format.manifest import manifest_path
+    from gtg_data.store.format.layout import manifest_path
 
     store = _store(url)
     try:
@@ -117,7 +121,7 @@ def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) ->
             v.bytes_checked += check_file(store.fs, key, rel, expected, verify=True)
             v.files_checked += 1
         except StoreError as exc:
-            v.problems.append(Problem(key, str(exc).split(": ", 1)[-1], _array_of(rel), f"{UNITS_GROUP}/{key}/{rel}"))
+            v.problems.append(Problem(key, str(exc).split(": ", 1)[-1], _array_of(rel), unit_path(key, rel)))
     if any(not p.derived for p in v.problems):  # the decoded checks below would only repeat the damage of these files
         return v
     _check_content(store, entry, v, hashes=deep or v.legacy, k=k)
@@ -147,13 +151,11 @@ def _array_of(rel: str) -> str:
 
 def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True, k: int | None = None) -> None:
     key, n, m = entry["key"], int(entry["num_graphs"]), int(entry["num_nodes"])
-    base = f"{UNITS_GROUP}/{key}"
-    lab_base = f"{base}/labels/{entry['label_hash']}"
-    names = {
-        **{f"graphs/{a}": f"{base}/graphs/{a}" for a in ("node_xyz", "node_region", "nbr", "node_ptr", "n_inside")},
-        **{f"candidates/{c}": f"{base}/candidates/{c}"
+    names = {  # the array's name in messages ("graphs/nbr", "labels/score", as in schemas/store.md) -> its path
+        **{f"graphs/{a}": unit_path(key, graph_array(a)) for a in GRAPH_ARRAYS},
+        **{f"candidates/{c}": unit_path(key, candidate_array(c))
            for c in ("grasp", *CANDIDATE_COLUMNS, *sorted(entry.get("extra_columns") or {}))},
-        **{f"labels/{c}": f"{lab_base}/{c}" for c in LABEL_COLUMNS},
+        **{f"labels/{c}": unit_path(key, label_array(entry["label_hash"], c)) for c in LABEL_COLUMNS},
     }
     arrays = {}
     for name, path in names.items():
@@ -276,7 +278,7 @@ def _units_k(store, sample: int = 8) -> int | None:
     seen = Counter()
     for u in [u for u in store.units if u.num_nodes][:sample]:
         try:
-            doc = json.loads(store.fs.read_bytes(f"{UNITS_GROUP}/{u.key}/graphs/nbr/zarr.json"))
+            doc = json.loads(store.fs.read_bytes(unit_path(u.key, graph_array("nbr")) + "/zarr.json"))
             seen[int(doc["shape"][1])] += 1
         except (FileNotFoundError, ValueError, KeyError, IndexError, TypeError):
             continue
