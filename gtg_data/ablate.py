@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.config import override, to_dict
+from gtg_data.formats import ABLATION
 from gtg_data.train.config import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -112,7 +113,7 @@ def run_ablation(store, root, out, config: AblationConfig | None = None, resume:
                      "ap": 100 * ov["ap"], "ap_0.8": 100 * ov["ap_0.8"], "ap_0.4": 100 * ov["ap_0.4"],
                      "num_models": len(model.models), "frames": len(res["frames"])})
         (out / f"eval_{key}.json").write_text(json.dumps(res, indent=1, default=float))
-    result = {"format": "gtg-data/ablation", "version": 1, "synthetic_note":
+    result = {"format": ABLATION.name, "version": ABLATION.version, "synthetic_note":
               "figures of this store's held-out scenes (synthetic data unless the store was built from "
               "GraspNet-1Billion); not comparable with the paper's tab:ablation_studies",
               "store": str(store.url), "root": str(root), "camera": config.camera,

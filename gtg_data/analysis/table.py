@@ -10,7 +10,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-TABLE_VERSION = 1
+from gtg_data.formats import MISMATCH_TABLE
+
+TABLE_VERSION = MISMATCH_TABLE.version  # gtg_data/formats.py
 SCHEMA = pa.schema(
     [
         pa.field("scene", pa.int16()),  # GraspNet scene id

@@ -13,10 +13,11 @@ from gtg_data.config import to_dict
 from gtg_data.evaluation.ap import ap_summary
 from gtg_data.evaluation.dump import dump_path, read_dump_file
 from gtg_data.evaluation.protocol import EvalConfig, evaluate_frame
+from gtg_data.formats import EVAL_RESULT
 from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
-RESULT_FORMAT = "gtg-data-eval/1"
+RESULT_FORMAT = EVAL_RESULT.tag  # "gtg-data-eval/1" (gtg_data/formats.py)
 
 _WORKER: dict = {}  # per process: root path -> (GraspNetRoot, model cache)
 

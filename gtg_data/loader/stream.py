@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gtg_data.formats import LOADER_STATE
 from gtg_data.graphs.csr import CSRGraphs, dense_rows, densify
 from gtg_data.loader.cache import RoundCache, window_rows
 from gtg_data.loader.config import LoaderConfig
 from gtg_data.loader.sampler import RebalancedSampler
 
-STATE_VERSION = 1
+STATE_VERSION = LOADER_STATE.version  # gtg_data/formats.py
 _SALT_CACHE_ORDER = 0xCAC
 
 

@@ -13,11 +13,11 @@ import torch
 from gtg_data.config import from_dict
 from gtg_data.errors import CheckpointError, GtgDataError
 from gtg_data.files import atomic_path
+from gtg_data.formats import CHECKPOINT
 from gtg_data.model.ensemble import Ensemble
 from gtg_data.model.net import GtGNet, GtGNetConfig
 
-CHECKPOINT_FORMAT = "gtg-data/gtgnet-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_FORMAT, CHECKPOINT_VERSION = CHECKPOINT.name, CHECKPOINT.version  # gtg_data/formats.py
 
 
 def save_checkpoint(path: str | Path, model: GtGNet, **extra) -> None:

@@ -11,10 +11,10 @@ from pathlib import Path
 import torch
 
 from gtg_data.errors import CheckpointError, GtgDataError
+from gtg_data.formats import ENSEMBLE
 from gtg_data.model.checkpoint import load_model
 
-ENSEMBLE_FORMAT = "gtg-data/ensemble"
-ENSEMBLE_VERSION = 1
+ENSEMBLE_FORMAT, ENSEMBLE_VERSION = ENSEMBLE.name, ENSEMBLE.version  # gtg_data/formats.py
 ENSEMBLE_JSON = "ensemble.json"
 
 

@@ -10,7 +10,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-SCHEMA_VERSION = 1  # bump when a message layout changes
+from gtg_data.formats import SESSION
+
+SCHEMA_VERSION = SESSION.version  # bump (gtg_data/formats.py) when a message layout changes
 
 _TIME = {
     "type": "object",

@@ -20,11 +20,12 @@ import trimesh
 
 from gtg_data.config import to_dict
 from gtg_data.errors import GtgDataError
+from gtg_data.formats import DECOMPOSITION_CACHE
 from gtg_data.sim.config import DecompConfig
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT = 1  # bump when the cached arrays change meaning
+CACHE_FORMAT = DECOMPOSITION_CACHE.version  # bump (gtg_data/formats.py) when the cached arrays change meaning
 
 
 @dataclass
@@ -49,7 +50,7 @@ class Decomposition:
 def mesh_key(mesh: trimesh.Trimesh, config: DecompConfig) -> str:
     """sha256 of the mesh's vertices and faces and of the decomposition parameters (not the cache path)."""
     h = hashlib.sha256()
-    h.update(f"gtg-sim-decomp/{CACHE_FORMAT}".encode())
+    h.update(DECOMPOSITION_CACHE.tag.encode())  # "gtg-sim-decomp/1"
     h.update(np.ascontiguousarray(mesh.vertices, np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, np.int64).tobytes())
     params = {k: v for k, v in to_dict(config).items() if k != "cache_dir"}

@@ -13,6 +13,7 @@ import numpy as np
 from gtg_data.config import to_dict
 from gtg_data.errors import StoreError
 from gtg_data.files import write_json
+from gtg_data.formats import SIM_SUMMARY
 from gtg_data.progress import progress
 from gtg_data.sim.config import SimConfig
 from gtg_data.sim.unit import SimTask, run_unit
@@ -222,7 +223,7 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
 
     cols = read_table(out / TABLE_NAME)
     summary = {
-        "format": "gtg-data-sim/1",
+        "format": SIM_SUMMARY.tag,  # "gtg-data-sim/1"
         "source": {"store": store, "root": root},
         "units": [r["unit"] for r in sorted(reports, key=lambda r: r["unit"])],
         "sample_per_class": sample,

@@ -35,6 +35,7 @@ import numpy as np
 import trimesh
 
 from gtg_data.errors import GraspNetFormatError, ObjectsError
+from gtg_data.formats import OBJECTS
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +44,7 @@ UNIT_FACTORS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 UNITS = ("auto", *UNIT_FACTORS)
 OBJECTS_TOML = "objects.toml"
 OBJECTS_JSON = "objects.json"
-OBJECTS_FORMAT_VERSION = 2  # 2: "refused" (files left out with --skip-refused)
+OBJECTS_FORMAT_VERSION = OBJECTS.version  # gtg_data/formats.py; 2: "refused" (files left out with --skip-refused)
 _TOML_KEYS = {"file", "scale", "name", "units"}
 
 

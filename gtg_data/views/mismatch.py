@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.errors import GtgDataError
+from gtg_data.formats import VIEW
 from gtg_data.grasp import GraspArray
 from gtg_data.views import colors as cm
 
@@ -138,7 +139,7 @@ def write_mismatch_mcap(folder, mcap_path, *, root=None, per_cell: int = 20, see
     mcap_path = Path(mcap_path)
     with SessionWriter(mcap_path) as w:
         w.metadata("gtg.view", {
-            "version": 1, "kind": "mismatch", "folder": str(run.folder), "root": str(run.root),
+            "version": VIEW.version, "kind": "mismatch", "folder": str(run.folder), "root": str(run.root),
             "gripper": run.gripper.name, "parts": list(run.gripper.part_names), "per_cell": per_cell,
             "seed": seed, "cells": list(cells), "grasps": int(len(rows)),
             "cell_counts": {k: int(len(v)) for k, v in picked.items()},

@@ -8,12 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from gtg_data.formats import VIEW
 from gtg_data.grasp import GraspArray
 from gtg_data.views.where import evaluate_where
 
 LABEL_NAMES = ("score", "cls", "mu_min", "object_id", "collision", "empty", "part")
 GRAPH_NAMES = ("n_inside", "num_nodes")
-VIEW_VERSION = 1
+VIEW_VERSION = VIEW.version  # gtg_data/formats.py
 MAX_GRAPHS = 500  # graph entities drawn at most (each up to 140 spheres + its kNN edges), keeps files small
 
 

@@ -9,9 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from gtg_data.cameras import CAMERAS  # camera code in the store = position (0 kinect, 1 realsense)
+from gtg_data.formats import STORE
 
-FORMAT_NAME = "gtg-data-store"  # magic in gtg_meta.json and the root group's attributes
-FORMAT_VERSION = "2.2"  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md); 2.2: checksums of every file
+FORMAT_NAME = STORE.name  # magic in gtg_meta.json and the root group's attributes (gtg_data/formats.py)
+FORMAT_VERSION = STORE.version  # MAJOR.MINOR; a MAJOR mismatch refuses to open (schemas/store.md)
 MIGRATE_COMMAND = "gtg-data migrate STORE"  # the verb that converts a store of another format (docs/store.md)
 META_FILE = "gtg_meta.json"
 LOCK_FILE = "lock.json"
