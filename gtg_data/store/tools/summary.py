@@ -2,20 +2,45 @@
 
 from __future__ import annotations
 
+import logging
+
 from gtg_data.cameras import CAMERAS
+from gtg_data.errors import StoreError
 from gtg_data.label_classes import CLASS_NAMES
+from gtg_data.store.format.layout import STATS_FILE
 from gtg_data.store.format.lock import STALE_AFTER_S, is_stale, read_lock
+
+log = logging.getLogger(__name__)
 
 
 def current_stats(store) -> tuple[dict, bool]:
-    """stats.json if it matches the committed units, else statistics computed now (second value: from file)."""
-    try:
-        stats = store.stats()
-        if stats["graphs"] == store.num_graphs and stats["units"]["committed"] == len(store.units):
-            return stats, True
-    except Exception:  # absent or outdated stats.json: recompute
-        pass
+    """stats.json if it matches the committed units, else statistics computed now (second value: from file).
+
+    An absent stats.json (never finalized) or an outdated one (units committed since) is expected and
+    recomputed from the commit records. A damaged one (checksum, JSON or shape) is recomputed too, with a
+    warning naming the file (`gtg-data repair` rewrites it); any other error (an unreachable store, ...) raises."""
+    if store.fs.exists(STATS_FILE):
+        try:
+            stats = _checked(store.stats())
+        except (StoreError, ValueError) as exc:  # checksum, JSON or not a stats document
+            log.warning("%s/%s is damaged (%s); statistics computed from the commit records instead", store.url,
+                        STATS_FILE, exc)
+        else:
+            if stats["graphs"] == store.num_graphs and stats["units"]["committed"] == len(store.units):
+                return stats, True
     return store.current_stats(), False  # summed from the units' partial stats: no unit data read
+
+
+def _checked(stats) -> dict:
+    """stats, if it holds what the summary reads; else a ValueError naming the missing part."""
+    if not isinstance(stats, dict):
+        raise ValueError(f"not a JSON object but {type(stats).__name__}")
+    for key, kind in (("graphs", int), ("units", dict), ("class_counts", dict), ("nodes_per_graph", dict)):
+        if not isinstance(stats.get(key), kind):
+            raise ValueError(f"no {kind.__name__} {key!r}")
+    if not isinstance(stats["units"].get("committed"), int):
+        raise ValueError("no int 'units.committed'")
+    return stats
 
 
 def format_summary(store, stats: dict, from_file: bool, *, name: str | None = None, failed: int = 10,
