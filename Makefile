@@ -1,6 +1,6 @@
 # gtg-data: two commands on a fresh machine.
 #   make demo   build a relabelled graph store from the embedded synthetic default, train, predict, evaluate
-#   make test   run the test suite
+#   make test   lint (ruff) and run the test suite: what CI runs (.ci/run)
 #   make bench  run every benchmark, JSON figures in out/bench/, one summary table
 PYTHON ?= python3
 VENV   ?= .venv
@@ -19,7 +19,7 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/gtg-data demo --out $(DEMO_OUT)
 
-test: $(STAMP)
+test: $(STAMP) lint
 	$(PY) -m pytest
 
 lint: $(STAMP)

@@ -122,7 +122,7 @@ def main(argv=None) -> int:
                                              num_low_quality=size["per_class"]),
                          model=GtGNetConfig(hidden=size["hidden"]))
         cfg = AblationConfig(camera="realsense", test_scenes=test, frame_step=1, train=tc)
-        res = run_ablation(store, root, args.out / f"seed_{k}", cfg, resume=True)
+        res = run_ablation(store, root, args.out / f"seed_{k}", config=cfg, resume=True)
         results.append(res)
         print(f"seed {k}: " + ", ".join(f"{r['variant']} AP {r['ap']:.2f}" for r in res["rows"]), flush=True)
     rows = aggregate(results)

@@ -8,7 +8,6 @@ Three configurations, scored with the GraspNet AP protocol (gtg_data.evaluation)
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.config import override, to_dict
+from gtg_data.files import write_json
 from gtg_data.formats import ABLATION
 from gtg_data.train.config import TrainConfig
 
@@ -25,7 +25,7 @@ VARIANTS = (("inside_only", "Inside Points Only"), ("inside_outside", "Inside & 
             ("ensemble", "Ensemble of {n} Models"))
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class AblationConfig:
     """Split and evaluation settings of the ablation; training uses `train` (paper's defaults)."""
 
@@ -41,7 +41,7 @@ class AblationConfig:
             raise ValueError(f"AblationConfig.test_fraction must be in (0, 1), got {self.test_fraction}")
         if self.frame_step < 1 or self.eval_workers < 1:
             raise ValueError("AblationConfig.frame_step and eval_workers must be >= 1")
-        self.test_scenes = tuple(int(s) for s in self.test_scenes)
+        object.__setattr__(self, "test_scenes", tuple(int(s) for s in self.test_scenes))
 
 
 def split_scenes(scenes, config: AblationConfig) -> tuple[list[int], list[int]]:
@@ -76,7 +76,7 @@ def _frames(root, scenes, camera, step) -> list[int]:
     return frames
 
 
-def run_ablation(store, root, out, config: AblationConfig | None = None, resume: bool = False,
+def run_ablation(store, root, out, *, config: AblationConfig | None = None, resume: bool = False,
                  show_progress: bool = True) -> dict:
     """Train the variants on the training scenes, predict + evaluate the test scenes; returns the result dict."""
     from gtg_data.evaluation import evaluate_dump
@@ -112,14 +112,14 @@ def run_ablation(store, root, out, config: AblationConfig | None = None, resume:
         rows.append({"variant": key, "configuration": label.format(n=len(ens.models)),
                      "ap": 100 * ov["ap"], "ap_0.8": 100 * ov["ap_0.8"], "ap_0.4": 100 * ov["ap_0.4"],
                      "num_models": len(model.models), "frames": len(res["frames"])})
-        (out / f"eval_{key}.json").write_text(json.dumps(res, indent=1, default=float))
+        write_json(out / f"eval_{key}.json", res, indent=1, default=float)
     result = {"format": ABLATION.name, "version": ABLATION.version, "synthetic_note":
               "figures of this store's held-out scenes (synthetic data unless the store was built from "
               "GraspNet-1Billion); not comparable with the paper's tab:ablation_studies",
               "store": str(store.url), "root": str(root), "camera": config.camera,
               "train_scenes": train_scenes, "test_scenes": test_scenes, "frames": frames,
               "config": to_dict(config), "rows": rows}
-    (out / "ablation.json").write_text(json.dumps(result, indent=2, default=float))
+    write_json(out / "ablation.json", result, indent=2, default=float)
     return result
 
 

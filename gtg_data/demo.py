@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DemoTrainConfig:
     """The demo's tiny training -> prediction -> evaluation (seconds, not the paper's hours)."""
 
@@ -23,10 +23,11 @@ class DemoTrainConfig:
     seed: int = 0
 
 
-def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrainConfig(), *,
+def train_predict_evaluate(cfg, out: str | Path, *, config: DemoTrainConfig | None = None,
                            show_progress: bool = True) -> dict:
     """Train a tiny ensemble on the store of pipeline config `cfg` (OUT/model, resumed when present), predict
-    the recipe's frames of `tc.camera` (OUT/dump) and evaluate them (OUT/eval_<camera>.json).
+    the recipe's frames of `config.camera` (OUT/dump) and evaluate them (OUT/eval_<camera>.json); `config`
+    holds the demo's small settings (DemoTrainConfig() when None).
 
     Returns {"train": the ensemble.json dict, "predict": one dict per frame, "evaluate": the AP results}.
     """
@@ -37,6 +38,7 @@ def train_predict_evaluate(cfg, out: str | Path, tc: DemoTrainConfig = DemoTrain
     from gtg_data.store import open_store
     from gtg_data.train import TrainConfig, load_trained_ensemble, resolve_device, train_ensemble
 
+    tc = config or DemoTrainConfig()
     out = Path(out)
     model, dump = out / "model", out / "dump"
     scenes, frames = list(cfg.load.scenes), list(cfg.load.frames)

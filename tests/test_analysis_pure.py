@@ -14,6 +14,7 @@ from gtg_data.analysis.stats import MismatchStats, figure_x, original_row, origi
 from gtg_data.analysis.table import COLUMNS, SCHEMA, PartWriter, merge_parts, to_table
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.graspnet.approach_views import dense_to_grasps, fibonacci_views
+from gtg_data.testing.images import ink_share, read_png, saturated
 
 
 def _dense(rng, num_points=3):
@@ -282,5 +283,8 @@ def test_figures_are_written(tmp_path):
         img = mpimg.imread(path)
         assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 300
         assert img[..., :3].std() > 0.05  # not a blank canvas
-    empty = MismatchStats()
-    assert plot_mismatch(empty, tmp_path / "e.png").stat().st_size > 0
+    filled = read_png(tmp_path / "m.png")
+    assert saturated(filled) > 2000  # the viridis cells of the 500 grasps
+    empty = read_png(plot_mismatch(MismatchStats(), tmp_path / "e.png"))
+    assert empty.shape == filled.shape == (600, 768, 3)  # 6.4 x 5 in at 120 dpi
+    assert saturated(empty) == 0 and 0.01 < ink_share(empty) < 0.3  # axes and title, no cells

@@ -13,6 +13,7 @@ from gtg_data.analysis import MismatchConfig, run_mismatch
 from gtg_data.analysis.table import COLUMNS
 from gtg_data.errors import GraspNetFormatError, SchemaError
 from gtg_data.labels import LabelConfig
+from gtg_data.testing.images import read_png, saturated
 from gtg_data.testing.roots import ANGLE, DEPTH, POINT_CLEAR, POINT_HIT, VIEW, build_root
 
 
@@ -65,8 +66,9 @@ def test_outputs_and_columns(two_box_root, tmp_path):
     out = tmp_path / "out"
     cfg = MismatchConfig(sample=40, sampling="stratified", valid_fraction=0.5, seed=3)
     summary = run_mismatch(two_box_root, [0], out, frames=[0], gripper="full_body", config=cfg, workers=None)
-    for name in ("mismatch.parquet", "summary.json", "mismatch.png", "label_histogram.png"):
-        assert (out / name).stat().st_size > 0
+    for name in ("mismatch.png", "label_histogram.png"):  # the 40 grasps drawn: coloured cells / bars
+        img = read_png(out / name)
+        assert img.shape[1] == 768 and saturated(img) > 200, name
     assert not (out / "parts").exists()
     t = pq.read_table(out / "mismatch.parquet")
     assert tuple(t.column_names) == COLUMNS

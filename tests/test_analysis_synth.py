@@ -14,15 +14,15 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from gtg_data import synth
 from gtg_data.analysis import MismatchConfig, run_mismatch
+from gtg_data.labels import dense
 
 LABEL_GRID = tuple(round(0.1 * i, 1) for i in range(1, 11))  # GraspNet's label mu grid (graspnet.md §d.1)
 
 
 @pytest.fixture(scope="module")
 def dense_synth_root(tmp_path_factory):
-    synth = pytest.importorskip("gtg_data.synth")
-    dense = pytest.importorskip("gtg_data.labels.dense")
     root = tmp_path_factory.mktemp("synth_dense") / "root"
     ids = synth.synthesize(root, num_scenes=1, frames=1, seed=0, cameras=("kinect",), noise=False,
                            config=synth.SynthConfig(sdf_dim=32, min_objects=3, max_objects=3))

@@ -271,8 +271,13 @@ def test_quirk_options():
 def test_bad_inputs(caplog):
     with caplog.at_level(logging.WARNING):
         assert len(generate_gpg(prepare_cloud(np.zeros((0, 3))), GPGConfig())) == 0
+    assert [r.getMessage() for r in caplog.records] == [
+        "prepare_cloud: empty cloud",
+        "generate_gpg: cloud has 0 points, fewer than min_frame_neighbors=3; no candidates"]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
         assert len(generate_gpg(prepare_cloud(np.array([[0, 0, 0.5], [0, 0.001, 0.5]])), GPGConfig())) == 0
-    assert "empty" in caplog.text or "points" in caplog.text
+    assert caplog.records[0].getMessage() == "prepare_cloud: only 1 points left after crop/voxel grid; need >= 3 for normals"
     pts = np.random.default_rng(0).uniform([-0.05, -0.05, 0.5], [0.05, 0.05, 0.51], (500, 3))
     pts[::10] = np.nan
     c = prepare_cloud(pts)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -12,8 +10,8 @@ import trimesh
 from gtg_data.candidates import cloud_from_depth
 from gtg_data.candidates.raycast import render_depth
 from gtg_data.cli.main import main
+from gtg_data.testing.images import ink_share, read_png, saturated
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 K = np.array([[300.0, 0, 80], [0, 300.0, 60], [0, 0, 1]])
 
 
@@ -36,7 +34,8 @@ def test_cli_gpg_on_cloud(cloud_file, tmp_path):
     assert grasps.dtype == np.float32 and grasps.ndim == 2 and grasps.shape[1] == 17 and len(grasps) > 0
     prov = pq.read_table(out / "provenance.parquet")
     assert prov.num_rows == len(grasps) and "antipodal_full" in prov.column_names
-    assert (out / "candidates.png").stat().st_size > 1000
+    img = read_png(out / "candidates.png")
+    assert saturated(img, 0.35) > 300 and ink_share(img) > 0.05  # the class-coloured grippers on the cloud
     assert np.allclose(grasps[:, 3], 0.04)
 
 
@@ -59,12 +58,11 @@ def test_cli_bad_input(tmp_path, capsys):
     assert "(N, 3)" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(not (SHARED / "data" / "graspnet_example" / "depth.png").is_file(), reason="shared data absent")
-def test_cli_example_frame(tmp_path):
+def test_cli_example_frame(tmp_path, graspnet_example_dir):
     out = tmp_path / "ex"
     cfg = tmp_path / "crop.toml"  # crop to the middle of the table (speed) and exercise --config
     cfg.write_text("[candidates.cloud]\nworkspace_min = [-0.12, -0.12, 0.3]\nworkspace_max = [0.12, 0.12, 0.7]\n")
-    args = ["candidates", "--frame-dir", str(SHARED / "data" / "graspnet_example"), "--out", str(out),
+    args = ["candidates", "--frame-dir", str(graspnet_example_dir), "--out", str(out),
             "--num-samples", "40", "--config", str(cfg)]
     assert main(args) == 0
     grasps = np.load(out / "candidates.npy")

@@ -169,17 +169,11 @@ def test_process_capture_in_base_frame():
     assert len(np.unique(vox, axis=0)) >= 0.9 * len(cloud)  # ~one point per 2 mm voxel
 
 
-def test_graspnet_frame_as_source():
-    from pathlib import Path
-
+def test_graspnet_frame_as_source(graspnet_example_dir):
     from gtg_data.capture import GraspNetFrameSource
-
-    shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "graspnet_example"
-    if not shared.is_dir():
-        pytest.skip("shared GraspNet example frame not present")
     from gtg_data.graspnet import load_frame_dir
 
-    frame = load_frame_dir(shared)
+    frame = load_frame_dir(graspnet_example_dir)
     caps = list(GraspNetFrameSource([frame], camera_to_base=np.eye(4)))
     assert len(caps) == 1
     cap = caps[0]

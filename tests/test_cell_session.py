@@ -86,8 +86,7 @@ def test_truncated_copy_replays_its_complete_part(session, tmp_path):
     log = read_session(cut)
     assert not log.complete and log.notes
     n = len([c for c in log.candidates() if c.chosen_index >= 0])
-    if n == 0:
-        pytest.skip("cut before the first candidates message")
+    assert n > 0, "the 60 % cut must keep at least the first attempt (seeded session)"
     rep = replay_session(cut, show_progress=False)
     assert len(rep.comparisons) == n <= len(full.candidates())
     assert all(c.same_grasp for c in rep.comparisons)
@@ -97,8 +96,7 @@ def test_replay_with_a_lost_capture_compares_each_attempt_with_its_own_capture(s
     from mcap.reader import make_reader
 
     out, report = session
-    if report.scenes[0].attempts < 2:
-        pytest.skip("needs two attempts")
+    assert report.scenes[0].attempts >= 2, "the seeded session makes at least two attempts"
     path = out / "session.mcap"
     first = read_session(path).topic(topics.DEPTH)[0].log_time
     with open(path, "rb") as fh:

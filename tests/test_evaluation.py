@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gtg_data.candidates.nms import grasp_nms
 from gtg_data.errors import DumpFormatError
 from gtg_data.evaluation import (
     EvalConfig,
@@ -23,24 +24,6 @@ MESH = EvalConfig(contacts="mesh")  # flat box faces: the SDF contact search fin
 DOWN = (0, 0, -1)
 TOP = 0.101
 
-try:
-    from gtg_data.candidates.nms import grasp_nms
-except ImportError:  # pragma: no cover - private fallback until the candidates package exists
-    def grasp_nms(a, translation_thresh=0.03, rotation_thresh=np.deg2rad(30)):
-        a = np.asarray(a, np.float64)
-        order = np.argsort(-a[:, 0], kind="stable")
-        keep = []
-        for i in order:
-            ok = True
-            for j in keep:
-                dt = np.linalg.norm(a[i, 13:16] - a[j, 13:16])
-                tr = np.sum(a[i, 4:13].reshape(3, 3) * a[j, 4:13].reshape(3, 3))
-                if dt < translation_thresh and np.arccos(np.clip((tr - 1) / 2, -1, 1)) < rotation_thresh:
-                    ok = False
-                    break
-            if ok:
-                keep.append(i)
-        return np.array(keep, np.int64)
 
 
 # ---------------------------------------------------------------- AP maths

@@ -15,18 +15,9 @@ from gtg_data.labels import LabelConfig, SceneModel, relabel
 
 
 def _candidates(frame, seed=0) -> GraspArray:
-    """GPG candidates of the frame (gtg_data.candidates), or seeded grasps around the visible points."""
-    try:
-        from gtg_data.candidates import DualCloudConfig, GPGConfig, dual_cloud_candidates
-    except ImportError:  # pragma: no cover - until the candidates package exists
-        pc = frame.point_cloud("objects")
-        rng = np.random.default_rng(seed)
-        idx = rng.choice(len(pc.points), 400)
-        from scipy.spatial.transform import Rotation
+    """GPG candidates of the frame (gtg_data.candidates)."""
+    from gtg_data.candidates import DualCloudConfig, GPGConfig, dual_cloud_candidates
 
-        R = Rotation.random(400, random_state=seed).as_matrix()
-        return GraspArray.from_components(R, pc.points[idx], rng.uniform(0.02, 0.1, 400), 0.02, 0.02,
-                                          rng.random(400))
     cfg = DualCloudConfig(gpg=GPGConfig(num_samples=150), use_inpainted=False)
     return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg, seed=seed).grasps
 

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from gtg_data.loader import GraphStream, InMemoryStore, LoaderConfig, densify
+from gtg_data.store import StoreLayout
 from gtg_data.testing.graphs import torch_single_thread, write_random_store
 
 
@@ -18,9 +19,6 @@ def _one_thread():
 
 @pytest.fixture(scope="module")
 def zstore(tmp_path_factory):
-    pytest.importorskip("gtg_data.store")
-    from gtg_data.store import StoreLayout
-
     layout = StoreLayout(graph_chunk=128, graph_shard=512, node_chunk=8192, node_shard=65536)
     return write_random_store(tmp_path_factory.mktemp("zs") / "s.zarr", units=3, per_unit=400, layout=layout)
 

@@ -100,7 +100,10 @@ def test_truncated_file_reads_intact_chunks(tmp_path, keep):
     cut.write_bytes(data[: int(len(data) * keep)])
     log = read_session(cut)
     assert not log.complete
-    assert any("stopped at byte" in n or "without a footer" in n for n in log.notes)
+    size = int(len(data) * keep)
+    stopped = [n for n in log.notes if n.startswith("reading stopped at byte ")]  # where, of how many, read what
+    assert len(stopped) == 1 and f" of {size}; " in stopped[0] and "messages before it were read" in stopped[0]
+    assert any(n.startswith("lost bytes ") and "unreadable tail" in n for n in log.notes)
     n_full = len(read_session(full).captures())
     caps = log.captures()
     assert 1 <= len(caps) <= n_full
@@ -162,8 +165,6 @@ def test_schema_files_in_repository_match_code(tmp_path):
     written = write_schema_files(tmp_path)
     assert len(written) == len(SCHEMAS)
     repo_schemas = REPO / "schemas"
-    if not repo_schemas.is_dir():
-        pytest.skip("schemas/ folder not present")
     for p in written:
         assert (repo_schemas / p.name).read_bytes() == p.read_bytes(), f"schemas/{p.name} is out of date"
     shutil.rmtree(tmp_path)

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from matplotlib.colors import to_rgb
 
-from gtg_data.candidates.plot import SCORE_RANGE, gripper_outlines, plot_grasps, project
+from gtg_data.candidates.plot import CLASS_COLOURS, SCORE_RANGE, gripper_outlines, plot_grasps, project
 from gtg_data.grasp import GraspArray
 from gtg_data.graspnet import GraspNetRoot
+from gtg_data.testing.images import colour_pixels, read_png, saturated
 
 
 def _grasps(n=12, z=0.5, seed=0):
@@ -30,11 +32,13 @@ def test_projection_and_plots(tmp_path):
     np.testing.assert_allclose(np.linalg.norm(lines[:, 0] - lines[:, 3], axis=1), 0.05, rtol=1e-6)  # jaw width
     rgb = np.full((720, 1280, 3), 120, np.uint8)
     p = plot_grasps(tmp_path / "s.png", g, rgb=rgb, K=K, select=np.arange(5), color_by="score", values=g.scores)
-    assert p.stat().st_size > 5000
+    assert saturated(read_png(p), 0.35) > 300  # the 5 selected grippers in score colours on the grey image
     cls = np.array([0, 1, 2] * 4)
     plot_grasps(tmp_path / "c.png", g, points=np.random.default_rng(0).normal(size=(500, 3)), color_by="class",
                 values=cls)
-    assert (tmp_path / "c.png").stat().st_size > 5000
+    c = read_png(tmp_path / "c.png")
+    for code, colour in CLASS_COLOURS.items():  # each class's own colour is drawn
+        assert colour_pixels(c, to_rgb(colour[1]), 0.08) > 20, code
     with pytest.raises(ValueError, match="color_by"):
         plot_grasps(tmp_path / "x.png", g, color_by="heat", values=g.scores)
     with pytest.raises(ValueError, match="colour values"):
@@ -57,10 +61,10 @@ def test_class_shares_and_best_epoch(tmp_path):
                              "all": {"collision": 7, "low_quality": 3, "feasible": 2}}}
     assert _class_share_text(both).splitlines()[-1] == "all: collision 58.3 %, low_quality 25.0 %, feasible 16.7 % (n=12)"
     plot_score_histogram(stats, tmp_path / "h.png")
-    assert (tmp_path / "h.png").stat().st_size > 5000
+    assert saturated(read_png(tmp_path / "h.png")) > 1000  # the kinect bars
     rows = [{"epoch": e, "train_mse": 1 / (e + 1), "val_mse": v} for e, v in enumerate([0.5, 0.3, 0.35, float("nan")])]
     plot_loss_curves(tmp_path / "l.png", {"member 0": rows})
-    assert (tmp_path / "l.png").stat().st_size > 5000
+    assert saturated(read_png(tmp_path / "l.png")) > 300  # the two curves
 
 
 def test_sample_on_objects(synth_root):

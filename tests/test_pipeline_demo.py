@@ -13,6 +13,7 @@ import pytest
 from gtg_data.cli.main import main
 from gtg_data.pipeline import demo as demo_mod
 from gtg_data.store import open_store
+from gtg_data.testing.images import read_png, saturated
 
 
 def _tiny(cfg):
@@ -51,7 +52,7 @@ def test_demo_builds_a_store(demo_out, capsys):
     nodes = np.diff(g.node_ptr)
     assert np.all(nodes <= 140) and g.nbr.shape[1] == 5
     assert np.all(g.nbr < np.repeat(nodes, nodes)[:, None])  # neighbour indices are local to their graph
-    assert (out / "score_histogram.png").stat().st_size > 0
+    assert saturated(read_png(out / "score_histogram.png")) > 500  # the store's score bars
     assert store.meta.source["kind"] == "synthetic"
     # a second demo run reuses the synthesized root and the committed unit
     rc2 = _tiny_demo(out)
@@ -124,7 +125,7 @@ def test_demo_train_step_wiring(demo_out, monkeypatch):
     monkeypatch.setattr(predict, "predict_frames", fake_predict)
     monkeypatch.setattr(evaluation, "evaluate_dump", fake_evaluate)
     cfg = demo_mod.demo_config(out, num_scenes=1, cameras="kinect")
-    res = train_predict_evaluate(cfg, out, DemoTrainConfig(epochs=1, camera="kinect"), show_progress=False)
+    res = train_predict_evaluate(cfg, out, config=DemoTrainConfig(epochs=1, camera="kinect"), show_progress=False)
     store_url, model, train_cfg, resume = calls["train"]
     assert store_url == str(cfg.store) and model == out / "model" and train_cfg.epochs == 1 and not resume
     assert train_cfg.loader.batch_size == DemoTrainConfig().batch_size

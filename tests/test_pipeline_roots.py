@@ -9,6 +9,7 @@ import pytest
 
 import gtg_data.pipeline.runner as runner
 from gtg_data.cli.main import main
+from gtg_data.errors import GraspNetFormatError
 from gtg_data.pipeline import load_recipe, with_overrides
 from gtg_data.pipeline.demo import demo_config
 
@@ -61,7 +62,7 @@ def test_nonexistent_root_fails_before_a_cluster(tmp_path, capsys, recipe):
 def test_synth_out_must_be_new_or_its_own(tmp_path):
     cfg = with_overrides(load_recipe(PIPELINES / "demo.toml"), store=tmp_path / "s.zarr",
                          synth_out=user_root(tmp_path))
-    with pytest.raises(Exception, match="not written by gtg-data synth"):
+    with pytest.raises(GraspNetFormatError, match="not written by gtg-data synth"):
         runner.run_pipeline(cfg)
     cfg = with_overrides(load_recipe(PIPELINES / "demo.toml"), store=tmp_path / "s.zarr", root=tmp_path / "a",
                          synth_out=tmp_path / "b")

@@ -13,6 +13,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.loader import LoaderConfig
 from gtg_data.model import GtGNetConfig
 from gtg_data.testing.graphs import torch_single_thread
+from gtg_data.testing.images import read_png, saturated
 from gtg_data.train import TrainConfig
 
 
@@ -78,7 +79,8 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     assert len(arr) == unit.num_graphs  # same candidates as the pipeline built for the store
     stored = np.sort(store.read_rows_columns(unit.row_start, unit.row_start + unit.num_graphs, ["grasp"])["grasp"][:, 13:16], axis=0)
     assert np.allclose(np.sort(arr[:, 13:16], axis=0), stored, atol=1e-6)
-    assert (tmp_path / "dump" / "scene_0002" / "realsense" / "0000.png").stat().st_size > 0  # PNG beside the npy
+    png = read_png(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.png")  # PNG beside the npy
+    assert saturated(png, 0.35) > 200  # the 10 top grippers in score colours over the muted image
     read_dump_file(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy")
     res = evaluate_dump(tmp_path / "dump", root, "realsense", [2], [0])
     assert 0.0 <= res["overall"]["ap"] <= 1.0 and len(res["frames"]) == 1
@@ -133,7 +135,7 @@ def test_ablation_end_to_end(synth_store, tmp_path):
 
     root, store, _ = synth_store
     cfg = AblationConfig(frame_step=1, train=_tiny_train())
-    res = run_ablation(store, root, tmp_path, cfg, show_progress=False)
+    res = run_ablation(store, root, tmp_path, config=cfg, show_progress=False)
     assert res["test_scenes"] == [2] and res["train_scenes"] == [0, 1]
     assert [r["variant"] for r in res["rows"]] == ["inside_only", "inside_outside", "ensemble"]
     assert [r["num_models"] for r in res["rows"]] == [1, 1, 2]
@@ -146,7 +148,7 @@ def test_ablation_end_to_end(synth_store, tmp_path):
     man = json.loads((tmp_path / "inside_only" / "ensemble.json").read_text())
     assert man["config"]["loader"]["inside_only"] is True
     with pytest.raises(ValueError, match="at least 2 training scenes"):
-        run_ablation(store, root, tmp_path / "x", dataclasses.replace(cfg, test_scenes=(1, 2)), show_progress=False)
+        run_ablation(store, root, tmp_path / "x", config=dataclasses.replace(cfg, test_scenes=(1, 2)), show_progress=False)
 
 
 def test_one_scorer_for_predict_and_the_cell_respects_inside_only(synth_store, tmp_path):
@@ -196,7 +198,8 @@ def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, gr
     assert "synthesized scenes only and scores a real frame" in summary["hint"] and "note:" in cap.err
     out = dump / "scene_0000" / "kinect" / "0000.npy"
     a = np.load(out)
-    assert a.shape[1] == 17 and len(a) > 0 and (out.with_suffix(".png")).stat().st_size > 10000
+    assert a.shape[1] == 17 and len(a) > 0
+    assert saturated(read_png(out.with_suffix(".png")), 0.35) > 200  # the grippers over the muted frame
     assert not (dump / "scene_0000" / "realsense").exists()
     # a realsense-K depth PNG goes under realsense/ without --camera; unknown intrinsics need --camera
     import cv2

@@ -12,6 +12,7 @@ import trimesh
 pytest.importorskip("mujoco")
 
 from gtg_data.sim import DecompConfig, SimConfig, SimWorld, TrialConfig, body_from_mesh, decompose, run_trial  # noqa: E402
+from gtg_data.testing.images import read_png, saturated
 
 NO_CACHE = DecompConfig(cache_dir="")
 TOP_DOWN_X = np.column_stack([[0, 0, -1], [1, 0, 0], [0, -1, 0]]).astype(float)  # approach -z, closing +x
@@ -168,7 +169,7 @@ def test_simulate_cli_on_a_store(sim_store, tmp_path, capsys):
     assert b["n"] == len(feas) and b["successes"] == int(feas.success.sum())
     lo, hi = b["ci95"]
     assert 0 <= lo <= b["rate"] <= hi <= 1
-    assert (out / "calibration.png").stat().st_size > 1000
+    assert saturated(read_png(out / "calibration.png")) > 200  # the success-rate points and their bars
     # throughput counts each unit's whole wall time (set-up included), not only the seconds inside the trials
     assert s["unit_seconds"] >= s["trial_seconds"] > 0
     assert s["trials_per_second_per_worker"] == pytest.approx(s["trials"] / s["unit_seconds"])

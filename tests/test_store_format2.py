@@ -128,18 +128,27 @@ def test_open_reads_the_compacted_manifest_not_every_record(tmp_path, monkeypatc
     assert "manifest/s0004_kinect_f0000.json" in read and s.unit("s0004_kinect_f0000").num_graphs == 6
 
 
-def test_index_parts_are_one_hive_dataset(tmp_path):
-    url = str(tmp_path / "s")
+@pytest.fixture(scope="module")
+def finalized_store(tmp_path_factory):
+    url = str(tmp_path_factory.mktemp("hive") / "s")
     w, _ = fill_store(url)
     w.finalize(show_progress=False)
-    s = open_store(url)
+    return url, open_store(url)
+
+
+def test_index_parts_are_one_hive_dataset(finalized_store):
+    _, s = finalized_store
     t = s.index_dataset().to_table()
     assert t.num_rows == s.num_graphs
     assert sorted(set(zip(t.column("camera").to_pylist(), t.column("scene").to_pylist()))) == sorted(
         {(u.camera, u.scene) for u in s.units if u.num_graphs})
     kinect0 = s.index_dataset().to_table(filter=(__import__("pyarrow.dataset").dataset.field("camera") == "kinect"))
     assert kinect0.num_rows == sum(u.num_graphs for u in s.units if u.camera == "kinect")
+
+
+def test_index_reads_with_duckdb(finalized_store):
     duckdb = pytest.importorskip("duckdb")
+    url, s = finalized_store
     q = (f"SELECT camera, scene, count(*) AS n FROM read_parquet('{url}/index/**/*.parquet', hive_partitioning=true)"
          " GROUP BY ALL ORDER BY scene, camera")
     got = duckdb.sql(q).fetchall()
@@ -148,7 +157,11 @@ def test_index_parts_are_one_hive_dataset(tmp_path):
         if u.num_graphs:
             want[(u.camera, u.scene)] = want.get((u.camera, u.scene), 0) + u.num_graphs
     assert sorted((c, int(sc), n) for c, sc, n in got) == sorted((c, sc, n) for (c, sc), n in want.items())
+
+
+def test_index_reads_with_polars(finalized_store):
     pl = pytest.importorskip("polars")
+    url, s = finalized_store
     df = pl.scan_parquet(f"{url}/index/**/*.parquet", hive_partitioning=True).select(
         pl.col("score").sum(), pl.len()).collect()
     assert df["len"][0] == s.num_graphs

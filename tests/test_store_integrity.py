@@ -137,7 +137,7 @@ def test_empty_shard_and_corrupt_metadata_are_one_line_errors(store_url):
     doc = Path(store_url) / "units" / key / "candidates" / "grasp" / "zarr.json"
     doc.write_text("{not json")
     msg = first_error(store_url, lambda s: s.read_columns(key, ["grasp"]), verify=False)
-    assert str(doc) in msg or f"units/{key}/candidates/grasp/zarr.json" in msg
+    assert f"units/{key}/candidates/grasp/zarr.json" in msg  # names the damaged file
 
 
 def test_corrupt_node_ptr_names_unit_and_file(store_url):

@@ -399,3 +399,21 @@ def test_every_model_gets_a_textured_sdf(synth_root):
     (d / f"{ids[0]:03d}" / "textured.sdf").unlink()
     write_model(d, ids[0], root.model(ids[0]).mesh, sdf_dim=20, sdf_padding=5)
     assert read_sdf(d / f"{ids[0]:03d}" / "textured.sdf").dims == (20, 20, 20)
+
+
+def test_marker_keeps_earlier_records_and_a_damaged_one_is_refused(tmp_path):
+    from gtg_data.errors import FileError
+    from gtg_data.synth.dataset import SYNTH_MARKER
+
+    tiny = dict(num_scenes=1, frames=1, cameras=("kinect",), noise=False,
+                config=SynthConfig(sdf_dim=0, min_objects=1, max_objects=1, num_models=2))
+    marker = tmp_path / SYNTH_MARKER
+    marker.write_text(json.dumps({"generator": "gtg-data synth", "scenes": {"7": {"seed": 5}}}))
+    synthesize(tmp_path, seed=1, **tiny)
+    assert json.loads(marker.read_text())["scenes"] == {"0": {"seed": 1}, "7": {"seed": 5}}
+    for damaged in (b'{"scenes": {"0": {"seed"', b'["not", "an", "object"]', b'{"scenes": [0]}'):
+        marker.write_bytes(damaged)
+        with pytest.raises(FileError, match=SYNTH_MARKER):
+            synthesize(tmp_path, first_scene=1, **tiny)
+        assert marker.read_bytes() == damaged  # not replaced
+        assert not (tmp_path / "scenes" / "scene_0001").exists()  # refused before anything is written

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from gtg_data.errors import ObjectsError
+from gtg_data.errors import GraspNetFormatError, ObjectsError
 from gtg_data.graspnet import GraspNetRoot
 from gtg_data.graspnet.models import load_mesh
 from gtg_data.labels.schema import load_schema, validate
@@ -155,7 +155,7 @@ def test_synthesize_writes_objects_json(fixtures_dir, tmp_path):
     assert json.loads((out / "gtg_synth.json").read_text())["scenes"] == {"0": {"seed": 0}}
     # another object set into the same root is refused: the written models' ids depend on it
     (fixtures_dir / "objects.toml").write_text('[[object]]\nfile = "tube.stl"\nscale = 0.5\n')
-    with pytest.raises(Exception, match="another objects folder"):
+    with pytest.raises(GraspNetFormatError, match="another objects folder"):
         synthesize(out, num_scenes=1, frames=1, cameras=("kinect",), objects_dir=fixtures_dir, first_scene=1)
     assert not (out / "scenes" / "scene_0001").exists()
 

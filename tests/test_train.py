@@ -15,6 +15,7 @@ from gtg_data.errors import GtgDataError
 from gtg_data.loader import LoaderConfig
 from gtg_data.model import GtGNetConfig, read_checkpoint
 from gtg_data.testing.graphs import random_store, torch_single_thread
+from gtg_data.testing.images import read_png, saturated
 from gtg_data.train import TrainConfig, load_trained_ensemble, scene_folds, train_ensemble
 
 
@@ -57,7 +58,7 @@ def test_train_ensemble_outputs_and_best_checkpoint(store, tmp_path):
     assert saved["complete"] and len(saved["members"]) == 2
     assert saved["num_parameters_total"] == 2 * saved["members"][0]["num_parameters"]
     assert saved["store_hash"] == man["store_hash"]
-    assert (tmp_path / "loss_curves.png").stat().st_size > 0
+    assert saturated(read_png(tmp_path / "loss_curves.png")) > 300  # the members' curves are drawn
     for m in saved["members"]:
         assert not set(m["train_scenes"]) & set(m["val_scenes"])
         with open(tmp_path / m["metrics"]) as fh:

@@ -150,7 +150,7 @@ class Catalogue:
         if not 1 <= n <= len(c.catalogue_models):
             raise ValueError(f"num_objects must be in 1..{len(c.catalogue_models)}, got {n}")
         ids = sorted(rng.choice(np.asarray(c.catalogue_models), size=n, replace=False).tolist())
-        placed = place_objects(self.models, ids, rng, _synth_config(c))
+        placed = place_objects(self.models, ids, rng=rng, config=_synth_config(c))
         T_bt = c.table_to_base
         objs = [SimObject(p.obj_id, self.names[p.obj_id], self.models[p.obj_id].mesh, T_bt @ p.pose,
                           self.colors[p.obj_id]) for p in placed]

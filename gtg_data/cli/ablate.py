@@ -27,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument("--ensemble", type=int, help="ensemble size (default 5)")
     p.add_argument("--batch-size", type=int, help="graphs per batch (default 256)")
     p.add_argument("--hidden", type=int, help="hidden width (default 71)")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                   help="where training and scoring run (auto: CUDA when present)")
     p.add_argument("--eval-workers", type=int, default=1, help="evaluation processes (default 1)")
     p.add_argument("--resume", action="store_true", help="continue interrupted training runs in --out")
     p.set_defaults(func=run)
@@ -45,6 +46,6 @@ def run(args) -> int:
                                   "loader.batch_size": args.batch_size or None, "model.hidden": args.hidden or None})
     cfg = AblationConfig(camera=resolve_camera(args.camera, args.root), frame_step=args.frame_step, eval_workers=args.eval_workers,
                          test_scenes=parse_ids(args.test_scenes, "--test-scenes") if args.test_scenes else (), train=tc)
-    result = run_ablation(open_store(args.store), args.root, args.out, cfg, resume=args.resume)
+    result = run_ablation(open_store(args.store), args.root, args.out, config=cfg, resume=args.resume)
     print(format_table(result))
     return 0

@@ -72,7 +72,7 @@ def run(args) -> int:
 
     tc = DemoTrainConfig(camera=args.eval_camera)
     print(f"\n== demo: train {tc.ensemble} models x {tc.epochs} epochs -> predict {tc.camera} -> evaluate")
-    res = train_predict_evaluate(cfg, out, tc)
+    res = train_predict_evaluate(cfg, out, config=tc)
     members = ", ".join(f"member {m['index']}: best val MSE {_num(m['best_val_mse'])} (epoch {m['best_epoch']})"
                         for m in res["train"]["members"])
     print(f"model        {out / 'model'} ({members})")

@@ -57,7 +57,8 @@ def register(subparsers) -> None:
                         "(default); flat = CPU kernels; fused = members stacked (GPU); plain = member by member")
     p.add_argument("--threads", type=int, default=None, help="CPU threads for scoring and the kernels (default: all)")
     p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                   help="where the ensemble scores (auto: CUDA when present)")
     p.add_argument("--plot-top", type=int, default=30, help="grasps drawn in the PNG (0: no PNG; default 30)")
     p.add_argument("--members", help="use only these ensemble members, e.g. '0' (default: all)")
     p.add_argument("--timings", action="store_true",

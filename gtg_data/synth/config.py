@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SensorConfig:
     """Depth-sensor realism of one camera. All effects are off when `noise` is False (exact depth)."""
 
@@ -19,7 +19,7 @@ class SensorConfig:
     rgb_noise_std: float = 2.0  # std of additive colour noise, uint8 levels
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SynthConfig:
     """What `synthesize` builds. Distances in metres, angles in degrees where the name says _deg."""
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gtg_data.errors import GtgDataError
+from gtg_data.errors import FileError, GtgDataError
 from gtg_data.files import write_json
 from gtg_data.geometry import invert_transform
 from gtg_data.graspnet.constants import CAMERAS, FACTOR_DEPTH, NUM_SCENES, check_camera, intrinsic_matrix
@@ -45,7 +45,7 @@ class Catalogue:
     """Object models by id: procedural ones built on first use, or user objects (objects_dir), all validated
     up front by gtg_data.synth.objects.load_objects and densified on first use; cached."""
 
-    def __init__(self, config: SynthConfig, seed: int, objects_dir: str | Path | None = None,
+    def __init__(self, config: SynthConfig, seed: int, *, objects_dir: str | Path | None = None,
                  objects_config: ObjectsConfig | None = None):
         self.config = config
         self.seed = seed
@@ -90,7 +90,7 @@ def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0,
                first_scene: int = 0, objects_config: ObjectsConfig | None = None) -> list[int]:
     """Write scenes first_scene .. first_scene+num_scenes-1 under out_root (GraspNet layout, §a.1) and return
     their ids. Deterministic for a seed. A scene folder that already exists is an error (nothing is
-    overwritten). With objects_dir, every mesh is validated (objects_config: units, scale, repair) before
+    overwritten), and so is a damaged gtg_synth.json marker (FileError). With objects_dir, every mesh is validated (objects_config: units, scale, repair) before
     anything is written and models/objects.json records them. Each scene appears complete and is recorded
     in the gtg_synth.json marker as soon as it is written, so an interrupted run leaves a consistent root.
     dense_labels=True then runs gtg_data.labels.dense.write_dense_labels(root, scene_ids)."""
@@ -102,7 +102,8 @@ def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0,
     clash = [scenes_dir / f"scene_{s:04d}" for s in ids if (scenes_dir / f"scene_{s:04d}").exists()]
     if clash:
         raise ValueError(f"{clash[0]} already exists; choose other scenes (--first-scene) or remove it")
-    catalogue = Catalogue(config, seed, objects_dir, objects_config)  # validates user objects: nothing written yet
+    _read_marker(out_root)  # a damaged marker is refused before anything is written
+    catalogue = Catalogue(config, seed, objects_dir=objects_dir, objects_config=objects_config)  # validates user objects: nothing written yet
     if catalogue.objects is not None:
         from gtg_data.synth.objects import check_objects_json
 
@@ -110,9 +111,9 @@ def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0,
         log.debug("objects: %s", summary(catalogue.objects, catalogue.refused))
     scenes_dir.mkdir(parents=True, exist_ok=True)
     if catalogue.objects is not None:
-        write_objects_json(out_root / "models", catalogue.objects, objects_dir, catalogue.refused)
+        write_objects_json(out_root / "models", catalogue.objects, folder=objects_dir, refused=catalogue.refused)
     for sid in progress(ids, total=len(ids), desc="synth scenes", unit="scene"):
-        write_scene(out_root, sid, catalogue, frames, cams, noise, seed, config)
+        write_scene(out_root, sid, catalogue, frames=frames, cameras=cams, noise=noise, seed=seed, config=config)
         _write_marker(out_root, [sid], seed)
     if dense_labels:
         try:
@@ -127,19 +128,32 @@ def synthesize(out_root, *, num_scenes: int = 2, frames: int = 4, seed: int = 0,
 SYNTH_MARKER = "gtg_synth.json"  # at the root of a synthesized dataset: tells tools the data is synthetic
 
 
-def _write_marker(out_root: Path, ids: list[int], seed: int) -> None:
-    """Record at the root which scenes gtg-data synthesized (and with which seed and version)."""
+def _read_marker(out_root: Path) -> dict | None:
+    """The gtg_synth.json marker of out_root (None when absent). A marker that is not a JSON object with a
+    `scenes` table is refused (FileError naming it): replacing it would lose the record of the scenes that
+    earlier runs wrote, and the tools that read the marker would no longer know the root is synthetic."""
     import json
 
+    path = Path(out_root) / SYNTH_MARKER
+    if not path.is_file():
+        return None
+    try:
+        info = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise FileError(path, f"the synth marker is not valid JSON ({exc}); restore it, or remove it to start "
+                              "a new record (the scenes it listed are then no longer recorded)") from exc
+    if not isinstance(info, dict) or not isinstance(info.get("scenes", {}), dict):
+        raise FileError(path, "the synth marker is not a JSON object with a \"scenes\" table; restore it, or "
+                              "remove it to start a new record")
+    return info
+
+
+def _write_marker(out_root: Path, ids: list[int], seed: int) -> None:
+    """Record at the root which scenes gtg-data synthesized (and with which seed and version)."""
     import gtg_data
 
     path = Path(out_root) / SYNTH_MARKER
-    info = {"generator": "gtg-data synth", "version": gtg_data.__version__, "scenes": {}}
-    if path.is_file():
-        try:
-            info = json.loads(path.read_text())
-        except ValueError:
-            pass
+    info = _read_marker(out_root) or {"generator": "gtg-data synth", "version": gtg_data.__version__, "scenes": {}}
     info.setdefault("scenes", {}).update({str(s): {"seed": int(seed)} for s in ids})
     write_json(path, info, indent=1, sort_keys=True)
 
@@ -149,19 +163,20 @@ def is_synthetic_root(root) -> bool:
     return (Path(root) / SYNTH_MARKER).is_file()
 
 
-def write_scene(out_root: Path, scene_id: int, catalogue: Catalogue, frames: int, cameras, noise: bool, seed: int,
+def write_scene(out_root: Path, scene_id: int, catalogue: Catalogue, *, frames: int, cameras, noise: bool, seed: int,
                 config: SynthConfig) -> Path:
     """Place objects, render every frame of every camera and write scene_XXXX atomically (temp + rename)."""
     rng = np.random.default_rng([seed, scene_id])
     n = min(int(rng.integers(config.min_objects, config.max_objects + 1)), catalogue.size)
     chosen = [int(i) for i in rng.choice(catalogue.size, n, replace=False)]
     models = {oid: catalogue.get(oid)[2] for oid in chosen}
-    placed = place_objects(models, chosen, rng, config)
+    placed = place_objects(models, chosen, rng=rng, config=config)
     obj_ids = [p.obj_id for p in placed]
     poses_table = {p.obj_id: p.pose for p in placed}
     names = [catalogue.get(o)[0] for o in obj_ids]
     for oid in obj_ids:
-        write_model(out_root / "models", oid, catalogue.get(oid)[1], config.sdf_dim or None, config.sdf_padding)
+        write_model(out_root / "models", oid, catalogue.get(oid)[1], sdf_dim=config.sdf_dim or None,
+                    sdf_padding=config.sdf_padding)
     path_kn = trajectory(config, rng)[frame_indices(frames, config)]
     rig = rs_wrt_kn(config)
     renderer = SceneRenderer({o: catalogue.get(o)[1] for o in obj_ids}, poses_table, config)

@@ -48,7 +48,7 @@ OBJECTS_FORMAT_VERSION = OBJECTS.version  # gtg_data/formats.py; 2: "refused" (f
 _TOML_KEYS = {"file", "scale", "name", "units"}
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class ObjectsConfig:
     """How a folder of user meshes is read. Sizes in metres."""
 
@@ -331,7 +331,7 @@ def _fix_hint(lo: float, hi: float, scale: float, extents_m: np.ndarray) -> str:
     return f"scale = {target:g} for it in {OBJECTS_TOML} would make it {dims(target)}"
 
 
-def graspable_warnings(mesh: trimesh.Trimesh, scale: float, how: str, wall: float | None,
+def graspable_warnings(mesh: trimesh.Trimesh, scale: float, *, how: str, wall: float | None,
                        config: ObjectsConfig) -> list[str]:
     """Warnings for a size the evaluator's gripper cannot grasp well (mesh in metres, after `scale`): the
     smallest extent wider than the jaws open, the largest below twice the fingers' height, walls thinner
@@ -538,7 +538,7 @@ def load_object(path: Path, spec: ObjectSpec, config: ObjectsConfig) -> UserObje
     if not (mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0):
         raise GraspNetFormatError(path, "mesh is not a consistently wound closed solid after repair")
     wall = wall_thickness(mesh)
-    warnings = warnings + graspable_warnings(mesh, scale, how, wall, config)
+    warnings = warnings + graspable_warnings(mesh, scale, how=how, wall=wall, config=config)
     return UserObject(spec.name, path.name, mesh, scale, how, watertight, "; ".join(repairs) or None,
                       source_faces, warnings, wall)
 
@@ -628,7 +628,7 @@ def objects_document(objects: list[UserObject], folder, refused: list[dict] = ()
             "refused": [{"file": r["file"], "reason": r["reason"]} for r in refused]}
 
 
-def write_objects_json(models_dir: Path, objects: list[UserObject], folder, refused: list[dict] = ()) -> Path:
+def write_objects_json(models_dir: Path, objects: list[UserObject], *, folder, refused: list[dict] = ()) -> Path:
     """models/objects.json (atomic). An existing one must describe the same files and scales (the ids of
     the models already written depend on it)."""
     models_dir = Path(models_dir)

@@ -15,7 +15,7 @@ from gtg_data.synth.config import SynthConfig
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class PlacedObject:
     obj_id: int
     pose: np.ndarray  # (4,4) T_table<-obj
@@ -106,7 +106,7 @@ def _collides(obj: fcl.CollisionObject, others: list[fcl.CollisionObject]) -> bo
     return False
 
 
-def place_objects(models: dict[int, CollisionModel], obj_ids: list[int], rng: np.random.Generator,
+def place_objects(models: dict[int, CollisionModel], obj_ids: list[int], *, rng: np.random.Generator,
                   config: SynthConfig) -> list[PlacedObject]:
     """Place each object at a random stable, non-penetrating pose in the placement disc (widened up to 1.5x
     over the tries when crowded); a share
@@ -130,7 +130,7 @@ def place_objects(models: dict[int, CollisionModel], obj_ids: list[int], rng: np
             continue
         if placed and rng.uniform() < config.touch_fraction:
             pose = _slide_to_contact(cm, pose, fcl_objs, placed, config)
-        placed.append(PlacedObject(oid, pose))
+        placed.append(PlacedObject(obj_id=oid, pose=pose))
         fcl_objs.append(cm.fcl_object(pose))
     return placed
 

@@ -17,7 +17,7 @@ BACKGROUND_RGB = np.array([0.12, 0.12, 0.14])  # what lies beyond the table
 AMBIENT = 0.35  # share of colour that does not depend on the surface angle
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class RenderResult:
     depth: np.ndarray  # (H,W) float64 metres, 0 = no hit
     label: np.ndarray  # (H,W) int32, object id + 1, 0 table/background

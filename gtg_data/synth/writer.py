@@ -85,7 +85,7 @@ def write_annotation_xml(path: Path, obj_ids: list[int], names: list[str], poses
     ET.ElementTree(scene).write(str(path), encoding="utf-8", xml_declaration=True)
 
 
-def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh, sdf_dim: int | None = SDF_DIM,
+def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh, *, sdf_dim: int | None = SDF_DIM,
                 sdf_padding: int = SDF_PADDING) -> Path:
     """models/XXX/nontextured.ply (binary; its vertices are the point model), textured.obj and textured.sdf
     (SDFGen text at dex-net's dim/padding, the evaluator's contact geometry; sdf_dim=None skips it), written

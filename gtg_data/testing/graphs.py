@@ -11,7 +11,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import class_of_score
 
 
-def random_csr(n_graphs: int, seed: int = 0, min_nodes: int = 6, max_nodes: int = 140, k: int = 5):
+def random_csr(n_graphs: int, seed: int = 0, *, min_nodes: int = 6, max_nodes: int = 140, k: int = 5):
     """Random CSRGraphs (n_inside derived): inside nodes first, then outside; neighbours are random other nodes
     of the same graph."""
 
@@ -29,7 +29,7 @@ def random_csr(n_graphs: int, seed: int = 0, min_nodes: int = 6, max_nodes: int 
     return CSRGraphs(xyz, region, nbr, ptr)
 
 
-def random_scores(rng, n: int, feasible: float, low: float) -> np.ndarray:
+def random_scores(rng, n: int, *, feasible: float, low: float) -> np.ndarray:
     """float32 scores: a share `feasible` in [0, 1), `low` at -0.5 (low quality), the rest -1 (collision)."""
     u = rng.random(n)
     return np.where(u < feasible, rng.uniform(0, 1, n), np.where(u < feasible + low, -0.5, -1.0)).astype(np.float32)
@@ -66,7 +66,7 @@ def random_unit(rng, n: int, min_nodes: int = 0):
 STORE_UNITS = [(3, "realsense", 1), (0, "kinect", 2), (0, "kinect", 0), (1, "realsense", 0), (0, "realsense", 0)]
 
 
-def fill_store(url, seed: int = 0, layout=None, sizes=(40, 0, 75, 33, 21)):
+def fill_store(url, *, seed: int = 0, layout=None, sizes=(40, 0, 75, 33, 21)):
     """A writer over a new store (layout default small_layout()) with the units STORE_UNITS (written out of
     order, one empty) of random_unit data; returns (writer, {unit: data}). Not finalized."""
     from gtg_data.store import StoreWriter
@@ -89,20 +89,20 @@ def small_layout():
     return StoreLayout(node_chunk=256, node_shard=1024, graph_chunk=16, graph_shard=64)
 
 
-def random_store(n_graphs: int = 3000, seed: int = 0, n_scenes: int = 6, frames_per_scene: int = 2,
+def random_store(n_graphs: int = 3000, seed: int = 0, *, n_scenes: int = 6, frames_per_scene: int = 2,
                  chunk_graphs: int = 64, feasible: float = 0.1, low: float = 0.3, **kw):
     """An InMemoryStore with classes drawn at the given fractions and contiguous (scene, frame) units."""
     from gtg_data.loader import InMemoryStore
 
     rng = np.random.default_rng(seed + 1)
     csr = random_csr(n_graphs, seed, **kw)
-    score = random_scores(rng, n_graphs, feasible, low)
+    score = random_scores(rng, n_graphs, feasible=feasible, low=low)
     unit = np.sort(rng.integers(0, n_scenes * frames_per_scene, n_graphs))
     return InMemoryStore(csr, {"score": score, "scene": (unit // frames_per_scene).astype(np.int32),
                                "frame": (unit % frames_per_scene).astype(np.int32)}, chunk_graphs=chunk_graphs)
 
 
-def write_random_store(path, units: int = 3, per_unit: int = 400, seed: int = 0, layout=None,
+def write_random_store(path, *, units: int = 3, per_unit: int = 400, seed: int = 0, layout=None,
                        feasible: float = 0.2, low: float = 0.3, finalize: bool = False):
     """A real gtg_data.store zarr store of random graphs (10..140 nodes, k = 5; scenes 0..units-1, kinect
     frame 0; class shares `feasible` / `low` / rest collision), opened for reading."""
@@ -117,7 +117,7 @@ def write_random_store(path, units: int = 3, per_unit: int = 400, seed: int = 0,
         n_in = np.bincount(np.repeat(np.arange(per_unit), np.diff(c.node_ptr)), weights=c.node_region == 0,
                            minlength=per_unit)
         g = CSRGraphs(c.node_xyz, c.node_region, c.nbr, c.node_ptr, n_in)
-        w.write_unit((s, "kinect", 0), eye, None, labels_of_scores(random_scores(rng, per_unit, feasible, low)), g)
+        w.write_unit((s, "kinect", 0), eye, None, labels_of_scores(random_scores(rng, per_unit, feasible=feasible, low=low)), g)
     if finalize:
         w.finalize(show_progress=False)
     return open_store(str(path))

@@ -55,7 +55,7 @@ def _labels(points_obj, mu_valid):
             "collision": np.zeros((n, 300, 12, 4), bool)}
 
 
-def build_root(tmp_path, frames=(0,), missing_label_for=None, bad_scores_shape=False):
+def build_root(tmp_path, *, frames=(0,), missing_label_for=None, bad_scores_shape=False):
     """A tiny GraspNet-layout root with scene 0 (objects 0 = A, 1 = B) seen by the kinect from above."""
     root = tmp_path / "root"
     cam_dir = root / "scenes" / "scene_0000" / "kinect"
