@@ -38,7 +38,7 @@ PUBLIC_API: dict[str, tuple[str, ...]] = {
     "gtg_data.evaluation": ("EvalConfig", "evaluate_frame", "evaluate_dump", "format_results"),
     # the store and the pipeline that builds it
     "gtg_data.store": ("open_store", "Store", "StoreWriter", "StoreMeta"),
-    "gtg_data.store.summary": ("current_stats", "format_summary"),
+    "gtg_data.store.tools.summary": ("current_stats", "format_summary"),
     "gtg_data.pipeline": ("PipelineConfig", "load_recipe", "with_overrides", "run_pipeline"),
     # learning: loader, model, training, inference, ablation, demo
     "gtg_data.loader": ("LoaderConfig", "RebalancedSampler", "GraphStream", "InMemoryStore", "to_pyg_batch"),

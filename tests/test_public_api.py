@@ -114,7 +114,7 @@ _CONVERTING = {"gtg_data.grasp", "gtg_data.graspnet", "gtg_data.graspnet.sdf", "
                "gtg_data.labels", "gtg_data.labels.dense", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
                "gtg_data.pipeline", "gtg_data.loader", "gtg_data.model", "gtg_data.train", "gtg_data.predict",
                "gtg_data.analysis", "gtg_data.sim", "gtg_data.cell", "gtg_data.sessions", "gtg_data.views.unit",
-               "gtg_data.views.mismatch", "gtg_data.views.gallery", "gtg_data.store.summary", "gtg_data.config",
+               "gtg_data.views.mismatch", "gtg_data.views.gallery", "gtg_data.store.tools.summary", "gtg_data.config",
                "gtg_data.candidates.plot", "gtg_data.sim.run"}
 
 
