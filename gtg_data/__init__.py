@@ -3,8 +3,8 @@
 The supported public API is PUBLIC_API below: the modules a user may import and the names in each (the
 `gtg-data` CLI is the other supported interface). Every other module and name is private and may change
 without notice. The listed functions and methods keep at most three data arguments positional (options are
-keyword-only) and the listed *Config / *Result dataclasses are frozen and keyword-only
-(tests/test_public_api.py checks all three; docs/ARCHITECTURE.md, "Public API", lists the same). Nothing
+keyword-only; LIBRARY_CONSTRUCTED names the listed types only the library constructs) and the listed
+*Config / *Result dataclasses are frozen and keyword-only (tests/test_public_api.py checks all three; docs/ARCHITECTURE.md, "Public API", lists the same). Nothing
 is imported here, so `import gtg_data` stays cheap; import the listed modules themselves.
 """
 
@@ -60,3 +60,9 @@ PUBLIC_API: dict[str, tuple[str, ...]] = {
     "gtg_data.views.mismatch": ("write_mismatch_mcap",),
     "gtg_data.views.gallery": ("gallery_from_store", "gallery_from_mismatch"),
 }
+
+# Listed types that a user receives from the library and uses (attributes, methods) but does not construct:
+# GraspNetRoot.scene(..).camera(..).frame(..) / load_frame_dir make a Frame, open_store a Store and its
+# StoreMeta, load_gripper a Gripper. Their constructors are private; their public methods follow the rules.
+LIBRARY_CONSTRUCTED: tuple[str, ...] = ("gtg_data.graspnet.Frame", "gtg_data.store.Store", "gtg_data.store.StoreMeta",
+                                        "gtg_data.labels.Gripper")

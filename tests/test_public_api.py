@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 import gtg_data
-from gtg_data import PUBLIC_API
+from gtg_data import LIBRARY_CONSTRUCTED, PUBLIC_API
 
 MAX_POSITIONAL = 3
 POSITIONAL = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
@@ -64,13 +64,15 @@ def _own_methods(cls):
 
 
 def api_problems(obj, where: str) -> list[str]:
-    """Every keyword-only / frozen rule that the listed object `obj` (named `where`) breaks."""
+    """Every keyword-only / frozen rule that the listed object `obj` (named `where`) breaks; the constructor
+    of a LIBRARY_CONSTRUCTED type is private (its methods are checked)."""
     problems = []
     if inspect.isclass(obj):
         if issubclass(obj, BaseException):
             return []  # the error tree: constructed by the library, its arguments are its message parts
         config_like = obj.__name__.endswith(("Config", "Result"))
-        problem = None if config_like else positional_problem(obj, where)  # configs: the kw_only check below
+        private_init = config_like or where in LIBRARY_CONSTRUCTED  # configs: the kw_only check below
+        problem = None if private_init else positional_problem(obj, where)
         if problem:
             problems.append(problem)
         for name, fn, bound in _own_methods(obj):
@@ -95,6 +97,7 @@ def api_problems(obj, where: str) -> list[str]:
 
 def test_public_api_is_listed_without_importing_anything():
     assert PUBLIC_API and all(m.startswith("gtg_data.") for m in PUBLIC_API)
+    assert set(LIBRARY_CONSTRUCTED) <= {f"{m}.{n}" for m, n in _listed()}
     assert all(names and len(set(names)) == len(names) for names in PUBLIC_API.values())
     code = "import sys, gtg_data; print(sorted(m for m in sys.modules if m.startswith('gtg_data')))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
@@ -110,12 +113,10 @@ def test_every_listed_name_imports(module):
 
 
 # modules whose conversion to keyword-only options is in progress in this change (emptied before it lands)
-_CONVERTING = {"gtg_data.grasp", "gtg_data.graspnet", "gtg_data.graspnet.sdf", "gtg_data.candidates",
-               "gtg_data.labels", "gtg_data.labels.dense", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
+_CONVERTING = {"gtg_data.grasp", "gtg_data.graspnet.sdf", "gtg_data.candidates", "gtg_data.labels",
+               "gtg_data.labels.dense", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
                "gtg_data.pipeline", "gtg_data.loader", "gtg_data.model", "gtg_data.train", "gtg_data.predict",
-               "gtg_data.analysis", "gtg_data.sim", "gtg_data.cell", "gtg_data.sessions", "gtg_data.views.unit",
-               "gtg_data.views.mismatch", "gtg_data.views.gallery", "gtg_data.store.tools.summary", "gtg_data.config",
-               "gtg_data.candidates.plot", "gtg_data.sim.run"}
+               "gtg_data.analysis", "gtg_data.sim", "gtg_data.cell"}
 
 
 def test_listed_functions_take_options_by_keyword_and_configs_are_frozen():
