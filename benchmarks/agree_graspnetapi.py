@@ -177,8 +177,8 @@ def make_frames(root: Path, args, cache: dict):
     rng = np.random.default_rng(args.seed)
     payload, ours = {"scene": [], "ann": []}, []
     for f, (sid, fid, frame, r) in enumerate(frames_of(root, args.camera)):
-        cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, DualCloudConfig(),
-                                      args.seed).grasps
+        cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask,
+                                      config=DualCloudConfig(), seed=args.seed).grasps
         scene = SceneModel.from_frame(frame, r, cache=cache)
         lab = relabel(cands, scene, LabelConfig())  # widths clipped at 0.1 as both evaluators do
         free = np.nonzero(~lab.collision & ~lab.empty)[0]
@@ -210,11 +210,11 @@ def compare_contacts(ours, res, off_grid: str) -> int:
         g = GraspArray(a.astype(np.float32))
         owner, ok = res[f"owner_{f}"].astype(np.int64), ~res[f"coll_{f}"]
         found, P, N = res[f"found_{f}"], res[f"pts_{f}"], res[f"nrm_{f}"]
-        off = Contacts(P[:, 0], N[:, 0], found[:, 0], P[:, 1], N[:, 1], found[:, 1])
+        off = Contacts(p1=P[:, 0], n1=N[:, 0], hit1=found[:, 0], p2=P[:, 1], n2=N[:, 1], hit2=found[:, 1])
         q_off = quantize_mu(min_friction(off), FC)
         q_ours = np.full(len(g), -1.0)
-        mine = Contacts(np.zeros((len(g), 3)), np.zeros((len(g), 3)), np.zeros(len(g), bool),
-                        np.zeros((len(g), 3)), np.zeros((len(g), 3)), np.zeros(len(g), bool))
+        mine = Contacts(p1=np.zeros((len(g), 3)), n1=np.zeros((len(g), 3)), hit1=np.zeros(len(g), bool),
+                        p2=np.zeros((len(g), 3)), n2=np.zeros((len(g), 3)), hit2=np.zeros(len(g), bool))
         for sel, jaws in jaw_contacts(g, scene, owner, np.ones(len(g), bool), sdf_config=cfg):
             for name in ("p1", "n1", "hit1", "p2", "n2", "hit2"):
                 getattr(mine, name)[sel] = getattr(jaws, name)

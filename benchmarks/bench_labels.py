@@ -60,8 +60,8 @@ def make_grasps(scene: SceneModel, n: int, seed: int = 0) -> GraspArray:
     pts = np.concatenate(scene.object_points)
     t = pts[rng.integers(0, len(pts), n)] + rng.normal(0, 0.01, (n, 3))
     R = Rotation.random(n, random_state=seed).as_matrix()
-    return GraspArray.from_components(R, t, rng.uniform(0.02, 0.1, n), rng.choice([0.01, 0.02, 0.03, 0.04], n),
-                                      0.02, rng.random(n))
+    return GraspArray.from_components(R, t, rng.uniform(0.02, 0.1, n), depths=rng.choice([0.01, 0.02, 0.03, 0.04], n),
+                                      heights=0.02, scores=rng.random(n))
 
 
 def baseline_loop(grasps: GraspArray, scene: SceneModel, config: LabelConfig) -> tuple[np.ndarray, np.ndarray]:

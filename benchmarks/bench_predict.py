@@ -138,7 +138,7 @@ def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[dict, str, int]:
     depth, K, mask, factor = frame
     pcfg = load_recipe(REPO / "pipelines" / "graspnet-gtg2.toml")
     d = depth.astype(np.float32) / factor
-    cands = dual_cloud_candidates(d, K, mask, pcfg.candidates, 0)
+    cands = dual_cloud_candidates(d, K, mask, config=pcfg.candidates, seed=0)
     pts, _ = backproject(d, K, mask)
     pts = voxel_downsample_mean(pts, float(pcfg.load.cloud_voxel_size))
     csr = build_graphs(pts, cands.grasps, pcfg.graph)

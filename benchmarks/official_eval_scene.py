@@ -48,7 +48,7 @@ def write_dump(root: Path, dump: Path, camera: str, per_frame: int, seed: int) -
     r = GraspNetRoot(root)
     cam = r.scene(0).camera(camera)
     f0 = cam.frame(0)
-    cands = dual_cloud_candidates(f0.depth, f0.intrinsics, f0.workspace_mask, DualCloudConfig(), seed).grasps
+    cands = dual_cloud_candidates(f0.depth, f0.intrinsics, f0.workspace_mask, config=DualCloudConfig(), seed=seed).grasps
     lab = relabel(cands, SceneModel.from_frame(f0, r), LabelConfig())
     free = np.nonzero(~lab.collision & ~lab.empty)[0]
     other = np.nonzero(lab.collision | lab.empty)[0]

@@ -87,13 +87,14 @@ def main(argv=None) -> int:
             from gtg_data.train import load_trained_ensemble, read_ensemble_json, resolve_device
 
             ensemble_json = read_ensemble_json(args.model)
-            pcfg = resolve_pipeline_config(None, ensemble_json)
+            pcfg = resolve_pipeline_config(None, ensemble_json=ensemble_json)
             pcfg = dataclasses.replace(pcfg, candidates=dataclasses.replace(
                 pcfg.candidates, gpg=dataclasses.replace(pcfg.candidates.gpg, num_samples=args.samples,
                                                          sample_on=setting)))
             ens = load_trained_ensemble(args.model, map_location=resolve_device("cpu"))
             dump = args.out / f"dump_{setting}"
-            predict_frames(root, scenes, args.camera, frames, ens, pcfg, dump, PredictConfig(plot_top=0))
+            predict_frames(root, scenes, args.camera, frames=frames, ensemble=ens, pipeline_config=pcfg, dump=dump,
+                           config=PredictConfig(plot_top=0))
             ev = evaluate_dump(dump, root, args.camera, scenes, frames)["overall"]
             r.update({"ap": 100 * ev["ap"], "ap_0.8": 100 * ev["ap_0.8"], "ap_0.4": 100 * ev["ap_0.4"]})
         result[setting] = r

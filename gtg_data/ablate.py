@@ -105,8 +105,8 @@ def run_ablation(store, root, out, *, config: AblationConfig | None = None, resu
     for key, label in VARIANTS:
         model, inside_only = models[key]
         dump = out / "dumps" / key
-        predict_frames(root, test_scenes, config.camera, frames, model, pcfg, dump,
-                       PredictConfig(inside_only=inside_only, plot_top=0))
+        predict_frames(root, test_scenes, config.camera, frames=frames, ensemble=model, pipeline_config=pcfg,
+                       dump=dump, config=PredictConfig(inside_only=inside_only, plot_top=0))
         res = evaluate_dump(dump, root, config.camera, test_scenes, frames, workers=config.eval_workers)
         ov = res["overall"]
         rows.append({"variant": key, "configuration": label.format(n=len(ens.models)),

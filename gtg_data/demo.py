@@ -51,8 +51,9 @@ def train_predict_evaluate(cfg, out: str | Path, *, config: DemoTrainConfig | No
                               show_progress=show_progress)
     device = resolve_device(PredictConfig().device)
     ens = load_trained_ensemble(model, map_location=device).to(device)
-    predicted = predict_frames(cfg.root, scenes, tc.camera, frames, ens, resolve_pipeline_config(store=store), dump,
-                               PredictConfig(seed=tc.seed, plot_top=0), device=device)
+    predicted = predict_frames(cfg.root, scenes, tc.camera, frames=frames, ensemble=ens,
+                               pipeline_config=resolve_pipeline_config(store=store), dump=dump,
+                               config=PredictConfig(seed=tc.seed, plot_top=0), device=device)
     res = evaluate_dump(dump, cfg.root, tc.camera, scenes, frames)
     write_json(out / f"eval_{tc.camera}.json", res, indent=1)
     return {"train": ensemble_json, "predict": predicted, "evaluate": res}

@@ -48,6 +48,7 @@ class GraspArray:
         rotations: np.ndarray,
         translations: np.ndarray,
         widths: np.ndarray | float,
+        *,
         depths: np.ndarray | float = 0.02,
         heights: np.ndarray | float = 0.02,
         scores: np.ndarray | float = 0.0,

@@ -56,7 +56,7 @@ def main() -> None:
     counts = {0.02: np.zeros(3, int), 0.04: np.zeros(3, int)}
     for sid in root.scene_ids[: args.scenes]:
         frame = root.scene(sid).camera(args.camera).frame(0)
-        cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg, seed=args.seed)
+        cands = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, config=cfg, seed=args.seed)
         scene = SceneModel.from_frame(frame, root)
         for depth in counts:
             labels = relabel(with_depth(cands.grasps, base_depth, depth), scene, LabelConfig())

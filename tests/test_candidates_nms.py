@@ -150,14 +150,15 @@ def test_dual_cloud_merges_and_suppresses():
     ws = np.zeros(depth.shape, bool)
     ws[20:160, 30:210] = True
     cfg = DualCloudConfig(gpg=GPGConfig(num_samples=60))
-    cs = dual_cloud_candidates(depth, K, ws, cfg, seed=0)
+    cs = dual_cloud_candidates(depth, K, ws, config=cfg, seed=0)
     src = cs.provenance["source"]
     assert (src == 0).any() and (src == 1).any()
     assert np.all(np.diff(src.astype(int)) >= 0)  # raw first, then inpainted (stable unscored order)
     assert len(grasp_nms(cs.grasps, 0.005, np.deg2rad(1))) == len(cs)  # no near-duplicates left
-    again = dual_cloud_candidates(depth, K, ws, cfg, seed=0)
+    again = dual_cloud_candidates(depth, K, ws, config=cfg, seed=0)
     assert np.array_equal(again.grasps.array, cs.grasps.array)
-    raw_only = dual_cloud_candidates(depth, K, ws, DualCloudConfig(gpg=GPGConfig(num_samples=60), use_inpainted=False))
+    raw_only = dual_cloud_candidates(depth, K, ws, config=DualCloudConfig(gpg=GPGConfig(num_samples=60),
+                                                                               use_inpainted=False))
     assert (raw_only.provenance["source"] == 0).all()
 
 

@@ -169,8 +169,8 @@ def test_policy_helpers():
 
 
 def test_format_table_matches_paper_layout():
-    rows = [SceneResult(1, 5, 5, 5, True, ""), SceneResult(2, 5, 5, 6, True, ""), SceneResult(3, 6, 6, 7, True, ""),
-            SceneResult(4, 8, 8, 8, True, ""), SceneResult(5, 6, 6, 7, True, "")]
+    rows = [SceneResult(scene=s, objects=o, successes=k, attempts=a, cleared=True, stop_reason="")
+            for s, o, k, a in ((1, 5, 5, 5), (2, 5, 5, 6), (3, 6, 6, 7), (4, 8, 8, 8), (5, 6, 6, 7))]
     text = format_table(rows)
     assert "30 / 33 = 91%" in text and "5 / 5 = 100%" in text
 

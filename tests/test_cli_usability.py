@@ -138,7 +138,7 @@ def test_candidates_and_predict_default_to_the_only_camera(kinect_root, synth_ro
 
     seen = {}
 
-    def fake_predict_frames(root, scenes, camera, frames, *a, **kw):
+    def fake_predict_frames(root, scenes, camera, *, frames, **kw):
         seen["camera"] = camera
         return [{"scene": scenes[0], "frame": frames[0], "num_grasps": 0}]
 

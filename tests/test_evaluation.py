@@ -59,7 +59,7 @@ def test_precision_matrix_empty_and_full():
 
 
 def _pose_rows(ts, Rs, scores):
-    return GraspArray.from_components(np.stack(Rs), np.array(ts), 0.05, 0.02, 0.02, np.array(scores)).array
+    return GraspArray.from_components(np.stack(Rs), np.array(ts), 0.05, depths=0.02, heights=0.02, scores=np.array(scores)).array
 
 
 def test_nms_thresholds_are_strict_and_order_descending():

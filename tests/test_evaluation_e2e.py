@@ -19,7 +19,7 @@ def _candidates(frame, seed=0) -> GraspArray:
     from gtg_data.candidates import DualCloudConfig, GPGConfig, dual_cloud_candidates
 
     cfg = DualCloudConfig(gpg=GPGConfig(num_samples=150), use_inpainted=False)
-    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg, seed=seed).grasps
+    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, config=cfg, seed=seed).grasps
 
 
 @pytest.fixture(scope="module")

@@ -19,8 +19,8 @@ from gtg_data.testing.scenes import surface_points
 def random_grasps(rng, centres, n, spread=0.02) -> GraspArray:
     t = centres[rng.integers(0, len(centres), n)] + rng.normal(0, spread, (n, 3))
     R = Rotation.random(n, random_state=int(rng.integers(1 << 31))).as_matrix()
-    return GraspArray.from_components(R, t, rng.uniform(0.0, 0.1, n), rng.choice([0.01, 0.02, 0.03, 0.04], n),
-                                      rng.choice([0.02, 0.03], n), rng.random(n))
+    return GraspArray.from_components(R, t, rng.uniform(0.0, 0.1, n), depths=rng.choice([0.01, 0.02, 0.03, 0.04], n),
+                                      heights=rng.choice([0.02, 0.03], n), scores=rng.random(n))
 
 
 def two_object_scene() -> SceneModel:

@@ -82,16 +82,16 @@ def test_sample_on_objects(synth_root):
     f = GraspNetRoot(synth_root).scene(0).camera("kinect").frame(0)
     cloud = prepare_cloud(cloud_from_depth(f.depth, f.intrinsics, f.workspace_mask))
     K = f.intrinsics
-    keep = object_point_mask(cloud.points, f.camera_pose_table, K, f.workspace_mask)
+    keep = object_point_mask(cloud.points, table_pose=f.camera_pose_table, K=K, workspace_mask=f.workspace_mask)
     uv = np.rint(project(cloud.points, K)).astype(int)
     on_obj = f.label[uv[:, 1].clip(0, 719), uv[:, 0].clip(0, 1279)] > 0
     assert on_obj[keep].mean() > 0.95 and on_obj[~keep].mean() < 0.3  # samples go to the objects (left: bottoms, edges)
-    fitted = object_point_mask(cloud.points, None, K, f.workspace_mask)  # RANSAC plane instead of the pose
+    fitted = object_point_mask(cloud.points, K=K, workspace_mask=f.workspace_mask)  # RANSAC plane instead of the pose
     assert (fitted == keep).mean() > 0.8, (fitted == keep).mean()
 
     def share_on_objects(sample_on):
         cfg = DualCloudConfig(gpg=GPGConfig(num_samples=60, sample_on=sample_on))
-        cs = dual_cloud_candidates(f.depth, K, f.workspace_mask, cfg, seed=0, table_pose=f.camera_pose_table)
+        cs = dual_cloud_candidates(f.depth, K, f.workspace_mask, config=cfg, seed=0, table_pose=f.camera_pose_table)
         t = cs.grasps.translations + 0.02 * cs.grasps.rotations[:, :, 0]  # 2 cm along the approach: inside
         px = np.rint(project(t, K)).astype(int)
         return len(cs), (f.label[px[:, 1].clip(0, 719), px[:, 0].clip(0, 1279)] > 0).mean()

@@ -70,8 +70,8 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     pcfg = resolve_pipeline_config(ensemble_json=ensemble_json)
     assert pcfg.candidates.gpg.num_samples == 60  # the store's recipe travels with the ensemble
     ens = load_trained_ensemble(tmp_path / "run")
-    out = predict_frames(root, [2], "realsense", [0], ens, pcfg, tmp_path / "dump",
-                         PredictConfig(plot_top=10))
+    out = predict_frames(root, [2], "realsense", frames=[0], ensemble=ens, pipeline_config=pcfg,
+                         dump=tmp_path / "dump", config=PredictConfig(plot_top=10))
     arr = np.load(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy", allow_pickle=False)
     assert arr.dtype == np.float32 and arr.shape == (out[0]["num_grasps"], 17) and len(arr) > 0
     assert (np.diff(arr[:, 0]) <= 0).all()  # sorted by ensemble score
@@ -124,9 +124,10 @@ def test_empty_candidates_give_empty_output(synth_store, tmp_path):
 
     _, _, cfg = synth_store
     with pytest.warns(UserWarning, match="no grasp candidates"):
-        g = predict_candidates(np.zeros((10, 3), np.float32), GraspArray.empty(), Ensemble([GtGNet()]), cfg)
+        g = predict_candidates(np.zeros((10, 3), np.float32), GraspArray.empty(), Ensemble([GtGNet()]),
+                               pipeline_config=cfg)
     assert g.array.shape == (0, 17)
-    p = write_dump(tmp_path, 1, "kinect", 3, g)
+    p = write_dump(tmp_path, g, scene=1, camera="kinect", frame=3)
     assert np.load(p).shape == (0, 17)
 
 
@@ -169,12 +170,12 @@ def test_one_scorer_for_predict_and_the_cell_respects_inside_only(synth_store, t
     scorer = EnsembleScorer(run)
     assert scorer.inside_only and scorer.describe()["inside_only"]
     ens = load_trained_ensemble(run)
-    inside = score_candidates(pts, grasps, ens, scorer.graph_config, PredictConfig(inside_only=True))
-    both = score_candidates(pts, grasps, ens, scorer.graph_config, PredictConfig(inside_only=False))
+    inside = score_candidates(pts, grasps, ens, graph_config=scorer.graph_config, config=PredictConfig(inside_only=True))
+    both = score_candidates(pts, grasps, ens, graph_config=scorer.graph_config, config=PredictConfig(inside_only=False))
     got = scorer.score(pts, grasps)
     np.testing.assert_allclose(got, inside, rtol=1e-5, atol=1e-6)
     assert not np.allclose(got, both, atol=1e-6)  # the outside nodes would change the scores
-    pred = predict_candidates(pts, grasps, ens, cfg, PredictConfig(inside_only=True))
+    pred = predict_candidates(pts, grasps, ens, pipeline_config=cfg, config=PredictConfig(inside_only=True))
     np.testing.assert_allclose(np.sort(pred.scores), np.sort(got), rtol=1e-5, atol=1e-6)
 
 
@@ -262,8 +263,8 @@ def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path)
     fr = GraspNetRoot(root).scene(2).camera("realsense").frame(0)
     ens = load_trained_ensemble(run)
     pcfg = resolve_pipeline_config(ensemble_json=read_ensemble_json(run))
-    ref, ref_pts = predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, ens, pcfg, PredictConfig(seed=3,
-                                 scoring="plain", batch_size=16))
+    ref, ref_pts = predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, ensemble=ens, pipeline_config=pcfg,
+                                 config=PredictConfig(seed=3, scoring="plain", batch_size=16))
     for _ in range(2):  # resident: the second call gives the same as the first
         timer = StageTimer()
         got, pts = p.predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, timer=timer)
@@ -276,7 +277,7 @@ def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path)
         assert {"graphs", "scoring", "scene cloud"} <= set(timer.seconds)
     cloud = fr.point_cloud(mask="workspace").points
     got, _ = p.predict_cloud(cloud)
-    ref, _ = predict_cloud(cloud, ens, pcfg, PredictConfig(seed=3))
+    ref, _ = predict_cloud(cloud, ens, pcfg, config=PredictConfig(seed=3))
     np.testing.assert_array_equal(_rows(got.array[:, 1:]), _rows(ref.array[:, 1:]))
     np.testing.assert_allclose(got.scores, ref.scores, rtol=1e-5, atol=1e-5)
     one = Predictor(run, members=[1], device="cpu")

@@ -61,14 +61,14 @@ def test_predict_cloud_honours_sample_on():
     ens = Ensemble([GtGNet()])
     for sample_on in ("objects", "cloud"):
         recipe = _recipe(sample_on)
-        got, _ = predict_cloud(pts, ens, recipe, PredictConfig(seed=3, plot_top=0))
+        got, _ = predict_cloud(pts, ens, recipe, config=PredictConfig(seed=3, plot_top=0))
         want = cloud_candidates(pts, recipe, seed=3).grasps.array[:, 1:]
         assert len(got) == len(want) > 0
         key = np.lexsort(want.T[::-1])
         got_rows = got.array[:, 1:][np.lexsort(got.array[:, 1:].T[::-1])]
         np.testing.assert_array_equal(got_rows, want[key])  # exactly the candidates of those samples, scored
-    objects, _ = predict_cloud(pts, ens, _recipe("objects"), PredictConfig(seed=3, plot_top=0))
-    everywhere, _ = predict_cloud(pts, ens, _recipe("cloud"), PredictConfig(seed=3, plot_top=0))
+    objects, _ = predict_cloud(pts, ens, _recipe("objects"), config=PredictConfig(seed=3, plot_top=0))
+    everywhere, _ = predict_cloud(pts, ens, _recipe("cloud"), config=PredictConfig(seed=3, plot_top=0))
     assert objects.translations[:, 2].mean() < everywhere.translations[:, 2].mean()  # nearer the camera: on the box
 
 

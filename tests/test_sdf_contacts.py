@@ -189,7 +189,7 @@ def test_relabel_uses_the_sdf_by_default_and_mesh_on_request():
 
     R = np.stack([np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]])] * 2)  # approach -z... closing y
     t = np.array([[0.0, 0.0, 0.0], [0.012, 0.0, 0.0]])
-    g = GraspArray.from_components(R, t, np.full(2, 0.08), np.zeros(2), 0.02, np.array([0.9, 0.8]), -1)
+    g = GraspArray.from_components(R, t, np.full(2, 0.08), depths=np.zeros(2), heights=0.02, scores=np.array([0.9, 0.8]), object_ids=-1)
     sdf = relabel(g, scene, LabelConfig())
     mesh_r = relabel(g, scene, LabelConfig(contacts="mesh"))
     assert not sdf.empty.any()

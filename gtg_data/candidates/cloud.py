@@ -31,7 +31,7 @@ def validate_box(owner: str, lo, hi) -> tuple[tuple[float, ...], tuple[float, ..
     return lo, hi
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class CloudConfig:
     """Parameters of the cloud preparation; defaults are GPG's (gpg.md §2) unless noted."""
 
@@ -54,7 +54,9 @@ class CloudConfig:
     outlier_std: float = 1.0  # PCL StddevMulThresh
 
     def __post_init__(self):
-        self.workspace_min, self.workspace_max = validate_box("CloudConfig", self.workspace_min, self.workspace_max)
+        lo, hi = validate_box("CloudConfig", self.workspace_min, self.workspace_max)
+        object.__setattr__(self, "workspace_min", lo)  # normalised in place: the config is frozen
+        object.__setattr__(self, "workspace_max", hi)
         if not (np.isfinite(self.voxel_size) and self.voxel_size > 0):
             raise ValueError(f"CloudConfig.voxel_size must be > 0, got {self.voxel_size}")
         if self.voxel_output not in VOXEL_OUTPUTS:
@@ -63,7 +65,8 @@ class CloudConfig:
             raise ValueError(f"CloudConfig.normal_radius must be > 0, got {self.normal_radius}")
         if self.normal_min_neighbors < 3:
             raise ValueError(f"CloudConfig.normal_min_neighbors must be >= 3, got {self.normal_min_neighbors}")
-        self.viewpoint_pose = tuple(float(v) for v in np.asarray(self.viewpoint_pose, np.float64).ravel())
+        object.__setattr__(self, "viewpoint_pose",
+                           tuple(float(v) for v in np.asarray(self.viewpoint_pose, np.float64).ravel()))
         if len(self.viewpoint_pose) != 16 or not np.all(np.isfinite(self.viewpoint_pose)):
             raise ValueError("CloudConfig.viewpoint_pose must be 16 finite numbers (row-major 4x4)")
         if self.outlier_k < 1:
@@ -167,7 +170,7 @@ def remove_statistical_outliers(points: np.ndarray, k: int = 50, std_ratio: floa
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
 
 
-def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, min_neighbors: int = 3):
+def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, *, min_neighbors: int = 3):
     """Unit normals from the covariance of all points within `radius` (PCL NormalEstimation), n.(p-cam) < 0.
 
     Returns (normals (N,3), ok (N,) bool); ok is False where fewer than `min_neighbors` points lie within
@@ -178,7 +181,7 @@ def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, min_
     return orient_normals(raw, counts >= min_neighbors, points, camera)
 
 
-def estimate_normals_open3d(points: np.ndarray, radius: float, camera: np.ndarray, min_neighbors: int = 3):
+def estimate_normals_open3d(points: np.ndarray, radius: float, camera: np.ndarray, *, min_neighbors: int = 3):
     """Reference of :func:`estimate_normals`: Open3D's estimate and a cKDTree k-th neighbour test."""
     from scipy.spatial import cKDTree
 
@@ -217,7 +220,8 @@ def prepare_cloud(points: np.ndarray, config: CloudConfig = CloudConfig()) -> Pr
         log.warning("prepare_cloud: only %d points left after crop/voxel grid; need >= %d for normals",
                     len(pts), config.normal_min_neighbors)
         return PreparedCloud.empty()
-    normals, ok = estimate_normals(pts, config.normal_radius, config.camera_position, config.normal_min_neighbors)
+    normals, ok = estimate_normals(pts, config.normal_radius, config.camera_position,
+                                   min_neighbors=config.normal_min_neighbors)
     if not ok.all():
         log.debug("prepare_cloud: dropping %d isolated points without a normal", int((~ok).sum()))
     return PreparedCloud(pts[ok], normals[ok])

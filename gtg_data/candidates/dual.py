@@ -22,7 +22,7 @@ from gtg_data.timing import NULL_TIMER
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class DualCloudConfig:
     """Dual-cloud candidate generation; NMS thresholds from the paper (5 mm, 1 deg)."""
 
@@ -46,7 +46,7 @@ def _gpg(cloud, config: DualCloudConfig, rng, source, K, workspace_mask, table_p
                         workspace_mask=workspace_mask)
 
 
-def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np.ndarray | None,
+def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np.ndarray | None, *,
                           config: DualCloudConfig = DualCloudConfig(), seed=0,
                           table_pose: np.ndarray | None = None, timer=NULL_TIMER) -> CandidateSet:
     """Candidates of one depth frame: GPG(raw) + GPG(inpainted), NMS-merged; provenance `source` 0/1.

@@ -37,7 +37,7 @@ WIDTH_MODES = ("gap", "object", "gpg_raw")
 GPG_EXTRA = {"placement_index": np.int8, "top": np.float32, "surface": np.float32}
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class GPGConfig:
     """GPG parameters; defaults = GPG cfg / pygpg values used by the paper (gpg.md §1-§6)."""
 

@@ -15,7 +15,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class InpaintConfig:
     """Parameters of the depth inpainting."""
 

@@ -61,7 +61,7 @@ def _pairs_for(queries, ref, key, n, ny, nz, cells):
     return comp[pos] % n, np.repeat(owner, cnt)
 
 
-def grasp_nms(grasps, translation_thresh: float = 0.03, rotation_thresh: float = np.deg2rad(30),
+def grasp_nms(grasps, translation_thresh: float = 0.03, rotation_thresh: float = np.deg2rad(30), *,
               block_size: int = 2048) -> np.ndarray:
     """Indices (into the input rows) of the grasps NMS keeps, in sorted (score-descending, stable) order."""
     a = _as_array(grasps)

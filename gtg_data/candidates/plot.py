@@ -78,7 +78,7 @@ def score_norm(values: np.ndarray, score_scale: str = "drawn") -> tuple[float, f
     return lo, hi
 
 
-def grasp_colours(color_by, values, n, score_scale: str = "drawn"):
+def grasp_colours(color_by, values, n, *, score_scale: str = "drawn"):
     """(RGBA (n, 4), legend table or None, ScalarMappable or None) of the drawn grasps."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import Normalize, to_rgba
@@ -183,7 +183,7 @@ def draw_grasps(grasps: GraspArray, *, rgb: np.ndarray | None = None, K: np.ndar
     if vals_all is not None and len(vals_all) != n_all:
         raise ValueError(f"{len(vals_all)} colour values for {n_all} grasps")
     drawn_vals = None if vals_all is None else vals_all[sel]
-    cols, table, sm = grasp_colours(color_by, drawn_vals, len(sel), score_scale)
+    cols, table, sm = grasp_colours(color_by, drawn_vals, len(sel), score_scale=score_scale)
     lines = gripper_outlines(g) if len(g) else np.zeros((0, 6, 3))
     # draw order: by score, best last (on top); else as given
     order = np.argsort(drawn_vals, kind="stable") if color_by == "score" and drawn_vals is not None else \
@@ -247,7 +247,7 @@ def plot_grasps(path: str | Path, grasps: GraspArray, **kw) -> Path:
     return path
 
 
-def spread_sample(grasps: GraspArray, k: int, seed: int = 0, classes: np.ndarray | None = None) -> np.ndarray:
+def spread_sample(grasps: GraspArray, k: int, *, seed: int = 0, classes: np.ndarray | None = None) -> np.ndarray:
     """Row indices of up to k grasps spread over the scene: farthest-point sampling on the grasp centres
     (seeded start), per class in proportion to its share when `classes` is given (every present class gets
     at least one), so that the drawn grippers overlap little. Sorted."""
@@ -276,12 +276,12 @@ def spread_sample(grasps: GraspArray, k: int, seed: int = 0, classes: np.ndarray
     return np.sort(np.concatenate(out))
 
 
-def plot_candidates(points: np.ndarray, grasps: GraspArray, path: str | Path, max_grasps: int = 40,
+def plot_candidates(points: np.ndarray, grasps: GraspArray, path: str | Path, *, max_grasps: int = 40,
                     max_points: int = 30000, seed: int = 0, title: str = "", rgb: np.ndarray | None = None,
                     K: np.ndarray | None = None, color_by: str | None = None, values=None) -> Path:
     """Candidates PNG: up to `max_grasps` grasps spread over the scene (spread_sample; per class in
     proportion when coloured by class or source) on the image (rgb + K) or cloud."""
     classes = None if values is None or color_by not in ("class", "source") else np.asarray(values)
-    sel = spread_sample(grasps, int(max_grasps), seed, classes)
+    sel = spread_sample(grasps, int(max_grasps), seed=seed, classes=classes)
     return plot_grasps(path, grasps, rgb=rgb, K=K, points=points, select=sel, color_by=color_by, values=values,
                        title=title, max_points=max_points, seed=seed)

@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 SAMPLE_ON = ("cloud", "objects")
 
 
-def object_point_mask(points: np.ndarray, table_pose: np.ndarray | None = None, K: np.ndarray | None = None,
+def object_point_mask(points: np.ndarray, *, table_pose: np.ndarray | None = None, K: np.ndarray | None = None,
                       workspace_mask: np.ndarray | None = None, min_height: float = 0.01,
                       border_margin_px: int = 15, seed: int = 0) -> np.ndarray:
     """(N,) bool: camera-frame points off the table plane (height > min_height) and, when K and the workspace
@@ -62,15 +62,15 @@ def gpg_samples(points: np.ndarray, config, rng: np.random.Generator, *, table_p
     n = len(points)
     if config.sample_on == "cloud":
         return draw_samples(n, config.num_samples, rng)
-    allowed = object_point_mask(points, table_pose, K, workspace_mask, config.object_min_height,
-                                config.border_margin_px)
+    allowed = object_point_mask(points, table_pose=table_pose, K=K, workspace_mask=workspace_mask,
+                                min_height=config.object_min_height, border_margin_px=config.border_margin_px)
     if not allowed.any():
         log.warning("sample_on='objects': no point off the table%s; no candidates",
                     " and inside the workspace" if workspace_mask is not None else "")
-    return draw_samples(n, config.num_samples, rng, allowed)
+    return draw_samples(n, config.num_samples, rng, allowed=allowed)
 
 
-def draw_samples(n_points: int, num_samples: int, rng: np.random.Generator, allowed: np.ndarray | None = None):
+def draw_samples(n_points: int, num_samples: int, rng: np.random.Generator, *, allowed: np.ndarray | None = None):
     """GPG's uniform draw without replacement, over all points or only over the `allowed` ones."""
     if allowed is None:
         return rng.choice(n_points, size=min(int(num_samples), n_points), replace=False)

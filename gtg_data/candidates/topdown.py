@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 TOPDOWN_EXTRA = {"cell_ix": np.int32, "cell_iy": np.int32, "cell_iz": np.int32, "level": np.int16}
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class TopDownConfig:
     """Parameters of the 4-DoF generator; grid, yaw step and width from the paper."""
 
@@ -43,7 +43,9 @@ class TopDownConfig:
     depth: float = 0.02  # [design choice] robot.md §5
 
     def __post_init__(self):
-        self.workspace_min, self.workspace_max = validate_box("TopDownConfig", self.workspace_min, self.workspace_max)
+        lo, hi = validate_box("TopDownConfig", self.workspace_min, self.workspace_max)
+        object.__setattr__(self, "workspace_min", lo)  # normalised in place: the config is frozen
+        object.__setattr__(self, "workspace_max", hi)
         for name in ("grid", "level_step", "yaw_step_deg", "width", "height"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -137,7 +139,7 @@ def generate_topdown(points: np.ndarray, T_table_from_cloud: np.ndarray,
     return CandidateSet(grasps, prov)
 
 
-def table_frame_from_plane(points: np.ndarray, distance: float = 0.005, iterations: int = 1000,
+def table_frame_from_plane(points: np.ndarray, *, distance: float = 0.005, iterations: int = 1000,
                            seed: int = 0) -> np.ndarray:
     """T_table_from_cloud from the dominant plane (RANSAC): z = plane normal towards the cloud origin
     (the camera), origin = the projection of the plane inliers' centroid. For clouds without a known pose."""

@@ -42,7 +42,7 @@ def _scaled_K(K: np.ndarray, s, pad) -> np.ndarray:
     return K2
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SceneExport:
     """What export_scene wrote: the scene folders, frames per folder, and the SessionLog read (its
     `complete` False: only the intact captures were written, its `notes` and `lost` say what was lost)."""
@@ -68,7 +68,8 @@ def _scene_of_captures(caps, candidates) -> list[int]:
     return [candidates[j].scene for j in candidates_of_captures(caps, candidates)]  # -1: the last one
 
 
-def export_scene(session: str | Path, out_root: str | Path, fit: str = "graspnet", camera: str = "kinect") -> SceneExport:
+def export_scene(session: str | Path, out_root: str | Path, *, fit: str = "graspnet",
+                 camera: str = "kinect") -> SceneExport:
     """Export every capture; returns the written scene folders and whether the session was complete.
     fit: 'graspnet' (resample into 1280x720, the reader's required size, intrinsics adjusted) or 'native'
     (as captured, e.g. 640x480). A truncated or damaged session exports its intact captures
@@ -125,4 +126,4 @@ def export_scene(session: str | Path, out_root: str | Path, fit: str = "graspnet
         np.save(folder / "cam0_wrt_table.npy", T_table_base @ T0)  # T_table<-cam0 (table top at z = 0)
         written.append(folder.parent)
         frames.append(len(group))
-    return SceneExport(written, frames, log)
+    return SceneExport(folders=written, frames=frames, log=log)

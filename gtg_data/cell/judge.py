@@ -12,7 +12,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_FEASIBLE
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Judgement:
     success: bool
     reason: str
@@ -38,7 +38,7 @@ def judge_grasp(grasp: GraspArray, scene, *, label_config=None, gripper=None) ->
         label_config = override(label_config, {"gripper": str(gripper)})
         gripper = None
     if len(scene) == 0:
-        return Judgement(False, "empty scene", -1, 0.0, {})
+        return Judgement(success=False, reason="empty scene", object_id=-1, contact_width=0.0, label={})
     grip = gripper_for(label_config.gripper, gripper)  # the packaged grippers are cached; a TOML path is read here
     r = relabel(grasp, scene.scene_model(), label_config, gripper=grip)
     cls, coll, empty = int(r.cls[0]), bool(r.collision[0]), bool(r.empty[0])
@@ -50,14 +50,15 @@ def judge_grasp(grasp: GraspArray, scene, *, label_config=None, gripper=None) ->
     if coll:
         names = grip.part_names
         where = names[part] if 0 <= part < len(names) else "gripper"
-        return Judgement(False, f"collision ({where})", oid, 0.0, label)
+        return Judgement(success=False, reason=f"collision ({where})", object_id=oid, contact_width=0.0, label=label)
     if empty:
-        return Judgement(False, "empty (no object between the jaws)", oid, 0.0, label)
+        return Judgement(success=False, reason="empty (no object between the jaws)", object_id=oid, contact_width=0.0,
+                         label=label)
     if cls != CLASS_FEASIBLE:
-        return Judgement(False, f"no force closure (mu_min {mu:.2f})" if np.isfinite(mu) else "no force closure", oid,
-                         0.0, label)
+        reason = f"no force closure (mu_min {mu:.2f})" if np.isfinite(mu) else "no force closure"
+        return Judgement(success=False, reason=reason, object_id=oid, contact_width=0.0, label=label)
     obj = next(o for o in scene.objects if o.object_id == oid)
     y = grasp.rotations[0][:, 1].astype(np.float64)
     v = transform_points(obj.pose, obj.mesh.vertices) @ y
     width = float(min(v.max() - v.min(), float(grasp.widths[0])))
-    return Judgement(True, "success", oid, width, label)
+    return Judgement(success=True, reason="success", object_id=oid, contact_width=width, label=label)

@@ -17,7 +17,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.sim.config import SimConfig, TrialConfig
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PhysicsJudgeConfig:
     """The cell's physics [design choices]; trial backoff and lift come from the robot's ToolConfig."""
 
@@ -69,7 +69,7 @@ class PhysicsJudge:
         if len(grasp) != 1:
             raise ValueError(f"PhysicsJudge.execute expects one grasp, got {len(grasp)}")
         if len(scene) == 0:
-            return Judgement(False, "empty scene", -1, 0.0, {})
+            return Judgement(success=False, reason="empty scene", object_id=-1, contact_width=0.0, label={})
         c, s = self.config, self.config.sim
         target = int(scene.object_ids[int(assign_objects(grasp.translations, scene.scene_model())[0])])
         world = SimWorld([self._body(o, o.pose) for o in scene.objects], scene.config.table_to_base, s.hand, s.world)
@@ -123,4 +123,5 @@ class PhysicsJudge:
             "no_contact": "closed without gripping the object",
             "slipped": f"slipped (object rose {100 * r.rise:.1f} cm of {100 * self.tool.lift_height:.0f})",
         }.get(r.outcome, r.outcome)
-        return Judgement(success, reason, target, float(r.grip_width), label)
+        return Judgement(success=success, reason=reason, object_id=target, contact_width=float(r.grip_width),
+                         label=label)

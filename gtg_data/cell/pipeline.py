@@ -15,7 +15,7 @@ from gtg_data.robot.delta import DeltaGeometry
 from gtg_data.robot.plan import ToolConfig, executable_mask, grasp_yaw
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PolicyConfig:
     """How the best grasp is picked [design choices; the paper: 'the grasp with the highest score']."""
 
@@ -25,7 +25,7 @@ class PolicyConfig:
     #   scene does not make the robot repeat the same failure forever
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class AttemptPlan:
     cloud: np.ndarray  # (P,3) processed base-frame cloud
     grasps: GraspArray  # all generated candidates (base frame)
@@ -76,7 +76,7 @@ def plan_attempt(capture: Capture, *, scorer, table_z: float, cloud_config: Clou
     if len(idx):
         scores[idx] = scorer.score(cloud, grasps[idx])
     chosen = choose(scores)
-    return AttemptPlan(cloud, grasps, scores, executable, chosen,
+    return AttemptPlan(cloud=cloud, grasps=grasps, scores=scores, executable=executable, chosen_index=chosen,
                        meta={"generated": len(grasps), "executable": int(executable.sum()), "scored": len(idx)})
 
 

@@ -18,7 +18,7 @@ from gtg_data.robot.plan import ToolConfig, grasp_yaw
 from gtg_data.sessions.reader import SessionLogError, capture_of_candidates, read_session
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ReplayTolerance:
     """When two grasps count as 'the same' [design choice]."""
 
@@ -26,7 +26,7 @@ class ReplayTolerance:
     yaw_deg: float = 1.0  # deg, modulo 180 (symmetric jaws)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class AttemptComparison:
     scene: int
     attempt: int
@@ -45,7 +45,7 @@ class AttemptComparison:
         return self.new_score_of_logged - self.logged_score
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class ReplayReport:
     path: Path
     comparisons: list[AttemptComparison]
@@ -96,7 +96,7 @@ def _same(a, b, tol: ReplayTolerance):
     return dt <= tol.translation and dy <= tol.yaw_deg, dt, dy
 
 
-def replay_session(path: str | Path, ensemble_dir=None, tolerance: ReplayTolerance = ReplayTolerance(),
+def replay_session(path: str | Path, ensemble_dir=None, *, tolerance: ReplayTolerance = ReplayTolerance(),
                    show_progress: bool = True) -> ReplayReport:
     log = read_session(path)
     captures = log.captures()
@@ -135,17 +135,21 @@ def replay_session(path: str | Path, ensemble_dir=None, tolerance: ReplayToleran
                             topdown_config=topdown, geometry=geometry, tool=tool, policy=policy, failed=prior,
                             seed=_attempt_seed(seed, lc.scene, lc.attempt))
         if plan.chosen_index < 0:
-            comps.append(AttemptComparison(lc.scene, lc.attempt, lc.chosen_index, -1, False, float("nan"), float("nan"),
-                                           float(lc.scores[lc.chosen_index]), float("nan"), float("nan"),
-                                           None if out is None else bool(out["success"])))
+            comps.append(AttemptComparison(
+                scene=lc.scene, attempt=lc.attempt, logged_index=lc.chosen_index, new_index=-1, same_grasp=False,
+                translation_diff=float("nan"), yaw_diff_deg=float("nan"), logged_score=float(lc.scores[lc.chosen_index]),
+                new_score=float("nan"), new_score_of_logged=float("nan"),
+                logged_success=None if out is None else bool(out["success"])))
             continue
         same, dt, dy = _same(logged, plan.chosen, tolerance)
         new_of_logged = float(scorer.score(plan.cloud, logged)[0])
-        comps.append(AttemptComparison(lc.scene, lc.attempt, lc.chosen_index, plan.chosen_index, same, dt, dy,
-                                       float(lc.scores[lc.chosen_index]), float(plan.scores[plan.chosen_index]),
-                                       new_of_logged, None if out is None else bool(out["success"])))
+        comps.append(AttemptComparison(
+            scene=lc.scene, attempt=lc.attempt, logged_index=lc.chosen_index, new_index=plan.chosen_index,
+            same_grasp=same, translation_diff=dt, yaw_diff_deg=dy, logged_score=float(lc.scores[lc.chosen_index]),
+            new_score=float(plan.scores[plan.chosen_index]), new_score_of_logged=new_of_logged,
+            logged_success=None if out is None else bool(out["success"])))
     scenes = summarise_outcomes(log)
-    return ReplayReport(Path(path), comps, scenes, notes, scorer.name, log)
+    return ReplayReport(path=Path(path), comparisons=comps, scenes=scenes, notes=notes, scorer=scorer.name, log=log)
 
 
 def summarise_outcomes(log) -> list[SceneResult]:
@@ -163,12 +167,14 @@ def summarise_outcomes(log) -> list[SceneResult]:
     for sc in sorted(set(per) | set(summaries)):
         if sc in summaries:
             m = summaries[sc]
-            out.append(SceneResult(sc, int(m["objects"]), int(m["successes"]), int(m["attempts"]), bool(m["cleared"]),
-                                   str(m.get("stop_reason", ""))))
+            out.append(SceneResult(scene=sc, objects=int(m["objects"]), successes=int(m["successes"]),
+                                   attempts=int(m["attempts"]), cleared=bool(m["cleared"]),
+                                   stop_reason=str(m.get("stop_reason", ""))))
         else:
             s = per[sc]
-            out.append(SceneResult(sc, s["objects"], s["succ"], s["att"], s["left"] == 0,
-                                   "cleared" if s["left"] == 0 else "incomplete (log ends)"))
+            out.append(SceneResult(scene=sc, objects=s["objects"], successes=s["succ"], attempts=s["att"],
+                                   cleared=s["left"] == 0,
+                                   stop_reason="cleared" if s["left"] == 0 else "incomplete (log ends)"))
     return out
 
 

@@ -12,7 +12,7 @@ import trimesh
 from gtg_data.geometry import make_transform
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CellSceneConfig:
     """Layout of the simulated cell (metres, robot base frame: Delta base centre, z up)."""
 

@@ -29,7 +29,7 @@ class Scorer(ABC):
         return {"name": self.name}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HeuristicConfig:
     """Fallback scorer: the judge's gripper boxes tested against the OBSERVED cloud [design choice]."""
 
@@ -235,7 +235,7 @@ class EnsembleScorer(Scorer):
             self.ensemble = load_ensemble(self.files)
             trained_graph = GraphConfig()
             self.inside_only = False
-            self._scorer = graph_scorer(self.ensemble, PredictConfig(batch_size=batch_size), device)
+            self._scorer = graph_scorer(self.ensemble, PredictConfig(batch_size=batch_size), device=device)
         # one process on the cell computer: let graph building use both cores (output is identical)
         self.graph_config = graph_config or dataclasses.replace(trained_graph, threads=2)
         h = hashlib.sha256()
@@ -258,7 +258,7 @@ class EnsembleScorer(Scorer):
     def score(self, points, grasps):
         from gtg_data.predict import score_candidates
 
-        return score_candidates(points, grasps, self._scorer, self.graph_config, self.predict_config())
+        return score_candidates(points, grasps, self._scorer, graph_config=self.graph_config, config=self.predict_config())
 
 
 def make_scorer(name: str = "auto", ensemble_dir: str | Path | None = None, heuristic: HeuristicConfig = HeuristicConfig()) -> Scorer:

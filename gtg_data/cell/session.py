@@ -38,7 +38,7 @@ def _default_topdown():
     return TopDownConfig()
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class CellConfig:
     """Everything that defines a simulated cell session (logged as metadata, hashed)."""
 
@@ -55,7 +55,7 @@ class CellConfig:
     max_attempts: int | None = None  # per scene; None = 2 x the number of objects [design choice]
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SceneResult:
     scene: int
     objects: int
@@ -68,7 +68,7 @@ class SceneResult:
         return dict(self.__dict__)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class CellReport:
     scenes: list[SceneResult]
     attempts: list[dict]  # one row per attempt
@@ -119,7 +119,7 @@ class _Clock:
         return self.last
 
 
-def session_metadata(config: CellConfig, scorer, seed: int, num_scenes: int, objects) -> dict[str, dict]:
+def session_metadata(config: CellConfig, scorer, *, seed: int, num_scenes: int, objects) -> dict[str, dict]:
     cfg = to_dict(config)
     return {
         "gtg.session": {"software": f"gtg-data {gtg_data.__version__}", "seed": seed, "scenes": num_scenes,
@@ -164,7 +164,7 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, scorer=
         physics = PhysicsJudge(config.physics, config.tool)
     mcap_path = out / "session.mcap"
     with SessionWriter(mcap_path) as writer:
-        for name, md in session_metadata(config, scorer, seed, num_scenes, (lo, hi)).items():
+        for name, md in session_metadata(config, scorer, seed=seed, num_scenes=num_scenes, objects=(lo, hi)).items():
             writer.metadata(name, md)
         writer.flush()
         for scene_no in progress(range(1, num_scenes + 1), total=num_scenes, desc="cell scenes", disable=not show_progress or None):
@@ -177,7 +177,7 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, scorer=
             log.info("scene %d: %d objects, %d/%d successes, %s", scene_no, res.objects, res.successes,
                      res.attempts, res.stop_reason)
     _write_attempts(out / "attempts.parquet", rows)
-    report = CellReport(results, rows, mcap_path, scorer.name)
+    report = CellReport(scenes=results, attempts=rows, mcap_path=mcap_path, scorer=scorer.name)
     (out / "table.txt").write_text(format_table(results) + f"\nscorer: {scorer.name}\njudge: {config.judge}\n")
     return report
 
@@ -240,7 +240,8 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
         writer.flush()
     if len(scene) == 0:
         stop = "cleared"
-    return SceneResult(scene_no, n_objects, successes, attempts, len(scene) == 0, stop)
+    return SceneResult(scene=scene_no, objects=n_objects, successes=successes, attempts=attempts,
+                       cleared=len(scene) == 0, stop_reason=stop)
 
 
 def _sim_logger(writer: SessionWriter, clock, attempt: int):

@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         used = {"topdown": to_dict(topdown)}
     elif frame is not None:
         table = frame.camera_pose_table if dual.gpg.sample_on == "objects" and frame.scene_id is not None else None
-        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, dual, seed=args.seed,
+        cs = dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, config=dual, seed=args.seed,
                                    table_pose=table)
         used = {"candidates": to_dict(dual)}
     else:

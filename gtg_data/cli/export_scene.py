@@ -24,7 +24,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from gtg_data.cell.export import export_scene
 
-    result = export_scene(args.session, args.out, args.fit)
+    result = export_scene(args.session, args.out, fit=args.fit)
     for f in result.folders:
         print(f)
     return warn_incomplete(result.log, "export-scene", f"exported the intact captures only ({result.summary})")

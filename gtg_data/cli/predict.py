@@ -69,9 +69,10 @@ def register(subparsers) -> None:
 def _single_out(args, grasps, points, scene: int, frame: int, camera: str, what: str, rgb=None, K=None) -> dict:
     from gtg_data.predict import plot_top_grasps, write_dump
 
-    path = write_dump(args.dump, scene, camera, frame, grasps)
+    path = write_dump(args.dump, grasps, scene=scene, camera=camera, frame=frame)
     if args.plot_top:
-        plot_top_grasps(path.with_suffix(".png"), points, grasps, args.plot_top, f"top grasps, {what}", rgb=rgb, K=K)
+        plot_top_grasps(path.with_suffix(".png"), points, grasps, top=args.plot_top, title=f"top grasps, {what}",
+                        rgb=rgb, K=K)
     return {"source": what, "path": str(path), "num_grasps": len(grasps),
             "top_scores": [round(float(s), 4) for s in grasps.scores[:5]]}
 
@@ -152,7 +153,8 @@ def _run(args, timer) -> int:
         from gtg_data.cameras import resolve_camera
 
         camera = resolve_camera(args.camera, args.root, scenes=scenes)
-        out = predict_frames(args.root, scenes, camera, frames, predictor, pcfg, args.dump, cfg)
+        out = predict_frames(args.root, scenes, camera, frames=frames, ensemble=predictor, pipeline_config=pcfg,
+                             dump=args.dump, config=cfg)
         from gtg_data.synth.dataset import is_synthetic_root
 
         kind = "synthetic" if is_synthetic_root(args.root) else "real"

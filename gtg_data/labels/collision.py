@@ -17,7 +17,7 @@ from gtg_data.jit import kernel
 from gtg_data.labels.gripper import Gripper
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class PointCounts:
     """Per grasp: first colliding box (-1 none), points in the union of collision boxes, points inside."""
 
@@ -143,7 +143,7 @@ def count_points_compiled(R, t, w, d, h, points, gripper: Gripper, *, ws_lo=None
     n_coll = np.zeros(G, np.int32)
     n_inner = np.zeros(G, np.int32)
     if G == 0 or len(points) == 0:
-        return PointCounts(part, n_coll, n_inner)
+        return PointCounts(part=part, n_collision=n_coll, n_inner=n_inner)
     ws_points = np.ascontiguousarray(points, np.float64)
     p32 = np.ascontiguousarray(points, np.float32)
     bounds = np.ascontiguousarray(gripper.all_bounds(w, d, h).astype(np.float32))
@@ -173,7 +173,7 @@ def count_points_compiled(R, t, w, d, h, points, gripper: Gripper, *, ws_lo=None
                   np.zeros(len(p32), np.int64) if owner is None else np.ascontiguousarray(owner, np.int64),
                   np.full(G, -1, np.int64) if inner_k is None else np.ascontiguousarray(inner_k, np.int64),
                   part, n_coll, n_inner)
-    return PointCounts(part, n_coll, n_inner)
+    return PointCounts(part=part, n_collision=n_coll, n_inner=n_inner)
 
 
 def count_points(
@@ -205,7 +205,7 @@ def count_points_reference(R, t, w, d, h, points, gripper, inner_points=None, ch
     n_coll = np.zeros(G, np.int32)
     n_inner = np.zeros(G, np.int32)
     if G == 0 or len(points) == 0:
-        return PointCounts(part, n_coll, n_inner)
+        return PointCounts(part=part, n_collision=n_coll, n_inner=n_inner)
     points = np.ascontiguousarray(points, np.float32)
     bounds = gripper.all_bounds(w, d, h).astype(np.float32)  # (G, B+1, 6)
     closed = gripper.closed_flags()
@@ -237,7 +237,7 @@ def count_points_reference(R, t, w, d, h, points, gripper, inner_points=None, ch
         part[idx] = first
         n_coll[idx] = union.sum(axis=1)
         n_inner[idx] = inner.sum(axis=1)
-    return PointCounts(part, n_coll, n_inner)
+    return PointCounts(part=part, n_collision=n_coll, n_inner=n_inner)
 
 
 def boxes_hit_table(

@@ -14,7 +14,7 @@ def _default_grid() -> tuple[float, ...]:
     return tuple(round(0.1 * i, 1) for i in range(1, 13))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LabelConfig:
     """Every number of the relabelling and the gripper model; written into output metadata via to_dict()."""
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Contacts:
     """Per grasp: contact points p1, p2 (N,3), unit face normals n1, n2 (N,3), hit flags (N,) bool."""
 
@@ -46,7 +46,7 @@ def cast_jaws(raycaster, centers: np.ndarray, axes: np.ndarray, widths: np.ndarr
     t_hit = np.where(hit, t_hit, 0.0)
     pts = rays[:, :3].astype(np.float64) + t_hit[:, None] * rays[:, 3:].astype(np.float64)
     nn = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return Contacts(pts[:n], nn[:n], hit[:n], pts[n:], nn[n:], hit[n:])
+    return Contacts(p1=pts[:n], n1=nn[:n], hit1=hit[:n], p2=pts[n:], n2=nn[n:], hit2=hit[n:])
 
 
 def contact_angles(c: Contacts, eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -52,7 +52,7 @@ def _label_grid() -> tuple[float, ...]:
     return tuple(round(0.1 * i, 1) for i in range(1, 11))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DenseLabelConfig:
     """Numbers of the dense-label writer."""
 

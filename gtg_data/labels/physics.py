@@ -20,7 +20,7 @@ from gtg_data.labels.gripper import Gripper
 from gtg_data.labels.scene import SceneModel
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Physics:
     """Per grasp: object index into the scene (-1 none), collision, empty, first colliding part, exact mu_min."""
 
@@ -205,4 +205,4 @@ def grasp_physics(
         raise ValueError(f"collision_mode must be 'points' or 'exact', got {collision_mode!r}")
     todo = ~empty if friction_for_collided else (~empty & ~collision)
     mu = friction(grasps, scene, obj, todo & (obj >= 0), contact_at_fingertip, contacts, sdf_config)
-    return Physics(obj, collision, empty, part, mu)
+    return Physics(object_index=obj, collision=collision, empty=empty, part=part, mu_min=mu)

@@ -28,7 +28,7 @@ from gtg_data.labels.physics import grasp_physics
 from gtg_data.labels.scene import SceneModel
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LabelResult:
     """Labels of N grasps (numpy, length N)."""
 

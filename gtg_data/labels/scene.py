@@ -19,7 +19,7 @@ from gtg_data.geometry import invert_transform, transform_points, voxel_downsamp
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TableConfig:
     """The evaluator's table cloud (graspnet.md §c.1)."""
 

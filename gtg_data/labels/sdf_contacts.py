@@ -49,7 +49,7 @@ def _normal_offsets(delta: float) -> np.ndarray:
     return np.where(n > 0, delta * off / np.where(n > 0, n, 1.0), 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SdfContactConfig:
     """The evaluator's contact search on an SDF (graspnetAPI 1.2.11 / dex-net); each quirk can be switched."""
 
@@ -489,4 +489,4 @@ def sdf_jaws(field: SdfField, centers: np.ndarray, axes: np.ndarray, widths: np.
         k = len(cc)
         out[0][sl], out[1][sl], out[2][sl] = p_obj[:k], nrm[:k], hit[:k]
         out[3][sl], out[4][sl], out[5][sl] = p_obj[k:], nrm[k:], hit[k:]
-    return Contacts(*out)
+    return Contacts(**dict(zip(("p1", "n1", "hit1", "p2", "n2", "hit2"), out)))

@@ -36,7 +36,7 @@ from gtg_data.store.format.lock import STALE_AFTER_S
 CLOUD_MASKS = ("workspace", "objects", "none")
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LoadConfig:
     """Which units to build and which cloud the graphs are cut from."""
 
@@ -50,11 +50,15 @@ class LoadConfig:
     cloud_voxel_size: float = 0.003
 
     def __post_init__(self):
-        self.scenes = parse_ids(self.scenes, "load.scenes")
-        self.frames = parse_ids(self.frames, "load.frames")
-        if isinstance(self.cameras, str):
-            self.cameras = tuple(c for c in self.cameras.replace(",", " ").split() if c)
-        self.cameras = tuple(sorted(set(self.cameras)))
+        def normalise(name, value):  # the config is frozen: its values are normalised once, here
+            object.__setattr__(self, name, value)
+
+        normalise("scenes", parse_ids(self.scenes, "load.scenes"))
+        normalise("frames", parse_ids(self.frames, "load.frames"))
+        cameras = self.cameras
+        if isinstance(cameras, str):
+            cameras = tuple(c for c in cameras.replace(",", " ").split() if c)
+        normalise("cameras", tuple(sorted(set(cameras))))
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad or not self.cameras:
             raise ValueError(f"load.cameras: {bad or 'empty'} not among {list(CAMERAS)}")
@@ -71,7 +75,7 @@ class LoadConfig:
         return enumerate_units(self.scenes, self.cameras, self.frames)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class RunConfig:
     """How the units are executed (does not change content)."""
 
@@ -90,7 +94,7 @@ class RunConfig:
             raise ValueError("run.heartbeat_s must be > 0 and run.stale_lock_s > run.heartbeat_s")
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SynthStageConfig:
     """Optional [synth] table: synthesize a GraspNet-layout root before building (the demo)."""
 
@@ -108,7 +112,7 @@ class SynthStageConfig:
             raise ValueError("synth.num_scenes and synth.frames must be >= 1")
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class PipelineConfig:
     """A whole recipe: paths, seed and one config per stage."""
 

@@ -47,7 +47,7 @@ def make_candidates(frame, cfg, seed: int):
     table = None
     if cfg.candidates.gpg.sample_on == "objects" and frame.scene_id is not None:
         table = frame.camera_pose_table  # the dataset's table pose (lone frames: the plane is fitted)
-    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, cfg.candidates, seed,
+    return dual_cloud_candidates(frame.depth, frame.intrinsics, frame.workspace_mask, config=cfg.candidates, seed=seed,
                                  table_pose=table)
 
 

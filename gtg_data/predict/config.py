@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class PredictConfig:
     """Inference; the candidate and graph settings come from the pipeline recipe (PipelineConfig)."""
 

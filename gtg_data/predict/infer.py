@@ -19,7 +19,7 @@ from gtg_data.timing import NULL_TIMER
 log = logging.getLogger(__name__)
 
 
-def graph_scorer(ensemble, config: PredictConfig = PredictConfig(), device=None):
+def graph_scorer(ensemble, config: PredictConfig = PredictConfig(), *, device=None):
     """The GraphScorer that scores with `ensemble` (returned as is when it already is one; a Predictor gives
     its own): the form and batch size of config, else the measured best for the device."""
     from gtg_data.model.scorer import GraphScorer
@@ -35,18 +35,18 @@ def graph_scorer(ensemble, config: PredictConfig = PredictConfig(), device=None)
     return GraphScorer(ensemble, device, form=config.scoring, batch_size=config.batch_size)
 
 
-def score_graphs(ensemble, csr, config: PredictConfig = PredictConfig(), device=None) -> np.ndarray:
+def score_graphs(ensemble, csr, config: PredictConfig = PredictConfig(), *, device=None) -> np.ndarray:
     """Ensemble mean score of every graph of `csr` (batched), float32 (N,).
 
     The one scoring path of the project: `gtg-data predict`, the Predictor, the cell's EnsembleScorer, replay
     and the ablation all score graphs here, densified as in training (inside_only drops the outside nodes).
     `ensemble`: an Ensemble, or the GraphScorer prepared from one (graph_scorer; keeps it across calls).
     """
-    return graph_scorer(ensemble, config, device).score(csr, inside_only=config.inside_only,
+    return graph_scorer(ensemble, config, device=device).score(csr, inside_only=config.inside_only,
                                                         max_nodes=config.max_nodes)
 
 
-def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, graph_config,
+def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, *, graph_config,
                      config: PredictConfig = PredictConfig(), device=None, timer=NULL_TIMER) -> np.ndarray:
     """(N,) float32 ensemble scores of candidates on a cloud in the candidates' frame: graphs, then score_graphs."""
     from gtg_data.graphs import build_graphs
@@ -56,7 +56,7 @@ def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, graph_con
     with timer.stage("graphs"):
         csr = build_graphs(np.asarray(points, np.float32), grasps, graph_config)
     with timer.stage("scoring"):
-        return score_graphs(ensemble, csr, config, device)
+        return score_graphs(ensemble, csr, config, device=device)
 
 
 def trained_inside_only(ensemble_json: dict | None) -> bool:
@@ -71,32 +71,34 @@ def sorted_with_scores(grasps: GraspArray, scores: np.ndarray) -> GraspArray:
     return GraspArray(arr[order])
 
 
-def predict_candidates(points: np.ndarray, grasps: GraspArray, ensemble, pipeline_cfg,
+def predict_candidates(points: np.ndarray, grasps: GraspArray, ensemble, *, pipeline_config,
                        config: PredictConfig = PredictConfig(), device=None, timer=NULL_TIMER) -> GraspArray:
     """Score given candidates on a camera-frame cloud; (N, 17) sorted by ensemble score (column 0)."""
     if len(grasps) == 0:
         warnings.warn("no grasp candidates: the prediction is empty (0, 17)", stacklevel=2)
         return GraspArray.empty()
-    scores = score_candidates(points, grasps, ensemble, pipeline_cfg.graph, config, device, timer)
+    scores = score_candidates(points, grasps, ensemble, graph_config=pipeline_config.graph, config=config,
+                              device=device, timer=timer)
     return sorted_with_scores(grasps, scores)
 
 
-def predict_depth(depth_m: np.ndarray, K: np.ndarray, workspace_mask, ensemble, pipeline_cfg,
+def predict_depth(depth_m: np.ndarray, K: np.ndarray, workspace_mask, *, ensemble, pipeline_config,
                   config: PredictConfig = PredictConfig(), seed: int | None = None, device=None, timer=NULL_TIMER):
     """Dual-cloud candidates of a metric depth image, scored; returns (sorted GraspArray, graph cloud)."""
     from gtg_data.candidates import dual_cloud_candidates
     from gtg_data.geometry import backproject, voxel_downsample_mean
 
-    cands = dual_cloud_candidates(depth_m, K, workspace_mask, pipeline_cfg.candidates,
-                                  config.seed if seed is None else seed, timer=timer)
+    cands = dual_cloud_candidates(depth_m, K, workspace_mask, config=pipeline_config.candidates,
+                                  seed=config.seed if seed is None else seed, timer=timer)
     with timer.stage("scene cloud"):
         points, _ = backproject(depth_m, K, workspace_mask)
-        if pipeline_cfg.load.cloud_voxel_size > 0 and len(points):
-            points = voxel_downsample_mean(points, float(pipeline_cfg.load.cloud_voxel_size))
-    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device, timer), points
+        if pipeline_config.load.cloud_voxel_size > 0 and len(points):
+            points = voxel_downsample_mean(points, float(pipeline_config.load.cloud_voxel_size))
+    return predict_candidates(points, cands.grasps, ensemble, pipeline_config=pipeline_config, config=config,
+                              device=device, timer=timer), points
 
 
-def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,
+def predict_frame(frame, ensemble, pipeline_config, *, config: PredictConfig = PredictConfig(), device=None,
                   timer=NULL_TIMER):
     """A dataset Frame through the pipeline's own stages; returns (sorted GraspArray, graph cloud)."""
     from gtg_data.pipeline.stages import make_candidates, scene_points
@@ -104,13 +106,14 @@ def predict_frame(frame, ensemble, pipeline_cfg, config: PredictConfig = Predict
 
     seed = unit_seed(config.seed, Unit(int(frame.scene_id), frame.camera, int(frame.frame_id)))
     with timer.stage("candidates"):
-        cands = make_candidates(frame, pipeline_cfg, seed)
+        cands = make_candidates(frame, pipeline_config, seed)
     with timer.stage("scene cloud"):
-        points = scene_points(frame, pipeline_cfg)
-    return predict_candidates(points, cands.grasps, ensemble, pipeline_cfg, config, device, timer), points
+        points = scene_points(frame, pipeline_config)
+    return predict_candidates(points, cands.grasps, ensemble, pipeline_config=pipeline_config, config=config,
+                              device=device, timer=timer), points
 
 
-def cloud_candidates(points: np.ndarray, pipeline_cfg, *, seed: int = 0, timer=NULL_TIMER):
+def cloud_candidates(points: np.ndarray, pipeline_config, *, seed: int = 0, timer=NULL_TIMER):
     """GPG candidates (a CandidateSet) of a bare camera-frame cloud with the recipe's [candidates] settings.
 
     No depth image, so no inpainted second cloud and no workspace mask: with `[candidates.gpg] sample_on =
@@ -121,26 +124,27 @@ def cloud_candidates(points: np.ndarray, pipeline_cfg, *, seed: int = 0, timer=N
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"point cloud must be (P, 3), got shape {pts.shape}")
     with timer.stage("cloud + normals"):
-        cloud = prepare_cloud(pts, pipeline_cfg.candidates.cloud)
+        cloud = prepare_cloud(pts, pipeline_config.candidates.cloud)
     with timer.stage("gpg"):
-        return generate_gpg(cloud, pipeline_cfg.candidates.gpg, seed=seed)
+        return generate_gpg(cloud, pipeline_config.candidates.gpg, seed=seed)
 
 
-def predict_cloud(points: np.ndarray, ensemble, pipeline_cfg, config: PredictConfig = PredictConfig(), device=None,
-                  timer=NULL_TIMER):
+def predict_cloud(points: np.ndarray, ensemble, pipeline_config, *, config: PredictConfig = PredictConfig(),
+                  device=None, timer=NULL_TIMER):
     """A bare camera-frame cloud: GPG on it (cloud_candidates: sample_on honoured), scored."""
     pts = np.asarray(points, np.float32)
-    cands = cloud_candidates(pts, pipeline_cfg, seed=config.seed, timer=timer)
+    cands = cloud_candidates(pts, pipeline_config, seed=config.seed, timer=timer)
     graph_pts = pts
-    if pipeline_cfg.load.cloud_voxel_size > 0 and len(pts):
+    if pipeline_config.load.cloud_voxel_size > 0 and len(pts):
         from gtg_data.geometry import voxel_downsample_mean
 
         with timer.stage("scene cloud"):
-            graph_pts = voxel_downsample_mean(pts, float(pipeline_cfg.load.cloud_voxel_size))
-    return predict_candidates(graph_pts, cands.grasps, ensemble, pipeline_cfg, config, device, timer), graph_pts
+            graph_pts = voxel_downsample_mean(pts, float(pipeline_config.load.cloud_voxel_size))
+    return predict_candidates(graph_pts, cands.grasps, ensemble, pipeline_config=pipeline_config, config=config,
+                              device=device, timer=timer), graph_pts
 
 
-def write_dump(dump, scene: int, camera: str, frame: int, grasps: GraspArray) -> Path:
+def write_dump(dump, grasps: GraspArray, *, scene: int, camera: str, frame: int) -> Path:
     """DUMP/scene_XXXX/<camera>/NNNN.npy, (N, 17) float32 (graspnet-baseline layout)."""
     from gtg_data.evaluation import dump_path
 
@@ -170,7 +174,7 @@ def load_cloud_file(path) -> np.ndarray:
     return pts[:, :3]
 
 
-def plot_top_grasps(path, points: np.ndarray, grasps: GraspArray, top: int = 30, title: str = "",
+def plot_top_grasps(path, points: np.ndarray, grasps: GraspArray, *, top: int = 30, title: str = "",
                     rgb: np.ndarray | None = None, K: np.ndarray | None = None) -> None:
     """PNG of the `top` best grasps (sorted by score) on the RGB image (rgb + K) or else on the cloud, coloured
     by score over the drawn grasps' range (stated in the title and colour bar), cropped to the workspace the

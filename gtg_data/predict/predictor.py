@@ -49,7 +49,7 @@ class Predictor:
         self.ensemble_json = read_ensemble_json(self.run)
         self.ensemble = load_trained_ensemble(self.run, map_location=self.device, members=members).to(self.device)
         self.config = dataclasses.replace(config, inside_only=config.inside_only or trained_inside_only(self.ensemble_json))
-        self.pipeline_config = override(resolve_pipeline_config(recipe, self.ensemble_json),
+        self.pipeline_config = override(resolve_pipeline_config(recipe, ensemble_json=self.ensemble_json),
                                         {"candidates.gpg.sample_on": sample_on})
         self.scorer = GraphScorer(self.ensemble, self.device, form=self.config.scoring,
                                   batch_size=self.config.batch_size)
@@ -73,14 +73,15 @@ class Predictor:
         """(N,) float32 scores of candidates on a cloud in their frame: graphs (the run's recipe), then scoring."""
         from gtg_data.predict.infer import score_candidates
 
-        return score_candidates(points, grasps, self.scorer, graph_config or self.pipeline_config.graph, self.config,
-                                timer=timer)
+        return score_candidates(points, grasps, self.scorer, graph_config=graph_config or self.pipeline_config.graph,
+                                config=self.config, timer=timer)
 
     def predict_candidates(self, points: np.ndarray, grasps: GraspArray, *, timer=NULL_TIMER) -> GraspArray:
         """Given candidates on a camera-frame cloud, (N, 17) sorted by ensemble score (column 0)."""
         from gtg_data.predict.infer import predict_candidates
 
-        return predict_candidates(points, grasps, self.scorer, self.pipeline_config, self.config, timer=timer)
+        return predict_candidates(points, grasps, self.scorer, pipeline_config=self.pipeline_config, config=self.config,
+                                  timer=timer)
 
     def predict_depth(self, depth_m: np.ndarray, K: np.ndarray, mask=None, *, seed: int | None = None,
                       timer=NULL_TIMER) -> tuple[GraspArray, np.ndarray]:
@@ -88,7 +89,8 @@ class Predictor:
         scored; returns (sorted GraspArray, the graph cloud)."""
         from gtg_data.predict.infer import predict_depth
 
-        return predict_depth(depth_m, K, mask, self.scorer, self.pipeline_config, self.config, seed=seed, timer=timer)
+        return predict_depth(depth_m, K, mask, ensemble=self.scorer, pipeline_config=self.pipeline_config, config=self.config,
+                             seed=seed, timer=timer)
 
     def predict_cloud(self, points: np.ndarray, *, seed: int | None = None,
                       timer=NULL_TIMER) -> tuple[GraspArray, np.ndarray]:
@@ -96,10 +98,10 @@ class Predictor:
         from gtg_data.predict.infer import predict_cloud
 
         config = self.config if seed is None else dataclasses.replace(self.config, seed=int(seed))
-        return predict_cloud(points, self.scorer, self.pipeline_config, config, timer=timer)
+        return predict_cloud(points, self.scorer, self.pipeline_config, config=config, timer=timer)
 
     def predict_frame(self, frame, *, timer=NULL_TIMER) -> tuple[GraspArray, np.ndarray]:
         """A dataset Frame through the pipeline's own stages (its unit seed); (sorted GraspArray, graph cloud)."""
         from gtg_data.predict.infer import predict_frame
 
-        return predict_frame(frame, self.scorer, self.pipeline_config, self.config, timer=timer)
+        return predict_frame(frame, self.scorer, self.pipeline_config, config=self.config, timer=timer)

@@ -13,7 +13,7 @@ from gtg_data.predict.infer import graph_scorer, plot_top_grasps, predict_frame,
 log = logging.getLogger(__name__)
 
 
-def resolve_pipeline_config(recipe=None, ensemble_json: dict | None = None, store=None):
+def resolve_pipeline_config(recipe=None, *, ensemble_json: dict | None = None, store=None):
     """PipelineConfig for inference: an explicit recipe, else the store's recorded recipe, else the defaults."""
     from gtg_data.pipeline import PipelineConfig, config_from_recipe_dict, load_recipe
 
@@ -27,7 +27,7 @@ def resolve_pipeline_config(recipe=None, ensemble_json: dict | None = None, stor
     return PipelineConfig()
 
 
-def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, dump,
+def predict_frames(root, scenes, camera: str, *, frames=None, ensemble, pipeline_config, dump,
                    config: PredictConfig = PredictConfig(), device=None) -> list[dict]:
     """Predict every (scene, frame) of a GraspNet root into DUMP/scene_XXXX/<camera>/NNNN.npy, with the PNG of
     its top config.plot_top grasps beside it (NNNN.png; none when plot_top is 0).
@@ -46,19 +46,19 @@ def predict_frames(root, scenes, camera: str, frames, ensemble, pipeline_cfg, du
         if missing:
             raise ValueError(f"scene {sid} {camera}: frame(s) {missing} not in {root}")
         jobs += [(int(sid), int(f)) for f in ids]
-    scorer = graph_scorer(ensemble, config, device)  # prepared once for every frame
+    scorer = graph_scorer(ensemble, config, device=device)  # prepared once for every frame
     out = []
     for sid, fid in progress(jobs, total=len(jobs), desc="predict", unit="frame"):
         frame = groot.scene(sid).camera(camera).frame(fid)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            grasps, points = predict_frame(frame, scorer, pipeline_cfg, config)
+            grasps, points = predict_frame(frame, scorer, pipeline_config, config=config)
         for w in caught:
             log.warning("scene %d %s frame %d: %s", sid, camera, fid, w.message)
-        path = write_dump(dump, sid, camera, fid, grasps)
+        path = write_dump(dump, grasps, scene=sid, camera=camera, frame=fid)
         if config.plot_top:
-            plot_top_grasps(path.with_suffix(".png"), points, grasps, config.plot_top,
-                            f"top grasps, {frame.description}", rgb=frame.rgb, K=frame.intrinsics)
+            plot_top_grasps(path.with_suffix(".png"), points, grasps, top=config.plot_top,
+                            title=f"top grasps, {frame.description}", rgb=frame.rgb, K=frame.intrinsics)
         out.append({"scene": sid, "camera": camera, "frame": fid, "num_grasps": len(grasps), "path": str(path),
                     "top_score": float(grasps.scores[0]) if len(grasps) else float(np.nan)})
     return out

@@ -46,7 +46,7 @@ def grasps(rows) -> GraspArray:
     w = np.array([r[3] for r in rows], float)
     d = np.array([r[4] for r in rows], float)
     scores = np.linspace(1.0, 0.5, len(rows))
-    return GraspArray.from_components(R, t, w, d, 0.02, scores, -1)
+    return GraspArray.from_components(R, t, w, depths=d, heights=0.02, scores=scores, object_ids=-1)
 
 
 def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
