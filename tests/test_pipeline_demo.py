@@ -112,7 +112,7 @@ def test_demo_train_step_wiring(demo_out, monkeypatch):
         calls["train"] = (store.url, model, cfg, resume)
         return {"members": [{"index": 0, "best_val_mse": 0.1, "best_epoch": 0}]}
 
-    def fake_predict(root, scenes, camera, frames, ens, pcfg, dump, config, device=None):
+    def fake_predict(root, scenes, camera, *, frames, ensemble, pipeline_config, dump, config, device=None):
         calls["predict"] = (root, scenes, camera, frames, dump, config.plot_top)
         return [{"scene": 0}]
 
