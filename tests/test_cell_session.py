@@ -38,7 +38,10 @@ def test_session_terminates_with_table(session):
     text = format_table(report.scenes)
     assert "Success Rate" in text and "Completion Rate" in text
     assert (out / "table.txt").read_text().startswith("table:robotics_experiments")
-    assert (out / "attempts.parquet").is_file()
+    import pyarrow.parquet as pq
+
+    att = pq.read_table(out / "attempts.parquet").to_pydict()  # one row per attempt, outcomes as reported
+    assert len(att["attempt"]) == s.attempts and sum(bool(x) for x in att["success"]) == s.successes
 
 
 def test_session_log_contents(session):

@@ -99,7 +99,7 @@ def test_predict_cli_cloud_and_depth(synth_store, tmp_path, capsys):
     np.save(tmp_path / "cloud.npy", fr.point_cloud(mask="workspace").points)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d1"),
                  "--cloud", str(tmp_path / "cloud.npy"), "--scene", "2", "--plot-top", "5", "--camera", "realsense"]) == 0
-    assert (tmp_path / "d1" / "scene_0002" / "realsense" / "0000.png").is_file()
+    assert saturated(read_png(tmp_path / "d1" / "scene_0002" / "realsense" / "0000.png"), 0.35) > 100  # 5 grippers
     a = np.load(tmp_path / "d1" / "scene_0002" / "realsense" / "0000.npy")
     assert a.shape[1] == 17 and len(a) > 0 and (np.diff(a[:, 0]) <= 0).all()
     cv2.imwrite(str(tmp_path / "depth.png"), fr.depth_raw)

@@ -68,7 +68,7 @@ def test_train_ensemble_outputs_and_best_checkpoint(store, tmp_path):
         best = read_checkpoint(tmp_path / m["checkpoint"])
         assert best["epoch"] == int(np.argmin(vals)) == m["best_epoch"]
         assert best["val_mse"] == pytest.approx(min(vals))
-        assert (tmp_path / f"member_{m['index']}" / "loss_curve.png").is_file()
+        assert saturated(read_png(tmp_path / f"member_{m['index']}" / "loss_curve.png")) > 200  # its curves
     assert saved["members"][0]["val_scenes"] != saved["members"][1]["val_scenes"]
     ens = load_trained_ensemble(tmp_path)
     assert len(ens.models) == 2
