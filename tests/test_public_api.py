@@ -113,10 +113,8 @@ def test_every_listed_name_imports(module):
 
 
 # modules whose conversion to keyword-only options is in progress in this change (emptied before it lands)
-_CONVERTING = {"gtg_data.grasp", "gtg_data.graspnet.sdf", "gtg_data.candidates", "gtg_data.labels",
-               "gtg_data.labels.dense", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
-               "gtg_data.pipeline", "gtg_data.loader", "gtg_data.model", "gtg_data.train", "gtg_data.predict",
-               "gtg_data.analysis", "gtg_data.sim", "gtg_data.cell"}
+_CONVERTING = {"gtg_data.graspnet.sdf", "gtg_data.labels", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
+               "gtg_data.loader", "gtg_data.model", "gtg_data.train", "gtg_data.analysis", "gtg_data.sim"}
 
 
 def test_listed_functions_take_options_by_keyword_and_configs_are_frozen():
