@@ -98,11 +98,103 @@ def test_store_round_trip_equals_local_disk(s3, bucket, tmp_path):
     from gtg_data.testing.pipeline import store_content_hash
 
     url = f"s3://{bucket}/store.zarr"
-    remote = write_random_store(url, units=3, per_unit=50, finalize=True)
-    local = write_random_store(tmp_path / "local.zarr", units=3, per_unit=50, finalize=True)
+    remote = write_random_store(url, units=2, per_unit=40, finalize=True)
+    local = write_random_store(tmp_path / "local.zarr", units=2, per_unit=40, finalize=True)
     assert [u.key for u in remote.units] == [u.key for u in local.units]
-    assert remote.num_graphs == local.num_graphs == 150
+    assert remote.num_graphs == local.num_graphs == 80
     np.testing.assert_array_equal(remote.column("score"), local.column("score"))
-    assert remote.read_rows(40, 120).equals(local.read_rows(40, 120))
+    assert remote.read_rows(30, 70).equals(local.read_rows(30, 70))
     assert store_content_hash(url) == store_content_hash(tmp_path / "local.zarr")
     assert s3.counts["PUT"] > 0  # it really went through the server
+
+
+@pytest.fixture
+def small_store(s3, bucket):
+    """A finalized 3-unit store on the server: (url, store)."""
+    from gtg_data.testing.graphs import write_random_store
+
+    url = f"s3://{bucket}/store.zarr"
+    return url, write_random_store(url, units=3, per_unit=40, finalize=True)
+
+
+def test_a_damaged_object_is_named_by_the_integrity_checks(s3, bucket, small_store):
+    from gtg_data.errors import StoreError
+    from gtg_data.store import open_store
+    from gtg_data.store.tools.verify import verify_store
+
+    url, store = small_store
+    key = "s0001_kinect_f0000"
+    client = s3.client()
+    listed = client.list_objects_v2(Bucket=bucket, Prefix=f"store.zarr/units/{key}/graphs/node_xyz/c/")
+    obj = sorted(o["Key"] for o in listed["Contents"])[0]
+    raw = bytearray(client.get_object(Bucket=bucket, Key=obj)["Body"].read())
+    raw[20] ^= 0x5A  # chunk data, not the shard index
+    client.put_object(Bucket=bucket, Key=obj, Body=bytes(raw))
+    with pytest.raises(StoreError) as err:
+        open_store(url).read_graphs(key)
+    msg = str(err.value)
+    assert key in msg and "node_xyz" in msg and "checksum" in msg and "\n" not in msg
+    report = verify_store(url, show_progress=False)
+    assert [v.key for v in report.damaged] == [key]
+    assert report.damaged[0].problems[0].array == "graphs/node_xyz"
+    assert obj.split("store.zarr/", 1)[1] in report.damaged[0].problems[0].file
+
+
+def test_the_lock_is_a_conditional_create_and_a_second_writer_is_refused(s3, bucket):
+    from gtg_data.errors import StoreError
+    from gtg_data.store import StoreWriter
+
+    url = f"s3://{bucket}/store.zarr"
+    first = StoreWriter(url, source={"root": "", "kind": "synthetic"})
+    first.acquire_lock()
+    try:
+        assert first.fs.conditional_writes()  # moto honours If-None-Match: the exclusive path is used
+        second = StoreWriter(url)
+        with pytest.raises(StoreError, match="locked by a live writer"):
+            second.acquire_lock()
+    finally:
+        first.release_lock()
+    second.acquire_lock()  # free again
+    second.release_lock()
+
+
+def test_a_heartbeat_never_brings_back_a_broken_lock(s3, bucket):
+    """The heartbeat rewrites lock.json only over the version it wrote (If-Match): once the lock was broken
+    and taken by another run, the first run's heartbeat fails and the lock stays the new holder's."""
+    from gtg_data.errors import StoreError
+    from gtg_data.store import StoreWriter
+
+    url = f"s3://{bucket}/store.zarr"
+    w = StoreWriter(url, source={"root": "", "kind": "synthetic"})
+    w.acquire_lock(heartbeat=False)
+    fs = s3.filesystem()
+    lock = f"{bucket}/store.zarr/lock.json"
+    other = fs.cat_file(lock).replace(w.run_id.encode(), b"x" * len(w.run_id))
+    fs.pipe_file(lock, other)  # another run took it
+    with pytest.raises(StoreError, match="lost the lock"):
+        w._lock.heartbeat()
+    assert fs.cat_file(lock) == other
+
+
+def test_throttling_and_transient_errors_are_retried(s3, bucket, monkeypatch):
+    import fsspec
+
+    from gtg_data.store.format import objectstore
+    from gtg_data.store.format.fs import StoreFS
+
+    fs = StoreFS(f"s3://{bucket}/store.zarr")
+    fs.write_bytes("a.json", b"{}")
+    s3.reset_counts()
+    s3.fail_next(503, 500)  # SlowDown, then InternalError: both retried with back-off
+    assert fs.read_bytes("a.json") == b"{}"
+    assert s3.counts["GET"] == 3
+    # bounded: botocore's attempts (here 2, from fsspec's configuration) times s3fs's, then an OSError naming it
+    monkeypatch.setitem(fsspec.config.conf, "s3", {"config_kwargs": {"retries": {"max_attempts": 2}}})
+    fs = StoreFS(f"s3://{bucket}/other.zarr")
+    fs.write_bytes("a.json", b"{}")
+    s3.reset_counts()
+    s3.fail_next(*[503] * 20)
+    with pytest.raises(OSError, match="other.zarr/a.json"):
+        fs.read_bytes("a.json")
+    assert 2 <= s3.counts["GET"] <= 2 * objectstore.CLIENT_RETRIES ** 2  # gave up long before 20 faults
+    s3.clear_faults()

@@ -18,6 +18,7 @@ import argparse
 import os
 import signal
 import threading
+import time
 import uuid
 from collections import Counter
 from contextlib import contextmanager
@@ -65,9 +66,13 @@ class _Counting:
         self.counts: Counter = Counter()
         self.lock = threading.Lock()
         self.fail_next: list[int] = []  # HTTP statuses to answer the next requests with (transient faults)
+        self.hook = None  # fn(op, environ) called before each request is served (fault injection)
 
     def __call__(self, environ, start_response):
         op = operation(environ)
+        hook = self.hook
+        if hook is not None:
+            hook(op, environ)
         with self.lock:
             self.counts[op] += 1
             status = self.fail_next.pop(0) if self.fail_next else None
@@ -79,6 +84,17 @@ class _Counting:
                                                  ("Content-Length", str(len(body)))])
             return [body]
         return self.app(environ, start_response)
+
+
+def client_pid(remote_port: int | str) -> int | None:
+    """The pid of the local process whose TCP connection to the server uses `remote_port` (psutil)."""
+    import psutil
+
+    port = int(remote_port)
+    for c in psutil.net_connections(kind="tcp"):
+        if c.laddr and c.laddr.port == port and c.pid:
+            return int(c.pid)
+    return None
 
 
 def _quiet_handler():
@@ -149,6 +165,26 @@ class S3Server:
         """Answer the next len(statuses) requests with these HTTP statuses (e.g. 503 SlowDown, 500)."""
         with self._app.lock:
             self._app.fail_next.extend(statuses)
+
+    def clear_faults(self) -> None:
+        """Forget injected faults that were not used up, and the request hook."""
+        with self._app.lock:
+            self._app.fail_next.clear()
+        self._app.hook = None
+
+    def on_request(self, hook) -> None:
+        """Call hook(op, environ) before serving each request (from the server's threads; None: no hook).
+        environ["PATH_INFO"] is /bucket/key, environ["REMOTE_PORT"] the client's port (see client_pid)."""
+        self._app.hook = hook
+
+    def outage(self, seconds: float) -> None:
+        """Stop serving now and serve again after `seconds`, without blocking (callable from a hook)."""
+        def run():
+            self.stop()
+            time.sleep(seconds)
+            self.start()
+
+        threading.Thread(target=run, name="gtg-s3-outage", daemon=True).start()
 
     # -- clients -------------------------------------------------------------------------------------
     def env(self) -> dict[str, str]:

@@ -12,6 +12,19 @@ from pathlib import Path
 import fsspec
 import zarr.storage
 
+from gtg_data.store.format.objectstore import (
+    CONDITIONAL_PROTOCOLS,
+    OBJECT_STORE_PROTOCOLS,
+    PROBE_PREFIX,
+    call,
+    committed_upload,
+    configure,
+    precondition_failed,
+    remove_objects,
+    storage_options,
+    supports_conditional_writes,
+)
+
 
 def is_url(url: str) -> bool:
     return "://" in str(url) and not str(url).startswith("file://")
@@ -20,17 +33,26 @@ def is_url(url: str) -> bool:
 class StoreFS:
     """File operations of a store root, the same for local paths and fsspec URLs.
 
-    Local paths get true atomic replacement (temp file + os.replace) and exclusive create (O_EXCL);
-    on object stores a single PUT is atomic per object, so documents are written directly.
+    Local paths get true atomic replacement (temp file + os.replace) and exclusive create (O_EXCL). On
+    object stores nothing is renamed: a single PUT is atomic per object (readers see the old or the new
+    object, never part of one), a streamed document is one multipart upload that appears only when it
+    completes, and exclusive create is a conditional PUT (`If-None-Match: *`) where the server supports it
+    (objectstore.py; docs/store.md "Object stores").
     """
 
     def __init__(self, url: str | os.PathLike):
         url = str(url)
         self.url = url
+        self.conditional: bool | None = None  # object stores: conditional writes supported (probed on first use)
+        self.protocol = "file"
         if is_url(url):
-            self.fs, self.root = fsspec.core.url_to_fs(url)
+            protocol = self.protocol = fsspec.core.split_protocol(url)[0]
+            options = storage_options(protocol)
+            self.fs, self.root = fsspec.core.url_to_fs(url, **options)
             self.local = False
-            self.zarr_store = zarr.storage.FsspecStore.from_url(url)
+            self.zarr_store = zarr.storage.FsspecStore.from_url(url, storage_options=options)
+            configure(self.fs)
+            configure(self.zarr_store.fs)
         else:
             path = url[len("file://"):] if url.startswith("file://") else url
             self.root = str(Path(path).absolute())
@@ -42,7 +64,9 @@ class StoreFS:
         return f"{self.root.rstrip('/')}/{rel}" if rel else self.root
 
     def exists(self, rel: str = "") -> bool:
-        return os.path.exists(self.path(rel)) if self.local else self.fs.exists(self.path(rel))
+        if self.local:
+            return os.path.exists(self.path(rel))
+        return call(self.fs.exists, self.path(rel), what=self.path(rel))
 
     def is_empty_or_missing(self) -> bool:
         if self.local:
@@ -53,7 +77,7 @@ class StoreFS:
         if self.local:
             with open(self.path(rel), "rb") as fh:
                 return fh.read()
-        return self.fs.cat_file(self.path(rel))
+        return call(self.fs.cat_file, self.path(rel), what=self.path(rel))
 
     def read_json(self, rel: str):
         return json.loads(self.read_bytes(rel))
@@ -70,18 +94,25 @@ class StoreFS:
                 os.fsync(fh.fileno())
             os.replace(tmp, target)
         else:
-            self.fs.pipe_file(target, data)
+            call(self.fs.pipe_file, target, data, what=target)
 
     @contextmanager
     def write_stream(self, rel: str):
         """A binary file to write a document in pieces, replacing rel atomically when the block ends.
 
-        The pieces go to a temporary object next to rel; only a block that ends without an exception moves
-        it over rel (os.replace locally, one copy on object stores), so readers never see a partial file and
-        a failure leaves rel as it was.
+        Locally the pieces go to a temporary file next to rel that os.replace moves over rel when the block
+        ends without an exception. On an object store there is no rename: the pieces are the parts of one
+        upload to rel itself, which the server makes visible only when the upload completes, at the end of
+        the block (objectstore.committed_upload); an exception aborts the upload. (Other fsspec file systems,
+        e.g. memory://, get a temporary file and a move.) Either way readers never see a partial file, and a
+        failure leaves rel as it was.
         """
         target = self.path(rel)
-        tmp = f"{target}.tmp-{uuid.uuid4().hex}"
+        if self.object_store:
+            with committed_upload(self.fs, target) as fh:
+                yield fh
+            return
+        tmp = f"{target}.tmp-{uuid.uuid4().hex}"  # local disk, and file systems that show a file as it is written
         if self.local:
             os.makedirs(os.path.dirname(target), exist_ok=True)
         try:
@@ -93,7 +124,7 @@ class StoreFS:
         except BaseException:
             try:
                 os.remove(tmp) if self.local else self.fs.rm(tmp)
-            except (FileNotFoundError, OSError):
+            except OSError:
                 pass
             raise
         if self.local:
@@ -105,7 +136,12 @@ class StoreFS:
         self.write_bytes(rel, json.dumps(obj, indent=2, sort_keys=True, default=str).encode())
 
     def create_exclusive(self, rel: str, data: bytes) -> bool:
-        """Create rel only if absent; False if it already exists (atomic on local file systems)."""
+        """Create rel only if absent; False if it already exists.
+
+        Atomic on local file systems (O_EXCL) and on object stores with conditional writes (a PUT with
+        `If-None-Match: *`: of two creators exactly one succeeds). On an object store without them it is a
+        check then a PUT, and two creators may both succeed: `self.conditional` is False then and the lock
+        reads its file back (docs/store.md, "Object stores")."""
         target = self.path(rel)
         if self.local:
             os.makedirs(os.path.dirname(target), exist_ok=True)
@@ -116,10 +152,50 @@ class StoreFS:
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
             return True
+        if self.conditional_writes():
+            try:
+                call(self.fs.pipe_file, target, data, mode="create", what=target)
+            except FileExistsError:
+                return False
+            return True
         if self.fs.exists(target):
             return False
-        self.fs.pipe_file(target, data)
+        call(self.fs.pipe_file, target, data, what=target)
         return True
+
+    def conditional_writes(self) -> bool:
+        """Whether writes here can be conditional (If-None-Match / If-Match): S3 servers that honour them
+        (probed once per server); never for local disks (they have O_EXCL) or in-memory file systems."""
+        if self.local or self.protocol not in CONDITIONAL_PROTOCOLS:
+            return False
+        if self.conditional is None:
+            self.conditional = supports_conditional_writes(self.fs, self.path(PROBE_PREFIX))
+        return self.conditional
+
+    @property
+    def object_store(self) -> bool:
+        """A remote object store (S3, GCS, Azure): no rename, listings and writes of other processes."""
+        return not self.local and self.protocol in OBJECT_STORE_PROTOCOLS
+
+    def etag(self, rel: str) -> str | None:
+        """An object's ETag (object stores), None when it is absent: the version a conditional write names."""
+        try:
+            return str(call(self.fs.info, self.path(rel), what=self.path(rel)).get("ETag") or "") or None
+        except FileNotFoundError:
+            return None
+
+    def replace_if(self, rel: str, data: bytes, etag: str) -> str | None:
+        """Object stores with conditional writes: PUT rel only if it is still the version `etag`
+        (`If-Match`); returns the new version's ETag, None when rel was changed or removed meanwhile."""
+        try:
+            out = call(self.fs.pipe_file, self.path(rel), data, IfMatch=etag, what=self.path(rel))
+        except (FileNotFoundError, FileExistsError):
+            return None
+        except OSError as exc:
+            if precondition_failed(exc):
+                return None
+            raise
+        return (out or {}).get("ETag") or self.etag(rel)
 
     def delete(self, rel: str) -> None:
         target = self.path(rel)
@@ -128,17 +204,19 @@ class StoreFS:
                 shutil.rmtree(target)
             elif os.path.exists(target):
                 os.remove(target)
-        elif self.fs.exists(target):
-            self.fs.rm(target, recursive=True)
+        else:
+            remove_objects(self.fs, target)
 
     def listdir(self, rel: str) -> list[str]:
         """Names (not paths) in a folder of the store; [] when absent."""
         target = self.path(rel)
         if self.local:
             return sorted(os.listdir(target)) if os.path.isdir(target) else []
-        if not self.fs.exists(target):
+        try:
+            found = call(self.fs.ls, target, detail=False, what=target)
+        except FileNotFoundError:
             return []
-        return sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(target, detail=False))
+        return sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in found)
 
     def open(self, rel: str, mode: str = "rb"):
         if self.local and "w" in mode:
@@ -155,4 +233,5 @@ class StoreFS:
             for dirpath, _dirs, files in os.walk(target):
                 total += sum(os.path.getsize(os.path.join(dirpath, f)) for f in files)
             return total
-        return int(self.fs.du(target)) if self.fs.exists(target) else 0
+        found = call(self.fs.find, target, detail=True, what=target)  # sizes from the listing: no HEAD per file
+        return int(sum(int(v.get("size") or 0) for v in found.values()))

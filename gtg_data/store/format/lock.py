@@ -18,6 +18,7 @@ from gtg_data.store.format.layout import LOCK_FILE
 log = logging.getLogger(__name__)
 
 _LOCK_BYTES = 1024  # lock.json is padded to this size (JSON allows trailing blanks)
+UNCONDITIONAL_SETTLE_S = 2.0  # object stores without conditional writes: wait before reading the lock back
 STALE_AFTER_S = 300.0  # a lock without heartbeat for this long is stale (and may be taken over); one value for all
 
 
@@ -96,6 +97,7 @@ class StoreLock:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.lost: str | None = None  # why this run no longer holds the lock (set by a heartbeat or a check)
+        self._etag: str | None = None  # object stores with conditional writes: the version of lock.json we wrote
 
     def _payload(self) -> bytes:
         """lock.json's bytes, padded to a fixed size so a heartbeat rewrites them in place (see heartbeat)."""
@@ -108,6 +110,7 @@ class StoreLock:
         for _ in range(3):
             if self.fs.create_exclusive(LOCK_FILE, self._payload()):
                 break
+            held_etag = self.fs.etag(LOCK_FILE) if self._conditional() else None  # the version read next
             held = read_lock(self.fs)
             if held is None:
                 continue  # released meanwhile: retry the exclusive create
@@ -118,19 +121,31 @@ class StoreLock:
                 raise StoreError(f"store {self.fs.url} is locked by a live writer: {held.describe()}; wait for it "
                                  f"to finish, or if it is dead run `gtg-data info {self.fs.url} --break-lock`")
             log.warning("taking over the stale lock of %s on %s: %s", held.describe(), self.fs.url, why)
-            self.fs.write_bytes(LOCK_FILE, self._payload())
+            if self._conditional():  # only if lock.json is still the stale version read: one taker wins
+                if held_etag is None or self.fs.replace_if(LOCK_FILE, self._payload(), held_etag) is None:
+                    continue
+            else:
+                self.fs.write_bytes(LOCK_FILE, self._payload())
             break
         else:
             raise StoreError(f"could not acquire the lock of {self.fs.url} (contended)")
+        if self.fs.object_store and not self._conditional():
+            time.sleep(UNCONDITIONAL_SETTLE_S)  # without conditional writes: a rival's PUT lands meanwhile
         held = read_lock(self.fs)
         if held is None or held.run_id != self.run_id:  # lost a take-over race
             raise StoreError(f"store {self.fs.url} was locked by another writer meanwhile: "
                              f"{held.describe() if held else 'unknown'}")
+        if self._conditional():
+            self._etag = self.fs.etag(LOCK_FILE)
         if heartbeat and self.heartbeat_s > 0:
             self._stop.clear()
             self._thread = threading.Thread(target=self._beat, name="gtg-store-heartbeat", daemon=True)
             self._thread.start()
         return self.info
+
+    def _conditional(self) -> bool:
+        """Object stores: whether lock.json is written with conditional PUTs (probed once per server)."""
+        return self.fs.conditional_writes()
 
     def _beat(self):
         while not self._stop.wait(self.heartbeat_s):
@@ -151,7 +166,16 @@ class StoreLock:
         if not self.fs.local:
             self.check()
             self.info.heartbeat = time.time()
-            self.fs.write_bytes(LOCK_FILE, self._payload())
+            if self._conditional() and self._etag:  # only over our own version: a removed or taken lock stays so
+                etag = self.fs.replace_if(LOCK_FILE, self._payload(), self._etag)
+                if etag is None:
+                    self.lost = None
+                    self.check()  # records who holds it now and raises
+                    self.lost = f"lost the lock of {self.fs.url}"
+                    raise StoreError(self.lost)
+                self._etag = etag
+            else:
+                self.fs.write_bytes(LOCK_FILE, self._payload())
             return
         if self.lost is not None:
             raise StoreError(self.lost)
