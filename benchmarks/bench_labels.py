@@ -135,7 +135,7 @@ def kernels_vs_reference(g: GraspArray, scene: SceneModel) -> dict:
     grip = load_gripper("evaluator")
     cfg = SdfContactConfig()
     g = clip_widths(g, 0.1)
-    ref_scene = SceneModel(scene.object_ids, scene.poses, scene.model_points, scene.meshes, scene.table_to_camera,
+    ref_scene = SceneModel(scene.object_ids, scene.poses, scene.model_points, meshes=scene.meshes, table_to_camera=scene.table_to_camera,
                            voxel_size=None, sdfs=scene.sdfs)
     for k in range(len(scene)):  # the reference scene's contact fields run the NumPy forms
         ref_scene._fields[(k, cfg)] = SdfField(scene.sdf_grid(k), cfg, compiled=False)

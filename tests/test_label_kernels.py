@@ -32,7 +32,7 @@ def two_object_scene() -> SceneModel:
     poses[1][:3, :3] = Rotation.from_euler("x", 90, degrees=True).as_matrix()  # lying on its side
     poses[1][:3, 3] = [0.07, 0.01, 0.031]
     pts = [surface_points(m, 20000, seed=i) for i, m in enumerate((box, cyl))]
-    return SceneModel([3, 8], poses, pts, [box, cyl], np.eye(4))
+    return SceneModel([3, 8], poses, pts, meshes=[box, cyl], table_to_camera=np.eye(4))
 
 
 @pytest.mark.parametrize("gripper", ["evaluator", "baseline", "full_body"])

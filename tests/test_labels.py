@@ -64,7 +64,7 @@ def test_gripper_schema_errors_name_file_and_key(tmp_path):
 
 
 def _raycaster(mesh):
-    scene = SceneModel([0], [np.eye(4)], [mesh.vertices], [mesh], None, voxel_size=None)
+    scene = SceneModel([0], [np.eye(4)], [mesh.vertices], meshes=[mesh], table_to_camera=None, voxel_size=None)
     return scene.raycaster(0)
 
 
@@ -165,7 +165,7 @@ def test_assignment_is_nearest_point_without_limit():
     m1, m2 = box_mesh(), box_mesh()
     p1, p2 = np.eye(4), np.eye(4)
     p2[0, 3] = 0.5
-    scene = SceneModel([3, 7], [p1, p2], [surface_points(m1), surface_points(m2, seed=1)], [m1, m2])
+    scene = SceneModel([3, 7], [p1, p2], [surface_points(m1), surface_points(m2, seed=1)], meshes=[m1, m2])
     g = grasps([(DOWN, (1, 0, 0), (0.1, 0, 0.2), 0.06, 0.02), (DOWN, (1, 0, 0), (0.45, 0, 5.0), 0.06, 0.02)])
     r = relabel(g, scene, MESH)
     assert r.object_id.tolist() == [3, 7]
@@ -208,7 +208,7 @@ def test_baseline_gripper_density_rule():
     mesh = box_mesh()
     pose = np.eye(4)
     pose[2, 3] = 0.051
-    scene = SceneModel([5], [pose], [surface_points(mesh, 60000)], [mesh], np.eye(4), voxel_size=0.005)
+    scene = SceneModel([5], [pose], [surface_points(mesh, 60000)], meshes=[mesh], table_to_camera=np.eye(4), voxel_size=0.005)
     g = grasps([
         (DOWN, (1, 0, 0), (0, 0, TOP - 0.02), 0.06, 0.02),   # fingertips 4 cm down the sides: clean
         (DOWN, (1, 0, 0), (0, 0, TOP - 0.06), 0.06, 0.02),   # palm (d-0.07..d-0.06) inside the box top

@@ -60,7 +60,7 @@ def test_dense_label_reproduces_with_relabel(which, contacts, moved, request):
     pose = np.eye(4)
     if moved:
         pose[:3, 3] = (0.1, -0.05, 0.5)
-    scene = SceneModel([0], [pose], [pts], [mesh], None)
+    scene = SceneModel([0], [pose], [pts], meshes=[mesh], table_to_camera=None)
     ok = np.argwhere(~lab["collision"] & (lab["scores"] > 0))
     assert len(ok) > 50
     rng = np.random.default_rng(0)
@@ -83,7 +83,7 @@ def test_dense_sdf_labels_in_a_camera_frame(capsule_labels):
     pose = np.eye(4)
     pose[:3, :3] = trimesh.transformations.rotation_matrix(0.7, [0.3, 0.5, 0.8])[:3, :3]
     pose[:3, 3] = (0.1, -0.05, 0.5)
-    scene = SceneModel([0], [pose], [pts], [mesh], None)
+    scene = SceneModel([0], [pose], [pts], meshes=[mesh], table_to_camera=None)
     ok = np.argwhere(~lab["collision"] & (lab["scores"] > 0))
     g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *ok.T, object_id=0)
     r = relabel(GraspArray(g), scene, LabelConfig(max_width=None))

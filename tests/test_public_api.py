@@ -113,7 +113,7 @@ def test_every_listed_name_imports(module):
 
 
 # modules whose conversion to keyword-only options is in progress in this change (emptied before it lands)
-_CONVERTING = {"gtg_data.graspnet.sdf", "gtg_data.labels", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
+_CONVERTING = {"gtg_data.graspnet.sdf", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
                "gtg_data.loader", "gtg_data.model", "gtg_data.train", "gtg_data.analysis", "gtg_data.sim"}
 
 

@@ -111,7 +111,7 @@ def test_rim_normal_is_tilted_where_the_mesh_face_normal_is_not():
     assert ok[0] and np.rad2deg(a1[0]) > 20 and np.rad2deg(a2[0]) > 20
     # the face normal of the mesh there is along x (alpha 0): the SDF model scores the rim worse
     mesh = trimesh.creation.box(extents=2 * b)
-    scene = SceneModel([0], [np.eye(4)], [mesh.vertices], [mesh], None, voxel_size=None)
+    scene = SceneModel([0], [np.eye(4)], [mesh.vertices], meshes=[mesh], table_to_camera=None, voxel_size=None)
     from gtg_data.labels.contacts import cast_jaws
 
     cm = cast_jaws(scene.raycaster(0), np.array([[0.0, b[1] - 1e-6, 0.0]]), np.array([[1.0, 0, 0]]), np.array([0.07]))
@@ -184,7 +184,7 @@ def test_relabel_uses_the_sdf_by_default_and_mesh_on_request():
     mesh = trimesh.creation.icosphere(subdivisions=4, radius=r)
     grid = grid_of(lambda p: np.linalg.norm(p, axis=-1) - r, half=0.04)
     pose = np.eye(4)
-    scene = SceneModel([3], [pose], [mesh.vertices], [mesh], None, voxel_size=0.008, sdfs=[grid])
+    scene = SceneModel([3], [pose], [mesh.vertices], meshes=[mesh], table_to_camera=None, voxel_size=0.008, sdfs=[grid])
     from gtg_data.grasp import GraspArray
 
     R = np.stack([np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]])] * 2)  # approach -z... closing y

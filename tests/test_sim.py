@@ -61,7 +61,7 @@ def test_colliding_grasp_is_a_collision_at_approach(box_world):
     t, _, d = _grasp_top()
     box = box_world.bodies[0]
     scene = SceneModel([7], [box.pose], [trimesh.creation.box([0.04, 0.06, 0.08]).sample(4000, seed=0)],
-                       [trimesh.creation.box([0.04, 0.06, 0.08])], np.eye(4))
+                       meshes=[trimesh.creation.box([0.04, 0.06, 0.08])], table_to_camera=np.eye(4))
     g = GraspArray.from_components(TOP_DOWN_Y[None], t[None], widths=0.05, depths=d)
     assert relabel(g, scene).score[0] == -1.0
     r = run_trial(box_world, TOP_DOWN_Y, t, 0.05, d, 7, 1.2)

@@ -105,8 +105,8 @@ class CellScene:
         from gtg_data.labels import SceneModel
 
         return SceneModel(self.object_ids, [o.pose for o in self.objects],
-                          [np.asarray(o.mesh.vertices) for o in self.objects], [o.mesh for o in self.objects],
-                          self.config.table_to_base)
+                          [np.asarray(o.mesh.vertices) for o in self.objects], meshes=[o.mesh for o in self.objects],
+                          table_to_camera=self.config.table_to_base)
 
     def summary(self) -> list[dict]:
         return [{"object_id": o.object_id, "name": o.name, "pose": o.pose.tolist()} for o in self.objects]

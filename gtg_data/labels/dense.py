@@ -240,7 +240,8 @@ def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], model_po
     from gtg_data.labels.scene import SceneModel
 
     table = None if camera_to_table is None else invert_transform(np.asarray(camera_to_table, np.float64))
-    scene = SceneModel(list(range(len(poses))), poses, model_points, None, table, voxel_size=config.voxel_size)
+    scene = SceneModel(list(range(len(poses))), poses, model_points, table_to_camera=table,
+                       voxel_size=config.voxel_size)
     out = []
     for i, (lab, T) in enumerate(zip(labels, poses)):
         n = len(lab["points"])

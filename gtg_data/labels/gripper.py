@@ -95,7 +95,7 @@ class Gripper:
         w, d, h = (np.asarray(v, np.float64).reshape(-1) for v in (w, d, h))
         return self.inner.volume(w, d, h)
 
-    def decide(self, n_collision, n_inner, w, d, h) -> tuple[np.ndarray, np.ndarray]:
+    def decide(self, n_collision, n_inner, *, w, d, h) -> tuple[np.ndarray, np.ndarray]:
         """(collided, empty) bool arrays from the point counts in the collision boxes and the inner region."""
         n_collision = np.asarray(n_collision)
         n_inner = np.asarray(n_inner)

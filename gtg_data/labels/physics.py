@@ -93,7 +93,7 @@ def collision_and_empty(
         inner_k = None if empty_points == "all" else k
         c = count_points_compiled(R[sel], t[sel], w[sel], d[sel], h[sel], pts, gripper, ws_lo=ws_lo, ws_hi=ws_hi,
                                   owner=owner, inner_k=inner_k)
-        col, emp = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
+        col, emp = gripper.decide(c.n_collision, c.n_inner, w=w[sel], d=d[sel], h=h[sel])
         collision[sel], empty[sel], part[sel] = col, emp, np.where(col, c.part, -1)
         return collision, empty, part
     for k in np.unique(object_index):
@@ -108,7 +108,7 @@ def collision_and_empty(
             ws = np.ones(len(pts), bool)
         inner_pts = None if empty_points == "all" else (owner[ws] == k)
         c = count_points_reference(R[sel], t[sel], w[sel], d[sel], h[sel], pts[ws], gripper, inner_pts, chunk)
-        col, emp = gripper.decide(c.n_collision, c.n_inner, w[sel], d[sel], h[sel])
+        col, emp = gripper.decide(c.n_collision, c.n_inner, w=w[sel], d=d[sel], h=h[sel])
         collision[sel] = col
         empty[sel] = emp
         part[sel] = np.where(col, c.part, -1)

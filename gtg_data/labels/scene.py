@@ -52,9 +52,9 @@ class SceneModel:
         object_ids,
         poses,
         model_points,
+        *,
         meshes=None,
         table_to_camera: np.ndarray | None = None,
-        *,
         voxel_size: float | None = 0.008,
         table: TableConfig = TableConfig(),
         sdfs=None,
@@ -118,8 +118,8 @@ class SceneModel:
         table_to_camera = invert_transform(np.asarray(frame.camera_pose_table, np.float64))
         # meshes are read when first used (mesh contacts, exact collisions, an object without textured.sdf):
         # the default SDF model needs only the points and the SDF files
-        return cls(ids, frame.object_poses, pts, LazyMeshes(models), table_to_camera, voxel_size=None, table=table,
-                   sdfs=sdfs)
+        return cls(ids, frame.object_poses, pts, meshes=LazyMeshes(models), table_to_camera=table_to_camera,
+                   voxel_size=None, table=table, sdfs=sdfs)
 
     def __len__(self) -> int:
         return len(self.object_ids)

@@ -26,7 +26,7 @@ def box_on_table_scene(table: bool = True, extents=BOX_EXTENTS, lift: float = 0.
     mesh = box_mesh(extents)
     pose = np.eye(4)
     pose[2, 3] = extents[2] / 2 + lift
-    return SceneModel([5], [pose], [surface_points(mesh)], [mesh], np.eye(4) if table else None)
+    return SceneModel([5], [pose], [surface_points(mesh)], meshes=[mesh], table_to_camera=np.eye(4) if table else None)
 
 
 def grasp_rotation(approach, closing) -> np.ndarray:
