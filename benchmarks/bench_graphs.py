@@ -92,18 +92,18 @@ def main() -> None:
     pts = synthetic_scene(args.points, rng)
     grasps = random_grasps(pts, args.grasps, rng)
     cfg = GraphConfig()
-    build_graphs(pts, grasps[:50], cfg)  # warm-up (imports, Open3D)
+    build_graphs(pts, grasps[:50], config=cfg)  # warm-up (imports, Open3D)
     results = {}
     for threads in args.threads:
         c = replace(cfg, threads=threads)
-        results[threads] = _timed(lambda c=c: build_graphs(pts, grasps, c), args.repeat)
+        results[threads] = _timed(lambda c=c: build_graphs(pts, grasps, config=c), args.repeat)
     batched = results[args.threads[0]][2]
     same_threads = all(r[2].equals(batched) for r in results.values())
     c1 = replace(cfg, threads=1)
-    t_np, med_np, numpy_out = _timed(lambda: build_graphs(pts, grasps, c1, compiled=False), max(1, args.repeat - 1))
+    t_np, med_np, numpy_out = _timed(lambda: build_graphs(pts, grasps, config=c1, compiled=False), max(1, args.repeat - 1))
     same_numpy = numpy_out.equals(batched)
     nb = min(args.baseline_n, args.grasps)
-    t_ref, _, ref = _timed(lambda: build_graphs_reference(pts, grasps[:nb], cfg), 1)
+    t_ref, _, ref = _timed(lambda: build_graphs_reference(pts, grasps[:nb], config=cfg), 1)
     same = batched.take(np.arange(nb)).equals(ref)
     rate_r = nb / t_ref
     print(f"scene: {len(pts):,} points, {args.grasps:,} candidates; mean nodes/graph {batched.num_nodes.mean():.1f} "

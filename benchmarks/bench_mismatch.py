@@ -65,8 +65,8 @@ def bench_expand(n: int = 2000) -> tuple[float, float]:
     vec = expand_entries(points, offsets, scores, 1, e).array
     t_vec = time.perf_counter() - t0
     t0 = time.perf_counter()
-    loop = np.concatenate([dense_to_grasps(points, offsets, scores, np.eye(4), e[0][i:i + 1], e[1][i:i + 1],
-                                           e[2][i:i + 1], e[3][i:i + 1], 1) for i in range(n)])
+    loop = np.concatenate([dense_to_grasps(points, offsets, scores, pose=np.eye(4), point_idx=e[0][i:i + 1], view_idx=e[1][i:i + 1],
+                                           angle_idx=e[2][i:i + 1], depth_idx=e[3][i:i + 1], object_id=1) for i in range(n)])
     t_loop = time.perf_counter() - t0
     assert np.allclose(vec, loop, atol=1e-6)
     return n / t_vec, n / t_loop

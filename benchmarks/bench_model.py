@@ -80,7 +80,7 @@ def main() -> None:
     torch.manual_seed(0)
     models = [GtGNet() for _ in range(5)]
     for m in models:  # realistic BatchNorm statistics: one training-mode pass
-        b = to_torch(densify(random_csr(64, seed=3, min_nodes=100, max_nodes=140), 140))
+        b = to_torch(densify(random_csr(64, seed=3, min_nodes=100, max_nodes=140), max_nodes=140))
         with torch.no_grad():
             m.train()(b["x"], b["nbr"], b["mask"])
     ens = Ensemble(models).eval()
@@ -93,7 +93,7 @@ def main() -> None:
     def rate(scorer) -> float:
         return n / _timed(lambda: scorer.score(csr), max(1, args.batches // 2))
 
-    ref = GraphScorer(ens, "cpu", plan=ScoringPlan("plain", 256)).score(csr.slice(0, 256))
+    ref = GraphScorer(ens, device="cpu", plan=ScoringPlan("plain", 256)).score(csr.slice(0, 256))
     diff = 0.0
     print(f"ensemble scoring, 5 members, {n} graphs of 100-140 nodes ({flops / 1e6:.1f} MFLOP per graph), "
           "graphs/s (CSR in, scores out):")
@@ -101,7 +101,7 @@ def main() -> None:
     for bs in args.score_batches:
         row = {}
         for form in scorer_mod.FORMS:
-            sc = GraphScorer(ens, "cpu", plan=ScoringPlan(form, bs))
+            sc = GraphScorer(ens, device="cpu", plan=ScoringPlan(form, bs))
             diff = max(diff, float(abs(sc.score(csr.slice(0, 256)) - ref).max()))
             row[form] = r = rate(sc)
             if r > best[form][0]:
@@ -121,7 +121,7 @@ def main() -> None:
         plan = scorer_mod.choose_plan(ens, "cpu")
         t_plan = time.perf_counter() - t0
     fig["score_predict_form"], fig["score_predict_batch"] = plan.form, plan.batch_size
-    fig["score_graphs_s_predict"] = r = rate(GraphScorer(ens, "cpu", plan=plan))
+    fig["score_graphs_s_predict"] = r = rate(GraphScorer(ens, device="cpu", plan=plan))
     fig["score_gflops_predict"] = r * flops / 1e9
     fig["score_roofline_share"] = fig["score_gflops_predict"] / roof
     fig["score_predict_vs_plain"] = r / best["plain"][0]
@@ -143,7 +143,7 @@ def main() -> None:
 
 def _train(args, fig, random_csr, densify, to_torch, to_pyg_batch, GtGNet, PygGtGNet) -> None:
     torch.manual_seed(0)
-    b = to_torch(densify(random_csr(args.batch_size, seed=0, min_nodes=100, max_nodes=140), 140))
+    b = to_torch(densify(random_csr(args.batch_size, seed=0, min_nodes=100, max_nodes=140), max_nodes=140))
     y = torch.rand(args.batch_size)
     pb = to_pyg_batch(b)
     dense = GtGNet()

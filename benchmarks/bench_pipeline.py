@@ -82,11 +82,11 @@ def bench_graphs(root: Path, samples: int, quick: bool) -> None:
     grasps = cands.grasps
     n_ref = min(len(grasps), 40 if quick else 120)
     t = time.perf_counter()
-    fast = build_graphs(points, grasps, cfg.graph)
+    fast = build_graphs(points, grasps, config=cfg.graph)
     t_fast = time.perf_counter() - t
     sub = type(grasps)(grasps.array[:n_ref])
     t = time.perf_counter()
-    ref = build_graphs_reference(points, sub, cfg.graph)
+    ref = build_graphs_reference(points, sub, config=cfg.graph)
     t_ref = time.perf_counter() - t
     assert np.array_equal(np.diff(fast.node_ptr)[:n_ref], np.diff(ref.node_ptr)), "batched != reference node counts"
     r_fast, r_ref = len(grasps) / t_fast, n_ref / t_ref

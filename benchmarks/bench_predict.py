@@ -53,7 +53,7 @@ def make_run(folder: Path, members: int) -> Path:
     store = random_store(400, seed=0, n_scenes=5, frames_per_scene=1, feasible=0.3, min_nodes=20, max_nodes=40)
     cfg = TrainConfig(epochs=1, ensemble=members, device="cpu", plot_every=100,
                       loader=LoaderConfig(batch_size=64, num_collision=100, num_low_quality=100, block_graphs=64))
-    train_ensemble(store, folder, cfg, show_progress=False)
+    train_ensemble(store, folder, config=cfg, show_progress=False)
     return folder
 
 
@@ -141,10 +141,10 @@ def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[dict, str, int]:
     cands = dual_cloud_candidates(d, K, mask, config=pcfg.candidates, seed=0)
     pts, _ = backproject(d, K, mask)
     pts = voxel_downsample_mean(pts, float(pcfg.load.cloud_voxel_size))
-    csr = build_graphs(pts, cands.grasps, pcfg.graph)
+    csr = build_graphs(pts, cands.grasps, config=pcfg.graph)
     ens = load_trained_ensemble(run)
-    predict_scorer = GraphScorer(ens, "cpu")  # the plan predict takes (cached measurement)
-    scorers = {form: GraphScorer(ens, "cpu", plan=ScoringPlan(form, 64)) for form in FORMS}
+    predict_scorer = GraphScorer(ens, device="cpu")  # the plan predict takes (cached measurement)
+    scorers = {form: GraphScorer(ens, device="cpu", plan=ScoringPlan(form, 64)) for form in FORMS}
     scorers["predict"] = predict_scorer
     out = {}
     for name, sc in scorers.items():

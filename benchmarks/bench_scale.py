@@ -340,8 +340,8 @@ def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int,
     except ImportError:
         res["verify_sample_20_units"] = "gtg-data verify not available in this checkout"
     cfg = LoaderConfig(round_cache=False, num_collision=2000, num_low_quality=2000)
-    sampler = measure(res, "sampler_startup", lambda: RebalancedSampler.from_store(store, cfg, seed=0))
-    stream = measure(res, "loader_startup", lambda: GraphStream(store, sampler, cfg))
+    sampler = measure(res, "sampler_startup", lambda: RebalancedSampler.from_store(store, config=cfg, seed=0))
+    stream = measure(res, "loader_startup", lambda: GraphStream(store, sampler=sampler, config=cfg))
     stream.set_epoch(0)
     measure(res, "first_batch", lambda: next(iter(stream)))
     if do_baselines:

@@ -92,9 +92,9 @@ def run_ablation(store, root, out, *, config: AblationConfig | None = None, resu
     tc = config.train
     log.info("ablation: training scenes %s, test scenes %s, %s frames %s", train_scenes, test_scenes,
              config.camera, frames)
-    train_ensemble(store, out / "ensemble", tc, resume=resume, scenes=train_scenes, show_progress=show_progress)
+    train_ensemble(store, out / "ensemble", config=tc, resume=resume, scenes=train_scenes, show_progress=show_progress)
     inside_cfg = override(tc, {"ensemble": 1, "loader.inside_only": True})
-    train_ensemble(store, out / "inside_only", inside_cfg, resume=resume, scenes=train_scenes,
+    train_ensemble(store, out / "inside_only", config=inside_cfg, resume=resume, scenes=train_scenes,
                    show_progress=show_progress)
     ens = load_trained_ensemble(out / "ensemble")
     models = {"inside_only": (load_trained_ensemble(out / "inside_only"), True),

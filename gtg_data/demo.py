@@ -47,7 +47,7 @@ def train_predict_evaluate(cfg, out: str | Path, *, config: DemoTrainConfig | No
         "epochs": tc.epochs, "ensemble": tc.ensemble, "seed": tc.seed, "loader.batch_size": tc.batch_size,
         "loader.num_collision": tc.num_collision, "loader.num_low_quality": tc.num_low_quality,
     })
-    ensemble_json = train_ensemble(store, model, train_cfg, resume=(model / "ensemble.json").exists(),
+    ensemble_json = train_ensemble(store, model, config=train_cfg, resume=(model / "ensemble.json").exists(),
                               show_progress=show_progress)
     device = resolve_device(PredictConfig().device)
     ens = load_trained_ensemble(model, map_location=device).to(device)

@@ -140,7 +140,9 @@ def test_expand_matches_dense_to_grasps_in_camera_frame():
     T = np.eye(4)
     T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])
     T[:3, 3] = [0.1, -0.2, 0.5]
-    direct = dense_to_grasps(points, offsets, scores, T, *entries, 11)
+    p, v, a, d = entries
+    direct = dense_to_grasps(points, offsets, scores, pose=T, point_idx=p, view_idx=v, angle_idx=a, depth_idx=d,
+                             object_id=11)
     np.testing.assert_allclose(g.transformed(T).array, direct, atol=1e-6)
 
 

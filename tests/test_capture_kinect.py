@@ -49,7 +49,7 @@ def test_noise_std_matches_model(z):
     assert ok.mean() > 0.99
     assert np.std(rel) == pytest.approx(1.43e-3, rel=0.08)  # sigma_Z = 1.43e-3 Z^2
     assert abs(np.mean(rel)) < 2e-4
-    np.testing.assert_allclose(depth_sigma(z, cfg), 1.425e-3 * z * z, rtol=1e-6)
+    np.testing.assert_allclose(depth_sigma(z, config=cfg), 1.425e-3 * z * z, rtol=1e-6)
 
 
 def test_quantisation_steps_are_integer_codes():
@@ -96,7 +96,7 @@ def test_simulated_capture_labels_and_rgb():
     plane.apply_translation([0, 0, -0.855])
     box = trimesh.creation.box([0.1, 0.1, 0.1])
     box.apply_translation([0, 0, -0.8])
-    cam = SimulatedKinect(DOWN, cfg, seed=0)
+    cam = SimulatedKinect(DOWN, config=cfg, seed=0)
     cam.set_scene([plane, box], colors=[[100, 100, 100], [200, 0, 0]], labels=[-1, 4])
     cap = cam.capture()
     assert cap.depth.shape == (120, 160) and cap.rgb.shape == (120, 160, 3)
@@ -160,9 +160,9 @@ def test_process_capture_in_base_frame():
     T = look_at([0, -0.4, 0.1], [0, 0, -0.58])
     table = trimesh.creation.box([1, 1, 0.02])
     table.apply_translation([0, 0, -0.59])
-    cam = SimulatedKinect(T, cfg, seed=0)
+    cam = SimulatedKinect(T, config=cfg, seed=0)
     cam.set_scene([table])
-    cloud = process_capture(cam.capture(), CloudProcessConfig())
+    cloud = process_capture(cam.capture(), config=CloudProcessConfig())
     assert len(cloud) > 1000
     assert abs(np.median(cloud[:, 2]) + 0.58) < 0.002  # table top at z = -0.58 in the base frame
     vox = np.floor((cloud - cloud.min(0)) / 0.002)
@@ -179,5 +179,5 @@ def test_graspnet_frame_as_source(graspnet_example_dir):
     cap = caps[0]
     assert cap.depth.shape == (720, 1280) and cap.rgb.shape == (720, 1280, 3)
     np.testing.assert_allclose(cap.intrinsics, frame.intrinsics)
-    cloud = process_capture(cap, CloudProcessConfig(crop=False, voxel_size=0.004))
+    cloud = process_capture(cap, config=CloudProcessConfig(crop=False, voxel_size=0.004))
     assert len(cloud) > 1000 and np.isfinite(cloud).all()

@@ -111,7 +111,7 @@ def tiny_model(tmp_path_factory):
     cfg = TrainConfig(epochs=1, ensemble=1, device="cpu", model=GtGNetConfig(hidden=8),
                       loader=LoaderConfig(num_collision=50, num_low_quality=50, batch_size=64, block_graphs=64))
     with torch_single_thread():
-        train_ensemble(store, run, cfg, show_progress=False)
+        train_ensemble(store, run, config=cfg, show_progress=False)
     return run
 
 

@@ -42,7 +42,7 @@ def _same(a, b):
 def test_crop_kernel_equals_numpy_crop(seed, lattice, cell, slots):
     pts, grasps = _scene(seed, lattice=lattice)
     cfg = GraphConfig(crop_cell=cell, crop_slots=slots)
-    index = PointIndex(pts, cell, slots)
+    index = PointIndex(pts, cell=cell, slots=slots)
     got, want = crop_regions(index, grasps, cfg), crop_regions_reference(index, grasps, cfg)
     _same(got, want)
     assert got.inside.any() and got.outside.any()
@@ -61,7 +61,7 @@ def test_crop_kernel_without_pairs():
 def test_fps_kernel_equals_padded_numpy_fps(seed, lattice, m):
     pts, grasps = _scene(seed, lattice=lattice)
     cfg = GraphConfig(batch_size=7, max_batch_points=2000)  # many padded sub-batches on the NumPy side
-    crop = crop_regions(PointIndex(pts, cfg.crop_cell, cfg.crop_slots), grasps, cfg)
+    crop = crop_regions(PointIndex(pts, cell=cfg.crop_cell, slots=cfg.crop_slots), grasps, cfg)
     g = len(grasps)
     short = False
     for want_inside in (True, False):
@@ -78,7 +78,7 @@ def test_fps_kernel_equals_padded_numpy_fps(seed, lattice, m):
 def test_assemble_kernel_equals_numpy_assembly():
     pts, grasps = _scene(5)
     cfg = GraphConfig()
-    crop = crop_regions(PointIndex(pts, cfg.crop_cell, cfg.crop_slots), grasps, cfg)
+    crop = crop_regions(PointIndex(pts, cell=cfg.crop_cell, slots=cfg.crop_slots), grasps, cfg)
     g = len(grasps)
     sel_in = fps_groups_kernel(crop.planes, crop.starts, crop.inside, True, 70, np.empty((g, 70), np.int64))
     sel_out = fps_groups_kernel(crop.planes, crop.starts, crop.inside, False, 70, np.empty((g, 70), np.int64))
@@ -113,4 +113,4 @@ def test_dense_knn_kernel_equals_numpy_knn():
 def test_compiled_build_equals_numpy_build(threads):
     pts, grasps = _scene(8, 8000, 50)
     cfg = GraphConfig(threads=threads, crop_chunk=9)
-    assert build_graphs(pts, grasps, cfg).equals(build_graphs(pts, grasps, cfg, compiled=False))
+    assert build_graphs(pts, grasps, config=cfg).equals(build_graphs(pts, grasps, config=cfg, compiled=False))

@@ -39,7 +39,7 @@ def test_region_membership_at_box_edges():
         [-0.04 - 0.02 + eps, 0.0, 0.0],  # inside back margin: outside region
         [0.0, 0.0, 0.01 + 0.02 + eps],   # beyond z margin: dropped
     ], np.float32)
-    g = build_graphs(pts, _identity_grasp(), cfg)
+    g = build_graphs(pts, _identity_grasp(), config=cfg)
     assert g.num_graphs == 1 and g.n_inside[0] == 2
     view = g.graph(0)
     inside = {tuple(np.round(p, 5)) for p in view.xyz[view.region == 0]}
@@ -54,7 +54,7 @@ def test_points_move_into_the_gripper_frame():
     t = np.array([0.1, -0.2, 0.6])
     local = np.array([[0.0, 0.01, 0.0], [0.01, -0.02, 0.005]])  # inside the closing region
     pts = (local @ R.T + t).astype(np.float32)
-    g = build_graphs(pts, GraspArray.from_components(R[None], t[None], widths=0.08), GraphConfig())
+    g = build_graphs(pts, GraspArray.from_components(R[None], t[None], widths=0.08), config=GraphConfig())
     np.testing.assert_allclose(np.sort(g.node_xyz, axis=0), np.sort(local, axis=0), atol=1e-6)
     assert (g.node_region == 0).all()
 
@@ -63,7 +63,7 @@ def test_fps_counts_and_spread():
     rng = np.random.default_rng(0)
     cfg = GraphConfig()
     pts = rng.uniform([-0.04, -0.04, -0.01], [0.02, 0.04, 0.01], (3000, 3)).astype(np.float32)
-    g = build_graphs(pts, _identity_grasp(), cfg)
+    g = build_graphs(pts, _identity_grasp(), config=cfg)
     assert g.n_inside[0] == 70 and g.num_nodes[0] == 70  # all points inside: only the inside set
     xyz = g.graph(0).xyz
     assert len(np.unique(xyz, axis=0)) == 70
@@ -114,14 +114,14 @@ def test_batched_equals_single_reference():
     rng = np.random.default_rng(7)
     pts, grasps = _scene(rng, 20000, 60)
     cfg = GraphConfig(batch_size=7, crop_chunk=25, max_batch_points=3000)  # force many sub-batches
-    batched = build_graphs(pts, grasps, cfg)
-    ref = build_graphs_reference(pts, grasps, cfg)
+    batched = build_graphs(pts, grasps, config=cfg)
+    ref = build_graphs_reference(pts, grasps, config=cfg)
     assert batched.num_graphs == len(grasps)
     for f in ("node_xyz", "node_region", "nbr", "node_ptr", "n_inside"):
         np.testing.assert_array_equal(getattr(batched, f), getattr(ref, f), err_msg=f)
     assert (batched.n_inside == 70).any() and (batched.n_inside < 70).any()  # both saturated and short sets
     assert (batched.num_nodes > 0).all()
-    one = build_graph_single(pts, grasps.array[5], cfg)
+    one = build_graph_single(pts, grasps.array[5], config=cfg)
     assert one.equals(batched.take([5]))
 
 
@@ -144,15 +144,15 @@ def test_graph_invariants_and_features():
 
 def test_empty_inputs_and_bad_input():
     cfg = GraphConfig()
-    g = build_graphs(np.zeros((0, 3), np.float32), _identity_grasp(), cfg)
+    g = build_graphs(np.zeros((0, 3), np.float32), _identity_grasp(), config=cfg)
     assert g.num_graphs == 1 and g.num_nodes[0] == 0
-    assert build_graphs(np.ones((5, 3)), GraspArray.empty(), cfg).num_graphs == 0
+    assert build_graphs(np.ones((5, 3)), GraspArray.empty(), config=cfg).num_graphs == 0
     with pytest.raises(ValueError, match="points"):
-        build_graphs(np.ones((5, 2)), _identity_grasp(), cfg)
+        build_graphs(np.ones((5, 2)), _identity_grasp(), config=cfg)
     bad = _identity_grasp().array.copy()
     bad[0, 4] = 3.0
     with pytest.raises(ValueError, match="row 0"):
-        build_graphs(np.ones((5, 3)), GraspArray(bad), cfg)
+        build_graphs(np.ones((5, 3)), GraspArray(bad), config=cfg)
     with pytest.raises(ValueError, match="max_inside"):
         GraphConfig(max_inside=200, max_outside=100)
 
@@ -189,8 +189,8 @@ def test_real_frame_batched_equals_reference(graspnet_example_dir):
     t = pts[rng.integers(0, len(pts), n)]
     grasps = GraspArray.from_components(random_rotations(rng, n), t, widths=0.1, depths=0.02, heights=0.02)
     cfg = GraphConfig(batch_size=5)
-    batched = build_graphs(pts, grasps, cfg)
-    assert batched.equals(build_graphs_reference(pts, grasps, cfg))
+    batched = build_graphs(pts, grasps, config=cfg)
+    assert batched.equals(build_graphs_reference(pts, grasps, config=cfg))
     assert (batched.num_nodes > 0).all()
     inside = batched.node_xyz[batched.node_region == 0]
     assert (inside[:, 0] > -0.04).all() and (inside[:, 0] < 0.02).all()
@@ -204,7 +204,7 @@ def test_batched_equals_reference_for_any_grid_and_threads(cell, slots, threads)
     pts, grasps = _scene(rng, 6000, 30)
     cfg = GraphConfig(crop_cell=cell, crop_slots=slots, threads=threads, crop_chunk=8, knn_batch=3,
                       max_batch_points=500)
-    assert build_graphs(pts, grasps, cfg).equals(build_graphs_reference(pts, grasps, cfg))
+    assert build_graphs(pts, grasps, config=cfg).equals(build_graphs_reference(pts, grasps, config=cfg))
 
 
 def test_ties_and_duplicates_match_reference():
@@ -218,8 +218,8 @@ def test_ties_and_duplicates_match_reference():
     grasps = GraspArray.from_components(R, rng.uniform(-0.01, 0.01, (n, 3)) * (np.arange(n) > 0)[:, None],
                                         widths=0.06, depths=0.02, heights=0.02)
     cfg = GraphConfig(max_batch_points=2000)
-    batched = build_graphs(pts, grasps, cfg)
-    assert batched.equals(build_graphs_reference(pts, grasps, cfg))
+    batched = build_graphs(pts, grasps, config=cfg)
+    assert batched.equals(build_graphs_reference(pts, grasps, config=cfg))
     v = batched.graph(0)  # axis-aligned grasp: 25 lattice points inside, each twice; all 50 kept
     assert v.n_inside == 50 and len(np.unique(v.xyz[: v.n_inside], axis=0)) == 25
     assert len(np.unique(v.xyz[:25], axis=0)) == 25  # FPS takes every distinct point before any duplicate
@@ -244,5 +244,5 @@ def test_far_from_origin_scene_matches_reference():
     moved = GraspArray.from_components(grasps.rotations, grasps.translations + shift, widths=grasps.widths,
                                        depths=grasps.depths, heights=grasps.heights)
     cfg = GraphConfig()
-    batched = build_graphs(pts, moved, cfg)
-    assert batched.equals(build_graphs_reference(pts, moved, cfg)) and (batched.num_nodes > 0).all()
+    batched = build_graphs(pts, moved, config=cfg)
+    assert batched.equals(build_graphs_reference(pts, moved, config=cfg)) and (batched.num_nodes > 0).all()

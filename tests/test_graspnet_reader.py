@@ -50,7 +50,7 @@ def test_example_frame_images_and_cloud(graspnet_example_dir):
     assert f.rgb.shape == (720, 1280, 3) and f.rgb[360, 640].tolist() == [32, 145, 221]  # RGB order, not BGR
     ws = f.workspace_mask
     assert ws.sum() == 529920 and ws[:, 242:978].all() and not ws[:, :242].any() and not ws[:, 978:].any()
-    pc = f.point_cloud("workspace")
+    pc = f.point_cloud(mask="workspace")
     # counted once by hand from the files: 513,688 of the 529,920 mask pixels have depth
     assert len(pc) == 513688
     np.testing.assert_allclose(pc.points.min(0), [-0.35906, -0.24038, 0.302], atol=1e-4)
@@ -63,11 +63,11 @@ def test_example_frame_images_and_cloud(graspnet_example_dir):
     K = f.intrinsics
     z = f.depth_raw[r, c] / 1000.0
     np.testing.assert_allclose(pc.points[1000], [(c - K[0, 2]) * z / K[0, 0], (r - K[1, 2]) * z / K[1, 1], z], rtol=1e-5)
-    assert len(f.point_cloud(None)) == 825160
+    assert len(f.point_cloud(mask=None)) == 825160
     with pytest.raises(GraspNetFormatError, match="no label image"):
-        f.point_cloud("objects")
+        f.point_cloud(mask="objects")
     with pytest.raises(ValueError, match="mask"):
-        f.point_cloud("table")
+        f.point_cloud(mask="table")
 
 
 def test_load_frame_dir_missing_file(tmp_path, graspnet_example_dir):
@@ -101,17 +101,17 @@ def test_baseline_workspace_mask_rule():
     depth[300:400, 600:700] = 0.45
     label[0, 0] = 3
     depth[0, 0] = 0.0  # an object pixel without depth must not stretch the box
-    m = baseline_workspace_mask(depth, label, K, np.eye(4))
+    m = baseline_workspace_mask(depth, label, K, T_table_cam=np.eye(4))
     assert m[300:400, 600:700].all()
     # table pixels at z = 0.5 are 0.05 behind the objects: outside the +0.02 box
     assert not m[200, 640] and m.sum() == 100 * 100
     d2 = depth.copy()
     d2[d2 == 0.5] = 0.465  # now within 0.02 of the objects' z, and inside the x/y range only near them
-    m2 = baseline_workspace_mask(d2, label, K, np.eye(4))
+    m2 = baseline_workspace_mask(d2, label, K, T_table_cam=np.eye(4))
     x_lim = (700 - 1 - 640) * 0.45 / 600 + 0.02
     cols = np.nonzero(m2[350])[0]
     assert m2.sum() > m.sum() and np.all(np.abs((cols - 640) * 0.465 / 600) < x_lim + 1e-9)
-    assert not baseline_workspace_mask(depth, np.zeros_like(label), K, np.eye(4)).any()
+    assert not baseline_workspace_mask(depth, np.zeros_like(label), K, T_table_cam=np.eye(4)).any()
 
 
 def test_baseline_workspace_mask_keeps_depth_holes_inside_the_workspace():
@@ -124,10 +124,10 @@ def test_baseline_workspace_mask_keeps_depth_holes_inside_the_workspace():
     depth[300:400, 600:700] = 0.45
     depth[340:350, 640:650] = 0.0  # a hole inside the object region
     depth[10:20, 10:20] = 0.0  # a hole far away
-    m = baseline_workspace_mask(depth, label, K, np.eye(4))
+    m = baseline_workspace_mask(depth, label, K, T_table_cam=np.eye(4))
     assert m[340:350, 640:650].all()
     assert not m[10:20, 10:20].any()
-    plain = baseline_workspace_mask(depth, label, K, np.eye(4), fill_holes=False)
+    plain = baseline_workspace_mask(depth, label, K, T_table_cam=np.eye(4), fill_holes=False)
     assert not plain[340:350, 640:650].any() and (m & ~plain).sum() == 100
 
 

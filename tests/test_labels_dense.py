@@ -65,7 +65,8 @@ def test_dense_label_reproduces_with_relabel(which, contacts, moved, request):
     assert len(ok) > 50
     rng = np.random.default_rng(0)
     pick = ok[rng.choice(len(ok), 200, replace=False)]
-    g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *pick.T, object_id=0)
+    g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose=pose, point_idx=pick[:, 0],
+                        view_idx=pick[:, 1], angle_idx=pick[:, 2], depth_idx=pick[:, 3], object_id=0)
     r = relabel(GraspArray(g), scene, LabelConfig(max_width=None, contacts=contacts))
     assert not r.collision.any()
     mu = lab["scores"][tuple(pick.T)]
@@ -74,7 +75,8 @@ def test_dense_label_reproduces_with_relabel(which, contacts, moved, request):
     np.testing.assert_allclose(quantize_mu(r.mu_min[live].astype(np.float64), LABEL_GRID), mu[live], atol=1e-6)
     # a label marked as self-colliding is a collision for relabel as well
     bad = np.argwhere(lab["collision"])[:100]
-    gb = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *bad.T, object_id=0)
+    gb = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose=pose, point_idx=bad[:, 0],
+                        view_idx=bad[:, 1], angle_idx=bad[:, 2], depth_idx=bad[:, 3], object_id=0)
     assert relabel(GraspArray(gb), scene, LabelConfig(max_width=None, contacts=contacts)).collision.all()
 
 
@@ -85,7 +87,8 @@ def test_dense_sdf_labels_in_a_camera_frame(capsule_labels):
     pose[:3, 3] = (0.1, -0.05, 0.5)
     scene = SceneModel([0], [pose], [pts], meshes=[mesh], table_to_camera=None)
     ok = np.argwhere(~lab["collision"] & (lab["scores"] > 0))
-    g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose, *ok.T, object_id=0)
+    g = dense_to_grasps(lab["points"], lab["offsets"], lab["scores"], pose=pose, point_idx=ok[:, 0],
+                        view_idx=ok[:, 1], angle_idx=ok[:, 2], depth_idx=ok[:, 3], object_id=0)
     r = relabel(GraspArray(g), scene, LabelConfig(max_width=None))
     q = quantize_mu(r.mu_min.astype(np.float64), LABEL_GRID)
     same = np.abs(q - lab["scores"][tuple(ok.T)]) < 1e-6

@@ -27,7 +27,7 @@ def _cfg(**kw):
 def test_epoch_set_class_counts_and_redraw_every_R():
     store = random_store(4000, seed=1)
     cls = store.column("cls")
-    s = RebalancedSampler.from_store(store, _cfg(resample_every=3), seed=7)
+    s = RebalancedSampler.from_store(store, config=_cfg(resample_every=3), seed=7)
     sets = [s.epoch_set(e) for e in range(7)]
     for ids in sets:
         c = cls[ids]
@@ -44,7 +44,7 @@ def test_fewer_than_asked_warns_and_takes_all():
     store = random_store(1000, seed=2)
     cls = store.column("cls")
     n_low = int((cls == CLASS_LOW_QUALITY).sum())
-    s = RebalancedSampler.from_store(store, _cfg(num_low_quality=10_000), seed=0)
+    s = RebalancedSampler.from_store(store, config=_cfg(num_low_quality=10_000), seed=0)
     with pytest.warns(UserWarning, match="low-quality"):
         ids = s.epoch_set(0)
     assert (cls[ids] == CLASS_LOW_QUALITY).sum() == n_low
@@ -53,24 +53,24 @@ def test_fewer_than_asked_warns_and_takes_all():
 def test_no_feasible_and_empty_scene_filter_are_errors():
     store = random_store(500, seed=3, feasible=0.0)
     with pytest.raises(ValueError, match="no feasible"):
-        RebalancedSampler.from_store(store, _cfg())
+        RebalancedSampler.from_store(store, config=_cfg())
     store = random_store(500, seed=3)
     with pytest.raises(ValueError, match=r"scene filter \[99\] matches no graph"):
-        RebalancedSampler.from_store(store, _cfg(), scenes=[99])
+        RebalancedSampler.from_store(store, config=_cfg(), scenes=[99])
 
 
 def test_scene_filter_restricts_ids():
     store = random_store(2000, seed=4)
-    s = RebalancedSampler.from_store(store, _cfg(num_collision=50, num_low_quality=50), scenes=[1, 2])
+    s = RebalancedSampler.from_store(store, config=_cfg(num_collision=50, num_low_quality=50), scenes=[1, 2])
     ids = s.epoch_set(0)
     assert set(np.unique(store.column("scene")[ids])) <= {1, 2}
 
 
 def test_order_is_pure_function_of_seed_and_epoch():
     store = random_store(3000, seed=5)
-    a = RebalancedSampler.from_store(store, _cfg(), seed=11)
-    b = RebalancedSampler.from_store(store, _cfg(), seed=11)
-    c = RebalancedSampler.from_store(store, _cfg(), seed=12)
+    a = RebalancedSampler.from_store(store, config=_cfg(), seed=11)
+    b = RebalancedSampler.from_store(store, config=_cfg(), seed=11)
+    c = RebalancedSampler.from_store(store, config=_cfg(), seed=12)
     assert np.array_equal(a.order(4), b.order(4))
     assert not np.array_equal(a.order(4), a.order(5))  # same set (round 0), new order
     assert np.array_equal(np.sort(a.order(4)), np.sort(a.order(5)))
@@ -80,7 +80,7 @@ def test_order_is_pure_function_of_seed_and_epoch():
 def test_windows_are_bounded_and_chunk_aligned():
     store = random_store(3000, seed=6, chunk_graphs=64)
     cfg = _cfg(block_graphs=200, shuffle_buffer=400)  # 200 rounds down to 3 chunks = 192 rows
-    plan = RebalancedSampler.from_store(store, cfg).plan(0)
+    plan = RebalancedSampler.from_store(store, config=cfg).plan(0)
     sizes = plan.block_stops - plan.block_starts
     assert sizes.max() <= 192
     unit_starts = {u.row_start for u in store.units}
@@ -111,7 +111,7 @@ def test_stream_delivers_epoch_set_once_with_correct_content(cache):
         assert np.array_equal(ids, stream.sampler.order(2))
     assert np.array_equal(np.sort(ids), stream.sampler.epoch_set(2))
     assert torch.equal(got["y"], torch.from_numpy(store.column("score")[ids]))
-    ref = densify(store.read_rows(0, store.num_graphs), 140)
+    ref = densify(store.read_rows(0, store.num_graphs), max_nodes=140)
     assert torch.equal(got["x"], torch.from_numpy(ref["x"][ids]))
     assert torch.equal(got["mask"], torch.from_numpy(ref["mask"][ids]))
     assert torch.equal(got["nbr"], torch.from_numpy(ref["nbr"][ids]))
@@ -152,7 +152,7 @@ def test_rank_splits_are_disjoint_and_complete(cache):
         parts.append(np.concatenate([b["ids"].numpy() for b in st]))
     allids = np.concatenate(parts)
     assert len(allids) == len(np.unique(allids))
-    assert np.array_equal(np.sort(allids), RebalancedSampler.from_store(store, cfg, seed=1).epoch_set(0))
+    assert np.array_equal(np.sort(allids), RebalancedSampler.from_store(store, config=cfg, seed=1).epoch_set(0))
     assert all(len(p) > 0 for p in parts)
 
 
@@ -217,7 +217,7 @@ def test_stream_memory_is_bounded_to_blocks(cache, tmp_path):
 
 def test_inside_only_drops_outside_nodes_and_rebuilds_knn():
     csr = random_csr(20, seed=13)
-    d = densify(csr, 140, inside_only=True, k=5)
+    d = densify(csr, max_nodes=140, inside_only=True, k=5)
     n_in = np.bincount(np.repeat(np.arange(20), np.diff(csr.node_ptr)), weights=csr.node_region == 0, minlength=20)
     assert np.array_equal(d["mask"].sum(1), n_in.astype(int))
     assert (d["x"][d["mask"]][:, 3] == 1).all()
@@ -247,10 +247,10 @@ def test_densify_matches_per_graph_scatter():
     csr = random_csr(30, seed=14)
     ref = _scatter_dense(csr, 140)
     for part in (csr, csr.slice(7, 19), csr.take([5, 2, 29])):
-        mine, want = densify(part, 140), _scatter_dense(part, 140)
+        mine, want = densify(part, max_nodes=140), _scatter_dense(part, 140)
         for k in ("x", "nbr", "mask"):
             assert np.array_equal(want[k], mine[k]), k
-    assert np.array_equal(densify(csr.slice(7, 19), 140)["x"], ref["x"][7:19])
+    assert np.array_equal(densify(csr.slice(7, 19), max_nodes=140)["x"], ref["x"][7:19])
 
 
 def test_csr_take_slice_concat_roundtrip():

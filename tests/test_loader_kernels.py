@@ -24,10 +24,10 @@ def test_densify_equals_numpy_densify(inside_only):
     csr = random_csr(40, seed=3, min_nodes=1, max_nodes=140)
     for part in (csr, csr.slice(5, 17), csr.take([9, 0, 39, 9]), CSRGraphs.empty()):
         for n in (140, 150):
-            _equal(densify(part, n, inside_only=inside_only, k=5), densify_reference(part, n, inside_only=inside_only,
+            _equal(densify(part, max_nodes=n, inside_only=inside_only, k=5), densify_reference(part, max_nodes=n, inside_only=inside_only,
                                                                                       k=5))
     with pytest.raises(ValueError, match="max_nodes"):
-        densify(csr, 100)
+        densify(csr, max_nodes=100)
 
 
 def test_densify_reads_memory_maps(tmp_path):
@@ -38,17 +38,17 @@ def test_densify_reads_memory_maps(tmp_path):
         a.tofile(tmp_path / name)
         arrays[name] = np.memmap(tmp_path / name, dtype=a.dtype, mode="r", shape=a.shape)
     mm = CSRGraphs(arrays["node_xyz"], arrays["node_region"], arrays["nbr"], csr.node_ptr)
-    _equal(densify(mm, 140), densify_reference(csr, 140))
+    _equal(densify(mm, max_nodes=140), densify_reference(csr, max_nodes=140))
 
 
 def test_dense_rows_gathers_any_graphs():
     csr = random_csr(30, seed=5)
     rows = np.array([7, 3, 3, 29, 0])
     first = csr.node_ptr[rows]
-    got = dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, csr.node_ptr[rows + 1] - first, 140, 5)
-    _equal(got, densify_reference(csr.take(rows), 140))
+    got = dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, csr.node_ptr[rows + 1] - first, max_nodes=140, k=5)
+    _equal(got, densify_reference(csr.take(rows), max_nodes=140))
     with pytest.raises(ValueError, match="k=4"):
-        dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, csr.node_ptr[rows + 1] - first, 140, 4)
+        dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, csr.node_ptr[rows + 1] - first, max_nodes=140, k=4)
 
 
 def test_gather_kernel_equals_take():
@@ -77,7 +77,7 @@ def test_cached_batches_equal_reference_batches(drop_last):
     assert len(batches) == n_full + (0 if drop_last or len(order) % 97 == 0 else 1)
     for i, b in enumerate(batches):
         ids = order[i * 97:(i + 1) * 97]
-        want = densify_reference(full.take(ids), 140)
+        want = densify_reference(full.take(ids), max_nodes=140)
         for k in ("x", "nbr", "mask"):
             assert torch.equal(b[k], torch.from_numpy(want[k])), k
         assert torch.equal(b["ids"], torch.from_numpy(ids))

@@ -25,7 +25,7 @@ def test_bucketed_pools_equal_explicit_pools(monkeypatch, scenes):
     cls = rng.choice([0, 1, 2], 20_000, p=[0.5, 0.3, 0.2]).astype(np.int8)
     scene = np.repeat(np.arange(5), 4000)
     cfg = LoaderConfig(num_collision=3000, num_low_quality=1500, resample_every=2)
-    s = RebalancedSampler(cls, np.array([0]), np.array([len(cls)]), cfg, seed=7, scene=scene, scenes=scenes)
+    s = RebalancedSampler(cls, np.array([0]), np.array([len(cls)]), config=cfg, seed=7, scene=scene, scenes=scenes)
     eligible = np.ones(len(cls), bool) if scenes is None else np.isin(scene, scenes)
     assert s.class_counts() == {c: int((eligible & (cls == c)).sum()) for c in (2, 0, 1)}
     for epoch in (0, 2, 5):

@@ -32,7 +32,7 @@ def test_stream_on_zarr_store_matches_in_memory(zstore):
     assert np.array_equal(np.sort(ids), st.sampler.epoch_set(1))
     assert set(np.unique(zstore.column("scene")[ids])) <= {0, 2}
     full = zstore.read_rows(0, zstore.num_graphs)
-    ref = densify(full, 140)
+    ref = densify(full, max_nodes=140)
     x = torch.cat([b["x"] for b in batches]).numpy()
     assert np.array_equal(x, ref["x"][ids])
     assert np.array_equal(torch.cat([b["y"] for b in batches]).numpy(), zstore.column("score")[ids])

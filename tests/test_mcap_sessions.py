@@ -83,7 +83,7 @@ def test_candidates_round_trip_bit_exact(tmp_path):
     g = topdown_grasps(50, rng)
     s = rng.normal(size=50).astype(np.float32)
     with SessionWriter(tmp_path / "c.mcap") as w:
-        w.log_candidates(g, s, s > 0, 5, scene=2, attempt=1, capture_index=0, scorer="x", chosen_index=7)
+        w.log_candidates(g, s, s > 0, ns=5, scene=2, attempt=1, capture_index=0, scorer="x", chosen_index=7)
     c = read_session(tmp_path / "c.mcap").candidates()[0]
     np.testing.assert_array_equal(c.grasps.array, g.array)
     np.testing.assert_array_equal(c.scores, s)
@@ -149,16 +149,16 @@ def test_foxglove_helpers_round_trip():
     rng = np.random.default_rng(1)
     d = rng.uniform(0.5, 2.0, (6, 8)).astype(np.float32)
     np.testing.assert_array_equal(fx.decode_image(fx.depth_image(d, 1, "f")), d)
-    mm = fx.decode_image(fx.depth_image(d, 1, "f", "16UC1"))
+    mm = fx.decode_image(fx.depth_image(d, 1, "f", encoding="16UC1"))
     np.testing.assert_allclose(mm / 1000.0, d, atol=5e-4)
     pts = rng.normal(size=(20, 3)).astype(np.float32)
     np.testing.assert_array_equal(fx.decode_point_cloud(fx.point_cloud(pts, 1, "b")), pts)
     T = np.eye(4)
     T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
     T[:3, 3] = [1, 2, 3]
-    np.testing.assert_allclose(fx.transform_matrix(fx.frame_transform(T, 1, "a", "b")), T, atol=1e-12)
+    np.testing.assert_allclose(fx.transform_matrix(fx.frame_transform(T, 1, parent="a", child="b")), T, atol=1e-12)
     with pytest.raises(ValueError, match="depth encoding"):
-        fx.depth_image(d, 1, "f", "8UC1")
+        fx.depth_image(d, 1, "f", encoding="8UC1")
 
 
 def test_schema_files_in_repository_match_code(tmp_path):

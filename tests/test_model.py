@@ -26,7 +26,7 @@ def _one_thread():
         yield
 
 def _batch(n=12, seed=0, **kw):
-    return to_torch(densify(random_csr(n, seed, **kw), 140))
+    return to_torch(densify(random_csr(n, seed, **kw), max_nodes=140))
 
 
 def test_parameter_count_matches_paper():
@@ -92,7 +92,7 @@ def test_padding_changes_nothing():
         torch.testing.assert_close(m(b["x"], b["nbr"], b["mask"]), m(x2, nbr2, b["mask"]))
     # the same graphs padded to a larger node budget score identically
     m.eval()
-    big = to_torch(densify(random_csr(10, 3), 160))
+    big = to_torch(densify(random_csr(10, 3), max_nodes=160))
     torch.testing.assert_close(m(b["x"], b["nbr"], b["mask"]), m(big["x"], big["nbr"], big["mask"]))
 
 

@@ -65,7 +65,7 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     from gtg_data.train import load_trained_ensemble, read_ensemble_json, train_ensemble
 
     root, store, cfg = synth_store
-    train_ensemble(store, tmp_path / "run", _tiny_train(), scenes=[0, 1], show_progress=False)
+    train_ensemble(store, tmp_path / "run", config=_tiny_train(), scenes=[0, 1], show_progress=False)
     ensemble_json = read_ensemble_json(tmp_path / "run")
     pcfg = resolve_pipeline_config(ensemble_json=ensemble_json)
     assert pcfg.candidates.gpg.num_samples == 60  # the store's recipe travels with the ensemble
@@ -94,7 +94,7 @@ def test_predict_cli_cloud_and_depth(synth_store, tmp_path, capsys):
     from gtg_data.train import train_ensemble
 
     root, store, _ = synth_store
-    train_ensemble(store, tmp_path / "run", _tiny_train(ensemble=1), scenes=[0, 1], show_progress=False)
+    train_ensemble(store, tmp_path / "run", config=_tiny_train(ensemble=1), scenes=[0, 1], show_progress=False)
     fr = GraspNetRoot(root).scene(2).camera("realsense").frame(0)
     np.save(tmp_path / "cloud.npy", fr.point_cloud(mask="workspace").points)
     assert main(["predict", "--model", str(tmp_path / "run"), "--dump", str(tmp_path / "d1"),
@@ -162,7 +162,7 @@ def test_one_scorer_for_predict_and_the_cell_respects_inside_only(synth_store, t
     root, store, cfg = synth_store
     tc = _tiny_train(epochs=1, ensemble=1)
     run = tmp_path / "inside"
-    train_ensemble(store, run, dataclasses.replace(tc, loader=dataclasses.replace(tc.loader, inside_only=True)),
+    train_ensemble(store, run, config=dataclasses.replace(tc, loader=dataclasses.replace(tc.loader, inside_only=True)),
                    show_progress=False)
     fr = stages.load_frame(str(root), 0, "realsense", 0)
     pts = stages.scene_points(fr, cfg)
@@ -186,7 +186,7 @@ def test_predict_lone_frame_dir_names_camera_and_frame(synth_store, tmp_path, gr
     from gtg_data.train import train_ensemble
 
     _, store, _ = synth_store
-    train_ensemble(store, tmp_path / "run", _tiny_train(ensemble=1), scenes=[0, 1], show_progress=False)
+    train_ensemble(store, tmp_path / "run", config=_tiny_train(ensemble=1), scenes=[0, 1], show_progress=False)
     dump = tmp_path / "dump"
     recipe = tmp_path / "recipe.toml"
     recipe.write_text("[candidates.gpg]\nnum_samples = 40\n")
@@ -256,7 +256,7 @@ def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path)
 
     root, store, _ = synth_store
     run = tmp_path / "run"
-    train_ensemble(store, run, _tiny_train(), scenes=[0, 1], show_progress=False)
+    train_ensemble(store, run, config=_tiny_train(), scenes=[0, 1], show_progress=False)
     p = Predictor(run, device="cpu", threads=1, config=PredictConfig(seed=3))
     assert p.num_members == 2 and p.threads == 1 and p.pipeline_config.candidates.gpg.num_samples == 60
     assert p.describe()["form"] == "flat"  # the tests' GTG_DATA_SCORING

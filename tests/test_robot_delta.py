@@ -74,7 +74,7 @@ def test_out_of_workspace_names_arm():
     with pytest.raises(ReachabilityError, match="theta"):
         # reachable by the loop equations but beyond the 90 deg limit of some arm
         g = DeltaGeometry(theta_max_deg=50.0)
-        solve_ik_checked([[0.05, 0.02, -0.28]], g)
+        solve_ik_checked([[0.05, 0.02, -0.28]], geometry=g)
 
 
 def _topdown(xyz, yaw, depth=0.02, width=0.10):
@@ -91,14 +91,14 @@ def test_plan_and_execute_topdown():
     geom = DeltaGeometry().scaled(2.0)
     tool = ToolConfig()
     g = _topdown([0.05, -0.03, -0.55], np.deg2rad(120.0))
-    plan = plan_topdown_grasp(g, geom, tool)
+    plan = plan_topdown_grasp(g, geometry=geom, tool=tool)
     # effector target = t + (L_tip - d) z
     np.testing.assert_allclose(plan.xyz[1], [0.05, -0.03, -0.55 + tool.tip_length - 0.02], atol=1e-7)
     # yaw folded into [-90, 90): 120 deg -> -60 deg
     assert np.rad2deg(plan.yaw[0]) == pytest.approx(-60.0)
-    p, _ = forward_kinematics(plan.theta, geom)
+    p, _ = forward_kinematics(plan.theta, geometry=geom)
     np.testing.assert_allclose(p, plan.xyz, atol=1e-9)
-    drv = SimulatedDeltaDriver(geom, tool)
+    drv = SimulatedDeltaDriver(geometry=geom, tool=tool)
     drv.contact_width = 0.04
     log = execute_plan(drv, plan)
     assert log.holding_after_lift
@@ -110,11 +110,11 @@ def test_executable_mask_vectorised_and_refusal():
     geom = DeltaGeometry().scaled(2.0)
     g = _topdown([[0.0, 0.0, -0.55], [0.6, 0.0, -0.55], [0.0, 0.0, -0.55]], np.zeros(3))
     g.array[2, 4:13] = np.eye(3).ravel()  # approach along +x: not top-down
-    np.testing.assert_array_equal(executable_mask(g, geom), [True, False, False])
+    np.testing.assert_array_equal(executable_mask(g, geometry=geom), [True, False, False])
     with pytest.raises(ReachabilityError, match="waypoint 'above'|waypoint 'descend'"):
-        plan_topdown_grasp(g[1], geom)
+        plan_topdown_grasp(g[1], geometry=geom)
     with pytest.raises(ReachabilityError, match="not top-down"):
-        plan_topdown_grasp(g[2], geom)
-    drv = SimulatedDeltaDriver(geom)
+        plan_topdown_grasp(g[2], geometry=geom)
+    drv = SimulatedDeltaDriver(geometry=geom)
     with pytest.raises(ReachabilityError, match="theta1"):
         drv.move_joints(np.deg2rad([120.0, 0.0, 0.0]))

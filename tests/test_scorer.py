@@ -36,7 +36,7 @@ def _ensemble(members=3, seed=0, **cfg):
     """Members with non-trivial BatchNorm statistics (one training-mode pass each)."""
     torch.manual_seed(seed)
     models = [GtGNet(GtGNetConfig(**cfg)) for _ in range(members)]
-    b = {k: torch.from_numpy(v) for k, v in densify(random_csr(24, seed=9, min_nodes=20, max_nodes=60), 140).items()}
+    b = {k: torch.from_numpy(v) for k, v in densify(random_csr(24, seed=9, min_nodes=20, max_nodes=60), max_nodes=140).items()}
     for m in models:
         with torch.no_grad():
             m.train()(b["x"], b["nbr"], b["mask"])
@@ -49,7 +49,7 @@ def _with_empty_graph(csr: CSRGraphs) -> CSRGraphs:
 
 
 def _reference_scores(ens, csr, inside_only=False):
-    b = {k: torch.from_numpy(v) for k, v in densify(csr, 140, inside_only=inside_only).items()}
+    b = {k: torch.from_numpy(v) for k, v in densify(csr, max_nodes=140, inside_only=inside_only).items()}
     with torch.no_grad():
         return ens(b["x"], b["nbr"], b["mask"]).numpy()
 
@@ -79,7 +79,7 @@ def test_ew_max_pool_equals_reference_with_an_empty_graph():
 @pytest.mark.parametrize("inside_only", [False, True])
 def test_flat_batch_holds_the_dense_batch_real_nodes(inside_only):
     csr = _with_empty_graph(random_csr(9, seed=2, min_nodes=8, max_nodes=60))
-    d = densify(csr, 140, inside_only=inside_only)
+    d = densify(csr, max_nodes=140, inside_only=inside_only)
     mask = torch.from_numpy(d["mask"])
     pos, idx = flat_neighbours(torch.from_numpy(d["nbr"]), mask)
     fb = flat_batch(csr, max_nodes=140, inside_only=inside_only)
@@ -99,7 +99,7 @@ def test_every_form_gives_the_ensemble_scores(cfg):
     csr = _with_empty_graph(random_csr(40, seed=3, min_nodes=10, max_nodes=140))
     ref = _reference_scores(ens, csr)
     for form in ("plain", "fused", "flat"):
-        got = GraphScorer(ens, "cpu", plan=ScoringPlan(form, 16)).score(csr)
+        got = GraphScorer(ens, device="cpu", plan=ScoringPlan(form, 16)).score(csr)
         assert got.dtype == np.float32 and got.shape == (len(csr),)
         np.testing.assert_allclose(got, ref, rtol=1e-5, atol=2e-6, err_msg=form)
 
@@ -107,7 +107,7 @@ def test_every_form_gives_the_ensemble_scores(cfg):
 def test_flat_form_scores_inside_only_as_the_dense_model():
     ens = _ensemble(2)
     csr = random_csr(20, seed=4, min_nodes=20, max_nodes=100)
-    got = GraphScorer(ens, "cpu", plan=ScoringPlan("flat", 7)).score(csr, inside_only=True)
+    got = GraphScorer(ens, device="cpu", plan=ScoringPlan("flat", 7)).score(csr, inside_only=True)
     np.testing.assert_allclose(got, _reference_scores(ens, csr, inside_only=True), rtol=1e-5, atol=2e-6)
 
 
@@ -116,7 +116,7 @@ def test_flat_form_refuses_non_finite_scores():
     with torch.no_grad():
         ens.models[1].pred_out.bias.fill_(float("nan"))
     with pytest.raises(GtgDataError, match="non-finite"):
-        GraphScorer(ens, "cpu", plan=ScoringPlan("flat", 8)).score(random_csr(5, seed=0))
+        GraphScorer(ens, device="cpu", plan=ScoringPlan("flat", 8)).score(random_csr(5, seed=0))
 
 
 def test_flat_form_copies_the_weights():
@@ -177,14 +177,14 @@ def test_damaged_cache_is_measured_again(tmp_path, monkeypatch):
 def test_cuda_scoring_equals_cpu(form):
     ens = _ensemble(3)
     csr = _with_empty_graph(random_csr(50, seed=6, min_nodes=10, max_nodes=140))
-    ref = GraphScorer(ens, "cpu", plan=ScoringPlan("plain", 64)).score(csr)
-    got = GraphScorer(ens.to("cuda"), "cuda", plan=ScoringPlan(form, 32)).score(csr)
+    ref = GraphScorer(ens, device="cpu", plan=ScoringPlan("plain", 64)).score(csr)
+    got = GraphScorer(ens.to("cuda"), device="cuda", plan=ScoringPlan(form, 32)).score(csr)
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5)
 
 
 @pytest.mark.cuda
 def test_cuda_flat_request_falls_back_to_fused():
     ens = _ensemble(2).to("cuda")
-    s = GraphScorer(ens, "cuda", plan=ScoringPlan("flat", 16))
+    s = GraphScorer(ens, device="cuda", plan=ScoringPlan("flat", 16))
     assert s.plan.form == "fused"
     assert s.score(random_csr(10, seed=1)).shape == (10,)

@@ -57,7 +57,7 @@ def test_missing_file_is_a_format_error(tmp_path):
 def test_sdf_from_mesh_has_dexnets_frame_and_true_distances():
     mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
     g = sdf_from_mesh(mesh, dim=30, padding=5)
-    origin, res = sdf_grid_frame(mesh.bounds, 30, 5)
+    origin, res = sdf_grid_frame(mesh.bounds, dim=30, padding=5)
     assert g.dims == (30, 30, 30) and g.resolution == pytest.approx(np.ptp(mesh.bounds, axis=0).max() / 20)
     np.testing.assert_allclose(g.origin, origin)
     idx = np.argwhere(np.ones(g.dims, bool))

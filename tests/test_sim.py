@@ -135,7 +135,7 @@ def sim_store(synth_root, tmp_path_factory):
     g = GraspArray.from_components(R, t, widths=np.array([r[2] for r in rows]), depths=0.02).transformed(T_cam_table)
     labels = relabel(g, SceneModel.from_frame(frame, root))
     pts = np.asarray(frame.point_cloud(mask="workspace").points, np.float32)
-    graphs = build_graphs(pts, g, GraphConfig())
+    graphs = build_graphs(pts, g, config=GraphConfig())
     url = tmp_path_factory.mktemp("sim_store") / "store.zarr"
     w = StoreWriter(url, pipeline_config={"graphs": {"k": 5}}, source={"root": str(synth_root), "kind": "synthetic"})
     with w:

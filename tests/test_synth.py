@@ -353,16 +353,16 @@ def test_workspace_mask_and_clouds_on_synth(synth_root):
     f = GraspNetRoot(synth_root).scene(0).camera("kinect").frame(0)
     ws = f.workspace_mask
     objects = (f.label > 0) & (f.depth > 0)
-    plain = baseline_workspace_mask(f.depth, f.label, f.intrinsics, f.camera_pose_table, fill_holes=False)
+    plain = baseline_workspace_mask(f.depth, f.label, f.intrinsics, T_table_cam=f.camera_pose_table, fill_holes=False)
     assert ws[objects].all() and not plain[f.depth == 0].any()
     # the only additions to the plain rule are depth holes inside the workspace (to be inpainted)
     assert (ws >= plain).all() and (f.depth[ws & ~plain] == 0).all()
     table_in = ws & (f.label == 0)
     assert table_in.sum() > 1000 and table_in.sum() < ((f.label == 0) & (f.depth > 0)).sum() / 2
-    tab = transform_points(f.camera_pose_table, f.point_cloud("workspace").points)
-    obj = transform_points(f.camera_pose_table, f.point_cloud("objects").points)
+    tab = transform_points(f.camera_pose_table, f.point_cloud(mask="workspace").points)
+    obj = transform_points(f.camera_pose_table, f.point_cloud(mask="objects").points)
     assert np.all(tab.min(0) > obj.min(0) - 0.02 - 1e-6) and np.all(tab.max(0) < obj.max(0) + 0.02 + 1e-6)
-    pc = f.point_cloud("objects")
+    pc = f.point_cloud(mask="objects")
     assert len(pc) == objects.sum() and (pc.labels >= 0).all()
     assert set(np.unique(pc.labels)) <= set(f.object_ids.tolist())
 
@@ -387,7 +387,7 @@ def test_every_model_gets_a_textured_sdf(synth_root):
         m = root.model(oid)
         g = read_sdf(m.sdf_path)
         assert g.dims == (32, 32, 32)  # the fixture's sdf_dim; GraspNet's (and the default) is 100
-        origin, res = sdf_grid_frame(m.mesh.bounds, 32, 5)
+        origin, res = sdf_grid_frame(m.mesh.bounds, dim=32, padding=5)
         assert g.resolution == pytest.approx(res, rel=1e-6)
         # the object's surface is where the SDF changes sign, and its inside is negative
         assert g.data.min() < 0 < g.data.max()

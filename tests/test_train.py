@@ -34,13 +34,13 @@ def _cfg(**kw):
 
 
 def test_scene_folds_paper_proportions_and_rotation():
-    folds = scene_folds(range(100), 5, 0.1, seed=0)
+    folds = scene_folds(range(100), 5, val_fraction=0.1, seed=0)
     vals = [set(f.val_scenes) for f in folds]
     assert all(len(v) == 10 and len(f.train_scenes) == 90 for v, f in zip(vals, folds))
     assert len(set().union(*vals)) == 50  # five disjoint held-out sets
     for f in folds:
         assert not set(f.train_scenes) & set(f.val_scenes)
-    small = scene_folds([3, 5, 7], 5, 0.1, seed=1)
+    small = scene_folds([3, 5, 7], 5, val_fraction=0.1, seed=1)
     assert all(len(f.val_scenes) == 1 and len(f.train_scenes) == 2 for f in small)
     assert len({f.val_scenes for f in small}) == 3  # rotation covers every scene
     with pytest.raises(ValueError, match="at least 2 scenes"):
@@ -53,7 +53,7 @@ def store():
 
 
 def test_train_ensemble_outputs_and_best_checkpoint(store, tmp_path):
-    man = train_ensemble(store, tmp_path, _cfg(), show_progress=False)
+    man = train_ensemble(store, tmp_path, config=_cfg(), show_progress=False)
     saved = json.loads((tmp_path / "ensemble.json").read_text())
     assert saved["complete"] and len(saved["members"]) == 2
     assert saved["num_parameters_total"] == 2 * saved["members"][0]["num_parameters"]
@@ -73,14 +73,14 @@ def test_train_ensemble_outputs_and_best_checkpoint(store, tmp_path):
     ens = load_trained_ensemble(tmp_path)
     assert len(ens.models) == 2
     with pytest.raises(GtgDataError, match="--resume"):
-        train_ensemble(store, tmp_path, _cfg(), show_progress=False)
+        train_ensemble(store, tmp_path, config=_cfg(), show_progress=False)
 
 
 def test_resume_continues_exactly(store, tmp_path):
     cfg4 = _cfg(epochs=4, ensemble=1)
-    train_ensemble(store, tmp_path / "full", cfg4, show_progress=False)
-    train_ensemble(store, tmp_path / "part", _cfg(epochs=2, ensemble=1), show_progress=False)
-    train_ensemble(store, tmp_path / "part", cfg4, resume=True, show_progress=False)
+    train_ensemble(store, tmp_path / "full", config=cfg4, show_progress=False)
+    train_ensemble(store, tmp_path / "part", config=_cfg(epochs=2, ensemble=1), show_progress=False)
+    train_ensemble(store, tmp_path / "part", config=cfg4, resume=True, show_progress=False)
     a = read_checkpoint(tmp_path / "full" / "member_0" / "last.pt")
     b = read_checkpoint(tmp_path / "part" / "member_0" / "last.pt")
     assert a["epoch"] == b["epoch"] == 3
@@ -89,7 +89,7 @@ def test_resume_continues_exactly(store, tmp_path):
     with open(tmp_path / "part" / "member_0" / "metrics.csv") as fh:
         assert [int(r["epoch"]) for r in csv.DictReader(fh)] == [0, 1, 2, 3]
     with pytest.raises(GtgDataError, match="different config"):
-        train_ensemble(store, tmp_path / "part", _cfg(epochs=5, ensemble=1, lr=0.1), resume=True, show_progress=False)
+        train_ensemble(store, tmp_path / "part", config=_cfg(epochs=5, ensemble=1, lr=0.1), resume=True, show_progress=False)
 
 
 def test_training_reduces_validation_error(tmp_path):
@@ -104,7 +104,7 @@ def test_training_reduces_validation_error(tmp_path):
     score[frac_in < 0.3] = -1.0
     scene = np.repeat(np.arange(4), 300).astype(np.int32)
     st = InMemoryStore(csr, {"score": score, "scene": scene}, chunk_graphs=64)
-    man = train_ensemble(st, tmp_path, _cfg(epochs=6, ensemble=1), show_progress=False)
+    man = train_ensemble(st, tmp_path, config=_cfg(epochs=6, ensemble=1), show_progress=False)
     with open(tmp_path / "member_0" / "metrics.csv") as fh:
         rows = list(csv.DictReader(fh))
     baseline = float(np.var(score[np.isin(scene, man["members"][0]["val_scenes"])]))
@@ -155,7 +155,7 @@ def test_best_epoch_selected_on_the_chosen_validation_set(store, tmp_path, selec
     cfg = _cfg(ensemble=1, select_on=select_on,
                loader=LoaderConfig(num_collision=20, num_low_quality=20, batch_size=64, block_graphs=128,
                                    shuffle_buffer=256, resample_every=2))
-    man = train_ensemble(store, tmp_path, cfg, show_progress=False)
+    man = train_ensemble(store, tmp_path, config=cfg, show_progress=False)
     m = man["members"][0]
     with open(tmp_path / m["metrics"]) as fh:
         rows = list(csv.DictReader(fh))
@@ -173,8 +173,8 @@ def test_best_epoch_selected_on_the_chosen_validation_set(store, tmp_path, selec
 
 def test_parallel_members_train_as_they_would_alone(store, tmp_path):
     """--parallel 2: two member processes (spawned, pinned), the same members and weights as one after another."""
-    seq = train_ensemble(store, tmp_path / "seq", _cfg(epochs=2), show_progress=False)
-    par = train_ensemble(store, tmp_path / "par", _cfg(epochs=2, parallel=2), show_progress=False)
+    seq = train_ensemble(store, tmp_path / "seq", config=_cfg(epochs=2), show_progress=False)
+    par = train_ensemble(store, tmp_path / "par", config=_cfg(epochs=2, parallel=2), show_progress=False)
     assert par["complete"] and [m["index"] for m in par["members"]] == [0, 1]
     for a, b in zip(seq["members"], par["members"]):
         assert (a["val_scenes"], a["best_epoch"]) == (b["val_scenes"], b["best_epoch"])
@@ -192,7 +192,7 @@ def test_damaged_run_folder_is_refused_naming_the_file(store, tmp_path):
     from gtg_data.errors import CheckpointError
 
     run = tmp_path / "run"
-    train_ensemble(store, run, _cfg(epochs=1, ensemble=1), show_progress=False)
+    train_ensemble(store, run, config=_cfg(epochs=1, ensemble=1), show_progress=False)
     ensemble_json = json.loads((run / "ensemble.json").read_text())
     (tmp_path / "elsewhere.pt").write_bytes((run / "member_0" / "best.pt").read_bytes())  # loadable if followed
     outside = {"../elsewhere.pt": "", str(tmp_path / "elsewhere.pt"): "", "/etc/passwd": "",
@@ -214,4 +214,4 @@ def test_damaged_run_folder_is_refused_naming_the_file(store, tmp_path):
     blob["state_dict"][key].view(-1)[0] = float("nan")
     torch.save(blob, last)
     with pytest.raises(CheckpointError, match=rf"last\.pt: weights {key!r} hold 1 non-finite .* cannot resume"):
-        train_ensemble(store, run, _cfg(epochs=2, ensemble=1), resume=True, show_progress=False)
+        train_ensemble(store, run, config=_cfg(epochs=2, ensemble=1), resume=True, show_progress=False)

@@ -43,7 +43,7 @@ def _train_on_rank(store, jobs, probe_errors_in=None):
     results, cur = [], {}
     train_epoch = ddp.train_epoch
 
-    def spy_epoch(net, batches, device, opt, info):
+    def spy_epoch(net, batches, *, device, opt, info):
         cur["module"] = net.module
         got = cur["seen"].setdefault(int(batches.epoch), [])
 
@@ -51,7 +51,7 @@ def _train_on_rank(store, jobs, probe_errors_in=None):
             for b in batches:
                 got.append(b["ids"].numpy().copy())
                 yield b
-        return train_epoch(net, record(), device, opt, info)
+        return train_epoch(net, record(), device=device, opt=opt, info=info)
 
     def spy_write(name, fn):
         def wrapped(path, *a, **kw):
@@ -64,7 +64,7 @@ def _train_on_rank(store, jobs, probe_errors_in=None):
         setattr(trainer, name, spy_write(name, getattr(trainer, name)))
     for out, cfg, resume in jobs:
         cur.update(seen={}, writes=[])
-        man = train_ensemble(store, out, cfg, resume=resume, show_progress=False)
+        man = train_ensemble(store, out, config=cfg, resume=resume, show_progress=False)
         state = {k: v.detach().clone() for k, v in cur["module"].state_dict().items()}
         results.append({"rank": dist.get_rank(), "seen": cur["seen"], "writes": cur["writes"], "state": state,
                         "ensemble_json": man})
@@ -73,7 +73,7 @@ def _train_on_rank(store, jobs, probe_errors_in=None):
         out, cfg = probe_errors_in
         for o, c in ((out, cfg), (Path(out).parent / "par", _cfg(parallel=2))):
             try:
-                train_ensemble(store, o, c, show_progress=False)
+                train_ensemble(store, o, config=c, show_progress=False)
             except GtgDataError as exc:
                 errors.append(str(exc))
     return results, errors
@@ -95,7 +95,7 @@ def runs(store, tmp_path_factory):
 
 
 def _single_process_sets(store, cfg, epochs):
-    fold = scene_folds(np.unique(store.column("scene")), cfg.ensemble, cfg.val_fraction, cfg.seed)[0]
+    fold = scene_folds(np.unique(store.column("scene")), cfg.ensemble, val_fraction=cfg.val_fraction, seed=cfg.seed)[0]
     s = GraphStream(store, config=cfg.loader, seed=cfg.seed, scenes=fold.train_scenes, rank=0, world_size=1)
     return {e: np.sort(s.epoch_order(e)) for e in range(epochs)}
 

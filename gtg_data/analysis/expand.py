@@ -60,6 +60,6 @@ def expand_entries(
     """
     p, v, a, d = entries
     arr = dense_to_grasps(
-        np.asarray(points, np.float32), offsets, scores, np.eye(4), p, v, a, d, object_id, views=_VIEWS
+        np.asarray(points, np.float32), offsets, scores, pose=np.eye(4), point_idx=p, view_idx=v, angle_idx=a, depth_idx=d, object_id=object_id, views=_VIEWS
     )
     return GraspArray(arr)

@@ -83,7 +83,7 @@ def save_calibration(path: str | Path, calib: Calibration) -> None:
     Path(path).write_text(json.dumps(calib.to_dict(), indent=2))
 
 
-def weighted_knn_denoise(points: np.ndarray, k: int = 10, bandwidth_scale: float = 1.0,
+def weighted_knn_denoise(points: np.ndarray, *, k: int = 10, bandwidth_scale: float = 1.0,
                          outlier_std_ratio: float = 2.0) -> np.ndarray:
     """Replace each point by the Gaussian-weighted mean of its k nearest neighbours (itself included).
 
@@ -107,7 +107,7 @@ def weighted_knn_denoise(points: np.ndarray, k: int = 10, bandwidth_scale: float
     return out[keep].astype(np.float32)
 
 
-def process_capture(capture: Capture, config: CloudProcessConfig = CloudProcessConfig(),
+def process_capture(capture: Capture, *, config: CloudProcessConfig = CloudProcessConfig(),
                     camera_to_base: np.ndarray | None = None) -> np.ndarray:
     """Capture -> (N,3) float32 base-frame cloud: back-project, transform, crop, denoise, voxel-downsample."""
     T = capture.camera_to_base if camera_to_base is None else np.asarray(camera_to_base, np.float64)
@@ -118,7 +118,7 @@ def process_capture(capture: Capture, config: CloudProcessConfig = CloudProcessC
     if config.crop:
         lo, hi = np.asarray(config.crop_min), np.asarray(config.crop_max)
         pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
-    pts = weighted_knn_denoise(pts, config.knn_k, config.knn_bandwidth_scale, config.outlier_std_ratio)
+    pts = weighted_knn_denoise(pts, k=config.knn_k, bandwidth_scale=config.knn_bandwidth_scale, outlier_std_ratio=config.outlier_std_ratio)
     if config.voxel_size > 0 and len(pts):
         pts = voxel_downsample_mean(pts, config.voxel_size)
     return np.asarray(pts, np.float32)

@@ -31,7 +31,7 @@ class FreenectKinect(CaptureSource):
 
     frame_id = "kinect_depth_optical_frame"
 
-    def __init__(self, device_index: int = 0, intrinsics: np.ndarray | None = None,
+    def __init__(self, device_index: int = 0, *, intrinsics: np.ndarray | None = None,
                  camera_to_base: np.ndarray | None = None, disparity: DisparityModel = BURRUS_DISPARITY,
                  near_m: float = 0.5, far_m: float = 4.5, with_rgb: bool = True, module=None):
         self._fn = module if module is not None else _import_freenect()
@@ -55,7 +55,7 @@ class FreenectKinect(CaptureSource):
             if video is None:
                 raise CameraError(f"Kinect v1 #{self.device_index}: freenect returned no RGB frame")
             rgb = np.asarray(video[0], np.uint8)
-        depth = raw_to_metres(np.asarray(raw), self.disparity, self.near_m, self.far_m)
+        depth = raw_to_metres(np.asarray(raw), model=self.disparity, near_m=self.near_m, far_m=self.far_m)
         cap = Capture(depth=depth, rgb=rgb, intrinsics=self.intrinsics, timestamp_ns=time.time_ns(),
                       frame_id=self.frame_id, camera_to_base=self.camera_to_base, index=self._count)
         self._count += 1

@@ -9,7 +9,7 @@ import numpy as np
 from gtg_data.capture.base import Capture, CaptureSource
 
 
-def capture_from_frame(frame, camera_to_base: np.ndarray | None = None, index: int = 0) -> Capture:
+def capture_from_frame(frame, *, camera_to_base: np.ndarray | None = None, index: int = 0) -> Capture:
     """One Capture from a gtg_data.graspnet Frame (depth m, rgb, K; label when present).
 
     camera_to_base defaults to the frame's table pose (T_table<-cam), i.e. the table frame as "base".
@@ -27,13 +27,13 @@ def capture_from_frame(frame, camera_to_base: np.ndarray | None = None, index: i
 class GraspNetFrameSource(CaptureSource):
     """Yields the given frames in order, then stops."""
 
-    def __init__(self, frames: Iterable, camera_to_base: np.ndarray | None = None):
+    def __init__(self, frames: Iterable, *, camera_to_base: np.ndarray | None = None):
         self._frames = iter(frames)
         self.camera_to_base = camera_to_base
         self._count = 0
 
     def capture(self) -> Capture:
         frame = next(self._frames)  # StopIteration ends iteration
-        cap = capture_from_frame(frame, self.camera_to_base, self._count)
+        cap = capture_from_frame(frame, camera_to_base=self.camera_to_base, index=self._count)
         self._count += 1
         return cap

@@ -88,7 +88,7 @@ class KinectV1Config:
                        cx=(self.cx + 0.5) * factor - 0.5, cy=(self.cy + 0.5) * factor - 0.5)
 
 
-def depth_sigma(z_m, config: KinectV1Config = KinectV1Config()) -> np.ndarray:
+def depth_sigma(z_m, *, config: KinectV1Config = KinectV1Config()) -> np.ndarray:
     """Model standard deviation sigma_Z = k sigma_d' Z^2 (m)."""
     return config.disparity_k * config.sigma_disparity * np.asarray(z_m, np.float64) ** 2
 
@@ -114,7 +114,7 @@ def apply_kinect_noise(z_m: np.ndarray, config: KinectV1Config, rng: np.random.G
     return out.astype(np.float32)
 
 
-def raw_to_metres(raw: np.ndarray, model: DisparityModel = BURRUS_DISPARITY, near_m: float = 0.5,
+def raw_to_metres(raw: np.ndarray, *, model: DisparityModel = BURRUS_DISPARITY, near_m: float = 0.5,
                   far_m: float = 4.5) -> np.ndarray:
     """Real Kinect 11-bit raw codes (uint16 0..2047) -> float32 metres, 0 where invalid or out of range."""
     z = model.to_metres(np.asarray(raw))

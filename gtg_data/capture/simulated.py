@@ -92,7 +92,7 @@ class SimulatedKinect(CaptureSource):
 
     frame_id = "kinect_depth_optical_frame"
 
-    def __init__(self, camera_to_base: np.ndarray, config: KinectV1Config = KinectV1Config(), seed: int = 0,
+    def __init__(self, camera_to_base: np.ndarray, *, config: KinectV1Config = KinectV1Config(), seed: int = 0,
                  clock=time.time_ns):
         self.config = config
         self.camera_to_base = np.asarray(camera_to_base, np.float64)
@@ -105,7 +105,7 @@ class SimulatedKinect(CaptureSource):
         self._labels = np.zeros(0, np.int64)
         self._count = 0
 
-    def set_scene(self, meshes, colors=None, labels=None) -> None:
+    def set_scene(self, meshes, *, colors=None, labels=None) -> None:
         self._meshes = list(meshes)
         n = len(self._meshes)
         self._colors = np.full((n, 3), 180, np.uint8) if colors is None else np.asarray(colors, np.uint8).reshape(n, 3)
@@ -127,7 +127,7 @@ class SimulatedKinect(CaptureSource):
         return cap
 
 
-def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+def look_at(eye, target, *, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """T_base<-camera of an optical frame at `eye` looking at `target` (+z forward, +y down, +x right)."""
     eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
     z = target - eye

@@ -63,10 +63,10 @@ def plan_attempt(capture: Capture, *, scorer, table_z: float, cloud_config: Clou
     """Perception + choice for one capture (deterministic given capture, configs, failed grasps, seed)."""
     from gtg_data.candidates import generate_topdown
 
-    cloud = process_capture(capture, cloud_config)
+    cloud = process_capture(capture, config=cloud_config)
     cands = generate_topdown(cloud, table_from_base(table_z), topdown_config)
     grasps = cands.grasps
-    executable = executable_mask(grasps, geometry, tool)
+    executable = executable_mask(grasps, geometry=geometry, tool=tool)
     allowed = executable & ~near_failed(grasps, np.zeros((0, 17)) if failed is None else failed, policy)
     idx = np.nonzero(allowed)[0]
     if len(idx) > policy.max_candidates:

@@ -153,8 +153,8 @@ def run_cell(out_dir: str | Path, *, num_scenes: int = 5, seed: int = 0, scorer=
     catalogue = Catalogue(config.scene)
     clock = _Clock()
     T_cam = config.scene.camera_pose()
-    camera = SimulatedKinect(T_cam, config.camera, seed=seed, clock=clock)
-    driver = SimulatedDeltaDriver(config.geometry, config.tool, clock=clock)
+    camera = SimulatedKinect(T_cam, config=config.camera, seed=seed, clock=clock)
+    driver = SimulatedDeltaDriver(geometry=config.geometry, tool=config.tool, clock=clock)
     results: list[SceneResult] = []
     rows: list[dict] = []
     physics = None
@@ -199,7 +199,7 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
                             seed=_attempt_seed(seed, scene_no, attempts + 1))
         ns = clock()
         writer.log_cloud(plan.cloud, ns)
-        writer.log_candidates(plan.grasps, plan.scores, plan.executable, ns, scene=scene_no, attempt=attempts + 1,
+        writer.log_candidates(plan.grasps, plan.scores, plan.executable, ns=ns, scene=scene_no, attempt=attempts + 1,
                               capture_index=cap.index, scorer=scorer.name, chosen_index=plan.chosen_index)
         if plan.chosen_index < 0:
             stop = "no executable candidate"
@@ -207,7 +207,7 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
             break
         attempts += 1
         grasp = plan.chosen
-        motion = plan_topdown_grasp(grasp, config.geometry, config.tool)
+        motion = plan_topdown_grasp(grasp, geometry=config.geometry, tool=config.tool)
         before = len(scene)
         if physics is not None:  # executes in MuJoCo and updates the scene (removal, settled poses)
             verdict = physics.execute(grasp, scene, on_sample=_sim_logger(writer, clock, attempts))
@@ -218,7 +218,7 @@ def _run_scene(scene_no, scene, camera, driver, scorer, writer: SessionWriter, c
             driver.contact_width = v.contact_width
 
         def on_command(name, theta, yaw, m=motion, a=attempts):
-            writer.log_joint_command(clock(), a, name, theta, yaw, m.xyz[list(m.names).index(name)])
+            writer.log_joint_command(clock(), attempt=a, waypoint=name, theta=theta, yaw=yaw, xyz=m.xyz[list(m.names).index(name)])
 
         execute_plan(driver, motion, on_command=on_command, on_state=lambda st, a=attempts: writer.log_joint_state(st, a),
                      on_gripper=lambda st, a=attempts: writer.log_gripper(st, a), before_close=before_close)
@@ -251,7 +251,7 @@ def _sim_logger(writer: SessionWriter, clock, attempt: int):
 
     def on_sample(sim_time: float, poses: dict, joints: dict, hand: np.ndarray) -> None:
         ns = start + int(round(sim_time * 1e9))
-        writer.log_sim_state(ns, attempt, poses, joints, hand)
+        writer.log_sim_state(ns, attempt=attempt, poses=poses, joints=joints, hand=hand)
         clock.last = max(clock.last, ns)
 
     return on_sample

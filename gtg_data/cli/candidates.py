@@ -77,7 +77,7 @@ def _load_frame(args):
     if args.frame_dir:
         from gtg_data.graspnet import load_frame_dir
 
-        return load_frame_dir(args.frame_dir, args.camera)
+        return load_frame_dir(args.frame_dir, camera=args.camera)
     from gtg_data.graspnet import GraspNetRoot
 
     if args.scene is None:

@@ -66,7 +66,7 @@ def run(args) -> int:
         mesh = load_mesh(mesh_path)
         if not mesh.is_watertight:
             print(f"warning: {mesh_path} is not watertight; signs of the distances may be wrong")
-        grid = sdf_from_mesh(mesh, args.dim, args.padding, exact_band=None if args.exact else 3,
+        grid = sdf_from_mesh(mesh, dim=args.dim, padding=args.padding, exact_band=None if args.exact else 3,
                              source=str(mesh_path))
         write_sdf(target, grid)
         read_sdf(target)  # what the evaluator will read back

@@ -167,7 +167,7 @@ def _run(args, timer) -> int:
         from gtg_data.graspnet import load_frame_dir
 
         with timer.stage("read inputs"):
-            fr = load_frame_dir(args.frame_dir, args.camera)
+            fr = load_frame_dir(args.frame_dir, camera=args.camera)
         grasps, points = predictor.predict_depth(fr.depth, fr.intrinsics, fr.workspace_mask, timer=timer)
         camera, what, rgb, K = fr.camera, fr.description, fr.rgb, fr.intrinsics
     elif args.depth:

@@ -80,9 +80,9 @@ def run(args) -> int:
     cfg = build_config(args)
     store = open_store(args.store)
     scenes = list(parse_ids(args.scenes, "--scenes")) if args.scenes else None
-    info, owned = distributed.init_from_env(cfg.dist_backend, cfg.device)  # torchrun: join its job
+    info, owned = distributed.init_from_env(backend=cfg.dist_backend, device=cfg.device)  # torchrun: join its job
     try:
-        man = train_ensemble(store, args.out, cfg, resume=args.resume, scenes=scenes)
+        man = train_ensemble(store, args.out, config=cfg, resume=args.resume, scenes=scenes)
     finally:
         if owned:
             distributed.shutdown()

@@ -62,7 +62,7 @@ def _fps_region(planes: np.ndarray, group: np.ndarray, num_groups: int, m: int, 
         size = max(1, min(config.batch_size, config.max_batch_points // max(width, 1)))
         batch = order[pos:pos + size]
         width = int(counts[batch[-1]])
-        xyz, valid, flat = pad_planes(planes, batch, counts, starts, width)
+        xyz, valid, flat = pad_planes(planes, batch, counts, starts, width=width)
         sel, keep = fps_planes(xyz, valid, m)
         picked = np.take_along_axis(flat, np.minimum(sel, width - 1), axis=1)
         out[batch] = np.where(keep, picked, -1)
@@ -99,7 +99,7 @@ def _assemble(planes: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: in
     return CSRGraphs(node_xyz, node_region, nbr[valid].astype(np.uint8), ptr, n_in.astype(np.int16))
 
 
-def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig(), *,
+def build_graphs(points: np.ndarray, grasps: GraspArray, *, config: GraphConfig = GraphConfig(),
                  compiled: bool = True) -> CSRGraphs:
     """One graph per candidate grasp from a camera-frame scene cloud (P, 3), batched over candidates.
 
@@ -115,7 +115,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, config: GraphConfig = G
         return CSRGraphs.empty(config.k)
     if len(pts) == 0:
         return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
-    index = PointIndex(pts, config.crop_cell, config.crop_slots)
+    index = PointIndex(pts, cell=config.crop_cell, slots=config.crop_slots)
     size = min(config.crop_chunk, -(-n // config.threads))  # at least one chunk per thread
     chunks = [grasps[a:a + size] for a in range(0, n, size)]
     build = _build_chunk if compiled else _build_chunk_numpy
@@ -189,7 +189,7 @@ def _knn_single(xyz: np.ndarray, k: int) -> np.ndarray:
     return order
 
 
-def build_graph_single(points: np.ndarray, grasp, config: GraphConfig = GraphConfig()) -> CSRGraphs:
+def build_graph_single(points: np.ndarray, grasp, *, config: GraphConfig = GraphConfig()) -> CSRGraphs:
     """Reference graph of ONE candidate (a (17,) row or a one-row GraspArray), as a one-graph CSRGraphs."""
     pts, grasps = _check_inputs(points, GraspArray(np.asarray(getattr(grasp, "array", grasp)).reshape(-1, 17)))
     if len(grasps) != 1:
@@ -206,7 +206,7 @@ def build_graph_single(points: np.ndarray, grasp, config: GraphConfig = GraphCon
     return CSRGraphs(xyz, region, nbr.astype(np.uint8), np.array([0, len(xyz)]), np.array([len(xi)]))
 
 
-def build_graphs_reference(points: np.ndarray, grasps: GraspArray, config: GraphConfig = GraphConfig()) -> CSRGraphs:
+def build_graphs_reference(points: np.ndarray, grasps: GraspArray, *, config: GraphConfig = GraphConfig()) -> CSRGraphs:
     """build_graphs done one candidate at a time with build_graph_single (slow; for tests and benchmarks)."""
     grasps = grasps if isinstance(grasps, GraspArray) else GraspArray(grasps)
-    return CSRGraphs.concat([build_graph_single(points, grasps.array[i], config) for i in range(len(grasps))])
+    return CSRGraphs.concat([build_graph_single(points, grasps.array[i], config=config) for i in range(len(grasps))])

@@ -197,7 +197,7 @@ def _knn_real(xyz: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
     return np.asarray(knn_padded(xyz, counts.astype(np.int64), k), dtype=np.int64)
 
 
-def densify(csr: CSRGraphs, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict[str, np.ndarray]:
+def densify(csr: CSRGraphs, *, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict[str, np.ndarray]:
     """Padded batch of csr: x (B,N,5) float32 [x,y,z,inside,outside], nbr (B,N,k) int64, mask (B,N) bool.
 
     Padding slots have zero features, neighbours pointing to themselves and mask False, so they are inert
@@ -214,16 +214,16 @@ def densify(csr: CSRGraphs, max_nodes: int = 140, inside_only: bool = False, k: 
         np.cumsum(counts[:-1], out=first[1:])
         xyz, region = csr.node_xyz[keep], csr.node_region[keep]
         kk = csr.k if k is None else k
-        d = dense_rows(xyz, region, None, first, counts, max_nodes, kk)
+        d = dense_rows(xyz, region, None, first, counts, max_nodes=max_nodes, k=kk)
         d["nbr"] = _knn_real(np.ascontiguousarray(d["x"][:, :, :3]), counts, kk)
         return d
     if k is not None and k != csr.k:
         raise ValueError(f"densify: k={k} differs from the graphs' k={csr.k} (only inside_only rebuilds neighbours)")
     ptr = csr.node_ptr
-    return dense_rows(csr.node_xyz, csr.node_region, csr.nbr, ptr[:-1], np.diff(ptr), max_nodes, csr.k)
+    return dense_rows(csr.node_xyz, csr.node_region, csr.nbr, ptr[:-1], np.diff(ptr), max_nodes=max_nodes, k=csr.k)
 
 
-def dense_rows(xyz, region, nbr, first, counts, max_nodes: int, k: int) -> dict[str, np.ndarray]:
+def dense_rows(xyz, region, nbr, first, counts, *, max_nodes: int, k: int) -> dict[str, np.ndarray]:
     """Padded batch of the graphs whose nodes are rows first[i] : first[i] + counts[i] of the node arrays.
 
     xyz (M, 3) float32, region (M,) uint8, nbr (M, k) uint8 or None (then the batch's nbr is left to the
@@ -253,7 +253,7 @@ def _plain(a: np.ndarray) -> np.ndarray:
     return a.view(np.ndarray) if type(a) is not np.ndarray else a
 
 
-def densify_reference(csr: CSRGraphs, max_nodes: int = 140, inside_only: bool = False,
+def densify_reference(csr: CSRGraphs, *, max_nodes: int = 140, inside_only: bool = False,
                       k: int | None = None) -> dict[str, np.ndarray]:
     """densify in NumPy (the reference the compiled densify is tested against): one np.take row gather per array."""
     ptr = csr.node_ptr

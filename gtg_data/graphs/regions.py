@@ -111,7 +111,7 @@ class PointIndex:
     broadcast along the row instead of repeated per point.
     """
 
-    def __init__(self, points: np.ndarray, cell: float = 0.01, slots: int = 8):
+    def __init__(self, points: np.ndarray, *, cell: float = 0.01, slots: int = 8):
         if not cell > 0:
             raise ValueError(f"PointIndex: cell must be > 0, got {cell}")
         if slots < 1:

@@ -162,7 +162,7 @@ def _smallest_stable(d: np.ndarray, kk: int) -> np.ndarray:
     return out
 
 
-def pad_planes(planes: np.ndarray, groups: np.ndarray, counts: np.ndarray, starts: np.ndarray,
+def pad_planes(planes: np.ndarray, groups: np.ndarray, counts: np.ndarray, starts: np.ndarray, *,
                width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Padded coordinate planes (3, len(groups), width) of the rows owned by each listed group.
 

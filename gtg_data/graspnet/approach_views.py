@@ -14,7 +14,7 @@ NUM_DEPTHS = 4
 GOLDEN_PHI = (np.sqrt(5.0) - 1.0) / 2.0
 
 
-def fibonacci_views(n: int = NUM_VIEWS, dtype=np.float32) -> np.ndarray:
+def fibonacci_views(n: int = NUM_VIEWS, *, dtype=np.float32) -> np.ndarray:
     """(n, 3) unit view vectors on the Fibonacci lattice; a view points from the grasp point outwards.
 
     graspnetAPI computes this in float32 (view_0 = (0.0815817, 0, -0.9966667)); pass dtype=np.float64
@@ -69,6 +69,7 @@ def dense_to_grasps(
     points: np.ndarray,
     offsets: np.ndarray,
     scores: np.ndarray,
+    *,
     pose: np.ndarray,
     point_idx: np.ndarray,
     view_idx: np.ndarray,

@@ -33,7 +33,7 @@ def intrinsic_matrix(camera: str) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def camera_from_intrinsics(K, rtol: float = 0.01) -> str | None:
+def camera_from_intrinsics(K, *, rtol: float = 0.01) -> str | None:
     """The GraspNet camera whose (fx, fy, cx, cy) match K within rtol, else None (another camera)."""
     K = np.asarray(K, np.float64)
     if K.shape != (3, 3):

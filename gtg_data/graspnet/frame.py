@@ -43,7 +43,7 @@ class PointCloud:
 
 
 def baseline_workspace_mask(
-    depth_m, label, K, T_table_cam, outlier: float = WORKSPACE_OUTLIER, fill_holes: bool = True
+    depth_m, label, K, *, T_table_cam, outlier: float = WORKSPACE_OUTLIER, fill_holes: bool = True
 ) -> np.ndarray:
     """graspnet-baseline's workspace rule (§d.3): the axis-aligned box, in the TABLE frame, around the
     object (label > 0) points, grown by `outlier` on every side (strict inequalities), applied to all pixels.
@@ -88,6 +88,7 @@ class Frame:
         scene_id: int | None,
         camera: str,
         frame_id: int,
+        *,
         paths: FramePaths,
         camera_pose_fn: Callable[[], np.ndarray] | None = None,
         root=None,
@@ -219,9 +220,9 @@ class Frame:
         if self.paths.workspace_mask is not None and self.paths.workspace_mask.is_file():
             return read_png(self.paths.workspace_mask, "mask")
         T = self.camera_pose_table if self._camera_pose_fn is not None else None
-        return baseline_workspace_mask(self.depth, self.label, self.intrinsics, T)
+        return baseline_workspace_mask(self.depth, self.label, self.intrinsics, T_table_cam=T)
 
-    def point_cloud(self, mask: str | None = "workspace") -> PointCloud:
+    def point_cloud(self, *, mask: str | None = "workspace") -> PointCloud:
         """Back-projected valid-depth pixels (§a.2), restricted to mask "workspace", "objects" (label > 0)
         or None (all)."""
         if mask == "workspace":

@@ -116,7 +116,7 @@ def read_annotation_xml(path: str | Path) -> tuple[list[int], dict[int, np.ndarr
     return ids, poses
 
 
-def read_npy(path: str | Path, shape: tuple | None = None, name: str = "array") -> np.ndarray:
+def read_npy(path: str | Path, *, shape: tuple | None = None, name: str = "array") -> np.ndarray:
     """np.load(allow_pickle=False) with a shape check; a None in `shape` matches any length."""
     path = _require(path)
     try:

@@ -12,7 +12,7 @@ from gtg_data.errors import GraspNetFormatError
 from gtg_data.graspnet.io import LazyNpz
 
 
-def load_mesh(path: Path, process: bool = True) -> trimesh.Trimesh:
+def load_mesh(path: Path, *, process: bool = True) -> trimesh.Trimesh:
     """A triangle mesh file as one trimesh; GraspNetFormatError naming the file when missing or unreadable."""
     path = Path(path)
     if not path.is_file():

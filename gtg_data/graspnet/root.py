@@ -127,16 +127,16 @@ class Camera:
     @cached_property
     def camera_poses(self) -> np.ndarray:
         """(F,4,4) T_cam0<-camN (256 in the real data; one per written frame in synthesized data)."""
-        return read_npy(self.path / "camera_poses.npy", (None, 4, 4), "camera_poses").astype(np.float64)
+        return read_npy(self.path / "camera_poses.npy", shape=(None, 4, 4), name="camera_poses").astype(np.float64)
 
     @cached_property
     def cam0_wrt_table(self) -> np.ndarray:
         """(4,4) T_table<-cam0."""
-        return read_npy(self.path / "cam0_wrt_table.npy", (4, 4), "cam0_wrt_table").astype(np.float64)
+        return read_npy(self.path / "cam0_wrt_table.npy", shape=(4, 4), name="cam0_wrt_table").astype(np.float64)
 
     @cached_property
     def camK(self) -> np.ndarray:
-        return read_npy(self.path / "camK.npy", (3, 3), "camK").astype(np.float64)
+        return read_npy(self.path / "camK.npy", shape=(3, 3), name="camK").astype(np.float64)
 
     def camera_pose_table(self, frame_id: int) -> np.ndarray:
         """T_table<-camN = cam0_wrt_table @ camera_poses[N] (§a.5)."""
@@ -163,10 +163,10 @@ class Camera:
             workspace_mask=ws if ws.is_file() else None,
             object_id_list=self.scene.path / "object_id_list.txt",
         )
-        return Frame(self.scene.scene_id, self.name, fid, paths, lambda: self.camera_pose_table(fid), self.scene.root)
+        return Frame(self.scene.scene_id, self.name, fid, paths=paths, camera_pose_fn=lambda: self.camera_pose_table(fid), root=self.scene.root)
 
 
-def load_frame_dir(path: str | Path, camera: str | None = None) -> Frame:
+def load_frame_dir(path: str | Path, *, camera: str | None = None) -> Frame:
     """A lone frame in graspnet-baseline's demo layout: color.png, depth.png, meta.mat, optional
     workspace_mask.png and label.png. Intrinsics and depth factor come from meta.mat, object poses from its
     poses; no table pose. `camera` None: the GraspNet camera whose intrinsics meta.mat holds (an error
@@ -199,4 +199,4 @@ def load_frame_dir(path: str | Path, camera: str | None = None) -> Frame:
         annotation=None,
         workspace_mask=ws if ws.is_file() else None,
     )
-    return Frame(None, camera, 0, paths)
+    return Frame(None, camera, 0, paths=paths)

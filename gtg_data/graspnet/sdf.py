@@ -302,7 +302,7 @@ def sdf_file_hashes(root: str | Path) -> dict[str, str | None]:
 # ---------------------------------------------------------------------------------------------- writing
 
 
-def format_values(values: np.ndarray, decimals: int = SDF_DECIMALS) -> bytes:
+def format_values(values: np.ndarray, *, decimals: int = SDF_DECIMALS) -> bytes:
     """One fixed-point number per line ("-0.0123457\\n"), built as a byte array (no per-value Python)."""
     v = np.asarray(values, np.float64).reshape(-1)
     if not np.all(np.isfinite(v)):
@@ -324,13 +324,13 @@ def format_values(values: np.ndarray, decimals: int = SDF_DECIMALS) -> bytes:
     return out.tobytes()
 
 
-def write_sdf(path: str | Path, grid: SdfGrid, decimals: int = SDF_DECIMALS) -> Path:
+def write_sdf(path: str | Path, grid: SdfGrid, *, decimals: int = SDF_DECIMALS) -> Path:
     """Write `grid` as SDFGen text (temporary file renamed into place); dex-net's SdfFile reads it."""
     path = Path(path)
     nx, ny, nz = grid.dims
     o = [repr(float(x)) for x in grid.origin]
     head = f"{nx} {ny} {nz}\n{o[0]} {o[1]} {o[2]}\n{float(grid.resolution)!r}\n"
-    body = format_values(np.asarray(grid.data).transpose(2, 1, 0), decimals)  # x fastest
+    body = format_values(np.asarray(grid.data).transpose(2, 1, 0), decimals=decimals)  # x fastest
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_bytes(head.encode() + body)
     os.replace(tmp, path)
@@ -340,7 +340,7 @@ def write_sdf(path: str | Path, grid: SdfGrid, decimals: int = SDF_DECIMALS) -> 
 # ---------------------------------------------------------------------------------------------- building
 
 
-def sdf_grid_frame(bounds: np.ndarray, dim: int = SDF_DIM, padding: int = SDF_PADDING) -> tuple[np.ndarray, float]:
+def sdf_grid_frame(bounds: np.ndarray, *, dim: int = SDF_DIM, padding: int = SDF_PADDING) -> tuple[np.ndarray, float]:
     """(origin, cell size) of dex-net's SDFGen cube: res = largest extent / (dim - 2 padding), centred."""
     dim, padding = int(dim), max(int(padding), 1)
     if 2 * padding >= dim:
@@ -380,7 +380,7 @@ def surface_band(tri: np.ndarray, origin: np.ndarray, res: float, dims, band: fl
     return ndimage.distance_transform_edt(~shell) <= band + 1.5
 
 
-def sdf_from_mesh(mesh, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_band: int = 3,
+def sdf_from_mesh(mesh, *, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_band: int = 3,
                   source: str = "<mesh>") -> SdfGrid:
     """SDFGen-layout signed distance grid of a closed triangle mesh (trimesh), with Open3D.
 
@@ -397,7 +397,7 @@ def sdf_from_mesh(mesh, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_ba
     F = np.asarray(mesh.faces, np.int64)
     if len(V) == 0 or len(F) == 0:
         raise ValueError(f"{source}: mesh has no triangles")
-    origin, res = sdf_grid_frame(np.stack([V.min(0), V.max(0)]), dim, padding)
+    origin, res = sdf_grid_frame(np.stack([V.min(0), V.max(0)]), dim=dim, padding=padding)
     dims = (int(dim),) * 3
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
@@ -430,14 +430,14 @@ def sdf_from_mesh(mesh, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_ba
 _MESH_CACHE: OrderedDict = OrderedDict()
 
 
-def mesh_sdf(mesh, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_band: int = 3) -> SdfGrid:
+def mesh_sdf(mesh, *, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact_band: int = 3) -> SdfGrid:
     """sdf_from_mesh cached per process by the mesh's vertex/face content (for scenes built from meshes)."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(np.asarray(mesh.vertices, np.float64)).tobytes())
     h.update(np.ascontiguousarray(np.asarray(mesh.faces, np.int64)).tobytes())
     key = (h.hexdigest(), int(dim), int(padding), exact_band)
     if key not in _MESH_CACHE:
-        _MESH_CACHE[key] = sdf_from_mesh(mesh, dim, padding, exact_band, source=f"<mesh {key[0][:12]}>")
+        _MESH_CACHE[key] = sdf_from_mesh(mesh, dim=dim, padding=padding, exact_band=exact_band, source=f"<mesh {key[0][:12]}>")
         while len(_MESH_CACHE) > max(_CACHE_SIZE, 1):
             _MESH_CACHE.popitem(last=False)
     _MESH_CACHE.move_to_end(key)

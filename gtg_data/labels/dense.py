@@ -216,8 +216,8 @@ def expand_object_grasps(points: np.ndarray, offsets: np.ndarray, pose: np.ndarr
     p, v, a, d = np.meshgrid(np.asarray(point_idx, np.int64), np.arange(NUM_VIEWS), np.arange(NUM_ANGLES),
                              np.arange(NUM_DEPTHS), indexing="ij")
     zeros = np.zeros(offsets.shape[:4], np.float32)
-    return GraspArray(dense_to_grasps(np.asarray(points, np.float32), offsets, zeros, pose, p.ravel(), v.ravel(),
-                                      a.ravel(), d.ravel(), -1, views=_VIEWS))
+    return GraspArray(dense_to_grasps(np.asarray(points, np.float32), offsets, zeros, pose=pose, point_idx=p.ravel(), view_idx=v.ravel(),
+                                      angle_idx=a.ravel(), depth_idx=d.ravel(), object_id=-1, views=_VIEWS))
 
 
 _VIEWS = fibonacci_views()

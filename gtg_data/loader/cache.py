@@ -60,7 +60,7 @@ class RoundCache:
         self.csr = CSRGraphs(mm("xyz", np.float32, (m, 3)), mm("region", np.uint8, (m,)), mm("nbr", np.uint8, (m, k)), ptr)
 
     @classmethod
-    def build(cls, store, ids: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray, directory: Path,
+    def build(cls, store, ids: np.ndarray, *, block_starts: np.ndarray, block_stops: np.ndarray, directory: Path,
               k: int, prefetch: bool = True, threads: int = 2) -> RoundCache:
         """Read the blocks holding `ids` (sorted) once, in storage order, and write their graphs compactly."""
         from gtg_data.graphs.kernels import gather_graphs_kernel

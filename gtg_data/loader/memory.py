@@ -26,7 +26,7 @@ class InMemoryStore:
 
     url = "in-memory"
 
-    def __init__(self, csr, columns: dict[str, np.ndarray], chunk_graphs: int = 1024, meta=None):
+    def __init__(self, csr, columns: dict[str, np.ndarray], *, chunk_graphs: int = 1024, meta=None):
         n = len(csr.node_ptr) - 1
         if "score" not in columns:
             raise StoreError("InMemoryStore: columns must include 'score'")

@@ -72,7 +72,7 @@ class RebalancedSampler:
 
     POOL_BUCKET = 1 << 20  # graphs per bucket of the rank -> id mapping of a redraw
 
-    def __init__(self, cls: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray,
+    def __init__(self, cls: np.ndarray, block_starts: np.ndarray, block_stops: np.ndarray, *,
                  config: LoaderConfig | None = None, seed: int = 0, scene: np.ndarray | None = None,
                  scenes=None, name: str = "store", require_feasible: bool = True):
         self.config = config or LoaderConfig()
@@ -112,7 +112,7 @@ class RebalancedSampler:
         self._warned = False
 
     @classmethod
-    def from_store(cls, store, config: LoaderConfig | None = None, seed: int = 0, scenes=None,
+    def from_store(cls, store, *, config: LoaderConfig | None = None, seed: int = 0, scenes=None,
                    require_feasible: bool = True) -> RebalancedSampler:
         """Sampler over a Store (zarr or in-memory): reads only the 'cls' and (with a filter) 'scene' columns.
 
@@ -122,7 +122,7 @@ class RebalancedSampler:
         starts, stops = store_blocks(store, config.block_graphs)
         scene = store.column("scene") if scenes is not None else None
         name = str(store.url)
-        return cls(store.column("cls"), starts, stops, config, seed, scene, scenes, name=name,
+        return cls(store.column("cls"), starts, stops, config=config, seed=seed, scene=scene, scenes=scenes, name=name,
                    require_feasible=require_feasible)
 
     def round_of(self, epoch: int) -> int:

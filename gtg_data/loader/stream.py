@@ -49,13 +49,13 @@ class GraphStream(torch.utils.data.IterableDataset):
     with num_workers=0; under DataLoader workers resume at epoch boundaries.
     """
 
-    def __init__(self, store, sampler: RebalancedSampler | None = None, config: LoaderConfig | None = None,
+    def __init__(self, store, *, sampler: RebalancedSampler | None = None, config: LoaderConfig | None = None,
                  seed: int = 0, scenes=None, rank: int | None = None, world_size: int | None = None,
                  target: str = "score"):
         super().__init__()
         self.store = store
         self.config = config or (sampler.config if sampler is not None else LoaderConfig())
-        self.sampler = sampler or RebalancedSampler.from_store(store, self.config, seed=seed, scenes=scenes)
+        self.sampler = sampler or RebalancedSampler.from_store(store, config=self.config, seed=seed, scenes=scenes)
         self._rank, self._world = rank, world_size
         if (rank is None) != (world_size is None):
             raise ValueError("give both rank and world_size, or neither")
@@ -132,7 +132,7 @@ class GraphStream(torch.utils.data.IterableDataset):
         return raw.take(offs[which] + (ids - starts[which]))
 
     def _make_batch(self, csr, ids: np.ndarray) -> dict[str, torch.Tensor]:
-        d = densify(csr, self.config.max_nodes, inside_only=self.config.inside_only, k=self.config.k)
+        d = densify(csr, max_nodes=self.config.max_nodes, inside_only=self.config.inside_only, k=self.config.k)
         d["y"] = self._y[ids]
         d["ids"] = ids.astype(np.int64)
         return to_torch(d)
@@ -184,7 +184,8 @@ class GraphStream(torch.utils.data.IterableDataset):
             for old in self._cache_root.glob(f"seed*_r*_s{s}of{n}"):
                 if old != d:
                     shutil.rmtree(old, ignore_errors=True)
-            cache = RoundCache.build(self.store, ids, self.sampler.block_starts, self.sampler.block_stops, d,
+            cache = RoundCache.build(self.store, ids, block_starts=self.sampler.block_starts,
+                                     block_stops=self.sampler.block_stops, directory=d,
                                      k=self._k, prefetch=self.config.prefetch, threads=self.config.read_threads)
         self._cache, self._cache_key = cache, key
         return cache
@@ -242,7 +243,7 @@ class GraphStream(torch.utils.data.IterableDataset):
                 return
             first = ptr[rows]
             d = dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, ptr[rows + 1] - first,
-                           self.config.max_nodes, csr.k)
+                           max_nodes=self.config.max_nodes, k=csr.k)
             ids = cache.ids[rows]
             d["y"] = self._y[ids]
             d["ids"] = ids
@@ -281,10 +282,10 @@ def _load_kernels(k: int) -> None:
     xyz, region, nbr, ptr = np.zeros((1, 3), np.float32), np.zeros(1, np.uint8), np.zeros((1, k), np.uint8), \
         np.array([0, 1], np.int64)
     gather_graphs_kernel(xyz, region, nbr, ptr, np.zeros(1, np.int64))
-    dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], 1, k)
+    dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], max_nodes=1, k=k)
     for a in (xyz, region, nbr):
         a.flags.writeable = False
-    dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], 1, k)
+    dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], max_nodes=1, k=k)
 
 
 def _remove_cache(root: Path, owner: int) -> None:
@@ -292,11 +293,11 @@ def _remove_cache(root: Path, owner: int) -> None:
         shutil.rmtree(root, ignore_errors=True)
 
 
-def dense_batches(csr, batch_size: int = 1024, max_nodes: int = 140, inside_only: bool = False, k: int = 5):
+def dense_batches(csr, *, batch_size: int = 1024, max_nodes: int = 140, inside_only: bool = False, k: int = 5):
     """Dense torch batches of all graphs of a CSR block, in order (inference; no sampling)."""
     n = len(csr.node_ptr) - 1
     for a in range(0, n, batch_size):
-        yield to_torch(densify(csr.slice(a, a + batch_size), max_nodes, inside_only=inside_only, k=k))
+        yield to_torch(densify(csr.slice(a, a + batch_size), max_nodes=max_nodes, inside_only=inside_only, k=k))
 
 
 def to_pyg_batch(batch: dict):

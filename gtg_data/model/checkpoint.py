@@ -30,7 +30,7 @@ def save_checkpoint(path: str | Path, model: GtGNet, **extra) -> None:
         torch.save(blob, tmp)
 
 
-def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
+def read_checkpoint(path: str | Path, *, map_location="cpu") -> dict:
     """The checkpoint dict, after checking format and version (weights_only: no arbitrary pickles)."""
     path = Path(path)
     if not path.is_file():
@@ -64,9 +64,9 @@ def check_finite(path: str | Path, tensors, what: str, *, action: str = "refusin
                                         f"value(s) (NaN/inf): {action}")
 
 
-def load_model(path: str | Path, expect_arch: dict | None = None, map_location="cpu") -> GtGNet:
+def load_model(path: str | Path, *, expect_arch: dict | None = None, map_location="cpu") -> GtGNet:
     """A GtGNet from a checkpoint; `expect_arch` (a model.arch() dict) must match when given."""
-    blob = read_checkpoint(path, map_location)
+    blob = read_checkpoint(path, map_location=map_location)
     arch = dict(blob.get("arch") or {})
     if arch.get("name") != "GtGNet":
         raise CheckpointError(path, f"architecture {arch.get('name')!r} is not 'GtGNet'")
@@ -89,7 +89,7 @@ def load_model(path: str | Path, expect_arch: dict | None = None, map_location="
     return model
 
 
-def load_ensemble(paths, map_location="cpu") -> Ensemble:
+def load_ensemble(paths, *, map_location="cpu") -> Ensemble:
     """An Ensemble from member checkpoints (all of one architecture)."""
     paths = [Path(p) for p in paths]
     if not paths:

@@ -27,7 +27,7 @@ class Ensemble(nn.Module):
         return sum(m.num_parameters() for m in self.models)
 
     @torch.no_grad()
-    def score_batches(self, batches, device: str | torch.device = "cpu") -> torch.Tensor:
+    def score_batches(self, batches, *, device: str | torch.device = "cpu") -> torch.Tensor:
         """Ensemble scores of an iterable of dense batches (dicts with x, nbr, mask), concatenated, on CPU.
 
         A non-finite score is a GtgDataError naming the member that produced it (`sources`: the members'

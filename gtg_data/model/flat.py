@@ -110,7 +110,7 @@ def flat_batch(csr, *, max_nodes: int = 140, inside_only: bool = False, k: int |
 
     kk = csr.k if k is None else k
     if inside_only or kk != csr.k:
-        d = densify(csr, max_nodes, inside_only=inside_only, k=kk)
+        d = densify(csr, max_nodes=max_nodes, inside_only=inside_only, k=kk)
         mask = torch.from_numpy(d["mask"])
         pos, idx = flat_neighbours(torch.from_numpy(d["nbr"]), mask)
         x = torch.from_numpy(d["x"]).reshape(-1, 5).index_select(0, pos)

@@ -105,7 +105,7 @@ class FusedEnsemble(nn.Module):
         return self.members(x, nbr, mask).mean(dim=0)
 
     @torch.inference_mode()
-    def score_batches(self, batches, device: str | torch.device = "cpu") -> torch.Tensor:
+    def score_batches(self, batches, *, device: str | torch.device = "cpu") -> torch.Tensor:
         """Ensemble scores of an iterable of dense batches (dicts with x, nbr, mask), concatenated, on CPU."""
         out = [self(b["x"].to(device), b["nbr"].to(device), b["mask"].to(device)).cpu() for b in batches]
         scores = torch.cat(out) if out else torch.zeros(0)

@@ -52,7 +52,7 @@ def read_ensemble_json(path) -> dict:
     return m
 
 
-def load_trained_ensemble(path, map_location="cpu", members=None):
+def load_trained_ensemble(path, *, map_location="cpu", members=None):
     """The Ensemble of a training run (best checkpoint of every member, or of the listed member indices)."""
     from gtg_data.model.ensemble import Ensemble
 

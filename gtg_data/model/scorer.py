@@ -132,7 +132,7 @@ def _write_entry(path: Path, key: str, entry: dict) -> None:
         log.info("scoring plan not cached (%s: %s)", path, exc)
 
 
-def probe_graphs(n: int = PROBE_GRAPHS, seed: int = 0, k: int = 5):
+def probe_graphs(n: int = PROBE_GRAPHS, *, seed: int = 0, k: int = 5):
     """Synthetic CSR graphs of the paper's size (100-140 nodes, local kNN-like neighbours) for timing."""
     from gtg_data.graphs.csr import CSRGraphs
 
@@ -153,7 +153,7 @@ def measure(ensemble, device, trials) -> tuple[ScoringPlan, dict]:
     csr = probe_graphs()
     table = {}
     for form, bs in trials:
-        scorer = GraphScorer(ensemble, device, plan=ScoringPlan(form, bs))
+        scorer = GraphScorer(ensemble, device=device, plan=ScoringPlan(form, bs))
         scorer.score(csr.slice(0, bs))  # warm-up: kernels loaded, caches and allocator primed
         t0 = time.perf_counter()
         scorer.score(csr)
@@ -168,7 +168,7 @@ class GraphScorer:
     Build it once per loaded ensemble (Predictor does); the weights are copied into the form, so later
     changes to the Ensemble are not seen. A non-finite score is a GtgDataError, never NaN rows."""
 
-    def __init__(self, ensemble, device=None, *, plan: ScoringPlan | None = None, form: str = "auto",
+    def __init__(self, ensemble, *, device=None, plan: ScoringPlan | None = None, form: str = "auto",
                  batch_size: int | None = None):
         from gtg_data.model.ensemble import Ensemble
 
@@ -211,9 +211,9 @@ class GraphScorer:
             from gtg_data.graphs.csr import densify
 
             batches = ({key: torch.from_numpy(np.ascontiguousarray(v)) for key, v in
-                        densify(csr.slice(a, a + bs), max_nodes, inside_only=inside_only, k=k).items()}
+                        densify(csr.slice(a, a + bs), max_nodes=max_nodes, inside_only=inside_only, k=k).items()}
                        for a in range(0, n, bs))
-            scores = self.form.score_batches(batches, self.device)  # both forms check for non-finite scores
+            scores = self.form.score_batches(batches, device=self.device)  # both forms check for non-finite scores
         return scores.numpy().astype(np.float32)
 
     def _check(self, scores: torch.Tensor) -> None:

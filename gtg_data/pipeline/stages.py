@@ -84,7 +84,7 @@ def make_graphs(points, grasps, cfg):
     """Inside/outside FPS 70+70 + kNN 5 graphs of every candidate (paper subsec:m2) -> CSRGraphs."""
     from gtg_data.graphs import build_graphs
 
-    return build_graphs(points, grasps, cfg.graph)
+    return build_graphs(points, grasps, config=cfg.graph)
 
 
 @dataclass(frozen=True)

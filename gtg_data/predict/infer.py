@@ -32,7 +32,7 @@ def graph_scorer(ensemble, config: PredictConfig = PredictConfig(), *, device=No
 
     if isinstance(ensemble, FusedEnsemble):
         raise TypeError("score with the Ensemble (or a GraphScorer); the scorer chooses the fused form itself")
-    return GraphScorer(ensemble, device, form=config.scoring, batch_size=config.batch_size)
+    return GraphScorer(ensemble, device=device, form=config.scoring, batch_size=config.batch_size)
 
 
 def score_graphs(ensemble, csr, config: PredictConfig = PredictConfig(), *, device=None) -> np.ndarray:
@@ -54,7 +54,7 @@ def score_candidates(points: np.ndarray, grasps: GraspArray, ensemble, *, graph_
     if len(grasps) == 0:
         return np.zeros(0, np.float32)
     with timer.stage("graphs"):
-        csr = build_graphs(np.asarray(points, np.float32), grasps, graph_config)
+        csr = build_graphs(np.asarray(points, np.float32), grasps, config=graph_config)
     with timer.stage("scoring"):
         return score_graphs(ensemble, csr, config, device=device)
 

@@ -51,7 +51,7 @@ class Predictor:
         self.config = dataclasses.replace(config, inside_only=config.inside_only or trained_inside_only(self.ensemble_json))
         self.pipeline_config = override(resolve_pipeline_config(recipe, ensemble_json=self.ensemble_json),
                                         {"candidates.gpg.sample_on": sample_on})
-        self.scorer = GraphScorer(self.ensemble, self.device, form=self.config.scoring,
+        self.scorer = GraphScorer(self.ensemble, device=self.device, form=self.config.scoring,
                                   batch_size=self.config.batch_size)
 
     @property

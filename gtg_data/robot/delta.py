@@ -78,7 +78,7 @@ def _rotate_into_arms(points: np.ndarray):
     return xp, yp, np.broadcast_to(z, xp.shape)
 
 
-def inverse_kinematics(points, geometry: DeltaGeometry = DeltaGeometry()) -> IKResult:
+def inverse_kinematics(points, *, geometry: DeltaGeometry = DeltaGeometry()) -> IKResult:
     """Joint angles for effector-centre targets (N,3) in the base frame (robot.md §4 closed form).
 
     Per arm: A cos(theta) + B sin(theta) = C; theta = atan2(B, A) +- arccos(C / sqrt(A^2 + B^2)), the root
@@ -106,7 +106,7 @@ def inverse_kinematics(points, geometry: DeltaGeometry = DeltaGeometry()) -> IKR
     return IKResult(theta=theta, reachable=reachable, within_limits=within)
 
 
-def forward_kinematics(theta, geometry: DeltaGeometry = DeltaGeometry()):
+def forward_kinematics(theta, *, geometry: DeltaGeometry = DeltaGeometry()):
     """Effector centres (N,3) for joint angles (N,3) rad, and an (N,) bool mask of assemblable poses.
 
     Sphere intersection of robot.md §4: the three elbow spheres (shifted inward by R_e) of radius r_e;
@@ -114,7 +114,7 @@ def forward_kinematics(theta, geometry: DeltaGeometry = DeltaGeometry()):
     """
     th = np.asarray(theta, np.float64).reshape(-1, 3)
     g = geometry
-    centres = elbow_sphere_centres(th, g)  # (N, 3 arms, 3)
+    centres = elbow_sphere_centres(th, geometry=g)  # (N, 3 arms, 3)
     c1, c2, c3 = centres[:, 0], centres[:, 1], centres[:, 2]
     n1, n2 = c2 - c1, c3 - c1
     rhs1 = 0.5 * (np.sum(c2 * c2, 1) - np.sum(c1 * c1, 1))
@@ -139,7 +139,7 @@ def forward_kinematics(theta, geometry: DeltaGeometry = DeltaGeometry()):
     return p, ok
 
 
-def elbow_sphere_centres(theta, geometry: DeltaGeometry = DeltaGeometry()) -> np.ndarray:
+def elbow_sphere_centres(theta, *, geometry: DeltaGeometry = DeltaGeometry()) -> np.ndarray:
     """(N, 3 arms, 3) centres c_i of robot.md §4 FK (elbows shifted inward by R_e)."""
     th = np.asarray(theta, np.float64).reshape(-1, 3)
     ya = -geometry.base_radius - geometry.rf * np.cos(th) + geometry.effector_radius
@@ -147,10 +147,10 @@ def elbow_sphere_centres(theta, geometry: DeltaGeometry = DeltaGeometry()) -> np
     return np.stack([-ya * s, ya * c, -geometry.rf * np.sin(th)], axis=2)
 
 
-def solve_ik_checked(points, geometry: DeltaGeometry = DeltaGeometry()) -> np.ndarray:
+def solve_ik_checked(points, *, geometry: DeltaGeometry = DeltaGeometry()) -> np.ndarray:
     """IK that refuses unreachable targets: returns (N,3) radians or raises ReachabilityError naming the arm."""
     pts = np.asarray(points, np.float64).reshape(-1, 3)
-    res = inverse_kinematics(pts, geometry)
+    res = inverse_kinematics(pts, geometry=geometry)
     bad = np.nonzero(~res.ok)[0]
     if len(bad):
         i = int(bad[0])
@@ -172,7 +172,7 @@ def describe_failure(res: IKResult, i: int, geometry: DeltaGeometry) -> str:
     return "reachable"
 
 
-def check_joint_limits(theta, geometry: DeltaGeometry = DeltaGeometry()) -> None:
+def check_joint_limits(theta, *, geometry: DeltaGeometry = DeltaGeometry()) -> None:
     """Raise ReachabilityError when any joint of any row (N,3) rad is outside its limits."""
     th = np.asarray(theta, np.float64).reshape(-1, 3)
     lo, hi = np.deg2rad(geometry.theta_min_deg), np.deg2rad(geometry.theta_max_deg)
@@ -186,7 +186,7 @@ def check_joint_limits(theta, geometry: DeltaGeometry = DeltaGeometry()) -> None
         )
 
 
-def workspace_samples(geometry: DeltaGeometry = DeltaGeometry(), step: float = 0.01, z_range=None):
+def workspace_samples(*, geometry: DeltaGeometry = DeltaGeometry(), step: float = 0.01, z_range=None):
     """Grid points (M,3) reachable within the joint limits (robot.md §4: sample a grid, test IK + limits)."""
     g = geometry
     reach = g.base_radius + g.rf + g.re
@@ -195,4 +195,4 @@ def workspace_samples(geometry: DeltaGeometry = DeltaGeometry(), step: float = 0
     zs = np.arange(z_range[0], z_range[1] + 1e-9, step)
     X, Y, Z = np.meshgrid(xs, xs, zs, indexing="ij")
     pts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)
-    return pts[inverse_kinematics(pts, g).ok]
+    return pts[inverse_kinematics(pts, geometry=g).ok]

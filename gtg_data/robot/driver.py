@@ -62,13 +62,13 @@ class SimulatedDeltaDriver(DeltaDriver):
     """Kinematic simulation: motions are instantaneous, joint limits are enforced exactly as a real
     controller would refuse them. `contact_width` (set by the cell's physics) is where closing stops."""
 
-    def __init__(self, geometry: DeltaGeometry = DeltaGeometry(), tool: ToolConfig = ToolConfig(),
+    def __init__(self, *, geometry: DeltaGeometry = DeltaGeometry(), tool: ToolConfig = ToolConfig(),
                  home_theta_deg=(30.0, 30.0, 30.0), clock: Callable[[], int] = time.time_ns):
         self.geometry = geometry
         self.tool = tool
         self._clock = clock
         self._theta = np.deg2rad(np.asarray(home_theta_deg, np.float64))
-        check_joint_limits(self._theta, geometry)
+        check_joint_limits(self._theta, geometry=geometry)
         self._yaw = 0.0
         self._closed = False
         self._width = tool.max_width
@@ -76,7 +76,7 @@ class SimulatedDeltaDriver(DeltaDriver):
 
     def move_joints(self, theta):
         theta = np.asarray(theta, np.float64).reshape(3)
-        check_joint_limits(theta, self.geometry)
+        check_joint_limits(theta, geometry=self.geometry)
         self._theta = theta.copy()
         return self.state()
 
@@ -96,7 +96,7 @@ class SimulatedDeltaDriver(DeltaDriver):
         return self.state()
 
     def state(self):
-        xyz, _ = forward_kinematics(self._theta, self.geometry)
+        xyz, _ = forward_kinematics(self._theta, geometry=self.geometry)
         return DriverState(
             timestamp_ns=int(self._clock()),
             theta=self._theta.copy(),
@@ -117,7 +117,7 @@ class ExecutionLog:
     holding_after_lift: bool = False
 
 
-def execute_plan(driver: DeltaDriver, plan: GraspPlan, on_command=None, on_state=None, on_gripper=None,
+def execute_plan(driver: DeltaDriver, plan: GraspPlan, *, on_command=None, on_state=None, on_gripper=None,
                  before_close: Callable[[], None] | None = None) -> ExecutionLog:
     """Run a GraspPlan: yaw, open, above, descend, close, lift, place, open.
 

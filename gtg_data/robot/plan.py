@@ -66,14 +66,14 @@ def grasp_yaw(grasps: GraspArray) -> np.ndarray:
     return np.arctan2(R[:, 1, 1], R[:, 0, 1])
 
 
-def yaw_command(psi: np.ndarray, tool: ToolConfig = ToolConfig()) -> np.ndarray:
+def yaw_command(psi: np.ndarray, *, tool: ToolConfig = ToolConfig()) -> np.ndarray:
     """Fold the grasp yaw into [-90, 90) deg (180-deg symmetric jaws) and subtract the mounting offset."""
     half = np.pi
     folded = (np.asarray(psi, np.float64) + half / 2) % half - half / 2
     return folded - np.deg2rad(tool.yaw_offset_deg)
 
 
-def effector_targets(grasps: GraspArray, tool: ToolConfig = ToolConfig()) -> np.ndarray:
+def effector_targets(grasps: GraspArray, *, tool: ToolConfig = ToolConfig()) -> np.ndarray:
     """(N,3) effector-centre targets: t + (L_tip - depth) z (fingertips at t - depth z, robot.md §4)."""
     t = grasps.translations.astype(np.float64)
     out = t.copy()
@@ -81,7 +81,7 @@ def effector_targets(grasps: GraspArray, tool: ToolConfig = ToolConfig()) -> np.
     return out
 
 
-def is_topdown(grasps: GraspArray, tool: ToolConfig = ToolConfig()) -> np.ndarray:
+def is_topdown(grasps: GraspArray, *, tool: ToolConfig = ToolConfig()) -> np.ndarray:
     """(N,) bool: approach within topdown_tolerance_deg of straight down."""
     a = grasps.approaches.astype(np.float64)
     cosang = -a[:, 2] / np.maximum(np.linalg.norm(a, axis=1), 1e-12)
@@ -98,35 +98,35 @@ def _waypoint_xyz(targets: np.ndarray, tool: ToolConfig) -> np.ndarray:
     return np.stack([above, targets, targets, lift, place], axis=1)
 
 
-def executable_mask(grasps: GraspArray, geometry: DeltaGeometry = DeltaGeometry(), tool: ToolConfig = ToolConfig()):
+def executable_mask(grasps: GraspArray, *, geometry: DeltaGeometry = DeltaGeometry(), tool: ToolConfig = ToolConfig()):
     """(N,) bool: top-down, width within the gripper, and every waypoint IK-feasible within limits (vectorised)."""
     n = len(grasps)
     if n == 0:
         return np.zeros(0, bool)
-    wp = _waypoint_xyz(effector_targets(grasps, tool), tool)
-    ok = inverse_kinematics(wp.reshape(-1, 3), geometry).ok.reshape(n, -1).all(axis=1)
-    yaw = yaw_command(grasp_yaw(grasps), tool)
+    wp = _waypoint_xyz(effector_targets(grasps, tool=tool), tool)
+    ok = inverse_kinematics(wp.reshape(-1, 3), geometry=geometry).ok.reshape(n, -1).all(axis=1)
+    yaw = yaw_command(grasp_yaw(grasps), tool=tool)
     yaw_ok = (yaw >= np.deg2rad(tool.yaw_min_deg) - 1e-9) & (yaw <= np.deg2rad(tool.yaw_max_deg) + 1e-9)
-    return ok & yaw_ok & is_topdown(grasps, tool) & (grasps.widths <= tool.max_width + 1e-6)
+    return ok & yaw_ok & is_topdown(grasps, tool=tool) & (grasps.widths <= tool.max_width + 1e-6)
 
 
-def plan_topdown_grasp(grasp: GraspArray, geometry: DeltaGeometry = DeltaGeometry(), tool: ToolConfig = ToolConfig()):
+def plan_topdown_grasp(grasp: GraspArray, *, geometry: DeltaGeometry = DeltaGeometry(), tool: ToolConfig = ToolConfig()):
     """Plan for one grasp (a GraspArray of length 1); ReachabilityError names the waypoint and joint that fail."""
     if len(grasp) != 1:
         raise ValueError(f"plan_topdown_grasp expects exactly one grasp, got {len(grasp)}")
-    if not is_topdown(grasp, tool)[0]:
+    if not is_topdown(grasp, tool=tool)[0]:
         a = grasp.approaches[0]
         raise ReachabilityError(grasp.translations[0], f"approach {np.round(a, 3).tolist()} is not top-down "
                                 f"(tolerance {tool.topdown_tolerance_deg} deg): the 4-DoF cell cannot tilt")
     if grasp.widths[0] > tool.max_width + 1e-6:
         raise ReachabilityError(grasp.translations[0], f"width {grasp.widths[0]:.3f} m exceeds the gripper opening {tool.max_width} m")
-    xyz = _waypoint_xyz(effector_targets(grasp, tool), tool)[0]
-    res = inverse_kinematics(xyz, geometry)
+    xyz = _waypoint_xyz(effector_targets(grasp, tool=tool), tool)[0]
+    res = inverse_kinematics(xyz, geometry=geometry)
     for i, name in enumerate(WAYPOINT_NAMES):
         if not res.ok[i]:
             raise ReachabilityError(xyz[i], f"waypoint '{name}': {describe_failure(res, i, geometry)}")
     psi = float(grasp_yaw(grasp)[0])
-    yaw = float(yaw_command(np.array([psi]), tool)[0])
+    yaw = float(yaw_command(np.array([psi]), tool=tool)[0])
     if not np.deg2rad(tool.yaw_min_deg) - 1e-9 <= yaw <= np.deg2rad(tool.yaw_max_deg) + 1e-9:
         raise ReachabilityError(xyz[1], f"yaw joint {np.rad2deg(yaw):.1f} deg outside [{tool.yaw_min_deg}, {tool.yaw_max_deg}] deg")
     return GraspPlan(

@@ -23,7 +23,7 @@ def stamp(ns: int) -> Timestamp:
     return t
 
 
-def depth_image(depth_m: np.ndarray, ns: int, frame_id: str, encoding: str = "32FC1") -> RawImage:
+def depth_image(depth_m: np.ndarray, ns: int, frame_id: str, *, encoding: str = "32FC1") -> RawImage:
     """Depth as RawImage: "32FC1" float32 metres (exact) or "16UC1" uint16 millimetres (0 = no reading)."""
     h, w = depth_m.shape
     if encoding == "32FC1":
@@ -61,7 +61,7 @@ def decode_image(msg) -> np.ndarray:
     raise ValueError(f"unsupported RawImage encoding {enc!r}")
 
 
-def camera_calibration(K: np.ndarray, width: int, height: int, ns: int, frame_id: str) -> CameraCalibration:
+def camera_calibration(K: np.ndarray, width: int, height: int, *, ns: int, frame_id: str) -> CameraCalibration:
     """Pinhole calibration without distortion (plumb_bob, D = 0), P = [K | 0]."""
     K = np.asarray(K, np.float64)
     P = np.zeros((3, 4))
@@ -87,7 +87,7 @@ def decode_point_cloud(msg) -> np.ndarray:
     return np.stack(cols, axis=1).astype(np.float32)
 
 
-def frame_transform(T_parent_child: np.ndarray, ns: int, parent: str, child: str) -> FrameTransform:
+def frame_transform(T_parent_child: np.ndarray, ns: int, *, parent: str, child: str) -> FrameTransform:
     T = np.asarray(T_parent_child, np.float64)
     q = matrix_to_quat_wxyz(T[:3, :3])
     ft = FrameTransform(timestamp=stamp(ns), parent_frame_id=parent, child_frame_id=child)
@@ -121,7 +121,7 @@ def _gripper_cubes(R: np.ndarray, t: np.ndarray, width: float, depth: float, hei
     return out
 
 
-def grasp_scene_update(grasps: GraspArray, ns: int, frame_id: str, entity_prefix: str, color=(0.1, 0.8, 0.2, 0.9),
+def grasp_scene_update(grasps: GraspArray, ns: int, frame_id: str, *, entity_prefix: str, color=(0.1, 0.8, 0.2, 0.9),
                        finger_width: float = 0.01, finger_length: float = 0.06, lifetime_s: float = 0.0) -> SceneUpdate:
     """One SceneEntity per grasp with three cubes (two fingers and the palm) so Foxglove draws it in 3-D."""
     upd = SceneUpdate()

@@ -146,7 +146,7 @@ def _decode_metadata(rec: Metadata) -> dict:
     return out
 
 
-def read_session(path: str | Path, topics_wanted: set[str] | None = None) -> SessionLog:
+def read_session(path: str | Path, *, topics_wanted: set[str] | None = None) -> SessionLog:
     """Decode every message (protobuf via mcap_protobuf, JSON via json) of a session file.
 
     Unknown schema/message encodings are skipped with a note; damaged chunks are skipped (recovery.py)

@@ -32,7 +32,7 @@ def time_json(ns: int) -> dict:
 class SessionWriter:
     """Write a cell session to `path`. Use as a context manager; `finish()` writes the summary/index."""
 
-    def __init__(self, path: str | Path, chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = "zstd",
+    def __init__(self, path: str | Path, *, chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = "zstd",
                  depth_encoding: str = "32FC1"):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -83,23 +83,23 @@ class SessionWriter:
         """An MCAP metadata record; values that are not strings are stored as JSON."""
         self._w.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
 
-    def log_capture(self, capture, base_frame: str = topics.BASE_FRAME) -> None:
+    def log_capture(self, capture, *, base_frame: str = topics.BASE_FRAME) -> None:
         """Depth, RGB, (label), camera info and the camera->base transform of one Capture."""
         ns = capture.timestamp_ns
-        self.proto(topics.DEPTH, fx.depth_image(capture.depth, ns, capture.frame_id, self.depth_encoding), ns)
+        self.proto(topics.DEPTH, fx.depth_image(capture.depth, ns, capture.frame_id, encoding=self.depth_encoding), ns)
         if capture.rgb is not None:
             self.proto(topics.COLOR, fx.rgb_image(capture.rgb, ns, capture.frame_id), ns)
         if capture.label is not None:
             self.proto(topics.LABEL, fx.label_image(capture.label, ns, capture.frame_id), ns)
-        self.proto(topics.CAMERA_INFO, fx.camera_calibration(capture.intrinsics, capture.width, capture.height, ns,
-                                                             capture.frame_id), ns)
+        self.proto(topics.CAMERA_INFO, fx.camera_calibration(capture.intrinsics, capture.width, capture.height, ns=ns,
+                                                             frame_id=capture.frame_id), ns)
         if capture.camera_to_base is not None:
-            self.proto(topics.TF, fx.frame_transform(capture.camera_to_base, ns, base_frame, capture.frame_id), ns)
+            self.proto(topics.TF, fx.frame_transform(capture.camera_to_base, ns, parent=base_frame, child=capture.frame_id), ns)
 
-    def log_cloud(self, points: np.ndarray, ns: int, frame_id: str = topics.BASE_FRAME) -> None:
+    def log_cloud(self, points: np.ndarray, ns: int, *, frame_id: str = topics.BASE_FRAME) -> None:
         self.proto(topics.POINTS, fx.point_cloud(points, ns, frame_id), ns)
 
-    def log_candidates(self, grasps: GraspArray, scores: np.ndarray, executable: np.ndarray, ns: int, *,
+    def log_candidates(self, grasps: GraspArray, scores: np.ndarray, executable: np.ndarray, *, ns: int,
                        scene: int, attempt: int, capture_index: int, scorer: str, chosen_index: int,
                        frame_id: str = topics.BASE_FRAME, markers: int = 20) -> None:
         """All candidates (gtg.GraspCandidates) plus SceneUpdates of the best `markers` and of the chosen one."""
@@ -115,14 +115,14 @@ class SessionWriter:
             order = np.argsort(-rank, kind="stable")[:min(markers, int(np.isfinite(rank).sum()))]
             shown = GraspArray(grasps.array[order].copy())
             shown.array[:, 0] = scores[order]
-            self.proto(topics.CANDIDATE_MARKERS, fx.grasp_scene_update(shown, ns, frame_id, "candidate_",
+            self.proto(topics.CANDIDATE_MARKERS, fx.grasp_scene_update(shown, ns, frame_id, entity_prefix="candidate_",
                                                                        color=(0.9, 0.7, 0.1, 0.4)), ns)
         if chosen_index >= 0:
             chosen = GraspArray(grasps.array[[chosen_index]].copy())
             chosen.array[:, 0] = scores[chosen_index]
-            self.proto(topics.CHOSEN, fx.grasp_scene_update(chosen, ns, frame_id, "chosen_"), ns)
+            self.proto(topics.CHOSEN, fx.grasp_scene_update(chosen, ns, frame_id, entity_prefix="chosen_"), ns)
 
-    def log_joint_command(self, ns: int, attempt: int, waypoint: str, theta: np.ndarray, yaw: float, xyz) -> None:
+    def log_joint_command(self, ns: int, *, attempt: int, waypoint: str, theta: np.ndarray, yaw: float, xyz) -> None:
         self.json(topics.JOINT_COMMAND, "gtg.DeltaJointCommand", {
             "attempt": int(attempt), "waypoint": waypoint, "theta_deg": np.rad2deg(theta).tolist(),
             "yaw_deg": float(np.rad2deg(yaw)), "target_xyz": np.asarray(xyz, float).tolist()}, ns)
@@ -137,13 +137,13 @@ class SessionWriter:
             "attempt": int(attempt), "closed": bool(state.gripper_closed), "width": float(state.gripper_width),
             "holding": bool(state.holding)}, state.timestamp_ns)
 
-    def log_sim_state(self, ns: int, attempt: int, poses: dict, joints: dict, hand: np.ndarray,
+    def log_sim_state(self, ns: int, *, attempt: int, poses: dict, joints: dict, hand: np.ndarray,
                       base_frame: str = topics.BASE_FRAME) -> None:
         """One sample of a simulated execution: a FrameTransform per object (child `object_<id>`) and for the
         hand (child `sim_hand`), and the simulated joint state."""
         for oid, T in poses.items():
-            self.proto(topics.SIM_OBJECTS, fx.frame_transform(T, ns, base_frame, f"object_{int(oid)}"), ns)
-        self.proto(topics.SIM_HAND, fx.frame_transform(hand, ns, base_frame, "sim_hand"), ns)
+            self.proto(topics.SIM_OBJECTS, fx.frame_transform(T, ns, parent=base_frame, child=f"object_{int(oid)}"), ns)
+        self.proto(topics.SIM_HAND, fx.frame_transform(hand, ns, parent=base_frame, child="sim_hand"), ns)
         self.json(topics.SIM_JOINT_STATE, "gtg.SimJointState", {"attempt": int(attempt), **joints}, ns)
 
     def log_outcome(self, ns: int, payload: dict) -> None:

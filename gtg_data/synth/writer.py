@@ -95,7 +95,7 @@ def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh, *, sdf_dim
     if (final / "nontextured.ply").is_file() and (final / "textured.obj").is_file():
         if sdf_dim is not None and not (final / "textured.sdf").is_file():
             m = trimesh.Trimesh(np.asarray(mesh.vertices, np.float32).astype(np.float64), mesh.faces, process=False)
-            write_sdf(final / "textured.sdf", sdf_from_mesh(m, sdf_dim, sdf_padding, source=str(final)))
+            write_sdf(final / "textured.sdf", sdf_from_mesh(m, dim=sdf_dim, padding=sdf_padding, source=str(final)))
         return final
     models_dir.mkdir(parents=True, exist_ok=True)
     tmp = models_dir / f".{obj_id:03d}.partial-{os.getpid()}"
@@ -105,7 +105,7 @@ def write_model(models_dir: Path, obj_id: int, mesh: trimesh.Trimesh, *, sdf_dim
     (tmp / "nontextured.ply").write_bytes(m.export(file_type="ply", encoding="binary"))
     (tmp / "textured.obj").write_text(m.export(file_type="obj", include_normals=False, include_texture=False))
     if sdf_dim is not None:  # from the mesh as written (float32 vertices), as SDFGen reads textured.obj
-        write_sdf(tmp / "textured.sdf", sdf_from_mesh(m, sdf_dim, sdf_padding, source=str(final)))
+        write_sdf(tmp / "textured.sdf", sdf_from_mesh(m, dim=sdf_dim, padding=sdf_padding, source=str(final)))
     if final.exists():  # incomplete leftover
         shutil.rmtree(final)
     os.replace(tmp, final)

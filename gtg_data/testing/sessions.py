@@ -38,7 +38,7 @@ def write_session(path: Path, attempts: int = 4, flush_each: bool = True, *, sce
     """A seeded session of `attempts` attempts through every SessionWriter log call, split in order over
     `scenes` scenes (1..scenes); returns its counts per topic."""
     rng = np.random.default_rng(0)
-    driver = SimulatedDeltaDriver(DeltaGeometry().scaled(2.0), clock=iter(range(2_000_000_000, 3_000_000_000, 1000)).__next__)
+    driver = SimulatedDeltaDriver(geometry=DeltaGeometry().scaled(2.0), clock=iter(range(2_000_000_000, 3_000_000_000, 1000)).__next__)
     expected = {}
     with SessionWriter(path, chunk_size=4096) as w:
         w.metadata("gtg.session", {"software": "test", "seed": 0, "config": {"a": 1}})
@@ -50,10 +50,10 @@ def write_session(path: Path, attempts: int = 4, flush_each: bool = True, *, sce
             ns = cap.timestamp_ns + 1000
             w.log_cloud(rng.normal(size=(100, 3)).astype(np.float32), ns)
             scene = 1 + i * scenes // attempts
-            w.log_candidates(g, scores, np.ones(30, bool), ns, scene=scene, attempt=i + 1, capture_index=i,
+            w.log_candidates(g, scores, np.ones(30, bool), ns=ns, scene=scene, attempt=i + 1, capture_index=i,
                              scorer="test", chosen_index=int(np.argmax(scores)), markers=5)
             st = driver.move_joints(np.deg2rad([30.0, 40.0, 50.0]))
-            w.log_joint_command(ns + 1, i + 1, "above", st.theta, 0.1, st.xyz)
+            w.log_joint_command(ns + 1, attempt=i + 1, waypoint="above", theta=st.theta, yaw=0.1, xyz=st.xyz)
             w.log_joint_state(st, i + 1)
             w.log_gripper(driver.close_gripper(), i + 1)
             w.log_outcome(ns + 5, {"scene": scene, "attempt": i + 1, "success": bool(i % 2), "reason": "x",

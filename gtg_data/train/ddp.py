@@ -35,7 +35,7 @@ def _idle_batch(model: torch.nn.Module, device: torch.device) -> tuple[torch.Ten
             torch.ones(1, 1, dtype=torch.bool, device=device))
 
 
-def train_epoch(ddp: DistributedDataParallel, batches, device: torch.device, opt, info: DistInfo) -> tuple[float, int]:
+def train_epoch(ddp: DistributedDataParallel, batches, *, device: torch.device, opt, info: DistInfo) -> tuple[float, int]:
     """One training pass over this rank's shard; (sum of squared errors, graphs) over all ranks."""
     it = iter(batches)
     sse_all, n_all = 0.0, 0

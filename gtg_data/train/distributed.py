@@ -66,7 +66,7 @@ def resolve_backend(backend: str, device: str) -> str:
     return "nccl" if cuda else "gloo"
 
 
-def init_from_env(backend: str = "auto", device: str = "auto", timeout_s: float = 1800.0) -> tuple[DistInfo, bool]:
+def init_from_env(*, backend: str = "auto", device: str = "auto", timeout_s: float = 1800.0) -> tuple[DistInfo, bool]:
     """Join the torchrun job described by the environment; (info, whether this call created the group).
 
     Nothing happens when the group already exists (the caller owns it) or WORLD_SIZE is 1 or unset.
@@ -111,7 +111,7 @@ def _comm_device(info: DistInfo) -> torch.device:
     return torch.device("cuda", torch.cuda.current_device()) if info.backend == "nccl" else torch.device("cpu")
 
 
-def all_sum(info: DistInfo, values, agree: bool = False) -> list[float]:
+def all_sum(info: DistInfo, values, *, agree: bool = False) -> list[float]:
     """Element-wise sums over ranks (float64). `agree=True` then takes rank 0's result, so every rank holds
     bit-identical numbers whatever the reduction order (used where the numbers decide, e.g. the best epoch)."""
     if not info.active:

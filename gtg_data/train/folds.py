@@ -16,7 +16,7 @@ class Fold:
     val_scenes: tuple
 
 
-def scene_folds(scenes, n_models: int, val_fraction: float = 0.1, seed: int = 0) -> list[Fold]:
+def scene_folds(scenes, n_models: int, *, val_fraction: float = 0.1, seed: int = 0) -> list[Fold]:
     """Rotating held-out scene sets: max(1, round(val_fraction * S)) scenes each, consecutive in a seeded order.
 
     With 100 scenes and 5 models this is the paper's 90/10 split with five disjoint validation sets; when

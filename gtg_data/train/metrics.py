@@ -40,7 +40,7 @@ def loss_curves_title(curves: dict[str, list[dict]]) -> str:
     return f"GtG 2.0 ensemble training ({len(curves)} members)"
 
 
-def plot_loss_curves(path: Path, curves: dict[str, list[dict]], title: str | None = None) -> None:
+def plot_loss_curves(path: Path, curves: dict[str, list[dict]], *, title: str | None = None) -> None:
     """PNG of train/validation MSE per epoch for each member (log scale); a star marks each member's best
     validation epoch (the checkpoint it keeps). Epoch ticks are whole epochs; the title names the member
     when there is one (loss_curves_title), else says how many."""

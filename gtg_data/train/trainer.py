@@ -111,7 +111,7 @@ def _read_resume(last_path: Path, csv_path: Path, map_location):
     return blob, read_metrics_csv(csv_path)
 
 
-def validation_streams(store, loader_config, seed: int, val_scenes, rank: int | None = None,
+def validation_streams(store, *, loader_config, seed: int, val_scenes, rank: int | None = None,
                        world_size: int | None = None) -> dict[str, GraphStream]:
     """{"natural": every graph of the validation scenes, "rebalanced": a draw like the training set's}.
 
@@ -122,11 +122,11 @@ def validation_streams(store, loader_config, seed: int, val_scenes, rank: int | 
 
     from gtg_data.label_classes import CLASS_COLLISION, CLASS_LOW_QUALITY
 
-    reb = RebalancedSampler.from_store(store, loader_config, seed=seed, scenes=val_scenes, require_feasible=False)
+    reb = RebalancedSampler.from_store(store, config=loader_config, seed=seed, scenes=val_scenes, require_feasible=False)
     counts = reb.class_counts()  # natural: the rebalanced draw with every graph of each class taken
     nat_cfg = dataclasses.replace(loader_config, num_collision=counts[CLASS_COLLISION],
                                   num_low_quality=counts[CLASS_LOW_QUALITY])
-    nat = RebalancedSampler.from_store(store, nat_cfg, seed=seed, scenes=val_scenes, require_feasible=False)
+    nat = RebalancedSampler.from_store(store, config=nat_cfg, seed=seed, scenes=val_scenes, require_feasible=False)
     out = {"natural": GraphStream(store, sampler=nat, config=loader_config, rank=rank, world_size=world_size),
            "rebalanced": GraphStream(store, sampler=reb, config=loader_config, rank=rank, world_size=world_size)}
     for s in out.values():
@@ -140,7 +140,7 @@ def _loader(stream: GraphStream, workers: int):
     return torch.utils.data.DataLoader(stream, batch_size=None, num_workers=workers, persistent_workers=False)
 
 
-def train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume: bool = False,
+def train_member(store, out_dir: Path, fold: Fold, *, config: TrainConfig, resume: bool = False,
                  show_progress: bool = True) -> dict:
     """Train one member on its fold; returns its entry of ensemble.json. Files in out_dir/member_<i>/ (rank 0 writes).
 
@@ -167,7 +167,7 @@ def _train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume:
     # under DDP every stream delivers this rank's shard; the epoch sets are a function of the seed alone
     shard = {"rank": info.rank, "world_size": info.world_size} if info.active else {}
     train = GraphStream(store, config=config.loader, seed=seed, scenes=fold.train_scenes, **shard)
-    vals = validation_streams(store, config.loader, seed, fold.val_scenes, **shard)
+    vals = validation_streams(store, loader_config=config.loader, seed=seed, val_scenes=fold.val_scenes, **shard)
     start, best, best_epoch, rows = 0, math.inf, -1, []
     blob = None
     if resume:  # rank 0 reads, every rank loads the same state
@@ -194,7 +194,7 @@ def _train_member(store, out_dir: Path, fold: Fold, config: TrainConfig, resume:
         t0 = time.perf_counter()
         train.set_epoch(epoch)
         if info.active:
-            train_mse, n_train = _mse(*ddp.train_epoch(net, _loader(train, config.num_workers), device, opt, info))
+            train_mse, n_train = _mse(*ddp.train_epoch(net, _loader(train, config.num_workers), device=device, opt=opt, info=info))
             t_train = time.perf_counter() - t0
             ddp.sync_buffers(model, info)  # identical BatchNorm running statistics before validation and saving
         else:
@@ -258,7 +258,7 @@ def _check_out_dir(out: Path, resume: bool, ensemble_base: dict) -> None:
 _NOT_HASHED = ("epochs", "device", "num_workers", "parallel", "dist_backend")  # may change on --resume
 
 
-def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bool = False,
+def train_ensemble(store, out_dir, *, config: TrainConfig | None = None, resume: bool = False,
                    scenes=None, show_progress: bool = True) -> dict:
     """Train the ensemble on `store` (optionally only on `scenes`) into out_dir; returns the ensemble.json dict.
 
@@ -267,7 +267,7 @@ def train_ensemble(store, out_dir, config: TrainConfig | None = None, resume: bo
     the ensemble.json, rank 0 alone writes files.
     """
     config = config or TrainConfig()
-    info, owned = distributed.init_from_env(config.dist_backend, config.device)
+    info, owned = distributed.init_from_env(backend=config.dist_backend, device=config.device)
     try:
         return _train_ensemble(store, Path(out_dir), config, resume, scenes, show_progress, info)
     finally:
@@ -280,7 +280,7 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
     if info.main:
         out.mkdir(parents=True, exist_ok=True)
     all_scenes = np.unique(store.column("scene")) if scenes is None else np.unique(np.asarray(list(scenes)))
-    folds = scene_folds(all_scenes, config.ensemble, config.val_fraction, config.seed)
+    folds = scene_folds(all_scenes, config.ensemble, val_fraction=config.val_fraction, seed=config.seed)
     base = {"format": ENSEMBLE_FORMAT, "version": ENSEMBLE_VERSION, "config": to_dict(config),
             "config_hash": config_hash({k: v for k, v in to_dict(config).items() if k not in _NOT_HASHED}),
             "store": str(store.url), "store_hash": store_hash(store),
@@ -320,7 +320,7 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
                 log.info("member %d (%d of %d) on %s x %d: %d training scenes, validation scenes %s", fold.index,
                          fold.index + 1, len(folds), device, info.world_size, len(fold.train_scenes),
                          list(fold.val_scenes))
-            ensemble_json = record(train_member(store, out, fold, config, resume=resume, show_progress=show_progress))
+            ensemble_json = record(train_member(store, out, fold, config=config, resume=resume, show_progress=show_progress))
     if info.main:
         curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
         plot_loss_curves(out / "loss_curves.png", curves)
@@ -369,7 +369,7 @@ def _member_process(store_ref, out, fold, config, resume):
         from gtg_data.store import open_store
 
         store_ref = open_store(store_ref)
-    return train_member(store_ref, out, fold, config, resume=resume, show_progress=False)
+    return train_member(store_ref, out, fold, config=config, resume=resume, show_progress=False)
 
 
 def _train_members_parallel(store, out: Path, folds, config: TrainConfig, resume: bool):

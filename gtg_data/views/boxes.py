@@ -7,7 +7,7 @@ import numpy as np
 from gtg_data.grasp import GraspArray
 
 
-def gripper_boxes(grasps: GraspArray, gripper, max_width: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def gripper_boxes(grasps: GraspArray, gripper, *, max_width: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(centres (N, B, 3) gripper frame, sizes (N, B, 3)) of the B collision boxes of every grasp.
 
     Widths are clipped to max_width first (None: LabelConfig's 0.1, as the relabeller tests them).
@@ -22,7 +22,7 @@ def gripper_boxes(grasps: GraspArray, gripper, max_width: float | None = None) -
     return (lo + hi) / 2, np.clip(hi - lo, 0.0, None)
 
 
-def inner_bounds(grasps: GraspArray, gripper, max_width: float | None = None) -> np.ndarray:
+def inner_bounds(grasps: GraspArray, gripper, *, max_width: float | None = None) -> np.ndarray:
     """(N, 6) bounds of the gripper's inner (closing) region per grasp."""
     if max_width is None:
         from gtg_data.labels import LabelConfig

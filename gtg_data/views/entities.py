@@ -20,7 +20,7 @@ from gtg_data.views import colors as cm
 from gtg_data.views.boxes import gripper_boxes, to_camera
 
 
-def rgb_point_cloud(points: np.ndarray, rgb: np.ndarray | None, ns: int, frame_id: str) -> PointCloud:
+def rgb_point_cloud(points: np.ndarray, rgb: np.ndarray | None, *, ns: int, frame_id: str) -> PointCloud:
     """xyz float32 + red/green/blue/alpha uint8 fields (stride 16); rgb (N, 3) uint8 or None (grey)."""
     pts = np.ascontiguousarray(points, "<f4").reshape(-1, 3)
     n = len(pts)
@@ -65,13 +65,13 @@ def delete_all(upd: SceneUpdate, ns: int) -> None:
     d.type = SceneEntityDeletion.ALL
 
 
-def add_grasp_entities(upd: SceneUpdate, grasps, gripper, rgba: np.ndarray, ids, metadata, ns: int,
+def add_grasp_entities(upd: SceneUpdate, grasps, *, gripper, rgba: np.ndarray, ids, metadata, ns: int,
                        frame_id: str, highlight_part=None, max_width: float | None = None) -> None:
     """One entity per grasp: a cube per gripper box (gripper TOML), posed in frame_id (camera frame).
 
     rgba (N, 4) colour per grasp; highlight_part (N,) box index drawn in cm.HIGHLIGHT_COLOR (-1 none).
     """
-    centres, sizes = gripper_boxes(grasps, gripper, max_width)
+    centres, sizes = gripper_boxes(grasps, gripper, max_width=max_width)
     world = to_camera(grasps, centres)
     R = grasps.rotations.astype(np.float64)
     hl = np.full(len(grasps), -1) if highlight_part is None else np.asarray(highlight_part).reshape(-1)
@@ -85,7 +85,7 @@ def add_grasp_entities(upd: SceneUpdate, grasps, gripper, rgba: np.ndarray, ids,
             _set_color(cube.color, cm.HIGHLIGHT_COLOR if b == hl[i] else rgba[i])
 
 
-def add_graph_entities(upd: SceneUpdate, csr, ids, frame_ids, metadata, ns: int, node_size: float = 0.002,
+def add_graph_entities(upd: SceneUpdate, csr, *, ids, frame_ids, metadata, ns: int, node_size: float = 0.002,
                        edges: bool = True) -> None:
     """One entity per graph: its nodes as spheres (inside blue, outside grey) in the grasp's own frame
     (frame_ids[i], gripper frame, published on /tf) plus its kNN edges as one line list."""
@@ -116,7 +116,7 @@ def add_graph_entities(upd: SceneUpdate, csr, ids, frame_ids, metadata, ns: int,
                 pt.x, pt.y, pt.z = (float(v) for v in xyz[j])
 
 
-def add_model_entity(upd: SceneUpdate, object_id: int, vertices: np.ndarray, faces: np.ndarray, ns: int,
+def add_model_entity(upd: SceneUpdate, object_id: int, *, vertices: np.ndarray, faces: np.ndarray, ns: int,
                      frame_id: str, metadata: dict | None = None) -> None:
     """An object model as one TriangleListPrimitive (indexed) in its own frame (object pose on /tf)."""
     ent = _new_entity(upd, ns, frame_id, f"object_{int(object_id)}", metadata)

@@ -55,13 +55,13 @@ def grasp_box_bounds(grasps: GraspArray, gripper) -> tuple[np.ndarray, np.ndarra
     return c - s / 2, c + s / 2, inner_bounds(grasps, gripper)
 
 
-def crop_to_gripper(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: float = CROP_MARGIN) -> np.ndarray:
+def crop_to_gripper(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, margin: float = CROP_MARGIN) -> np.ndarray:
     """Mask of gripper-frame points q within margin of the boxes' joint bounding box."""
     a, b = lo.min(axis=0) - margin, hi.max(axis=0) + margin
     return np.all((q >= a) & (q <= b), axis=1)
 
 
-def scene_point_colours(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, inner: np.ndarray):
+def scene_point_colours(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, inner: np.ndarray):
     """(colours (M, 4), in a gripper box (M,) bool) of gripper-frame scene points: magenta inside a box of the
     gripper (strict bounds, as the collision test), blue between the jaws, light grey around."""
     in_box = np.any(np.all((q[:, None] > lo[None]) & (q[:, None] < hi[None]), axis=2), axis=1)
@@ -144,7 +144,7 @@ def render_item(item: GalleryItem, path: Path) -> None:
     plt.close(fig)
 
 
-def write_index(out: Path, title: str, sections: list[tuple[str, list[GalleryItem]]], legend: list[tuple[str, tuple]],
+def write_index(out: Path, title: str, sections: list[tuple[str, list[GalleryItem]]], *, legend: list[tuple[str, tuple]],
                 note: str = "") -> Path:
     """index.html: one grid per section, each PNG with its caption; a colour legend on top."""
     rows = [f"<h1>{html.escape(title)}</h1>"]
@@ -233,7 +233,7 @@ def gallery_from_store(store_url, unit, out, *, per_cell: int = 6, seed: int = 0
         raise ValueError(f"--per-cell must be >= 0, got {per_cell}")
     store = open_store(store_url)
     data = load_unit(store, unit)
-    rows = select_rows(data.columns, len(data.grasps), where)
+    rows = select_rows(data.columns, len(data.grasps), where=where)
     cls = np.asarray(data.columns["cls"])
     rng = np.random.default_rng(seed)
     out = Path(out)
@@ -266,7 +266,7 @@ def gallery_from_store(store_url, unit, out, *, per_cell: int = 6, seed: int = 0
                 pts = workspace_points(scene, int(c["object_id"][row]), data.gripper)
                 q = to_gripper_frame(pts, g.rotations[j], g.translations[j]).astype(np.float64)
                 q = q[crop_to_gripper(q, lo[j], hi[j])]
-                colors, in_box = scene_point_colours(q, lo[j], hi[j], inner[j])
+                colors, in_box = scene_point_colours(q, lo[j], hi[j], inner=inner[j])
                 item = GalleryItem(cname, f"{cname}_{int(row):05d}.png", q, colors, lo[j], hi[j], inner[j],
                                    cm.CLASS_COLORS[code], int(c["part"][row]), cap, point_emphasis=in_box,
                                    nodes=nodes, node_colors=node_colors, legend=legend)
@@ -279,8 +279,8 @@ def gallery_from_store(store_url, unit, out, *, per_cell: int = 6, seed: int = 0
     html_legend = [(n, cm.CLASS_COLORS[k]) for k, n in CLASS_NAMES.items()] + [(e[0], e[1]) for e in legend]
     what = ("points = the scene points that decide the label (circled: inside a gripper box), + = the graph nodes"
             if scene is not None else f"points = the graph nodes ({why})")
-    index = write_index(out, f"gtg-data gallery: {data.key}", sections, html_legend,
-                        f"store {store.url}; {per_cell} per class; gripper {data.gripper.name}; {what}, gripper "
+    index = write_index(out, f"gtg-data gallery: {data.key}", sections, legend=html_legend,
+                        note=f"store {store.url}; {per_cell} per class; gripper {data.gripper.name}; {what}, gripper "
                         "frame; dashed = closing region")
     return _summary(out, index, sections)
 
@@ -311,9 +311,9 @@ def gallery_from_mismatch(folder, out, *, per_cell: int = 6, seed: int = 0, root
     from gtg_data.labels import LabelConfig, SceneModel
     from gtg_data.views.mismatch import expand_rows, open_mismatch, pick_per_cell
 
-    run = open_mismatch(folder, root)
+    run = open_mismatch(folder, root=root)
     cell_of = run.cells
-    picked = pick_per_cell(cell_of, per_cell, seed, cells)
+    picked = pick_per_cell(cell_of, per_cell=per_cell, seed=seed, wanted=cells)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     gn = GraspNetRoot(run.root)
@@ -335,7 +335,7 @@ def gallery_from_mismatch(folder, out, *, per_cell: int = 6, seed: int = 0, root
             pts = workspace_points(models[unit], int(c["object_id"][row]), run.gripper)
             q = to_gripper_frame(pts, g.rotations[j], g.translations[j]).astype(np.float64)
             q = q[crop_to_gripper(q, lo[j], hi[j])]
-            colors, in_box = scene_point_colours(q, lo[j], hi[j], inner[j])
+            colors, in_box = scene_point_colours(q, lo[j], hi[j], inner=inner[j])
             part = str(c["part"][row]) or "none"
             cap = (f"{cell}  s{unit[0]}/{unit[1]}/{unit[2]} object {int(c['object_id'][row])}  GraspNet mu "
                    f"{float(c['orig_mu'][row]):.2f}{' (scene collision)' if c['orig_collision'][row] else ''} -> "
@@ -353,7 +353,7 @@ def gallery_from_mismatch(folder, out, *, per_cell: int = 6, seed: int = 0, root
     _render_all(out, sections)
     legend = [(name, col) for name, col in cm.MISMATCH_CELLS.values()] + [
         ("point in a gripper box", cm.POINT_IN_BOX_COLOR), ("point between the jaws", cm.NODE_COLORS[0])]
-    index = write_index(out, f"gtg-data gallery: mismatch {run.folder}", sections, legend,
-                        f"gripper {run.gripper.name}; {per_cell} per confusion cell (original validity -> recomputed "
+    index = write_index(out, f"gtg-data gallery: mismatch {run.folder}", sections, legend=legend,
+                        note=f"gripper {run.gripper.name}; {per_cell} per confusion cell (original validity -> recomputed "
                         "class); points = the relabeller's voxelised models and table in the gripper frame")
     return _summary(out, index, sections)

@@ -34,7 +34,7 @@ class MismatchRun:
         return cm.cell_names(self.columns["orig_valid"], self.columns["cls"])
 
 
-def open_mismatch(folder, root=None) -> MismatchRun:
+def open_mismatch(folder, *, root=None) -> MismatchRun:
     """Read OUT/mismatch.parquet and OUT/summary.json; root defaults to the one the run recorded."""
     import pyarrow.parquet as pq
 
@@ -59,7 +59,7 @@ def open_mismatch(folder, root=None) -> MismatchRun:
     return MismatchRun(folder, cols, summary, gripper, root)
 
 
-def pick_per_cell(cells: np.ndarray, per_cell: int, seed: int = 0, wanted=cm.MISMATCH_CELL_NAMES) -> dict[str, np.ndarray]:
+def pick_per_cell(cells: np.ndarray, *, per_cell: int, seed: int = 0, wanted=cm.MISMATCH_CELL_NAMES) -> dict[str, np.ndarray]:
     """Up to per_cell row indices of each wanted confusion cell, drawn uniformly (seeded), sorted."""
     if per_cell < 0:
         raise ValueError(f"--per-cell must be >= 0, got {per_cell}")
@@ -126,9 +126,9 @@ def write_mismatch_mcap(folder, mcap_path, *, root=None, per_cell: int = 20, see
     from gtg_data.views import scene as sc
     from gtg_data.views.entities import add_grasp_entities
 
-    run = open_mismatch(folder, root)
+    run = open_mismatch(folder, root=root)
     cell_of = run.cells
-    picked = pick_per_cell(cell_of, per_cell, seed, cells)
+    picked = pick_per_cell(cell_of, per_cell=per_cell, seed=seed, wanted=cells)
     rows = np.sort(np.concatenate([v for v in picked.values()] or [np.zeros(0, np.int64)])).astype(np.int64)
     grasps = expand_rows(run, rows)
     c = run.columns
@@ -152,9 +152,9 @@ def write_mismatch_mcap(folder, mcap_path, *, root=None, per_cell: int = 20, see
             sub = GraspArray(grasps.array[m])
             ids = [f"grasp_{int(r):06d}" for r in rows[m]]
             upd = SceneUpdate()
-            add_grasp_entities(upd, sub, run.gripper, colors[m], ids, [md_all[j] for j in np.flatnonzero(m)], ns,
-                               sc.CAMERA_FRAME, highlight_part=c["part_index"][rows[m]])
+            add_grasp_entities(upd, sub, gripper=run.gripper, rgba=colors[m], ids=ids, metadata=[md_all[j] for j in np.flatnonzero(m)], ns=ns,
+                               frame_id=sc.CAMERA_FRAME, highlight_part=c["part_index"][rows[m]])
             ctx = sc.frame_context(gn.scene(s).camera(cam).frame(f), gn, models=models)
-            sc.write_scene(w, ns, ctx, upd, None, sc.grasp_transforms(sub, ids), replace=i > 0)
+            sc.write_scene(w, ns, ctx, grasps=upd, graphs=None, grasp_frames=sc.grasp_transforms(sub, ids), replace=i > 0)
     return {"out": str(mcap_path), "grasps": int(len(rows)), "units": len(units),
             "cells": {k: int(len(v)) for k, v in picked.items()}}

@@ -57,7 +57,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> tup
         voxel *= 2
 
 
-def frame_context(frame, root, max_triangles: int = MAX_MODEL_TRIANGLES, models: bool = True) -> SceneContext:
+def frame_context(frame, root, *, max_triangles: int = MAX_MODEL_TRIANGLES, models: bool = True) -> SceneContext:
     """The RGB workspace cloud, object poses and (decimated) meshes of a GraspNet Frame."""
     cloud = frame.point_cloud(mask="workspace")
     rgb = np.clip(np.rint(np.asarray(cloud.colors) * 255), 0, 255).astype(np.uint8)
@@ -70,7 +70,7 @@ def frame_context(frame, root, max_triangles: int = MAX_MODEL_TRIANGLES, models:
     return ctx
 
 
-def write_scene(writer, ns: int, ctx: SceneContext, grasps: SceneUpdate, graphs: SceneUpdate | None,
+def write_scene(writer, ns: int, ctx: SceneContext, *, grasps: SceneUpdate, graphs: SceneUpdate | None,
                 grasp_frames: dict[str, np.ndarray], replace: bool = False) -> None:
     """Cloud, object models, grasps, graphs and every /tf frame of one scene at time ns.
 
@@ -80,17 +80,17 @@ def write_scene(writer, ns: int, ctx: SceneContext, grasps: SceneUpdate, graphs:
     from gtg_data.views.entities import add_model_entity, delete_all, rgb_point_cloud
 
     if ctx.camera_pose_table is not None:
-        writer.proto(TF, fx.frame_transform(ctx.camera_pose_table, ns, TABLE_FRAME, CAMERA_FRAME), ns)
+        writer.proto(TF, fx.frame_transform(ctx.camera_pose_table, ns, parent=TABLE_FRAME, child=CAMERA_FRAME), ns)
     for oid, T in ctx.object_poses.items():
-        writer.proto(TF, fx.frame_transform(T, ns, CAMERA_FRAME, object_frame(oid)), ns)
+        writer.proto(TF, fx.frame_transform(T, ns, parent=CAMERA_FRAME, child=object_frame(oid)), ns)
     for name, T in grasp_frames.items():
-        writer.proto(TF, fx.frame_transform(T, ns, CAMERA_FRAME, name), ns)
-    writer.proto(POINTS, rgb_point_cloud(ctx.points, ctx.rgb, ns, CAMERA_FRAME), ns)
+        writer.proto(TF, fx.frame_transform(T, ns, parent=CAMERA_FRAME, child=name), ns)
+    writer.proto(POINTS, rgb_point_cloud(ctx.points, ctx.rgb, ns=ns, frame_id=CAMERA_FRAME), ns)
     objects = SceneUpdate()
     if replace:
         delete_all(objects, ns)
     for oid, (v, f) in ctx.meshes.items():
-        add_model_entity(objects, oid, v, f, ns, object_frame(oid), {"object_id": int(oid)})
+        add_model_entity(objects, oid, vertices=v, faces=f, ns=ns, frame_id=object_frame(oid), metadata={"object_id": int(oid)})
     writer.proto(OBJECTS, objects, ns)
     for topic, upd in ((GRASPS, grasps), (GRAPHS, graphs)):
         if upd is None:

@@ -89,13 +89,13 @@ def load_unit(store, unit) -> UnitData:
     return UnitData(store, u.key, grasps, cols, gripper)
 
 
-def select_rows(columns: dict[str, np.ndarray], n: int, where: str | None = None, top: int | None = None,
+def select_rows(columns: dict[str, np.ndarray], n: int, *, where: str | None = None, top: int | None = None,
                 sample: int | None = None, seed: int = 0) -> np.ndarray:
     """Row indices: --where filter, then --sample N drawn uniformly (seeded), then --top N by score.
 
     Returned in descending score order when top is given, otherwise ascending row order.
     """
-    mask = np.ones(n, bool) if not where else evaluate_where(where, columns, n)
+    mask = np.ones(n, bool) if not where else evaluate_where(where, columns, length=n)
     rows = np.flatnonzero(mask)
     if sample is not None:
         if sample < 0:
@@ -126,7 +126,7 @@ def _fmt(v) -> str:
     return str(v.item() if hasattr(v, "item") else v)
 
 
-def grasp_metadata(columns: dict, rows: np.ndarray, extra: dict | None = None) -> list[dict]:
+def grasp_metadata(columns: dict, rows: np.ndarray, *, extra: dict | None = None) -> list[dict]:
     """Entity metadata per selected row: candidate id, label, score, mu_min, object id, colliding part."""
     from gtg_data.label_classes import CLASS_NAMES
 
@@ -161,24 +161,24 @@ def view_unit(store_url, unit, out, *, where: str | None = None, top: int | None
     store = open_store(store_url) if not hasattr(store_url, "read_graphs") else store_url
     data = load_unit(store, unit)
     spec = parse_unit(data.key)
-    rows = select_rows(data.columns, len(data.grasps), where, top, sample, seed)
+    rows = select_rows(data.columns, len(data.grasps), where=where, top=top, sample=sample, seed=seed)
     root_path = resolve_root(store, root)
-    ctx = unit_context(data, spec, root_path, models, max_triangles)
+    ctx = unit_context(data, spec, root_path, models=models, max_triangles=max_triangles)
     sel = GraspArray(data.grasps.array[rows])
     ns = 1_000_000_000
     gids = [f"grasp_{int(r):05d}" for r in rows]
-    md = grasp_metadata(data.columns, rows, {"unit": data.key})
+    md = grasp_metadata(data.columns, rows, extra={"unit": data.key})
     upd = SceneUpdate()
-    add_grasp_entities(upd, sel, data.gripper, grasp_colors(data.columns, rows, color_by), gids, md, ns,
-                       sc.CAMERA_FRAME)
+    add_grasp_entities(upd, sel, gripper=data.gripper, rgba=grasp_colors(data.columns, rows, color_by), ids=gids, metadata=md, ns=ns,
+                       frame_id=sc.CAMERA_FRAME)
     gupd = None
     if max_graphs < 0:
         raise ValueError(f"--max-graphs must be >= 0, got {max_graphs}")
     grows = rows[:max_graphs] if graphs else rows[:0]
     if graphs:
         gupd = SceneUpdate()
-        add_graph_entities(gupd, data.graphs(grows), [f"graph_{int(r):05d}" for r in grows], gids[:len(grows)],
-                           md[:len(grows)], ns)
+        add_graph_entities(gupd, data.graphs(grows), ids=[f"graph_{int(r):05d}" for r in grows], frame_ids=gids[:len(grows)],
+                           metadata=md[:len(grows)], ns=ns)
     out = Path(out)
     with SessionWriter(out) as w:
         w.metadata("gtg.view", {
@@ -188,7 +188,7 @@ def view_unit(store_url, unit, out, *, where: str | None = None, top: int | None
             "candidates": int(len(data.grasps)), "graphs": int(len(grows)), "cloud": ctx.source,
             "root": str(root_path or ""),
         })
-        sc.write_scene(w, ns, ctx, upd, gupd, sc.grasp_transforms(sel, gids))
+        sc.write_scene(w, ns, ctx, grasps=upd, graphs=gupd, grasp_frames=sc.grasp_transforms(sel, gids))
     return {"out": str(out), "unit": data.key, "grasps": int(len(rows)), "candidates": int(len(data.grasps)),
             "graphs": int(len(grows)),
             "cloud_points": int(len(ctx.points)), "cloud": ctx.source, "objects": len(ctx.meshes)}
@@ -207,7 +207,7 @@ def resolve_root(store, root):
     return None
 
 
-def unit_context(data: UnitData, spec, root_path, models: bool = True, max_triangles: int | None = None):
+def unit_context(data: UnitData, spec, root_path, *, models: bool = True, max_triangles: int | None = None):
     """SceneContext of a unit: from the GraspNet root when given, else its graph nodes in the camera frame."""
     from gtg_data.geometry import voxel_downsample_mean
     from gtg_data.views import scene as sc
@@ -218,7 +218,7 @@ def unit_context(data: UnitData, spec, root_path, models: bool = True, max_trian
 
         root = GraspNetRoot(root_path)
         frame = root.scene(spec.scene).camera(spec.camera).frame(spec.frame)
-        return sc.frame_context(frame, root, max_triangles or sc.MAX_MODEL_TRIANGLES, models)
+        return sc.frame_context(frame, root, max_triangles=max_triangles or sc.MAX_MODEL_TRIANGLES, models=models)
     g = data.store.read_graphs(data.key)
     ptr = np.asarray(g.node_ptr, np.int64)
     owner = np.repeat(np.arange(len(ptr) - 1), np.diff(ptr))

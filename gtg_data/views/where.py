@@ -81,7 +81,7 @@ def column_names(expr: str) -> set[str]:
             and n.id not in ("True", "False")}
 
 
-def evaluate_where(expr: str, columns: dict[str, np.ndarray], length: int | None = None) -> np.ndarray:
+def evaluate_where(expr: str, columns: dict[str, np.ndarray], *, length: int | None = None) -> np.ndarray:
     """Boolean mask (N,) of the rows of `columns` (name -> (N,) array) for which expr holds."""
     tree = parse_where(expr)
     n = length if length is not None else (len(next(iter(columns.values()))) if columns else 0)
