@@ -93,7 +93,7 @@ def main() -> None:
     def rate(scorer) -> float:
         return n / _timed(lambda: scorer.score(csr), max(1, args.batches // 2))
 
-    ref = GraphScorer(ens, device="cpu", plan=ScoringPlan("plain", 256)).score(csr.slice(0, 256))
+    ref = GraphScorer(ens, device="cpu", plan=ScoringPlan(form="plain", batch_size=256)).score(csr.slice(0, 256))
     diff = 0.0
     print(f"ensemble scoring, 5 members, {n} graphs of 100-140 nodes ({flops / 1e6:.1f} MFLOP per graph), "
           "graphs/s (CSR in, scores out):")
@@ -101,7 +101,7 @@ def main() -> None:
     for bs in args.score_batches:
         row = {}
         for form in scorer_mod.FORMS:
-            sc = GraphScorer(ens, device="cpu", plan=ScoringPlan(form, bs))
+            sc = GraphScorer(ens, device="cpu", plan=ScoringPlan(form=form, batch_size=bs))
             diff = max(diff, float(abs(sc.score(csr.slice(0, 256)) - ref).max()))
             row[form] = r = rate(sc)
             if r > best[form][0]:

@@ -144,7 +144,7 @@ def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[dict, str, int]:
     csr = build_graphs(pts, cands.grasps, config=pcfg.graph)
     ens = load_trained_ensemble(run)
     predict_scorer = GraphScorer(ens, device="cpu")  # the plan predict takes (cached measurement)
-    scorers = {form: GraphScorer(ens, device="cpu", plan=ScoringPlan(form, 64)) for form in FORMS}
+    scorers = {form: GraphScorer(ens, device="cpu", plan=ScoringPlan(form=form, batch_size=64)) for form in FORMS}
     scorers["predict"] = predict_scorer
     out = {}
     for name, sc in scorers.items():

@@ -73,7 +73,7 @@ def rounded_box_grid(res=0.002, dim=40) -> SdfGrid:
     p = origin + res * idx
     q = np.abs(p) - np.array([0.02, 0.012, 0.008])
     outside = np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(axis=-1), 0)
-    return SdfGrid(outside - 0.006, origin, res, source="<rounded box>")
+    return SdfGrid(data=outside - 0.006, origin=origin, resolution=res, source="<rounded box>")
 
 
 @pytest.mark.parametrize("config", [SdfContactConfig(), SdfContactConfig(snap_to_grid=False, off_grid="surface_all"),

@@ -99,7 +99,7 @@ def test_every_form_gives_the_ensemble_scores(cfg):
     csr = _with_empty_graph(random_csr(40, seed=3, min_nodes=10, max_nodes=140))
     ref = _reference_scores(ens, csr)
     for form in ("plain", "fused", "flat"):
-        got = GraphScorer(ens, device="cpu", plan=ScoringPlan(form, 16)).score(csr)
+        got = GraphScorer(ens, device="cpu", plan=ScoringPlan(form=form, batch_size=16)).score(csr)
         assert got.dtype == np.float32 and got.shape == (len(csr),)
         np.testing.assert_allclose(got, ref, rtol=1e-5, atol=2e-6, err_msg=form)
 
@@ -107,7 +107,7 @@ def test_every_form_gives_the_ensemble_scores(cfg):
 def test_flat_form_scores_inside_only_as_the_dense_model():
     ens = _ensemble(2)
     csr = random_csr(20, seed=4, min_nodes=20, max_nodes=100)
-    got = GraphScorer(ens, device="cpu", plan=ScoringPlan("flat", 7)).score(csr, inside_only=True)
+    got = GraphScorer(ens, device="cpu", plan=ScoringPlan(form="flat", batch_size=7)).score(csr, inside_only=True)
     np.testing.assert_allclose(got, _reference_scores(ens, csr, inside_only=True), rtol=1e-5, atol=2e-6)
 
 
@@ -116,7 +116,7 @@ def test_flat_form_refuses_non_finite_scores():
     with torch.no_grad():
         ens.models[1].pred_out.bias.fill_(float("nan"))
     with pytest.raises(GtgDataError, match="non-finite"):
-        GraphScorer(ens, device="cpu", plan=ScoringPlan("flat", 8)).score(random_csr(5, seed=0))
+        GraphScorer(ens, device="cpu", plan=ScoringPlan(form="flat", batch_size=8)).score(random_csr(5, seed=0))
 
 
 def test_flat_form_copies_the_weights():
@@ -148,13 +148,13 @@ def test_plan_is_measured_once_cached_and_reused(tmp_path, monkeypatch):
     monkeypatch.setattr(scorer_mod, "measure", no_measuring)
     monkeypatch.setattr(scorer_mod, "_MEMO", {})  # a new process: reads the file
     assert choose_plan(ens, "cpu") == plan
-    assert choose_plan(ens, "cpu", batch_size=5) == ScoringPlan(plan.form, 5)  # a given batch size wins
-    assert choose_plan(ens, "cpu", form="fused", batch_size=9) == ScoringPlan("fused", 9)
+    assert choose_plan(ens, "cpu", batch_size=5) == ScoringPlan(form=plan.form, batch_size=5)  # a given batch size wins
+    assert choose_plan(ens, "cpu", form="fused", batch_size=9) == ScoringPlan(form="fused", batch_size=9)
 
 
 def test_plan_from_the_environment(monkeypatch):
     monkeypatch.setenv("GTG_DATA_SCORING", "plain:48")
-    assert choose_plan(_ensemble(1), "cpu") == ScoringPlan("plain", 48)
+    assert choose_plan(_ensemble(1), "cpu") == ScoringPlan(form="plain", batch_size=48)
     monkeypatch.setenv("GTG_DATA_SCORING", "quick")
     with pytest.raises(ValueError, match="GTG_DATA_SCORING"):
         choose_plan(_ensemble(1), "cpu")
@@ -168,7 +168,7 @@ def test_damaged_cache_is_measured_again(tmp_path, monkeypatch):
     monkeypatch.setattr(scorer_mod, "_MEMO", {})
     monkeypatch.setattr(scorer_mod, "TRIALS", {"cpu": (("flat", 8),)})
     monkeypatch.setattr(scorer_mod, "PROBE_GRAPHS", 16)
-    assert choose_plan(_ensemble(1), "cpu") == ScoringPlan("flat", 8)
+    assert choose_plan(_ensemble(1), "cpu") == ScoringPlan(form="flat", batch_size=8)
     assert json.loads(cache.read_text())
 
 
@@ -177,14 +177,14 @@ def test_damaged_cache_is_measured_again(tmp_path, monkeypatch):
 def test_cuda_scoring_equals_cpu(form):
     ens = _ensemble(3)
     csr = _with_empty_graph(random_csr(50, seed=6, min_nodes=10, max_nodes=140))
-    ref = GraphScorer(ens, device="cpu", plan=ScoringPlan("plain", 64)).score(csr)
-    got = GraphScorer(ens.to("cuda"), device="cuda", plan=ScoringPlan(form, 32)).score(csr)
+    ref = GraphScorer(ens, device="cpu", plan=ScoringPlan(form="plain", batch_size=64)).score(csr)
+    got = GraphScorer(ens.to("cuda"), device="cuda", plan=ScoringPlan(form=form, batch_size=32)).score(csr)
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5)
 
 
 @pytest.mark.cuda
 def test_cuda_flat_request_falls_back_to_fused():
     ens = _ensemble(2).to("cuda")
-    s = GraphScorer(ens, device="cuda", plan=ScoringPlan("flat", 16))
+    s = GraphScorer(ens, device="cuda", plan=ScoringPlan(form="flat", batch_size=16))
     assert s.plan.form == "fused"
     assert s.score(random_csr(10, seed=1)).shape == (10,)

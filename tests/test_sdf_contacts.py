@@ -21,7 +21,7 @@ def grid_of(fn, half=0.04, res=RES) -> SdfGrid:
     n = int(round(2 * half / res)) + 1
     origin = np.full(3, -half)
     idx = np.stack(np.meshgrid(*(np.arange(n),) * 3, indexing="ij"), axis=-1)
-    return SdfGrid(fn(origin + res * idx), origin, res, source="<test>")
+    return SdfGrid(data=fn(origin + res * idx), origin=origin, resolution=res, source="<test>")
 
 
 def slab(kappa: float):

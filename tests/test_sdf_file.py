@@ -13,7 +13,7 @@ from gtg_data.graspnet.sdf import SdfGrid, load_sdf, read_sdf, sdf_from_mesh, sd
 def small_grid(shape=(4, 3, 5), seed=0) -> SdfGrid:
     rng = np.random.default_rng(seed)
     data = (rng.random(shape) - 0.5).astype(np.float32) * 0.1
-    return SdfGrid(data, np.array([-0.0123, 0.004, 1.5]), 0.0025)
+    return SdfGrid(data=data, origin=np.array([-0.0123, 0.004, 1.5]), resolution=0.0025)
 
 
 def test_round_trip_and_x_fastest_order(tmp_path):

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Capture:
     """One depth (and optional colour) frame of a camera, with what is needed to turn it into a cloud."""
 
@@ -26,21 +26,21 @@ class Capture:
         d = np.asarray(self.depth)
         if d.ndim != 2:
             raise ValueError(f"Capture.depth must be (H, W), got shape {d.shape}")
-        self.depth = np.ascontiguousarray(d, dtype=np.float32)
+        object.__setattr__(self, "depth", np.ascontiguousarray(d, dtype=np.float32))
         if self.rgb is not None:
             rgb = np.asarray(self.rgb)
             if rgb.shape != (*d.shape, 3):
                 raise ValueError(f"Capture.rgb must be (H, W, 3) = {(*d.shape, 3)}, got {rgb.shape}")
-            self.rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
+            object.__setattr__(self, "rgb", np.ascontiguousarray(rgb, dtype=np.uint8))
         K = np.asarray(self.intrinsics, np.float64)
         if K.shape != (3, 3):
             raise ValueError(f"Capture.intrinsics must be (3, 3), got {K.shape}")
-        self.intrinsics = K
+        object.__setattr__(self, "intrinsics", K)
         if self.camera_to_base is not None:
             T = np.asarray(self.camera_to_base, np.float64)
             if T.shape != (4, 4):
                 raise ValueError(f"Capture.camera_to_base must be (4, 4), got {T.shape}")
-            self.camera_to_base = T
+            object.__setattr__(self, "camera_to_base", T)
 
     @property
     def height(self) -> int:

@@ -16,7 +16,7 @@ from gtg_data.errors import SchemaError
 from gtg_data.geometry import backproject, transform_points, voxel_downsample_mean
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CloudProcessConfig:
     """Parameters of the cell's cloud processing (paper values where given)."""
 
@@ -35,7 +35,7 @@ class CloudProcessConfig:
             raise ValueError(f"CloudProcessConfig.voxel_size must be >= 0, got {self.voxel_size}")
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Calibration:
     """Extrinsic (and optionally intrinsic) calibration of the cell camera."""
 
@@ -75,7 +75,7 @@ def load_calibration(path: str | Path) -> Calibration:
         K = np.asarray(data["intrinsics"], np.float64)
         if K.shape != (3, 3):
             raise SchemaError(path, f"'intrinsics' must be 3x3, got shape {K.shape}")
-    return Calibration(T, K, str(path))
+    return Calibration(camera_to_base=T, intrinsics=K, source=str(path))
 
 
 def save_calibration(path: str | Path, calib: Calibration) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 RAW_INVALID = 2047  # robot.md §1: 11-bit code 2047 = no reading
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DisparityModel:
     """1/Z = c - k kd, Z in metres, kd the 11-bit raw code."""
 
@@ -39,7 +39,7 @@ class DisparityModel:
 BURRUS_DISPARITY = DisparityModel(c=3.3309495161, k=0.0030711016)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class KinectV1Config:
     """Simulated Kinect v1 depth camera (robot.md §1). Intrinsics: the TUM RGB-D / OpenNI default for
     depth registered to RGB (525, 525, 319.5, 239.5, no distortion) -- what the ROS/OpenNI driver
@@ -77,7 +77,7 @@ class KinectV1Config:
 
     @property
     def disparity(self) -> DisparityModel:
-        return DisparityModel(self.disparity_c, self.disparity_k)
+        return DisparityModel(c=self.disparity_c, k=self.disparity_k)
 
     def scaled(self, factor: float) -> KinectV1Config:
         """The same camera at a lower resolution (for fast tests): size and intrinsics scaled by factor."""

@@ -3,6 +3,7 @@ the logged scorer or another ensemble) and compare each new choice with the logg
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -109,9 +110,9 @@ def replay_session(path: str | Path, ensemble_dir=None, *, tolerance: ReplayTole
     calib = (log.metadata.get("gtg.calibration") or {}).get("camera_to_base")
     if calib is not None:  # the exact matrix (the /tf quaternion is rounded); used when they agree
         calib = np.asarray(calib, np.float64)
-        for c in captures:
-            if c.camera_to_base is not None and np.abs(c.camera_to_base - calib).max() < 1e-6:
-                c.camera_to_base = calib.copy()
+        captures = [dataclasses.replace(c, camera_to_base=calib.copy())
+                    if c.camera_to_base is not None and np.abs(c.camera_to_base - calib).max() < 1e-6 else c
+                    for c in captures]
     outcomes = {(int(o["scene"]), int(o["attempt"])): o for o in log.outcomes()}
     every = sorted(log.candidates(), key=lambda c: c.log_time)
     # the capture of each candidates message by log time: after a lost capture, the logged capture index

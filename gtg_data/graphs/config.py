@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from gtg_data.config import non_content
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class GraphConfig:
     """Region bounds, sampling counts and batching of the gripper-frame candidate graphs.
 

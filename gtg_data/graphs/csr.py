@@ -27,7 +27,7 @@ def ragged_arange(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.arange(total, dtype=np.int64) - np.repeat(offsets - starts, counts)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class GraphView:
     """One graph of a CSRGraphs: its nodes, regions, local neighbour indices and inside count."""
 
@@ -125,7 +125,7 @@ class CSRGraphs:
             raise IndexError(f"graph {i} out of range for {self.num_graphs} graphs")
         i = i % self.num_graphs
         a, b = self.node_ptr[i], self.node_ptr[i + 1]
-        return GraphView(self.node_xyz[a:b], self.node_region[a:b], self.nbr[a:b], int(self.n_inside[i]))
+        return GraphView(xyz=self.node_xyz[a:b], region=self.node_region[a:b], nbr=self.nbr[a:b], n_inside=int(self.n_inside[i]))
 
     def take(self, idx) -> CSRGraphs:
         """The graphs at idx (int array, slice or bool mask), in that order, as a compact copy."""

@@ -46,7 +46,7 @@ def to_gripper_frame(p: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.stack([gripper_axis(p[:, 0], p[:, 1], p[:, 2], R[0, a], R[1, a], R[2, a], c[a]) for a in range(3)], axis=1)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class RegionBoxes:
     """Per-grasp axis-aligned boxes in the gripper frame, (N, 3) lower/upper corners (float32)."""
 
@@ -56,7 +56,8 @@ class RegionBoxes:
     outer_hi: np.ndarray
 
     def take(self, idx) -> RegionBoxes:
-        return RegionBoxes(self.inner_lo[idx], self.inner_hi[idx], self.outer_lo[idx], self.outer_hi[idx])
+        return RegionBoxes(inner_lo=self.inner_lo[idx], inner_hi=self.inner_hi[idx], outer_lo=self.outer_lo[idx],
+                           outer_hi=self.outer_hi[idx])
 
 
 def region_boxes(grasps: GraspArray, config: GraphConfig) -> RegionBoxes:
@@ -72,7 +73,8 @@ def region_boxes(grasps: GraspArray, config: GraphConfig) -> RegionBoxes:
     outer_lo = np.stack([d - hd - config.margin_back, -ys, -zs], axis=1)
     outer_hi = np.stack([d + config.margin_front, ys, zs], axis=1)
     # float32 like the coordinates they are compared with (one rounding for every test)
-    return RegionBoxes(*(b.astype(np.float32) for b in (inner_lo, inner_hi, outer_lo, outer_hi)))
+    return RegionBoxes(inner_lo=inner_lo.astype(np.float32), inner_hi=inner_hi.astype(np.float32),
+                       outer_lo=outer_lo.astype(np.float32), outer_hi=outer_hi.astype(np.float32))
 
 
 def classify_points(q: np.ndarray, boxes: RegionBoxes, g: np.ndarray | None = None):
@@ -83,7 +85,7 @@ def classify_points(q: np.ndarray, boxes: RegionBoxes, g: np.ndarray | None = No
     return inside, in_outer & ~inside
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class CropResult:
     """Points of a chunk of grasps, flattened and sorted by (grasp, scene index): coordinates, grasp, regions."""
 
@@ -247,7 +249,7 @@ def crop_regions(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> 
     planes, grp, inside, starts = crop_kernel(
         group, row, index.row_xyz, np.ascontiguousarray(R), np.ascontiguousarray(c), boxes.outer_lo, boxes.outer_hi,
         boxes.inner_lo, boxes.inner_hi, index.rows_flat, len(grasps))
-    return CropResult(planes, grp, inside, ~inside, starts)
+    return CropResult(planes=planes, group=grp, inside=inside, outside=~inside, starts=starts)
 
 
 def crop_regions_reference(index: PointIndex, grasps: GraspArray, config: GraphConfig) -> CropResult:
@@ -284,4 +286,4 @@ def crop_regions_reference(index: PointIndex, grasps: GraspArray, config: GraphC
     keep = keep[order]
     planes = np.stack([np.take(qa, keep) for qa in q])
     inside = np.take(inside.reshape(-1), keep)  # every survivor is in the outside box
-    return CropResult(planes, group[order], inside, ~inside)
+    return CropResult(planes=planes, group=group[order], inside=inside, outside=~inside)

@@ -16,7 +16,7 @@ from gtg_data.graspnet.io import read_annotation_xml, read_meta, read_png
 WORKSPACE_OUTLIER = 0.02  # graspnet-baseline get_workspace_mask(outlier=0.02): box growth in metres (§d.3)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FramePaths:
     """The files of one frame; label/annotation/workspace_mask are None where the layout has none."""
 
@@ -29,7 +29,7 @@ class FramePaths:
     object_id_list: Path | None = None  # the scene's object_id_list.txt (None for a lone-frame folder)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class PointCloud:
     """Camera-frame points with their colour, pixel (row, col) and object id (-1 table/background/unknown)."""
 

@@ -31,7 +31,7 @@ SDF_PADDING = 5  # dex-net mesh processor's sdf_padding (cfg: sdf_padding: 5)
 SDF_DECIMALS = 7  # written values: fixed point, 0.1 um (SDFGen prints 6 significant digits)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class SdfGrid:
     """data (nx, ny, nz) float64 signed distances (m), origin (3,) float64 of cell (0,0,0), cell size res (m).
 
@@ -109,7 +109,7 @@ def read_sdf(path: str | Path) -> SdfGrid:
     n = int(np.prod(dims))
     values = _parse_values(path, body, n)
     data = values.reshape(dims[2], dims[1], dims[0]).transpose(2, 1, 0)  # file: x fastest, z slowest
-    return SdfGrid(np.ascontiguousarray(data), np.array(origin), res, source=str(path))
+    return SdfGrid(data=np.ascontiguousarray(data), origin=np.array(origin), resolution=res, source=str(path))
 
 
 _POW10 = np.array([10.0**k for k in range(23)])  # exact doubles 1e0 .. 1e22
@@ -409,7 +409,7 @@ def sdf_from_mesh(mesh, *, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact
     if exact_band is None:
         idx = np.indices(dims).reshape(3, -1).T
         data = signed(idx).reshape(dims)
-        return SdfGrid(data.astype(np.float64), origin, res, source)
+        return SdfGrid(data=data.astype(np.float64), origin=origin, resolution=res, source=source)
     band = surface_band(V[F], origin, res, dims, float(exact_band))
     data = np.zeros(dims, np.float64)
     bidx = np.argwhere(band)
@@ -424,7 +424,7 @@ def sdf_from_mesh(mesh, *, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact
         region_sign = np.sign(signed(np.asarray(reps, np.int64).reshape(-1, 3)))
         region_sign[region_sign == 0] = 1.0
         data[far] = (region_sign[labels[far] - 1] * mag[far])
-    return SdfGrid(data.astype(np.float64), origin, res, source)
+    return SdfGrid(data=data.astype(np.float64), origin=origin, resolution=res, source=source)
 
 
 _MESH_CACHE: OrderedDict = OrderedDict()

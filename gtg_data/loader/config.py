@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LoaderConfig:
     """Every number of the sampler/loader; paper values as defaults, design choices documented per field."""
 

@@ -28,7 +28,7 @@ class FewerGraphsWarning(UserWarning):
     """A class holds fewer graphs than an epoch set asks for: every one of them is taken."""
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class EpochPlan:
     """Read plan of one epoch: windows of blocks, and the graph ids of each window in emission order."""
 
@@ -200,7 +200,7 @@ class RebalancedSampler:
         wb_order = np.lexsort((used, win_of_used))
         bcuts = np.searchsorted(win_of_used[wb_order], np.arange(nwin + 1))
         window_blocks = [used[wb_order[bcuts[w]:bcuts[w + 1]]] for w in range(nwin)]
-        return EpochPlan(int(epoch), self.block_starts, self.block_stops, window_blocks, window_ids)
+        return EpochPlan(epoch=int(epoch), block_starts=self.block_starts, block_stops=self.block_stops, window_blocks=window_blocks, window_ids=window_ids)
 
     def order(self, epoch: int) -> np.ndarray:
         """All ids of `epoch` in emission order (one shard)."""

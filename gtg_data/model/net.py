@@ -19,7 +19,7 @@ from torch import nn
 from gtg_data.config import to_dict
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class GtGNetConfig:
     """Architecture hyper-parameters; the defaults reproduce the paper's parameter counts."""
 
@@ -32,7 +32,7 @@ class GtGNetConfig:
     def __post_init__(self):
         if self.hidden < 1 or self.num_convs < 1 or self.in_dim < 1:
             raise ValueError(f"GtGNetConfig: hidden, num_convs and in_dim must be >= 1, got {self}")
-        self.predictor = tuple(int(v) for v in self.predictor)
+        object.__setattr__(self, "predictor", tuple(int(v) for v in self.predictor))
 
 
 class DenseSAGEMax(nn.Module):

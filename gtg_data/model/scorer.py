@@ -37,7 +37,7 @@ PROBE_GRAPHS = 256  # synthetic graphs scored per trial (nodes 100-140, as the p
 _MEMO: dict[str, ScoringPlan] = {}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ScoringPlan:
     """How to score: the form and the graphs per batch."""
 
@@ -75,7 +75,7 @@ def plan_from_env() -> ScoringPlan | None:
         return None
     form, _, batch = value.partition(":")
     try:
-        return ScoringPlan(form, int(batch) if batch else 64)
+        return ScoringPlan(form=form, batch_size=int(batch) if batch else 64)
     except ValueError as exc:
         raise ValueError(f"GTG_DATA_SCORING={value!r}: {exc} (expected FORM[:BATCH], FORM one of {FORMS})") from None
 
@@ -92,10 +92,10 @@ def choose_plan(ensemble, device, *, form: str = "auto", batch_size: int | None 
     """The scoring plan for this ensemble on this device: given values win, else GTG_DATA_SCORING, else the
     cache, else a measurement (recorded in the cache). A form given without a batch size measures only it."""
     if form != "auto" and batch_size:
-        return ScoringPlan(form, int(batch_size))
+        return ScoringPlan(form=form, batch_size=int(batch_size))
     forced = plan_from_env()
     if forced is not None and form in ("auto", forced.form):
-        return ScoringPlan(forced.form, int(batch_size or forced.batch_size))
+        return ScoringPlan(form=forced.form, batch_size=int(batch_size or forced.batch_size))
     device = torch.device(device)
     key = plan_key(ensemble, device) + (f"|form {form}" if form != "auto" else "")
     plan = _MEMO.get(key)
@@ -103,7 +103,7 @@ def choose_plan(ensemble, device, *, form: str = "auto", batch_size: int | None 
     if plan is None:
         entry = _read_cache(path).get(key)
         try:
-            plan = ScoringPlan(entry["form"], int(entry["batch_size"])) if isinstance(entry, dict) else None
+            plan = ScoringPlan(form=entry["form"], batch_size=int(entry["batch_size"])) if isinstance(entry, dict) else None
         except (KeyError, TypeError, ValueError):
             plan = None
     if plan is None:
@@ -116,7 +116,7 @@ def choose_plan(ensemble, device, *, form: str = "auto", batch_size: int | None 
                                  "graphs_per_s": {f"{f}:{b}": round(v, 1) for (f, b), v in table.items()}})
     _MEMO[key] = plan
     if batch_size:
-        plan = ScoringPlan(plan.form, int(batch_size))
+        plan = ScoringPlan(form=plan.form, batch_size=int(batch_size))
     return plan
 
 
@@ -153,13 +153,13 @@ def measure(ensemble, device, trials) -> tuple[ScoringPlan, dict]:
     csr = probe_graphs()
     table = {}
     for form, bs in trials:
-        scorer = GraphScorer(ensemble, device=device, plan=ScoringPlan(form, bs))
+        scorer = GraphScorer(ensemble, device=device, plan=ScoringPlan(form=form, batch_size=bs))
         scorer.score(csr.slice(0, bs))  # warm-up: kernels loaded, caches and allocator primed
         t0 = time.perf_counter()
         scorer.score(csr)
         table[(form, bs)] = len(csr) / (time.perf_counter() - t0)
     form, bs = max(table, key=table.get)
-    return ScoringPlan(form, bs), table
+    return ScoringPlan(form=form, batch_size=bs), table
 
 
 class GraphScorer:
@@ -178,7 +178,7 @@ class GraphScorer:
         if plan is None:
             plan = choose_plan(ensemble, self.device, form=form, batch_size=batch_size)
         if plan.form == "flat" and self.device.type != "cpu":
-            plan = ScoringPlan("fused", plan.batch_size)  # the compiled kernels run on the CPU only
+            plan = ScoringPlan(form="fused", batch_size=plan.batch_size)  # the compiled kernels run on the CPU only
         self.plan = plan
         self.ensemble = ensemble.eval()
         self.num_members = len(ensemble.models)

@@ -16,7 +16,7 @@ from gtg_data.errors import ReachabilityError
 ARM_AZIMUTHS = np.deg2rad([0.0, 120.0, 240.0])  # robot.md §4: arms at 0, 120, 240 deg
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DeltaGeometry:
     """Link lengths and joint limits of the Delta robot (metres, degrees).
 
@@ -52,10 +52,10 @@ class DeltaGeometry:
 
     def scaled(self, s: float) -> DeltaGeometry:
         """The same robot with every length multiplied by s (joint limits unchanged)."""
-        return DeltaGeometry(self.f * s, self.e * s, self.rf * s, self.re * s, self.theta_min_deg, self.theta_max_deg)
+        return DeltaGeometry(f=self.f * s, e=self.e * s, rf=self.rf * s, re=self.re * s, theta_min_deg=self.theta_min_deg, theta_max_deg=self.theta_max_deg)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class IKResult:
     """Batched inverse kinematics: angles (N,3) rad (NaN where unreachable) and per-arm failure reasons."""
 

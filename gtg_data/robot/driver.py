@@ -18,7 +18,7 @@ from gtg_data.robot.delta import DeltaGeometry, check_joint_limits, forward_kine
 from gtg_data.robot.plan import GraspPlan, ToolConfig
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class DriverState:
     """Snapshot of the robot: joint angles, effector position (FK), yaw and gripper."""
 
@@ -108,7 +108,7 @@ class SimulatedDeltaDriver(DeltaDriver):
         )
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class ExecutionLog:
     """What happened during one plan execution: the commands sent and the states read back."""
 
@@ -124,15 +124,15 @@ def execute_plan(driver: DeltaDriver, plan: GraspPlan, *, on_command=None, on_st
     Callbacks (for logging) receive (name, theta, yaw) for each joint command and the DriverState after
     each motion / gripper action. `before_close` lets a simulator decide where the jaws stop.
     """
-    log = ExecutionLog()
+    commands, states, holding_after_lift = [], [], False
 
     def command(name, theta, yaw):
-        log.commands.append((name, np.asarray(theta).copy(), float(yaw)))
+        commands.append((name, np.asarray(theta).copy(), float(yaw)))
         if on_command:
             on_command(name, theta, yaw)
 
     def record(st, gripper=False):
-        log.states.append(st)
+        states.append(st)
         cb = on_gripper if gripper else on_state
         if cb:
             cb(st)
@@ -149,6 +149,6 @@ def execute_plan(driver: DeltaDriver, plan: GraspPlan, *, on_command=None, on_st
         command(name, plan.theta[i], plan.yaw[i])
         st = record(driver.move_joints(plan.theta[i]))
         if name == "lift":
-            log.holding_after_lift = bool(st.holding)
+            holding_after_lift = bool(st.holding)
     record(driver.open_gripper(), gripper=True)
-    return log
+    return ExecutionLog(commands=commands, states=states, holding_after_lift=holding_after_lift)

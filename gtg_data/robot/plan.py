@@ -14,7 +14,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.robot.delta import DeltaGeometry, ReachabilityError, describe_failure, inverse_kinematics
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ToolConfig:
     """Gripper mounting and motion parameters of the cell (metres, degrees) [design choices: not published]."""
 
@@ -38,7 +38,7 @@ class ToolConfig:
 WAYPOINT_NAMES = ("above", "descend", "close", "lift", "place")
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class GraspPlan:
     """Waypoints of one grasp execution: Cartesian effector targets and their joint angles."""
 

@@ -25,7 +25,7 @@ from gtg_data.sessions.recovery import recover
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LoggedMessage:
     topic: str
     schema: str
@@ -33,7 +33,7 @@ class LoggedMessage:
     data: object  # decoded protobuf message or JSON dict
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LoggedCandidates:
     """A decoded gtg.GraspCandidates message."""
 
@@ -48,7 +48,7 @@ class LoggedCandidates:
     chosen_index: int
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SessionLog:
     path: Path
     metadata: dict[str, dict] = field(default_factory=dict)
@@ -156,7 +156,10 @@ def read_session(path: str | Path, *, topics_wanted: set[str] | None = None) -> 
     path = Path(path)
     if not path.is_file():
         raise SessionLogError(path, "session file not found")
-    out = SessionLog(path=path, file_size=os.path.getsize(path))
+    file_size = os.path.getsize(path)
+    metadata: dict[str, dict] = {}
+    messages: list[LoggedMessage] = []
+    notes: list[str] = []
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     decoders: dict[int, object] = {}
@@ -168,16 +171,13 @@ def read_session(path: str | Path, *, topics_wanted: set[str] | None = None) -> 
         got = recover(data)
     except NotMcapError as exc:
         raise SessionLogError(path, f"not an MCAP file ({exc})") from None
-    out.lost = got.lost
-    out.stopped_at = got.stopped_at
-    out.footer = got.footer
     for rec in (r for _off, r in got.records):
         if isinstance(rec, Schema):
             schemas[rec.id] = rec
         elif isinstance(rec, Channel):
             channels[rec.id] = rec
         elif isinstance(rec, Metadata):
-            out.metadata[rec.name] = _decode_metadata(rec)
+            metadata[rec.name] = _decode_metadata(rec)
         elif isinstance(rec, Message):
             ch = channels.get(rec.channel_id)
             if ch is None:
@@ -201,24 +201,25 @@ def read_session(path: str | Path, *, topics_wanted: set[str] | None = None) -> 
             except Exception as exc:  # noqa: BLE001 - an undecodable channel is skipped, not fatal
                 key = f"{ch.topic} [{name}]"
                 if key not in skipped:
-                    out.notes.append(f"skipping topic {key}: {exc}")
+                    notes.append(f"skipping topic {key}: {exc}")
                 skipped[key] = skipped.get(key, 0) + 1
                 continue
-            out.messages.append(LoggedMessage(ch.topic, name, rec.log_time, msg))
+            messages.append(LoggedMessage(topic=ch.topic, schema=name, log_time=rec.log_time, data=msg))
     for gap in got.lost:
-        out.notes.append(gap.describe())
+        notes.append(gap.describe())
     if got.stopped_at is not None:
-        out.notes.append(f"reading stopped at byte {got.stopped_at} of {out.file_size}; "
-                         f"{len(out.messages)} messages before it were read")
+        notes.append(f"reading stopped at byte {got.stopped_at} of {file_size}; "
+                         f"{len(messages)} messages before it were read")
     if got.lost and got.used_index:
-        out.notes.append(f"{len(got.lost)} damaged chunk(s) skipped through the summary's chunk index; "
-                         f"{len(out.messages)} messages read")
+        notes.append(f"{len(got.lost)} damaged chunk(s) skipped through the summary's chunk index; "
+                         f"{len(messages)} messages read")
     for key, n in skipped.items():
         if n > 1:
-            out.notes.append(f"{n} messages of {key} skipped")
-    out.complete = out.footer and not out.lost
-    if not out.footer and out.stopped_at is None:
-        out.notes.append("file ends without a footer (recording was cut off)")
-    for note in out.notes:
+            notes.append(f"{n} messages of {key} skipped")
+    if not got.footer and got.stopped_at is None:
+        notes.append("file ends without a footer (recording was cut off)")
+    for note in notes:
         log.info("%s: %s", path.name, note)
-    return out
+    return SessionLog(path=path, metadata=metadata, messages=messages, notes=notes,
+                      complete=got.footer and not got.lost, footer=got.footer, stopped_at=got.stopped_at,
+                      lost=got.lost, file_size=file_size)

@@ -9,6 +9,7 @@ CRC checks, so only the damaged part is lost. Chunk CRCs are always validated.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import struct
 import zlib
@@ -25,7 +26,7 @@ _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset
 _CHUNK_MIN = 8 + 8 + 8 + 4 + 4 + 8  # chunk fields before the records: times, size, crc, compression, length
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LostRange:
     """A damaged, skipped part of the file: where it is and the log times of the messages it held."""
 
@@ -48,7 +49,7 @@ class LostRange:
         return f"lost {where} ({when}): {self.reason}"
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Recovered:
     records: list  # (offset, record) in file order; chunk contents expanded
     lost: list[LostRange]
@@ -151,16 +152,16 @@ def _via_index(buf, defs, chunks, metas) -> Recovered:
             recs, _ = _parse_at(buf, m.offset, m.offset + m.length)
             records.extend((m.offset, r) for r in recs)
         except McapRecordError as exc:
-            lost.append(LostRange(m.offset, m.length, None, None, f"metadata record {m.name!r}: {exc}"))
+            lost.append(LostRange(offset=m.offset, length=m.length, start_ns=None, end_ns=None, reason=f"metadata record {m.name!r}: {exc}"))
     for c in chunks:
         try:
             recs, _ = _parse_at(buf, c.chunk_start_offset, c.chunk_start_offset + c.chunk_length)
             records.extend((c.chunk_start_offset, r) for r in recs)
         except McapRecordError as exc:
-            lost.append(LostRange(c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time,
-                                  f"damaged chunk ({exc})"))
+            lost.append(LostRange(offset=c.chunk_start_offset, length=c.chunk_length, start_ns=c.message_start_time, end_ns=c.message_end_time,
+                                  reason=f"damaged chunk ({exc})"))
     records.sort(key=lambda t: t[0])
-    return Recovered(records, lost, True, None, True)
+    return Recovered(records=records, lost=lost, footer=True, stopped_at=None, used_index=True)
 
 
 def _linear(buf) -> Recovered:
@@ -174,9 +175,9 @@ def _linear(buf) -> Recovered:
             if nxt is None:
                 stopped = o
                 if n - o > 8:  # more than a lost closing magic: record what could not be read
-                    lost.append(LostRange(o, None, _last_time(records), None, f"unreadable tail ({exc})", False))
+                    lost.append(LostRange(offset=o, length=None, start_ns=_last_time(records), end_ns=None, reason=f"unreadable tail ({exc})", exact_times=False))
                 break
-            lost.append(LostRange(o, nxt - o, _last_time(records), None, f"damaged record ({exc})", False))
+            lost.append(LostRange(offset=o, length=nxt - o, start_ns=_last_time(records), end_ns=None, reason=f"damaged record ({exc})", exact_times=False))
             o = nxt
             continue
         records.extend((o, r) for r in recs)
@@ -184,11 +185,11 @@ def _linear(buf) -> Recovered:
         if any(isinstance(r, Footer) for r in recs):
             footer = True
             break
-    for gap in lost:  # the intact messages right after each gap bound its time range
-        if gap.length is not None:
-            gap.end_ns = next((r.log_time for off, r in records if off >= gap.offset + gap.length
-                               and isinstance(r, Message)), None)
-    return Recovered(records, lost, footer, stopped, False)
+    lost = [gap if gap.length is None else  # the intact messages right after each gap bound its time range
+            dataclasses.replace(gap, end_ns=next((r.log_time for off, r in records if off >= gap.offset + gap.length
+                                                  and isinstance(r, Message)), None))
+            for gap in lost]
+    return Recovered(records=records, lost=lost, footer=footer, stopped_at=stopped, used_index=False)
 
 
 def _last_time(records) -> int | None:

@@ -21,7 +21,7 @@ def random_capture(i: int, rng) -> Capture:
     T[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]
     T[:3, 3] = [0.01 * i, 0.0, 0.1]
     K = np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]])
-    return Capture(depth, rgb, K, 1_000_000_000 + i * 50_000_000, "kinect_depth_optical_frame", T, index=i,
+    return Capture(depth=depth, rgb=rgb, intrinsics=K, timestamp_ns=1_000_000_000 + i * 50_000_000, frame_id="kinect_depth_optical_frame", camera_to_base=T, index=i,
                    label=(depth > 0.8).astype(np.int32) * 3)
 
 

@@ -8,7 +8,7 @@ from gtg_data.loader.config import LoaderConfig
 from gtg_data.model.net import GtGNetConfig
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class TrainConfig:
     """Ensemble training; defaults are the paper's (500 epochs, Adam, lr 0.01, MSE, 5 models, 90/10 scene folds)."""
 

@@ -16,7 +16,7 @@ BACKENDS = ("auto", "gloo", "nccl")
 _LAUNCH_VARS = ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DistInfo:
     """This process's place in the job: rank, world size, local rank (its device index) and the backend."""
 
@@ -52,8 +52,8 @@ def current() -> DistInfo:
     """The initialised process group's view (SINGLE when torch.distributed is not initialised)."""
     if not (dist.is_available() and dist.is_initialized()):
         return SINGLE
-    return DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", dist.get_rank())),
-                    str(dist.get_backend()))
+    return DistInfo(rank=dist.get_rank(), world_size=dist.get_world_size(), local_rank=int(os.environ.get("LOCAL_RANK", dist.get_rank())),
+                    backend=str(dist.get_backend()))
 
 
 def resolve_backend(backend: str, device: str) -> str:

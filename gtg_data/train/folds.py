@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Fold:
     """Training and validation scenes of one ensemble member."""
 
@@ -34,5 +34,5 @@ def scene_folds(scenes, n_models: int, *, val_fraction: float = 0.1, seed: int =
         pos = (i * n_val + np.arange(n_val)) % n
         val = np.sort(order[pos])
         train = np.setdiff1d(scenes, val)
-        folds.append(Fold(i, tuple(int(s) for s in train), tuple(int(s) for s in val)))
+        folds.append(Fold(index=i, train_scenes=tuple(int(s) for s in train), val_scenes=tuple(int(s) for s in val)))
     return folds

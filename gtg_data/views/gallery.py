@@ -29,7 +29,7 @@ PNG_DPI = 80
 PNG_SIZE_IN = (9.0, 3.3)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class GalleryItem:
     """One close-up: gripper-frame points with colours, the grasp's boxes, caption, section."""
 
@@ -267,12 +267,12 @@ def gallery_from_store(store_url, unit, out, *, per_cell: int = 6, seed: int = 0
                 q = to_gripper_frame(pts, g.rotations[j], g.translations[j]).astype(np.float64)
                 q = q[crop_to_gripper(q, lo[j], hi[j])]
                 colors, in_box = scene_point_colours(q, lo[j], hi[j], inner=inner[j])
-                item = GalleryItem(cname, f"{cname}_{int(row):05d}.png", q, colors, lo[j], hi[j], inner[j],
-                                   cm.CLASS_COLORS[code], int(c["part"][row]), cap, point_emphasis=in_box,
+                item = GalleryItem(section=cname, name=f"{cname}_{int(row):05d}.png", points=q, point_colors=colors, box_lo=lo[j], box_hi=hi[j], inner=inner[j],
+                                   box_color=cm.CLASS_COLORS[code], highlight=int(c["part"][row]), caption=cap, point_emphasis=in_box,
                                    nodes=nodes, node_colors=node_colors, legend=legend)
             else:  # no dataset root: the graph nodes only
-                item = GalleryItem(cname, f"{cname}_{int(row):05d}.png", nodes, node_colors, lo[j], hi[j],
-                                   inner[j], cm.CLASS_COLORS[code], int(c["part"][row]), cap, legend=legend)
+                item = GalleryItem(section=cname, name=f"{cname}_{int(row):05d}.png", points=nodes, point_colors=node_colors, box_lo=lo[j], box_hi=hi[j],
+                                   inner=inner[j], box_color=cm.CLASS_COLORS[code], highlight=int(c["part"][row]), caption=cap, legend=legend)
             items.append(item)
         sections.append((cname, items))
     _render_all(out, sections)
@@ -341,8 +341,8 @@ def gallery_from_mismatch(folder, out, *, per_cell: int = 6, seed: int = 0, root
                    f"{float(c['orig_mu'][row]):.2f}{' (scene collision)' if c['orig_collision'][row] else ''} -> "
                    f"{CLASS_NAMES.get(int(c['cls'][row]), '?')} score {float(c['score'][row]):.3f} mu_min "
                    f"{_fmt_mu(c['mu_min'][row])}  part {part}")
-            items.append(GalleryItem(cell, f"{cell.replace('->', '_to_')}_{int(row):06d}.png", q, colors, lo[j],
-                                     hi[j], inner[j], cm.cell_color(cell), int(c["part_index"][row]), cap,
+            items.append(GalleryItem(section=cell, name=f"{cell.replace('->', '_to_')}_{int(row):06d}.png", points=q, point_colors=colors, box_lo=lo[j],
+                                     box_hi=hi[j], inner=inner[j], box_color=cm.cell_color(cell), highlight=int(c["part_index"][row]), caption=cap,
                                      point_emphasis=in_box, legend=(
                                          (f"gripper ({cell})", cm.cell_color(cell), "box"),
                                          ("first colliding part", cm.HIGHLIGHT_COLOR, "box"),

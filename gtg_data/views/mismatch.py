@@ -19,7 +19,7 @@ TABLE_NAME = "mismatch.parquet"
 SUMMARY_NAME = "summary.json"
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class MismatchRun:
     """A mismatch output folder: the table as numpy columns, the summary, the gripper, the root."""
 
@@ -56,7 +56,7 @@ def open_mismatch(folder, *, root=None) -> MismatchRun:
     gripper = load_gripper(name if name in BUILTIN else source)
     root = Path(root if root is not None else summary.get("root", ""))
     GraspNetRoot(root)  # GraspNetFormatError naming the folder when it is not a GraspNet root
-    return MismatchRun(folder, cols, summary, gripper, root)
+    return MismatchRun(folder=folder, columns=cols, summary=summary, gripper=gripper, root=root)
 
 
 def pick_per_cell(cells: np.ndarray, *, per_cell: int, seed: int = 0, wanted=cm.MISMATCH_CELL_NAMES) -> dict[str, np.ndarray]:

@@ -25,7 +25,7 @@ def object_frame(object_id: int) -> str:
     return f"object_{int(object_id):03d}"
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class SceneContext:
     """One frame's surroundings: cloud (camera frame), its colours, object poses/meshes, camera pose."""
 
@@ -61,7 +61,7 @@ def frame_context(frame, root, *, max_triangles: int = MAX_MODEL_TRIANGLES, mode
     """The RGB workspace cloud, object poses and (decimated) meshes of a GraspNet Frame."""
     cloud = frame.point_cloud(mask="workspace")
     rgb = np.clip(np.rint(np.asarray(cloud.colors) * 255), 0, 255).astype(np.uint8)
-    ctx = SceneContext(np.asarray(cloud.points, np.float32), rgb, dict(frame.object_poses),
+    ctx = SceneContext(points=np.asarray(cloud.points, np.float32), rgb=rgb, object_poses=dict(frame.object_poses),
                        camera_pose_table=np.asarray(frame.camera_pose_table, np.float64), source="GraspNet root")
     if models:
         for oid in ctx.object_poses:

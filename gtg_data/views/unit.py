@@ -46,7 +46,7 @@ def store_gripper(store):
     return load_gripper(g)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class UnitData:
     """A unit's candidates (camera frame), their per-row columns (what --where sees) and the store."""
 
@@ -86,7 +86,7 @@ def load_unit(store, unit) -> UnitData:
     for k in PROVENANCE_COLUMNS:
         if k in cols:
             cols[k] = np.asarray(cols[k])
-    return UnitData(store, u.key, grasps, cols, gripper)
+    return UnitData(store=store, key=u.key, grasps=grasps, columns=cols, gripper=gripper)
 
 
 def select_rows(columns: dict[str, np.ndarray], n: int, *, where: str | None = None, top: int | None = None,
@@ -226,4 +226,4 @@ def unit_context(data: UnitData, spec, root_path, *, models: bool = True, max_tr
     pts = to_camera(sub, np.asarray(g.node_xyz, np.float64)[:, None, :])[:, 0] if len(owner) else np.zeros((0, 3))
     if len(pts):
         pts = voxel_downsample_mean(pts.astype(np.float32), 0.003)
-    return sc.SceneContext(np.asarray(pts, np.float32), None, source="graph nodes of the unit")
+    return sc.SceneContext(points=np.asarray(pts, np.float32), rgb=None, source="graph nodes of the unit")
