@@ -105,7 +105,7 @@ class SimulatedKinect(CaptureSource):
         self._labels = np.zeros(0, np.int64)
         self._count = 0
 
-    def set_scene(self, meshes, *, colors=None, labels=None) -> None:
+    def set_scene(self, meshes, colors=None, labels=None) -> None:
         self._meshes = list(meshes)
         n = len(self._meshes)
         self._colors = np.full((n, 3), 180, np.uint8) if colors is None else np.asarray(colors, np.uint8).reshape(n, 3)
