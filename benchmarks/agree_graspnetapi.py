@@ -132,9 +132,9 @@ def main() -> int:
             off_score = res[f"score_{f}"]
             obj = res[f"owner_{f}"].astype(np.int64)
             for mode in ("sdf", "mesh"):
-                friction(g[:5], scene, obj[:5], np.ones(5, bool), contacts=mode)  # warm (fields, raycasters)
+                friction(g[:5], scene, obj[:5], todo=np.ones(5, bool), contacts=mode)  # warm (fields, raycasters)
                 t0 = time.perf_counter()
-                mu = friction(g, scene, obj, np.ones(len(g), bool), contacts=mode)
+                mu = friction(g, scene, obj, todo=np.ones(len(g), bool), contacts=mode)
                 dt = time.perf_counter() - t0
                 if mode == "sdf":
                     t_ours += dt
@@ -215,7 +215,7 @@ def compare_contacts(ours, res, off_grid: str) -> int:
         q_ours = np.full(len(g), -1.0)
         mine = Contacts(p1=np.zeros((len(g), 3)), n1=np.zeros((len(g), 3)), hit1=np.zeros(len(g), bool),
                         p2=np.zeros((len(g), 3)), n2=np.zeros((len(g), 3)), hit2=np.zeros(len(g), bool))
-        for sel, jaws in jaw_contacts(g, scene, owner, np.ones(len(g), bool), sdf_config=cfg):
+        for sel, jaws in jaw_contacts(g, scene, owner, todo=np.ones(len(g), bool), sdf_config=cfg):
             for name in ("p1", "n1", "hit1", "p2", "n2", "hit2"):
                 getattr(mine, name)[sel] = getattr(jaws, name)
             q_ours[sel] = quantize_mu(min_friction(jaws), FC)

@@ -144,7 +144,7 @@ def kernels_vs_reference(g: GraspArray, scene: SceneModel) -> dict:
         t0 = time.perf_counter()
         obj = assign_objects(g.translations, sc)
         col, emp, part = collision_and_empty(g, sc, grip, obj, compiled=compiled)
-        mu = friction(g, sc, obj, ~emp & (obj >= 0), sdf_config=cfg)
+        mu = friction(g, sc, obj, todo=~emp & (obj >= 0), sdf_config=cfg)
         secs.append(time.perf_counter() - t0)
         out.append(np.stack([col, emp, part, mu]))
     same = np.all((out[0] == out[1]) | (np.isinf(out[0]) & np.isinf(out[1])), axis=0)

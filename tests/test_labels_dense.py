@@ -23,7 +23,7 @@ def box_labels():
     """A box with mesh contacts (its faces are exactly flat: the SDF search finds no contact on them, quirk 8)."""
     mesh = box_mesh()
     pts = surface_points(mesh)
-    return mesh, pts, object_dense_labels(mesh, pts, 3, load_gripper("evaluator"), seed=1,
+    return mesh, pts, object_dense_labels(mesh, pts, 3, gripper=load_gripper("evaluator"), seed=1,
                                           config=DenseLabelConfig(contacts="mesh"))
 
 
@@ -32,7 +32,7 @@ def capsule_labels():
     """A capsule (curved everywhere) with the default SDF contacts, as relabel finds them."""
     mesh = trimesh.creation.capsule(height=0.05, radius=0.025, count=(24, 24))
     pts = surface_points(mesh)
-    return mesh, pts, object_dense_labels(mesh, pts, 3, load_gripper("evaluator"), seed=2)
+    return mesh, pts, object_dense_labels(mesh, pts, 3, gripper=load_gripper("evaluator"), seed=2)
 
 
 def test_dense_label_shapes_and_offsets(box_labels):

@@ -210,7 +210,8 @@ def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: E
     collision &= obj >= 0
     empty |= obj < 0
     ok = ~(collision | empty)
-    mu = friction(g, scene, obj, ok, config.contact_at_fingertip, config.contacts, config.sdf)  # step 7
+    mu = friction(g, scene, obj, todo=ok, contact_at_fingertip=config.contact_at_fingertip, contacts=config.contacts,
+                  sdf_config=config.sdf)  # step 7
     mu_score = np.where(ok, quantize_mu(mu, config.mu_list), -1.0)
     order = np.argsort(-conf, kind="stable")  # step 8
     ranked = mu_score[order]

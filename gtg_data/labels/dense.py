@@ -118,9 +118,9 @@ def _pair_hits(qc: np.ndarray, b: np.ndarray, f_idx: np.ndarray, gripper: Grippe
     return hit
 
 
-def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_points: int, gripper: Gripper,
+def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_points: int, *, gripper: Gripper,
                         seed: int = 0, config: DenseLabelConfig = DenseLabelConfig(), raycaster=None,
-                        *, sdf=None) -> dict:
+                        sdf=None) -> dict:
     """Dense labels of one object in its own frame: dict(points, offsets, collision, scores).
 
     sdf: the object's SdfGrid for contacts="sdf" (None: built from the mesh, as relabel does without a file)."""
@@ -223,7 +223,7 @@ def expand_object_grasps(points: np.ndarray, offsets: np.ndarray, pose: np.ndarr
 _VIEWS = fibonacci_views()
 
 
-def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], model_points: list[np.ndarray],
+def scene_collision_labels(labels: list[dict], poses: list[np.ndarray], model_points: list[np.ndarray], *,
                            camera_to_table: np.ndarray | None, gripper: Gripper,
                            config: DenseLabelConfig = DenseLabelConfig()) -> list[np.ndarray]:
     """arr_i per object: (Np,300,12,4) True where the grasp hits the table, another object or itself, or is empty.
@@ -294,7 +294,8 @@ def write_dense_labels(root, scene_ids, *, points_per_object: int = 64, gripper:
             continue
         model = groot.model(oid)
         sdf = model.sdf if (config.contacts == "sdf" and model.sdf_path.is_file()) else None
-        lab = object_dense_labels(model.mesh, model.points, points_per_object, grip, seed + oid, config, sdf=sdf)
+        lab = object_dense_labels(model.mesh, model.points, points_per_object, gripper=grip, seed=seed + oid, config=config,
+                                  sdf=sdf)
         _atomic_savez(path, lab)
         labels[oid] = lab
         written.append(path)
@@ -315,7 +316,7 @@ def write_dense_labels(root, scene_ids, *, points_per_object: int = 64, gripper:
             poses.append(np.asarray(frame.object_poses[oid], np.float64))
             opts.append(np.asarray(groot.model(oid).points, np.float64))
         camera_to_table = np.asarray(frame.camera_pose_table, np.float64)  # T_table<-cam
-        masks = scene_collision_labels(labs, poses, opts, camera_to_table, grip, config)
+        masks = scene_collision_labels(labs, poses, opts, camera_to_table=camera_to_table, gripper=grip, config=config)
         _atomic_savez(path, {f"arr_{i}": m for i, m in enumerate(masks)})
         written.append(path)
     return written

@@ -118,7 +118,7 @@ def collision_and_empty(
 CONTACT_MODELS = ("sdf", "mesh")
 
 
-def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, todo: np.ndarray,
+def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, *, todo: np.ndarray,
              contact_at_fingertip: bool = True, contacts: str = "sdf", sdf_config=None) -> np.ndarray:
     """mu_min of the grasps in `todo` (bool) on their assigned object; inf elsewhere.
 
@@ -126,12 +126,13 @@ def friction(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, to
     configured by `sdf_config`); "mesh": rays cast on the mesh, face normals (labels.contacts.cast_jaws).
     """
     mu = np.full(len(grasps), np.inf)
-    for sel, jaws in jaw_contacts(grasps, scene, object_index, todo, contact_at_fingertip, contacts, sdf_config):
+    for sel, jaws in jaw_contacts(grasps, scene, object_index, todo=todo, contact_at_fingertip=contact_at_fingertip,
+                                   contacts=contacts, sdf_config=sdf_config):
         mu[sel] = min_friction(jaws)
     return mu
 
 
-def jaw_contacts(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, todo: np.ndarray,
+def jaw_contacts(grasps: GraspArray, scene: SceneModel, object_index: np.ndarray, *, todo: np.ndarray,
                  contact_at_fingertip: bool = True, contacts: str = "sdf", sdf_config=None):
     """Yields (grasp indices, their Contacts on the object) per assigned object of the grasps in `todo`."""
     if contacts not in CONTACT_MODELS:
@@ -204,5 +205,6 @@ def grasp_physics(
     elif collision_mode != "points":
         raise ValueError(f"collision_mode must be 'points' or 'exact', got {collision_mode!r}")
     todo = ~empty if friction_for_collided else (~empty & ~collision)
-    mu = friction(grasps, scene, obj, todo & (obj >= 0), contact_at_fingertip, contacts, sdf_config)
+    mu = friction(grasps, scene, obj, todo=todo & (obj >= 0), contact_at_fingertip=contact_at_fingertip,
+                  contacts=contacts, sdf_config=sdf_config)
     return Physics(object_index=obj, collision=collision, empty=empty, part=part, mu_min=mu)
