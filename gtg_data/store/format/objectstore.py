@@ -24,6 +24,7 @@ from contextlib import contextmanager
 import fsspec
 
 log = logging.getLogger(__name__)
+logging.getLogger("botocore.configprovider").setLevel(logging.WARNING)  # one INFO line per client otherwise
 
 RETRY_ATTEMPTS = 5  # botocore attempts per request (throttling, 500/502/503/504, connection errors)
 CLIENT_RETRIES = 2  # s3fs's attempts around those (timeouts, broken connections)
