@@ -65,8 +65,9 @@ def main() -> None:
         results = {}
         c0, t0 = time.process_time(), time.perf_counter()
         for j, mu in jobs:
-            results[(j, mu)] = run_trial(world, g.rotations[j], g.translations[j], g.widths[j], g.depths[j],
-                                         int(labels.object_id[idx[j]]), mu, cfg.trial)
+            results[(j, mu)] = run_trial(world, g.rotations[j], g.translations[j], width=g.widths[j],
+                                         depth=g.depths[j], target_id=int(labels.object_id[idx[j]]), friction=mu,
+                                         config=cfg.trial)
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
         n = len(jobs)
         outcomes = {}
@@ -83,8 +84,8 @@ def main() -> None:
         c0 = time.process_time()
         for j, mu in sub:
             w = SimWorld(bodies, np.eye(4), plain.hand, plain.world)
-            r = run_trial(w, g.rotations[j], g.translations[j], g.widths[j], g.depths[j],
-                          int(labels.object_id[idx[j]]), mu, plain.trial)
+            r = run_trial(w, g.rotations[j], g.translations[j], width=g.widths[j], depth=g.depths[j],
+                          target_id=int(labels.object_id[idx[j]]), friction=mu, config=plain.trial)
             same += r.success == results[(j, mu)].success
         bcpu = time.process_time() - c0
         print(f"baseline (compile per trial, no sleep): {len(sub)} trials in {bcpu:.1f} s CPU = "

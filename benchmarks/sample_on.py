@@ -95,7 +95,7 @@ def main(argv=None) -> int:
             dump = args.out / f"dump_{setting}"
             predict_frames(root, scenes, args.camera, frames=frames, ensemble=ens, pipeline_config=pcfg, dump=dump,
                            config=PredictConfig(plot_top=0))
-            ev = evaluate_dump(dump, root, args.camera, scenes, frames)["overall"]
+            ev = evaluate_dump(dump, root, camera=args.camera, scenes=scenes, frames=frames)["overall"]
             r.update({"ap": 100 * ev["ap"], "ap_0.8": 100 * ev["ap_0.8"], "ap_0.4": 100 * ev["ap_0.4"]})
         result[setting] = r
         print(setting, json.dumps(r), flush=True)

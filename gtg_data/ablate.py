@@ -107,7 +107,8 @@ def run_ablation(store, root, out, *, config: AblationConfig | None = None, resu
         dump = out / "dumps" / key
         predict_frames(root, test_scenes, config.camera, frames=frames, ensemble=model, pipeline_config=pcfg,
                        dump=dump, config=PredictConfig(inside_only=inside_only, plot_top=0))
-        res = evaluate_dump(dump, root, config.camera, test_scenes, frames, workers=config.eval_workers)
+        res = evaluate_dump(dump, root, camera=config.camera, scenes=test_scenes, frames=frames,
+                            workers=config.eval_workers)
         ov = res["overall"]
         rows.append({"variant": key, "configuration": label.format(n=len(ens.models)),
                      "ap": 100 * ov["ap"], "ap_0.8": 100 * ov["ap_0.8"], "ap_0.4": 100 * ov["ap_0.4"],

@@ -54,6 +54,6 @@ def train_predict_evaluate(cfg, out: str | Path, *, config: DemoTrainConfig | No
     predicted = predict_frames(cfg.root, scenes, tc.camera, frames=frames, ensemble=ens,
                                pipeline_config=resolve_pipeline_config(store=store), dump=dump,
                                config=PredictConfig(seed=tc.seed, plot_top=0), device=device)
-    res = evaluate_dump(dump, cfg.root, tc.camera, scenes, frames)
+    res = evaluate_dump(dump, cfg.root, camera=tc.camera, scenes=scenes, frames=frames)
     write_json(out / f"eval_{tc.camera}.json", res, indent=1)
     return {"train": ensemble_json, "predict": predicted, "evaluate": res}

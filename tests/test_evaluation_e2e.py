@@ -68,14 +68,14 @@ def test_evaluate_dump_and_cli(synth_root, tmp_path):
 
     dump = tmp_path / "dump"
     _write_dump(dump, synth_root, [0])
-    res = evaluate_dump(dump, synth_root, "kinect", [0], workers=2)
+    res = evaluate_dump(dump, synth_root, camera="kinect", scenes=[0], workers=2)
     assert res["format"] == "gtg-data-eval/1" and len(res["frames"]) == 2
     f0 = res["frames"][0]
     assert np.asarray(f0["precision"]).shape == (50, 6)
     assert 0 <= f0["ap"] <= 1 and f0["num_evaluated"] <= 60
     assert res["scenes"]["0"]["ap"] == pytest.approx(np.mean([f["ap"] for f in res["frames"]]))
     assert "train" in res["splits"] and res["overall"]["ap"] == pytest.approx(res["scenes"]["0"]["ap"])
-    serial = evaluate_dump(dump, synth_root, "kinect", [0], workers=1)
+    serial = evaluate_dump(dump, synth_root, camera="kinect", scenes=[0], workers=1)
     assert [f["ap"] for f in serial["frames"]] == [f["ap"] for f in res["frames"]]
 
     out = tmp_path / "res.json"
@@ -88,7 +88,7 @@ def test_evaluate_dump_and_cli(synth_root, tmp_path):
     # a missing frame file and a malformed file: clear errors naming the file
     dump_path(dump, 0, "kinect", 1).unlink()
     with pytest.raises(DumpFormatError, match="0001.npy"):
-        evaluate_dump(dump, synth_root, "kinect", [0])
+        evaluate_dump(dump, synth_root, camera="kinect", scenes=[0])
     np.save(dump_path(dump, 0, "kinect", 1), np.zeros((4, 12), np.float32))
     rc = main(["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0"])
     assert rc == 2

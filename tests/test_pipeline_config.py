@@ -171,15 +171,15 @@ def test_overrides():
 def test_plan_units():
     units = [Unit(0, "kinect", 0), Unit(1, "kinect", 0), Unit(2, "kinect", 0), Unit(3, "kinect", 0), Unit(4, "kinect", 0)]
     entries = {
-        units[0].key: Entry(True, "C", "L"),  # same -> skip
-        units[1].key: Entry(True, "C", "L2"),  # labels changed -> relabel
-        units[2].key: Entry(True, "C2", "L"),  # candidates changed -> build
-        units[3].key: Entry(False, "C", "L"),  # failed before -> build
+        units[0].key: Entry(committed=True, candidate_config_hash="C", label_config_hash="L"),  # same -> skip
+        units[1].key: Entry(committed=True, candidate_config_hash="C", label_config_hash="L2"),  # labels changed -> relabel
+        units[2].key: Entry(committed=True, candidate_config_hash="C2", label_config_hash="L"),  # candidates changed -> build
+        units[3].key: Entry(committed=False, candidate_config_hash="C", label_config_hash="L"),  # failed before -> build
     }
-    plan = plan_units(units, entries, "C", "L")
+    plan = plan_units(units, entries, candidate_config_hash="C", label_config_hash="L")
     assert plan.skip == [units[0]] and plan.relabel == [units[1]]
     assert plan.build == [units[2], units[3], units[4]]
-    forced = plan_units(units, entries, "C", "L", force=True)
+    forced = plan_units(units, entries, candidate_config_hash="C", label_config_hash="L", force=True)
     assert forced.build == units and not forced.skip and not forced.relabel
 
 

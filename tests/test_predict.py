@@ -82,7 +82,7 @@ def test_predict_frame_to_dump_and_evaluate(synth_store, tmp_path):
     png = read_png(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.png")  # PNG beside the npy
     assert saturated(png, 0.35) > 200  # the 10 top grippers in score colours over the muted image
     read_dump_file(tmp_path / "dump" / "scene_0002" / "realsense" / "0000.npy")
-    res = evaluate_dump(tmp_path / "dump", root, "realsense", [2], [0])
+    res = evaluate_dump(tmp_path / "dump", root, camera="realsense", scenes=[2], frames=[0])
     assert 0.0 <= res["overall"]["ap"] <= 1.0 and len(res["frames"]) == 1
 
 

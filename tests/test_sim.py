@@ -25,7 +25,7 @@ def box_world():
     box = trimesh.creation.box([0.04, 0.06, 0.08])
     T = np.eye(4)
     T[2, 3] = 0.04
-    return SimWorld([body_from_mesh(7, box, T, 500.0, NO_CACHE)], np.eye(4))
+    return SimWorld([body_from_mesh(7, box, T, density=500.0, decomp=NO_CACHE)], np.eye(4))
 
 
 def _grasp_top(width=0.06):
@@ -35,21 +35,21 @@ def _grasp_top(width=0.06):
 def test_box_grasped_across_its_faces_is_lifted(box_world):
     t, w, d = _grasp_top()
     for mu in (0.2, 1.2):
-        r = run_trial(box_world, TOP_DOWN_X, t, w, d, 7, mu)
+        r = run_trial(box_world, TOP_DOWN_X, t, width=w, depth=d, target_id=7, friction=mu)
         assert r.success and r.outcome == "success", r
         assert r.rise > 0.08 and r.contacts >= 2 and r.approach_force < 2.0
     assert box_world.object_poses()[7][2, 3] > 0.12  # the box is up in the hand at the end
 
 
 def test_closing_on_air_fails(box_world):
-    r = run_trial(box_world, TOP_DOWN_X, np.array([0.25, 0.0, 0.05]), 0.06, 0.02, 7, 0.8)
+    r = run_trial(box_world, TOP_DOWN_X, np.array([0.25, 0.0, 0.05]), width=0.06, depth=0.02, target_id=7, friction=0.8)
     assert not r.success and r.outcome == "no_contact" and r.rise == 0.0
     assert abs(box_world.object_poses()[7][2, 3] - 0.04) < 2e-3  # the box did not move
 
 
 def test_closing_on_the_table_edge_fails(box_world):
     R = np.column_stack([[-1, 0, 0], [0, 0, 1], [0, 1, 0]]).astype(float)  # approach -x, closing along z
-    r = run_trial(box_world, R, np.array([0.51, 0.2, -0.025]), 0.08, 0.02, 7, 1.2)
+    r = run_trial(box_world, R, np.array([0.51, 0.2, -0.025]), width=0.08, depth=0.02, target_id=7, friction=1.2)
     assert not r.success and r.outcome == "no_contact"
 
 
@@ -64,7 +64,7 @@ def test_colliding_grasp_is_a_collision_at_approach(box_world):
                        meshes=[trimesh.creation.box([0.04, 0.06, 0.08])], table_to_camera=np.eye(4))
     g = GraspArray.from_components(TOP_DOWN_Y[None], t[None], widths=0.05, depths=d)
     assert relabel(g, scene).score[0] == -1.0
-    r = run_trial(box_world, TOP_DOWN_Y, t, 0.05, d, 7, 1.2)
+    r = run_trial(box_world, TOP_DOWN_Y, t, width=0.05, depth=d, target_id=7, friction=1.2)
     assert r.outcome == "collision_approach" and not r.success and r.rise == 0.0
     assert r.hit == "object 7" and r.approach_force > 2.0
 
@@ -74,7 +74,7 @@ def test_a_seed_gives_identical_results(box_world):
     t, w, d = _grasp_top()
 
     def once(seed):
-        r = run_trial(box_world, TOP_DOWN_X, t, w, d, 7, 0.4, cfg, rng=np.random.default_rng(seed))
+        r = run_trial(box_world, TOP_DOWN_X, t, width=w, depth=d, target_id=7, friction=0.4, config=cfg, rng=np.random.default_rng(seed))
         return {k: v for k, v in r.to_dict().items() if k != "wall_time"}, box_world.object_poses()[7]
 
     a, pa = once(3)
@@ -201,7 +201,7 @@ def test_bad_inputs_are_named(box_world):
     with pytest.raises(ValueError, match="method"):
         DecompConfig(method="vhacd")
     with pytest.raises(ValueError, match="rotation"):
-        run_trial(box_world, np.diag([1.0, 1.0, -1.0]), np.zeros(3), 0.05, 0.02, 7, 0.8)
+        run_trial(box_world, np.diag([1.0, 1.0, -1.0]), np.zeros(3), width=0.05, depth=0.02, target_id=7, friction=0.8)
 
 
 def test_coupled_fingers_stay_symmetric():
@@ -214,9 +214,9 @@ def test_coupled_fingers_stay_symmetric():
     T[2, 3] = 0.04
     fingers = {}
     for coupled in (False, True):
-        w = SimWorld([body_from_mesh(7, box, T, 500.0, NO_CACHE)], np.eye(4), HandConfig(coupled=coupled))
+        w = SimWorld([body_from_mesh(7, box, T, density=500.0, decomp=NO_CACHE)], np.eye(4), HandConfig(coupled=coupled))
         assert w.model.neq == int(coupled)
-        r = run_trial(w, TOP_DOWN_X, np.array([0.012, 0.0, 0.06]), 0.08, 0.02, 7, 0.8)
+        r = run_trial(w, TOP_DOWN_X, np.array([0.012, 0.0, 0.06]), width=0.08, depth=0.02, target_id=7, friction=0.8)
         assert r.success, r
         fingers[coupled] = w.data.qpos[w.finger_qadr].copy()
     assert abs(fingers[True][0] - fingers[True][1]) < 5e-4

@@ -214,7 +214,8 @@ def test_mark_damaged_makes_the_next_run_rebuild_exactly_those(store_url, capsys
     s = open_store(store_url)
     assert key not in {u.key for u in s.units} and s.manifest()[key]["status"] == "failed"
     assert "damaged (gtg-data verify)" in s.manifest()[key]["error"]
-    plan = plan_units([Unit(*u) for u in UNITS], sink.entries(StoreWriter(store_url)), "c", "l")
+    plan = plan_units([Unit(*u) for u in UNITS], sink.entries(StoreWriter(store_url)), candidate_config_hash="c",
+                      label_config_hash="l")
     assert [u.key for u in plan.build] == [key] and not plan.relabel
     assert mark_damaged(store_url, verify_store(store_url, show_progress=False)) == []
 

@@ -8,7 +8,7 @@ SAMPLING_MODES = ("stratified", "uniform", "valid")
 X_AXES = ("score", "mu")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MismatchConfig:
     """What to sample from GraspNet's dense labels and how to bin the results.
 

@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
 from gtg_data.analysis.stats import MismatchStats  # noqa: E402
+from gtg_data.files import atomic_path  # noqa: E402
 
 X_LABELS = {
     "score": "original GraspNet score (1.1 - mu; 0 scene-collided, -1 no force closure)",
@@ -37,7 +38,8 @@ def plot_mismatch(stats: MismatchStats, path: str | Path, title: str = "GraspNet
     ax.set_title(f"{title} ({stats.rows} grasps)")
     ax.grid(alpha=0.2)
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_path(path) as tmp:  # a crash never leaves a half-written PNG under the final name
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
 
@@ -63,6 +65,7 @@ def plot_label_histogram(stats: MismatchStats, path: str | Path) -> Path:
     if cams:
         ax.legend()
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_path(path) as tmp:  # a crash never leaves a half-written PNG under the final name
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return path

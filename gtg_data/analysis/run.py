@@ -1,8 +1,8 @@
-"""Run the label-mismatch analysis over scenes x cameras x frames with dask; write table, summary, figures."""
+"""Run the label-mismatch analysis over scenes x cameras x frames (gtg_data.fanout); write table, summary,
+figures."""
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path
@@ -13,7 +13,9 @@ from gtg_data.analysis.stats import MismatchStats
 from gtg_data.analysis.table import merge_parts, part_path, remove_parts
 from gtg_data.analysis.unit import MismatchTask, run_unit
 from gtg_data.config import to_dict
-from gtg_data.progress import progress
+from gtg_data.fanout import run_units
+from gtg_data.files import write_json
+from gtg_data.unit_plan import plan_units
 
 log = logging.getLogger(__name__)
 
@@ -23,64 +25,37 @@ FIGURE_MISMATCH = "mismatch.png"
 FIGURE_LABELS = "label_histogram.png"
 
 
-def plan_tasks(
-    root: str | Path,
-    scenes, cameras, frames, gripper, parts_dir: Path, config: MismatchConfig, label_config=None,
-) -> list[MismatchTask]:
+def plan_tasks(root: str | Path, scenes, cameras, frames, *, gripper, parts_dir: Path, config: MismatchConfig,
+               label_config=None) -> list[MismatchTask]:
     """Tasks in canonical order (scene, camera, frame); frames chunked by config.frames_per_unit.
 
     `gripper`: the loaded labels.Gripper every task relabels with (read once, here in the driver).
-
-    Checks up front that every scene, camera and frame exists (GraspNetFormatError / ValueError naming it).
+    The units come from gtg_data.unit_plan: every scene, camera and frame must exist (GraspNetFormatError /
+    ValueError naming it) before any task starts.
     """
-    from gtg_data.graspnet import GraspNetRoot
-
-    gn = GraspNetRoot(root)
+    plan = plan_units(root, scenes=scenes, cameras=cameras, frames=frames, missing="error")
+    by_camera: dict[tuple[int, str], list[int]] = {}
+    for u in plan.units:
+        by_camera.setdefault((u.scene, u.camera), []).append(u.frame)
     tasks = []
-    for s in sorted({int(x) for x in scenes}):
-        scene = gn.scene(s)
-        for cam_name in cameras:
-            cam = scene.camera(cam_name)
-            available = set(int(f) for f in cam.frame_ids)
-            wanted = sorted({int(f) for f in frames})
-            missing = [f for f in wanted if f not in available]
-            if missing:
-                raise ValueError(f"scene {s} camera {cam_name}: frame(s) {missing} not on disk "
-                                 f"(has {len(available)} frames)")
-            step = config.frames_per_unit
-            for i in range(0, len(wanted), step):
-                tasks.append(MismatchTask(str(root), s, cam_name, tuple(wanted[i:i + step]), gripper,
-                                          str(parts_dir), config, label_config))
+    step = config.frames_per_unit
+    for (s, cam_name), ids in by_camera.items():
+        for i in range(0, len(ids), step):
+            tasks.append(MismatchTask(root=str(root), scene=s, camera=cam_name, frames=tuple(ids[i:i + step]),
+                                      gripper=gripper, parts_dir=str(parts_dir), config=config,
+                                      label_config=label_config))
     return tasks
 
 
-def _execute(tasks: list[MismatchTask], workers: int | None, scheduler: str | None) -> MismatchStats:
-    """Run the tasks (in this process when workers is None and no scheduler, else on dask); merged counts."""
-    from gtg_data.cluster import scheduler_address
+def _execute(tasks: list[MismatchTask], *, workers: int | None, scheduler: str | None) -> MismatchStats:
+    """Run the tasks through gtg_data.fanout.run_units; the merged counts.
 
+    Failure policy "raise": the first failing task stops the analysis (its error, e.g. a GraspNetFormatError
+    naming a file, propagates; the tasks left are cancelled): counts over a subset of the frames asked for
+    would be reported as if they were the whole."""
     total = MismatchStats(config=tasks[0].config) if tasks else MismatchStats()
-    if workers is None and scheduler_address(scheduler) is None:
-        for task in progress(tasks, total=len(tasks), desc="mismatch", unit="unit"):  # no dask
-            total.merge(run_unit(task))
-        return total
-    from distributed import as_completed
-
-    from gtg_data.cluster import dask_client
-
-    with dask_client(workers=workers or 0, scheduler=scheduler) as client:
-        # gtg-data errors pickle, so a worker's GraspNetFormatError / SchemaError is raised here by .result()
-        futures = client.map(run_unit, tasks, key=[t.key for t in tasks], pure=False)
-        try:
-            bar = progress(total=len(futures), desc="mismatch", unit="unit")
-            for fut in as_completed(futures):
-                stats = fut.result()
-                fut.release()
-                total.merge(stats)
-                bar.update(1)
-            bar.close()
-        except BaseException:
-            client.cancel(futures)
-            raise
+    run_units(run_unit, tasks, workers=workers, scheduler=scheduler, on_error="raise", desc="mismatch",
+              unit="unit", on_done=lambda o: total.merge(o.result))
     return total
 
 
@@ -100,9 +75,10 @@ def run_mismatch(
     """Compare GraspNet's dense labels with labels recomputed by `gripper`; returns the summary dict.
 
     Writes OUT/mismatch.parquet (one row per grasp and frame), OUT/summary.json and the figures
-    OUT/mismatch.png and OUT/label_histogram.png. Tasks run on a dask LocalCluster of `workers`
-    processes (0 = one per CPU core), or on `scheduler` / $DASK_SCHEDULER_ADDRESS; workers=None with no
-    scheduler runs them one after another in this process, without dask.
+    OUT/mismatch.png and OUT/label_histogram.png. Tasks run through gtg_data.fanout.run_units: a dask
+    LocalCluster of `workers` processes (0 = one per CPU core), or `scheduler` / $DASK_SCHEDULER_ADDRESS, or
+    "inline" (workers=None with no scheduler) one after another in this process. The first failing task
+    stops the analysis (the others are cancelled) and its error propagates.
     """
     import dataclasses
 
@@ -117,10 +93,11 @@ def run_mismatch(
     parts_dir = out / "parts"
     remove_parts(parts_dir)
     t0 = time.perf_counter()
-    tasks = plan_tasks(root, scenes, cameras, frames, grip, parts_dir, config, label_config)
+    tasks = plan_tasks(root, scenes, cameras, frames, gripper=grip, parts_dir=parts_dir, config=config,
+                       label_config=label_config)
     if not tasks:
         raise ValueError("nothing to analyse: no scenes, cameras or frames given")
-    stats = _execute(tasks, workers, scheduler)
+    stats = _execute(tasks, workers=workers, scheduler=scheduler)
     wall = time.perf_counter() - t0
     parts = [part_path(parts_dir, t.scene, t.camera, list(t.frames)) for t in tasks]
     meta = {"gripper": grip.name, "gripper_source": grip.source, "config": to_dict(config)}
@@ -140,7 +117,7 @@ def run_mismatch(
         "table_rows": rows,
         **stats.summary(),
     }
-    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / SUMMARY_NAME, summary, indent=2)
     plot_mismatch(stats, out / FIGURE_MISMATCH, title=f"GraspNet labels vs {grip.name}")
     plot_label_histogram(stats, out / FIGURE_LABELS)
     log.info("mismatch: %d grasps from %d unit(s) in %.1fs -> %s", stats.rows, len(tasks), wall, out)

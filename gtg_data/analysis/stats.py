@@ -35,7 +35,7 @@ def figure_x(orig_mu: np.ndarray, orig_collision: np.ndarray, x_axis: str) -> np
     return original_score(orig_mu, orig_collision) if x_axis == "score" else np.asarray(orig_mu, np.float32)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class MismatchStats:
     """Counts over every grasp of a run (or of one task)."""
 

@@ -26,7 +26,7 @@ from gtg_data.grasp import GraspArray
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MismatchTask:
     """Everything a worker needs for one unit (small and picklable)."""
 

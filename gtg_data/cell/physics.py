@@ -48,14 +48,14 @@ class PhysicsJudge:
         self._bodies: dict[int, object] = {}
 
     def _body(self, obj, pose):
-        from gtg_data.sim.bodies import BodySpec, body_from_mesh
+        from gtg_data.sim.bodies import body_from_mesh
 
         if obj.object_id not in self._bodies:
             s = self.config.sim
-            self._bodies[obj.object_id] = body_from_mesh(obj.object_id, obj.mesh, np.eye(4), s.world.density,
-                                                         s.decomp, obj.name)
+            self._bodies[obj.object_id] = body_from_mesh(obj.object_id, obj.mesh, np.eye(4), density=s.world.density,
+                                                         decomp=s.decomp, name=obj.name)
         p = self._bodies[obj.object_id]
-        return BodySpec(obj.object_id, np.asarray(pose, np.float64), p.parts, p.mass, p.com, p.inertia, p.name)
+        return dataclasses.replace(p, pose=np.asarray(pose, np.float64))
 
     def trial_config(self) -> TrialConfig:
         return dataclasses.replace(self.config.sim.trial, backoff=self.tool.approach_height, lift=self.tool.lift_height)
@@ -84,8 +84,9 @@ class PhysicsJudge:
                 on_sample(t_base[0] + float(w.data.time), w.object_poses(), w.joint_state() | {"phase": phase},
                           w.hand_pose())
 
-        r = run_trial(world, grasp.rotations[0], grasp.translations[0], float(grasp.widths[0]), float(grasp.depths[0]),
-                      target, c.friction, self.trial_config(), recorder=record)
+        r = run_trial(world, grasp.rotations[0], grasp.translations[0], width=float(grasp.widths[0]),
+                      depth=float(grasp.depths[0]), target_id=target, friction=c.friction, config=self.trial_config(),
+                      recorder=record)
         t_base[0] = float(world.data.time)
         # the hand goes away and opens; a lifted object leaves with it; the rest settles
         success = r.outcome == OUTCOME_SUCCESS

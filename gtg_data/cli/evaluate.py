@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from gtg_data.cameras import CAMERA_HELP, CAMERAS
+from gtg_data.cli._workers import add_fanout_flags, scheduler_of
 
 DESCRIPTION = """Evaluate predictions in the graspnet-baseline dump layout (DUMP/scene_XXXX/<camera>/NNNN.npy,
 (N,17) GraspGroup arrays) with the GraspNet-1Billion protocol: width clip, NMS 3 cm / 30 deg, nearest-object
@@ -27,7 +28,8 @@ def register(subparsers) -> None:
     sel.add_argument("--split", choices=("test_seen", "test_similar", "test_novel", "test", "train"),
                      help="a GraspNet split (scenes of the split found in the root)")
     p.add_argument("--frames", help="frame ids, e.g. '0-3' (default: every frame of the camera on disk)")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    add_fanout_flags(p, policy="raise", workers_default=1,
+                     workers_help="parallel processes (default 1: in this process; more: a dask LocalCluster)")
     p.add_argument("--out", type=Path, help="write the full results as JSON here")
     p.add_argument("--skip-invalid", action="store_true",
                    help="drop malformed rows with a warning instead of stopping with an error")
@@ -89,8 +91,9 @@ def run(args) -> int:
 
     args.camera = resolve_camera(args.camera, args.root,
                                  scenes=parse_ids(args.scenes, "--scenes") if args.scenes else None)
-    res = evaluate_dump(args.dump, args.root, args.camera, _scene_ids(args), parse_ids(args.frames, "--frames") if args.frames else None,
-                        workers=args.workers, config=config,
+    res = evaluate_dump(args.dump, args.root, camera=args.camera, scenes=_scene_ids(args),
+                        frames=parse_ids(args.frames, "--frames") if args.frames else None,
+                        workers=args.workers, scheduler=scheduler_of(args), config=config,
                         on_invalid="skip" if args.skip_invalid else "error")
     print(format_results(res))
     if args.out:

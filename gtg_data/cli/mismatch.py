@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from gtg_data.cli._help import DefaultsHelpFormatter
+from gtg_data.cli._workers import add_fanout_flags, scheduler_of
 
 
 def register(subparsers) -> None:
@@ -42,10 +43,7 @@ def register(subparsers) -> None:
                    help="frames per dask task (more = fewer label reads, less parallelism)")
     p.add_argument("--chunk", type=int, default=d.chunk, help="grasps per relabel call")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--workers", type=int, default=0, help="LocalCluster worker processes (0 = CPU cores)")
-    p.add_argument("--scheduler", help="address of an existing dask scheduler, e.g. tcp://HOST:8786 "
-                                       "(default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
-    p.add_argument("--no-dask", action="store_true", help="run the units one after another in this process")
+    add_fanout_flags(p, policy="raise", no_dask=True)
     p.add_argument("--mcap", default=None,
                    help="also write the mismatching grasps of each confusion cell to this Foxglove MCAP "
                         "(colour = original label vs recomputed label, colliding part highlighted; "
@@ -68,13 +66,12 @@ def run(args) -> int:
         "sample": args.sample, "sampling": args.sampling, "valid_fraction": args.valid_fraction, "seed": args.seed,
         "fric_thresh": args.fric_thresh, "chunk": args.chunk, "frames_per_unit": args.frames_per_unit,
         "x_axis": args.x_axis})
-    if args.workers < 0:
-        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    scheduler = scheduler_of(args)
     if args.mcap and args.mcap_per_cell < 0:
         raise ValueError(f"--mcap-per-cell must be >= 0, got {args.mcap_per_cell}")
     s = run_mismatch(args.root, scenes, args.out, cameras=cameras,
                      frames=list(parse_ids(args.frames, "--frames")), gripper=args.gripper, config=config,
-                     workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
+                     workers=args.workers, scheduler=scheduler)
     ov = s["originally_valid"]
     share = ov["share_colliding"]
     print(f"{s['grasps']} grasps ({s['units']} units, {s['wall_seconds']:.1f} s, "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from gtg_data.cli._workers import add_fanout_flags, scheduler_of
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -26,9 +28,8 @@ def register(subparsers) -> None:
     p.add_argument("--frames", help="frame (annotation) ids, e.g. 0 or 0-255 (overrides [load].frames)")
     p.add_argument("--gripper", help="gripper model of the labels: evaluator | baseline | full_body | path to a "
                                      "gripper TOML (overrides [label].gripper)")
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (0 = CPU cores)")
-    p.add_argument("--scheduler", help="address of an existing dask scheduler, e.g. tcp://HOST:8786 "
-                                       "(default: $DASK_SCHEDULER_ADDRESS, else a LocalCluster)")
+    add_fanout_flags(p, policy="record", workers_default=None,
+                     workers_help="LocalCluster worker processes (0 = CPU cores; overrides [run].workers)")
     p.add_argument("--force", action="store_true", help="rebuild every unit, even committed ones")
     p.set_defaults(func=run)
 
@@ -38,7 +39,7 @@ def run(args) -> int:
 
     cfg = with_overrides(load_recipe(args.recipe), root=args.root, store=args.store, scenes=args.scenes,
                          cameras=args.cameras, frames=args.frames, workers=args.workers,
-                         scheduler=args.scheduler, gripper=args.gripper, synth_out=args.synth_out,
+                         scheduler=scheduler_of(args), gripper=args.gripper, synth_out=args.synth_out,
                          no_synth=args.no_synth)
     summary = run_pipeline(cfg, force=args.force)
     print(summary.format())

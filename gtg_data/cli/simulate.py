@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from gtg_data.cli._help import DefaultsHelpFormatter
+from gtg_data.cli._workers import add_fanout_flags, scheduler_of
 
 
 def _floats(text: str, what: str) -> tuple[float, ...]:
@@ -49,9 +50,7 @@ def register(subparsers) -> None:
                                                      "~/.cache/gtg-data/coacd; never inside the root)")
     p.add_argument("--seed", type=int, default=0, help="sampling and trial seed")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--workers", type=int, default=0, help="LocalCluster worker processes (0 = CPU cores)")
-    p.add_argument("--scheduler", help="address of an existing dask scheduler (default: $DASK_SCHEDULER_ADDRESS)")
-    p.add_argument("--no-dask", action="store_true", help="run the units one after another in this process")
+    add_fanout_flags(p, policy="raise", no_dask=True)
     p.set_defaults(func=run)
 
 
@@ -62,8 +61,7 @@ def run(args) -> int:
     from gtg_data.sim.config import SimConfig
     from gtg_data.sim.run import format_summary, format_throughput, run_simulate
 
-    if args.workers < 0:
-        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    scheduler = scheduler_of(args)
     cfg = SimConfig(frictions=_floats(args.friction, "friction"))
     if args.grip_force is not None:
         cfg = replace(cfg, hand=replace(cfg.hand, grip_force=args.grip_force))
@@ -84,7 +82,7 @@ def run(args) -> int:
                      scenes=scenes, cameras=cameras,
                      frames=parse_ids(args.frames, "--frames"), sample=args.sample, config=cfg,
                      score_edges=_floats(args.bins, "bins"), seed=args.seed,
-                     workers=None if args.no_dask else args.workers, scheduler=args.scheduler)
+                     workers=args.workers, scheduler=scheduler)
     print(format_summary(s))
     print(f"{format_throughput(s)} -> {args.out}")
     return 0

@@ -29,7 +29,7 @@ def _eval_grid() -> tuple[float, ...]:
     return (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EvalConfig:
     """Every number of the evaluator (graspnetAPI 1.2.11 defaults) and the switches for its quirks (§c.8)."""
 
@@ -74,7 +74,7 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.empty_frame must be 'zero' or 'error', got {self.empty_frame!r}")
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class FrameResult:
     """Per-frame outcome: the (top_k, M) precision matrix, AP figures and counts."""
 
@@ -138,8 +138,9 @@ def _empty_result(config: EvalConfig, n_input: int, warning: str) -> FrameResult
     log.warning(warning)
     z = np.zeros((config.top_k, len(config.mu_list)))
     e = np.zeros(0)
-    return FrameResult(z, ap_summary(z, config.mu_list, config.ap_mu), n_input, 0, 0, 0, 0, e, e,
-                       np.zeros(0, np.int64), [warning])
+    return FrameResult(precision=z, summary=ap_summary(z, config.mu_list, config.ap_mu), num_input=n_input,
+                       num_after_nms=0, num_evaluated=0, num_collision=0, num_empty=0, mu_scores=e, confidences=e,
+                       object_ids=np.zeros(0, np.int64), warnings=[warning])
 
 
 def select_evaluated(a: np.ndarray, scene: SceneModel, config: EvalConfig):

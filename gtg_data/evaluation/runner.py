@@ -1,9 +1,8 @@
-"""evaluate_dump: the GraspNet protocol over many frames of a dump folder, in parallel, with scene/split AP."""
+"""evaluate_dump: the GraspNet protocol over many frames of a dump folder (gtg_data.fanout), with scene/split AP."""
 
 from __future__ import annotations
 
 import logging
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,7 +13,6 @@ from gtg_data.evaluation.ap import ap_summary
 from gtg_data.evaluation.dump import dump_path, read_dump_file
 from gtg_data.evaluation.protocol import EvalConfig, evaluate_frame
 from gtg_data.formats import EVAL_RESULT
-from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
 RESULT_FORMAT = EVAL_RESULT.tag  # "gtg-data-eval/1" (gtg_data/formats.py)
@@ -22,7 +20,7 @@ RESULT_FORMAT = EVAL_RESULT.tag  # "gtg-data-eval/1" (gtg_data/formats.py)
 _WORKER: dict = {}  # per process: root path -> (GraspNetRoot, model cache)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FrameTask:
     dump: str
     root: str
@@ -100,19 +98,28 @@ def summarise(frames: list[dict], config: EvalConfig) -> dict:
 def evaluate_dump(
     dump: str | Path,
     root: str | Path,
-    camera: str,
-    scene_ids: list[int],
-    frame_ids: list[int] | None = None,
     *,
+    camera: str,
+    scenes: list[int],
+    frames: list[int] | None = None,
     workers: int = 1,
+    scheduler: str | None = None,
     config: EvalConfig = EvalConfig(),
     on_invalid: str = "error",
 ) -> dict:
     """Evaluate DUMP/scene_XXXX/<camera>/NNNN.npy for the given scenes (all frames on disk unless given).
 
+    The frames come from gtg_data.unit_plan (a frame not on disk is an error naming it) and each must have
+    its dump file (DumpFormatError) before any is evaluated. They run through gtg_data.fanout.run_units: in
+    this process for workers=1 (and no scheduler), else a dask LocalCluster of `workers` processes or
+    `scheduler` / $DASK_SCHEDULER_ADDRESS. Failure policy "raise": the first failing frame stops the
+    evaluation (the frames left are cancelled), as an AP over some of the frames would read as the whole.
     Returns {"format", "camera", "config", "mu_list", "frames": [...], "scenes", "splits", "overall"}.
     """
-    from gtg_data.graspnet import CAMERAS, GraspNetRoot
+    from gtg_data.errors import DumpFormatError
+    from gtg_data.fanout import run_units
+    from gtg_data.graspnet import CAMERAS
+    from gtg_data.unit_plan import plan_units
 
     if camera not in CAMERAS:
         raise ValueError(f"unknown camera {camera!r}; expected one of {CAMERAS}")
@@ -120,31 +127,17 @@ def evaluate_dump(
         raise ValueError(f"dump folder {dump} does not exist")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    groot = GraspNetRoot(root)
+    plan = plan_units(root, scenes=scenes, cameras=[camera], frames=frames, missing="error")
     tasks = []
-    for sid in scene_ids:
-        cam = groot.scene(sid).camera(camera)
-        ids = cam.frame_ids if frame_ids is None else frame_ids
-        missing = sorted(set(ids) - set(cam.frame_ids))
-        if missing:
-            raise ValueError(f"scene {sid} {camera}: frame(s) {missing} not in the dataset root")
-        for fid in ids:
-            p = dump_path(dump, sid, camera, fid)
-            if not p.is_file():
-                from gtg_data.errors import DumpFormatError
-
-                raise DumpFormatError(p, f"missing prediction file for scene {sid}, {camera}, frame {fid}")
-            tasks.append(FrameTask(str(dump), str(root), camera, int(sid), int(fid), on_invalid, config))
-    frames: list[dict] = []
-    if workers == 1:
-        for t in progress(tasks, total=len(tasks), desc="evaluate", unit="frame"):
-            frames.append(run_task(t))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(run_task, t) for t in tasks]
-            for fut in progress(as_completed(futures), total=len(futures), desc="evaluate", unit="frame"):
-                frames.append(fut.result())
-    frames.sort(key=lambda f: (f["scene"], f["frame"]))
+    for u in plan.units:
+        p = dump_path(dump, u.scene, camera, u.frame)
+        if not p.is_file():
+            raise DumpFormatError(p, f"missing prediction file for scene {u.scene}, {camera}, frame {u.frame}")
+        tasks.append(FrameTask(dump=str(dump), root=str(root), camera=camera, scene_id=u.scene, frame_id=u.frame,
+                               on_invalid=on_invalid, config=config))
+    outcomes = run_units(run_task, tasks, workers=None if workers == 1 else workers, scheduler=scheduler,
+                         on_error="raise", desc="evaluate", unit="frame")
+    records = [o.result for o in outcomes]  # in task order: sorted by scene, frame
     return {
         "format": RESULT_FORMAT,
         "dump": str(dump),
@@ -152,6 +145,6 @@ def evaluate_dump(
         "camera": camera,
         "config": to_dict(config),
         "mu_list": list(config.mu_list),
-        "frames": frames,
-        **summarise(frames, config),
+        "frames": records,
+        **summarise(records, config),
     }

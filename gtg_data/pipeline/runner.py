@@ -21,7 +21,7 @@ from gtg_data.pipeline.units import Unit
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Plan:
     """What a run does with each unit of the recipe."""
 
@@ -30,8 +30,8 @@ class Plan:
     skip: list[Unit] = field(default_factory=list)  # committed with both hashes equal
 
 
-def plan_units(units: list[Unit], entries: dict[str, sink.Entry], candidate_config_hash: str, label_config_hash: str,
-               force: bool = False) -> Plan:
+def plan_units(units: list[Unit], entries: dict[str, sink.Entry], *, candidate_config_hash: str,
+               label_config_hash: str, force: bool = False) -> Plan:
     """Split `units` by comparing the store's committed manifest entries with this run's two hashes."""
     plan = Plan()
     for u in units:
@@ -163,7 +163,7 @@ def run_pipeline(cfg: PipelineConfig, *, force: bool = False, stages: StageFunct
     failures: dict[str, str] = {}
     with _held_lock(writer) as run_id:
         entries = sink.entries(writer)
-        plan = plan_units(units, entries, ch, lh, force)
+        plan = plan_units(units, entries, candidate_config_hash=ch, label_config_hash=lh, force=force)
         wanted = {u.key for u in units}
         other = sorted(k for k, e in entries.items() if e.committed and k not in wanted and e.candidate_config_hash != ch)
         if other:
@@ -200,7 +200,7 @@ def _execute(writer, todo, job: UnitJob, run: RunConfig, show_progress, phases: 
             failures[unit.key] = outcome.error
             log.warning("unit %s failed: %s", unit.key, outcome.error)
             try:
-                sink.record_failure(writer, unit, outcome.error, outcome.traceback)
+                sink.record_failure(writer, unit, message=outcome.error, traceback=outcome.traceback)
             except (StoreError, GtgDataError, OSError) as rec_exc:
                 log.error("could not record the failure of %s in the manifest: %s", unit.key, rec_exc)
         writer.check_lock()  # lock removed or taken: stop here (the tasks left are cancelled and commit nothing)

@@ -17,7 +17,7 @@ import numpy as np
 from gtg_data.label_classes import CLASS_NAMES
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Entry:
     """What the planner needs of one manifest entry."""
 
@@ -60,7 +60,8 @@ def entries(writer) -> dict[str, Entry]:
     out = {}
     for key, e in writer.manifest().items():
         h = e.get("config_hashes") or {}
-        out[key] = Entry(e.get("status") == "committed", h.get("candidate"), h.get("label"))
+        out[key] = Entry(committed=e.get("status") == "committed", candidate_config_hash=h.get("candidate"),
+                         label_config_hash=h.get("label"))
     return out
 
 
@@ -72,11 +73,11 @@ def _task_writer(url: str, run_id: str | None):
     return StoreWriter(url, run_id=run_id)
 
 
-def write_unit(url: str, run_id, unit, cands, labels, graphs, candidate_config_hash: str, label_config_hash: str,
-               timings: dict | None = None) -> dict:
+def write_unit(url: str, unit, *, run_id, candidates, labels, graphs, candidate_config_hash: str,
+               label_config_hash: str, timings: dict | None = None) -> dict:
     """Write and commit one unit (its manifest entry is written last, after the data)."""
     return _task_writer(url, run_id).write_unit(
-        unit.key, cands, None, labels, graphs,
+        unit.key, candidates, None, labels, graphs,
         config_hashes={"candidate": candidate_config_hash, "label": label_config_hash}, timings=timings,
     )
 
@@ -88,13 +89,14 @@ def read_candidates(url: str, unit) -> np.ndarray:
     return open_store(url).read_columns(unit.key, ["grasp"])["grasp"]
 
 
-def write_labels(url: str, run_id, unit, labels, candidate_config_hash: str, label_config_hash: str) -> dict:
+def write_labels(url: str, unit, *, run_id, labels, candidate_config_hash: str, label_config_hash: str) -> dict:
     """Replace the labels of a committed unit; graphs and candidates are not touched."""
     return _task_writer(url, run_id).write_labels(
         unit.key, labels, config_hashes={"candidate": candidate_config_hash, "label": label_config_hash})
 
 
-def record_failure(writer, unit, message: str, traceback: str | None) -> dict:
+def record_failure(writer, unit, *, message: str, traceback: str | None) -> dict:
+    """Record the unit as failed with its one-line error and traceback (the next run rebuilds it)."""
     return writer.write_failure(unit.key, message, traceback)
 
 

@@ -87,7 +87,7 @@ def make_graphs(points, grasps, cfg):
     return build_graphs(points, grasps, config=cfg.graph)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StageFunctions:
     """The per-unit stage implementations used by the runner (defaults: the real packages)."""
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 CLASS_NAMES = ("collision", "low_quality", "feasible")  # label_classes order 0, 1, 2
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class RunSummary:
     store: str
     units: int  # units in the recipe

@@ -76,7 +76,8 @@ def build_unit(unit: Unit, job: UnitJob) -> UnitReport:
     n = len(cands)
     _check_lengths(unit, n, labels=len(labels), graphs=len(graphs.node_ptr) - 1)
     t = perf_counter()
-    sink.write_unit(job.store, job.run_id, unit, cands, labels, graphs, job.candidate_config_hash, job.label_config_hash,
+    sink.write_unit(job.store, unit, run_id=job.run_id, candidates=cands, labels=labels, graphs=graphs,
+                    candidate_config_hash=job.candidate_config_hash, label_config_hash=job.label_config_hash,
                     timings=times)
     times["write"] = perf_counter() - t
     return UnitReport(key=unit.key, scene=unit.scene, camera=unit.camera, frame=unit.frame, action="built",
@@ -95,7 +96,8 @@ def relabel_unit(unit: Unit, job: UnitJob) -> UnitReport:
     times["labels"] = perf_counter() - t
     _check_lengths(unit, len(grasps), labels=len(labels))
     t = perf_counter()
-    sink.write_labels(job.store, job.run_id, unit, labels, job.candidate_config_hash, job.label_config_hash)
+    sink.write_labels(job.store, unit, run_id=job.run_id, labels=labels,
+                      candidate_config_hash=job.candidate_config_hash, label_config_hash=job.label_config_hash)
     times["write"] = perf_counter() - t
     return UnitReport(key=unit.key, scene=unit.scene, camera=unit.camera, frame=unit.frame, action="relabelled",
                       num_graphs=len(grasps), class_counts=_class_counts(labels.cls), seconds=times)

@@ -13,7 +13,7 @@ from gtg_data.sim.decompose import Decomposition, decompose
 MIN_PART_VOLUME = 1e-9  # m^3; slivers below this are dropped (MuJoCo refuses near-zero-volume meshes)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class BodySpec:
     """One free rigid object: parts in its object frame, mass properties, world pose T_world<-obj."""
 
@@ -48,7 +48,7 @@ def mass_properties(mesh: trimesh.Trimesh, parts: Decomposition, density: float)
     return m, com, inertia
 
 
-def body_from_mesh(object_id: int, mesh: trimesh.Trimesh, pose, density: float,
+def body_from_mesh(object_id: int, mesh: trimesh.Trimesh, pose, *, density: float,
                    decomp: DecompConfig = DecompConfig(), name: str = "") -> BodySpec:
     """A BodySpec of `mesh` (object frame, metres) at `pose`, decomposed (cached) and weighed."""
     parts = decompose(mesh, decomp)
@@ -59,7 +59,8 @@ def body_from_mesh(object_id: int, mesh: trimesh.Trimesh, pose, density: float,
 
         raise GtgDataError(f"object {object_id}: every convex part has a volume below {MIN_PART_VOLUME} m^3 "
                            "(is the mesh in metres?)")
-    parts = Decomposition([parts.vertices[i] for i in keep], [parts.faces[i] for i in keep], parts.key,
-                          parts.method, parts.from_cache)
+    parts = Decomposition(vertices=[parts.vertices[i] for i in keep], faces=[parts.faces[i] for i in keep],
+                          key=parts.key, method=parts.method, from_cache=parts.from_cache)
     mass, com, inertia = mass_properties(mesh, parts, density)
-    return BodySpec(int(object_id), np.asarray(pose, np.float64).reshape(4, 4), parts, mass, com, inertia, name)
+    return BodySpec(object_id=int(object_id), pose=np.asarray(pose, np.float64).reshape(4, 4), parts=parts,
+                    mass=mass, com=com, inertia=inertia, name=name)

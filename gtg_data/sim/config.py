@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HandConfig:
     """Parallel-jaw hand with the evaluator gripper's dimensions, fingers on force-limited slide joints."""
 
@@ -46,7 +46,7 @@ class HandConfig:
             raise ValueError(f"HandConfig.coupling_solref time constant must be > 0, got {self.coupling_solref}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class WorldConfig:
     """MuJoCo world: solver, contact model, table and object material."""
 
@@ -78,7 +78,7 @@ class WorldConfig:
                              f"({2 * self.timestep}) for a stable contact")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TrialConfig:
     """One grasp trial: approach along the grasp's approach axis, close, lift, hold, optionally shake."""
 
@@ -123,7 +123,7 @@ def default_cache_dir() -> Path:
     return Path(base) / "gtg-data" / "coacd"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DecompConfig:
     """Convex decomposition of object meshes (CoACD), cached by mesh content hash."""
 
@@ -150,7 +150,7 @@ class DecompConfig:
         return Path(self.cache_dir) if self.cache_dir else default_cache_dir()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """Everything that defines a physics check run (written into sim outputs)."""
 

@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 CACHE_FORMAT = DECOMPOSITION_CACHE.version  # bump (gtg_data/formats.py) when the cached arrays change meaning
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Decomposition:
     """Convex parts of one mesh (object frame): lists of (V,3) float64 vertices and (F,3) int32 faces."""
 
@@ -105,7 +105,7 @@ def _load(path: Path, key: str) -> Decomposition | None:
         return None
     verts = [v[vp[i]:vp[i + 1]] for i in range(len(vp) - 1)]
     faces = [f[fp[i]:fp[i + 1]] for i in range(len(fp) - 1)]
-    return Decomposition(verts, faces, key, method, from_cache=True)
+    return Decomposition(vertices=verts, faces=faces, key=key, method=method, from_cache=True)
 
 
 def _save(path: Path, d: Decomposition) -> None:
@@ -133,13 +133,13 @@ def decompose(mesh: trimesh.Trimesh, config: DecompConfig = DecompConfig()) -> D
             return hit
     if config.method == "hull" or _is_nearly_convex(mesh, config.convex_ratio):
         v, f = _hull(mesh.vertices)
-        d = Decomposition([v], [f], key, "hull")
+        d = Decomposition(vertices=[v], faces=[f], key=key, method="hull")
     else:
         parts = _run_coacd(mesh, config)
         if not parts:  # degenerate result: fall back to the hull rather than losing the object
             log.warning("CoACD returned no usable part; using the convex hull")
             parts = [_hull(mesh.vertices)]
-        d = Decomposition([p[0] for p in parts], [p[1] for p in parts], key, "coacd")
+        d = Decomposition(vertices=[p[0] for p in parts], faces=[p[1] for p in parts], key=key, method="coacd")
     if path is not None:
         _save(path, d)
     return d

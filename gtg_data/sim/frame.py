@@ -6,6 +6,8 @@ gravity is -z. Grasps come in the camera frame of the frame and are moved with T
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from gtg_data.grasp import GraspArray
@@ -23,10 +25,9 @@ def frame_bodies(frame, root, config: SimConfig = SimConfig(), cache: dict | Non
         key = (oid, config.world.density)
         if key not in cache:
             mesh = root.model(oid).mesh
-            cache[key] = body_from_mesh(oid, mesh, np.eye(4), config.world.density, config.decomp)
+            cache[key] = body_from_mesh(oid, mesh, np.eye(4), density=config.world.density, decomp=config.decomp)
         proto = cache[key]
-        bodies.append(BodySpec(oid, np.asarray(poses[oid], np.float64), proto.parts, proto.mass, proto.com,
-                               proto.inertia, proto.name))
+        bodies.append(dataclasses.replace(proto, pose=np.asarray(poses[oid], np.float64)))
     return bodies
 
 

@@ -1,4 +1,4 @@
-"""`gtg-data simulate`: physics trials of labelled grasps over many units with dask; table, summary, figure."""
+"""`gtg-data simulate`: physics trials of labelled grasps over many units (gtg_data.fanout); table, summary, figure."""
 
 from __future__ import annotations
 
@@ -12,11 +12,14 @@ import numpy as np
 
 from gtg_data.config import to_dict
 from gtg_data.errors import StoreError
+from gtg_data.fanout import resolve_scheduler
 from gtg_data.files import write_json
 from gtg_data.formats import SIM_SUMMARY
 from gtg_data.progress import progress
 from gtg_data.sim.config import SimConfig
 from gtg_data.sim.unit import SimTask, run_unit
+from gtg_data.store.format.layout import UnitSpec
+from gtg_data.unit_plan import plan_units as plan_frames
 
 log = logging.getLogger(__name__)
 
@@ -25,11 +28,12 @@ SUMMARY_NAME = "summary.json"
 FIGURE_NAME = "calibration.png"
 
 
-def plan_units(store: str | None, root: str | None, units=None, scenes=None, cameras=("kinect",), frames=(0,)):
-    """(root, [(scene, camera, frame)]): a store's committed units (optionally filtered by `units` keys), or
-    every scene x camera x frame of a root. The root of a store defaults to its recorded source root."""
+def plan_units(store: str | None, root: str | None, *, units=None, scenes=None, cameras=("kinect",),
+               frames=(0,)) -> tuple[str, list[UnitSpec]]:
+    """(root, units to simulate): a store's committed units with graphs (optionally only the `units` keys), or
+    the scene x camera x frame units of a root (gtg_data.unit_plan: a frame not on disk is an error). The
+    root of a store defaults to its recorded source root."""
     from gtg_data.graspnet import GraspNetRoot
-    from gtg_data.store.format.layout import UnitSpec
 
     if store:
         from gtg_data.store import open_store
@@ -38,35 +42,22 @@ def plan_units(store: str | None, root: str | None, units=None, scenes=None, cam
         root = root or s.meta.source.get("root") or ""
         if not root:
             raise StoreError(f"{store}: the store records no source root; pass --root")
-        todo = [(u.scene, u.camera, u.frame) for u in s.units if u.num_graphs > 0]
+        todo = [UnitSpec(u.scene, u.camera, u.frame) for u in s.units if u.num_graphs > 0]
         if units:
             wanted = {UnitSpec.parse(k).key for k in units}
             have = {u.key for u in s.units}
             missing = sorted(wanted - have)
             if missing:
                 raise StoreError(f"{store}: unit(s) {missing} are not committed")
-            todo = [(u.scene, u.camera, u.frame) for u in s.units if u.key in wanted]
+            todo = [UnitSpec(u.scene, u.camera, u.frame) for u in s.units if u.key in wanted]
         GraspNetRoot(root)  # GraspNetFormatError early when the root is gone
         return str(root), todo
     if not root:
         raise ValueError("give --store STORE or --root ROOT")
     gn = GraspNetRoot(root)
     if units:
-        todo = []
-        for k in units:
-            spec = UnitSpec.parse(k)
-            todo.append((spec.scene, spec.camera, spec.frame))
-        return str(root), sorted(todo)
-    todo = []
-    for sid in (scenes if scenes is not None else gn.scene_ids):
-        sc = gn.scene(int(sid))
-        for cam in cameras:
-            available = set(int(f) for f in sc.camera(cam).frame_ids)
-            for f in frames:
-                if int(f) not in available:
-                    raise ValueError(f"scene {sid} camera {cam}: frame {f} is not on disk")
-                todo.append((int(sid), cam, int(f)))
-    return str(root), sorted(todo)
+        return str(root), sorted({UnitSpec.parse(k) for k in units})
+    return str(root), list(plan_frames(gn, scenes=scenes, cameras=cameras, frames=frames, missing="error").units)
 
 
 class _TrialProgress:
@@ -99,57 +90,21 @@ class _TrialProgress:
 PROGRESS_LINE_S = 10.0  # seconds between progress lines off a terminal
 
 
-def _execute(tasks: list[SimTask], workers: int | None, scheduler: str | None) -> list[dict]:
-    """Run the units (in this process, or on dask) with a progress bar over their trials: the units report
-    each trial (dask workers through a distributed Queue), so a long unit is not silent."""
-    from gtg_data.cluster import scheduler_address
+def _execute(tasks: list[SimTask], *, workers: int | None, scheduler: str | None) -> list[dict]:
+    """Run the units through gtg_data.fanout.run_units with a progress bar over their trials (the units
+    report each trial, from dask workers through a distributed Queue, so a long unit is not silent).
+
+    Failure policy "raise": the first failing unit stops the run (a table missing units would give rates
+    that silently leave them out), and the units not finished are cancelled."""
+    from gtg_data.fanout import run_units
 
     bar = _TrialProgress(len(tasks))
-    out: list[dict] = []
-
-    def done(report: dict) -> None:
-        out.append(report)
-        bar.unit_done(report)
-
-    if workers is None and scheduler_address(scheduler) is None:
-        for t in tasks:
-            done(run_unit(t, report=bar.event))
+    try:
+        outcomes = run_units(run_unit, tasks, workers=workers, scheduler=scheduler, on_error="raise",
+                             progress=False, on_done=lambda o: bar.unit_done(o.result), events=bar.event)
+    finally:
         bar.close()
-        return out
-    import dataclasses
-    import uuid
-
-    from distributed import Queue, wait
-
-    from gtg_data.cluster import dask_client
-
-    with dask_client(workers=workers or 0, scheduler=scheduler) as client:
-        queue = Queue(f"gtg-sim-progress-{uuid.uuid4().hex}", client=client)
-        tasks = [dataclasses.replace(t, progress_queue=queue.name) for t in tasks]
-        futures = client.map(run_unit, tasks, key=[t.key for t in tasks], pure=False)
-
-        def drain() -> None:
-            if queue.qsize():
-                for e in queue.get(batch=True):
-                    bar.event(e)
-
-        try:
-            pending = set(futures)
-            while pending:
-                try:
-                    finished, pending = wait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED")
-                except TimeoutError:
-                    finished = set()
-                drain()
-                for fut in finished:
-                    done(fut.result())  # gtg-data errors pickle: a worker's error is raised here
-                    fut.release()
-            drain()
-            bar.close()
-        except BaseException:
-            client.cancel(futures)
-            raise
-    return out
+    return [o.result for o in outcomes]
 
 
 def throughput(reports: list[dict], trials: int, wall: float) -> dict:
@@ -183,8 +138,9 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
     """Simulate `sample` grasps per label class of every unit at every friction of `config`.
 
     Writes OUT/sim.parquet (one row per trial = grasp x friction), OUT/summary.json and OUT/calibration.png.
-    workers=None with no scheduler runs the units in this process; otherwise a dask LocalCluster of `workers`
-    processes (0 = CPU cores) or `scheduler`.
+    The units run through gtg_data.fanout.run_units: a dask LocalCluster of `workers` processes (0 = CPU
+    cores), or `scheduler` / $DASK_SCHEDULER_ADDRESS, or "inline" (workers=None with no scheduler) in this
+    process. The first failing unit stops the run (the others are cancelled) and its error propagates.
     """
     import pyarrow.parquet as pq
 
@@ -199,16 +155,18 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
     parts = out / "parts"
     shutil.rmtree(parts, ignore_errors=True)
     t0 = time.perf_counter()
-    root, todo = plan_units(store, root, units, scenes, cameras, frames)
+    root, todo = plan_units(store, root, units=units, scenes=scenes, cameras=cameras, frames=frames)
     if not todo:
         raise ValueError("nothing to simulate: no units")
-    where = "in this process" if workers is None and scheduler is None else "on dask"
+    where = {"inline": "in this process", "threads": "on threads"}.get(resolve_scheduler(scheduler, workers),
+                                                                        "on dask")
     log.info("simulate: %d unit(s) %s, %s grasps per label class each, %d friction(s)%s", len(todo), where,
              sample or "all", len(config.frictions),
              "; a unit's first trials wait for the CoACD decomposition of its objects (minutes for some shapes, "
              "cached after the first time)" if config.decomp.method == "coacd" else "")
-    tasks = [SimTask(root, s, c, f, str(parts), config, sample, edges, seed, store, pipeline) for s, c, f in todo]
-    reports = _execute(tasks, workers, scheduler)
+    tasks = [SimTask(root=root, scene=u.scene, camera=u.camera, frame=u.frame, parts_dir=str(parts), config=config,
+                     sample=sample, score_edges=edges, seed=seed, store=store, pipeline=pipeline) for u in todo]
+    reports = _execute(tasks, workers=workers, scheduler=scheduler)
     wall = time.perf_counter() - t0
     files = sorted(p for p in parts.glob("*.parquet"))
     import pyarrow as pa

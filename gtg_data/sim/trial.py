@@ -25,7 +25,7 @@ OUTCOME_SLIPPED = "slipped"  # gripped, but the target did not rise with the han
 OUTCOMES = (OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_NO_CONTACT, OUTCOME_SLIPPED)
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class TrialResult:
     success: bool
     outcome: str  # one of OUTCOMES
@@ -108,8 +108,8 @@ class _Runner:
         return n, fingers
 
 
-def run_trial(world: SimWorld, rotation, translation, width: float, depth: float, target_id: int, friction: float,
-              config: TrialConfig = TrialConfig(), rng: np.random.Generator | None = None,
+def run_trial(world: SimWorld, rotation, translation, *, width: float, depth: float, target_id: int,
+              friction: float, config: TrialConfig = TrialConfig(), rng: np.random.Generator | None = None,
               recorder: Recorder | None = None, settle: bool = True) -> TrialResult:
     """One trial of the grasp (R, t, width, depth; world frame) on `world` at `friction`.
 
@@ -144,9 +144,10 @@ def run_trial(world: SimWorld, rotation, translation, width: float, depth: float
     grip = [0.0]
 
     def result(outcome, rise=0.0, slip=0.0, contacts=0, hit="", pen=0.0, force=0.0):
-        return TrialResult(outcome == OUTCOME_SUCCESS, outcome, float(friction), int(target_id), float(rise),
-                           float(slip), int(contacts), float(grip[0]), hit, float(pen), float(force),
-                           float(d.time - sim0), perf_counter() - t0)
+        return TrialResult(success=outcome == OUTCOME_SUCCESS, outcome=outcome, friction=float(friction),
+                           target_id=int(target_id), rise=float(rise), slip=float(slip), contacts=int(contacts),
+                           grip_width=float(grip[0]), hit=hit, penetration=float(pen), approach_force=float(force),
+                           sim_time=float(d.time - sim0), wall_time=perf_counter() - t0)
 
     deepest, force, what = run.hand_hits()
 

@@ -21,7 +21,7 @@ _BODY_CACHE: dict = {}  # per worker: (root, object id, density, decomp) -> Body
 _BODY_CACHE_MAX = 64
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimTask:
     root: str
     scene: int
@@ -34,7 +34,6 @@ class SimTask:
     seed: int = 0
     store: str | None = None  # read grasps + labels from this store; None: generate them on the frame
     pipeline: object = None  # PipelineConfig of the candidate/label stages when generating (None: defaults)
-    progress_queue: str | None = None  # name of a distributed Queue the unit reports its trials to (on dask)
 
     @property
     def key(self) -> str:
@@ -80,27 +79,15 @@ def force_closure_at(cls, mu_min, mu) -> np.ndarray:
     return (np.asarray(cls) != CLASS_COLLISION) & (np.asarray(mu_min, np.float64) <= float(mu) + 1e-9)
 
 
-def _reporter(task: SimTask, report):
-    """Where the unit's progress events go: `report` (in-process), the task's distributed Queue, or nowhere."""
-    if report is not None or task.progress_queue is None:
-        return report
-    try:
-        from distributed import Queue
-
-        return Queue(task.progress_queue).put
-    except (ImportError, ValueError, RuntimeError):  # not inside a dask worker: no progress to send
-        return None
-
-
 REPORT_EVERY_S = 1.0  # a unit reports its finished trials at most this often (one message for many trials)
 
 
 def run_unit(task: SimTask, report=None) -> dict:
     """Simulate the sampled grasps of one unit at every friction; write the part file; return counts.
 
-    Progress events go to `report(event)` (in-process) or the task's progress queue (dask): {"unit", "planned":
-    trials} once the grasps are sampled, then {"unit", "trials": n} for trials finished since the last event."""
-    report = _reporter(task, report)
+    Progress events go to `report(event)` (gtg_data.fanout.run_units passes it, from dask workers through a
+    distributed Queue): {"unit", "planned": trials} once the grasps are sampled, then {"unit", "trials": n}
+    for trials finished since the last event."""
     from gtg_data.graspnet import GraspNetRoot
     from gtg_data.sim.frame import frame_bodies, grasps_to_world
     from gtg_data.sim.trial import run_trial
@@ -129,7 +116,8 @@ def run_unit(task: SimTask, report=None) -> dict:
         fc = force_closure_at(labels["cls"][idx], labels["mu_min"][idx], mu)
         for j, i in enumerate(idx):
             oid = int(labels["object_id"][i])
-            r = run_trial(world, R[j], t[j], W[j], D[j], oid, mu, cfg.trial, rng=trial_rng)
+            r = run_trial(world, R[j], t[j], width=W[j], depth=D[j], target_id=oid, friction=mu, config=cfg.trial,
+                          rng=trial_rng)
             for k, v in (("unit", task.unit_key), ("scene", task.scene), ("camera", task.camera),
                          ("frame", task.frame), ("candidate", int(i)), ("label_score", float(labels["score"][i])),
                          ("label_cls", int(labels["cls"][i])), ("mu_min", float(labels["mu_min"][i])),
