@@ -62,7 +62,7 @@ def bench_expand(n: int = 2000) -> tuple[float, float]:
     scores = rng.random((npts, 300, 12, 4)).astype(np.float32)
     e = (rng.integers(0, npts, n), rng.integers(0, 300, n), rng.integers(0, 12, n), rng.integers(0, 4, n))
     t0 = time.perf_counter()
-    vec = expand_entries(points, offsets, scores, 1, e).array
+    vec = expand_entries(points, offsets, scores, object_id=1, entries=e).array
     t_vec = time.perf_counter() - t0
     t0 = time.perf_counter()
     loop = np.concatenate([dense_to_grasps(points, offsets, scores, pose=np.eye(4), point_idx=e[0][i:i + 1], view_idx=e[1][i:i + 1],

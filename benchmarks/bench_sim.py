@@ -51,15 +51,15 @@ def main() -> None:
         root = GraspNetRoot(path)
         frame = root.scene(0).camera("kinect").frame(0)
         t = time.perf_counter()
-        bodies = frame_bodies(frame, root, cfg)
+        bodies = frame_bodies(frame, root, config=cfg)
         t_decomp = time.perf_counter() - t
         pcfg = PipelineConfig()
         cands = make_candidates(frame, pcfg, 0)
         labels = make_labels(cands.grasps, frame, str(path), pcfg)
-        idx = sample_per_class(labels.cls, labels.score, a.sample, EDGES, np.random.default_rng(0))
+        idx = sample_per_class(labels.cls, labels.score, n=a.sample, edges=EDGES, rng=np.random.default_rng(0))
         g = grasps_to_world(cands.grasps[idx], frame)
         t = time.perf_counter()
-        world = SimWorld(bodies, np.eye(4), cfg.hand, cfg.world)
+        world = SimWorld(bodies, np.eye(4), hand=cfg.hand, world=cfg.world)
         t_compile = time.perf_counter() - t
         jobs = [(j, mu) for mu in cfg.frictions for j in range(len(idx))]
         results = {}
@@ -83,7 +83,7 @@ def main() -> None:
         same = 0
         c0 = time.process_time()
         for j, mu in sub:
-            w = SimWorld(bodies, np.eye(4), plain.hand, plain.world)
+            w = SimWorld(bodies, np.eye(4), hand=plain.hand, world=plain.world)
             r = run_trial(w, g.rotations[j], g.translations[j], width=g.widths[j], depth=g.depths[j],
                           target_id=int(labels.object_id[idx[j]]), friction=mu, config=plain.trial)
             same += r.success == results[(j, mu)].success

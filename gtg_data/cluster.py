@@ -1,4 +1,5 @@
-"""Dask client shared by `gtg-data run` and `gtg-data mismatch`: a process-based LocalCluster, or an existing scheduler by address."""
+"""Dask client of gtg_data.fanout.run_units (every verb that works unit by unit): a process-based LocalCluster, or
+an existing scheduler by address."""
 
 from __future__ import annotations
 

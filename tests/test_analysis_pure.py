@@ -94,7 +94,7 @@ def test_draw_from_mask_is_uniform(monkeypatch):
 def test_draw_entries_strata():
     rng = np.random.default_rng(6)
     scores, collision = _dense(rng)
-    p, v, a, d = sampling.draw_entries(scores, collision, 40, 25, rng)
+    p, v, a, d = sampling.draw_entries(scores, collision, k_valid=40, k_invalid=25, rng=rng)
     assert len(p) == 65
     valid = (scores[p, v, a, d] > 0) & ~collision[p, v, a, d]
     assert valid.sum() == 40
@@ -129,7 +129,7 @@ def test_expand_matches_dense_to_grasps_in_camera_frame():
     offsets[..., 2] = rng.uniform(0.01, 0.1, size=(n, 300, 12, 4))
     scores, _ = _dense(rng, n)
     entries = (np.array([0, 3, 2]), np.array([0, 150, 299]), np.array([0, 5, 11]), np.array([0, 1, 3]))
-    g = expand_entries(points, offsets, scores, 11, entries)
+    g = expand_entries(points, offsets, scores, object_id=11, entries=entries)
     views = fibonacci_views()
     np.testing.assert_allclose(g.approaches, -views[entries[1]] / np.linalg.norm(views[entries[1]], axis=1)[:, None],
                                atol=1e-6)
@@ -149,15 +149,16 @@ def test_expand_matches_dense_to_grasps_in_camera_frame():
 def test_shape_checks_name_file_and_shapes(tmp_path):
     scores = np.zeros((5, 300, 12, 4), np.float32)
     with pytest.raises(GraspNetFormatError, match=r"000_labels.npz.*\(5, 300, 12, 3\)"):
-        check_score_shapes(np.zeros((5, 300, 12, 3)), scores > 0, tmp_path / "000_labels.npz", tmp_path / "c.npz")
+        check_score_shapes(np.zeros((5, 300, 12, 3)), scores > 0, label_path=tmp_path / "000_labels.npz",
+                           collision_path=tmp_path / "c.npz")
     with pytest.raises(GraspNetFormatError, match=r"collision_labels.npz.*\(4, 300, 12, 4\)"):
-        check_score_shapes(scores, np.zeros((4, 300, 12, 4), bool), tmp_path / "000_labels.npz",
-                           tmp_path / "collision_labels.npz")
-    assert check_score_shapes(scores, scores > 0, "a", "b") == 5
+        check_score_shapes(scores, np.zeros((4, 300, 12, 4), bool), label_path=tmp_path / "000_labels.npz",
+                           collision_path=tmp_path / "collision_labels.npz")
+    assert check_score_shapes(scores, scores > 0, label_path="a", collision_path="b") == 5
     with pytest.raises(GraspNetFormatError, match="points"):
-        check_geometry_shapes(np.zeros((4, 3)), np.zeros((5, 300, 12, 4, 3)), 5, "x.npz")
+        check_geometry_shapes(np.zeros((4, 3)), np.zeros((5, 300, 12, 4, 3)), num_points=5, label_path="x.npz")
     with pytest.raises(GraspNetFormatError, match="offsets"):
-        check_geometry_shapes(np.zeros((5, 3)), np.zeros((5, 300, 12, 4, 2)), 5, "x.npz")
+        check_geometry_shapes(np.zeros((5, 3)), np.zeros((5, 300, 12, 4, 2)), num_points=5, label_path="x.npz")
 
 
 # ---------------------------------------------------------------- counts

@@ -58,7 +58,7 @@ def _write_dump(dump, root, scene_ids, camera="kinect"):
             g = _candidates(cam.frame(fid), seed=fid).array.copy()
             g[:, 0] = np.random.default_rng(fid).random(len(g))
             g[:, 16] = -1
-            p = dump_path(dump, sid, camera, fid)
+            p = dump_path(dump, scene_id=sid, camera=camera, frame_id=fid)
             p.parent.mkdir(parents=True, exist_ok=True)
             np.save(p, g)
 
@@ -86,10 +86,10 @@ def test_evaluate_dump_and_cli(synth_root, tmp_path):
     assert data["overall"]["ap"] == pytest.approx(res["overall"]["ap"])
 
     # a missing frame file and a malformed file: clear errors naming the file
-    dump_path(dump, 0, "kinect", 1).unlink()
+    dump_path(dump, scene_id=0, camera="kinect", frame_id=1).unlink()
     with pytest.raises(DumpFormatError, match="0001.npy"):
         evaluate_dump(dump, synth_root, camera="kinect", scenes=[0])
-    np.save(dump_path(dump, 0, "kinect", 1), np.zeros((4, 12), np.float32))
+    np.save(dump_path(dump, scene_id=0, camera="kinect", frame_id=1), np.zeros((4, 12), np.float32))
     rc = main(["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0"])
     assert rc == 2
 
@@ -101,7 +101,7 @@ def test_damaged_dump_is_refused_by_the_cli_naming_file_row_and_limit(synth_root
     dump = tmp_path / "dump"
     _write_dump(dump, synth_root, [0])
     args = ["evaluate", str(dump), "--root", str(synth_root), "--camera", "kinect", "--scenes", "0", "--frames", "0"]
-    p = dump_path(dump, 0, "kinect", 0)
+    p = dump_path(dump, scene_id=0, camera="kinect", frame_id=0)
     good = np.load(p)
     bad = good.copy()
     bad[3:, 1] = -0.05  # every width from row 3 on negative: the evaluator's clip would score them 0

@@ -162,7 +162,7 @@ def test_calibration_few_trials_n_per_point_no_empty_bins(tmp_path, monkeypatch)
                         lambda self, text, *a, **k: texts.append(text) or real_annotate(self, text, *a, **k))
     monkeypatch.setattr(matplotlib.axes.Axes, "set_xticks",
                         lambda self, t, *a, **k: ticks.append(list(t)) or real_ticks(self, t, *a, **k))
-    plot_calibration(summary, edges, tmp_path / "c.png")
+    plot_calibration(summary, tmp_path / "c.png", edges=edges)
     assert sorted(texts) == sorted(["n=3", "n=2", "n=2", "n=1"])
     assert ticks[-1] == pytest.approx([-1.0, -0.5, 0.15, 0.95])  # the 8 empty bins get no tick
 

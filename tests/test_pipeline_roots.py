@@ -21,7 +21,7 @@ def no_cluster(monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("a cluster was started")
 
-    monkeypatch.setattr(runner, "dask_client", refuse)
+    monkeypatch.setattr("gtg_data.cluster.dask_client", refuse)  # the one place a cluster starts (fanout)
     monkeypatch.setattr("gtg_data.synth.synthesize", lambda *a, **k: (_ for _ in ()).throw(
         AssertionError("synthesis ran")))
 

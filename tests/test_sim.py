@@ -214,7 +214,7 @@ def test_coupled_fingers_stay_symmetric():
     T[2, 3] = 0.04
     fingers = {}
     for coupled in (False, True):
-        w = SimWorld([body_from_mesh(7, box, T, density=500.0, decomp=NO_CACHE)], np.eye(4), HandConfig(coupled=coupled))
+        w = SimWorld([body_from_mesh(7, box, T, density=500.0, decomp=NO_CACHE)], np.eye(4), hand=HandConfig(coupled=coupled))
         assert w.model.neq == int(coupled)
         r = run_trial(w, TOP_DOWN_X, np.array([0.012, 0.0, 0.06]), width=0.08, depth=0.02, target_id=7, friction=0.8)
         assert r.success, r

@@ -19,7 +19,7 @@ from gtg_data.graspnet.approach_views import (
 DENSE_SHAPE = (NUM_VIEWS, NUM_ANGLES, NUM_DEPTHS)
 
 
-def check_score_shapes(scores: np.ndarray, collision: np.ndarray, label_path, collision_path) -> int:
+def check_score_shapes(scores: np.ndarray, collision: np.ndarray, *, label_path, collision_path) -> int:
     """Np of an object whose scores (Np,300,12,4) and scene collision mask agree; GraspNetFormatError otherwise."""
     scores_shape, coll_shape = tuple(np.shape(scores)), tuple(np.shape(collision))
     if len(scores_shape) != 4 or scores_shape[1:] != DENSE_SHAPE:
@@ -34,7 +34,7 @@ def check_score_shapes(scores: np.ndarray, collision: np.ndarray, label_path, co
     return scores_shape[0]
 
 
-def check_geometry_shapes(points: np.ndarray, offsets: np.ndarray, num_points: int, label_path) -> None:
+def check_geometry_shapes(points: np.ndarray, offsets: np.ndarray, *, num_points: int, label_path) -> None:
     """points (Np,3) and offsets (Np,300,12,4,3) must agree with the scores' Np; GraspNetFormatError otherwise."""
     if tuple(np.shape(points)) != (num_points, 3):
         raise GraspNetFormatError(label_path, f"'points' has shape {np.shape(points)}, expected ({num_points}, 3)")
@@ -50,6 +50,7 @@ def expand_entries(
     points: np.ndarray,
     offsets: np.ndarray,
     scores: np.ndarray,
+    *,
     object_id: int,
     entries: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> GraspArray:

@@ -25,7 +25,7 @@ FIGURE_MISMATCH = "mismatch.png"
 FIGURE_LABELS = "label_histogram.png"
 
 
-def plan_tasks(root: str | Path, scenes, cameras, frames, *, gripper, parts_dir: Path, config: MismatchConfig,
+def plan_tasks(root: str | Path, scenes, *, cameras, frames, gripper, parts_dir: Path, config: MismatchConfig,
                label_config=None) -> list[MismatchTask]:
     """Tasks in canonical order (scene, camera, frame); frames chunked by config.frames_per_unit.
 
@@ -93,13 +93,13 @@ def run_mismatch(
     parts_dir = out / "parts"
     remove_parts(parts_dir)
     t0 = time.perf_counter()
-    tasks = plan_tasks(root, scenes, cameras, frames, gripper=grip, parts_dir=parts_dir, config=config,
+    tasks = plan_tasks(root, scenes, cameras=cameras, frames=frames, gripper=grip, parts_dir=parts_dir, config=config,
                        label_config=label_config)
     if not tasks:
         raise ValueError("nothing to analyse: no scenes, cameras or frames given")
     stats = _execute(tasks, workers=workers, scheduler=scheduler)
     wall = time.perf_counter() - t0
-    parts = [part_path(parts_dir, t.scene, t.camera, list(t.frames)) for t in tasks]
+    parts = [part_path(parts_dir, scene=t.scene, camera=t.camera, frames=list(t.frames)) for t in tasks]
     meta = {"gripper": grip.name, "gripper_source": grip.source, "config": to_dict(config)}
     rows = merge_parts([p for p in parts if p.exists()], out / TABLE_NAME, meta)
     remove_parts(parts_dir)

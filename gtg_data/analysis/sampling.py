@@ -89,7 +89,7 @@ def _draw_from_mask(mask: np.ndarray, k: int, rng: np.random.Generator) -> np.nd
 
 
 def draw_entries(
-    scores: np.ndarray, collision: np.ndarray, k_valid: int, k_invalid: int, rng: np.random.Generator
+    scores: np.ndarray, collision: np.ndarray, *, k_valid: int, k_invalid: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Draw k_valid valid and k_invalid invalid entries of one object uniformly; (point, view, angle, depth) indices."""
     valid = original_validity(scores, collision)

@@ -55,7 +55,7 @@ def to_table(columns: dict[str, np.ndarray]) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=SCHEMA)
 
 
-def part_path(parts_dir: Path, scene: int, camera: str, frames: list[int]) -> Path:
+def part_path(parts_dir: Path, *, scene: int, camera: str, frames: list[int]) -> Path:
     """File of one task's rows: parts/scene_XXXX_<camera>_<first>-<last>.parquet."""
     return Path(parts_dir) / f"scene_{scene:04d}_{camera}_{frames[0]:04d}-{frames[-1]:04d}.parquet"
 

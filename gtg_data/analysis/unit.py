@@ -138,26 +138,27 @@ def run_unit(task: MismatchTask) -> MismatchStats:
         label_path, coll_path = label_paths(Path(root.path), task.scene, oid)
         scores = root.grasp_label(oid).scores
         collision = np.asarray(scene.collision_label(pos), bool)
-        check_score_shapes(scores, collision, label_path, coll_path)
+        check_score_shapes(scores, collision, label_path=label_path, collision_path=coll_path)
         counts[i] = stratum_counts(scores, collision)
         del scores, collision
     rng = scene_rng(cfg.seed, task.scene)
     quota = allocate(counts, cfg, rng)
 
-    writer = PartWriter(part_path(Path(task.parts_dir), task.scene, task.camera, list(task.frames)))
+    writer = PartWriter(part_path(Path(task.parts_dir), scene=task.scene, camera=task.camera, frames=list(task.frames)))
     try:
         for i, (pos, oid) in enumerate(objects):  # pass 2: draw, expand, relabel, write; then release
             label_path, coll_path = label_paths(Path(root.path), task.scene, oid)
             label = root.grasp_label(oid)
             scores = label.scores
             collision = np.asarray(scene.collision_label(pos), bool)
-            num_points = check_score_shapes(scores, collision, label_path, coll_path)
-            entries = draw_entries(scores, collision, int(quota[i, 0]), int(quota[i, 1]), rng)
+            num_points = check_score_shapes(scores, collision, label_path=label_path, collision_path=coll_path)
+            entries = draw_entries(scores, collision, k_valid=int(quota[i, 0]), k_invalid=int(quota[i, 1]),
+                                   rng=rng)
             if len(entries[0]) == 0:
                 continue
             points, offsets = label.points, label.offsets
-            check_geometry_shapes(points, offsets, num_points, label_path)
-            grasps_obj = expand_entries(points, offsets, scores, oid, entries)
+            check_geometry_shapes(points, offsets, num_points=num_points, label_path=label_path)
+            grasps_obj = expand_entries(points, offsets, scores, object_id=oid, entries=entries)
             p, v, a, d = entries
             mu = scores[p, v, a, d].astype(np.float32)
             coll = collision[p, v, a, d]

@@ -72,7 +72,8 @@ class PhysicsJudge:
             return Judgement(success=False, reason="empty scene", object_id=-1, contact_width=0.0, label={})
         c, s = self.config, self.config.sim
         target = int(scene.object_ids[int(assign_objects(grasp.translations, scene.scene_model())[0])])
-        world = SimWorld([self._body(o, o.pose) for o in scene.objects], scene.config.table_to_base, s.hand, s.world)
+        world = SimWorld([self._body(o, o.pose) for o in scene.objects], scene.config.table_to_base, hand=s.hand,
+                         world=s.world)
         world.settle(c.friction)
         every = max(1, int(round(c.record_period / (world.model.opt.timestep * s.trial.control_period))))
         tick = [0]

@@ -16,11 +16,12 @@ POLICIES = {
 
 
 def add_fanout_flags(p, *, policy: str, workers_default: int | None = 0,
-                     workers_help: str = "LocalCluster worker processes (0 = CPU cores)", no_dask: bool = False):
+                     workers_help: str = "LocalCluster worker processes (0 = CPU cores)", no_dask: bool = False,
+                     scheduler_help: str = SCHEDULER_HELP):
     """Add --workers and --scheduler (and --no-dask, the older spelling of --scheduler inline) to parser `p`,
     and state the verb's failure policy ("record" or "raise") at the end of its --help."""
     p.add_argument("--workers", type=int, default=workers_default, help=workers_help)
-    p.add_argument("--scheduler", help=SCHEDULER_HELP)
+    p.add_argument("--scheduler", help=scheduler_help)
     if no_dask:
         p.add_argument("--no-dask", action="store_true", help="run the units one after another in this process "
                                                               "(the same as --scheduler inline)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from gtg_data.cli._help import DefaultsHelpFormatter
+from gtg_data.cli._workers import add_fanout_flags, scheduler_of
 
 
 def register(subparsers) -> None:
@@ -20,8 +21,10 @@ def register(subparsers) -> None:
     p.add_argument("store", help="store path or fsspec URL")
     p.add_argument("--units", help="only these unit keys, comma separated (e.g. s0000_kinect_f0000,s0001_kinect_f0000); the "
                         "store-level checks then cover their index parts and stats.json")
-    p.add_argument("--workers", type=int, default=0, help="parallel dask threads (0 = CPU cores)")
-    p.add_argument("--scheduler", help="address of an existing dask scheduler (tcp://HOST:8786): verify there")
+    add_fanout_flags(p, policy="raise", workers_help="threads of this process checking units (0 = CPU cores)",
+                     scheduler_help="where the units are checked: 'threads' (threads of this process), 'inline' (one "
+                                    "after another), or the address of a dask scheduler, e.g. tcp://HOST:8786, whose "
+                                    "workers read the store (default: threads)")
     p.add_argument("--mark-damaged", action="store_true",
                    help="record damaged units as failed in the manifest (takes the writer lock)")
     p.add_argument("--deep", action="store_true",
@@ -34,7 +37,8 @@ def run(args) -> int:
     from gtg_data.store.tools.verify import mark_damaged, verify_store
 
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
-    report = verify_store(args.store, units=units, workers=args.workers, scheduler=args.scheduler, deep=args.deep)
+    report = verify_store(args.store, units=units, workers=args.workers, scheduler=scheduler_of(args),
+                          deep=args.deep)
     for v in report.verdicts:
         if v.ok:
             if not args.quiet:

@@ -21,7 +21,8 @@ MAX_GRASPS = 1_000_000  # default limit of rows per dump file (68 MB float32; Ev
 _BLOCK = 65_536  # rows checked at a time
 
 
-def dump_path(dump: str | Path, scene_id: int, camera: str, frame_id: int) -> Path:
+def dump_path(dump: str | Path, *, scene_id: int, camera: str, frame_id: int) -> Path:
+    """DUMP/scene_XXXX/<camera>/NNNN.npy: the prediction file of one frame (graspnet-baseline layout)."""
     return Path(dump) / f"scene_{int(scene_id):04d}" / camera / f"{int(frame_id):04d}.npy"
 
 
@@ -47,8 +48,8 @@ def _row_problems(a: np.ndarray, object_ids, atol: float) -> list[tuple[np.ndarr
     return out
 
 
-def read_dump_file(path: str | Path, object_ids=None, on_invalid: str = "error",
-                   atol: float = 1e-3, *, max_grasps: int = MAX_GRASPS) -> tuple[GraspArray, list[str]]:
+def read_dump_file(path: str | Path, object_ids=None, *, on_invalid: str = "error",
+                   atol: float = 1e-3, max_grasps: int = MAX_GRASPS) -> tuple[GraspArray, list[str]]:
     """Load and validate one dump file; returns the (kept) grasps and the warnings of skipped rows.
     A file of more than `max_grasps` rows is refused (DumpFormatError) without being read."""
     path = Path(path)

@@ -160,7 +160,7 @@ def select_evaluated(a: np.ndarray, scene: SceneModel, config: EvalConfig):
     return keep, sel, obj
 
 
-def tie_warnings(a: np.ndarray, scene: SceneModel, config: EvalConfig, evaluated: np.ndarray,
+def tie_warnings(a: np.ndarray, scene: SceneModel, config: EvalConfig, *, evaluated: np.ndarray,
                  name: str) -> list[str]:
     """Warnings when tied confidences decide the outcome. graspnetAPI sorts with C++ std::sort (NMS) and
     numpy's default argsort (top-k, ranking), both unstable; we sort stably. Rerunning steps 2-5 with the
@@ -187,7 +187,7 @@ def tie_warnings(a: np.ndarray, scene: SceneModel, config: EvalConfig, evaluated
     return out
 
 
-def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: EvalConfig = EvalConfig(),
+def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: EvalConfig = EvalConfig(), *,
                    name: str = "frame") -> FrameResult:
     """Evaluate one frame's predicted grasps (camera frame of `scene`) with the GraspNet protocol."""
     g = grasps if isinstance(grasps, GraspArray) else GraspArray(np.asarray(grasps))
@@ -200,7 +200,7 @@ def evaluate_frame(grasps: GraspArray | np.ndarray, scene: SceneModel, config: E
     a[:, COL_WIDTH] = np.clip(a[:, COL_WIDTH], 0.0, config.max_width)  # step 1
     keep, sel, obj_all = select_evaluated(a, scene, config)  # steps 2-5
     n_nms = len(keep)
-    warnings = tie_warnings(a, scene, config, keep[sel], name)
+    warnings = tie_warnings(a, scene, config, evaluated=keep[sel], name=name)
     for w in warnings:
         log.warning(w)
     g = GraspArray(a[keep])

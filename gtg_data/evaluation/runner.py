@@ -45,8 +45,9 @@ def run_task(task: FrameTask) -> dict:
 
     root, cache = _root(task.root)
     frame = root.scene(task.scene_id).camera(task.camera).frame(task.frame_id)
-    path = dump_path(task.dump, task.scene_id, task.camera, task.frame_id)
-    grasps, warnings = read_dump_file(path, frame.object_ids, task.on_invalid, max_grasps=task.config.max_grasps)
+    path = dump_path(task.dump, scene_id=task.scene_id, camera=task.camera, frame_id=task.frame_id)
+    grasps, warnings = read_dump_file(path, frame.object_ids, on_invalid=task.on_invalid,
+                                     max_grasps=task.config.max_grasps)
     for w in warnings:
         log.warning(w)
     scene = SceneModel.from_frame(frame, root, voxel_size=task.config.voxel_size,
@@ -130,7 +131,7 @@ def evaluate_dump(
     plan = plan_units(root, scenes=scenes, cameras=[camera], frames=frames, missing="error")
     tasks = []
     for u in plan.units:
-        p = dump_path(dump, u.scene, camera, u.frame)
+        p = dump_path(dump, scene_id=u.scene, camera=camera, frame_id=u.frame)
         if not p.is_file():
             raise DumpFormatError(p, f"missing prediction file for scene {u.scene}, {camera}, frame {u.frame}")
         tasks.append(FrameTask(dump=str(dump), root=str(root), camera=camera, scene_id=u.scene, frame_id=u.frame,

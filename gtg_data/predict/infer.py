@@ -148,7 +148,7 @@ def write_dump(dump, grasps: GraspArray, *, scene: int, camera: str, frame: int)
     """DUMP/scene_XXXX/<camera>/NNNN.npy, (N, 17) float32 (graspnet-baseline layout)."""
     from gtg_data.evaluation import dump_path
 
-    path = dump_path(dump, scene, camera, frame)
+    path = dump_path(dump, scene_id=scene, camera=camera, frame_id=frame)
     path.parent.mkdir(parents=True, exist_ok=True)
     arr = np.ascontiguousarray(grasps.array if len(grasps) else np.zeros((0, 17)), dtype=np.float32)
     np.save(path, arr, allow_pickle=False)

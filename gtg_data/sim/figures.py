@@ -33,7 +33,7 @@ def calibration_points(summary: dict, edges) -> list[dict]:
     return out
 
 
-def plot_calibration(summary: dict, edges, path: str | Path, title: str = "physics check of the labels") -> None:
+def plot_calibration(summary: dict, path: str | Path, *, edges, title: str = "physics check of the labels") -> None:
     """Success rate (95 % Wilson interval, n per point) per feasible score bin with trials, plus the -1 and
     -0.5 classes at the left."""
     import matplotlib

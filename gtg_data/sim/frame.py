@@ -16,7 +16,7 @@ from gtg_data.sim.config import SimConfig
 from gtg_data.sim.world import SimWorld
 
 
-def frame_bodies(frame, root, config: SimConfig = SimConfig(), cache: dict | None = None) -> list[BodySpec]:
+def frame_bodies(frame, root, *, config: SimConfig = SimConfig(), cache: dict | None = None) -> list[BodySpec]:
     """BodySpecs of every object of `frame` in its table frame; `cache` (caller's dict) keeps decompositions."""
     cache = {} if cache is None else cache
     bodies = []
@@ -31,9 +31,9 @@ def frame_bodies(frame, root, config: SimConfig = SimConfig(), cache: dict | Non
     return bodies
 
 
-def world_from_frame(frame, root, config: SimConfig = SimConfig(), cache: dict | None = None) -> SimWorld:
+def world_from_frame(frame, root, *, config: SimConfig = SimConfig(), cache: dict | None = None) -> SimWorld:
     """The simulated scene of a reader Frame (objects from `root`'s models), table frame = world."""
-    return SimWorld(frame_bodies(frame, root, config, cache), np.eye(4), config.hand, config.world)
+    return SimWorld(frame_bodies(frame, root, config=config, cache=cache), np.eye(4), hand=config.hand, world=config.world)
 
 
 def grasps_to_world(grasps: GraspArray, frame) -> GraspArray:

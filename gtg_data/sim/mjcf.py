@@ -36,7 +36,7 @@ def overshoot(hand: HandConfig) -> float:
     return 1.5 * hand.grip_force / hand.finger_kp
 
 
-def world_xml(bodies: list[BodySpec], table_pose: np.ndarray | None, hand: HandConfig, world: WorldConfig) -> str:
+def world_xml(bodies: list[BodySpec], table_pose: np.ndarray | None, *, hand: HandConfig, world: WorldConfig) -> str:
     """MJCF text of the world (gravity -z of the world frame; the table top is the table frame's z = 0)."""
     cone = world.cone
     lines = [

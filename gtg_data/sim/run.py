@@ -198,7 +198,7 @@ def run_simulate(out: str | Path, *, store: str | None = None, root: str | None 
     write_json(out / SUMMARY_NAME, summary, indent=2)
     from gtg_data.sim.figures import plot_calibration
 
-    plot_calibration(summary, edges, out / FIGURE_NAME)
+    plot_calibration(summary, out / FIGURE_NAME, edges=edges)
     log.info("simulate: %d trials over %d unit(s) in %.1fs -> %s", table.num_rows, len(tasks), wall, out)
     return summary
 

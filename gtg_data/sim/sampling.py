@@ -8,7 +8,7 @@ from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_LOW_QU
 from gtg_data.sim.stats import score_bin
 
 
-def sample_per_class(cls: np.ndarray, score: np.ndarray, n: int, edges, rng: np.random.Generator) -> np.ndarray:
+def sample_per_class(cls: np.ndarray, score: np.ndarray, *, n: int, edges, rng: np.random.Generator) -> np.ndarray:
     """Sorted row indices: up to n collision, n low-quality and n feasible grasps, the feasible ones split
     evenly over the score bins (a bin short of grasps gives what it has). n = 0 takes every row."""
     cls = np.asarray(cls)

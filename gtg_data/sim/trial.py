@@ -48,7 +48,7 @@ class TrialResult:
 Recorder = Callable[[SimWorld, str], None]  # called at control ticks with the phase name (logging)
 
 
-def perturb(R: np.ndarray, t: np.ndarray, config: TrialConfig, rng: np.random.Generator | None):
+def perturb(R: np.ndarray, t: np.ndarray, *, config: TrialConfig, rng: np.random.Generator | None):
     """The grasp pose with the seeded noise of the config (unchanged when both sigmas are 0)."""
     if rng is None or (config.pose_noise_translation <= 0 and config.pose_noise_rotation_deg <= 0):
         return R, t
@@ -121,7 +121,7 @@ def run_trial(world: SimWorld, rotation, translation, *, width: float, depth: fl
     t = np.asarray(translation, np.float64).reshape(3)
     if not (np.allclose(R.T @ R, np.eye(3), atol=1e-3) and np.linalg.det(R) > 0):
         raise ValueError(f"grasp rotation is not a proper rotation matrix: {R.round(4).tolist()}")
-    R, t = perturb(R, t, config, rng)
+    R, t = perturb(R, t, config=config, rng=rng)
     if settle:
         world.settle(friction)
     else:

@@ -98,12 +98,12 @@ def run_unit(task: SimTask, report=None) -> dict:
     frame = root.scene(task.scene).camera(task.camera).frame(task.frame)
     grasps, labels = labelled_grasps(task, frame)
     rng = _rng(task)
-    idx = sample_per_class(labels["cls"], labels["score"], task.sample, task.score_edges, rng)
+    idx = sample_per_class(labels["cls"], labels["score"], n=task.sample, edges=task.score_edges, rng=rng)
     cfg = task.config
     cache = _BODY_CACHE.setdefault(task.root, {})
     if len(cache) > _BODY_CACHE_MAX:
         cache.clear()
-    world = SimWorld(frame_bodies(frame, root, cfg, cache), np.eye(4), cfg.hand, cfg.world)
+    world = SimWorld(frame_bodies(frame, root, config=cfg, cache=cache), np.eye(4), hand=cfg.hand, world=cfg.world)
     wg = grasps_to_world(grasps[idx], frame) if len(idx) else grasps[idx]
     R, t = wg.rotations.astype(np.float64), wg.translations.astype(np.float64)
     W, D = wg.widths.astype(np.float64), wg.depths.astype(np.float64)

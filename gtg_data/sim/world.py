@@ -30,7 +30,7 @@ def _mujoco():
 class SimWorld:
     """Table (T_world<-table; None: no table), free objects and the hand in one MuJoCo model."""
 
-    def __init__(self, bodies: list[BodySpec], table_pose: np.ndarray | None, hand: HandConfig = HandConfig(),
+    def __init__(self, bodies: list[BodySpec], table_pose: np.ndarray | None, *, hand: HandConfig = HandConfig(),
                  world: WorldConfig = WorldConfig()):
         mj = _mujoco()
         self.mj = mj
@@ -38,7 +38,7 @@ class SimWorld:
         self.hand = hand
         self.config = world
         self.table_pose = None if table_pose is None else np.asarray(table_pose, np.float64)
-        self.xml = world_xml(self.bodies, self.table_pose, hand, world)
+        self.xml = world_xml(self.bodies, self.table_pose, hand=hand, world=world)
         try:
             self.model = mj.MjModel.from_xml_string(self.xml)
         except ValueError as exc:

@@ -88,7 +88,7 @@ def expand_rows(run: MismatchRun, rows: np.ndarray) -> GraspArray:
         r = rows[sel]
         label = root.grasp_label(int(oid))
         entries = tuple(np.asarray(c[k][r], np.int64) for k in ("point", "view", "angle", "depth"))
-        obj = expand_entries(label.points, label.offsets, label.scores, int(oid), entries)
+        obj = expand_entries(label.points, label.offsets, label.scores, object_id=int(oid), entries=entries)
         cam = root.scene(int(scene_id))
         for (camera, fid) in {(str(c["camera"][i]), int(c["frame"][i])) for i in r}:
             pose = cam.camera(camera).frame(fid).object_poses[int(oid)]

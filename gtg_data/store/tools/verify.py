@@ -376,12 +376,11 @@ def derived_file_problems(store) -> list[Problem]:
 
 def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None = None,
                  show_progress: bool | None = None, deep: bool = False) -> VerifyReport:
-    """Verify the committed units (all, or the keys in `units`) with dask: threads in this process (Blosc,
-    crc32c and sha256 release the GIL), or the tasks of an existing scheduler (`scheduler` address)."""
-    import os
-
+    """Verify the committed units (all, or the keys in `units`) through gtg_data.fanout.run_units: `workers`
+    threads in this process (Blosc, crc32c and sha256 release the GIL; 0 = CPU cores), or the tasks of the
+    `scheduler` named (a dask address, or "inline"); the first exception stops the check."""
     from gtg_data.errors import SchemaError
-    from gtg_data.progress import progress
+    from gtg_data.fanout import THREADS, run_units
     from gtg_data.store.format.layout import UnitSpec
 
     url = str(url)
@@ -402,37 +401,12 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
         keys = wanted
     else:
         keys = committed
-    bar = progress(total=len(keys), desc="verify", unit="unit",
-                   disable=None if show_progress is None else not show_progress)
-    verdicts: dict[str, UnitVerdict] = {}
-    try:
-        if scheduler:
-            from gtg_data.cluster import dask_client
-
-            with dask_client(scheduler=scheduler) as client:
-                from distributed import as_completed
-
-                futs = client.map(verify_unit, [url] * len(keys), keys, deep=deep, k=k, pure=False)
-                for fut in as_completed(futs):
-                    r = fut.result()
-                    verdicts[r.key] = r
-                    bar.update(1)
-        else:
-            import dask
-            from dask.callbacks import Callback
-
-            class _Bar(Callback):
-                def _posttask(self, key, result, dsk, state, worker_id):
-                    bar.update(1)
-
-            tasks = [dask.delayed(verify_unit, pure=False)(url, key, deep, k, dask_key_name=f"verify-{key}")
-                     for key in keys]
-            n = int(workers) or (os.cpu_count() or 1)
-            with _Bar():
-                for r in dask.compute(*tasks, scheduler="threads", num_workers=n):
-                    verdicts[r.key] = r
-    finally:
-        bar.close()
+    # the one unit runner: threads of this process unless a scheduler is named; a unit's damage is its
+    # verdict, an exception (a bug, an unreadable store) stops the check (policy "raise")
+    outcomes = run_units(functools.partial(verify_unit, url, deep=deep, k=k), keys, workers=workers,
+                         scheduler=scheduler or THREADS, on_error="raise", progress=show_progress, desc="verify",
+                         unit="unit")
+    verdicts: dict[str, UnitVerdict] = {o.result.key: o.result for o in outcomes}
     found = meta_found + store_problems(store, keys if units else None) + derived_file_problems(store)
     return VerifyReport(url, [verdicts[key] for key in keys], found, perf_counter() - t0)
 
