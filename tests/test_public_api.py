@@ -113,8 +113,8 @@ def test_every_listed_name_imports(module):
 
 
 # modules whose conversion to keyword-only options is in progress in this change (emptied before it lands)
-_CONVERTING = {"gtg_data.graspnet.sdf", "gtg_data.graphs", "gtg_data.evaluation", "gtg_data.store",
-               "gtg_data.loader", "gtg_data.model", "gtg_data.train", "gtg_data.analysis", "gtg_data.sim"}
+_CONVERTING = {"gtg_data.graspnet.sdf", "gtg_data.graphs", "gtg_data.store", "gtg_data.loader", "gtg_data.model",
+               "gtg_data.train"}
 
 
 def test_listed_functions_take_options_by_keyword_and_configs_are_frozen():
