@@ -92,3 +92,20 @@ def test_planner_missing_frames_error_or_skip(tmp_path):
         plan_units(root, scenes=[0], missing="ignore")
     assert enumerate_units([1, 0], ["realsense", "kinect"], [0, 0]) == [
         UnitSpec(0, "kinect", 0), UnitSpec(0, "realsense", 0), UnitSpec(1, "kinect", 0), UnitSpec(1, "realsense", 0)]
+
+
+def test_pipeline_inline_records_a_failed_unit_and_goes_on(tmp_path):
+    """`gtg-data run --scheduler inline`: the pipeline's policy (record and go on) holds in this process too."""
+    from gtg_data.pipeline import config_from_recipe_dict, run_pipeline
+    from gtg_data.store import open_store
+    from gtg_data.testing.pipeline import FAKE_STAGES, fake_recipe, make_fake_root
+
+    root = make_fake_root(tmp_path / "root", scenes=(0, 1))
+    (root / "scenes" / "scene_0001" / "CORRUPT").touch()
+    store = tmp_path / "store.zarr"
+    cfg = config_from_recipe_dict(fake_recipe(root, store, load={"scenes": "0-1"}, run={"scheduler": "inline"}))
+    summary = run_pipeline(cfg, stages=FAKE_STAGES, show_progress=False)
+    failed = {k for k in (u.key for u in cfg.load.units()) if k.startswith("s0001")}
+    assert set(summary.failures) == failed and all("corrupt file" in m for m in summary.failures.values())
+    assert {u.key for u in open_store(store).units} == {u.key for u in cfg.load.units()} - failed
+    assert all(e["status"] == "failed" and e["error"] for k, e in open_store(store).manifest().items() if k in failed)
