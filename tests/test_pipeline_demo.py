@@ -108,8 +108,8 @@ def test_demo_train_step_wiring(demo_out, monkeypatch):
         def to(self, device):
             return self
 
-    def fake_train(store, model, cfg, resume=False, show_progress=True):
-        calls["train"] = (store.url, model, cfg, resume)
+    def fake_train(store, model, *, config, resume=False, show_progress=True):
+        calls["train"] = (store.url, model, config, resume)
         return {"members": [{"index": 0, "best_val_mse": 0.1, "best_epoch": 0}]}
 
     def fake_predict(root, scenes, camera, *, frames, ensemble, pipeline_config, dump, config, device=None):
