@@ -77,7 +77,7 @@ def main() -> None:
         for j in order:  # one read per storage chunk (block shuffle)
             key, a, b = blocks[j]
             n_read += s.read_graphs(key, a, b).num_graphs
-            s.read_columns(key, ["score", "cls"], a, b)
+            s.read_columns(key, ["score", "cls"], start=a, stop=b)
         t_chunks = time.perf_counter() - t0
         s = Store(url)
         gids = rng.integers(0, s.num_graphs, args.slices)
@@ -85,7 +85,7 @@ def main() -> None:
         for gid in gids:  # naive: one slice per graph
             u, row = s.locate(int(gid))
             s.read_graphs(u.key, row, row + 1)
-            s.read_columns(u.key, ["score", "cls"], row, row + 1)
+            s.read_columns(u.key, ["score", "cls"], start=row, stop=row + 1)
         t_slices = time.perf_counter() - t0
         r_chunks, r_slices = n_read / t_chunks, args.slices / t_slices
         print(f"read, whole chunks of {cg} graphs in shuffled order: {r_chunks:10.0f} graphs/s ({len(blocks)} chunks)")

@@ -37,7 +37,7 @@ def test_break_lock_refuses_a_live_holder_unless_forced(tmp_path, capsys):
     w.acquire_lock(heartbeat=False)
     # same host, process alive, heartbeat old: still alive (a busy writer may beat late)
     info = read_lock(w.fs)
-    old = LockInfo(info.host, info.pid, info.run_id, info.started, time.time() - 3600)
+    old = LockInfo(host=info.host, pid=info.pid, run_id=info.run_id, started=info.started, heartbeat=time.time() - 3600)
     assert holder_alive(old)[0]
     assert main(["info", str(url), "--break-lock"]) == 2
     assert "refusing to break the lock of a live writer" in capsys.readouterr().err

@@ -31,7 +31,7 @@ def test_refused_writer_writes_nothing(tmp_path):
 
 def test_second_creator_is_told_who_holds_the_lock(tmp_path):
     url = tmp_path / "new.zarr"
-    creator = StoreLock(StoreFS(str(url)), "creator-run")
+    creator = StoreLock(StoreFS(str(url)), run_id="creator-run")
     creator.acquire(heartbeat=False)  # a writer in the middle of creating the store: only lock.json exists
     try:
         with pytest.raises(StoreError, match="locked by a live writer: run creator-run"):

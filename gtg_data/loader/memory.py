@@ -60,7 +60,8 @@ class InMemoryStore:
         starts = np.concatenate([[0], change])
         stops = np.concatenate([change, [n]])
         names = cam if cam.dtype.kind in "OSU" else np.asarray(CAMERAS)[cam.astype(np.int64)]  # codes: a store's column
-        units = [UnitInfo(int(sc[a]), str(names[a]), int(fr[a]), int(b - a), int(a)) for a, b in zip(starts, stops)]
+        units = [UnitInfo(int(sc[a]), str(names[a]), int(fr[a]), num_graphs=int(b - a), row_start=int(a))
+                 for a, b in zip(starts, stops)]
         if len({u.key for u in units}) != len(units):
             raise StoreError("InMemoryStore: graphs of one (scene, camera, frame) unit are not contiguous")
         return units

@@ -97,7 +97,7 @@ def write_labels(url: str, unit, *, run_id, labels, candidate_config_hash: str, 
 
 def record_failure(writer, unit, *, message: str, traceback: str | None) -> dict:
     """Record the unit as failed with its one-line error and traceback (the next run rebuilds it)."""
-    return writer.write_failure(unit.key, message, traceback)
+    return writer.write_failure(unit.key, message, traceback=traceback)
 
 
 def finalize(writer, show_progress: bool | None = None) -> dict:

@@ -54,7 +54,7 @@ def _part_ok(fs, entry: dict, check: bool) -> bool:
     if not check or not entry.get("index_part"):
         return fs.exists(index_part_path(entry["key"]))
     try:
-        read_index_part(fs, entry["key"], ["row"], expected=entry["index_part"])
+        read_index_part(fs, entry["key"], columns=["row"], expected=entry["index_part"])
         return True
     except (FileNotFoundError, StoreError):
         return False
@@ -159,11 +159,11 @@ class _Segments:
         from gtg_data.store.format.partials import read_index_part
 
         def read_unit(key):  # the part is checked against its record: a damaged part never reaches a segment
-            t = read_index_part(self.fs, key, ["cls", "score"], expected=self.parts.get(key))
+            t = read_index_part(self.fs, key, columns=["cls", "score"], expected=self.parts.get(key))
             return {"cls": t.column("cls").to_numpy(), "score": t.column("score").to_numpy()}
 
         path = segment_path(scene, camera)
-        reads, checksum = update_segment(self.fs, scene, camera, units, self.touched, read_unit,
+        reads, checksum = update_segment(self.fs, scene, camera, units=units, touched=self.touched, read_unit=read_unit,
                                          expected=self.old_files.get(path))
         self.unit_reads += reads
         self.files[path] = checksum
@@ -175,7 +175,7 @@ def _partition(key: str) -> tuple[int, str]:
     return int(spec.scene), spec.camera
 
 
-def finalize_store(writer, show_progress: bool = True, full: bool = False) -> dict:
+def finalize_store(writer, *, show_progress: bool = True, full: bool = False) -> dict:
     """See StoreWriter.finalize. Returns stats.json's content; `writer.last_finalize` says what it did.
 
     One pass: the old manifest.parquet (without the touched rows) and the touched units' new rows, both in

@@ -105,7 +105,7 @@ def stats_from_catalog(table: pa.Table, max_nodes: int) -> dict:
     return StatsSum(max_nodes).add(table).result()
 
 
-def index_dataset(fs, paths=None):
+def index_dataset(fs, *, paths=None):
     """The hive-partitioned index parts as one pyarrow dataset (all of index/, or the given part paths)."""
     import pyarrow.dataset as ds
     import pyarrow.fs as pafs
@@ -131,7 +131,7 @@ def global_index(store) -> pa.Table:
     if getattr(store, "verify", False):  # each part checked against its commit record's `index_part`
         table = _checked_parts(store, units)
     else:
-        table = index_dataset(store.fs, [index_part_path(u.key) for u in units]).to_table()
+        table = index_dataset(store.fs, paths=[index_part_path(u.key) for u in units]).to_table()
     keys = [u.key for u in units]
     uidx = pc.index_in(table.column("unit"), pa.array(keys)).to_numpy().astype(np.int64)
     row = table.column("row").to_numpy().astype(np.int64)

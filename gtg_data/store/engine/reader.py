@@ -33,7 +33,7 @@ from gtg_data.store.format.meta import StoreMeta
 GRAPH_COLUMNS = ("num_nodes", "n_inside")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class UnitInfo(UnitSpec):
     """A committed unit: its key type (scene, camera, frame; `.key`) plus its place in the global graph order."""
 
@@ -46,7 +46,7 @@ class UnitInfo(UnitSpec):
 class Store:
     """Read access to a store at url (local path or fsspec URL). StoreError if it is no store."""
 
-    def __init__(self, url, verify: bool = True):
+    def __init__(self, url, *, verify: bool = True):
         """verify: check each array's files against the manifest checksums the first time it is read
         (integrity.py); a listed file that is missing is a StoreError either way."""
         self.url = str(url)
@@ -71,7 +71,7 @@ class Store:
         units the journal names as touched since; never lists manifest/.
         """
         seen = []
-        table, changes, _ = current_catalog(self.fs, OPEN_COLUMNS, on_bytes=seen.append if self.verify else None)
+        table, changes, _ = current_catalog(self.fs, columns=OPEN_COLUMNS, on_bytes=seen.append if self.verify else None)
         if seen and not changes:  # with journal markers a finalize may be rewriting it and gtg_meta.json now
             self._check_derived(COMPACT_MANIFEST, seen[0])
         self._touched = set(changes)
@@ -82,7 +82,9 @@ class Store:
         keys = committed.column("key").to_pylist()
         n = committed.column("num_graphs").to_numpy().astype(np.int64)
         starts = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
-        self._units = [UnitInfo(int(sc), cam, int(fr), int(g), int(st), int(nn), lh) for sc, cam, fr, g, st, nn, lh
+        self._units = [UnitInfo(int(sc), cam, int(fr), num_graphs=int(g), row_start=int(st), num_nodes=int(nn),
+                                label_hash=lh)
+                       for sc, cam, fr, g, st, nn, lh
                        in zip(committed.column("scene").to_pylist(), committed.column("camera").to_pylist(),
                               committed.column("frame").to_pylist(), n.tolist(), starts[:-1].tolist(),
                               committed.column("num_nodes").to_pylist(), committed.column("label_hash").to_pylist())]
@@ -117,7 +119,7 @@ class Store:
         expected = self._recorded(rel)
         if expected is not None and bytes_problem(data, expected):
             expected = self._recorded(rel, fresh=True)
-        check_bytes(data, expected, f"{self.url}/{rel}", "gtg_meta.json")
+        check_bytes(data, expected, where=f"{self.url}/{rel}", recorded_in="gtg_meta.json")
 
     # ---------------------------------------------------------------- catalogue
     @property
@@ -138,7 +140,7 @@ class Store:
         if self._records is None:
             from gtg_data.store.engine.writer import records_of
 
-            table, _, _ = current_catalog(self.fs, ["record"])
+            table, _, _ = current_catalog(self.fs, columns=["record"])
             self._records = records_of(table)
         return dict(self._records)
 
@@ -233,7 +235,7 @@ class Store:
             if reader is not None and self.verify and rel.startswith("c/"):
                 reader.expected[rel] = expected
             else:
-                check_file(self.fs, key, f"{rel_array}/{rel}", expected, verify=self.verify,
+                check_file(self.fs, key, f"{rel_array}/{rel}", expected=expected, verify=self.verify,
                            array=array_name(rel_array))
         self._direct[path] = reader
         self._checked.add(path)
@@ -289,7 +291,7 @@ class Store:
             self._ptr[u.key] = ptr
         return self._ptr[u.key]
 
-    def read_columns(self, key, names, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
+    def read_columns(self, key, names, *, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
         """Per-candidate columns of rows start:stop of one unit."""
         u = self.unit(key)
         stop = u.num_graphs if stop is None else stop
@@ -393,7 +395,7 @@ class Store:
 
     def read_rows_columns(self, global_start: int, global_stop: int, names) -> dict[str, np.ndarray]:
         """Per-candidate columns of global rows global_start:global_stop."""
-        parts = [self.read_columns(u.key, names, a, b) for u, a, b in self._spans(global_start, global_stop)]
+        parts = [self.read_columns(u.key, names, start=a, stop=b) for u, a, b in self._spans(global_start, global_stop)]
         return {n: np.concatenate([p[n] for p in parts]) if parts else np.zeros(0) for n in names}
 
     # ---------------------------------------------------------------- derived files
@@ -428,7 +430,7 @@ class Store:
 
         changes = list_changes(self.fs)  # rows as of the last finalize, streamed, then the touched units' records
         total = StatsSum(self.meta.graph["max_nodes"])
-        for chunk in iter_catalog(self.fs, ("key", *STATS_COLUMNS), drop=changes):
+        for chunk in iter_catalog(self.fs, columns=("key", *STATS_COLUMNS), drop=changes):
             total.add(chunk)
         touched = [e for e in (read_entry(self.fs, k) for k in changes) if e is not None]
         return total.add(entries_table(touched)).result()
@@ -438,7 +440,7 @@ class Store:
         return self.fs.size_bytes()
 
 
-def open_store(url, verify: bool = True) -> Store:
+def open_store(url, *, verify: bool = True) -> Store:
     """Open a store for reading (StoreError if url is no store or of another major format version).
 
     verify: check every array's files against the manifest checksums on first read (see Store)."""

@@ -34,6 +34,7 @@ def unit_part_and_stats(fs: StoreFS, entry: dict, max_nodes: int) -> tuple[pa.Ta
     if len(ptr) != entry["num_graphs"] + 1 or len(labels["cls"]) != entry["num_graphs"]:
         raise StoreError(f"{fs.url}: unit {key} has {len(ptr) - 1} graphs / {len(labels['cls'])} labels, its "
                          f"manifest entry says {entry['num_graphs']} (store damaged?)")
-    part = unit_index_table(key, labels, source, ptr, n_inside)
-    return part, partial_stats(labels["cls"], labels["score"], source, ptr, n_inside, max_nodes), \
+    part = unit_index_table(key, labels, source=source, node_ptr=ptr, n_inside=n_inside)
+    return part, partial_stats(labels["cls"], labels["score"], source=source, node_ptr=ptr, n_inside=n_inside,
+                               max_nodes=max_nodes), \
         fs.size_bytes(unit_path(key))

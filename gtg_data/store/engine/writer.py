@@ -81,7 +81,7 @@ def _gripper_field(gripper):
     return "evaluator" if gripper is None else to_dict(gripper)
 
 
-def normalize_labels(labels, n: int, source: str = "labels") -> dict[str, np.ndarray]:
+def normalize_labels(labels, n: int, *, source: str = "labels") -> dict[str, np.ndarray]:
     """The seven label columns (LABEL_COLUMNS) cast to their dtypes; ValueError naming what is wrong."""
     d = _as_dict(labels)
     missing = sorted(set(LABEL_COLUMNS) - set(d))
@@ -114,7 +114,7 @@ class StoreWriter:
         self.fs = StoreFS(url)
         self.run_id = run_id
         self._given_run_id = run_id  # a task's writer works for this run; None: lock-less unless acquire_lock
-        self._lock = StoreLock(self.fs, run_id, stale_after_s, heartbeat_s)
+        self._lock = StoreLock(self.fs, run_id=run_id, stale_after_s=stale_after_s, heartbeat_s=heartbeat_s)
         self._init_args = dict(stale_after_s=stale_after_s, heartbeat_s=heartbeat_s)
         cfg = {} if pipeline_config is None else (
             to_dict(pipeline_config) if dataclasses.is_dataclass(pipeline_config) else dict(pipeline_config))
@@ -188,7 +188,7 @@ class StoreWriter:
         return (_reopen_writer, (self.url, self.run_id, self._init_args))
 
     # ---------------------------------------------------------------- lock
-    def acquire_lock(self, heartbeat: bool = True):
+    def acquire_lock(self, *, heartbeat: bool = True):
         """Take lock.json for this run (StoreError if a live run holds it; a stale lock is taken over)."""
         info = self._lock.acquire(heartbeat=heartbeat)
         self.run_id = self._lock.run_id
@@ -256,7 +256,7 @@ class StoreWriter:
             return False
         return self.fs.read_json(manifest_path(key)).get("status") == "committed"
 
-    def write_unit(self, unit, grasps, provenance, labels, graphs: CSRGraphs, config_hashes: dict | None = None,
+    def write_unit(self, unit, grasps, provenance, labels, graphs: CSRGraphs, *, config_hashes: dict | None = None,
                    timings: dict | None = None) -> dict:
         """Write one unit's graphs, candidate columns and labels, then commit its manifest entry (last).
 
@@ -280,7 +280,7 @@ class StoreWriter:
         if n and graphs.num_nodes.max() > self.meta.graph["max_nodes"]:
             raise ValueError(f"unit {spec.key}: a graph has {graphs.num_nodes.max()} nodes > "
                              f"max_nodes={self.meta.graph['max_nodes']}")
-        lab = normalize_labels(labels, n, f"unit {spec.key} labels")
+        lab = normalize_labels(labels, n, source=f"unit {spec.key} labels")
         cand, extras = self._candidate_columns(spec, n, provenance)
         self._check_run()
 
@@ -301,7 +301,7 @@ class StoreWriter:
                   for name, a in cand_arrays.items()]
         write_arrays(self.fs.zarr_store, specs, lay)
         label_hash = self._write_labels(key, lab)
-        part = unit_index_table(spec, lab, cand["source"], graphs.node_ptr, graphs.n_inside)
+        part = unit_index_table(spec, lab, source=cand["source"], node_ptr=graphs.node_ptr, n_inside=graphs.n_inside)
         files = unit_checksums(self.fs, key)  # what readers and `gtg-data verify` check the unit against
         part_bytes = table_bytes(part)
         entry = self._entry(
@@ -309,8 +309,8 @@ class StoreWriter:
             candidate_hash=content_hash({**graph_arrays, **{f"c_{k}": v for k, v in cand_arrays.items()}}),
             label_hash=label_hash, config_hashes=dict(config_hashes or {}), extra_columns=extras,
             timings={k: float(v) for k, v in (timings or {}).items()}, class_counts=_class_counts(lab["cls"]),
-            partial_stats=partial_stats(lab["cls"], lab["score"], cand["source"], graphs.node_ptr, graphs.n_inside,
-                                        self.meta.graph["max_nodes"]),
+            partial_stats=partial_stats(lab["cls"], lab["score"], source=cand["source"], node_ptr=graphs.node_ptr,
+                                        n_inside=graphs.n_inside, max_nodes=self.meta.graph["max_nodes"]),
             stored_bytes=self.fs.size_bytes(unit_path(key)),
             files=files, index_part=file_checksum(part_bytes),
         )
@@ -359,7 +359,7 @@ class StoreWriter:
                                            lay.graph_shard) for name, a in lab.items()], lay)
         return h
 
-    def write_labels(self, unit, labels, config_hashes: dict | None = None) -> dict:
+    def write_labels(self, unit, labels, *, config_hashes: dict | None = None) -> dict:
         """Relabel a committed unit: new labels version, manifest re-commit, old version removed; graphs untouched."""
         key = UnitSpec.parse(unit).key
         if not self.is_committed(key):
@@ -367,7 +367,7 @@ class StoreWriter:
         from gtg_data.store.format.manifest import read_entry
 
         entry = read_entry(self.fs, key)
-        lab = normalize_labels(labels, entry["num_graphs"], f"unit {key} labels")
+        lab = normalize_labels(labels, entry["num_graphs"], source=f"unit {key} labels")
         self._check_run()
         mark_changed(self.fs, key)
         old = entry["label_hash"]
@@ -400,7 +400,7 @@ class StoreWriter:
             self.fs.delete(unit_path(key, label_group(old)))
         return entry
 
-    def write_failure(self, unit, error, traceback: str | None = None, timings: dict | None = None,
+    def write_failure(self, unit, error, *, traceback: str | None = None, timings: dict | None = None,
                       keep_data: bool = False) -> dict:
         """Record a failed unit (status "failed", error text and traceback); its data, if any, is removed
         (kept with keep_data, e.g. a unit marked damaged by `gtg-data verify`; the next build replaces it)."""
@@ -435,12 +435,12 @@ class StoreWriter:
         """Every commit record now (manifest.parquet overlaid with the journal), keyed by unit, canonical order."""
         from gtg_data.store.format.manifest import list_record_keys
 
-        table, _, _ = current_catalog(self.fs, ["record"])
+        table, _, _ = current_catalog(self.fs, columns=["record"])
         records = records_of(table)
         present = set(list_record_keys(self.fs))  # one listing: a unit whose record file was deleted is not committed
         return {k: e for k, e in records.items() if k in present}
 
-    def finalize(self, show_progress: bool = True, full: bool = False) -> dict:
+    def finalize(self, *, show_progress: bool = True, full: bool = False) -> dict:
         """Fold the units touched since the last finalize into manifest.parquet, stats.json, the loader's
         column segments and the gtg_meta.json counts. O(touched units); `full=True` lists every record
         (after a lost journal, or to check a store). Returns the statistics."""

@@ -25,7 +25,7 @@ _SCHEMA = pa.schema([("cls", pa.int8()), ("score", pa.float32())])
 _META_KEY = b"gtg_units"
 
 
-def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS, expected=None,
+def read_segment(fs: StoreFS, scene: int, camera: str, *, columns=SEGMENT_COLUMNS, expected=None,
                  on_mismatch=None) -> tuple[list[tuple], dict[str, np.ndarray]] | None:
     """(units [(key, num_graphs, label_hash)], {column: values}) of a partition's segment, or None if absent.
 
@@ -43,8 +43,8 @@ def read_segment(fs: StoreFS, scene: int, camera: str, columns=SEGMENT_COLUMNS, 
     where = f"{fs.url}/{path}"
     if expected is not None and bytes_problem(data, expected) and on_mismatch is not None:
         expected = on_mismatch()
-    check_bytes(data, expected, where, "gtg_meta.json")
-    table = parquet_table(data, where, list(columns))
+    check_bytes(data, expected, where=where, recorded_in="gtg_meta.json")
+    table = parquet_table(data, where, columns=list(columns))
     try:
         units = [tuple(u) for u in json.loads((table.schema.metadata or {}).get(_META_KEY, b"[]"))]
     except (ValueError, TypeError) as exc:
@@ -68,7 +68,7 @@ def list_segment_partitions(fs: StoreFS) -> set[tuple[int, str]]:
     return out
 
 
-def write_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], columns: dict[str, np.ndarray]) -> list:
+def write_segment(fs: StoreFS, scene: int, camera: str, *, units: list[tuple], columns: dict[str, np.ndarray]) -> list:
     """Write a partition's segment; returns its [size, crc32c] (recorded in gtg_meta.json `files`)."""
     from gtg_data.store.format.integrity import file_checksum
 
@@ -82,7 +82,7 @@ def write_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], colu
     return file_checksum(data)
 
 
-def update_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], touched, read_unit,
+def update_segment(fs: StoreFS, scene: int, camera: str, *, units: list[tuple], touched, read_unit,
                    expected=None) -> tuple[int, list | None]:
     """Rewrite one partition's segment for its committed `units` [(key, num_graphs, label_hash)] in order.
 
@@ -116,5 +116,5 @@ def update_segment(fs: StoreFS, scene: int, camera: str, units: list[tuple], tou
                 if len(a) != n:
                     raise ValueError(f"unit {key}: {len(a)} rows of {name!r} for {n} graphs")
                 parts[name].append(a)
-    checksum = write_segment(fs, scene, camera, units, {name: np.concatenate(p) for name, p in parts.items()})
+    checksum = write_segment(fs, scene, camera, units=units, columns={name: np.concatenate(p) for name, p in parts.items()})
     return read, checksum

@@ -47,7 +47,7 @@ def list_unit_files(fs: StoreFS, key: str) -> list[str]:
     return sorted(out)
 
 
-def unit_checksums(fs: StoreFS, key: str, skip_prefixes: tuple[str, ...] = ()) -> dict[str, list]:
+def unit_checksums(fs: StoreFS, key: str, *, skip_prefixes: tuple[str, ...] = ()) -> dict[str, list]:
     """`files` record of a unit as written: {relative path: [size, crc32c hex]} (files under skip_prefixes left out)."""
     out = {}
     for rel in list_unit_files(fs, key):
@@ -76,7 +76,7 @@ def array_name(rel_array: str) -> str:
     return "/".join(parts[:2])
 
 
-def check_file(fs: StoreFS, key: str, rel: str, expected, verify: bool = True, array: str | None = None) -> int:
+def check_file(fs: StoreFS, key: str, rel: str, *, expected, verify: bool = True, array: str | None = None) -> int:
     """Check one listed file (exists; with verify also size and crc32c); returns its size. StoreError on damage."""
     path = unit_prefix(key) + rel
     where = describe(key, array or array_name(rel.rsplit("/c/", 1)[0] if "/c/" in rel else os.path.dirname(rel)), rel)
@@ -121,7 +121,7 @@ def bytes_problem(data, expected) -> str | None:
     return None
 
 
-def check_bytes(data, expected, where: str, recorded_in: str) -> None:
+def check_bytes(data, expected, *, where: str, recorded_in: str) -> None:
     """StoreError naming `where` (a file) when data does not match its [size, crc32c] recorded in `recorded_in`."""
     if expected is None:
         return

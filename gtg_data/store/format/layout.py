@@ -151,7 +151,7 @@ def unit_key(scene: int, camera: str, frame: int) -> str:
     return UnitSpec(scene, camera, frame).key
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StoreLayout:
     """Chunking and compression of a new store (recorded in gtg_meta.json; readers follow the file)."""
 

@@ -9,7 +9,7 @@ import socket
 import threading
 import time
 import uuid
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from gtg_data.errors import StoreError
 from gtg_data.store.format.fs import StoreFS
@@ -22,7 +22,7 @@ UNCONDITIONAL_SETTLE_S = 2.0  # object stores without conditional writes: wait b
 STALE_AFTER_S = 300.0  # a lock without heartbeat for this long is stale (and may be taken over); one value for all
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class LockInfo:
     """Contents of lock.json (times are UNIX seconds so staleness needs no time-zone parsing)."""
 
@@ -54,14 +54,15 @@ def read_lock(fs: StoreFS) -> LockInfo | None:
         return None
     try:
         d = json.loads(fs.read_bytes(LOCK_FILE))
-        return LockInfo(str(d["host"]), int(d["pid"]), str(d["run_id"]), float(d["started"]), float(d["heartbeat"]))
+        return LockInfo(host=str(d["host"]), pid=int(d["pid"]), run_id=str(d["run_id"]), started=float(d["started"]),
+                        heartbeat=float(d["heartbeat"]))
     except FileNotFoundError:
         return None
     except (ValueError, KeyError, TypeError):
-        return LockInfo("?", -1, "unreadable-lock", 0.0, 0.0)
+        return LockInfo(host="?", pid=-1, run_id="unreadable-lock", started=0.0, heartbeat=0.0)
 
 
-def holder_alive(lock: LockInfo, stale_after_s: float = STALE_AFTER_S) -> tuple[bool, str]:
+def holder_alive(lock: LockInfo, *, stale_after_s: float = STALE_AFTER_S) -> tuple[bool, str]:
     """Whether the lock's writer may still be running: on this host its process exists (whatever the heartbeat
     says: a busy writer may beat late); on another host its heartbeat is fresh (no older than stale_after_s)."""
     age = time.time() - lock.heartbeat
@@ -87,7 +88,7 @@ def is_stale(lock: LockInfo, stale_after_s: float) -> tuple[bool, str]:
 class StoreLock:
     """The lock of one writer run: acquire (refuse a live holder, take over a stale one), heartbeat, release."""
 
-    def __init__(self, fs: StoreFS, run_id: str | None = None, stale_after_s: float = STALE_AFTER_S,
+    def __init__(self, fs: StoreFS, *, run_id: str | None = None, stale_after_s: float = STALE_AFTER_S,
                  heartbeat_s: float = 30.0):
         self.fs = fs
         self.run_id = run_id or uuid.uuid4().hex[:12]
@@ -103,10 +104,10 @@ class StoreLock:
         """lock.json's bytes, padded to a fixed size so a heartbeat rewrites them in place (see heartbeat)."""
         return json.dumps(asdict(self.info), indent=2).encode().ljust(_LOCK_BYTES)
 
-    def acquire(self, heartbeat: bool = True) -> LockInfo:
+    def acquire(self, *, heartbeat: bool = True) -> LockInfo:
         now = time.time()
         self.lost = None
-        self.info = LockInfo(socket.gethostname(), os.getpid(), self.run_id, now, now)
+        self.info = LockInfo(host=socket.gethostname(), pid=os.getpid(), run_id=self.run_id, started=now, heartbeat=now)
         for _ in range(3):
             if self.fs.create_exclusive(LOCK_FILE, self._payload()):
                 break
@@ -165,7 +166,7 @@ class StoreLock:
         file) meanwhile is never brought back, as a check-then-replace could."""
         if not self.fs.local:
             self.check()
-            self.info.heartbeat = time.time()
+            self.info = replace(self.info, heartbeat=time.time())
             if self._conditional() and self._etag:  # only over our own version: a removed or taken lock stays so
                 etag = self.fs.replace_if(LOCK_FILE, self._payload(), self._etag)
                 if etag is None:
@@ -193,7 +194,7 @@ class StoreLock:
                 self.check()  # taken: records why and raises
                 self.lost = f"lost the lock of {self.fs.url}"
                 raise StoreError(self.lost)
-            self.info.heartbeat = time.time()
+            self.info = replace(self.info, heartbeat=time.time())
             os.pwrite(fd, self._payload(), 0)
         finally:
             os.close(fd)
@@ -229,7 +230,7 @@ def break_lock(fs: StoreFS, *, force: bool = False, stale_after_s: float = STALE
     held = read_lock(fs)
     if held is None:
         return None
-    alive, why = holder_alive(held, stale_after_s)
+    alive, why = holder_alive(held, stale_after_s=stale_after_s)
     if alive and not force:
         raise StoreError(f"{fs.url}: refusing to break the lock of a live writer, {held.describe()}: {why}; stop "
                          "that run first, or pass --force if you know it is dead")

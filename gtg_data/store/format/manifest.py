@@ -98,7 +98,7 @@ def entries_table(entries) -> pa.Table:
     return pa.table({f.name: pa.array(cols[f.name], f.type) for f in CATALOG_SCHEMA}, schema=CATALOG_SCHEMA)
 
 
-def read_catalog(fs: StoreFS, columns=None, on_bytes=None) -> pa.Table:
+def read_catalog(fs: StoreFS, *, columns=None, on_bytes=None) -> pa.Table:
     """manifest.parquet (only `columns` when given); an empty table when the store has none yet.
     on_bytes(data) sees the file's bytes first (a reader checks them against gtg_meta.json)."""
     names = list(columns) if columns is not None else CATALOG_SCHEMA.names
@@ -136,7 +136,7 @@ def partition_code(scene: int, camera: str) -> int:
     return int(scene) * len(_CAMERA_ORDER) + _CAMERA_ORDER.index(camera)
 
 
-def iter_catalog(fs: StoreFS, columns=None, drop=()) -> Iterator[pa.Table]:
+def iter_catalog(fs: StoreFS, *, columns=None, drop=()) -> Iterator[pa.Table]:
     """manifest.parquet as a stream of chunks in canonical order (rows of `drop` keys left out).
 
     Holds one row group at a time: finalize and the stale-stats path of `info` never load the whole table.
@@ -235,7 +235,7 @@ class CatalogWriter:
     """Writes manifest.parquet chunk by chunk, numbering row_start with a running offset, in row groups of
     CATALOG_BATCH rows; the file replaces the old one only when the writer closes without an error."""
 
-    def __init__(self, fs: StoreFS, row_group: int | None = None):
+    def __init__(self, fs: StoreFS, *, row_group: int | None = None):
         self.fs, self.row_group = fs, row_group or CATALOG_BATCH
         self.next_row = 0  # global id of the next committed unit's first graph
         self._pending: list[pa.Table] = []
@@ -302,7 +302,7 @@ def merge(old: pa.Table, new: pa.Table, drop_keys) -> pa.Table:
     return table
 
 
-def current_catalog(fs: StoreFS, columns=None, on_bytes=None
+def current_catalog(fs: StoreFS, *, columns=None, on_bytes=None
                     ) -> tuple[pa.Table, dict[str, list[str]], dict[str, dict | None]]:
     """The store's commit records now: manifest.parquet overlaid with the units the journal names.
 
@@ -313,7 +313,7 @@ def current_catalog(fs: StoreFS, columns=None, on_bytes=None
     for needed in ("key", "scene", "camera", "frame", "status", "num_graphs"):
         if needed not in names:
             names.append(needed)
-    table = read_catalog(fs, names, on_bytes)
+    table = read_catalog(fs, columns=names, on_bytes=on_bytes)
     changes = list_changes(fs)
     touched = {key: read_entry(fs, key) for key in changes}
     if changes:

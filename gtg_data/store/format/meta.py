@@ -47,8 +47,8 @@ def _empty_classes() -> dict[str, int]:
     return {name: 0 for name in CLASS_NAMES.values()}
 
 
-@dataclass
-class StoreMeta:
+@dataclass(kw_only=True)
+class StoreMeta:  # mutable: a writer updates counts, files and the update time
     """Root metadata of a store (schemas/store_meta.schema.json)."""
 
     format: str = FORMAT_NAME  # magic: this folder is a gtg-data store
@@ -74,7 +74,7 @@ class StoreMeta:
     def __post_init__(self):
         self.validate()
 
-    def validate(self, source: str = "gtg_meta.json"):
+    def validate(self, *, source: str = "gtg_meta.json"):
         _check_types(self, {
             "format": str, "format_version": str, "code_version": str, "created": str, "updated": str,
             "source": dict, "pipeline_config": dict, "config_hash": str, "gripper": (str, dict), "layout": dict,
@@ -107,7 +107,7 @@ class StoreMeta:
         return json.dumps({**body, "checksum": self.checksum}, indent=2, sort_keys=True)
 
     @classmethod
-    def from_json(cls, text: str | bytes, source: str = "gtg_meta.json", accept_majors=None,
+    def from_json(cls, text: str | bytes, source: str = "gtg_meta.json", *, accept_majors=None,
                   check_checksum: bool = True) -> StoreMeta:
         """Parse and validate; a MAJOR format version other than this code's (or `accept_majors`) is a StoreError,
         and so (with check_checksum) is a document whose `checksum` does not match its content (edited or damaged)."""
@@ -148,7 +148,7 @@ class StoreMeta:
                 setattr(meta, f.name, f.default if f.default_factory is dataclasses.MISSING else f.default_factory())
         for k, v in data.items():
             setattr(meta, k, v)
-        meta.validate(source)
+        meta.validate(source=source)
         return meta
 
 

@@ -25,7 +25,7 @@ def arrow_owned(data) -> pa.Buffer:
     return out.getvalue()
 
 
-def read_parquet_bytes(data, columns=None) -> pa.Table:
+def read_parquet_bytes(data, *, columns=None) -> pa.Table:
     """The table of a Parquet file's bytes (only `columns` when given; KeyError naming an absent one)."""
     f = pq.ParquetFile(pa.BufferReader(arrow_owned(data)), pre_buffer=False,
                        page_checksum_verification=True)  # the store writes page checksums (format 2.2)

@@ -27,7 +27,7 @@ PART_SCHEMA = pa.schema([
 LABEL_PART_COLUMNS = ("object_id", "cls", "score", "mu_min")  # the part columns a relabel replaces
 
 
-def unit_index_table(unit, labels: dict[str, np.ndarray], source: np.ndarray, node_ptr: np.ndarray,
+def unit_index_table(unit, labels: dict[str, np.ndarray], *, source: np.ndarray, node_ptr: np.ndarray,
                      n_inside: np.ndarray) -> pa.Table:
     """The index rows of one unit (schema PART_SCHEMA): one row per candidate, in row order."""
     spec = UnitSpec.parse(unit)
@@ -70,7 +70,7 @@ def write_index_part(fs: StoreFS, unit, table: pa.Table | bytes) -> list:
     return file_checksum(data)
 
 
-def parquet_table(data: bytes, where: str, columns=None) -> pa.Table:
+def parquet_table(data: bytes, where: str, *, columns=None) -> pa.Table:
     """Parse a Parquet file of the store (page checksums verified); StoreError naming `where` when it does not read."""
     from gtg_data.errors import StoreError
     from gtg_data.store.format.parquet_bytes import read_parquet_bytes
@@ -82,7 +82,7 @@ def parquet_table(data: bytes, where: str, columns=None) -> pa.Table:
                          "`gtg-data verify`, `gtg-data repair` rebuilds it") from None
 
 
-def read_index_part(fs: StoreFS, unit, columns=None, expected=None) -> pa.Table:
+def read_index_part(fs: StoreFS, unit, *, columns=None, expected=None) -> pa.Table:
     """A unit's index part (only `columns` when given), checked against its commit record's `index_part`
     [size, crc32c] when given; StoreError naming the file when damaged."""
     from gtg_data.store.format.integrity import check_bytes
@@ -90,11 +90,11 @@ def read_index_part(fs: StoreFS, unit, columns=None, expected=None) -> pa.Table:
     path = index_part_path(unit)
     data = fs.read_bytes(path)
     where = f"{fs.url}/{path}"
-    check_bytes(data, expected, where, "the commit record")
-    return parquet_table(data, where, columns)
+    check_bytes(data, expected, where=where, recorded_in="the commit record")
+    return parquet_table(data, where, columns=columns)
 
 
-def partial_stats(cls: np.ndarray, score: np.ndarray, source: np.ndarray, node_ptr: np.ndarray,
+def partial_stats(cls: np.ndarray, score: np.ndarray, *, source: np.ndarray, node_ptr: np.ndarray,
                   n_inside: np.ndarray, max_nodes: int) -> dict:
     """A unit's share of stats.json (summed by finalize): histograms and node totals (manifest `partial_stats`)."""
     nodes = np.diff(np.asarray(node_ptr, np.int64))

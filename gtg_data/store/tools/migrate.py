@@ -55,7 +55,7 @@ def _migrate_unit(fs: StoreFS, entry: dict, max_nodes: int) -> bool:
     return True
 
 
-def migrate_store(url, threads: int = 4, show_progress: bool = True) -> dict:
+def migrate_store(url, *, threads: int = 4, show_progress: bool = True) -> dict:
     """Convert the store at url to this code's format; returns {from, to, units, migrated}."""
     fs = StoreFS(url)
     if not fs.exists(META_FILE):

@@ -37,8 +37,8 @@ _STALE = re.compile(r"(\.[0-9a-f]{32}\.partial|\.tmp-[0-9a-f]{32})$")  # zarr's 
 REPAIR_PREFIX = "damaged (gtg-data repair): "  # error text of a unit repair marked for rebuilding
 
 
-@dataclass
-class RepairReport:
+@dataclass(kw_only=True)
+class RepairReport:  # filled in step by step
     url: str
     removed_partials: list[str] = field(default_factory=list)
     meta_fixed: list[str] = field(default_factory=list)  # what was wrong with gtg_meta.json
@@ -118,7 +118,7 @@ def _restore_records(writer, report: RepairReport) -> None:
     fs = writer.fs
     present = set(list_record_keys(fs))
     try:
-        table = read_catalog(fs, ["key", "record"])
+        table = read_catalog(fs, columns=["key", "record"])
         report.catalog_rebuilt = False
     except GtgDataError as exc:  # damaged: rebuilt by the full finalize; its records cannot help
         log.warning("%s", exc)
@@ -150,7 +150,7 @@ def repair_store(url, *, deep: bool = False, workers: int = 0, show_progress: bo
     url = str(url)
     fs = StoreFS(url)
     _raw_meta(fs)  # refuse early when the metadata itself cannot be read
-    report = RepairReport(url)
+    report = RepairReport(url=url)
     writer = StoreWriter(url, check_meta=False)
     with writer:
         report.removed_partials = remove_stale_partials(fs)

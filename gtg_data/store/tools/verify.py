@@ -38,7 +38,7 @@ from gtg_data.store.format.layout import (
 DAMAGED_PREFIX = "damaged (gtg-data verify): "  # error text of a unit marked damaged
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class Problem:
     """One finding: where (unit, array, file) and what is wrong."""
 
@@ -53,8 +53,8 @@ class Problem:
         return f"{where}: {self.what}"
 
 
-@dataclass
-class UnitVerdict:
+@dataclass(kw_only=True)
+class UnitVerdict:  # filled in while the unit is checked
     key: str
     problems: list[Problem] = field(default_factory=list)
     bytes_checked: int = 0  # bytes of the unit's files read and checksummed
@@ -66,7 +66,7 @@ class UnitVerdict:
         return not self.problems
 
 
-@dataclass
+@dataclass(kw_only=True)
 class VerifyReport:
     url: str
     verdicts: list[UnitVerdict]
@@ -98,7 +98,7 @@ def _store(url: str):
     return Store(url, verify=False)  # files are checked here, explicitly, once
 
 
-def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) -> UnitVerdict:
+def verify_unit(url: str, key: str, *, deep: bool = False, k: int | None = None) -> UnitVerdict:
     """All checks of one committed unit (module docstring); never raises for damage, records it.
 
     The decoded content hashes (sha256 over every decoded byte, the slowest check) are recomputed for 1.0
@@ -110,18 +110,20 @@ def verify_unit(url: str, key: str, deep: bool = False, k: int | None = None) ->
     try:
         entry = store.record(key)
     except GtgDataError as exc:  # unreadable JSON or schema
-        return UnitVerdict(key, [Problem(key, f"file {manifest_path(key)}: its commit record is unreadable: {exc}")])
+        return UnitVerdict(key=key, problems=[
+            Problem(unit=key, what=f"file {manifest_path(key)}: its commit record is unreadable: {exc}")])
     if entry is None:
-        return UnitVerdict(key, [Problem(key, f"file {manifest_path(key)}: its commit record is missing (manifest.parquet "
-                                              "still lists the unit); `gtg-data repair` restores it from there")])
-    v = UnitVerdict(key, legacy=not entry.get("files"))
+        return UnitVerdict(key=key, problems=[
+            Problem(unit=key, what=f"file {manifest_path(key)}: its commit record is missing (manifest.parquet "
+                                   "still lists the unit); `gtg-data repair` restores it from there")])
+    v = UnitVerdict(key=key, legacy=not entry.get("files"))
     v.problems.extend(_part_problems(store, entry))
     for rel, expected in sorted((entry.get("files") or {}).items()):
         try:
-            v.bytes_checked += check_file(store.fs, key, rel, expected, verify=True)
+            v.bytes_checked += check_file(store.fs, key, rel, expected=expected, verify=True)
             v.files_checked += 1
         except StoreError as exc:
-            v.problems.append(Problem(key, str(exc).split(": ", 1)[-1], _array_of(rel), unit_path(key, rel)))
+            v.problems.append(Problem(unit=key, what=str(exc).split(": ", 1)[-1], array=_array_of(rel), file=unit_path(key, rel)))
     if any(not p.derived for p in v.problems):  # the decoded checks below would only repeat the damage of these files
         return v
     _check_content(store, entry, v, hashes=deep or v.legacy, k=k)
@@ -139,9 +141,9 @@ def _part_problems(store, entry: dict) -> list[Problem]:
     try:
         data = store.fs.read_bytes(part)
     except FileNotFoundError:
-        return [Problem(key, f"file {part}: index part is missing", derived=True)]
+        return [Problem(unit=key, what=f"file {part}: index part is missing", derived=True)]
     problem = bytes_problem(data, expected)
-    return [Problem(key, f"file {part}: {problem.replace('recorded', 'its commit record has')}",
+    return [Problem(unit=key, what=f"file {part}: {problem.replace('recorded', 'its commit record has')}",
                     derived=True)] if problem else []
 
 
@@ -162,9 +164,9 @@ def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True, k: i
         try:
             arrays[name] = store._rows(path, None, None)
         except (StoreError, GtgDataError, OSError) as exc:
-            v.problems.append(Problem(key, f"does not read: {exc}", name))
+            v.problems.append(Problem(unit=key, what=f"does not read: {exc}", array=name))
         except Exception as exc:  # noqa: BLE001 - a damaged file can fail inside zarr in many ways
-            v.problems.append(Problem(key, f"does not read: {type(exc).__name__}: {exc}", name))
+            v.problems.append(Problem(unit=key, what=f"does not read: {type(exc).__name__}: {exc}", array=name))
     if v.problems:
         return
     rows = {name: len(a) for name, a in arrays.items()}
@@ -172,28 +174,28 @@ def _check_content(store, entry: dict, v: UnitVerdict, hashes: bool = True, k: i
         want = m if name in ("graphs/node_xyz", "graphs/node_region", "graphs/nbr") else (
             n + 1 if name == "graphs/node_ptr" else n)
         if r != want:
-            v.problems.append(Problem(key, f"{r} rows, the manifest implies {want}", name))
+            v.problems.append(Problem(unit=key, what=f"{r} rows, the manifest implies {want}", array=name))
     if v.problems:
         return
     graph = {a.split("/", 1)[1]: arrays[a] for a in arrays if a.startswith("graphs/")}
     cand = {f"c_{a.split('/', 1)[1]}": arrays[a] for a in arrays if a.startswith("candidates/")}
     labels = {a.split("/", 1)[1]: arrays[a] for a in arrays if a.startswith("labels/")}
     if hashes and content_hash({**graph, **cand}) != entry["candidate_hash"]:
-        v.problems.append(Problem(key, "decoded graph and candidate arrays do not give the manifest's candidate_hash "
-                                       f"{entry['candidate_hash']}", "graphs+candidates"))
+        v.problems.append(Problem(unit=key, what="decoded graph and candidate arrays do not give the manifest's candidate_hash "
+                                       f"{entry['candidate_hash']}", array="graphs+candidates"))
     if hashes and content_hash(labels) != entry["label_hash"]:
-        v.problems.append(Problem(key, f"decoded label arrays do not give the manifest's label_hash "
-                                       f"{entry['label_hash']}", "labels"))
+        v.problems.append(Problem(unit=key, what=f"decoded label arrays do not give the manifest's label_hash "
+                                       f"{entry['label_hash']}", array="labels"))
     v.problems.extend(csr_problems(key, graph, int(store.meta.graph["k"] if k is None else k)))
     cls = labels["cls"].astype(np.int64)
     if n and (cls.min() < 0 or cls.max() >= len(CLASS_NAMES)):
-        v.problems.append(Problem(key, f"class codes outside 0..{len(CLASS_NAMES) - 1}", "labels/cls"))
+        v.problems.append(Problem(unit=key, what=f"class codes outside 0..{len(CLASS_NAMES) - 1}", array="labels/cls"))
     else:
         counts = np.bincount(cls, minlength=len(CLASS_NAMES))
         got = {name: int(counts[code]) for code, name in CLASS_NAMES.items()}
         if got != entry["class_counts"]:
-            v.problems.append(Problem(key, f"class counts {got} differ from the manifest's {entry['class_counts']}",
-                                      "labels/cls"))
+            v.problems.append(Problem(unit=key, what=f"class counts {got} differ from the manifest's {entry['class_counts']}",
+                                      array="labels/cls"))
 
 
 def csr_problems(key: str, g: dict[str, np.ndarray], k: int) -> list[Problem]:
@@ -202,29 +204,29 @@ def csr_problems(key: str, g: dict[str, np.ndarray], k: int) -> list[Problem]:
     ptr, n_in, region, nbr = g["node_ptr"].astype(np.int64), g["n_inside"].astype(np.int64), g["node_region"], g["nbr"]
     m = len(region)
     if len(ptr) == 0 or ptr[0] != 0 or ptr[-1] != m:
-        return [Problem(key, f"node_ptr must run from 0 to the node count {m}", "graphs/node_ptr")]
+        return [Problem(unit=key, what=f"node_ptr must run from 0 to the node count {m}", array="graphs/node_ptr")]
     sizes = np.diff(ptr)
     if (sizes < 0).any():
-        return [Problem(key, f"node_ptr decreases at graph {int(np.argmax(sizes < 0))}", "graphs/node_ptr")]
+        return [Problem(unit=key, what=f"node_ptr decreases at graph {int(np.argmax(sizes < 0))}", array="graphs/node_ptr")]
     if ((n_in < 0) | (n_in > sizes)).any():
-        out.append(Problem(key, f"n_inside outside 0..nodes at graph {int(np.argmax((n_in < 0) | (n_in > sizes)))}",
-                           "graphs/n_inside"))
+        out.append(Problem(unit=key, what=f"n_inside outside 0..nodes at graph {int(np.argmax((n_in < 0) | (n_in > sizes)))}",
+                           array="graphs/n_inside"))
         return out
     if nbr.ndim != 2 or nbr.shape[1] != k:
-        out.append(Problem(key, f"nbr has shape {nbr.shape}, expected (M, {k})", "graphs/nbr"))
+        out.append(Problem(unit=key, what=f"nbr has shape {nbr.shape}, expected (M, {k})", array="graphs/nbr"))
         return out
     local = np.arange(m) - np.repeat(ptr[:-1], sizes)
     if not np.array_equal(region, (local >= np.repeat(n_in, sizes)).astype(region.dtype)):
         bad = int(np.argmax(region != (local >= np.repeat(n_in, sizes))))
-        out.append(Problem(key, f"node_region disagrees with n_inside at node {bad}", "graphs/node_region"))
+        out.append(Problem(unit=key, what=f"node_region disagrees with n_inside at node {bad}", array="graphs/node_region"))
     over = nbr.astype(np.int64) >= np.repeat(sizes, sizes)[:, None]  # each node's graph size
     if over.any():
         node = int(np.argmax(over.any(1)))
-        out.append(Problem(key, f"neighbour index out of its graph at node {node}", "graphs/nbr"))
+        out.append(Problem(unit=key, what=f"neighbour index out of its graph at node {node}", array="graphs/nbr"))
     return out
 
 
-def store_problems(store, keys=None) -> list[Problem]:
+def store_problems(store, *, keys=None) -> list[Problem]:
     """The committed units' index parts (index/; only those of `keys` when given, a sampled verify) and
     stats.json against the commit records (manifest.parquet overlaid with the journal): stale or damaged
     derived files. Reads the catalogue's count columns, not the full records."""
@@ -235,7 +237,7 @@ def store_problems(store, keys=None) -> list[Problem]:
     from gtg_data.store.format.manifest import current_catalog
 
     out = []
-    table, _, _ = current_catalog(store.fs, ["collision", "low_quality", "feasible"])
+    table, _, _ = current_catalog(store.fs, columns=["collision", "low_quality", "feasible"])
     table = table.filter(pc.equal(table.column("status"), "committed"))
     n_graphs = dict(zip(table.column("key").to_pylist(), table.column("num_graphs").to_pylist()))
     graphs = sum(n_graphs.values())
@@ -247,26 +249,27 @@ def store_problems(store, keys=None) -> list[Problem]:
         try:
             rows = pq.ParquetFile(io.BytesIO(store.fs.read_bytes(part))).metadata.num_rows
         except FileNotFoundError:
-            out.append(Problem(None, f"{part} is missing (a full finalize, `StoreWriter.finalize(full=True)`, writes it again)", file=part))
+            out.append(Problem(unit=None, file=part,
+                               what=f"{part} is missing (a full finalize, `StoreWriter.finalize(full=True)`, writes it again)"))
             continue
         except Exception as exc:  # noqa: BLE001 - any unreadable Parquet file
-            out.append(Problem(None, f"{part} is unreadable: {type(exc).__name__}: {exc}", file=part))
+            out.append(Problem(unit=None, what=f"{part} is unreadable: {type(exc).__name__}: {exc}", file=part))
             continue
         if rows != int(n):
-            out.append(Problem(None, f"{part} has {rows} rows, the unit holds {n} graphs "
+            out.append(Problem(unit=None, what=f"{part} has {rows} rows, the unit holds {n} graphs "
                                          "(stale or damaged: `gtg-data run` finalizes it again)", file=part))
     if store.fs.exists(STATS_FILE):
         try:
             stats = store.stats()
             want = {name: int(pc.sum(table.column(name)).as_py() or 0) for name in CLASS_NAMES.values()}
             if stats["graphs"] != graphs or stats["units"]["committed"] != len(n_graphs):
-                out.append(Problem(None, f"{STATS_FILE} counts {stats['graphs']} graphs in {stats['units']['committed']}"
+                out.append(Problem(unit=None, what=f"{STATS_FILE} counts {stats['graphs']} graphs in {stats['units']['committed']}"
                                          f" units, the manifest {graphs} in {len(n_graphs)}", file=STATS_FILE))
             elif {k: int(v) for k, v in stats["class_counts"]["all"].items()} != want:
-                out.append(Problem(None, f"{STATS_FILE} class counts {stats['class_counts']['all']} differ from the "
+                out.append(Problem(unit=None, what=f"{STATS_FILE} class counts {stats['class_counts']['all']} differ from the "
                                          f"manifest's {want}", file=STATS_FILE))
         except Exception as exc:  # noqa: BLE001 - malformed JSON or fields
-            out.append(Problem(None, f"{STATS_FILE} is unreadable: {type(exc).__name__}: {exc}", file=STATS_FILE))
+            out.append(Problem(unit=None, what=f"{STATS_FILE} is unreadable: {type(exc).__name__}: {exc}", file=STATS_FILE))
     return out
 
 
@@ -298,11 +301,11 @@ def meta_problems(store) -> tuple[list[Problem], int]:
     except (OSError, ValueError) as exc:
         problem = f"unreadable: {exc}"
     if problem:
-        out.append(Problem(None, f"{META_FILE}: {problem}", file=META_FILE))
+        out.append(Problem(unit=None, what=f"{META_FILE}: {problem}", file=META_FILE))
     k = int(meta.graph["k"])
     units_k = _units_k(store)
     if units_k is not None and units_k != k:
-        out.append(Problem(None, f"{META_FILE}: graph.k is {k}, the units' nbr arrays have {units_k} neighbours per "
+        out.append(Problem(unit=None, what=f"{META_FILE}: graph.k is {k}, the units' nbr arrays have {units_k} neighbours per "
                                  "node (the metadata is wrong, not the units)", file=META_FILE))
         k = units_k
     table = _catalog(store)
@@ -312,10 +315,10 @@ def meta_problems(store) -> tuple[list[Problem], int]:
     max_nodes = int(meta.graph["max_nodes"])
     biggest = int(pc.max(committed.column("nodes_max")).as_py() or 0) if len(committed) else 0
     if len(lengths) and (lengths != max_nodes + 1).any():
-        out.append(Problem(None, f"{META_FILE}: graph.max_nodes is {max_nodes}, the units' partial statistics were "
+        out.append(Problem(unit=None, what=f"{META_FILE}: graph.max_nodes is {max_nodes}, the units' partial statistics were "
                                  f"made with {int(lengths[0]) - 1}", file=META_FILE))
     elif biggest > max_nodes:
-        out.append(Problem(None, f"{META_FILE}: graph.max_nodes is {max_nodes}, a unit holds a graph of {biggest} "
+        out.append(Problem(unit=None, what=f"{META_FILE}: graph.max_nodes is {max_nodes}, a unit holds a graph of {biggest} "
                                  "nodes", file=META_FILE))
     from gtg_data.store.format.changes import list_changes
 
@@ -325,11 +328,11 @@ def meta_problems(store) -> tuple[list[Problem], int]:
                 "graphs": int(pc.sum(committed.column("num_graphs")).as_py() or 0),
                 "nodes": int(pc.sum(committed.column("num_nodes")).as_py() or 0)}
         if {k_: int(v) for k_, v in meta.counts.items()} != want:
-            out.append(Problem(None, f"{META_FILE}: counts {meta.counts} differ from the catalogue's {want}",
+            out.append(Problem(unit=None, what=f"{META_FILE}: counts {meta.counts} differ from the catalogue's {want}",
                                file=META_FILE))
         classes = {name: int(pc.sum(committed.column(name)).as_py() or 0) for name in CLASS_NAMES.values()}
         if {k_: int(v) for k_, v in meta.class_counts.items()} != classes:
-            out.append(Problem(None, f"{META_FILE}: class_counts {meta.class_counts} differ from the catalogue's "
+            out.append(Problem(unit=None, what=f"{META_FILE}: class_counts {meta.class_counts} differ from the catalogue's "
                                      f"{classes}", file=META_FILE))
     return out, k
 
@@ -337,7 +340,7 @@ def meta_problems(store) -> tuple[list[Problem], int]:
 def _catalog(store):
     from gtg_data.store.format.manifest import current_catalog
 
-    table, _, _ = current_catalog(store.fs, ["num_nodes", "collision", "low_quality", "feasible", "nodes_histogram",
+    table, _, _ = current_catalog(store.fs, columns=["num_nodes", "collision", "low_quality", "feasible", "nodes_histogram",
                                              "nodes_max"])
     return table
 
@@ -358,23 +361,23 @@ def derived_file_problems(store) -> list[Problem]:
             data = store.fs.read_bytes(rel)
         except FileNotFoundError:
             if rel == COMPACT_MANIFEST or rel.startswith("columns/"):
-                out.append(Problem(None, f"{rel} is missing (gtg_meta.json records it)", file=rel))
+                out.append(Problem(unit=None, what=f"{rel} is missing (gtg_meta.json records it)", file=rel))
             continue
         expected = files.get(rel)  # None: written before format 2.2 (a full finalize or `repair` records it)
         problem = None if expected is None else bytes_problem(data, expected)
         if problem:
-            out.append(Problem(None, f"{rel}: {problem.replace('recorded', 'gtg_meta.json records')}", file=rel))
+            out.append(Problem(unit=None, what=f"{rel}: {problem.replace('recorded', 'gtg_meta.json records')}", file=rel))
         elif rel.startswith("columns/"):
             from gtg_data.store.format.partials import parquet_table
 
             try:
                 parquet_table(data, rel)
             except StoreError as exc:
-                out.append(Problem(None, str(exc), file=rel))
+                out.append(Problem(unit=None, what=str(exc), file=rel))
     return out
 
 
-def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None = None,
+def verify_store(url: str, *, units=None, workers: int = 0, scheduler: str | None = None,
                  show_progress: bool | None = None, deep: bool = False) -> VerifyReport:
     """Verify the committed units (all, or the keys in `units`) through gtg_data.fanout.run_units: `workers`
     threads in this process (Blosc, crc32c and sha256 release the GIL; 0 = CPU cores), or the tasks of the
@@ -389,8 +392,9 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
     try:
         store = _store(url)
     except SchemaError as exc:  # e.g. a truncated manifest.parquet: no unit can be listed, the file is named
-        return VerifyReport(url, [], [Problem(None, f"{exc} (`gtg-data repair` rebuilds it from the commit records)",
-                                              file=str(exc).split(":", 1)[0])], perf_counter() - t0)
+        found = [Problem(unit=None, what=f"{exc} (`gtg-data repair` rebuilds it from the commit records)",
+                         file=str(exc).split(":", 1)[0])]
+        return VerifyReport(url=url, verdicts=[], store_problems=found, seconds=perf_counter() - t0)
     meta_found, k = meta_problems(store)
     committed = [u.key for u in store.units]
     if units:
@@ -407,8 +411,9 @@ def verify_store(url: str, units=None, workers: int = 0, scheduler: str | None =
                          scheduler=scheduler or THREADS, on_error="raise", progress=show_progress, desc="verify",
                          unit="unit")
     verdicts: dict[str, UnitVerdict] = {o.result.key: o.result for o in outcomes}
-    found = meta_found + store_problems(store, keys if units else None) + derived_file_problems(store)
-    return VerifyReport(url, [verdicts[key] for key in keys], found, perf_counter() - t0)
+    found = meta_found + store_problems(store, keys=keys if units else None) + derived_file_problems(store)
+    return VerifyReport(url=url, verdicts=[verdicts[key] for key in keys], store_problems=found,
+                        seconds=perf_counter() - t0)
 
 
 def mark_damaged(url: str, report: VerifyReport) -> list[str]:
