@@ -133,7 +133,7 @@ def bench_store(tmp: Path, quick: bool) -> None:
     for i in range(n_units):
         cands, labels, graphs, nbytes = _random_unit(rng, per_unit)
         t = time.perf_counter()
-        w.write_unit((i, "kinect", 0), cands, None, labels, graphs)
+        w.write_unit((i, "kinect", 0), grasps=cands, provenance=None, labels=labels, graphs=graphs)
         t_write += time.perf_counter() - t
         total_bytes += nbytes + cands.grasps.array.nbytes
     w.finalize(show_progress=False)

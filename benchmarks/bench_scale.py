@@ -42,6 +42,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.store import Store, StoreLayout, StoreWriter
 from gtg_data.store.format.layout import UnitSpec
 from gtg_data.store.format.manifest import read_manifest
+from gtg_data.testing.graphs import as_unit
 
 # ------------------------------------------------------------------ request counting memory file system
 REQUESTS: Counter = Counter()
@@ -183,7 +184,7 @@ def _write_slice(url: str, specs: list[UnitSpec], graphs_per_unit: int, seed: in
     rng = np.random.default_rng(seed)
     w = StoreWriter(url)
     for spec in specs:
-        w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+        w.write_unit(spec, **as_unit(cheap_unit(rng, graphs_per_unit)))
     return len(specs)
 
 
@@ -227,7 +228,7 @@ def bench_catalog(sizes: list[int], graphs_per_unit: int, seed: int, out_dir: st
         w = StoreWriter(str(Path(base) / "one.zarr"), layout=StoreLayout(graph_chunk=64, graph_shard=64 * 64),
                         graph_max_nodes=140)
         spec0 = unit_specs(1)[0]
-        w.write_unit(spec0, *cheap_unit(np.random.default_rng(seed), graphs_per_unit))
+        w.write_unit(spec0, **as_unit(cheap_unit(np.random.default_rng(seed), graphs_per_unit)))
         record = read_entry(w.fs, spec0.key)
 
         def rows(specs):
@@ -288,7 +289,7 @@ def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int,
         write_parallel(url, specs, graphs_per_unit, seed, write_workers)
     else:
         for spec in specs:
-            w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+            w.write_unit(spec, **as_unit(cheap_unit(rng, graphs_per_unit)))
     res["write"] = {"s": round(time.perf_counter() - t, 2), "units_per_s": round(n_units / (time.perf_counter() - t), 1),
                     "workers": write_workers if "://" not in url else 1}
     if REQUESTS:
@@ -311,7 +312,7 @@ def run_one(url: str, n_units: int, graphs_per_unit: int, touch: int, seed: int,
     def do_touch():
         for i, spec in enumerate(picks):
             if i % 2 == 0:
-                w.write_unit(spec, *cheap_unit(rng, graphs_per_unit))
+                w.write_unit(spec, **as_unit(cheap_unit(rng, graphs_per_unit)))
             else:
                 labels = cheap_unit(rng, graphs_per_unit)[2]
                 w.write_labels(spec, labels)

@@ -20,7 +20,7 @@ import numpy as np
 
 from gtg_data.cameras import CAMERAS
 from gtg_data.store import Store, StoreWriter
-from gtg_data.testing.graphs import random_unit
+from gtg_data.testing.graphs import as_unit, random_unit
 
 
 def nbytes(grasps, labels, graphs) -> int:
@@ -57,7 +57,7 @@ def main() -> None:
             data = random_unit(rng, args.graphs_per_unit, min_nodes=40)
             raw += nbytes(data[0], data[2], data[3])
             t0 = time.perf_counter()
-            w.write_unit((i // 2, CAMERAS[i % 2], 0), *data)
+            w.write_unit((i // 2, CAMERAS[i % 2], 0), **as_unit(data))
             t_write += time.perf_counter() - t0
         t0 = time.perf_counter()
         w.finalize(show_progress=False)

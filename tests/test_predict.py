@@ -54,7 +54,7 @@ def synth_store(tmp_path_factory):
         cands = stages.make_candidates(fr, cfg, unit_seed(cfg.seed, u))
         labels = stages.make_labels(cands.grasps, fr, str(root), cfg)
         graphs = stages.make_graphs(stages.scene_points(fr, cfg), cands.grasps, cfg)
-        w.write_unit(u.key, cands, None, labels, graphs)
+        w.write_unit(u.key, grasps=cands, provenance=None, labels=labels, graphs=graphs)
     w.finalize(show_progress=False)
     return root, open_store(url), cfg
 

@@ -139,7 +139,7 @@ def sim_store(synth_root, tmp_path_factory):
     url = tmp_path_factory.mktemp("sim_store") / "store.zarr"
     w = StoreWriter(url, pipeline_config={"graphs": {"k": 5}}, source={"root": str(synth_root), "kind": "synthetic"})
     with w:
-        w.write_unit((0, "kinect", 0), g, None, labels, graphs)
+        w.write_unit((0, "kinect", 0), grasps=g, provenance=None, labels=labels, graphs=graphs)
         w.finalize()
     return url, labels
 

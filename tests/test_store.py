@@ -20,7 +20,7 @@ from gtg_data.graphs import CSRGraphs
 from gtg_data.store import Store, StoreMeta, StoreWriter, break_lock, open_store, read_lock
 from gtg_data.store.format.layout import FORMAT_VERSION
 from gtg_data.store.format.meta import MANIFEST_FIELDS, OPTIONAL_MANIFEST_FIELDS, OPTIONAL_META_FIELDS
-from gtg_data.testing.graphs import STORE_UNITS, fill_store, random_unit, small_layout
+from gtg_data.testing.graphs import STORE_UNITS, as_unit, fill_store, random_unit, small_layout
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
 SMALL = small_layout()  # many chunks and shards
@@ -100,7 +100,7 @@ def test_uncommitted_unit_is_invisible_and_retried(tmp_path, monkeypatch):
 
     monkeypatch.setattr(w.fs, "write_json", crash)
     with pytest.raises(RuntimeError):
-        w.write_unit((7, "kinect", 3), *data)
+        w.write_unit((7, "kinect", 3), **as_unit(data))
     assert (tmp_path / "s" / "units" / "s0007_kinect_f0003" / "graphs").is_dir()  # data on disk...
     s = Store(url)
     assert "s0007_kinect_f0003" not in [u.key for u in s.units]  # ...but not visible
@@ -108,7 +108,7 @@ def test_uncommitted_unit_is_invisible_and_retried(tmp_path, monkeypatch):
         s.read_graphs("s0007_kinect_f0003")
     monkeypatch.setattr(w.fs, "write_json", real_write_json)
     data2 = random_unit(rng, 9)
-    w.write_unit((7, "kinect", 3), *data2)
+    w.write_unit((7, "kinect", 3), **as_unit(data2))
     s.refresh()
     assert s.read_graphs("s0007_kinect_f0003").equals(data2[3])
     assert s.unit("s0007_kinect_f0003").num_graphs == 9
@@ -192,7 +192,7 @@ def test_lock_refusal_and_stale_recovery(tmp_path, caplog):
     # a worker of an older run is refused once another run holds the lock
     worker = StoreWriter(url, run_id="remote")
     with pytest.raises(StoreError, match="not by this run"):
-        worker.write_unit((0, "kinect", 0), *random_unit(np.random.default_rng(0), 3))
+        worker.write_unit((0, "kinect", 0), **as_unit(random_unit(np.random.default_rng(0), 3)))
     assert break_lock(c.fs, force=True).run_id == c.run_id and read_lock(c.fs) is None  # its holder is alive
 
 
@@ -242,17 +242,17 @@ def test_config_change_and_input_checks(tmp_path):
     assert Store(url).meta.pipeline_config == {"graphs": {"k": 6}}
     grasps, prov, labels, graphs = random_unit(np.random.default_rng(1), 5)
     with pytest.raises(ValueError, match="graphs for 4 candidates"):
-        w.write_unit((5, "kinect", 0), grasps[:4], None, {k: v[:4] for k, v in labels.items()}, graphs)
+        w.write_unit((5, "kinect", 0), grasps=grasps[:4], provenance=None, labels={k: v[:4] for k, v in labels.items()}, graphs=graphs)
     with pytest.raises(ValueError, match="missing"):
-        w.write_unit((5, "kinect", 0), grasps, prov, {"score": labels["score"]}, graphs)
+        w.write_unit((5, "kinect", 0), grasps=grasps, provenance=prov, labels={"score": labels["score"]}, graphs=graphs)
     with pytest.raises(ValueError, match="cannot be stored"):
-        w.write_unit((5, "kinect", 0), grasps, {"score": np.zeros(5)}, labels, graphs)  # reserved name
+        w.write_unit((5, "kinect", 0), grasps=grasps, provenance={"score": np.zeros(5)}, labels=labels, graphs=graphs)  # reserved name
     with pytest.raises(ValueError, match="cannot be stored"):
-        w.write_unit((5, "kinect", 0), grasps, {"note": np.array(["a"] * 5)}, labels, graphs)
+        w.write_unit((5, "kinect", 0), grasps=grasps, provenance={"note": np.array(["a"] * 5)}, labels=labels, graphs=graphs)
     with pytest.raises(ValueError, match="shape"):
-        w.write_unit((5, "kinect", 0), grasps, {"source": np.zeros(4)}, labels, graphs)
+        w.write_unit((5, "kinect", 0), grasps=grasps, provenance={"source": np.zeros(4)}, labels=labels, graphs=graphs)
     with pytest.raises(ValueError, match="s0000_kinect_f0000"):
-        w.write_unit("bad-key", grasps, prov, labels, graphs)
+        w.write_unit("bad-key", grasps=grasps, provenance=prov, labels=labels, graphs=graphs)
 
 
 def test_extra_provenance_columns(tmp_path):
@@ -262,7 +262,7 @@ def test_extra_provenance_columns(tmp_path):
     for frame, n in ((0, 6), (1, 4)):
         grasps, prov, labels, graphs = random_unit(rng, n)
         prov = {**prov, "placement_index": np.arange(n, dtype=np.int8), "top": np.linspace(0, 1, n, dtype=np.float32)}
-        w.write_unit((1, "kinect", frame), grasps, prov, labels, graphs)
+        w.write_unit((1, "kinect", frame), grasps=grasps, provenance=prov, labels=labels, graphs=graphs)
     s = Store(url)
     assert {"placement_index", "top"} <= set(s.column_names())
     np.testing.assert_array_equal(s.column("placement_index"), np.r_[np.arange(6), np.arange(4)].astype(np.int8))
@@ -279,7 +279,7 @@ def test_writer_pickles_for_dask_tasks(tmp_path):
     w2 = pickle.loads(pickle.dumps(w))
     assert w2.url == w.url and w2.run_id == "run1"
     data = random_unit(np.random.default_rng(2), 4)
-    w2.write_unit((2, "realsense", 5), *data)
+    w2.write_unit((2, "realsense", 5), **as_unit(data))
     assert Store(url).read_graphs("s0002_realsense_f0005").equals(data[3])
 
 

@@ -21,7 +21,7 @@ from gtg_data.store.format.fs import StoreFS
 from gtg_data.store.format.layout import FORMAT_VERSION, index_part_path
 from gtg_data.store.format.manifest import read_catalog
 from gtg_data.testing.graphs import STORE_UNITS as UNITS
-from gtg_data.testing.graphs import fill_store, small_layout
+from gtg_data.testing.graphs import as_unit, fill_store, small_layout
 from gtg_data.testing.graphs import random_unit as make_unit
 
 SMALL = small_layout()
@@ -83,12 +83,12 @@ def test_parts_journal_and_incremental_finalize(url):
                                "full": False}
     # touch two units (one rewritten, one relabelled) and add one: only those three are read
     rng = np.random.default_rng(5)
-    w.write_unit((0, "kinect", 0), *make_unit(rng, 17))
+    w.write_unit((0, "kinect", 0), **as_unit(make_unit(rng, 17)))
     labels = dict(written[(1, "realsense", 0)][2])
     labels["score"] = np.full(33, 0.5, np.float32)
     labels["cls"] = np.full(33, 2, np.int8)
     w.write_labels((1, "realsense", 0), labels)
-    w.write_unit((2, "kinect", 4), *make_unit(rng, 11))
+    w.write_unit((2, "kinect", 4), **as_unit(make_unit(rng, 11)))
     stale = open_store(url)  # opened before the finalize: segments of touched partitions are stale
     np.testing.assert_array_equal(stale.column("cls"), zarr_column(stale, "cls"))
     w.finalize(show_progress=False)
@@ -122,7 +122,7 @@ def test_open_reads_the_compacted_manifest_not_every_record(tmp_path, monkeypatc
     assert len(s.units) == 5 and s.failed_units == ["s0009_kinect_f0000"]
     assert s.manifest()["s0009_kinect_f0000"]["error"] == "RuntimeError: no points"
     # a unit committed after the finalize is visible through its journal marker (one more record read)
-    w.write_unit((4, "kinect", 0), *make_unit(np.random.default_rng(1), 6))
+    w.write_unit((4, "kinect", 0), **as_unit(make_unit(np.random.default_rng(1), 6)))
     read.clear()
     s.refresh()
     assert "manifest/s0004_kinect_f0000.json" in read and s.unit("s0004_kinect_f0000").num_graphs == 6
@@ -174,10 +174,10 @@ def test_finalize_repairs_a_missing_part_and_keeps_units_in_flight(tmp_path):
     w.finalize(show_progress=False)
     fs = StoreFS(url)
     # a writer that died after its commit but before its index part: finalize rebuilds the part
-    w.write_unit((0, "kinect", 2), *make_unit(np.random.default_rng(3), 8))
+    w.write_unit((0, "kinect", 2), **as_unit(make_unit(np.random.default_rng(3), 8)))
     fs.delete(index_part_path((0, "kinect", 2)))
     # a writer that died before its commit: its marker stays for the next finalize
-    w.write_unit((5, "realsense", 0), *make_unit(np.random.default_rng(4), 4))
+    w.write_unit((5, "realsense", 0), **as_unit(make_unit(np.random.default_rng(4), 4)))
     fs.delete("manifest/s0005_realsense_f0000.json")
     w.finalize(show_progress=False)
     assert fs.exists(index_part_path((0, "kinect", 2)))
@@ -196,7 +196,7 @@ def test_finalize_folds_the_journal_in_batches(tmp_path, monkeypatch):
     for batch in (1000, 2):
         url = str(tmp_path / f"b{batch}")
         w, _ = fill_store(url)
-        w.write_unit((5, "realsense", 0), *make_unit(np.random.default_rng(4), 4))
+        w.write_unit((5, "realsense", 0), **as_unit(make_unit(np.random.default_rng(4), 4)))
         StoreFS(url).delete("manifest/s0005_realsense_f0000.json")  # died before its commit: stays pending
         monkeypatch.setattr(fin, "FOLD_BATCH", batch)
         calls = []
@@ -243,7 +243,7 @@ def test_migrate_a_format_1_store(url, capsys):
     assert main(["migrate", url]) == 0 and "nothing to do" in capsys.readouterr().out
     # the migrated store is an ordinary format 2 store: write, finalize incrementally
     w = StoreWriter(url)
-    w.write_unit((7, "kinect", 0), *make_unit(rng, 5))
+    w.write_unit((7, "kinect", 0), **as_unit(make_unit(rng, 5)))
     w.finalize(show_progress=False)
     assert w.last_finalize["touched_units"] == 1 and open_store(url).num_graphs == 169 + 5
     # migrated records carry no file checksums: verify checks them by content hash, the new unit by its files
@@ -328,7 +328,7 @@ def _store_of_many_partitions(url, seed=0):
     w = StoreWriter(url, pipeline_config={"graphs": {"k": 5}}, source={"root": "/data", "kind": "real"}, layout=SMALL)
     units = [(sc, cam, f) for sc in (4, 0, 2) for cam in CAMERAS for f in (3, 0, 1)]
     for i, unit in enumerate(units):
-        w.write_unit(unit, *make_unit(rng, int(rng.integers(0, 9)) if i % 5 else 0))
+        w.write_unit(unit, **as_unit(make_unit(rng, int(rng.integers(0, 9)) if i % 5 else 0)))
     w.write_failure((2, "kinect", 7), "RuntimeError: boom")
     return w, units
 
@@ -356,8 +356,8 @@ def test_finalize_streams_the_manifest_in_row_groups(tmp_path, monkeypatch):
         w.finalize(show_progress=False)
         rng = np.random.default_rng(9)  # touch three units in three partitions, one of them emptied
         for unit, n in (((0, "realsense", 1), 6), ((4, "kinect", 0), 0), ((2, "realsense", 3), 8)):
-            w.write_unit(unit, *make_unit(rng, n))
-        w.write_unit((5, "kinect", 0), *make_unit(rng, 5))  # a new partition
+            w.write_unit(unit, **as_unit(make_unit(rng, n)))
+        w.write_unit((5, "kinect", 0), **as_unit(make_unit(rng, 5)))  # a new partition
         w.finalize(show_progress=False)
         assert w.last_finalize["touched_units"] == 4 and w.last_finalize["partitions"] == 4
         fs = StoreFS(url)
@@ -386,7 +386,7 @@ def test_a_failed_finalize_leaves_the_manifest_and_the_journal(url, monkeypatch)
     w.finalize(show_progress=False)
     fs = StoreFS(url)
     before = fs.read_bytes("manifest.parquet")
-    w.write_unit((7, "kinect", 0), *make_unit(np.random.default_rng(1), 6))
+    w.write_unit((7, "kinect", 0), **as_unit(make_unit(np.random.default_rng(1), 6)))
     real = man.CatalogWriter.write
 
     def failing(self, chunk):
@@ -418,7 +418,7 @@ def test_a_damaged_manifest_parquet_is_named_and_rebuilt_from_the_records(url):
     fs.write_bytes("manifest.parquet", b"PAR1 not really")
     with pytest.raises(SchemaError, match="manifest.parquet"):
         open_store(url)
-    w.write_unit((7, "kinect", 0), *make_unit(np.random.default_rng(1), 6))
+    w.write_unit((7, "kinect", 0), **as_unit(make_unit(np.random.default_rng(1), 6)))
     with pytest.raises(SchemaError, match="manifest.parquet"):
         w.finalize(show_progress=False)
     assert fs.read_bytes("manifest.parquet") == b"PAR1 not really" and "s0007_kinect_f0000" in list_changes(fs)

@@ -19,6 +19,7 @@ from gtg_data.grasp import GraspArray
 from gtg_data.store import StoreLayout, StoreWriter, open_store
 from gtg_data.store.format.layout import index_part_path
 from gtg_data.store.tools.verify import csr_problems, mark_damaged, verify_store
+from gtg_data.testing.graphs import as_unit
 
 LAYOUT = StoreLayout(node_chunk=256, node_shard=1024, graph_chunk=16, graph_shard=64)
 UNITS = [(0, "kinect", 0), (0, "realsense", 0), (1, "kinect", 0)]
@@ -48,7 +49,7 @@ def pristine_store(tmp_path_factory):
     w = StoreWriter(url, pipeline_config={"x": 1}, source={"root": "", "kind": "synthetic"}, layout=LAYOUT)
     with w:
         for unit, n in zip(UNITS, (90, 40, 70)):
-            w.write_unit(unit, *good_unit(rng, n), config_hashes={"candidate": "c", "label": "l"})
+            w.write_unit(unit, **as_unit(good_unit(rng, n)), config_hashes={"candidate": "c", "label": "l"})
         w.finalize(show_progress=False)
     return url
 

@@ -17,7 +17,7 @@ from gtg_data.errors import StoreError
 from gtg_data.store import StoreWriter, break_lock, open_store, read_lock
 from gtg_data.store.format.lock import LockInfo, holder_alive
 from gtg_data.store.format.manifest import list_record_keys
-from gtg_data.testing.graphs import random_unit
+from gtg_data.testing.graphs import as_unit, random_unit
 
 
 def _write_lock(url, **fields):
@@ -62,9 +62,9 @@ def test_a_writer_whose_lock_is_broken_commits_nothing_more(tmp_path, how):
     rng = np.random.default_rng(0)
     w = StoreWriter(str(url), heartbeat_s=0.05)
     w.acquire_lock()
-    w.write_unit((0, "kinect", 0), *random_unit(rng, 5))
+    w.write_unit((0, "kinect", 0), **as_unit(random_unit(rng, 5)))
     task = StoreWriter(str(url), run_id=w.run_id)  # a dask task's writer of the same run
-    task.write_unit((0, "kinect", 1), *random_unit(rng, 5))
+    task.write_unit((0, "kinect", 1), **as_unit(random_unit(rng, 5)))
     if how == "removed":
         break_lock(w.fs, force=True)
     else:
@@ -76,7 +76,7 @@ def test_a_writer_whose_lock_is_broken_commits_nothing_more(tmp_path, how):
     assert w._lock.lost is not None
     for writer, unit in ((w, (0, "kinect", 2)), (task, (0, "kinect", 3))):
         with pytest.raises(StoreError, match="lost the lock|no longer locked|now locked by"):
-            writer.write_unit(unit, *random_unit(rng, 5))
+            writer.write_unit(unit, **as_unit(random_unit(rng, 5)))
     with pytest.raises(StoreError):
         w.write_failure((0, "kinect", 4), "RuntimeError: x")
     with pytest.raises(StoreError):

@@ -10,7 +10,7 @@ import pytest
 
 from gtg_data.store import open_store
 from gtg_data.store.tools.summary import current_stats
-from gtg_data.testing.graphs import fill_store
+from gtg_data.testing.graphs import as_unit, fill_store
 
 
 @pytest.fixture()
@@ -45,7 +45,7 @@ def test_outdated_stats_json_is_recomputed_quietly(store_dir, caplog):
     from gtg_data.testing.graphs import random_unit
 
     with StoreWriter(str(store_dir)) as w:
-        w.write_unit((9, "kinect", 0), *random_unit(np.random.default_rng(5), 12))
+        w.write_unit((9, "kinect", 0), **as_unit(random_unit(np.random.default_rng(5), 12)))
     with caplog.at_level(logging.WARNING):
         stats, from_file = current_stats(open_store(store_dir))
     assert not from_file and stats["graphs"] == 40 + 75 + 33 + 21 + 12

@@ -48,7 +48,7 @@ def tiny(tmp_path_factory):
     store = base / "store.zarr"
     # no recorded root: the views must be given --root for the RGB cloud and the models
     w = StoreWriter(store, source={"root": "", "kind": "synthetic"}, gripper="evaluator")
-    w.write_unit((0, "kinect", 0), cands, None, labels, graphs)
+    w.write_unit((0, "kinect", 0), grasps=cands, provenance=None, labels=labels, graphs=graphs)
     w.finalize(show_progress=False)
 
     dense.write_dense_labels(root, [0], points_per_object=3, gripper="evaluator", seed=0)

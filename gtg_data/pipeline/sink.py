@@ -77,7 +77,7 @@ def write_unit(url: str, unit, *, run_id, candidates, labels, graphs, candidate_
                label_config_hash: str, timings: dict | None = None) -> dict:
     """Write and commit one unit (its manifest entry is written last, after the data)."""
     return _task_writer(url, run_id).write_unit(
-        unit.key, candidates, None, labels, graphs,
+        unit.key, grasps=candidates, provenance=None, labels=labels, graphs=graphs,
         config_hashes={"candidate": candidate_config_hash, "label": label_config_hash}, timings=timings,
     )
 

@@ -43,9 +43,17 @@ def labels_of_scores(score: np.ndarray) -> dict[str, np.ndarray]:
             "part": np.full(n, -1, np.int8)}
 
 
+UNIT_ARRAYS = ("grasps", "provenance", "labels", "graphs")  # StoreWriter.write_unit's data keywords
+
+
+def as_unit(data) -> dict:
+    """The (grasps, provenance, labels, graphs) tuple of random_unit as StoreWriter.write_unit's keywords."""
+    return dict(zip(UNIT_ARRAYS, data, strict=True))
+
+
 def random_unit(rng, n: int, min_nodes: int = 0):
     """Random but well-formed candidates, provenance, labels and graphs of n candidates (a store unit):
-    (grasps, provenance, labels, graphs) as StoreWriter.write_unit takes them."""
+    (grasps, provenance, labels, graphs); as_unit() makes them StoreWriter.write_unit's keywords."""
     sizes = rng.integers(min_nodes, 141, n)
     n_in = np.minimum(sizes, rng.integers(0, 71, n))
     ptr = np.concatenate([[0], np.cumsum(sizes)])
@@ -77,7 +85,7 @@ def fill_store(url, *, seed: int = 0, layout=None, sizes=(40, 0, 75, 33, 21)):
     written = {}
     for unit, n in zip(STORE_UNITS, sizes):
         data = random_unit(rng, n)
-        w.write_unit(unit, *data, config_hashes={"graphs": "abc"}, timings={"graphs_s": 0.5})
+        w.write_unit(unit, **as_unit(data), config_hashes={"graphs": "abc"}, timings={"graphs_s": 0.5})
         written[unit] = data
     return w, written
 
@@ -117,7 +125,7 @@ def write_random_store(path, *, units: int = 3, per_unit: int = 400, seed: int =
         n_in = np.bincount(np.repeat(np.arange(per_unit), np.diff(c.node_ptr)), weights=c.node_region == 0,
                            minlength=per_unit)
         g = CSRGraphs(c.node_xyz, c.node_region, c.nbr, c.node_ptr, n_in)
-        w.write_unit((s, "kinect", 0), eye, None, labels_of_scores(random_scores(rng, per_unit, feasible=feasible, low=low)), g)
+        w.write_unit((s, "kinect", 0), grasps=eye, provenance=None, labels=labels_of_scores(random_scores(rng, per_unit, feasible=feasible, low=low)), graphs=g)
     if finalize:
         w.finalize(show_progress=False)
     return open_store(str(path))

@@ -256,7 +256,7 @@ class StoreWriter:
             return False
         return self.fs.read_json(manifest_path(key)).get("status") == "committed"
 
-    def write_unit(self, unit, grasps, provenance, labels, graphs: CSRGraphs, *, config_hashes: dict | None = None,
+    def write_unit(self, unit, *, grasps, provenance=None, labels, graphs: CSRGraphs, config_hashes: dict | None = None,
                    timings: dict | None = None) -> dict:
         """Write one unit's graphs, candidate columns and labels, then commit its manifest entry (last).
 
