@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gtg_data.testing.graphs import as_unit
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 KEYS = ("units", "graphs", "requests_per_unit_write", "put_per_unit_write", "get_per_unit_write",
@@ -56,7 +58,7 @@ def write_store(url: str, units: int, per_unit: int, counted=None) -> tuple:
         if counted:
             counted.reset_counts()
         t = time.perf_counter()
-        w.write_unit((s, "kinect", 0), *data)
+        w.write_unit((s, "kinect", 0), **as_unit(data))
         unit_s.append(time.perf_counter() - t)
         if counted:
             per_unit_counts.append(counted.counts)
@@ -71,7 +73,7 @@ def touch(w, n: int, units: int, per_unit: int) -> None:
     """Rewrite the first n units (new graphs and labels), as a partial rebuild does."""
     rng = np.random.default_rng(1)
     for s in range(min(n, units)):
-        w.write_unit((s, "kinect", 0), *unit_data(rng, 1000 + s, per_unit))
+        w.write_unit((s, "kinect", 0), **as_unit(unit_data(rng, 1000 + s, per_unit)))
 
 
 def first_epoch(store, batch_size: int) -> tuple[float, int]:
