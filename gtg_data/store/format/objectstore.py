@@ -1,7 +1,8 @@
 """What a store needs from an object store (S3 and alike), in one place (docs/store.md, "Object stores").
 
 - `storage_options(protocol)`: the fsspec options every store file system of that protocol gets: no cached
-  listings (a listing must show what other processes wrote: workers' journal markers, a rival's lock) and
+  listings (a listing must show what other processes wrote: workers' journal markers, a rival's lock), the
+  environment's endpoint as an explicit option (fsspec caches one instance per endpoint, not a stale one), and
   bounded retries with exponential back-off on throttling, transient 5xx and connection errors (botocore's
   "standard" retry mode, `max_attempts`; s3fs's own `retries` on top). fsspec's configuration of the
   protocol (`fsspec.config.conf`, e.g. the `FSSPEC_S3` environment variable) overrides the retry numbers;
@@ -18,6 +19,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import uuid
 from contextlib import contextmanager
 
@@ -38,7 +40,7 @@ _S3 = {"max_concurrency": 1,  # 1: a whole-object read is one GET (no size HEAD)
        "config_kwargs": {"retries": {"max_attempts": RETRY_ATTEMPTS, "mode": "standard"},
                          "connect_timeout": CONNECT_TIMEOUT_S, "read_timeout": READ_TIMEOUT_S}}
 _DEFAULTS = {"s3": _S3, "s3a": _S3}
-_FORCED = {"s3": {"use_listings_cache": False}, "s3a": {"use_listings_cache": False}}
+_FORCED = {p: {"use_listings_cache": False} for p in ("s3", "s3a")}  # other processes write: list afresh
 _conditional_cache: dict[tuple, bool] = {}
 
 
@@ -50,6 +52,9 @@ def storage_options(protocol: str) -> dict:
     out = {**_DEFAULTS[protocol], **user, **_FORCED[protocol]}
     if "config_kwargs" in user:  # the user's botocore config wins key by key over ours
         out["config_kwargs"] = {**_DEFAULTS[protocol]["config_kwargs"], **user["config_kwargs"]}
+    endpoint = os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
+    if endpoint and "endpoint_url" not in out and "endpoint_url" not in out.get("client_kwargs", {}):
+        out["endpoint_url"] = endpoint  # explicit, so fsspec's instance cache keeps one client per endpoint
     return out
 
 
@@ -92,7 +97,8 @@ def supports_conditional_writes(fs, probe_dir: str) -> bool:
     Cached per file-system class, endpoint and bucket; the probe object is removed. A server that rejects
     the header outright (an error other than 412) counts as not supporting it."""
     bucket = probe_dir.split("/", 1)[0]
-    endpoint = str(getattr(fs, "endpoint_url", None) or getattr(fs, "client_kwargs", {}).get("endpoint_url", ""))
+    endpoint = str(getattr(fs, "endpoint_url", None) or (getattr(fs, "client_kwargs", None) or {}).get("endpoint_url")
+                   or os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL") or "")
     key = (type(fs).__name__, endpoint, bucket)
     if key in _conditional_cache:
         return _conditional_cache[key]
