@@ -145,7 +145,7 @@ def main() -> None:
 
     srv.reset_counts()
     t = time.perf_counter()
-    RebalancedSampler.from_store(store, LoaderConfig(num_collision=20_000, num_low_quality=20_000), seed=0)
+    RebalancedSampler.from_store(store, config=LoaderConfig(num_collision=20_000, num_low_quality=20_000), seed=0)
     f["s3_sampler_startup_s"] = round(time.perf_counter() - t, 3)
     f["requests_sampler_startup"] = sum(srv.counts.values())
     print(f"sampler start-up: {dict(srv.counts)}, {f['s3_sampler_startup_s']} s")
