@@ -109,8 +109,8 @@ def _random_unit(rng, n: int, k: int = 5):
     owner = np.repeat(np.arange(n), counts)
     local = np.arange(m) - ptr[owner]
     nbr = ((local[:, None] + rng.integers(1, 100, (m, k))) % counts[owner][:, None]).astype(np.uint8)
-    graphs = CSRGraphs(rng.normal(0, 0.03, (m, 3)).astype(np.float32), (local >= 70).astype(np.uint8), nbr, ptr,
-                       np.minimum(counts, 70).astype(np.int16))
+    graphs = CSRGraphs(node_xyz=rng.normal(0, 0.03, (m, 3)).astype(np.float32), node_region=(local >= 70).astype(np.uint8), nbr=nbr, node_ptr=ptr,
+                       n_inside=np.minimum(counts, 70).astype(np.int16))
     rot = np.broadcast_to(np.eye(3), (n, 3, 3))
     g = GraspArray.from_components(rotations=rot, translations=rng.normal(size=(n, 3)), widths=np.full(n, 0.08))
     cands = CandidateSet(g, {k_: np.zeros(n, dt) for k_, dt in PROVENANCE_DTYPES.items()})

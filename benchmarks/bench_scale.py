@@ -130,9 +130,9 @@ def cheap_unit(rng, n: int):
     ptr = np.concatenate([[0], np.cumsum(sizes)])
     m = int(ptr[-1])
     local = np.arange(m) - np.repeat(ptr[:-1], sizes)
-    graphs = CSRGraphs(rng.normal(scale=0.03, size=(m, 3)).astype(np.float32),
-                       (local >= np.repeat(n_in, sizes)).astype(np.uint8),
-                       (local[:, None] + rng.integers(1, 6, (m, 5))) % np.repeat(sizes, sizes)[:, None], ptr, n_in)
+    graphs = CSRGraphs(node_xyz=rng.normal(scale=0.03, size=(m, 3)).astype(np.float32),
+                       node_region=(local >= np.repeat(n_in, sizes)).astype(np.uint8),
+                       nbr=(local[:, None] + rng.integers(1, 6, (m, 5))) % np.repeat(sizes, sizes)[:, None], node_ptr=ptr, n_inside=n_in)
     score = rng.choice([-1.0, -0.5, 0.3, 0.8], n, p=[0.5, 0.2, 0.15, 0.15]).astype(np.float32)
     labels = {"score": score, "cls": np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2)),
               "mu_min": rng.uniform(0.1, 1, n), "object_id": rng.integers(0, 88, n), "collision": score == -1,

@@ -37,7 +37,7 @@ def test_densify_reads_memory_maps(tmp_path):
         a = getattr(csr, name)
         a.tofile(tmp_path / name)
         arrays[name] = np.memmap(tmp_path / name, dtype=a.dtype, mode="r", shape=a.shape)
-    mm = CSRGraphs(arrays["node_xyz"], arrays["node_region"], arrays["nbr"], csr.node_ptr)
+    mm = CSRGraphs(node_xyz=arrays["node_xyz"], node_region=arrays["node_region"], nbr=arrays["nbr"], node_ptr=csr.node_ptr)
     _equal(densify(mm, max_nodes=140), densify_reference(csr, max_nodes=140))
 
 

@@ -113,8 +113,7 @@ def test_every_listed_name_imports(module):
 
 
 # modules whose conversion to keyword-only options is in progress in this change (emptied before it lands)
-_CONVERTING = {"gtg_data.graspnet.sdf", "gtg_data.graphs", "gtg_data.loader", "gtg_data.model",
-               "gtg_data.train"}
+_CONVERTING: set[str] = set()
 
 
 def test_listed_functions_take_options_by_keyword_and_configs_are_frozen():

@@ -44,7 +44,7 @@ def _ensemble(members=3, seed=0, **cfg):
 
 
 def _with_empty_graph(csr: CSRGraphs) -> CSRGraphs:
-    empty = CSRGraphs(np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros((0, csr.k), np.uint8), [0, 0])
+    empty = CSRGraphs(node_xyz=np.zeros((0, 3), np.float32), node_region=np.zeros(0, np.uint8), nbr=np.zeros((0, csr.k), np.uint8), node_ptr=[0, 0])
     return CSRGraphs.concat([csr.slice(0, 3), empty, csr.slice(3, len(csr))])
 
 

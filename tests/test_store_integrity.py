@@ -34,7 +34,7 @@ def good_unit(rng, n):
     local = np.arange(m) - np.repeat(ptr[:-1], sizes)
     region = (local >= np.repeat(n_in, sizes)).astype(np.uint8)
     nbr = (rng.random((m, 5)) * np.repeat(np.maximum(sizes, 1), sizes)[:, None]).astype(np.uint8)
-    graphs = CSRGraphs(rng.normal(size=(m, 3)).astype(np.float32), region, nbr, ptr, n_in)
+    graphs = CSRGraphs(node_xyz=rng.normal(size=(m, 3)).astype(np.float32), node_region=region, nbr=nbr, node_ptr=ptr, n_inside=n_in)
     score = rng.choice([-1.0, -0.5, 0.3, 0.8], n).astype(np.float32)
     cls = np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2))
     labels = {"score": score, "cls": cls, "mu_min": rng.uniform(0.1, 1, n), "object_id": rng.integers(0, 88, n),

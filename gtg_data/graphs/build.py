@@ -96,7 +96,7 @@ def _assemble(planes: np.ndarray, sel_in: np.ndarray, sel_out: np.ndarray, k: in
         nbr[a:b] = knn_planes(union[:, a:b], num[a:b], k)
     ptr = np.zeros(g + 1, np.int64)
     np.cumsum(num, out=ptr[1:])
-    return CSRGraphs(node_xyz, node_region, nbr[valid].astype(np.uint8), ptr, n_in.astype(np.int16))
+    return CSRGraphs(node_xyz=node_xyz, node_region=node_region, nbr=nbr[valid].astype(np.uint8), node_ptr=ptr, n_inside=n_in.astype(np.int16))
 
 
 def build_graphs(points: np.ndarray, grasps: GraspArray, *, config: GraphConfig = GraphConfig(),
@@ -114,7 +114,7 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, *, config: GraphConfig 
     if n == 0:
         return CSRGraphs.empty(config.k)
     if len(pts) == 0:
-        return CSRGraphs(np.zeros((0, 3)), np.zeros(0), np.zeros((0, config.k)), np.zeros(n + 1), np.zeros(n))
+        return CSRGraphs(node_xyz=np.zeros((0, 3)), node_region=np.zeros(0), nbr=np.zeros((0, config.k)), node_ptr=np.zeros(n + 1), n_inside=np.zeros(n))
     index = PointIndex(pts, cell=config.crop_cell, slots=config.crop_slots)
     size = min(config.crop_chunk, -(-n // config.threads))  # at least one chunk per thread
     chunks = [grasps[a:a + size] for a in range(0, n, size)]
@@ -138,7 +138,7 @@ def _build_chunk(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> C
     sel_out = fps_groups_kernel(crop.planes, crop.starts, crop.inside, False, config.max_outside,
                                 np.empty((g, config.max_outside), np.int64))
     xyz, region, nbr, ptr, n_in = assemble_kernel(crop.planes, sel_in, sel_out, config.k)
-    return CSRGraphs(xyz, region, nbr, ptr, n_in.astype(np.int16))
+    return CSRGraphs(node_xyz=xyz, node_region=region, nbr=nbr, node_ptr=ptr, n_inside=n_in.astype(np.int16))
 
 
 def _build_chunk_numpy(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> CSRGraphs:
@@ -203,7 +203,7 @@ def build_graph_single(points: np.ndarray, grasp, *, config: GraphConfig = Graph
     xyz = np.concatenate([xi, xo])
     region = np.concatenate([np.zeros(len(xi), np.uint8), np.ones(len(xo), np.uint8)])
     nbr = _knn_single(xyz, config.k)
-    return CSRGraphs(xyz, region, nbr.astype(np.uint8), np.array([0, len(xyz)]), np.array([len(xi)]))
+    return CSRGraphs(node_xyz=xyz, node_region=region, nbr=nbr.astype(np.uint8), node_ptr=np.array([0, len(xyz)]), n_inside=np.array([len(xi)]))
 
 
 def build_graphs_reference(points: np.ndarray, grasps: GraspArray, *, config: GraphConfig = GraphConfig()) -> CSRGraphs:

@@ -65,7 +65,7 @@ class CSRGraphs:
 
     __slots__ = ("node_xyz", "node_region", "nbr", "node_ptr", "_n_inside")
 
-    def __init__(self, node_xyz, node_region, nbr, node_ptr, n_inside=None):
+    def __init__(self, *, node_xyz, node_region, nbr, node_ptr, n_inside=None):
         self.node_xyz = np.asarray(node_xyz, np.float32).reshape(-1, 3)
         self.node_region = np.asarray(node_region, np.uint8).reshape(-1)
         nbr = np.asarray(nbr)
@@ -100,8 +100,8 @@ class CSRGraphs:
 
     @classmethod
     def empty(cls, k: int = 5) -> CSRGraphs:
-        return cls(np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros((0, k), np.uint8),
-                   np.zeros(1, np.int64), np.zeros(0, np.int16))
+        return cls(node_xyz=np.zeros((0, 3), np.float32), node_region=np.zeros(0, np.uint8),
+                   nbr=np.zeros((0, k), np.uint8), node_ptr=np.zeros(1, np.int64), n_inside=np.zeros(0, np.int16))
 
     @property
     def num_graphs(self) -> int:
@@ -142,8 +142,8 @@ class CSRGraphs:
         np.cumsum(counts, out=ptr[1:])
         n_in = None if self._n_inside is None else self._n_inside[idx]
         # np.take: ~3x faster than fancy indexing for these row gathers, same result
-        return CSRGraphs(self.node_xyz.take(nodes, axis=0), self.node_region.take(nodes, axis=0),
-                         self.nbr.take(nodes, axis=0), ptr, n_in)
+        return CSRGraphs(node_xyz=self.node_xyz.take(nodes, axis=0), node_region=self.node_region.take(nodes, axis=0),
+                         nbr=self.nbr.take(nodes, axis=0), node_ptr=ptr, n_inside=n_in)
 
     def slice(self, start: int, stop: int) -> CSRGraphs:
         """Graphs [start, stop) as views of the node arrays (no node copy)."""
@@ -151,8 +151,8 @@ class CSRGraphs:
         stop = max(start, stop)
         a, b = int(self.node_ptr[start]), int(self.node_ptr[stop])
         n_in = None if self._n_inside is None else self._n_inside[start:stop]
-        return CSRGraphs(self.node_xyz[a:b], self.node_region[a:b], self.nbr[a:b], self.node_ptr[start:stop + 1] - a,
-                         n_in)
+        return CSRGraphs(node_xyz=self.node_xyz[a:b], node_region=self.node_region[a:b], nbr=self.nbr[a:b], node_ptr=self.node_ptr[start:stop + 1] - a,
+                         n_inside=n_in)
 
     @classmethod
     def concat(cls, parts: Sequence[CSRGraphs]) -> CSRGraphs:
@@ -171,8 +171,9 @@ class CSRGraphs:
         n_in = None
         if all(p._n_inside is not None for p in parts):
             n_in = np.concatenate([p._n_inside for p in parts])
-        return cls(np.concatenate([p.node_xyz for p in parts]), np.concatenate([p.node_region for p in parts]),
-                   np.concatenate([p.nbr for p in parts]), ptr, n_in)
+        return cls(node_xyz=np.concatenate([p.node_xyz for p in parts]),
+                   node_region=np.concatenate([p.node_region for p in parts]),
+                   nbr=np.concatenate([p.nbr for p in parts]), node_ptr=ptr, n_inside=n_in)
 
     def features(self) -> np.ndarray:
         """(M, 5) node features of all graphs."""

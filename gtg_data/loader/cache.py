@@ -57,7 +57,7 @@ class RoundCache:
         def mm(name, dt, shape):
             return (np.memmap(d / f"{name}.bin", dtype=dt, mode="r", shape=shape)
                       if m else np.zeros(shape, dt))
-        self.csr = CSRGraphs(mm("xyz", np.float32, (m, 3)), mm("region", np.uint8, (m,)), mm("nbr", np.uint8, (m, k)), ptr)
+        self.csr = CSRGraphs(node_xyz=mm("xyz", np.float32, (m, 3)), node_region=mm("region", np.uint8, (m,)), nbr=mm("nbr", np.uint8, (m, k)), node_ptr=ptr)
 
     @classmethod
     def build(cls, store, ids: np.ndarray, *, block_starts: np.ndarray, block_stops: np.ndarray, directory: Path,

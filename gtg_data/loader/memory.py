@@ -40,8 +40,8 @@ class InMemoryStore:
         cols.setdefault("camera", np.full(n, "kinect"))
         if chunk_graphs < 1:
             raise ValueError(f"chunk_graphs must be >= 1, got {chunk_graphs}")
-        self._csr = csr if isinstance(csr, CSRGraphs) else CSRGraphs(csr.node_xyz, csr.node_region, csr.nbr,
-                                                                    csr.node_ptr)
+        self._csr = csr if isinstance(csr, CSRGraphs) else CSRGraphs(node_xyz=csr.node_xyz, node_region=csr.node_region, nbr=csr.nbr,
+                                                                    node_ptr=csr.node_ptr)
         self._cols = cols
         self.chunk_graphs = int(chunk_graphs)
         if meta is None:  # no recipe recorded: the graph shape of the given CSR, default metadata otherwise

@@ -145,7 +145,7 @@ def probe_graphs(n: int = PROBE_GRAPHS, *, seed: int = 0, k: int = 5):
     size = np.repeat(counts, counts)
     nbr = (local[:, None] + rng.integers(0, 139, (m, k))) % size[:, None]
     region = (local >= np.repeat(counts // 2, counts)).astype(np.uint8)
-    return CSRGraphs(rng.normal(0, 0.03, (m, 3)).astype(np.float32), region, nbr.astype(np.uint8), ptr)
+    return CSRGraphs(node_xyz=rng.normal(0, 0.03, (m, 3)).astype(np.float32), node_region=region, nbr=nbr.astype(np.uint8), node_ptr=ptr)
 
 
 def measure(ensemble, device, trials) -> tuple[ScoringPlan, dict]:

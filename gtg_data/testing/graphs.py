@@ -26,7 +26,7 @@ def random_csr(n_graphs: int, seed: int = 0, *, min_nodes: int = 6, max_nodes: i
     region = (local >= n_in[gid]).astype(np.uint8)
     nbr = ((local[:, None] + rng.integers(1, 1 << 20, (m, k))) % counts[gid][:, None]).astype(np.uint8)
     xyz = rng.normal(0, 0.03, (m, 3)).astype(np.float32)
-    return CSRGraphs(xyz, region, nbr, ptr)
+    return CSRGraphs(node_xyz=xyz, node_region=region, nbr=nbr, node_ptr=ptr)
 
 
 def random_scores(rng, n: int, *, feasible: float, low: float) -> np.ndarray:
@@ -60,7 +60,7 @@ def random_unit(rng, n: int, min_nodes: int = 0):
     m = int(ptr[-1])
     local = np.arange(m) - np.repeat(ptr[:-1], sizes)
     region = (local >= np.repeat(n_in, sizes)).astype(np.uint8)
-    graphs = CSRGraphs(rng.normal(size=(m, 3)), region, rng.integers(0, 140, (m, 5)), ptr, n_in)
+    graphs = CSRGraphs(node_xyz=rng.normal(size=(m, 3)), node_region=region, nbr=rng.integers(0, 140, (m, 5)), node_ptr=ptr, n_inside=n_in)
     grasps = GraspArray(rng.normal(size=(n, 17)).astype(np.float32))
     score = rng.choice([-1.0, -0.5, 0.25, 0.9], n).astype(np.float32)
     cls = np.where(score < -0.75, 0, np.where(score < -0.25, 1, 2))
@@ -124,7 +124,7 @@ def write_random_store(path, *, units: int = 3, per_unit: int = 400, seed: int =
         c = random_csr(per_unit, seed + s, min_nodes=10, max_nodes=140)
         n_in = np.bincount(np.repeat(np.arange(per_unit), np.diff(c.node_ptr)), weights=c.node_region == 0,
                            minlength=per_unit)
-        g = CSRGraphs(c.node_xyz, c.node_region, c.nbr, c.node_ptr, n_in)
+        g = CSRGraphs(node_xyz=c.node_xyz, node_region=c.node_region, nbr=c.nbr, node_ptr=c.node_ptr, n_inside=n_in)
         w.write_unit((s, "kinect", 0), grasps=eye, provenance=None, labels=labels_of_scores(random_scores(rng, per_unit, feasible=feasible, low=low)), graphs=g)
     if finalize:
         w.finalize(show_progress=False)

@@ -97,7 +97,7 @@ def fake_graphs(points, grasps, cfg):
     nbr = ((local[:, None] + np.arange(1, k + 1)[None, :]) % counts[owner][:, None]).astype(np.uint8)
     n_inside = counts // 2
     region = (local >= n_inside[owner]).astype(np.uint8)
-    return CSRGraphs(xyz, region, nbr, ptr, n_inside.astype(np.int16))
+    return CSRGraphs(node_xyz=xyz, node_region=region, nbr=nbr, node_ptr=ptr, n_inside=n_inside.astype(np.int16))
 
 
 FAKE_STAGES = StageFunctions(load=fake_load, candidates=fake_candidates, labels=fake_labels, points=fake_points,

@@ -364,8 +364,8 @@ class Store:
         def rows(name, lo, hi):
             return self._rows(unit_path(u.key, graph_array(name)), lo, hi)
 
-        return CSRGraphs(rows("node_xyz", a, b), rows("node_region", a, b), rows("nbr", a, b), ptr - a,
-                         rows("n_inside", start, stop))
+        return CSRGraphs(node_xyz=rows("node_xyz", a, b), node_region=rows("node_region", a, b), nbr=rows("nbr", a, b), node_ptr=ptr - a,
+                         n_inside=rows("n_inside", start, stop))
 
     def locate(self, global_id: int) -> tuple[UnitInfo, int]:
         """(unit, row) of a global graph id."""
