@@ -42,7 +42,7 @@ def unit_data(rng, seed: int, n: int):
     eye = np.zeros((n, 17), np.float32)
     eye[:, 4], eye[:, 8], eye[:, 12] = 1, 1, 1
     return eye, None, labels_of_scores(random_scores(rng, n, feasible=0.05, low=0.25)), CSRGraphs(
-        c.node_xyz, c.node_region, c.nbr, c.node_ptr, n_in)
+        node_xyz=c.node_xyz, node_region=c.node_region, nbr=c.nbr, node_ptr=c.node_ptr, n_inside=n_in)
 
 
 def write_store(url: str, units: int, per_unit: int, counted=None) -> tuple:
