@@ -112,15 +112,10 @@ def test_every_listed_name_imports(module):
     assert not missing, f"{module} does not provide {missing}"
 
 
-# modules whose conversion to keyword-only options is in progress in this change (emptied before it lands)
-_CONVERTING: set[str] = set()
-
-
 def test_listed_functions_take_options_by_keyword_and_configs_are_frozen():
     problems = []
     for module, name in _listed():
-        if module not in _CONVERTING:
-            problems += api_problems(getattr(importlib.import_module(module), name), f"{module}.{name}")
+        problems += api_problems(getattr(importlib.import_module(module), name), f"{module}.{name}")
     assert not problems, "public API rules broken:\n" + "\n".join(problems)
 
 
