@@ -13,7 +13,8 @@ __version__ = "0.1.0"
 PUBLIC_API: dict[str, tuple[str, ...]] = {
     # shared types and helpers
     "gtg_data.errors": ("GtgDataError", "FileError", "GraspNetFormatError", "CheckpointError", "SessionLogError",
-                        "SchemaError", "StoreError", "DumpFormatError", "ReachabilityError"),
+                        "SchemaError", "StoreError", "DumpFormatError", "ReachabilityError", "ObjectsError",
+                        "CameraError", "NotMcapError", "WhereError"),
     "gtg_data.grasp": ("GraspArray",),
     "gtg_data.label_classes": ("CLASS_COLLISION", "CLASS_LOW_QUALITY", "CLASS_FEASIBLE", "SCORE_COLLISION",
                                "SCORE_LOW_QUALITY", "class_of_score"),
@@ -40,6 +41,8 @@ PUBLIC_API: dict[str, tuple[str, ...]] = {
     "gtg_data.store": ("open_store", "Store", "StoreWriter", "StoreMeta"),
     "gtg_data.store.tools.summary": ("current_stats", "format_summary"),
     "gtg_data.pipeline": ("PipelineConfig", "load_recipe", "with_overrides", "run_pipeline"),
+    "gtg_data.unit_plan": ("plan_units", "enumerate_units", "UnitPlan"),
+    "gtg_data.fanout": ("run_units", "Outcome"),
     # learning: loader, model, training, inference, ablation, demo
     "gtg_data.loader": ("LoaderConfig", "RebalancedSampler", "GraphStream", "InMemoryStore", "to_pyg_batch"),
     "gtg_data.model": ("GtGNetConfig", "GtGNet", "Ensemble", "FusedEnsemble", "save_checkpoint", "load_model",
