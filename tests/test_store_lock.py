@@ -121,3 +121,32 @@ def test_a_run_whose_lock_is_broken_stops_with_an_error(tmp_path):
     after = sorted(p.name for p in (store / "manifest").glob("*.json"))
     # units in flight when the lock went may have passed their last check; nothing is committed after that
     assert len(after) < 12 and len(after) <= len(broken["records"]) + 2
+
+
+def test_a_store_created_between_the_writers_looks_is_opened_not_called_foreign(tmp_path, monkeypatch):
+    """Two writers creating one store: the loser may look for gtg_meta.json just before the winner writes it
+    and for lock.json just after the winner released its creation lock. It must open the new store (and be
+    refused by the run lock later), not call it "not a gtg-data store"."""
+    from gtg_data.store.format.fs import StoreFS
+    from gtg_data.store.format.layout import META_FILE
+
+    url = tmp_path / "s"
+    StoreWriter(str(url))  # the winner: a complete new store, its creation lock released
+    real_exists = StoreFS.exists
+    looks = []
+
+    def first_look_misses_the_metadata(self, rel=""):
+        if rel == META_FILE:
+            looks.append(rel)
+            if len(looks) == 1:
+                return False  # the loser's first look came before the winner's write
+        return real_exists(self, rel)
+
+    monkeypatch.setattr(StoreFS, "exists", first_look_misses_the_metadata)
+    loser = StoreWriter(str(url))
+    assert loser.meta.config_hash and len(looks) >= 2
+    monkeypatch.undo()
+    (url / "notes.txt").write_text("x")
+    (url / "gtg_meta.json").unlink()
+    with pytest.raises(StoreError, match="is not a gtg-data store"):
+        StoreWriter(str(url))

@@ -45,6 +45,7 @@ from gtg_data.store.format.layout import (
 from gtg_data.store.format.lock import STALE_AFTER_S, StoreLock, read_lock
 from gtg_data.store.format.manifest import current_catalog
 from gtg_data.store.format.meta import StoreMeta, now_iso
+from gtg_data.store.format.objectstore import PROBE_PREFIX
 from gtg_data.store.format.partials import (
     partial_stats,
     read_index_part,
@@ -123,7 +124,15 @@ class StoreWriter:
         # the lock leaves the store exactly as it was, and of two writers creating one store the loser is
         # told who holds the lock.
         self._meta_dirty = False
-        if self.fs.exists(META_FILE):
+        has_meta = self.fs.exists(META_FILE)
+        if not has_meta and not self.fs.is_empty_or_missing() and not self.fs.exists(LOCK_FILE):
+            # a writer creating this store may have written its metadata and released its creation lock
+            # between the looks above: look at the metadata once more before calling the folder foreign
+            has_meta = self.fs.exists(META_FILE)
+            if not has_meta:
+                raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}); "
+                                 "refusing to write into it")
+        if has_meta:
             self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}",
                                             check_checksum=check_meta)  # off only for `gtg-data repair`
             if pipeline_config is not None and config_hash(cfg) != self.meta.config_hash:
@@ -142,8 +151,6 @@ class StoreWriter:
                 self.meta.label_inputs = dict(label_inputs)
                 self._meta_dirty = True
         else:
-            if not self.fs.is_empty_or_missing() and not self.fs.exists(LOCK_FILE):
-                raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}); refusing to write into it")
             # empty, missing, or being created right now by a writer that holds its lock (acquire_lock decides)
             src = dict(source or {"root": "", "kind": "unknown"})
             src = {"root": str(src.get("root", "")), "kind": src.get("kind", "unknown")}
@@ -168,7 +175,8 @@ class StoreWriter:
         if self.fs.exists(META_FILE):  # created by another writer between the check and the lock
             self.meta = StoreMeta.from_json(self.fs.read_bytes(META_FILE), f"{self.url}/{META_FILE}")
             return
-        leftovers = sorted(set(self.fs.listdir("")) - {LOCK_FILE, "zarr.json", UNITS_GROUP})
+        leftovers = sorted(n for n in set(self.fs.listdir("")) - {LOCK_FILE, "zarr.json", UNITS_GROUP}
+                           if not n.startswith(PROBE_PREFIX))  # another writer's conditional-write probe
         if leftovers:
             raise StoreError(f"{self.url} exists and is not a gtg-data store (no {META_FILE}, holds "
                              f"{leftovers[:3]}); refusing to write into it")

@@ -71,7 +71,11 @@ class StoreFS:
     def is_empty_or_missing(self) -> bool:
         if self.local:
             return not os.path.exists(self.root) or (os.path.isdir(self.root) and not os.listdir(self.root))
-        return not self.fs.exists(self.root) or not self.fs.ls(self.root, detail=False)
+        try:  # another writer's conditional-write probe (removed at once) does not make the folder non-empty
+            names = self.fs.ls(self.root, detail=False) if self.fs.exists(self.root) else []
+        except FileNotFoundError:  # the prefix vanished between the two calls (its only object was removed)
+            return True
+        return not [n for n in names if not n.rstrip("/").rsplit("/", 1)[-1].startswith(PROBE_PREFIX)]
 
     def read_bytes(self, rel: str) -> bytes:
         if self.local:
