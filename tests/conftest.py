@@ -63,3 +63,26 @@ def pytest_collection_modifyitems(config, items):
     skip = pytest.mark.skip(reason="needs a CUDA GPU (torch.cuda.is_available() is False)")
     for item in cuda_items:
         item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def s3_server():
+    """One moto S3 server on 127.0.0.1 for the session's S3 tests (gtg_data.testing.s3); each test makes its bucket."""
+    from gtg_data.testing.s3 import S3Server
+
+    with S3Server() as srv:
+        yield srv
+
+
+@pytest.fixture
+def s3(s3_server, monkeypatch):
+    """The server with its client environment set in this process (inherited by subprocesses), its request
+    counts reset and no injected faults; serving again after the test (a fault test may stop it)."""
+    for k, v in s3_server.env().items():
+        monkeypatch.setenv(k, v)
+    s3_server.clear_faults()
+    s3_server.reset_counts()
+    yield s3_server
+    s3_server.clear_faults()
+    s3_server.start()
+

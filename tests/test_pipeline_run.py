@@ -25,6 +25,7 @@ from gtg_data.errors import StoreError
 from gtg_data.pipeline import config_from_recipe_dict, run_pipeline
 from gtg_data.pipeline import sink as sink_mod
 from gtg_data.store import open_store
+from gtg_data.testing.dask_cluster import dask_cli, loopback_cluster
 from gtg_data.testing.pipeline import FAKE_STAGES, fake_recipe, make_fake_root, store_content_hash
 
 # subprocesses (a driver, dask workers) import the same gtg_data as this process, gtg_data.testing included
@@ -196,53 +197,14 @@ def test_killed_run_resumes_to_the_uninterrupted_result(reference, tmp_path):
 
 
 # ------------------------------------------------------------------- a real scheduler and two workers
-def _dask_cli() -> list[str] | None:
-    exe = Path(sys.executable).with_name("dask")
-    return [str(exe)] if exe.exists() else None
-
-
 @pytest.fixture
 def dask_cluster(tmp_path):
-    """`dask scheduler` + 2 `dask worker` processes on 127.0.0.1; yields the scheduler address."""
-    cli = _dask_cli()
-    if cli is None:
+    """`dask scheduler` + 2 `dask worker` processes on 127.0.0.1 (gtg_data.testing.dask_cluster); the address."""
+    if dask_cli() is None:
         pytest.skip("the `dask` command is not installed next to this Python")
-    sched_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PACKAGE_PARENT), os.environ.get("PYTHONPATH", "")])}
-    procs = []
-    log = open(tmp_path / "dask.log", "wb")
-
-    def spawn(args):
-        procs.append(subprocess.Popen(cli + args, env=env, stdout=log, stderr=log, start_new_session=True))
-
-    try:
-        spawn(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file", str(sched_file)])
-        deadline = time.time() + 60
-        while not sched_file.exists() and time.time() < deadline:
-            time.sleep(0.1)
-        assert sched_file.exists(), "dask scheduler did not start"
-        time.sleep(0.2)
-        address = json.loads(sched_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        for _ in range(2):
-            spawn(["worker", "--scheduler-file", str(sched_file), "--nworkers", "1", "--nthreads", "1",
-                   "--host", "127.0.0.1", "--no-dashboard", "--memory-limit", "2GiB"])
-        from distributed import Client
-
-        with Client(address, timeout=30) as c:
-            c.wait_for_workers(2, timeout=60)
-        yield address
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=5)
-        log.close()
+    with loopback_cluster(tmp_path, workers=2) as cluster:
+        assert cluster.address.startswith("tcp://127.0.0.1:")
+        yield cluster.address
 
 
 def test_external_scheduler_gives_the_localcluster_result(reference, dask_cluster, tmp_path):

@@ -35,29 +35,11 @@ KEYS = ["s0000_kinect_f0000", "s0001_kinect_f0000"]
 
 
 @pytest.fixture(scope="module")
-def server():
-    from gtg_data.testing.s3 import S3Server
-
-    with S3Server() as srv:
-        yield srv
-
-
-@pytest.fixture(scope="module")
-def cluster(server, tmp_path_factory):
+def cluster(s3_server, tmp_path_factory):
     from gtg_data.testing.dask_cluster import loopback_cluster
 
-    with loopback_cluster(tmp_path_factory.mktemp("dask"), workers=2, env=server.env()) as c:
+    with loopback_cluster(tmp_path_factory.mktemp("dask"), workers=2, env=s3_server.env()) as c:
         yield c
-
-
-@pytest.fixture
-def s3(server, monkeypatch):
-    for k, v in server.env().items():
-        monkeypatch.setenv(k, v)
-    server.clear_faults()
-    yield server
-    server.clear_faults()
-    server.start()
 
 
 def _cfg(root, store, scheduler, **run):

@@ -17,23 +17,6 @@ from gtg_data.testing.s3 import s3_available
 pytestmark = pytest.mark.skipif(not s3_available(), reason="needs the s3 extra (s3fs) and moto[server]")
 
 
-@pytest.fixture(scope="module")
-def server():
-    from gtg_data.testing.s3 import S3Server
-
-    with S3Server() as srv:
-        yield srv
-
-
-@pytest.fixture
-def s3(server, monkeypatch):
-    """The server with its client environment set in this process (and inherited by subprocesses)."""
-    for k, v in server.env().items():
-        monkeypatch.setenv(k, v)
-    server.reset_counts()
-    return server
-
-
 @pytest.fixture
 def bucket(s3):
     name = s3.make_bucket()
