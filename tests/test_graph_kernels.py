@@ -75,8 +75,9 @@ def test_fps_kernel_equals_padded_numpy_fps(seed, lattice, m):
     assert short or m < 70  # regions with fewer than m points at m = 70
 
 
-def test_assemble_kernel_equals_numpy_assembly():
-    pts, grasps = _scene(5)
+@pytest.mark.parametrize("seed,lattice", [(5, False), (9, True)])  # lattice: duplicate nodes, distance ties
+def test_assemble_kernel_equals_numpy_assembly(seed, lattice):
+    pts, grasps = _scene(seed, lattice=lattice)
     cfg = GraphConfig()
     crop = crop_regions(PointIndex(pts, cell=cfg.crop_cell, slots=cfg.crop_slots), grasps, cfg)
     g = len(grasps)
@@ -98,6 +99,10 @@ def test_assemble_kernel_equals_numpy_assembly():
             np.testing.assert_array_equal(a, b, err_msg=name)
             assert a.shape == b.shape, name
     assert (np.diff(ptr) <= 4).any() and (np.diff(ptr) == 0).any()
+    if lattice:  # the ties are really there: some node's two nearest are equally far
+        base = np.repeat(ptr[:-1], np.diff(ptr))
+        d = [((xyz - xyz[base + nbr[:, j].astype(np.int64)]) ** 2).sum(1) for j in range(2)]
+        assert ((d[0] == d[1]) & (nbr[:, 0] != nbr[:, 1])).any()
 
 
 def test_dense_knn_kernel_equals_numpy_knn():

@@ -7,8 +7,8 @@ so the graphs are bit-identical; the references stay in the code and the tests c
   rows, survivors sorted by (grasp, scene index));
 - :func:`fps_groups_kernel` -- sampling.fps_planes (farthest point sampling of every grasp's region
   points, without padding: one fused distance-update + argmax pass per step);
-- :func:`assemble_kernel` -- build._assemble (union of the picks, kNN k nearest by (distance, index),
-  written straight into CSR arrays);
+- :func:`assemble_kernel` -- build._assemble (union of the picks, kNN k nearest by (distance, index)
+  as k rounds of a vectorised integer-key minimum, written straight into CSR arrays);
 - :func:`knn_dense_kernel` -- sampling.knn_planes on padded batches (the loader's inside-only kNN);
 - :func:`densify_kernel` -- csr.densify's row gathers into the padded (B, N, 5) / (B, N, k) batch.
 
@@ -323,79 +323,51 @@ def _knn_rows(x, y, z, n, k, dist, row, nbr, base):
             nbr[base + i, jj] = nbr[base + i, 0]
 
 
-@kernel
-def _knn_sweep(x, y, z, n, k, xs, ys, zs, js, pos, dist, idx, nbr, base):
-    """_knn_rows' result by a sweep along the widest axis: the nodes sorted along it (xs, ys, zs, original
-    index js), each node scans outwards on both sides and stops a side once the squared coordinate
-    difference along that axis alone exceeds its k-th kept distance.
+_KEY_SHIFT = 16  # low bits of a kNN key hold the node index (graphs have at most 256 nodes)
+_KEY_NONE = np.int64(0x7FFFFFFFFFFFFFFF)  # a key that never wins (self, and neighbours already taken)
 
-    Exact: that term is one of the float32 distance's non-negative summands and rounding is monotone, so
-    every node beyond the stop is at least as far; kept entries are ordered by (distance, original index), as
-    the index-order scan does. pos (n,): each node's place in the sorted order. Needs n >= 2.
+
+@kernel
+def _knn_keys(x, y, z, n, k, keys, nbr, base):
+    """_knn_rows' result (the k nearest by (squared distance, index), no self) through integer keys.
+
+    Each other node j gets the key (bits of its float32 squared distance) << 16 | j: distances are >= +0,
+    whose int32 bit patterns order as the floats do, so the key order is the (distance, index) order, and
+    the k nearest are k rounds of an integer minimum, which vectorises (a float argmin does not), with no
+    data-dependent branch. The first round is fused with the distance pass. keys: (n,) int64 scratch.
     """
-    lo = np.empty(3, np.float32)
-    hi = np.empty(3, np.float32)
-    for a, c in enumerate((x, y, z)):
-        lo[a] = c[0]
-        hi[a] = c[0]
-        for i in range(n):
-            lo[a] = min(lo[a], c[i])
-            hi[a] = max(hi[a], c[i])
-    axis = 0  # sweep along the widest axis (fewest nodes inside the stopping slab)
-    for a in range(1, 3):
-        if hi[a] - lo[a] > hi[axis] - lo[axis]:
-            axis = a
-    key = x if axis == 0 else (y if axis == 1 else z)
-    order = np.argsort(key[:n])
-    for q in range(n):
-        o = order[q]
-        xs[q] = x[o]
-        ys[q] = y[o]
-        zs[q] = z[o]
-        js[q] = o
-        pos[o] = q
-    ks = xs if axis == 0 else (ys if axis == 1 else zs)
+    if n == 1:
+        for j in range(k):
+            nbr[base, j] = 0
+        return
     real = min(k, n - 1)
-    last = real - 1
     for i in range(n):
         xi = x[i]
         yi = y[i]
         zi = z[i]
-        ki = key[i]
-        cnt = 0
-        p = pos[i]
-        for side in range(2):
-            q = p + 1 if side == 0 else p - 1
-            step = 1 if side == 0 else -1
-            while 0 <= q < n:
-                t = ki - ks[q]
-                if cnt == real and t * t > dist[last]:
-                    break  # the rest of this side is farther still
-                t = xi - xs[q]
-                d = t * t
-                t = yi - ys[q]
-                d = d + t * t
-                t = zi - zs[q]
-                d = d + t * t
-                j = js[q]
-                q += step
-                if cnt < real:
-                    at = cnt
-                    cnt += 1
-                elif d < dist[last] or (d == dist[last] and j < idx[last]):
-                    at = last
-                else:
-                    continue
-                while at > 0 and (d < dist[at - 1] or (d == dist[at - 1] and j < idx[at - 1])):
-                    dist[at] = dist[at - 1]
-                    idx[at] = idx[at - 1]
-                    at -= 1
-                dist[at] = d
-                idx[at] = j
+        low = _KEY_NONE
+        for j in range(n):
+            t = xi - x[j]
+            d = t * t
+            t = yi - y[j]
+            d = d + t * t
+            t = zi - z[j]
+            d = d + t * t
+            key = (np.int64(np.float32(d).view(np.int32)) << _KEY_SHIFT) | j
+            key = _KEY_NONE if j == i else key
+            keys[j] = key
+            low = key if key < low else low
         for s in range(real):
-            nbr[base + i, s] = idx[s]
-        for s in range(real, k):
-            nbr[base + i, s] = idx[0]
+            if s > 0:
+                low = _KEY_NONE
+                for j in range(n):
+                    v = keys[j]
+                    low = v if v < low else low
+            j = low & ((1 << _KEY_SHIFT) - 1)
+            nbr[base + i, s] = j
+            keys[j] = _KEY_NONE
+        for s in range(real, k):  # fewer than k others: the nearest repeats
+            nbr[base + i, s] = nbr[base + i, 0]
 
 
 @kernel
@@ -427,14 +399,7 @@ def assemble_kernel(planes, sel_in, sel_out, k):
     x = np.empty(width, np.float32)
     y = np.empty(width, np.float32)
     z = np.empty(width, np.float32)
-    dist = np.empty(max(k, 1), np.float32)
-    x_row = np.empty(width, np.float32)
-    xs = np.empty(width, np.float32)
-    ys = np.empty(width, np.float32)
-    zs = np.empty(width, np.float32)
-    js = np.empty(width, np.int64)
-    pos = np.empty(width, np.int64)
-    idx = np.empty(max(k, 1), np.int64)
+    keys = np.empty(width, np.int64)
     for g in range(g_count):
         base = ptr[g]
         n = ptr[g + 1] - base
@@ -447,10 +412,8 @@ def assemble_kernel(planes, sel_in, sel_out, k):
             xyz[base + a, 1] = y[a]
             xyz[base + a, 2] = z[a]
             region[base + a] = 0 if a < n_in[g] else 1
-        if n > 1:
-            _knn_sweep(x, y, z, n, k, xs, ys, zs, js, pos, dist, idx, nbr, base)
-        elif n == 1:
-            _knn_rows(x, y, z, n, k, dist, x_row, nbr, base)
+        if n > 0:
+            _knn_keys(x, y, z, n, k, keys, nbr, base)
     return xyz, region, nbr, ptr, n_in
 
 
