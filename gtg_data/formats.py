@@ -31,6 +31,9 @@ CHECKPOINT = Format(name="gtg-data/gtgnet-checkpoint", version=1, spec="README.m
                     files="a training run's member checkpoints (torch .pt)")
 ENSEMBLE = Format(name="gtg-data/ensemble", version=1, spec="README.md",
                   files="a training run's ensemble.json (members, config, provenance)")
+SCORING_WEIGHTS = Format(name="gtg-data/scoring-weights", version=1, spec="README.md",
+                         files="a training run's scoring export scoring_weights.npz (BN-folded member weights, "
+                               "checkpoint hashes)")
 LOADER_STATE = Format(name="gtg-data/loader-state", version=1, spec="README.md",
                       files="the graph stream's resume state inside a training checkpoint")
 MISMATCH_TABLE = Format(name="gtg_data.mismatch", version=1, spec="README.md",
@@ -52,5 +55,5 @@ ABLATION = Format(name="gtg-data/ablation", version=1, spec="README.md",
 DECOMPOSITION_CACHE = Format(name="gtg-sim-decomp", version=1, spec="README.md",
                              files="the CoACD convex-part cache of `gtg-data simulate` (one .npz per mesh)")
 
-FORMATS: tuple[Format, ...] = (STORE, CHECKPOINT, ENSEMBLE, LOADER_STATE, MISMATCH_TABLE, VIEW, SESSION, OBJECTS,
+FORMATS: tuple[Format, ...] = (STORE, CHECKPOINT, ENSEMBLE, SCORING_WEIGHTS, LOADER_STATE, MISMATCH_TABLE, VIEW, SESSION, OBJECTS,
                                GRIPPER, SIM_SUMMARY, EVAL_RESULT, ABLATION, DECOMPOSITION_CACHE)

@@ -257,6 +257,7 @@ def test_resident_predictor_equals_the_one_shot_functions(synth_store, tmp_path)
     root, store, _ = synth_store
     run = tmp_path / "run"
     train_ensemble(store, run, config=_tiny_train(), scenes=[0, 1], show_progress=False)
+    assert (run / "scoring_weights.npz").is_file()  # training leaves the torch-free scoring export
     p = Predictor(run, device="cpu", threads=1, config=PredictConfig(seed=3))
     assert p.num_members == 2 and p.threads == 1 and p.pipeline_config.candidates.gpg.num_samples == 60
     assert p.describe()["form"] == "flat"  # the tests' GTG_DATA_SCORING

@@ -15,9 +15,12 @@ from gtg_data.model import Ensemble, GtGNet, GtGNetConfig
 from gtg_data.model import scorer as scorer_mod
 from gtg_data.model.flat import (
     FlatEnsemble,
+    bias_act,
+    bias_act_reference,
     ew_max_pool,
     ew_max_pool_reference,
     flat_batch,
+    flat_neighbours_np,
     gather_max_cat,
     gather_max_cat_reference,
 )
@@ -58,20 +61,32 @@ def _reference_scores(ens, csr, inside_only=False):
 def test_gather_max_cat_equals_reference(relu):
     rng = np.random.default_rng(0)
     h = rng.normal(size=(200, 24)).astype(np.float32)
+    bias = rng.normal(size=24).astype(np.float32)
     idx = rng.integers(0, 200, (200, 5)).astype(np.int64)
     out = np.empty((200, 48), np.float32)
-    gather_max_cat(h, idx, relu, out)
-    np.testing.assert_array_equal(out, gather_max_cat_reference(h, idx, relu))
+    gather_max_cat(h, bias, idx, relu, out)
+    np.testing.assert_array_equal(out, gather_max_cat_reference(h, bias, idx, relu))
+
+
+@pytest.mark.parametrize("relu", [False, True])
+def test_bias_act_equals_reference(relu):
+    rng = np.random.default_rng(3)
+    h = rng.normal(size=(70, 24)).astype(np.float32)
+    bias = rng.normal(size=24).astype(np.float32)
+    ref = bias_act_reference(h, bias, relu)
+    bias_act(h, bias, relu)
+    np.testing.assert_array_equal(h, ref)
 
 
 def test_ew_max_pool_equals_reference_with_an_empty_graph():
     rng = np.random.default_rng(1)
     h = rng.normal(size=(50, 16)).astype(np.float32)
     ab = rng.normal(size=(50, 32)).astype(np.float32)
+    bias = rng.normal(size=32).astype(np.float32)
     ptr = np.array([0, 10, 10, 31, 50], np.int64)  # graph 1 has no nodes: pools to zeros
     out = np.empty((4, 16), np.float32)
-    ew_max_pool(ab, h, ptr, out)
-    ref = ew_max_pool_reference(ab, h, ptr)
+    ew_max_pool(ab, bias, h, ptr, out)
+    ref = ew_max_pool_reference(ab, bias, h, ptr)
     np.testing.assert_array_equal(out, ref)
     assert not out[1].any()
 
@@ -83,9 +98,12 @@ def test_flat_batch_holds_the_dense_batch_real_nodes(inside_only):
     mask = torch.from_numpy(d["mask"])
     pos, idx = flat_neighbours(torch.from_numpy(d["nbr"]), mask)
     fb = flat_batch(csr, max_nodes=140, inside_only=inside_only)
-    np.testing.assert_array_equal(fb["x"].numpy(), d["x"].reshape(-1, 5)[pos.numpy()])
-    np.testing.assert_array_equal(fb["idx"].numpy(), idx.numpy())
-    np.testing.assert_array_equal(np.diff(fb["ptr"].numpy()), d["mask"].sum(1))
+    np.testing.assert_array_equal(fb["x"], d["x"].reshape(-1, 5)[pos.numpy()])
+    np.testing.assert_array_equal(fb["idx"], idx.numpy())
+    np.testing.assert_array_equal(np.diff(fb["ptr"]), d["mask"].sum(1))
+    pos_np, idx_np = flat_neighbours_np(d["nbr"], d["mask"])  # the NumPy form of the torch helper
+    np.testing.assert_array_equal(pos_np, pos.numpy())
+    np.testing.assert_array_equal(idx_np, idx.numpy())
 
 
 def test_flat_batch_refuses_oversized_graphs():
@@ -123,10 +141,10 @@ def test_flat_form_copies_the_weights():
     ens = _ensemble(1)
     flat = FlatEnsemble(ens)
     csr = random_csr(6, seed=5)
-    before = flat(flat_batch(csr)).clone()
+    before = flat(flat_batch(csr)).copy()
     with torch.no_grad():
         ens.models[0].pred_out.bias.add_(1.0)
-    torch.testing.assert_close(flat(flat_batch(csr)), before)
+    np.testing.assert_array_equal(flat(flat_batch(csr)), before)
 
 
 def test_plan_is_measured_once_cached_and_reused(tmp_path, monkeypatch):

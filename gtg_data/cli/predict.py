@@ -119,9 +119,8 @@ def run(args) -> int:
 
 
 def _run(args, timer) -> int:
-    with timer.stage("imports"):  # torch and the stages' libraries: seconds on a small machine, so timed apart
+    with timer.stage("imports"):  # the stages' libraries (numba, SciPy, OpenCV): timed apart; no torch on the CPU
         import numpy as np
-        import torch  # noqa: F401  (the Predictor's; imported here so this stage counts it)
 
         import gtg_data.candidates  # noqa: F401
         import gtg_data.graphs  # noqa: F401

@@ -4,16 +4,21 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.graspnet.io import LazyNpz
 
+if TYPE_CHECKING:
+    import trimesh
+
 
 def load_mesh(path: Path, *, process: bool = True) -> trimesh.Trimesh:
     """A triangle mesh file as one trimesh; GraspNetFormatError naming the file when missing or unreadable."""
+    import trimesh  # here, not at the top: reading frames (predict) must not pay its ~1.4 s import
+
     path = Path(path)
     if not path.is_file():
         raise GraspNetFormatError(path, "file not found")

@@ -1,26 +1,27 @@
 """FlatEnsemble: the CPU scoring form of an Ensemble, on the real nodes of a CSR batch (no dense padding).
 
-Eval-only, same scores as Ensemble.forward to float rounding. What makes it fast on a CPU:
-* BatchNorm folded into the Linear before it (fold_bn), and the hidden width zero-padded to a multiple of
-  8 (71 -> 72): MKL's small matmuls run markedly faster on aligned widths, and the padded channels stay
-  exactly zero through every layer, so they change no score;
+Eval-only, same scores as Ensemble.forward to float rounding, and torch-free: the weights are NumPy arrays
+(from an Ensemble, or from a run's scoring export, gtg_data.model.export), the matmuls np.matmul into
+buffers kept between batches, the rest compiled kernels. What makes it fast on a CPU:
+* BatchNorm folded into the Linear before it (fold_bn, at export), and the hidden width zero-padded to a
+  multiple of 8 (71 -> 72): small matmuls run markedly faster on aligned widths, and the padded channels
+  stay exactly zero through every layer, so they change no score;
 * each SAGEConv is ONE matmul [max_j h_j, h_i] @ [W_l; W_r]: a compiled kernel (gather_max_cat) writes
-  the neighbour maximum and the node's own row side by side in one pass, applying the ReLU of the layer
-  before on the fly (max and ReLU commute), instead of k index_selects, k - 1 maxima, two matmuls and an add;
+  the neighbour maximum and the node's own row side by side in one pass, adding the layer before's bias and
+  applying its ReLU on the fly (max, + bias and ReLU commute: all are monotonic), instead of k gathers,
+  k - 1 maxima, two matmuls and an add;
 * the element-wise block and the global max pooling are one compiled pass (ew_max_pool) over each graph's
-  nodes, instead of a padded -inf grid, a scatter and a reduction;
+  nodes, with the block's biases added there, instead of a padded -inf grid, a scatter and a reduction;
 * members run one after another over the shared graph structure, so each member's node matrices stay
   small enough for the caches (the batch size is chosen by measurement: gtg_data.model.scorer).
-The NumPy references of both kernels are kept for the tests.
+The NumPy references of the kernels are kept for the tests.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from gtg_data.jit import kernel, parallel_kernel, prange
-from gtg_data.model.fused import fold_bn
 
 ALIGN = 8  # hidden widths are padded to a multiple of this
 
@@ -28,8 +29,9 @@ ALIGN = 8  # hidden widths are padded to a multiple of this
 # --- kernels and their NumPy references ---------------------------------------------------------------
 
 @parallel_kernel
-def gather_max_cat(h, idx, relu, out):  # pragma: no cover - compiled
-    """out[i, :C] = max_j h[idx[i, j]], out[i, C:] = h[i] (both through ReLU when `relu`); h (M, C), out (M, 2C)."""
+def gather_max_cat(h, bias, idx, relu, out):  # pragma: no cover - compiled
+    """out[i, :C] = max_j h[idx[i, j]] + bias, out[i, C:] = h[i] + bias (both through ReLU when `relu`);
+    h (M, C), bias (C,), out (M, 2C): the previous layer's bias and ReLU, applied while gathering."""
     m, c = h.shape
     k = idx.shape[1]
     for i in prange(m):
@@ -43,25 +45,45 @@ def gather_max_cat(h, idx, relu, out):  # pragma: no cover - compiled
                 if v > out[i, ch]:
                     out[i, ch] = v
         for ch in range(c):
-            own = h[i, ch]
+            best = out[i, ch] + bias[ch]
+            own = h[i, ch] + bias[ch]
             if relu:
-                if out[i, ch] < 0:
-                    out[i, ch] = 0.0
+                if best < 0:
+                    best = 0.0
                 if own < 0:
                     own = 0.0
+            out[i, ch] = best
             out[i, c + ch] = own
 
 
-def gather_max_cat_reference(h: np.ndarray, idx: np.ndarray, relu: bool) -> np.ndarray:
+def gather_max_cat_reference(h: np.ndarray, bias: np.ndarray, idx: np.ndarray, relu: bool) -> np.ndarray:
     """NumPy form of gather_max_cat."""
-    best = h[idx].max(axis=1)
-    out = np.concatenate([best, h], axis=1)
+    out = np.concatenate([h[idx].max(axis=1) + bias, h + bias], axis=1)
     return np.maximum(out, 0) if relu else out
 
 
 @parallel_kernel
-def ew_max_pool(ab, h, ptr, out):  # pragma: no cover - compiled
-    """out[g] = max over graph g's nodes of a * h + b, with [a, b] = ab (M, 2C); a graph without nodes gives 0."""
+def bias_act(h, bias, relu):  # pragma: no cover - compiled
+    """h += bias in place (then ReLU when `relu`): one pass instead of NumPy's two; h (M, C), bias (C,)."""
+    m, c = h.shape
+    for i in prange(m):
+        for ch in range(c):
+            v = h[i, ch] + bias[ch]
+            if relu and v < 0:
+                v = 0.0
+            h[i, ch] = v
+
+
+def bias_act_reference(h: np.ndarray, bias: np.ndarray, relu: bool) -> np.ndarray:
+    """NumPy form of bias_act (a new array)."""
+    out = h + bias
+    return np.maximum(out, 0) if relu else out
+
+
+@parallel_kernel
+def ew_max_pool(ab, bias, h, ptr, out):  # pragma: no cover - compiled
+    """out[g] = max over graph g's nodes of a * h + b, with [a, b] = ab + bias (ab (M, 2C), bias (2C,)); a graph
+    without nodes gives 0."""
     c = h.shape[1]
     for g in prange(len(ptr) - 1):
         lo, hi = ptr[g], ptr[g + 1]
@@ -69,17 +91,19 @@ def ew_max_pool(ab, h, ptr, out):  # pragma: no cover - compiled
             if hi <= lo:
                 out[g, ch] = 0.0
                 continue
-            best = ab[lo, ch] * h[lo, ch] + ab[lo, c + ch]
+            ba, bb = bias[ch], bias[c + ch]
+            best = (ab[lo, ch] + ba) * h[lo, ch] + (ab[lo, c + ch] + bb)
             for i in range(lo + 1, hi):
-                v = ab[i, ch] * h[i, ch] + ab[i, c + ch]
+                v = (ab[i, ch] + ba) * h[i, ch] + (ab[i, c + ch] + bb)
                 if v > best:
                     best = v
             out[g, ch] = best
 
 
-def ew_max_pool_reference(ab: np.ndarray, h: np.ndarray, ptr: np.ndarray) -> np.ndarray:
+def ew_max_pool_reference(ab: np.ndarray, bias: np.ndarray, h: np.ndarray, ptr: np.ndarray) -> np.ndarray:
     """NumPy form of ew_max_pool."""
     c = h.shape[1]
+    ab = ab + bias
     v = ab[:, :c] * h + ab[:, c:]
     out = np.zeros((len(ptr) - 1, c), np.float32)
     for g in range(len(ptr) - 1):  # reference only: a loop per graph
@@ -100,23 +124,32 @@ def _add_offsets(nbr, node_ptr, out):  # pragma: no cover - compiled
 
 # --- batches of real nodes ------------------------------------------------------------------------------
 
+def flat_neighbours_np(nbr: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """NumPy form of gtg_data.model.net.flat_neighbours: (dense rows of the real nodes (M,), their neighbours
+    as rows of the real-node list (M, k)), for a dense batch's nbr (B, N, k) and mask (B, N)."""
+    b, n, k = nbr.shape
+    pos = np.flatnonzero(mask.reshape(-1))
+    inv = np.full(b * n, -1, np.int64)
+    inv[pos] = np.arange(len(pos))
+    dense_idx = nbr.astype(np.int64) + (np.arange(b, dtype=np.int64) * n)[:, None, None]
+    return pos, inv[dense_idx.reshape(b * n, k)[pos]]
+
+
 def flat_batch(csr, *, max_nodes: int = 140, inside_only: bool = False, k: int | None = None) -> dict:
-    """The real nodes of a CSR block: x (M, 5) float32, idx (M, k) int64 rows of x, ptr (B+1,) int64.
+    """The real nodes of a CSR block (NumPy): x (M, 5) float32, idx (M, k) int64 rows of x, ptr (B+1,) int64.
 
     The nodes, features and neighbours are exactly those of densify's dense batch (inside_only drops the
     outside nodes and rebuilds the kNN graph among the inside ones, through densify itself)."""
     from gtg_data.graphs.csr import densify, node_features
-    from gtg_data.model.net import flat_neighbours
 
     kk = csr.k if k is None else k
     if inside_only or kk != csr.k:
         d = densify(csr, max_nodes=max_nodes, inside_only=inside_only, k=kk)
-        mask = torch.from_numpy(d["mask"])
-        pos, idx = flat_neighbours(torch.from_numpy(d["nbr"]), mask)
-        x = torch.from_numpy(d["x"]).reshape(-1, 5).index_select(0, pos)
+        pos, idx = flat_neighbours_np(d["nbr"], d["mask"])
+        x = np.ascontiguousarray(d["x"].reshape(-1, 5)[pos], np.float32)
         ptr = np.zeros(len(d["mask"]) + 1, np.int64)
         np.cumsum(d["mask"].sum(1), out=ptr[1:])
-        return {"x": x.contiguous(), "idx": idx.contiguous(), "ptr": torch.from_numpy(ptr)}
+        return {"x": x, "idx": np.ascontiguousarray(idx), "ptr": ptr}
     ptr = np.asarray(csr.node_ptr, np.int64)
     counts = np.diff(ptr)
     if len(counts) and counts.max() > max_nodes:
@@ -125,97 +158,117 @@ def flat_batch(csr, *, max_nodes: int = 140, inside_only: bool = False, k: int |
     base = ptr - ptr[0]
     idx = np.empty((len(csr.nbr), kk), np.int64)
     _add_offsets(np.ascontiguousarray(csr.nbr), base, idx)
-    x = node_features(csr.node_xyz, csr.node_region)
-    return {"x": torch.from_numpy(x), "idx": torch.from_numpy(idx), "ptr": torch.from_numpy(base)}
+    x = np.ascontiguousarray(node_features(csr.node_xyz, csr.node_region), np.float32)
+    return {"x": x, "idx": idx, "ptr": base}
 
 
 # --- the form -------------------------------------------------------------------------------------------
-
-def _pad(w: torch.Tensor, rows: int, cols: int) -> torch.Tensor:
-    out = torch.zeros(rows, cols, dtype=w.dtype)
-    out[:w.shape[0], :w.shape[1]] = w
-    return out.contiguous()
-
-
-def _pad_vec(b: torch.Tensor, n: int) -> torch.Tensor:
-    out = torch.zeros(n, dtype=b.dtype)
-    out[:len(b)] = b
-    return out
-
 
 def _up(n: int) -> int:
     return -(-n // ALIGN) * ALIGN
 
 
+def _pad(w: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    out = np.zeros((rows, cols), np.float32)
+    out[:w.shape[0], :w.shape[1]] = w
+    return out
+
+
+def _pad_vec(b: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(n, np.float32)
+    out[:len(b)] = b
+    return out
+
+
 class FlatEnsemble:
-    """members(batch) -> (E, B) scores and forward(batch) -> (B,) mean of flat_batch dicts (CPU only)."""
+    """members(batch) -> (E, B) and __call__(batch) -> (B,) float32 scores of flat_batch dicts (CPU, NumPy).
 
-    def __init__(self, ensemble):
-        models = list(ensemble.models)
-        if any(m.arch() != models[0].arch() for m in models):
-            raise ValueError("FlatEnsemble needs members of one architecture")
-        cfg = models[0].config
-        self.relu_after_last_conv = cfg.relu_after_last_conv
-        self.hidden = d = _up(cfg.hidden)
-        self.num_members = len(models)
-        self.members_weights = []
-        with torch.no_grad():
-            for m in models:
-                enc = []
-                ins = cfg.in_dim
-                for lin, bn in zip(m.enc_lin, m.enc_bn):
-                    w, b = fold_bn(lin, bn)
-                    outs = _up(w.shape[1])
-                    enc.append((_pad(w.detach().cpu(), ins, outs), _pad_vec(b.detach().cpu(), outs)))
-                    ins = outs
-                convs = []
-                for conv in m.convs:
-                    wl, wr = conv.lin_l.weight.t().detach().cpu(), conv.lin_r.weight.t().detach().cpu()
-                    w = torch.cat([_pad(wl, d, d), _pad(wr, d, d)], 0).contiguous()  # [agg; own] @ W
-                    convs.append((w, _pad_vec(conv.lin_l.bias.detach().cpu(), d)))
-                wa, wb = m.ew_a.weight.t().detach().cpu(), m.ew_b.weight.t().detach().cpu()
-                ew = (torch.cat([_pad(wa, d, d), _pad(wb, d, d)], 1).contiguous(),
-                      torch.cat([_pad_vec(m.ew_a.bias.detach().cpu(), d), _pad_vec(m.ew_b.bias.detach().cpu(), d)]))
-                pred = []
-                ins = d
-                for lin, bn in zip(m.pred_lin, m.pred_bn):
-                    w, b = fold_bn(lin, bn)
-                    pred.append((_pad(w.detach().cpu(), ins, w.shape[1]), b.detach().cpu().clone()))
-                    ins = w.shape[1]
-                out = (_pad(m.pred_out.weight.t().detach().cpu(), ins, 1), m.pred_out.bias.detach().cpu().clone())
-                self.members_weights.append((enc, convs, ew, pred, out))
+    Built from an Ensemble (its weights folded with torch) or from ScoringWeights (a run's scoring export,
+    no torch needed). Holds work buffers reused between batches: one FlatEnsemble per thread."""
 
-    def _member(self, weights, x: torch.Tensor, idx: np.ndarray, ptr: np.ndarray) -> torch.Tensor:
+    def __init__(self, source):
+        from gtg_data.model.export import ScoringWeights
+
+        weights = source if isinstance(source, ScoringWeights) else ScoringWeights.from_ensemble(source)
+        arch = weights.arch
+        self.arch = dict(arch)
+        self.relu_after_last_conv = bool(arch.get("relu_after_last_conv", False))
+        self.hidden = d = _up(int(arch["hidden"]))
+        self.num_members = len(weights.members)
+        self.members_weights = [self._prepare(m, int(arch["num_convs"]), len(arch["predictor"]), d)
+                                for m in weights.members]
+        self._buffers: dict[str, np.ndarray] = {}
+
+    @staticmethod
+    def _prepare(a: dict, num_convs: int, num_pred: int, d: int):
+        """One member's folded layers padded to aligned widths (the padded channels stay zero)."""
+        enc = []
+        ins = a["enc.0.w"].shape[0]
+        for j in range(3):
+            w, b = a[f"enc.{j}.w"], a[f"enc.{j}.b"]
+            outs = _up(w.shape[1])
+            enc.append((_pad(w, ins, outs), _pad_vec(b, outs)))
+            ins = outs
+        convs = [(np.concatenate([_pad(a[f"conv.{j}.w_l"], d, d), _pad(a[f"conv.{j}.w_r"], d, d)], 0),
+                  _pad_vec(a[f"conv.{j}.b"], d)) for j in range(num_convs)]
+        ew = (np.concatenate([_pad(a["ew.a.w"], d, d), _pad(a["ew.b.w"], d, d)], 1),
+              np.concatenate([_pad_vec(a["ew.a.b"], d), _pad_vec(a["ew.b.b"], d)]))
+        pred = []
+        ins = d
+        for j in range(num_pred):
+            w = a[f"pred.{j}.w"]
+            pred.append((_pad(w, ins, w.shape[1]), np.asarray(a[f"pred.{j}.b"], np.float32).copy()))
+            ins = w.shape[1]
+        out = (_pad(a["out.w"], ins, 1), np.asarray(a["out.b"], np.float32).copy())
+        return enc, convs, ew, pred, out
+
+    def _buf(self, name: str, m: int, c: int) -> np.ndarray:
+        """A C-contiguous (m, c) float32 work view, kept (and grown) between batches."""
+        arr = self._buffers.get(name)
+        if arr is None or arr.shape[0] < m or arr.shape[1] != c:
+            arr = self._buffers[name] = np.empty((max(m, 1), c), np.float32)
+        return arr[:m]
+
+    def _member(self, weights, x: np.ndarray, idx: np.ndarray, ptr: np.ndarray) -> np.ndarray:
         enc, convs, ew, pred, out = weights
-        h = x
-        for i, (w, b) in enumerate(enc):
-            h = torch.addmm(b, h, w)
-            if i < len(enc) - 1:
-                h.relu_()
+        m = x.shape[0]
         d = self.hidden
-        m = h.shape[0]
-        buf = torch.empty(m, 2 * d)
+        h = x
+        for j, (w, b) in enumerate(enc):
+            nxt = self._buf(f"enc{j}", m, w.shape[1])
+            np.matmul(h, w, out=nxt)
+            if j < len(enc) - 1:
+                bias_act(nxt, b, True)
+            h = nxt
+        bias, relu = enc[-1][1], False  # the encoder's last bias (no ReLU) is added in the first gather
+        cat = self._buf("cat", m, 2 * d)
         for i, (w, b) in enumerate(convs):
-            # the ReLU between conv layers is applied inside the gather, on the previous layer's output
-            gather_max_cat(h.numpy(), idx, i > 0, buf.numpy())
-            h = torch.addmm(b, buf, w)
-        if self.relu_after_last_conv:
-            h.relu_()
-        ab = torch.addmm(ew[1], h, ew[0])
-        g = torch.empty(len(ptr) - 1, d)
-        ew_max_pool(ab.numpy(), h.numpy(), ptr, g.numpy())
+            gather_max_cat(h, bias, idx, relu, cat)
+            h = self._buf(f"conv{i % 2}", m, d)
+            np.matmul(cat, w, out=h)
+            bias, relu = b, True  # the ReLU between conv layers
+        bias_act(h, bias, self.relu_after_last_conv)
+        ab = self._buf("cat", m, 2 * d)
+        np.matmul(h, ew[0], out=ab)
+        g = np.empty((len(ptr) - 1, d), np.float32)
+        ew_max_pool(ab, ew[1], h, ptr, g)
         for w, b in pred:
-            g = torch.addmm(b, g, w).relu_()
-        return torch.addmm(out[1], g, out[0]).squeeze(-1)
+            g = g @ w
+            g += b
+            np.maximum(g, 0, out=g)
+        s = g @ out[0]
+        s += out[1]
+        return s[:, 0]
 
-    @torch.inference_mode()
-    def members(self, batch: dict) -> torch.Tensor:
-        x = batch["x"].contiguous()
-        idx = np.ascontiguousarray(batch["idx"].numpy(), np.int64)
-        ptr = np.ascontiguousarray(batch["ptr"].numpy(), np.int64)
+    def members(self, batch: dict) -> np.ndarray:
+        """(E, B) float32 member scores of one flat batch."""
+        x = np.ascontiguousarray(batch["x"], np.float32)
+        idx = np.ascontiguousarray(batch["idx"], np.int64)
+        ptr = np.ascontiguousarray(batch["ptr"], np.int64)
         if len(ptr) < 2:
-            return torch.zeros(self.num_members, 0)
-        return torch.stack([self._member(w, x, idx, ptr) for w in self.members_weights])
+            return np.zeros((self.num_members, 0), np.float32)
+        return np.stack([self._member(w, x, idx, ptr) for w in self.members_weights])
 
-    def __call__(self, batch: dict) -> torch.Tensor:
-        return self.members(batch).mean(dim=0)
+    def __call__(self, batch: dict) -> np.ndarray:
+        """(B,) float32 ensemble mean of one flat batch."""
+        return self.members(batch).mean(axis=0, dtype=np.float32)

@@ -1,25 +1,44 @@
 """A training run folder as inference reads it: its ensemble.json, its members, the device.
 
 Kept apart from gtg_data.train (which imports the loader and the store) so loading a run for inference
-imports only torch and the model."""
+imports only the model; torch is imported only where checkpoints are read or a CUDA device is asked about,
+so the torch-free scoring path (gtg_data.model.export) can read ensemble.json without it."""
 
 from __future__ import annotations
 
 import json
+import os
+import sys
 from pathlib import Path
-
-import torch
 
 from gtg_data.errors import CheckpointError, GtgDataError
 from gtg_data.formats import ENSEMBLE
-from gtg_data.model.checkpoint import load_model
 
 ENSEMBLE_FORMAT, ENSEMBLE_VERSION = ENSEMBLE.name, ENSEMBLE.version  # gtg_data/formats.py
 ENSEMBLE_JSON = "ensemble.json"
 
 
-def resolve_device(device: str) -> torch.device:
+def cuda_possible() -> bool:
+    """Whether this machine may have a CUDA GPU, decided without importing torch: torch already loaded and
+    reporting one, or (Linux) an NVIDIA driver present; elsewhere torch is asked."""
+    if "torch" in sys.modules:
+        return sys.modules["torch"].cuda.is_available()
+    if sys.platform.startswith("linux"):
+        return os.path.exists("/proc/driver/nvidia/version") or os.path.exists("/dev/nvidia0")
+    return sys.platform != "darwin"  # Windows and others: torch decides (imported by resolve_device)
+
+
+def resolve_device_name(device: str) -> str:
+    """resolve_device as a string, without importing torch when the answer is the CPU."""
+    if device == "cpu" or (device == "auto" and not cuda_possible()):
+        return "cpu"
+    return str(resolve_device(device))
+
+
+def resolve_device(device: str):
     """"auto" -> CUDA when available, else CPU; "cuda" without a GPU is an error."""
+    import torch
+
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if str(device).startswith("cuda") and not torch.cuda.is_available():
@@ -54,6 +73,7 @@ def read_ensemble_json(path) -> dict:
 
 def load_trained_ensemble(path, *, map_location="cpu", members=None):
     """The Ensemble of a training run (best checkpoint of every member, or of the listed member indices)."""
+    from gtg_data.model.checkpoint import load_model
     from gtg_data.model.ensemble import Ensemble
 
     m = read_ensemble_json(path)

@@ -1,17 +1,22 @@
 """Scoring forms of an Ensemble and the choice between them, by measurement, once per machine.
 
 An Ensemble can score graphs in three forms, all giving the same scores to float rounding:
-* ``plain``: the Ensemble itself on dense batches (per member, BatchNorm as a layer);
-* ``fused``: FusedEnsemble on dense batches (BN folded, members stacked into batched matmuls), the form
-  that suits a GPU;
-* ``flat``: FlatEnsemble on the real nodes only (BN folded, aligned widths, compiled gather and pooling
-  kernels, members one after another), the form that suits a CPU.
-Which form and batch size is fastest depends on the device, the thread count and the torch build, so the
-first scoring on a machine measures a few (form, batch size) pairs on synthetic graphs of the paper's size
-and records the winner in a small JSON cache, ``$XDG_CACHE_HOME/gtg-data/scoring.json``
-(``~/.cache/gtg-data/scoring.json``), keyed by device, threads, torch version, member count and
-architecture. Later processes read the cache. ``GTG_DATA_SCORING=FORM[:BATCH]`` (e.g. ``flat:64``)
-skips the measurement; ``GTG_DATA_SCORING_CACHE`` names another cache file.
+* ``plain``: the Ensemble itself on dense batches (per member, BatchNorm as a layer; torch);
+* ``fused``: FusedEnsemble on dense batches (BN folded, members stacked into batched matmuls; torch), the
+  form that suits a GPU;
+* ``flat``: FlatEnsemble on the real nodes only (BN folded, aligned widths, NumPy matmuls and compiled
+  gather and pooling kernels, members one after another; no torch), the form that suits a CPU. It is built
+  from an Ensemble or from a run's scoring export (gtg_data.model.export), so a CPU predictor never needs
+  torch.
+Which batch size (and, on a GPU, which form) is fastest depends on the device, the thread count and the
+BLAS build, so the first scoring on a machine measures a few (form, batch size) pairs on synthetic graphs of
+the paper's size and records the winner in a small JSON cache, ``$XDG_CACHE_HOME/gtg-data/scoring.json``
+(``~/.cache/gtg-data/scoring.json``), keyed by device, threads, the library that does the matmuls (NumPy
+and its BLAS on the CPU, torch on a GPU), member count and architecture. Later processes read the cache.
+On the CPU only the flat form is tried (the torch forms never won there in bench_model, and trying them
+would import torch); an explicit form (``--scoring``) still measures or uses it.
+``GTG_DATA_SCORING=FORM[:BATCH]`` (e.g. ``flat:32``) skips the measurement; ``GTG_DATA_SCORING_CACHE``
+names another cache file.
 """
 
 from __future__ import annotations
@@ -24,15 +29,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 log = logging.getLogger(__name__)
 
 FORMS = ("plain", "fused", "flat")
 # (form, batch size) pairs tried at first use, per device type (kept few: the first use pays for them; the
 # plain form never won on a CPU in bench_model, so it is not tried there)
-TRIALS = {"cpu": (("flat", 64), ("flat", 256), ("fused", 64)),
+TRIALS = {"cpu": (("flat", 32), ("flat", 64), ("flat", 128)),
           "cuda": (("fused", 1024), ("fused", 4096), ("plain", 1024))}
+DEFAULT_BATCH = {"flat": 32, "fused": 1024, "plain": 1024}  # when a form is forced without a batch size
 PROBE_GRAPHS = 256  # synthetic graphs scored per trial (nodes 100-140, as the paper's 70 + 70 graphs)
 _MEMO: dict[str, ScoringPlan] = {}
 
@@ -59,13 +64,43 @@ def cache_file() -> Path:
     return Path(base) / "gtg-data" / "scoring.json"
 
 
+def _device_type(device) -> str:
+    return str(device).split(":")[0]
+
+
+def members_and_arch(ensemble) -> tuple[int, dict]:
+    """(member count, architecture dict) of an Ensemble, a FlatEnsemble or ScoringWeights."""
+    if hasattr(ensemble, "models"):
+        return len(ensemble.models), ensemble.models[0].arch()
+    if hasattr(ensemble, "num_members"):
+        return ensemble.num_members, ensemble.arch
+    return len(ensemble.members), ensemble.arch
+
+
+def blas_name() -> str:
+    """NumPy's version and BLAS (name and version), as its build configuration records them."""
+    try:
+        blas = np.__config__.CONFIG["Build Dependencies"]["blas"]
+        return f"numpy {np.__version__} {blas.get('name')} {blas.get('version')}"
+    except (AttributeError, KeyError, TypeError):
+        return f"numpy {np.__version__}"
+
+
 def plan_key(ensemble, device) -> str:
-    """What the best plan depends on: device, threads, torch version, members, architecture."""
+    """What the best plan depends on: device, threads, the matmul library (NumPy + BLAS on the CPU, torch on a
+    GPU), members, architecture. On the CPU the key needs no torch."""
+    members, arch = members_and_arch(ensemble)
+    arch = json.dumps(arch, sort_keys=True)
+    if _device_type(device) == "cpu":
+        from gtg_data.threads import get_threads
+
+        return f"cpu|threads {get_threads()}|{blas_name()}|members {members}|{arch}"
+    import torch
+
     device = torch.device(device)
-    name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-    arch = json.dumps(ensemble.models[0].arch(), sort_keys=True)
+    name = torch.cuda.get_device_name(device)
     return (f"{device.type}:{name}|threads {torch.get_num_threads()}|torch {torch.__version__}|"
-            f"members {len(ensemble.models)}|{arch}")
+            f"members {members}|{arch}")
 
 
 def plan_from_env() -> ScoringPlan | None:
@@ -75,7 +110,7 @@ def plan_from_env() -> ScoringPlan | None:
         return None
     form, _, batch = value.partition(":")
     try:
-        return ScoringPlan(form=form, batch_size=int(batch) if batch else 64)
+        return ScoringPlan(form=form, batch_size=int(batch) if batch else DEFAULT_BATCH.get(form, 64))
     except ValueError as exc:
         raise ValueError(f"GTG_DATA_SCORING={value!r}: {exc} (expected FORM[:BATCH], FORM one of {FORMS})") from None
 
@@ -96,8 +131,14 @@ def choose_plan(ensemble, device, *, form: str = "auto", batch_size: int | None 
     forced = plan_from_env()
     if forced is not None and form in ("auto", forced.form):
         return ScoringPlan(form=forced.form, batch_size=int(batch_size or forced.batch_size))
-    device = torch.device(device)
+    kind = _device_type(device)
+    if kind == "cpu" and not hasattr(ensemble, "models") and form not in ("auto", "flat"):
+        raise ValueError(f"scoring form {form!r} needs the torch Ensemble; these weights score in the flat form only")
     key = plan_key(ensemble, device) + (f"|form {form}" if form != "auto" else "")
+    if kind == "cpu" and form in ("fused", "plain"):
+        import torch
+
+        key += f"|torch {torch.__version__} threads {torch.get_num_threads()}"
     plan = _MEMO.get(key)
     path = cache_file()
     if plan is None:
@@ -107,9 +148,9 @@ def choose_plan(ensemble, device, *, form: str = "auto", batch_size: int | None 
         except (KeyError, TypeError, ValueError):
             plan = None
     if plan is None:
-        trials = [t for t in TRIALS.get(device.type, TRIALS.get("cuda", ())) if form in ("auto", t[0])]
+        trials = [t for t in TRIALS.get(kind, TRIALS.get("cuda", ())) if form in ("auto", t[0])]
         if not trials:
-            trials = [(form, 64)]
+            trials = [(form, DEFAULT_BATCH.get(form, 64))]
         log.info("measuring the fastest scoring form on %s (once; recorded in %s)", device, path)
         plan, table = measure(ensemble, device, trials)
         _write_entry(path, key, {"form": plan.form, "batch_size": plan.batch_size,
@@ -163,17 +204,35 @@ def measure(ensemble, device, trials) -> tuple[ScoringPlan, dict]:
 
 
 class GraphScorer:
-    """An Ensemble prepared in one form on one device: score(csr) -> (N,) float32 ensemble-mean scores.
+    """An ensemble prepared in one form on one device: score(csr) -> (N,) float32 ensemble-mean scores.
 
-    Build it once per loaded ensemble (Predictor does); the weights are copied into the form, so later
-    changes to the Ensemble are not seen. A non-finite score is a GtgDataError, never NaN rows."""
+    `ensemble`: a (torch) Ensemble, any form; or, torch-free on the CPU, the flat form's weights (ScoringWeights
+    of a run's scoring export, or a FlatEnsemble). Build it once per loaded ensemble (Predictor does); the
+    weights are copied into the form, so later changes to the Ensemble are not seen. A non-finite score is a
+    GtgDataError, never NaN rows."""
 
     def __init__(self, ensemble, *, device=None, plan: ScoringPlan | None = None, form: str = "auto",
                  batch_size: int | None = None):
+        from gtg_data.model.export import ScoringWeights
+        from gtg_data.model.flat import FlatEnsemble
+
+        if isinstance(ensemble, (ScoringWeights, FlatEnsemble)):
+            if device is not None and _device_type(device) != "cpu":
+                raise ValueError(f"the flat form's weights score on the CPU only, not on {device}")
+            self.device = "cpu"
+            flat = ensemble if isinstance(ensemble, FlatEnsemble) else FlatEnsemble(ensemble)
+            if plan is None:
+                plan = choose_plan(flat, "cpu", form=form, batch_size=batch_size)
+            if plan.form != "flat":
+                raise ValueError(f"scoring form {plan.form!r} needs the torch Ensemble, not the flat form's weights")
+            self.plan, self.ensemble, self.form, self.num_members = plan, None, flat, flat.num_members
+            return
         from gtg_data.model.ensemble import Ensemble
 
         if not isinstance(ensemble, Ensemble):
-            raise TypeError(f"GraphScorer needs an Ensemble, got {type(ensemble).__name__}")
+            raise TypeError(f"GraphScorer needs an Ensemble or ScoringWeights, got {type(ensemble).__name__}")
+        import torch
+
         self.device = torch.device(device) if device is not None else next(ensemble.parameters()).device
         if plan is None:
             plan = choose_plan(ensemble, self.device, form=form, batch_size=batch_size)
@@ -187,8 +246,6 @@ class GraphScorer:
 
             self.form = FusedEnsemble(ensemble).to(self.device)
         elif plan.form == "flat":
-            from gtg_data.model.flat import FlatEnsemble
-
             self.form = FlatEnsemble(ensemble)
         else:
             self.form = ensemble.to(self.device)
@@ -203,24 +260,26 @@ class GraphScorer:
         if self.plan.form == "flat":
             from gtg_data.model.flat import flat_batch
 
-            out = [self.form(flat_batch(csr.slice(a, a + bs), max_nodes=max_nodes, inside_only=inside_only, k=k))
-                   for a in range(0, n, bs)]
-            scores = torch.cat(out)
+            scores = np.concatenate([self.form(flat_batch(csr.slice(a, a + bs), max_nodes=max_nodes,
+                                                          inside_only=inside_only, k=k)) for a in range(0, n, bs)])
             self._check(scores)
-        else:
-            from gtg_data.graphs.csr import densify
+            return scores.astype(np.float32, copy=False)
+        import torch
 
-            batches = ({key: torch.from_numpy(np.ascontiguousarray(v)) for key, v in
-                        densify(csr.slice(a, a + bs), max_nodes=max_nodes, inside_only=inside_only, k=k).items()}
-                       for a in range(0, n, bs))
-            scores = self.form.score_batches(batches, device=self.device)  # both forms check for non-finite scores
+        from gtg_data.graphs.csr import densify
+
+        batches = ({key: torch.from_numpy(np.ascontiguousarray(v)) for key, v in
+                    densify(csr.slice(a, a + bs), max_nodes=max_nodes, inside_only=inside_only, k=k).items()}
+                   for a in range(0, n, bs))
+        scores = self.form.score_batches(batches, device=self.device)  # both forms check for non-finite scores
         return scores.numpy().astype(np.float32)
 
-    def _check(self, scores: torch.Tensor) -> None:
-        if not bool(torch.isfinite(scores).all()):
+    def _check(self, scores: np.ndarray) -> None:
+        bad = ~np.isfinite(scores)
+        if bad.any():
             from gtg_data.errors import GtgDataError
 
-            raise GtgDataError(f"the ensemble gave {int((~torch.isfinite(scores)).sum())} non-finite score(s); "
+            raise GtgDataError(f"the ensemble gave {int(bad.sum())} non-finite score(s); "
                                "its weights or the input are broken, no scores are written")
 
     def describe(self) -> dict:

@@ -28,9 +28,10 @@ def graph_scorer(ensemble, config: PredictConfig = PredictConfig(), *, device=No
         return ensemble
     if hasattr(ensemble, "scorer") and isinstance(ensemble.scorer, GraphScorer):
         return ensemble.scorer
-    from gtg_data.model import FusedEnsemble
+    import sys
 
-    if isinstance(ensemble, FusedEnsemble):
+    fused = sys.modules.get("gtg_data.model.fused")  # a FusedEnsemble exists only once that module is loaded
+    if fused is not None and isinstance(ensemble, fused.FusedEnsemble):
         raise TypeError("score with the Ensemble (or a GraphScorer); the scorer chooses the fused form itself")
     return GraphScorer(ensemble, device=device, form=config.scoring, batch_size=config.batch_size)
 

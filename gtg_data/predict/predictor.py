@@ -8,6 +8,10 @@
 It holds the run's ensemble in its scoring form (gtg_data.model.scorer: chosen by measurement, cached),
 the pipeline recipe the run's store was built with (candidates and graphs exactly as in training), the
 run's inside_only setting and the thread settings, so each call does only the per-frame work.
+
+On the CPU in the flat form (the default there) it loads the run's scoring export (gtg_data.model.export;
+created from the checkpoints at the first load when missing or stale) and never imports torch; the torch
+Ensemble (`.ensemble`) is loaded only when asked for, or for the fused and plain forms and a GPU.
 """
 
 from __future__ import annotations
@@ -28,35 +32,54 @@ class Predictor:
 
     def __init__(self, run: str | Path, *, members=None, device: str = "auto", recipe=None,
                  config: PredictConfig = PredictConfig(), threads: int | None = None, sample_on: str | None = None):
-        import torch
-
         from gtg_data.config import override
-        from gtg_data.model.run import load_trained_ensemble, read_ensemble_json, resolve_device
-        from gtg_data.model.scorer import GraphScorer
+        from gtg_data.model.run import read_ensemble_json, resolve_device_name
+        from gtg_data.model.scorer import GraphScorer, plan_from_env
         from gtg_data.predict.infer import trained_inside_only
         from gtg_data.predict.runner import resolve_pipeline_config
+        from gtg_data.threads import get_threads, set_threads
 
         if threads is not None:
             if threads < 1:
                 raise ValueError(f"threads must be >= 1, got {threads}")
-            torch.set_num_threads(int(threads))
-            from gtg_data.jit import set_threads
-
-            set_threads(int(threads))
-        self.threads = torch.get_num_threads()
+            set_threads(int(threads))  # numba's kernels, NumPy's BLAS and (when loaded) torch alike
+        self.threads = get_threads()
         self.run = Path(run)
-        self.device = resolve_device(device if device != "auto" else config.device)
+        self.members = None if members is None else [int(i) for i in members]
+        device = resolve_device_name(device if device != "auto" else config.device)
         self.ensemble_json = read_ensemble_json(self.run)
-        self.ensemble = load_trained_ensemble(self.run, map_location=self.device, members=members).to(self.device)
         self.config = dataclasses.replace(config, inside_only=config.inside_only or trained_inside_only(self.ensemble_json))
         self.pipeline_config = override(resolve_pipeline_config(recipe, ensemble_json=self.ensemble_json),
                                         {"candidates.gpg.sample_on": sample_on})
-        self.scorer = GraphScorer(self.ensemble, device=self.device, form=self.config.scoring,
-                                  batch_size=self.config.batch_size)
+        self._ensemble = None
+        forced = plan_from_env()
+        torch_free = (device == "cpu" and self.config.scoring in ("auto", "flat")
+                      and (forced is None or forced.form == "flat" or self.config.scoring == "flat"))
+        if torch_free:
+            from gtg_data.model.export import load_scoring_weights
+
+            weights = load_scoring_weights(self.run, ensemble_json=self.ensemble_json, members=self.members)
+            self.device = "cpu"
+            self.scorer = GraphScorer(weights, device="cpu", form=self.config.scoring, batch_size=self.config.batch_size)
+        else:
+            from gtg_data.model.run import resolve_device
+
+            self.device = resolve_device(device)
+            self.scorer = GraphScorer(self.ensemble, device=self.device, form=self.config.scoring,
+                                      batch_size=self.config.batch_size)
+
+    @property
+    def ensemble(self):
+        """The run's torch Ensemble (loaded from the checkpoints on first access; the flat form does not need it)."""
+        if self._ensemble is None:
+            from gtg_data.model.run import load_trained_ensemble
+
+            self._ensemble = load_trained_ensemble(self.run, map_location=self.device, members=self.members).to(self.device)
+        return self._ensemble
 
     @property
     def num_members(self) -> int:
-        return len(self.ensemble.models)
+        return self.scorer.num_members
 
     def describe(self) -> dict:
         """What scores: the run, members, scoring form and batch, device, threads."""

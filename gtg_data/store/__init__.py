@@ -17,22 +17,31 @@ Plotting lives in gtg_data.plots: the store imports no matplotlib. Users import 
 `gtg_data.store`.
 """
 
-from gtg_data.store.engine.reader import Store, UnitInfo, open_store
-from gtg_data.store.engine.writer import StoreWriter
-from gtg_data.store.format.layout import (
-    CAMERAS,
-    FORMAT_VERSION,
-    LABEL_COLUMNS,
-    PROVENANCE_COLUMNS,
-    SOURCES,
-    StoreLayout,
-    UnitSpec,
-    unit_key,
-)
-from gtg_data.store.format.lock import break_lock, read_lock
-from gtg_data.store.format.meta import StoreMeta
+from __future__ import annotations
+
+import importlib
+
+# the names load on first use (PEP 562): a light submodule (store.format.layout, whose unit keys the pipeline
+# config and predict use) imports without the engine's zarr
+_WHERE = {"Store": "engine.reader", "UnitInfo": "engine.reader", "open_store": "engine.reader",
+          "StoreWriter": "engine.writer", "CAMERAS": "format.layout", "FORMAT_VERSION": "format.layout",
+          "LABEL_COLUMNS": "format.layout", "PROVENANCE_COLUMNS": "format.layout", "SOURCES": "format.layout",
+          "StoreLayout": "format.layout", "UnitSpec": "format.layout", "unit_key": "format.layout",
+          "break_lock": "format.lock", "read_lock": "format.lock", "StoreMeta": "format.meta"}
 
 __all__ = [
     "StoreWriter", "Store", "open_store", "StoreMeta", "UnitInfo", "UnitSpec", "unit_key", "StoreLayout",
     "FORMAT_VERSION", "CAMERAS", "SOURCES", "LABEL_COLUMNS", "PROVENANCE_COLUMNS", "break_lock", "read_lock",
 ]
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'gtg_data.store' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"gtg_data.store.{_WHERE[name]}"), name)
+    globals()[name] = value  # later lookups (and monkeypatching) see a plain module attribute
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

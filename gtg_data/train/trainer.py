@@ -24,6 +24,7 @@ from gtg_data.loader import GraphStream, RebalancedSampler
 from gtg_data.loader.sampler import FewerGraphsWarning
 from gtg_data.model import GtGNet, read_checkpoint, save_checkpoint
 from gtg_data.model.checkpoint import CheckpointError, check_finite
+from gtg_data.model.export import export_run
 from gtg_data.progress import progress
 from gtg_data.train import ddp, distributed
 from gtg_data.train.config import TrainConfig
@@ -324,6 +325,7 @@ def _train_ensemble(store, out: Path, config: TrainConfig, resume: bool, scenes,
     if info.main:
         curves = {f"member {m['index']}": read_metrics_csv(out / m["metrics"]) for m in members}
         plot_loss_curves(out / "loss_curves.png", curves)
+        export_run(out)  # scoring_weights.npz: CPU inference without torch (gtg_data.model.export)
     distributed.barrier(info)  # every rank returns once rank 0's files are complete
     return ensemble_json
 

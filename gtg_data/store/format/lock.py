@@ -10,10 +10,13 @@ import threading
 import time
 import uuid
 from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING
 
 from gtg_data.errors import StoreError
-from gtg_data.store.format.fs import StoreFS
 from gtg_data.store.format.layout import LOCK_FILE
+
+if TYPE_CHECKING:  # annotations only: the pipeline config reads STALE_AFTER_S without zarr (fs imports it)
+    from gtg_data.store.format.fs import StoreFS
 
 log = logging.getLogger(__name__)
 
