@@ -18,10 +18,10 @@ from gtg_data.errors import StoreError
 from gtg_data.graphs.csr import CSRGraphs
 from gtg_data.grasp import GraspArray
 from gtg_data.label_classes import CLASS_NAMES
-from gtg_data.store.format.arrays import content_hash, write_arrays
+from gtg_data.store.format.arrays import ZARR_JSON, content_hash, encode_arrays, group_document
 from gtg_data.store.format.changes import mark_changed
 from gtg_data.store.format.fs import StoreFS
-from gtg_data.store.format.integrity import file_checksum, unit_checksums
+from gtg_data.store.format.integrity import file_checksum, unit_checksums, unit_prefix
 from gtg_data.store.format.layout import (
     CANDIDATE_COLUMNS,
     FORMAT_NAME,
@@ -124,6 +124,7 @@ class StoreWriter:
         # the lock leaves the store exactly as it was, and of two writers creating one store the loser is
         # told who holds the lock.
         self._meta_dirty = False
+        self._groups_present: set[str] = set()  # groups above units/<key>/ seen to exist (_write_unit_files)
         has_meta = self.fs.exists(META_FILE)
         if not has_meta and not self.fs.is_empty_or_missing() and not self.fs.exists(LOCK_FILE):
             # a writer creating this store may have written its metadata and released its creation lock
@@ -301,16 +302,17 @@ class StoreWriter:
                         "node_ptr": graphs.node_ptr, "n_inside": graphs.n_inside}
         lay = self.layout
         cand_arrays = {"grasp": g.array, **cand}
+        label_hash = content_hash(lab)
         specs = [(unit_path(key, graph_array(name)), graph_arrays[name], lay.node_chunk, lay.node_shard)
                  for name in ("node_xyz", "node_region", "nbr")]
         specs += [(unit_path(key, graph_array(name)), graph_arrays[name], lay.graph_chunk, lay.graph_shard)
                   for name in ("node_ptr", "n_inside")]
         specs += [(unit_path(key, candidate_array(name)), a, lay.graph_chunk, lay.graph_shard)
                   for name, a in cand_arrays.items()]
-        write_arrays(self.fs.zarr_store, specs, lay)
-        label_hash = self._write_labels(key, lab)
+        specs += self._label_specs(key, label_hash, lab)
+        # what readers and `gtg-data verify` check the unit against: the checksums of the bytes just written
+        files = self._write_unit_files(key, specs, fresh=unit_path(key))
         part = unit_index_table(spec, lab, source=cand["source"], node_ptr=graphs.node_ptr, n_inside=graphs.n_inside)
-        files = unit_checksums(self.fs, key)  # what readers and `gtg-data verify` check the unit against
         part_bytes = table_bytes(part)
         entry = self._entry(
             spec, "committed", num_graphs=n, num_nodes=int(graphs.node_ptr[-1]),
@@ -319,7 +321,7 @@ class StoreWriter:
             timings={k: float(v) for k, v in (timings or {}).items()}, class_counts=_class_counts(lab["cls"]),
             partial_stats=partial_stats(lab["cls"], lab["score"], source=cand["source"], node_ptr=graphs.node_ptr,
                                         n_inside=graphs.n_inside, max_nodes=self.meta.graph["max_nodes"]),
-            stored_bytes=self.fs.size_bytes(unit_path(key)),
+            stored_bytes=sum(size for size, _ in files.values()),
             files=files, index_part=file_checksum(part_bytes),
         )
         self.check_lock()  # the lock may have gone while the arrays were written
@@ -359,13 +361,37 @@ class StoreWriter:
                 out[name] = np.full(n, fill, dtype)
         return out, extras
 
-    def _write_labels(self, key: str, lab: dict[str, np.ndarray]) -> str:
-        """Write labels into units/<key>/labels/<label_hash>/ (versioned, so a relabel commit is atomic)."""
-        h = content_hash(lab)
+    def _label_specs(self, key: str, label_hash: str, lab: dict[str, np.ndarray]) -> list[tuple]:
+        """Array specs of a labelling in units/<key>/labels/<label_hash>/ (versioned, so a relabel commit is atomic)."""
         lay = self.layout
-        write_arrays(self.fs.zarr_store, [(unit_path(key, label_array(h, name)), a, lay.graph_chunk,
-                                           lay.graph_shard) for name, a in lab.items()], lay)
-        return h
+        return [(unit_path(key, label_array(label_hash, name)), a, lay.graph_chunk, lay.graph_shard)
+                for name, a in lab.items()]
+
+    def _write_unit_files(self, key: str, specs: list[tuple], *, fresh: str) -> dict[str, list]:
+        """Encode the arrays (files byte for byte as zarr writes them), add the zarr.json of the groups on their
+        way, write everything (one PUT per file on object stores) and return the `files` record of what was
+        written: {path relative to units/<key>/: [size, crc32c]}, from the bytes in memory (no read-back).
+
+        Groups under `fresh` (a folder the caller has just emptied) are new; a group above it is written only
+        where absent (as zarr does: the root's attributes are never replaced), looked up once per writer."""
+        out = encode_arrays(specs, self.layout)
+        doc = group_document()
+        groups = set()
+        for name, *_ in specs:
+            parts = name.strip("/").split("/")[:-1]
+            groups.update("/".join(parts[:i]) for i in range(len(parts) + 1))
+        known = self._groups_present
+        for g in sorted(groups):
+            rel = f"{g}/{ZARR_JSON}" if g else ZARR_JSON
+            if g == fresh or g.startswith(fresh + "/"):
+                out[rel] = doc
+            elif g not in known:
+                if not self.fs.exists(rel):
+                    out[rel] = doc
+                known.add(g)
+        self.fs.write_files(out)
+        prefix = unit_prefix(key)
+        return {rel[len(prefix):]: file_checksum(data) for rel, data in sorted(out.items()) if rel.startswith(prefix)}
 
     def write_labels(self, unit, labels, *, config_hashes: dict | None = None) -> dict:
         """Relabel a committed unit: new labels version, manifest re-commit, old version removed; graphs untouched."""
@@ -379,7 +405,15 @@ class StoreWriter:
         self._check_run()
         mark_changed(self.fs, key)
         old = entry["label_hash"]
-        new = self._write_labels(key, lab)
+        new = content_hash(lab)
+        old_prefix = label_group(old) + "/" if old and old != new else None
+        written = self._write_unit_files(key, self._label_specs(key, new, lab), fresh=unit_path(key, label_group(new)))
+        if entry.get("files"):  # the record of the files kept, and the new labels' checksums from their bytes
+            files = {rel: v for rel, v in entry["files"].items() if not (old_prefix and rel.startswith(old_prefix))}
+            files.update(written)
+        else:  # a record migrated from 1.x lists no files: read them
+            files = unit_checksums(self.fs, key, skip_prefixes=(old_prefix,) if old_prefix else ())
+        files = dict(sorted(files.items()))
         try:
             part = relabel_index_table(read_index_part(self.fs, key, expected=entry.get("index_part")), lab)
         except (FileNotFoundError, StoreError):  # part lost (crash after a commit) or damaged: rebuilt from the arrays
@@ -393,14 +427,13 @@ class StoreWriter:
             ps = unit_part_and_stats(self.fs, entry, self.meta.graph["max_nodes"])[1]
         entry.update(label_hash=new, relabelled=now_iso(), class_counts=_class_counts(lab["cls"]), run_id=self.run_id,
                      partial_stats=relabelled_partial_stats(ps, lab["score"]), format_version=FORMAT_VERSION,
-                     files=unit_checksums(self.fs, key, skip_prefixes=(label_group(old) + "/",) if old and old != new else ()))
+                     files=files)
         part_bytes = table_bytes(part)
         entry["index_part"] = file_checksum(part_bytes)
         if config_hashes:
             entry["config_hashes"] = {**entry["config_hashes"], **config_hashes}
-        if old and old != new:  # the new labels' bytes are on disk now; the old ones go after the commit
-            entry["stored_bytes"] = self.fs.size_bytes(unit_path(key)) - self.fs.size_bytes(
-                unit_path(key, label_group(old)))
+        if old_prefix:  # the new labels' bytes are on disk now; the old ones go after the commit
+            entry["stored_bytes"] = sum(size for size, _ in files.values())
         self.check_lock()
         self.fs.write_json(manifest_path(key), entry)  # the commit
         write_index_part(self.fs, key, part_bytes)

@@ -100,6 +100,25 @@ class StoreFS:
         else:
             call(self.fs.pipe_file, target, data, what=target)
 
+    def write_files(self, files: dict[str, bytes]) -> None:
+        """Write many new files (relative paths -> bytes), e.g. a unit's encoded arrays: locally plain writes into
+        their folders; elsewhere one PUT per file, concurrently. Not atomic per file: for files nothing reads
+        before a later commit (a unit's files, which its manifest entry makes visible)."""
+        if self.local:
+            made = set()
+            for rel, data in files.items():
+                target = self.path(rel)
+                folder = os.path.dirname(target)
+                if folder not in made:
+                    os.makedirs(folder, exist_ok=True)
+                    made.add(folder)
+                with open(target, "wb") as fh:
+                    fh.write(data)
+            return
+        if files:
+            call(self.fs.pipe, {self.path(rel): data for rel, data in files.items()},
+                 what=f"{self.url} ({len(files)} files under {os.path.commonpath(list(files))})")
+
     @contextmanager
     def write_stream(self, rel: str):
         """A binary file to write a document in pieces, replacing rel atomically when the block ends.
