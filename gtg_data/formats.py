@@ -36,7 +36,7 @@ SCORING_WEIGHTS = Format(name="gtg-data/scoring-weights", version=1, spec="READM
                                "checkpoint hashes)")
 LOADER_STATE = Format(name="gtg-data/loader-state", version=1, spec="README.md",
                       files="the graph stream's resume state inside a training checkpoint")
-MISMATCH_TABLE = Format(name="gtg_data.mismatch", version=1, spec="README.md",
+MISMATCH_TABLE = Format(name="gtg_data.mismatch", version=2, spec="README.md",
                         files="mismatch.parquet of `gtg-data mismatch` (schema metadata key gtg_data.mismatch)")
 VIEW = Format(name="gtg.view", version=1, spec="README.md",
               files="the gtg.view metadata record of an inspection MCAP (`gtg-data view`, kind unit|mismatch)")

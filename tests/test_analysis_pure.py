@@ -245,6 +245,7 @@ def _table_columns(rng, n):
         "orig_score": original_score(c["orig_mu"], c["orig_collision"]), "cls": c["cls"], "score": c["score"],
         "mu_min": np.full(n, np.inf), "collision": c["collision"], "empty": c["empty"], "part": c["part"],
         "part_index": np.where(c["collision"], 1, -1), "assigned_object": c["object_id"],
+        "agreement": np.full(n, "agree", dtype=object),
     }
 
 

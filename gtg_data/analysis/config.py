@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 SAMPLING_MODES = ("stratified", "uniform", "valid")
 X_AXES = ("score", "mu")
+
+
+def _label_grid() -> tuple[float, ...]:
+    return tuple(round(0.1 * i, 1) for i in range(1, 11))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -28,8 +32,22 @@ class MismatchConfig:
     hist_bins_x: int = 44  # bins of the mismatch figure over x in [-1.1, 1.1]
     hist_bins_y: int = 44  # bins of the mismatch figure over the recomputed score in [-1.1, 1.1]
     label_bins: int = 44  # bins of the per-camera label histogram over [-1.1, 1.1]
+    # the friction grid of the dense labels (GraspNet's 0.1..1.0, graspnet.md §d.1): a recomputed mu_min is
+    # written on it to compare with a label; beyond its end the label can only say -1 (analysis.agreement)
+    label_mu_grid: tuple[float, ...] = field(default_factory=_label_grid)
+    # metres a scene point may sit from where the labels saw it: GraspNet's 4-decimal poses (§a.4) move an
+    # object by <= 8.7e-5 m plus 2e-4 rad x lever arm (~0.1 m), for the grasp's object and the point's, in the
+    # labels' frame and in the frame checked: 4 x 1.1e-4 m. Collision verdicts undecided within it are
+    # "pose_rounding" rows (analysis.agreement); 0 switches that class off
+    pose_tolerance: float = 5e-4
 
     def __post_init__(self):
+        object.__setattr__(self, "label_mu_grid", tuple(float(x) for x in self.label_mu_grid))  # lists from JSON
+        g = self.label_mu_grid
+        if len(g) < 1 or g[0] <= 0 or any(b <= a for a, b in zip(g, g[1:])):
+            raise ValueError(f"MismatchConfig.label_mu_grid must be increasing positive values, got {g}")
+        if not self.pose_tolerance >= 0:
+            raise ValueError(f"MismatchConfig.pose_tolerance must be >= 0 metres, got {self.pose_tolerance}")
         if self.sample < 0:
             raise ValueError(f"MismatchConfig.sample must be >= 0, got {self.sample}")
         if self.sampling not in SAMPLING_MODES:

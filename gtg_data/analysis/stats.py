@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gtg_data.analysis.agreement import AGREEMENT_NAMES
 from gtg_data.analysis.config import MismatchConfig
 from gtg_data.label_classes import CLASS_COLLISION, CLASS_FEASIBLE, CLASS_NAMES
 
@@ -48,6 +49,7 @@ class MismatchStats:
     hist2d: np.ndarray = None  # (hist_bins_x, hist_bins_y) counts of (figure x, recomputed score)
     label_hist: dict = field(default_factory=dict)  # camera -> (label_bins,) counts of the recomputed score
     skipped: list = field(default_factory=list)  # {"scene", "object_id", "reason"} (and "camera"/"frame")
+    agreement: np.ndarray = None  # (len(AGREEMENT_NAMES),) rows per agreement class (analysis.agreement)
     valid_self_collision: int = 0  # originally valid grasps whose object-level 'collision' flag is set
     valid_self_collision_recomputed: int = 0  # ... and recomputed as colliding
     rows: int = 0
@@ -62,6 +64,8 @@ class MismatchStats:
             self.confusion_thresh = np.zeros((2, 3), np.int64)
         if self.hist2d is None:
             self.hist2d = np.zeros((c.hist_bins_x, c.hist_bins_y), np.int64)
+        if self.agreement is None:
+            self.agreement = np.zeros(len(AGREEMENT_NAMES), np.int64)
 
     def _edges(self, n: int) -> np.ndarray:
         return np.linspace(*HIST_RANGE, n + 1)
@@ -80,7 +84,7 @@ class MismatchStats:
 
     def update(self, camera: str, columns: dict[str, np.ndarray]) -> None:
         """Add grasps given as table columns (orig_mu, orig_collision, cls, score, collision, empty, part, object_id,
-        optionally orig_self_collision)."""
+        optionally orig_self_collision and agreement)."""
         mu = np.asarray(columns["orig_mu"])
         coll = np.asarray(columns["orig_collision"], bool)
         cls = np.asarray(columns["cls"]).astype(np.int64)
@@ -95,6 +99,10 @@ class MismatchStats:
             return
         row = original_row(mu, coll).astype(np.int64)
         np.add.at(self.confusion, (row, cls), 1)
+        if "agreement" in columns:
+            names, cnt = np.unique(np.asarray(columns["agreement"]).astype(str), return_counts=True)
+            for name, c in zip(names.tolist(), cnt.tolist()):
+                self.agreement[AGREEMENT_NAMES.index(name)] += int(c)
         valid = row == 2
         self.valid_self_collision += int(np.count_nonzero(valid & self_coll))
         self.valid_self_collision_recomputed += int(np.count_nonzero(valid & self_coll & collision))
@@ -124,6 +132,7 @@ class MismatchStats:
         self.confusion += other.confusion
         self.confusion_thresh += other.confusion_thresh
         self.hist2d += other.hist2d
+        self.agreement += other.agreement
         for oid, v in other.per_object.items():
             self.per_object[oid] = self.per_object.get(oid, np.zeros(len(OBJECT_FIELDS), np.int64)) + v
         for mine, theirs in ((self.part_of_valid, other.part_of_valid), (self.part_all, other.part_all)):
@@ -179,6 +188,12 @@ class MismatchStats:
                 "rows": ["invalid", f"valid_mu_le_{self.config.fric_thresh:g}"],
                 "cols": list(RECOMPUTED_COLS),
                 "counts": self.confusion_thresh.tolist(),
+            },
+            "agreement": {
+                "label_mu_grid": list(self.config.label_mu_grid),
+                "pose_tolerance": self.config.pose_tolerance,
+                "counts": {name: int(n) for name, n in zip(AGREEMENT_NAMES, self.agreement)},
+                "disagree": int(self.agreement[AGREEMENT_NAMES.index("disagree")]),
             },
             "originally_valid": {
                 "grasps": n_valid,

@@ -40,6 +40,8 @@ SCHEMA = pa.schema(
         pa.field("part", pa.string()),  # name of the first colliding gripper part ("" none)
         pa.field("part_index", pa.int8()),  # its index in the gripper (-1 none)
         pa.field("assigned_object", pa.int32()),  # object the relabeller assigned the grasp to
+        pa.field("agreement", pa.string()),  # does the recomputation reproduce the dense label?
+        #   analysis.agreement.AGREEMENT_NAMES: agree, beyond_label_grid, float32_contact, pose_rounding, disagree
     ]
 )
 COLUMNS = tuple(SCHEMA.names)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gtg_data.analysis.agreement import AGREEMENT_NAMES, classify_rows
 from gtg_data.analysis.config import MismatchConfig
 from gtg_data.analysis.expand import check_geometry_shapes, check_score_shapes, expand_entries
 from gtg_data.analysis.sampling import allocate, draw_entries, scene_rng, stratum_counts
@@ -124,7 +125,8 @@ def run_unit(task: MismatchTask) -> MismatchStats:
     cam = scene.camera(task.camera)
     gripper = task.gripper
     part_names = tuple(gripper.part_names)
-    voxel = (task.label_config if task.label_config is not None else LabelConfig()).voxel_size
+    label_config = task.label_config if task.label_config is not None else LabelConfig()
+    voxel = label_config.voxel_size
     model_cache: dict = {}  # voxelised points and meshes shared by the frames of the unit
     frames = []
     for fid in task.frames:
@@ -190,13 +192,18 @@ def run_unit(task: MismatchTask) -> MismatchStats:
                          "reason": f"object {oid} has no pose in frame {fid}"}
                     )
                     continue
-                recomputed = _relabel_columns(grasps_obj.transformed(pose), scene_model, task, gripper, part_names)
+                grasps_cam = grasps_obj.transformed(pose)
+                recomputed = _relabel_columns(grasps_cam, scene_model, task, gripper, part_names)
+                agreement = classify_rows(base, recomputed, grasps_obj=grasps_obj, grasps_cam=grasps_cam,
+                                          scene=scene_model, object_id=int(oid), gripper=gripper,
+                                          label_config=label_config, config=cfg)
                 columns = {
                     "scene": np.full(len(p), task.scene, np.int16),
                     "camera": np.full(len(p), task.camera, dtype=object),
                     "frame": np.full(len(p), fid, np.int16),
                     **base,
                     **recomputed,
+                    "agreement": np.asarray(AGREEMENT_NAMES, dtype=object)[agreement],
                 }
                 writer.write(columns)
                 stats.update(task.camera, columns)

@@ -42,6 +42,9 @@ def register(subparsers) -> None:
     p.add_argument("--frames-per-unit", type=int, default=d.frames_per_unit,
                    help="frames per dask task (more = fewer label reads, less parallelism)")
     p.add_argument("--chunk", type=int, default=d.chunk, help="grasps per relabel call")
+    p.add_argument("--pose-tolerance", type=float, default=d.pose_tolerance,
+                   help="metres within which a collision verdict counts as undecided by GraspNet's 4-decimal poses "
+                        "(agreement class pose_rounding; 0 turns it off)")
     p.add_argument("--out", required=True, help="output folder")
     add_fanout_flags(p, policy="raise", no_dask=True)
     p.add_argument("--mcap", default=None,
@@ -65,7 +68,7 @@ def run(args) -> int:
     config = override(MismatchConfig(), {
         "sample": args.sample, "sampling": args.sampling, "valid_fraction": args.valid_fraction, "seed": args.seed,
         "fric_thresh": args.fric_thresh, "chunk": args.chunk, "frames_per_unit": args.frames_per_unit,
-        "x_axis": args.x_axis})
+        "x_axis": args.x_axis, "pose_tolerance": args.pose_tolerance})
     scheduler = scheduler_of(args)
     if args.mcap and args.mcap_per_cell < 0:
         raise ValueError(f"--mcap-per-cell must be >= 0, got {args.mcap_per_cell}")
@@ -79,6 +82,10 @@ def run(args) -> int:
     print(f"originally valid: {ov['grasps']}, found colliding: {ov['colliding']}"
           + (f" ({100 * share:.1f} %)" if share is not None else "")
           + f", empty: {ov['empty']}, feasible: {ov['share_feasible'] if ov['share_feasible'] is not None else '-'}")
+    ag = s["agreement"]["counts"]
+    print(f"labels reproduced: {ag['agree']}, beyond the label grid: {ag['beyond_label_grid']}, numerical "
+          f"boundary (float32 contact {ag['float32_contact']}, pose rounding {ag['pose_rounding']}), "
+          f"disagreeing: {ag['disagree']}")
     if ov["colliding_by_part"]:
         print("colliding part: " + ", ".join(f"{k} {v}" for k, v in ov["colliding_by_part"].items()))
     if s["skipped"]:
