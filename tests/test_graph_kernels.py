@@ -7,7 +7,13 @@ import pytest
 
 from gtg_data.graphs import GraphConfig, build_graphs
 from gtg_data.graphs.build import _assemble, _fps_region
-from gtg_data.graphs.kernels import assemble_kernel, crop_kernel, fps_groups_kernel, knn_dense_kernel
+from gtg_data.graphs.kernels import (
+    assemble_kernel,
+    crop_kernel,
+    fps_groups_kernel,
+    fps_regions_kernel,
+    knn_dense_kernel,
+)
 from gtg_data.graphs.regions import PointIndex, crop_regions, crop_regions_reference
 from gtg_data.graphs.sampling import knn_planes
 from gtg_data.grasp import GraspArray
@@ -64,6 +70,7 @@ def test_fps_kernel_equals_padded_numpy_fps(seed, lattice, m):
     crop = crop_regions(PointIndex(pts, cell=cfg.crop_cell, slots=cfg.crop_slots), grasps, cfg)
     g = len(grasps)
     short = False
+    refs = []
     for want_inside in (True, False):
         idx = np.flatnonzero(crop.inside == want_inside)
         ref = _fps_region(crop.planes[:, idx], crop.group[idx], g, m, cfg)
@@ -72,7 +79,14 @@ def test_fps_kernel_equals_padded_numpy_fps(seed, lattice, m):
         np.testing.assert_array_equal(got, ref)
         assert (got >= 0).any()
         short |= bool((got < 0).any())
+        refs.append(ref)
     assert short or m < 70  # regions with fewer than m points at m = 70
+    # both regions in one pass, also with one region's count 0 (every pick -1) and unequal counts
+    for m_in, m_out in ((m, m), (0, m), (m, 0), (m, max(m // 2, 1))):
+        got_in, got_out = fps_regions_kernel(crop.planes, crop.starts, crop.inside, m_in, m_out,
+                                             np.empty((g, m_in), np.int64), np.empty((g, m_out), np.int64))
+        np.testing.assert_array_equal(got_in, refs[0][:, :m_in])
+        np.testing.assert_array_equal(got_out, refs[1][:, :m_out])
 
 
 @pytest.mark.parametrize("seed,lattice", [(5, False), (9, True)])  # lattice: duplicate nodes, distance ties
@@ -119,3 +133,24 @@ def test_compiled_build_equals_numpy_build(threads):
     pts, grasps = _scene(8, 8000, 50)
     cfg = GraphConfig(threads=threads, crop_chunk=9)
     assert build_graphs(pts, grasps, config=cfg).equals(build_graphs(pts, grasps, config=cfg, compiled=False))
+
+
+@pytest.mark.parametrize("seed,lattice,m_in,m_out,k", [(10, False, 70, 70, 5), (11, True, 70, 70, 5), (12, True, 3, 0, 8),
+                                                       (13, False, 0, 4, 1)])
+def test_fused_chunk_kernel_equals_staged_kernels(seed, lattice, m_in, m_out, k):
+    """build_chunk_kernel (what build_graphs runs) equals the three staged kernels, each tested above against
+    NumPy: ties and duplicates (lattice), fewer points than m, grasps with no points, one region switched off."""
+    from gtg_data.graphs.build import _build_chunk, _build_chunk_staged
+
+    pts, grasps = _scene(seed, lattice=lattice)
+    far = GraspArray.from_components(np.eye(3)[None], np.array([[5.0, 5.0, 5.0]]), widths=0.05, depths=0.02,
+                                     heights=0.02)  # a grasp far from every point: an empty graph
+    grasps = GraspArray(np.concatenate([grasps.array[:7], far.array, grasps.array[7:]]))
+    cfg = GraphConfig(max_inside=m_in, max_outside=m_out, k=k)
+    index = PointIndex(pts, cell=cfg.crop_cell, slots=cfg.crop_slots)
+    got, want = _build_chunk(index, grasps, cfg), _build_chunk_staged(index, grasps, cfg)
+    assert got.equals(want)
+    counts = got.num_nodes
+    assert counts[7] == 0 and counts.max() > 0
+    if m_in and m_out:
+        assert (counts < m_in + m_out).any() and (counts == m_in + m_out).any()

@@ -16,6 +16,7 @@ from gtg_data.graphs.config import GraphConfig
 from gtg_data.graphs.csr import REGION_INSIDE, REGION_OUTSIDE, CSRGraphs
 from gtg_data.graphs.regions import (
     PointIndex,
+    _crop_setup,
     classify_points,
     crop_regions,
     crop_regions_reference,
@@ -128,15 +129,27 @@ def build_graphs(points: np.ndarray, grasps: GraspArray, *, config: GraphConfig 
 
 
 def _build_chunk(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> CSRGraphs:
-    """Graphs of one chunk of candidates with the compiled kernels: crop, FPS of each region, union + kNN."""
-    from gtg_data.graphs.kernels import assemble_kernel, fps_groups_kernel
+    """Graphs of one chunk of candidates with the compiled kernels: crop, FPS of each region, union + kNN,
+    fused grasp by grasp (kernels.build_chunk_kernel)."""
+    from gtg_data.graphs.kernels import build_chunk_kernel
+
+    boxes, R, c, group, row = _crop_setup(index, chunk, config)
+    xyz, region, nbr, ptr, n_in = build_chunk_kernel(
+        group, row, index.row_xyz, np.ascontiguousarray(R), np.ascontiguousarray(c), boxes.outer_lo, boxes.outer_hi,
+        boxes.inner_lo, boxes.inner_hi, index.rows_flat, len(chunk), config.max_inside, config.max_outside, config.k)
+    return CSRGraphs(node_xyz=xyz, node_region=region, nbr=nbr, node_ptr=ptr, n_inside=n_in.astype(np.int16))
+
+
+def _build_chunk_staged(index: PointIndex, chunk: GraspArray, config: GraphConfig) -> CSRGraphs:
+    """_build_chunk as its three compiled stages (crop_regions, fps_regions_kernel, assemble_kernel), each
+    tested against its NumPy reference; the fused kernel must equal it."""
+    from gtg_data.graphs.kernels import assemble_kernel, fps_regions_kernel
 
     crop = crop_regions(index, chunk, config)
     g = len(chunk)
-    sel_in = fps_groups_kernel(crop.planes, crop.starts, crop.inside, True, config.max_inside,
-                               np.empty((g, config.max_inside), np.int64))
-    sel_out = fps_groups_kernel(crop.planes, crop.starts, crop.inside, False, config.max_outside,
-                                np.empty((g, config.max_outside), np.int64))
+    sel_in, sel_out = fps_regions_kernel(crop.planes, crop.starts, crop.inside, config.max_inside, config.max_outside,
+                                         np.empty((g, config.max_inside), np.int64),
+                                         np.empty((g, config.max_outside), np.int64))
     xyz, region, nbr, ptr, n_in = assemble_kernel(crop.planes, sel_in, sel_out, config.k)
     return CSRGraphs(node_xyz=xyz, node_region=region, nbr=nbr, node_ptr=ptr, n_inside=n_in.astype(np.int16))
 

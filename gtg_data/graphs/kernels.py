@@ -6,9 +6,11 @@ so the graphs are bit-identical; the references stay in the code and the tests c
 - :func:`crop_kernel` -- regions.crop_regions_reference (gripper-frame box tests of the prefiltered cell
   rows, survivors sorted by (grasp, scene index));
 - :func:`fps_groups_kernel` -- sampling.fps_planes (farthest point sampling of every grasp's region
-  points, without padding: one fused distance-update + argmax pass per step);
+  points, without padding: a vectorised distance update and a block argmax per step);
+  :func:`fps_regions_kernel` does both regions after one branch-free split of the crop;
 - :func:`assemble_kernel` -- build._assemble (union of the picks, kNN k nearest by (distance, index)
   as k rounds of a vectorised integer-key minimum, written straight into CSR arrays);
+- :func:`build_chunk_kernel` -- the three above fused grasp by grasp (what build_graphs runs);
 - :func:`knn_dense_kernel` -- sampling.knn_planes on padded batches (the loader's inside-only kNN);
 - :func:`densify_kernel` -- csr.densify's row gathers into the padded (B, N, 5) / (B, N, k) batch.
 
@@ -24,13 +26,13 @@ from gtg_data.jit import kernel
 
 
 @kernel
-def _sort_segment(qx, qy, qz, scene, ins, a, b, key_bits, perm, perm2, tmp_f, tmp_i, hist):
-    """Sort scene[a:b] (non-negative keys below 2**key_bits) ascending, permuting qx, qy, qz, ins alike.
+def _radix_order(scene, a, n, key_bits, perm, perm2, hist):
+    """The order that sorts scene[a:a + n] (non-negative keys below 2**key_bits) ascending: returns the
+    scratch array (perm or perm2, each >= n) whose first n entries hold it.
 
     LSD radix sort, 8 bits a pass (stable; the keys are unique anyway): a few linear passes instead of a
-    comparison sort's n log n mispredicted branches. perm, perm2, tmp_f, tmp_i: scratch of >= b - a.
+    comparison sort's n log n mispredicted branches.
     """
-    n = b - a
     for i in range(n):
         perm[i] = i
     shift = 0
@@ -46,15 +48,39 @@ def _sort_segment(qx, qy, qz, scene, ins, a, b, key_bits, perm, perm2, tmp_f, tm
             hist[d] += 1
         perm, perm2 = perm2, perm
         shift += 8
-    for arr in (qx, qy, qz):
-        for i in range(n):
-            tmp_f[i] = arr[a + perm[i]]
-        arr[a:b] = tmp_f[:n]
+    return perm
+
+
+@kernel
+def _permute_f(arr, a, n, perm, tmp_f):
+    """arr[a:a + n] = arr[a + perm[:n]] (float32; tmp_f scratch)."""
     for i in range(n):
-        tmp_i[i] = scene[a + perm[i]]
-    scene[a:b] = tmp_i[:n]
+        tmp_f[i] = arr[a + perm[i]]
     for i in range(n):
-        tmp_i[i] = ins[a + perm[i]]
+        arr[a + i] = tmp_f[i]
+
+
+@kernel
+def _permute_i(arr, a, n, perm, tmp_i):
+    """arr[a:a + n] = arr[a + perm[:n]] (int64; tmp_i scratch)."""
+    for i in range(n):
+        tmp_i[i] = arr[a + perm[i]]
+    for i in range(n):
+        arr[a + i] = tmp_i[i]
+
+
+@kernel
+def _sort_segment(qx, qy, qz, scene, ins, a, b, key_bits, perm, perm2, tmp_f, tmp_i, hist):
+    """Sort scene[a:b] ascending (_radix_order), permuting qx, qy, qz, ins alike. perm, perm2, tmp_f, tmp_i:
+    scratch of >= b - a."""
+    n = b - a
+    order = _radix_order(scene, a, n, key_bits, perm, perm2, hist)
+    _permute_f(qx, a, n, order, tmp_f)
+    _permute_f(qy, a, n, order, tmp_f)
+    _permute_f(qz, a, n, order, tmp_f)
+    _permute_i(scene, a, n, order, tmp_i)
+    for i in range(n):
+        tmp_i[i] = ins[a + order[i]]
     for i in range(n):
         ins[a + i] = tmp_i[i] != 0
 
@@ -195,13 +221,54 @@ def _first_max(bits, n, block_max):
 
 
 @kernel
+def _fps_run(bx, by, bz, flat, n, m, out, g, mind, block_max):
+    """FPS of the n > 0 points bx, by, bz (one region of grasp g, in flat order) into out[g, :min(m, n)].
+
+    Start: the point nearest the centroid (float64 sum in flat order, then float32; first index on ties);
+    then the point farthest from the picks (first index on ties), each point at most once -- fps_planes'
+    rules. mind (>= n,) float32 and block_max scratch.
+    """
+    inf = np.float32(np.inf)
+    bits = mind.view(np.int32)
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for i in range(n):
+        sx += np.float64(bx[i])
+        sy += np.float64(by[i])
+        sz += np.float64(bz[i])
+    cx = np.float32(sx / n)
+    cy = np.float32(sy / n)
+    cz = np.float32(sz / n)
+    cur = 0
+    best = inf
+    for i in range(n):
+        d = bx[i] - cx
+        d = d * d
+        t = by[i] - cy
+        d = d + t * t
+        t = bz[i] - cz
+        d = d + t * t
+        if d < best:
+            best = d
+            cur = i
+        mind[i] = inf
+    steps = min(m, n)
+    for s in range(steps):
+        out[g, s] = flat[cur]
+        if s == steps - 1:
+            break
+        mind[cur] = np.float32(-1.0)  # never picked twice (its distance 0 keeps the -1)
+        _fps_update(bx, by, bz, mind, n, bx[cur], by[cur], bz[cur])
+        cur = _first_max(bits, n, block_max)  # first index of the farthest point, as argmax
+
+
+@kernel
 def fps_groups_kernel(planes, starts, inside, want_inside, m, out):
     """Farthest point sampling of up to m points of one region of every grasp, into out (G, m) (-1 unused).
 
     planes (3, F) float32 sorted by grasp, starts (G + 1,) each grasp's run, inside (F,) bool; the region is
-    the inside points (want_inside) or the others. Picks are flat indices into planes. Start: the point
-    nearest the region's centroid (float64 sum, then float32; first index on ties); then the point
-    farthest from the picks (first index on ties), each point at most once -- fps_planes' rules.
+    the inside points (want_inside) or the others. Picks are flat indices into planes (rules: _fps_run).
     """
     g_count = starts.shape[0] - 1
     out[:] = -1
@@ -215,9 +282,7 @@ def fps_groups_kernel(planes, starts, inside, want_inside, m, out):
     bz = np.empty(cap, np.float32)
     flat = np.empty(cap, np.int64)
     mind = np.empty(cap, np.float32)
-    bits = mind.view(np.int32)
     block_max = np.empty((cap + _BLOCK - 1) // _BLOCK + 1, np.int32)
-    inf = np.float32(np.inf)
     for g in range(g_count):
         n = 0
         for i in range(starts[g], starts[g + 1]):
@@ -227,40 +292,57 @@ def fps_groups_kernel(planes, starts, inside, want_inside, m, out):
                 bz[n] = planes[2, i]
                 flat[n] = i
                 n += 1
-        if n == 0:
-            continue
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-        for i in range(n):
-            sx += np.float64(bx[i])
-            sy += np.float64(by[i])
-            sz += np.float64(bz[i])
-        cx = np.float32(sx / n)
-        cy = np.float32(sy / n)
-        cz = np.float32(sz / n)
-        cur = 0
-        best = inf
-        for i in range(n):
-            d = bx[i] - cx
-            d = d * d
-            t = by[i] - cy
-            d = d + t * t
-            t = bz[i] - cz
-            d = d + t * t
-            if d < best:
-                best = d
-                cur = i
-            mind[i] = inf
-        steps = min(m, n)
-        for s in range(steps):
-            out[g, s] = flat[cur]
-            if s == steps - 1:
-                break
-            mind[cur] = np.float32(-1.0)  # never picked twice (its distance 0 keeps the -1)
-            _fps_update(bx, by, bz, mind, n, bx[cur], by[cur], bz[cur])
-            cur = _first_max(bits, n, block_max)  # first index of the farthest point, as argmax
+        if n > 0:
+            _fps_run(bx, by, bz, flat, n, m, out, g, mind, block_max)
     return out
+
+
+@kernel
+def fps_regions_kernel(planes, starts, inside, m_in, m_out, out_in, out_out):
+    """fps_groups_kernel of both regions in one pass over the crop: out_in (G, m_in), out_out (G, m_out).
+
+    Each grasp's run is split into its inside and outside points branch-free (every point is written to
+    both buffers, each count advances by its flag), then each region is sampled (_fps_run).
+    """
+    g_count = starts.shape[0] - 1
+    out_in[:] = -1
+    out_out[:] = -1
+    cap = 1
+    for g in range(g_count):
+        cap = max(cap, starts[g + 1] - starts[g])
+    ix = np.empty(cap, np.float32)
+    iy = np.empty(cap, np.float32)
+    iz = np.empty(cap, np.float32)
+    iflat = np.empty(cap, np.int64)
+    ox = np.empty(cap, np.float32)
+    oy = np.empty(cap, np.float32)
+    oz = np.empty(cap, np.float32)
+    oflat = np.empty(cap, np.int64)
+    mind = np.empty(cap, np.float32)
+    block_max = np.empty((cap + _BLOCK - 1) // _BLOCK + 1, np.int32)
+    for g in range(g_count):
+        ni = 0
+        no = 0
+        for i in range(starts[g], starts[g + 1]):
+            x = planes[0, i]
+            y = planes[1, i]
+            z = planes[2, i]
+            ix[ni] = x
+            iy[ni] = y
+            iz[ni] = z
+            iflat[ni] = i
+            ox[no] = x
+            oy[no] = y
+            oz[no] = z
+            oflat[no] = i
+            f = np.int64(inside[i])
+            ni += f
+            no += 1 - f
+        if ni > 0 and m_in > 0:
+            _fps_run(ix, iy, iz, iflat, ni, m_in, out_in, g, mind, block_max)
+        if no > 0 and m_out > 0:
+            _fps_run(ox, oy, oz, oflat, no, m_out, out_out, g, mind, block_max)
+    return out_in, out_out
 
 
 @kernel
@@ -415,6 +497,150 @@ def assemble_kernel(planes, sel_in, sel_out, k):
         if n > 0:
             _knn_keys(x, y, z, n, k, keys, nbr, base)
     return xyz, region, nbr, ptr, n_in
+
+
+@kernel
+def build_chunk_kernel(group, row, row_xyz, rot, off, outer_lo, outer_hi, inner_lo, inner_hi, rows_flat,
+                       num_groups, m_in, m_out, k):
+    """The graphs of a chunk of grasps in one pass, grasp by grasp: crop_kernel + fps_regions_kernel +
+    assemble_kernel fused, with the same float32 operations in the same order (bit-identical graphs).
+
+    Inputs as crop_kernel's. Each grasp's cropped points go straight into two small region buffers (inside,
+    outside; branch-free), each sorted by scene index (the order crop_kernel gives a region), sampled by FPS
+    (_fps_run) and joined into the graph's nodes, whose kNN (_knn_keys) is written into the CSR arrays: no
+    chunk-sized intermediate arrays (their first-touch page faults cost as much as the box tests), and
+    every grasp's points stay in cache from the crop to the kNN. Returns assemble_kernel's arrays.
+    """
+    npairs = group.shape[0]
+    slots = row_xyz.shape[1]
+    cap = 1  # most candidate points of one grasp
+    p = 0
+    while p < npairs:
+        q = p
+        while q < npairs and group[q] == group[p]:
+            q += 1
+        cap = max(cap, (q - p) * slots)
+        p = q
+    ix = np.empty(cap, np.float32)
+    iy = np.empty(cap, np.float32)
+    iz = np.empty(cap, np.float32)
+    isc = np.empty(cap, np.int64)
+    ox = np.empty(cap, np.float32)
+    oy = np.empty(cap, np.float32)
+    oz = np.empty(cap, np.float32)
+    osc = np.empty(cap, np.int64)
+    ident = np.arange(cap)
+    key_bits = 1
+    while (np.int64(1) << key_bits) <= rows_flat.shape[0]:
+        key_bits += 1
+    perm = np.empty(cap, np.int64)
+    perm2 = np.empty(cap, np.int64)
+    tmp_f = np.empty(cap, np.float32)
+    hist = np.empty(257, np.int64)
+    mind = np.empty(cap, np.float32)
+    block_max = np.empty((cap + _BLOCK - 1) // _BLOCK + 1, np.int32)
+    width = m_in + m_out
+    xyz = np.empty((num_groups * width, 3), np.float32)
+    region = np.empty(num_groups * width, np.uint8)
+    nbr = np.empty((num_groups * width, k), np.uint8)
+    ptr = np.zeros(num_groups + 1, np.int64)
+    n_in = np.zeros(num_groups, np.int64)
+    pick_in = np.empty((1, max(m_in, 1)), np.int64)
+    pick_out = np.empty((1, max(m_out, 1)), np.int64)
+    x = np.empty(max(width, 1), np.float32)
+    y = np.empty(max(width, 1), np.float32)
+    z = np.empty(max(width, 1), np.float32)
+    keys = np.empty(max(width, 1), np.int64)
+    p = 0
+    for g in range(num_groups):
+        ni = 0
+        no = 0
+        if p < npairs and group[p] == g:
+            r00 = rot[g, 0, 0]
+            r10 = rot[g, 1, 0]
+            r20 = rot[g, 2, 0]
+            r01 = rot[g, 0, 1]
+            r11 = rot[g, 1, 1]
+            r21 = rot[g, 2, 1]
+            r02 = rot[g, 0, 2]
+            r12 = rot[g, 1, 2]
+            r22 = rot[g, 2, 2]
+            c0 = off[g, 0]
+            c1 = off[g, 1]
+            c2 = off[g, 2]
+            olo0, olo1, olo2 = outer_lo[g, 0], outer_lo[g, 1], outer_lo[g, 2]
+            ohi0, ohi1, ohi2 = outer_hi[g, 0], outer_hi[g, 1], outer_hi[g, 2]
+            ilo0, ilo1, ilo2 = inner_lo[g, 0], inner_lo[g, 1], inner_lo[g, 2]
+            ihi0, ihi1, ihi2 = inner_hi[g, 0], inner_hi[g, 1], inner_hi[g, 2]
+            while p < npairs and group[p] == g:
+                r = row[p]
+                for j in range(slots):  # crop_kernel's arithmetic; each point is written to both buffers
+                    px = row_xyz[r, j, 0]
+                    py = row_xyz[r, j, 1]
+                    pz = row_xyz[r, j, 2]
+                    q0 = px * r00
+                    q0 += py * r10
+                    q0 += pz * r20
+                    q0 -= c0
+                    q1 = px * r01
+                    q1 += py * r11
+                    q1 += pz * r21
+                    q1 -= c1
+                    q2 = px * r02
+                    q2 += py * r12
+                    q2 += pz * r22
+                    q2 -= c2
+                    ok = (q0 > olo0) & (q0 < ohi0) & (q1 > olo1) & (q1 < ohi1) & (q2 > olo2) & (q2 < ohi2)
+                    inn = (q0 > ilo0) & (q0 < ihi0) & (q1 > ilo1) & (q1 < ihi1) & (q2 > ilo2) & (q2 < ihi2)
+                    sc = rows_flat[r * slots + j]
+                    ix[ni] = q0
+                    iy[ni] = q1
+                    iz[ni] = q2
+                    isc[ni] = sc
+                    ox[no] = q0
+                    oy[no] = q1
+                    oz[no] = q2
+                    osc[no] = sc
+                    both = np.int64(ok & inn)
+                    ni += both
+                    no += np.int64(ok) - both
+                p += 1
+        for bx, by, bz, bs, nr in ((ix, iy, iz, isc, ni), (ox, oy, oz, osc, no)):
+            if nr > 1:  # a region's points in scene-index order, as crop_kernel leaves them
+                order = _radix_order(bs, 0, nr, key_bits, perm, perm2, hist)
+                _permute_f(bx, 0, nr, order, tmp_f)
+                _permute_f(by, 0, nr, order, tmp_f)
+                _permute_f(bz, 0, nr, order, tmp_f)
+        a_cnt = min(m_in, ni)
+        b_cnt = min(m_out, no)
+        if a_cnt > 0:
+            _fps_run(ix, iy, iz, ident, ni, m_in, pick_in, 0, mind, block_max)
+        if b_cnt > 0:
+            _fps_run(ox, oy, oz, ident, no, m_out, pick_out, 0, mind, block_max)
+        base = ptr[g]
+        for s in range(a_cnt):
+            c = pick_in[0, s]
+            x[s] = ix[c]
+            y[s] = iy[c]
+            z[s] = iz[c]
+            region[base + s] = 0
+        for s in range(b_cnt):
+            c = pick_out[0, s]
+            x[a_cnt + s] = ox[c]
+            y[a_cnt + s] = oy[c]
+            z[a_cnt + s] = oz[c]
+            region[base + a_cnt + s] = 1
+        n = a_cnt + b_cnt
+        for s in range(n):
+            xyz[base + s, 0] = x[s]
+            xyz[base + s, 1] = y[s]
+            xyz[base + s, 2] = z[s]
+        if n > 0:
+            _knn_keys(x, y, z, n, k, keys, nbr, base)
+        ptr[g + 1] = base + n
+        n_in[g] = a_cnt
+    total = ptr[num_groups]
+    return xyz[:total], region[:total], nbr[:total], ptr, n_in
 
 
 @kernel
