@@ -20,7 +20,10 @@ class LoaderConfig:
     inside_only: bool = False  # drop outside nodes and rebuild kNN among inside nodes (ablation "inside points only")
     drop_last: bool = False  # drop the last, short batch of each shard
     prefetch: bool = True  # read the next store block in a background thread while the current one is used
-    read_threads: int = 2  # background readers of the round-cache build (Blosc decodes without the GIL; 2 cores)
+    # readers of the round-cache build: store blocks read, decoded (Blosc), checked (crc32c) and gathered in
+    # parallel (all without the GIL); 0 = auto: one per core, at most 8, for a local store; 16 for an object
+    # store (concurrent GETs). The cache and the batches do not depend on it.
+    read_threads: int = 0
     round_cache: bool = True  # read each redraw round's graphs once into a compact on-disk cache (cache.py)
     cache_dir: str = ""  # parent folder of the round cache ("" = the system temporary folder)
     # check each store array's files against the manifest crc32c the first time they are read (store
@@ -28,7 +31,9 @@ class LoaderConfig:
     verify_checksums: bool = True
 
     def __post_init__(self):
-        for name in ("resample_every", "read_threads", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):
+        if int(self.read_threads) < 0:
+            raise ValueError(f"LoaderConfig.read_threads must be >= 0 (0 = one per core), got {self.read_threads}")
+        for name in ("resample_every", "batch_size", "block_graphs", "shuffle_buffer", "max_nodes", "k"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"LoaderConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("num_collision", "num_low_quality"):

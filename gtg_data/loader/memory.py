@@ -82,6 +82,13 @@ class InMemoryStore:
             raise StoreError(f"InMemoryStore: rows [{start}, {stop}) outside [0, {self.num_graphs})")
         return self._csr.take(np.arange(start, stop))
 
+    def read_rows_columns(self, start: int, stop: int, names) -> dict[str, np.ndarray]:
+        """Per-graph columns (and "num_nodes") of global rows [start, stop), as Store.read_rows_columns."""
+        if not 0 <= start <= stop <= self.num_graphs:
+            raise StoreError(f"InMemoryStore: rows [{start}, {stop}) outside [0, {self.num_graphs})")
+        return {name: np.diff(self._csr.node_ptr[start:stop + 1]) if name == "num_nodes"
+                else self.column(name)[start:stop] for name in names}
+
     def read_graphs(self, unit_key: str, start: int, stop: int) -> CSRGraphs:
         """Graphs [start, stop) of one unit."""
         for u in self.units:

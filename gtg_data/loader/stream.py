@@ -22,7 +22,7 @@ import torch
 
 from gtg_data.formats import LOADER_STATE
 from gtg_data.graphs.csr import CSRGraphs, dense_rows, densify
-from gtg_data.loader.cache import RoundCache, window_rows
+from gtg_data.loader.cache import RoundCache, RoundCacheBuild, auto_read_threads, window_rows
 from gtg_data.loader.config import LoaderConfig
 from gtg_data.loader.sampler import RebalancedSampler
 
@@ -164,7 +164,10 @@ class GraphStream(torch.utils.data.IterableDataset):
         rng = np.random.default_rng([self.sampler.seed, _SALT_CACHE_ORDER, int(epoch), s, n])
         return window_rows(n_rows, self.config.block_graphs, self.config.shuffle_buffer, rng)
 
-    def _round_cache(self, epoch: int) -> RoundCache:
+    def _round_cache(self, epoch: int, *, building: bool = False):
+        """This shard's cache of the round of `epoch`, built now when absent. building=True: when it must be
+        built, return the RoundCacheBuild in progress instead (reading its blocks in the order `epoch`
+        delivers their graphs), for the caller to consume while it builds and `finish`."""
         s, n = self.shard()
         rnd = self.sampler.round_of(epoch)
         key = (rnd, s, n, self.sampler.seed)
@@ -184,9 +187,15 @@ class GraphStream(torch.utils.data.IterableDataset):
             for old in self._cache_root.glob(f"seed*_r*_s{s}of{n}"):
                 if old != d:
                     shutil.rmtree(old, ignore_errors=True)
-            cache = RoundCache.build(self.store, ids, block_starts=self.sampler.block_starts,
-                                     block_stops=self.sampler.block_stops, directory=d,
-                                     k=self._k, prefetch=self.config.prefetch, threads=self.config.read_threads)
+            threads = (self.config.read_threads or auto_read_threads(self.store)) if self.config.prefetch else 0
+            rows = np.concatenate(self._cache_windows(epoch, len(ids)) or [np.zeros(0, np.int64)]) if building else None
+            build = RoundCacheBuild(self.store, ids, block_starts=self.sampler.block_starts,
+                                    block_stops=self.sampler.block_stops, directory=d, k=self._k, threads=threads,
+                                    row_order=rows)
+            if building:
+                build.key = key
+                return build
+            cache = build.finish()
         self._cache, self._cache_key = cache, key
         return cache
 
@@ -231,24 +240,36 @@ class GraphStream(torch.utils.data.IterableDataset):
     def _cached_batches(self):
         """The epoch's batches gathered straight from the round cache: each batch is one compiled pass from
         the cache's memory-mapped node arrays into the dense batch (no intermediate CSR copy of a window).
-        Batches are consecutive runs of the epoch order (the windows concatenated), as in the general path."""
-        cache = self._round_cache(self.epoch)
-        wins = self._cache_windows(self.epoch, len(cache.ids))
-        order = np.concatenate(wins)[self._offset:] if wins else np.zeros(0, np.int64)
-        csr, bs = cache.csr, self.config.batch_size
-        ptr = csr.node_ptr
-        for a in range(0, len(order), bs):
-            rows = order[a:a + bs]
-            if len(rows) < bs and self.config.drop_last:
-                return
-            first = ptr[rows]
-            d = dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, ptr[rows + 1] - first,
-                           max_nodes=self.config.max_nodes, k=csr.k)
-            ids = cache.ids[rows]
-            d["y"] = self._y[ids]
-            d["ids"] = ids
-            self._delivered += len(rows)
-            yield to_torch(d)
+        Batches are consecutive runs of the epoch order (the windows concatenated), as in the general path.
+        When the round's cache is still to be built, its readers run in the background and each batch waits
+        only for the store blocks holding its graphs; an epoch left early drops the partial cache."""
+        cache = self._round_cache(self.epoch, building=True)
+        build = cache if isinstance(cache, RoundCacheBuild) else None
+        try:
+            wins = self._cache_windows(self.epoch, len(cache.ids))
+            order = np.concatenate(wins)[self._offset:] if wins else np.zeros(0, np.int64)
+            csr, bs = cache.csr, self.config.batch_size
+            ptr = csr.node_ptr
+            for a in range(0, len(order), bs):
+                rows = order[a:a + bs]
+                if len(rows) < bs and self.config.drop_last:
+                    break
+                if build is not None:
+                    build.wait_rows(rows)
+                first = ptr[rows]
+                d = dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, ptr[rows + 1] - first,
+                               max_nodes=self.config.max_nodes, k=csr.k)
+                ids = cache.ids[rows]
+                d["y"] = self._y[ids]
+                d["ids"] = ids
+                self._delivered += len(rows)
+                yield to_torch(d)
+            if build is not None:
+                self._cache, self._cache_key = build.finish(), build.key
+                build = None
+        finally:
+            if build is not None:
+                build.abort()
 
     def __iter__(self):
         if self.config.round_cache and not self.config.inside_only:

@@ -36,9 +36,11 @@ class ShardSliceReader:
         self.n_inner = shard_rows // chunk_rows
         self.suffix = "/0" * len(tail)  # chunk-grid coordinates of the trailing (unchunked) axes
         import google_crc32c
-        from numcodecs import Blosc
+        from numcodecs.blosc import decompress
 
-        self._blosc, self._crc = Blosc(), google_crc32c.value  # Blosc frames carry their own typesize/shuffle
+        # numcodecs' module-level decompress, not Blosc.decode: the codec's argument checks cost about a fifth
+        # of the decode itself on these small chunks (Blosc frames carry their own typesize and shuffle)
+        self._decompress, self._crc = decompress, google_crc32c.value
 
     @classmethod
     def for_path(cls, root: str, path: str):
@@ -165,9 +167,9 @@ class ShardSliceReader:
             off, n = int(ent[j, 0]) - f0, int(ent[j, 1])
             try:
                 if r1 - r0 == cr:  # whole chunk: decode straight into the output
-                    self._blosc.decode(view[off:off + n], out=dst)
+                    self._decompress(view[off:off + n], dst)
                 else:
-                    chunk = np.frombuffer(self._blosc.decode(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
+                    chunk = np.frombuffer(self._decompress(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
                     dst[...] = chunk[r0 - c * cr:r1 - c * cr]
             except (RuntimeError, ValueError, TypeError) as exc:
                 raise StoreError(f"{damaged}: chunk {c} does not decode ({exc}); store damaged, run `gtg-data verify`") \
