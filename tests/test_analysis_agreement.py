@@ -102,9 +102,9 @@ def test_collision_bounds_flag_a_point_near_a_finger_face(z, inside):
     grasps, scene = _one_grasp_scene([0.0, 0.025, z])  # in the right finger's y and x range; z at its face
     col, emp, _ = collision_and_empty(grasps, scene, grip, np.zeros(1, np.int64))
     assert bool(col[0]) is inside and not emp[0]
-    possible, certain = collision_bounds(grasps, scene, grip, np.zeros(1, np.int64), tolerance=5e-4)
+    possible, certain = collision_bounds(grasps, scene, grip, np.zeros(1, np.int64), bad=col, tolerance=5e-4)
     assert possible[0] and not certain[0]  # 0.1 mm from the face: undecided at 0.5 mm
-    possible, certain = collision_bounds(grasps, scene, grip, np.zeros(1, np.int64), tolerance=5e-5)
+    possible, certain = collision_bounds(grasps, scene, grip, np.zeros(1, np.int64), bad=col, tolerance=5e-5)
     assert possible[0] == certain[0] == inside  # decided at 0.05 mm
 
 
@@ -117,7 +117,7 @@ def test_collision_bounds_of_the_empty_rule():
     grasps = GraspArray.from_components(np.eye(3)[None], np.zeros((1, 3)), 0.04, depths=0.02)
     col, emp, _ = collision_and_empty(grasps, scene, grip, np.zeros(1, np.int64))
     assert not col[0] and not emp[0]
-    possible, certain = collision_bounds(grasps, scene, grip, np.zeros(1, np.int64), tolerance=5e-4)
+    possible, certain = collision_bounds(grasps, scene, grip, np.zeros(1, np.int64), bad=col | emp, tolerance=5e-4)
     assert possible[0] and not certain[0]  # shrunk, the two edge points leave: 9 < 10 -> empty is possible
 
 

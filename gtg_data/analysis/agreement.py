@@ -14,14 +14,15 @@ collided or empty (either is -1 in the evaluator), and the exact mu_min. Each ro
   contact model's answer for grasps ~1e-8 m apart (a contact search that flips there).
 - `pose_rounding`: the collision verdicts differ, and the verdict is not decided within `pose_tolerance`:
   growing every gripper box (and the workspace) by that distance and shrinking the inner region gives
-  "collided or empty", shrinking them and growing the inner region gives "clean". GraspNet's annotations
+  "collided or empty", shrinking them and growing the inner region gives "clean" (relabel's verdict is
+  one of the two; only the other test is run). GraspNet's annotations
   round every pose to 4 decimals (graspnet.md §a.4), so scene points and grasps of another frame sit up to
   that far from where the labels saw them. The mu bin must agree too (in either frame), unless the grasp is
   recomputed empty (no mu then).
 - `disagree`: everything else; the only class that is a real difference of the two labellings.
 
-The two boundary tests run only on the rows that do not already agree, so their cost follows the
-disagreements.
+The two boundary tests run only on the rows that do not already agree (one more point test, or one contact
+search, per such row), so their cost follows the disagreements.
 """
 
 from __future__ import annotations
@@ -98,21 +99,28 @@ def resized_gripper(gripper, delta: float, *, inner_delta: float | None = None):
                                workspace_margin=max(gripper.workspace_margin + delta, 0.0))
 
 
-def collision_bounds(grasps, scene, gripper, object_index, *, tolerance: float, empty_points: str = "all",
+def collision_bounds(grasps, scene, gripper, object_index, *, bad, tolerance: float, empty_points: str = "all",
                      chunk: int = 128) -> tuple[np.ndarray, np.ndarray]:
     """(possible, certain): "collided or empty" for some / for every placement of the scene points within
-    `tolerance` of where they are (the evaluator's point test, labels.physics.collision_and_empty, run with the
-    boxes and workspace grown and the inner region shrunk, then the reverse). grasps: camera frame, widths
-    already clipped as relabel clips them; object_index: the scene index relabel assigned."""
+    `tolerance` of where they are, given `bad`, the verdict where they are (relabel's). The evaluator's point
+    test (labels.physics.collision_and_empty) runs once per grasp: for a bad grasp with the boxes and the
+    workspace shrunk and the inner region grown (is it still bad?), for a clean one with the boxes and the
+    workspace grown and the inner region shrunk (can it become bad?). One workspace box serves both rules of
+    a pass, which can only make a verdict look more decided (a row stays `disagree` rather than being excused).
+    grasps: camera frame, widths clipped as relabel clips them; object_index: the scene index relabel assigned.
+    """
     from gtg_data.labels.physics import collision_and_empty
 
-    grown = resized_gripper(gripper, tolerance)  # most collisions, most inner points (fewest empty)
-    shrunk = resized_gripper(gripper, -tolerance)  # fewest collisions, fewest inner points (most empty)
-    col_hi, emp_lo, _ = collision_and_empty(grasps, scene, grown, object_index, empty_points=empty_points,
-                                            chunk=chunk)
-    col_lo, emp_hi, _ = collision_and_empty(grasps, scene, shrunk, object_index, empty_points=empty_points,
-                                            chunk=chunk)
-    return col_hi | emp_hi, col_lo | emp_lo
+    bad = np.asarray(bad, bool)
+    possible, certain = bad.copy(), bad.copy()
+    for sel, delta, out in ((np.nonzero(bad)[0], -tolerance, certain), (np.nonzero(~bad)[0], tolerance, possible)):
+        if len(sel) == 0:
+            continue
+        grip = resized_gripper(gripper, delta, inner_delta=-delta)
+        col, emp, _ = collision_and_empty(grasps[sel], scene, grip, np.asarray(object_index)[sel],
+                                          empty_points=empty_points, chunk=chunk)
+        out[sel] = col | emp
+    return possible, certain
 
 
 def object_frame_friction(grasps_obj, scene, index: int, label_config) -> np.ndarray:
@@ -156,7 +164,8 @@ def classify_rows(base: dict, recomputed: dict, *, grasps_obj, grasps_cam, scene
 
     def bounds(idx):
         g = clip_widths(grasps_cam[idx], label_config.max_width)
-        return collision_bounds(g, scene, gripper, assigned_index[idx], tolerance=config.pose_tolerance,
+        bad = np.asarray(recomputed["collision"], bool)[idx] | np.asarray(recomputed["empty"], bool)[idx]
+        return collision_bounds(g, scene, gripper, assigned_index[idx], bad=bad, tolerance=config.pose_tolerance,
                                 empty_points=label_config.empty_points, chunk=label_config.chunk)
 
     def obj_mu(idx):
