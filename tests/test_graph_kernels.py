@@ -154,3 +154,18 @@ def test_fused_chunk_kernel_equals_staged_kernels(seed, lattice, m_in, m_out, k)
     assert counts[7] == 0 and counts.max() > 0
     if m_in and m_out:
         assert (counts < m_in + m_out).any() and (counts == m_in + m_out).any()
+
+
+@pytest.mark.parametrize("seed,lattice,cell,slots", [(14, False, 0.015, 12), (15, True, 0.01, 5), (16, False, 0.004, 1)])
+def test_candidate_rows_kernel_equals_numpy_prefilter(seed, lattice, cell, slots):
+    from gtg_data.graphs.regions import _crop_setup
+
+    pts, grasps = _scene(seed, lattice=lattice)
+    cfg = GraphConfig(crop_cell=cell, crop_slots=slots)
+    index = PointIndex(pts, cell=cell, slots=slots)
+    *_, group, row = _crop_setup(index, grasps, cfg)
+    *_, want_group, want_row = _crop_setup(index, grasps, cfg, compiled=False)
+    np.testing.assert_array_equal(group, want_group)
+    np.testing.assert_array_equal(row, want_row)
+    assert group.dtype == want_group.dtype and row.dtype == want_row.dtype
+    assert len(row) > 0 and len(np.unique(group)) > 1

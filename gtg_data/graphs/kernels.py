@@ -3,6 +3,7 @@
 Each kernel computes exactly what its NumPy reference computes, with the same float32 operation order,
 so the graphs are bit-identical; the references stay in the code and the tests compare the two:
 
+- :func:`candidate_rows_kernel` -- regions._candidate_rows(compiled=False) (the grid-cell prefilter's test);
 - :func:`crop_kernel` -- regions.crop_regions_reference (gripper-frame box tests of the prefiltered cell
   rows, survivors sorted by (grasp, scene index));
 - :func:`fps_groups_kernel` -- sampling.fps_planes (farthest point sampling of every grasp's region
@@ -83,6 +84,44 @@ def _sort_segment(qx, qy, qz, scene, ins, a, b, key_bits, perm, perm2, tmp_f, tm
         tmp_i[i] = ins[a + order[i]]
     for i in range(n):
         ins[a + i] = tmp_i[i] != 0
+
+
+@kernel
+def candidate_rows_kernel(group, cell, cell_centres, centre, rot, bound, row_start, row_count):
+    """regions._candidate_rows' cell test and row expansion (its NumPy form, same float64 operations).
+
+    group, cell (pairs,) from the ball search (groups ascending); cell_centres (cells, 3), centre (G, 3),
+    rot (G, 3, 3), bound (G, 3) float64. Keeps a pair when |(cell centre - centre) . R[:, a]| <= bound[a]
+    on all three axes and returns (group, row) of every row of the kept cells: group (rows,), row (rows,).
+    """
+    npairs = group.shape[0]
+    keep = np.empty(npairs, np.bool_)
+    total = 0
+    for p in range(npairs):
+        g = group[p]
+        c = cell[p]
+        r0 = cell_centres[c, 0] - centre[g, 0]
+        r1 = cell_centres[c, 1] - centre[g, 1]
+        r2 = cell_centres[c, 2] - centre[g, 2]
+        ok = True
+        for a in range(3):
+            q = r0 * rot[g, 0, a]
+            q += r1 * rot[g, 1, a]
+            q += r2 * rot[g, 2, a]
+            ok &= abs(q) <= bound[g, a]
+        keep[p] = ok
+        total += row_count[c] if ok else 0
+    out_group = np.empty(total, np.int64)
+    out_row = np.empty(total, np.int64)
+    n = 0
+    for p in range(npairs):
+        if keep[p]:
+            c = cell[p]
+            for r in range(row_start[c], row_start[c] + row_count[c]):
+                out_group[n] = group[p]
+                out_row[n] = r
+                n += 1
+    return out_group, out_row
 
 
 @kernel

@@ -193,19 +193,33 @@ class PointIndex:
         return np.repeat(np.arange(len(centres), dtype=np.int64), counts), flat
 
 
-def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: np.ndarray):
+def _prefilter_radius_bounds(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: np.ndarray):
+    """Ball radius, per-grasp per-axis bounds (G, 3) float64 of _candidate_rows' cell test."""
+    h = index.cell
+    # absolute slack grows with the coordinates' magnitude (float32 rounding of far-away scenes)
+    slack = 1e-6 * max(1.0, float(np.abs(centre).max(initial=0.0)), index.extent)
+    radius = float(np.linalg.norm(half, axis=1).max() + h * np.sqrt(3) / 2) * (1 + 1e-5) + slack
+    bound = np.stack([(half[:, axis] + (h / 2) * np.abs(R[:, :, axis]).sum(1)) * (1 + 1e-5) + slack
+                      for axis in range(3)], axis=1)
+    return radius, bound
+
+
+def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: np.ndarray, *, compiled: bool = True):
     """(group, row) of every cell row (see PointIndex) of a cell that may overlap each grasp's outside box.
 
     A cell (cube of edge h, centre c) spans at most (h/2) * sum_i |R[i, a]| around q_a(c) along gripper
     axis a, so a cell whose centre's box-relative coordinates exceed half + that span on some axis holds
     no point of the box. A relative slack (and the ball radius bound) covers float rounding. Groups come
-    out ascending.
+    out ascending. The test and the row expansion run compiled (kernels.candidate_rows_kernel) unless
+    `compiled=False` (the NumPy form, same float64 operations, same rows).
     """
-    h = index.cell
-    # absolute slack grows with the coordinates' magnitude (float32 rounding of far-away scenes)
-    slack = 1e-6 * max(1.0, float(np.abs(centre).max(initial=0.0)), index.extent)
-    radius = float(np.linalg.norm(half, axis=1).max() + h * np.sqrt(3) / 2) * (1 + 1e-5) + slack
+    radius, bound = _prefilter_radius_bounds(index, R, centre, half)
     group, cell = index.ball(centre, radius)
+    if compiled:
+        from gtg_data.graphs.kernels import candidate_rows_kernel
+
+        return candidate_rows_kernel(group, cell, index.cell_centres, np.ascontiguousarray(centre, np.float64),
+                                     np.ascontiguousarray(R, np.float64), bound, index.row_start, index.row_count)
     per = np.bincount(group, minlength=len(R))
     rel = [np.take(index.cell_planes[i], cell) - np.repeat(centre[:, i], per) for i in range(3)]
     ok = np.ones(len(cell), bool)
@@ -214,14 +228,13 @@ def _candidate_rows(index: PointIndex, R: np.ndarray, centre: np.ndarray, half: 
         qa = rel[0] * np.repeat(ra[:, 0], per)
         qa += rel[1] * np.repeat(ra[:, 1], per)
         qa += rel[2] * np.repeat(ra[:, 2], per)
-        bound = (half[:, axis] + (h / 2) * np.abs(ra).sum(1)) * (1 + 1e-5) + slack
-        ok &= np.abs(qa) <= np.repeat(bound, per)
+        ok &= np.abs(qa) <= np.repeat(bound[:, axis], per)
     group, cell = group[ok], cell[ok]
     nrows = np.take(index.row_count, cell)
     return np.repeat(group, nrows), ragged_arange(np.take(index.row_start, cell), nrows)
 
 
-def _crop_setup(index: PointIndex, grasps: GraspArray, config: GraphConfig):
+def _crop_setup(index: PointIndex, grasps: GraspArray, config: GraphConfig, *, compiled: bool = True):
     """Boxes, float32 rotations and axis offsets of the grasps, and their prefiltered (group, row) pairs."""
     boxes = region_boxes(grasps, config)
     R = grasps.rotations.astype(np.float32)
@@ -231,7 +244,7 @@ def _crop_setup(index: PointIndex, grasps: GraspArray, config: GraphConfig):
     half = (boxes.outer_hi.astype(np.float64) - boxes.outer_lo) / 2
     R64 = R.astype(np.float64)
     centre = t.astype(np.float64) + np.einsum("nij,nj->ni", R64, centre_local)
-    group, row = _candidate_rows(index, R64, centre, half)
+    group, row = _candidate_rows(index, R64, centre, half, compiled=compiled)
     return boxes, R, c, group, row
 
 
@@ -258,7 +271,7 @@ def crop_regions_reference(index: PointIndex, grasps: GraspArray, config: GraphC
     The gripper-frame coordinates of every candidate are computed on dense (pairs, slots) blocks with the
     grasp's values broadcast per pair, then one compaction and a sort by (grasp, scene index).
     """
-    boxes, R, c, group, row = _crop_setup(index, grasps, config)
+    boxes, R, c, group, row = _crop_setup(index, grasps, config, compiled=False)
     # (slots, pairs) blocks: the inner (contiguous) axis runs over pairs, so per-pair grasp values
     # broadcast along rows of full length (a short inner axis would make numpy's loops overhead-bound)
     px, py, pz = (np.stack([np.take(r, row) for r in axis_rows]) for axis_rows in index.row_coords)
