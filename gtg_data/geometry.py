@@ -111,6 +111,17 @@ def voxel_downsample_mean_reference(points: np.ndarray, voxel: float) -> np.ndar
     return sums / counts[:, None]
 
 
+def voxel_bounds(points: np.ndarray):
+    """Per-axis (min, max) of contiguous float64 (N, 3) points, N >= 1, in one compiled pass (NaN: both NaN)."""
+    return _bounds_kernel(points)
+
+
+def voxel_sums(points: np.ndarray, origin: np.ndarray, voxel: float, dims: np.ndarray):
+    """(keys, sums, counts) of the voxels floor((p - origin) / voxel), key (ix * dims[1] + iy) * dims[2] + iz,
+    in first-appearance order; each sum runs over its points in input order (compiled hash grid)."""
+    return _voxel_sums_kernel(points, np.asarray(origin, np.float64), float(voxel), np.asarray(dims, np.int64))
+
+
 @kernel
 def _bounds_kernel(points):
     """Per-axis min and max of (N, 3) points in one pass (any NaN makes that axis NaN)."""

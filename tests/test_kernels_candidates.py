@@ -16,7 +16,7 @@ from gtg_data.candidates import cloud as cloud_mod
 from gtg_data.candidates import gpg as gpg_mod
 from gtg_data.candidates import normals as normals_mod
 from gtg_data.candidates._hood import CellGrid
-from gtg_data.candidates.cloud import estimate_normals_open3d, voxel_grid
+from gtg_data.candidates.cloud import estimate_normals_open3d, voxel_grid, voxel_grid_reference
 from gtg_data.candidates.hand_search import RESULT_KEYS, search_hands
 from gtg_data.candidates.normals import open3d_normals, radius_normals
 from gtg_data.candidates.raycast import render_depth
@@ -68,6 +68,36 @@ def test_voxel_downsample_mean_real_frame(graspnet_example_dir):
     pts = np.asarray(load_frame_dir(graspnet_example_dir).point_cloud(mask="workspace").points, np.float32)
     got, ref = voxel_downsample_mean(pts, 0.003), voxel_downsample_mean_reference(pts, 0.003)
     assert len(got) > 10000 and got.tobytes() == ref.tobytes()
+
+
+@pytest.mark.parametrize("output", ["centroid", "corner"])
+def test_voxel_grid_equals_reference(output):
+    rng = np.random.default_rng(4)
+    clustered = np.repeat(rng.uniform(-0.3, 0.4, (300, 3)), rng.integers(1, 6, 300), axis=0)
+    for pts in (rng.uniform(-0.5, 0.7, (4000, 3)), clustered, cloud_from_depth(_scene_depth(4), K), np.ones((1, 3))):
+        for cell in (0.003, 0.02):
+            got, ref = voxel_grid(pts, cell, output), voxel_grid_reference(pts, cell, output)
+            assert got.shape == ref.shape and got.tobytes() == ref.tobytes()  # same voxels, order and bits
+    assert voxel_grid(np.zeros((0, 3)), 0.003).shape == (0, 3)
+
+
+def test_radius_normals_grid_sizes(monkeypatch):
+    """The search grid's cell grows for large extents (a bounded prefix table); the normals do not change."""
+    noisy = _voxel_cloud(5, noise=0.0004)
+    far = np.concatenate([noisy, noisy[::3] + [1.5, -0.7, 0.9]])  # two patches far apart: a sparse grid
+    for pts in (noisy, far):
+        ref = open3d_normals(pts, 0.03)
+        assert radius_normals(pts, 0.03)[0].tobytes() == ref.tobytes()
+        for max_cells in (8000, 800):
+            monkeypatch.setattr(normals_mod, "MAX_GRID_CELLS", max_cells)
+            cell = normals_mod.normals_grid(pts, 0.03, max_cells=max_cells)[5]
+            assert cell > 0.015
+            got, counts = radius_normals(pts, 0.03)
+            assert got.tobytes() == ref.tobytes()
+        monkeypatch.undo()
+    # the counts follow sqrt(d2) <= radius exactly, at the sphere's boundary too
+    line = np.array([[0.0, 0, 0], [0.03, 0, 0], [0.06, 0, 0], [0.0, 0.0299999, 0]])
+    assert radius_normals(line, 0.03)[1].tolist() == [3, 3, 2, 2]
 
 
 def test_radius_normals_equal_open3d(monkeypatch):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gtg_data.candidates.normals import radius_normals
-from gtg_data.geometry import backproject
+from gtg_data.geometry import backproject, voxel_bounds, voxel_sums
 
 log = logging.getLogger(__name__)
 
@@ -138,8 +138,31 @@ def crop_box(points: np.ndarray, lo, hi) -> np.ndarray:
 def voxel_grid(points: np.ndarray, cell: float, output: str = "centroid") -> np.ndarray:
     """GPG voxel grid: index = floor((p - min)/cell); one point per voxel at its lower corner or centroid.
 
-    Output order: voxels sorted by (ix, iy, iz).
+    Output order: voxels sorted by (ix, iy, iz). Each centroid is its points' sum in input order divided by
+    their count: a compiled hash-grid pass (:func:`gtg_data.geometry.voxel_sums`), bit for bit
+    :func:`voxel_grid_reference`.
     """
+    pts = np.ascontiguousarray(points, np.float64)
+    if len(pts) == 0:
+        return pts.reshape(0, 3)
+    lo, hi = voxel_bounds(pts)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        return voxel_grid_reference(pts, cell, output)  # NaN/inf rows: numpy's own semantics
+    dims = np.floor((hi - lo) / cell) + 1  # = max(floor((p - lo) / cell)) + 1: both steps are monotone in p
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) >= 2.0**62:
+        return voxel_grid_reference(pts, cell, output)
+    dims = dims.astype(np.int64)
+    keys, sums, counts = voxel_sums(pts, lo, float(cell), dims)
+    order = np.argsort(keys)  # unique keys; the linear key sorts as (ix, iy, iz)
+    if output == "corner":
+        k = keys[order]
+        uniq = np.stack([k // (dims[1] * dims[2]), (k // dims[2]) % dims[1], k % dims[2]], axis=1)
+        return lo + uniq * cell
+    return sums[order] / counts[order, None]
+
+
+def voxel_grid_reference(points: np.ndarray, cell: float, output: str = "centroid") -> np.ndarray:
+    """NumPy reference of :func:`voxel_grid` (``np.unique`` of the linear key and ``np.bincount`` sums)."""
     if len(points) == 0:
         return points.reshape(0, 3)
     origin = points.min(axis=0)

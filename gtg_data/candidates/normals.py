@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gtg_data.candidates.ball import cell_grid
 from gtg_data.jit import kernel, parallel_kernel, prange
 
 _TWO_THIRDS_PI = 2.09439510239319549
@@ -34,6 +33,8 @@ _TWO_THIRDS_PI = 2.09439510239319549
 # whole-cloud estimate is used.
 TIE_LIST_MAX = 2000
 TIE_LIST_FRACTION = 0.02
+# Most cells of the dense search grid (its prefix count: 4 bytes a cell); larger clouds get larger cells.
+MAX_GRID_CELLS = 1 << 23
 
 
 def open3d_normals(points: np.ndarray, radius: float) -> np.ndarray:
@@ -62,9 +63,10 @@ def radius_normals(points: np.ndarray, radius: float, min_neighbors: int = 3):
     if not np.isfinite(pts).all():
         raise ValueError("radius_normals: points must be finite")
     n = len(pts)
-    order, cell_keys, cell_start, ijk, dims = cell_grid(pts, radius)
-    spts, sijk = np.ascontiguousarray(pts[order]), np.ascontiguousarray(ijk[order])
-    grid = (cell_keys, cell_start, sijk, dims, radius * radius, sqrt_le_bound(radius))
+    order, sijk, prefix, dims, lo, cell, m = normals_grid(pts, radius)
+    spts = np.ascontiguousarray(pts[order])
+    margin = 1e-6 * cell + 1e-12 * float(np.abs(pts).max())  # far above the rounding of the cell assignment
+    grid = (sijk, prefix, dims, lo, cell, m, margin, radius * radius, sqrt_le_bound(radius))
     tie_limit = max(TIE_LIST_MAX, TIE_LIST_FRACTION * n)
     # A probe of every 32nd point first: where distance ties are everywhere (noise-free renders of planes)
     # Open3D's own whole-cloud pass is the faster exact route, and the compiled pass only counts.
@@ -225,47 +227,54 @@ def _smallest_eigenvector(c00, c01, c02, c11, c12, c22):
 
 
 @kernel
-def _bucket_order(d2, idx, k, r2, heads, out_d2, out_i):
-    """`d2[:k]`, `idx[:k]` sorted by increasing `d2` (values in [0, r2)) into `out_d2`, `out_i`; ties keep
-    their given order.
+def _bucket_order(d2, bid, k, nb, heads, out_d2, out_i):
+    """`d2[:k]` and their positions sorted by increasing `d2` into `out_d2`, `out_i`; ties keep their given order.
 
-    A bucket sort (k buckets uniform in d2, stable insertion inside each): linear on average (the d2 of
-    points on a surface patch are close to uniform), where a comparison sort of the few hundred
-    neighbours would dominate the normal estimation. `heads` needs k + 1 entries.
+    A stable bucket sort: `bid` holds each value's bucket (monotone in the value, `nb` buckets uniform in
+    d2) and ``heads[1:nb + 1]`` the bucket sizes on entry; one scatter, then a stable insertion pass over the
+    whole array fixes the order inside buckets. Linear on average (the d2 of points on a surface patch are
+    close to uniform), where a comparison sort of the few hundred neighbours would dominate the estimation.
     """
-    nb = k
-    scale = nb / r2
-    for b in range(nb + 1):
-        heads[b] = 0
-    for t in range(k):
-        b = np.int64(d2[t] * scale)
-        if b >= nb:
-            b = nb - 1
-        heads[b + 1] += 1
+    heads[0] = 0
     for b in range(nb):
         heads[b + 1] += heads[b]
     for t in range(k):  # stable scatter; heads[b] ends at bucket b's end
-        b = np.int64(d2[t] * scale)
-        if b >= nb:
-            b = nb - 1
+        b = bid[t]
         u = heads[b]
         out_d2[u] = d2[t]
-        out_i[u] = idx[t]
+        out_i[u] = t
         heads[b] = u + 1
-    start = 0
-    for b in range(nb):
-        end = heads[b]
-        for u in range(start + 1, end):  # stable insertion sort of the bucket
-            v = out_d2[u]
+    for u in range(1, k):  # values only move within their bucket: strictly greater ones are shifted
+        v = out_d2[u]
+        if v < out_d2[u - 1]:
             j = out_i[u]
             w = u - 1
-            while w >= start and out_d2[w] > v:
+            while w >= 0 and out_d2[w] > v:
                 out_d2[w + 1] = out_d2[w]
                 out_i[w + 1] = out_i[w]
                 w -= 1
             out_d2[w + 1] = v
             out_i[w + 1] = j
-        start = end
+
+
+@kernel
+def _normal_of_cumulants(sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, k):
+    """Open3D's normal from the running sums of k >= 3 neighbours (means, covariance, closed-form eigenvector)."""
+    f = float(k)
+    sx /= f
+    sy /= f
+    sz /= f
+    sxx /= f
+    sxy /= f
+    sxz /= f
+    syy /= f
+    syz /= f
+    szz /= f
+    x0, y0, z0 = _smallest_eigenvector(sxx - sx * sx, sxy - sx * sy, sxz - sx * sz,
+                                       syy - sy * sy, syz - sy * sz, szz - sz * sz)
+    if x0 == 0.0 and y0 == 0.0 and z0 == 0.0:
+        return 0.0, 0.0, 1.0
+    return x0, y0, z0
 
 
 @kernel
@@ -284,21 +293,26 @@ def _ordered_normal(pts, nb, k):
         syy += y * y
         syz += y * z
         szz += z * z
-    f = float(k)
-    sx /= f
-    sy /= f
-    sz /= f
-    sxx /= f
-    sxy /= f
-    sxz /= f
-    syy /= f
-    syz /= f
-    szz /= f
-    x0, y0, z0 = _smallest_eigenvector(sxx - sx * sx, sxy - sx * sy, sxz - sx * sz,
-                                       syy - sy * sy, syz - sy * sz, szz - sz * sz)
-    if x0 == 0.0 and y0 == 0.0 and z0 == 0.0:
-        return 0.0, 0.0, 1.0
-    return x0, y0, z0
+    return _normal_of_cumulants(sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, k)
+
+
+@kernel
+def _ordered_normal_xyz(xs, ys, zs, perm, k):
+    """:func:`_ordered_normal` of the points (xs, ys, zs)[perm[:k]], coordinates held in separate buffers."""
+    sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
+    for u in range(k):
+        t = perm[u]
+        x, y, z = xs[t], ys[t], zs[t]
+        sx += x
+        sy += y
+        sz += z
+        sxx += x * x
+        sxy += x * y
+        sxz += x * z
+        syy += y * y
+        syz += y * z
+        szz += z * z
+    return _normal_of_cumulants(sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, k)
 
 
 @parallel_kernel
@@ -315,84 +329,160 @@ def _normals_of_lists(pts, flat, ptr):
     return out
 
 
+def normals_grid(pts: np.ndarray, radius: float, *, max_cells: int | None = None):
+    """The cloud bucketed in a dense grid of cubic cells for the radius search of :func:`_normals_kernel`.
+
+    Cells of side radius / 2 (doubled until the padded grid has at most `max_cells` cells), padded by
+    `m` = ceil(radius / cell) + 1 empty layers each side, so a point's neighbours lie in the (2m+1)^3 cells
+    around its own. Returns (order, sorted ijk, prefix, dims, lo, cell, m): `order` sorts the points by
+    cell key (i * dims[1] + j) * dims[2] + k, and the points of cells key0..key1 are the sorted positions
+    ``prefix[key0]:prefix[key1 + 1]`` (a dense prefix count: a run of cells costs two lookups).
+    """
+    max_cells = MAX_GRID_CELLS if max_cells is None else int(max_cells)
+    lo = pts.min(axis=0)
+    extent = pts.max(axis=0) - lo
+    cell = radius / 2
+    while True:
+        m = int(np.ceil(radius / cell)) + 1
+        dims = np.floor(extent / cell).astype(np.int64) + 1 + 2 * m
+        if float(np.prod(dims.astype(np.float64))) <= max_cells:
+            break
+        cell *= 2
+    ijk = np.floor((pts - lo) / cell).astype(np.int64) + m
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(key, kind="stable").astype(np.int64)
+    prefix = np.zeros(int(np.prod(dims)) + 1, np.int32 if len(pts) < 2**31 else np.int64)
+    np.cumsum(np.bincount(key, minlength=len(prefix) - 1), out=prefix[1:])
+    return order, np.ascontiguousarray(ijk[order]), prefix, dims, lo, float(cell), m
+
+
 @parallel_kernel
-def _normals_kernel(spts, sel, out_rows, n_out, cell_keys, cell_start, sijk, dims, r2, le_r2, counts_only):
-    """One normal per point from its radius neighbours, found in the 27 cells around the point's cell.
+def _normals_kernel(spts, sel, out_rows, n_out, sijk, prefix, dims, lo, cell, m, margin, r2, le_r2, counts_only):
+    """One normal per point from its radius neighbours, found in the dense cell grid of :func:`normals_grid`.
 
     Works on the cloud sorted by cell (`spts`, `sijk`), so a point's candidate neighbours are a few
-    contiguous runs of memory; runs of consecutive points share scratch buffers (grown when a point has
-    more candidates). Processes the sorted positions `sel` and writes the results of ``sel[o]`` at row
-    ``out_rows[o]`` of (n_out,) outputs. `le_r2` is the largest float64 whose square root is <= radius:
-    ``d2 <= le_r2`` is the test ``sqrt(d2) <= radius``. Returns (normals, counts, ties); `ties` flags points
-    with two distinct neighbours at exactly the same distance. `counts_only`: the counts alone.
+    contiguous runs of memory: of the (2m+1)^2 cell columns around the point, those whose gap to it (less
+    `margin`, far above the rounding of the cell assignment) already exceeds the radius are skipped, and in
+    the others only the cells the sphere can reach along z are read. The candidates inside the radius are
+    copied to per-thread buffers, ordered by distance (a stable bucket sort) and summed from there.
+    Processes the sorted positions `sel` and writes the results of ``sel[o]`` at row ``out_rows[o]`` of
+    (n_out,) outputs. `le_r2` is the largest float64 whose square root is <= radius: ``d2 <= le_r2`` is the
+    test ``sqrt(d2) <= radius``. Returns (normals, counts, ties); `ties` flags points with two distinct
+    neighbours at exactly the same distance. `counts_only`: the counts alone.
     """
     n = sel.shape[0]
     normals = np.zeros((n_out, 3))
     counts = np.empty(n_out, np.int64)
     ties = np.zeros(n_out, np.bool_)
+    d1, d2_ = dims[1], dims[2]
     chunk = 64
     n_chunks = (n + chunk - 1) // chunk
+    reach = le_r2 if le_r2 > r2 else r2
     for c in prange(n_chunks):
         cap = 1024
-        d2s = np.empty(cap)
-        idx = np.empty(cap, np.int64)
+        bx = np.empty(cap)
+        by = np.empty(cap)
+        bz = np.empty(cap)
+        bd = np.empty(cap)
+        bi = np.empty(cap, np.int64)
         heads = np.empty(cap + 1, np.int64)
-        tmp_d2 = np.empty(cap)
-        nb = np.empty(cap, np.int64)
-        starts = np.empty(9, np.int64)
-        ends = np.empty(9, np.int64)
+        sd = np.empty(cap)
+        si = np.empty(cap, np.int64)
         for o in range(c * chunk, min(n, (c + 1) * chunk)):
             s = sel[o]
             qx, qy, qz = spts[s, 0], spts[s, 1], spts[s, 2]
             ci, cj, ck = sijk[s, 0], sijk[s, 1], sijk[s, 2]
-            m = 0
-            total = 0
-            for di in range(-1, 2):
-                for dj in range(-1, 2):
-                    base = ((ci + di) * dims[1] + (cj + dj)) * dims[2] + ck
-                    c0 = np.searchsorted(cell_keys, base - 1)
-                    c1 = np.searchsorted(cell_keys, base + 2)
-                    if c1 > c0:  # cells base-1 .. base+1 are contiguous in the sorted cloud
-                        starts[m] = cell_start[c0]
-                        ends[m] = cell_start[c1]
-                        total += ends[m] - starts[m]
-                        m += 1
-            if total > cap:
-                cap = max(total, 2 * cap)
-                d2s = np.empty(cap)
-                idx = np.empty(cap, np.int64)
-                heads = np.empty(cap + 1, np.int64)
-                tmp_d2 = np.empty(cap)
-                nb = np.empty(cap, np.int64)
             k = 0
             n_le = 0
-            for b in range(m):
-                for t in range(starts[b], ends[b]):
-                    dx = qx - spts[t, 0]
-                    dy = qy - spts[t, 1]
-                    dz = qz - spts[t, 2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 <= le_r2:
-                        n_le += 1
-                    if d2 < r2:
-                        d2s[k] = d2
-                        idx[k] = t
-                        k += 1
+            for di in range(-m, m + 1):
+                i = ci + di
+                gx = 0.0
+                if di > 0:
+                    gx = (lo[0] + (i - m) * cell) - qx - margin
+                elif di < 0:
+                    gx = qx - (lo[0] + (i - m + 1) * cell) - margin
+                if gx < 0.0:
+                    gx = 0.0
+                gx2 = gx * gx
+                if gx2 > reach:
+                    continue
+                for dj in range(-m, m + 1):
+                    j = cj + dj
+                    gy = 0.0
+                    if dj > 0:
+                        gy = (lo[1] + (j - m) * cell) - qy - margin
+                    elif dj < 0:
+                        gy = qy - (lo[1] + (j - m + 1) * cell) - margin
+                    if gy < 0.0:
+                        gy = 0.0
+                    gxy = gx2 + gy * gy
+                    if gxy > reach:
+                        continue
+                    h = np.sqrt(reach - gxy) + margin
+                    k0 = np.int64(np.floor((qz - h - lo[2]) / cell)) + m
+                    k1 = np.int64(np.floor((qz + h - lo[2]) / cell)) + m
+                    if k0 < ck - m:
+                        k0 = ck - m
+                    if k1 > ck + m:
+                        k1 = ck + m
+                    if k1 < k0:
+                        continue
+                    base = (i * d1 + j) * d2_
+                    a = prefix[base + k0]
+                    b = prefix[base + k1 + 1]
+                    if k + (b - a) > cap:  # grow the buffers (kept for the next points of the chunk)
+                        cap = max(k + (b - a), 2 * cap)
+                        bx = _grown(bx, k, cap)
+                        by = _grown(by, k, cap)
+                        bz = _grown(bz, k, cap)
+                        bd = _grown(bd, k, cap)
+                        bi = np.empty(cap, np.int64)
+                        sd = np.empty(cap)
+                        si = np.empty(cap, np.int64)
+                    for t in range(a, b):  # branch-free: every candidate is written, kept ones advance k
+                        px, py, pz = spts[t, 0], spts[t, 1], spts[t, 2]
+                        dx = qx - px
+                        dy = qy - py
+                        dz = qz - pz
+                        dd = dx * dx + dy * dy + dz * dz
+                        n_le += np.int64(dd <= le_r2)
+                        bx[k] = px
+                        by[k] = py
+                        bz[k] = pz
+                        bd[k] = dd
+                        k += np.int64(dd < r2)
             row = out_rows[o]
             counts[row] = n_le
             if counts_only:
                 continue
+            nb = max(16, 2 * k)  # buckets of the distance sort, uniform in d2 (few shared)
+            if nb + 1 > heads.shape[0]:
+                heads = np.empty(nb + 1, np.int64)
+            heads[:nb + 1] = 0
+            scale = nb / r2
+            for u in range(k):
+                b = min(np.int64(bd[u] * scale), nb - 1)
+                bi[u] = b
+                heads[b + 1] += 1
             if k < 3:  # Open3D: identity covariance
                 normals[row, 0], normals[row, 1], normals[row, 2] = _smallest_eigenvector(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
                 continue
-            _bucket_order(d2s, idx, k, r2, heads, tmp_d2, nb)
+            _bucket_order(bd, bi, k, nb, heads, sd, si)
             tie = False
             for u in range(1, k):
-                if tmp_d2[u] == tmp_d2[u - 1]:
-                    p, q = nb[u], nb[u - 1]
-                    if spts[p, 0] != spts[q, 0] or spts[p, 1] != spts[q, 1] or spts[p, 2] != spts[q, 2]:
+                if sd[u] == sd[u - 1]:
+                    p, q = si[u], si[u - 1]
+                    if bx[p] != bx[q] or by[p] != by[q] or bz[p] != bz[q]:
                         tie = True  # two distinct points at the same distance: the KD-tree's order decides
                         break
             ties[row] = tie
-            normals[row, 0], normals[row, 1], normals[row, 2] = _ordered_normal(spts, nb, k)
+            normals[row, 0], normals[row, 1], normals[row, 2] = _ordered_normal_xyz(bx, by, bz, si, k)
     return normals, counts, ties
+
+
+@kernel
+def _grown(buf, keep, cap):
+    """A buffer of `cap` entries holding the first `keep` entries of `buf`."""
+    out = np.empty(cap, buf.dtype)
+    out[:keep] = buf[:keep]
+    return out
