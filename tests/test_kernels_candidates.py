@@ -121,6 +121,55 @@ def test_radius_normals_equal_open3d(monkeypatch):
         radius_normals(lone, 0.0)
 
 
+def test_radius_normals_reuse_equals_fresh():
+    """The normals of a similar cloud (points added and removed, as inpainting does) reuse the previous ones
+    only where exact: the result is the fresh estimate (and Open3D's) bit for bit."""
+    from gtg_data.candidates.normals import radius_normals_of
+
+    base = _voxel_cloud(6, noise=0.0004)
+    rng = np.random.default_rng(6)
+    prev = radius_normals_of(base, 0.03)
+    assert prev.reusable.mean() > 0.9
+    kept = base[rng.random(len(base)) > 0.02]  # removed points
+    hole = kept[np.linalg.norm(kept[:, :2] - kept[0, :2], axis=1) > 0.02]  # a hole, then filled differently
+    filled = np.concatenate([hole, kept[0] + rng.normal(0, 0.006, (40, 3))])
+    for pts in (base, kept, filled[rng.permutation(len(filled))]):
+        got = radius_normals_of(pts, 0.03, previous=prev)
+        fresh = radius_normals_of(pts, 0.03)
+        assert got.normals.tobytes() == fresh.normals.tobytes() == open3d_normals(pts, 0.03).tobytes()
+        np.testing.assert_array_equal(got.counts, fresh.counts)
+    # repeated points: nothing is reused (a multiset), still exact
+    dup = np.concatenate([base, base[:50]])
+    assert radius_normals_of(dup, 0.03, previous=prev).normals.tobytes() == open3d_normals(dup, 0.03).tobytes()
+    # another radius: not reused
+    assert radius_normals_of(base, 0.02, previous=prev).normals.tobytes() == open3d_normals(base, 0.02).tobytes()
+
+
+def test_prepare_cloud_like_equals_fresh(graspnet_example_dir, monkeypatch):
+    """The inpainted cloud of the real frame prepared with the raw one's normals == prepared alone, and most
+    of its points are not estimated again."""
+    from gtg_data.candidates.inpaint import inpaint_depth
+    from gtg_data.graspnet import load_frame_dir
+
+    fr = load_frame_dir(graspnet_example_dir)
+    raw = prepare_cloud(cloud_from_depth(fr.depth, fr.intrinsics, fr.workspace_mask))
+    filled, _ = inpaint_depth(fr.depth, fr.workspace_mask)
+    pts = cloud_from_depth(filled, fr.intrinsics, fr.workspace_mask)
+    estimated = []
+    kernel = normals_mod._normals_kernel
+
+    def counting(spts, sel, *args):
+        estimated.append(len(sel))
+        return kernel(spts, sel, *args)
+
+    monkeypatch.setattr(normals_mod, "_normals_kernel", counting)
+    got = prepare_cloud(pts, like=raw)
+    monkeypatch.undo()
+    fresh = prepare_cloud(pts)
+    assert got.points.tobytes() == fresh.points.tobytes() and got.normals.tobytes() == fresh.normals.tobytes()
+    assert max(estimated) < 0.6 * len(got.estimate.points)
+
+
 def test_estimate_normals_equal_open3d_path():
     pts = _voxel_cloud(2, noise=0.0003)
     cam = np.zeros(3)

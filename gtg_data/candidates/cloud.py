@@ -8,11 +8,11 @@ camera. The paper disables the outlier removal, so it is off by default.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from gtg_data.candidates.normals import radius_normals
+from gtg_data.candidates.normals import RadiusNormals, radius_normals_of
 from gtg_data.geometry import backproject, voxel_bounds, voxel_sums
 
 log = logging.getLogger(__name__)
@@ -85,10 +85,15 @@ class CloudConfig:
 
 @dataclass
 class PreparedCloud:
-    """A processed cloud: points (N,3) float64 and unit normals (N,3) pointing towards the camera."""
+    """A processed cloud: points (N,3) float64 and unit normals (N,3) pointing towards the camera.
+
+    `estimate` keeps the radius estimate of the voxel cloud before the drop of isolated points, so that the
+    preparation of a similar cloud (prepare_cloud's `like`) can reuse it.
+    """
 
     points: np.ndarray
     normals: np.ndarray
+    estimate: RadiusNormals | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -193,15 +198,24 @@ def remove_statistical_outliers(points: np.ndarray, k: int = 50, std_ratio: floa
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
 
 
-def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, *, min_neighbors: int = 3):
+def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, *, min_neighbors: int = 3,
+                     previous: RadiusNormals | None = None):
     """Unit normals from the covariance of all points within `radius` (PCL NormalEstimation), n.(p-cam) < 0.
 
     Returns (normals (N,3), ok (N,) bool); ok is False where fewer than `min_neighbors` points lie within
     the radius (the plane fit is undefined there). The unoriented normals are Open3D's radius estimate,
-    computed by the compiled hash-grid pass of :mod:`gtg_data.candidates.normals`.
+    computed by the compiled hash-grid pass of :mod:`gtg_data.candidates.normals` (reusing `previous`, the
+    estimate of a similar cloud, where that is exact).
     """
-    raw, counts = radius_normals(points, radius)
-    return orient_normals(raw, counts >= min_neighbors, points, camera)
+    est = radius_normals_of(points, radius, previous=previous)
+    return orient_normals(est.normals, est.counts >= min_neighbors, points, camera)
+
+
+def _estimate(points, config: CloudConfig, previous: RadiusNormals | None):
+    est = radius_normals_of(points, config.normal_radius, previous=previous)
+    normals, ok = orient_normals(est.normals, est.counts >= config.normal_min_neighbors, points,
+                                 config.camera_position)
+    return normals, ok, est
 
 
 def estimate_normals_open3d(points: np.ndarray, radius: float, camera: np.ndarray, *, min_neighbors: int = 3):
@@ -228,8 +242,13 @@ def orient_normals(normals: np.ndarray, ok: np.ndarray, points: np.ndarray, came
     return normals, ok
 
 
-def prepare_cloud(points: np.ndarray, config: CloudConfig = CloudConfig()) -> PreparedCloud:
-    """GPG preprocessing of a cloud given in the camera frame (or the frame of `config.viewpoint_pose`)."""
+def prepare_cloud(points: np.ndarray, config: CloudConfig = CloudConfig(), *,
+                  like: PreparedCloud | None = None) -> PreparedCloud:
+    """GPG preprocessing of a cloud given in the camera frame (or the frame of `config.viewpoint_pose`).
+
+    `like`: a prepared cloud of the same view (the raw cloud, when this is its inpainted copy); the normals
+    of the voxels the two share are taken from it wherever that gives the same result bit for bit.
+    """
     pts = check_points(points)
     if len(pts) == 0:
         log.warning("prepare_cloud: empty cloud")
@@ -243,8 +262,7 @@ def prepare_cloud(points: np.ndarray, config: CloudConfig = CloudConfig()) -> Pr
         log.warning("prepare_cloud: only %d points left after crop/voxel grid; need >= %d for normals",
                     len(pts), config.normal_min_neighbors)
         return PreparedCloud.empty()
-    normals, ok = estimate_normals(pts, config.normal_radius, config.camera_position,
-                                   min_neighbors=config.normal_min_neighbors)
+    normals, ok, est = _estimate(pts, config, like.estimate if like is not None else None)
     if not ok.all():
         log.debug("prepare_cloud: dropping %d isolated points without a normal", int((~ok).sum()))
-    return PreparedCloud(pts[ok], normals[ok])
+    return PreparedCloud(pts[ok], normals[ok], est)

@@ -73,7 +73,7 @@ def dual_cloud_candidates(depth_m: np.ndarray, K: np.ndarray, workspace_mask: np
             filled, filled_mask = inpaint_depth(depth, workspace_mask, config.inpaint)
         if filled_mask.any():
             with timer.stage("cloud + normals"):
-                inp = prepare_cloud(cloud_from_depth(filled, K, workspace_mask), config.cloud)
+                inp = prepare_cloud(cloud_from_depth(filled, K, workspace_mask), config.cloud, like=raw)
             with timer.stage("gpg"):
                 sets.append(_gpg(inp, config, rng_inp, SOURCE_INPAINTED, K, workspace_mask, table_pose))
         else:

@@ -23,6 +23,8 @@ are therefore Open3D's bit for bit; :func:`open3d_normals` is the reference the 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from gtg_data.jit import kernel, parallel_kernel, prange
@@ -46,11 +48,40 @@ def open3d_normals(points: np.ndarray, radius: float) -> np.ndarray:
     return np.asarray(pcd.normals).copy()
 
 
+@dataclass(frozen=True, eq=False)
+class RadiusNormals:
+    """The radius normals of one cloud, kept so that a similar cloud can reuse them (:func:`radius_normals_of`).
+
+    `reusable` flags the rows whose normal depends on the set of neighbour coordinates alone (computed by the
+    compiled pass, no distance tie): any cloud holding exactly the same points within the radius of such a
+    point has the same normal and count there.
+    """
+
+    points: np.ndarray
+    radius: float
+    normals: np.ndarray
+    counts: np.ndarray
+    reusable: np.ndarray
+
+
 def radius_normals(points: np.ndarray, radius: float, min_neighbors: int = 3):
     """Unoriented radius-PCA normals (N, 3) and the neighbour counts within ``radius`` (N,).
 
     ``counts[i]`` is the number of points p (itself included) with ``sqrt(|p - p_i|^2) <= radius``, the
     test a KD-tree's k-th-neighbour distance makes (used to drop points with too few neighbours).
+    """
+    r = radius_normals_of(points, radius)
+    return r.normals, r.counts
+
+
+def radius_normals_of(points: np.ndarray, radius: float, *, previous: RadiusNormals | None = None) -> RadiusNormals:
+    """:func:`radius_normals` as a :class:`RadiusNormals`, reusing `previous` (another cloud's) where exact.
+
+    With `previous` (e.g. the raw cloud's normals, for the inpainted cloud of the same frame: the two share
+    most voxels), a point keeps the previous normal and count when it is a point of the previous cloud
+    (same coordinates, bit for bit), that normal was reusable, and no point within the radius differs
+    between the two clouds (none added, none removed): then its neighbourhood, and so its sorted neighbour
+    list, is the same. Only the other points run the estimation. Clouds with repeated points reuse nothing.
     """
     pts = np.ascontiguousarray(points, np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -58,31 +89,146 @@ def radius_normals(points: np.ndarray, radius: float, min_neighbors: int = 3):
     radius = float(radius)
     if not (np.isfinite(radius) and radius > 0):
         raise ValueError(f"normal radius must be > 0, got {radius}")
-    if len(pts) == 0:
-        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    n = len(pts)
+    if n == 0:
+        return RadiusNormals(pts.reshape(0, 3), radius, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, bool))
     if not np.isfinite(pts).all():
         raise ValueError("radius_normals: points must be finite")
-    n = len(pts)
     order, sijk, prefix, dims, lo, cell, m = normals_grid(pts, radius)
     spts = np.ascontiguousarray(pts[order])
     margin = 1e-6 * cell + 1e-12 * float(np.abs(pts).max())  # far above the rounding of the cell assignment
-    grid = (sijk, prefix, dims, lo, cell, m, margin, radius * radius, sqrt_le_bound(radius))
+    le_r2 = sqrt_le_bound(radius)
+    grid = (sijk, prefix, dims, lo, cell, m, margin, radius * radius, le_r2)
+    reused = _reusable_rows(pts, radius, le_r2, previous)
+    if reused is None:
+        todo = np.arange(n)  # sorted positions to estimate
+    else:
+        todo = np.flatnonzero(reused[0][order] < 0)
     tie_limit = max(TIE_LIST_MAX, TIE_LIST_FRACTION * n)
     # A probe of every 32nd point first: where distance ties are everywhere (noise-free renders of planes)
     # Open3D's own whole-cloud pass is the faster exact route, and the compiled pass only counts.
-    probe = np.arange(0, n, 32)
+    probe = todo[::32]
     _, _, probe_ties = _normals_kernel(spts, probe, np.arange(len(probe)), len(probe), *grid, False)
-    if probe_ties.mean() * n > 2 * tie_limit:
+    if len(probe) and probe_ties.mean() * len(todo) > 2 * tie_limit:
         counts = _normals_kernel(spts, np.arange(n), order, n, *grid, True)[1]
-        return open3d_normals(pts, radius), counts
-    normals, counts, ties = _normals_kernel(spts, np.arange(n), order, n, *grid, False)
+        return RadiusNormals(pts, radius, open3d_normals(pts, radius), counts, np.zeros(n, bool))
+    normals, counts, ties = _normals_kernel(spts, todo, order[todo], n, *grid, False)
+    reusable = ~ties
+    if reused is not None:
+        src, prev = reused
+        keep = np.flatnonzero(src >= 0)
+        normals[keep] = prev.normals[src[keep]]
+        counts[keep] = prev.counts[src[keep]]
     tied = np.flatnonzero(ties)
-    if len(tied) == 0:
-        return normals, counts
     if len(tied) > tie_limit:
-        return open3d_normals(pts, radius), counts
-    normals[tied] = _tied_normals(pts, tied, radius)
-    return normals, counts
+        return RadiusNormals(pts, radius, open3d_normals(pts, radius), counts, np.zeros(n, bool))
+    if len(tied):
+        normals[tied] = _tied_normals(pts, tied, radius)
+    return RadiusNormals(pts, radius, normals, counts, reusable)
+
+
+def _reusable_rows(pts: np.ndarray, radius: float, le_r2: float, previous: RadiusNormals | None):
+    """(src, previous): per row of `pts`, the row of `previous` whose normal and count it keeps, or -1."""
+    if previous is None or previous.radius != radius or len(previous.points) == 0 or not previous.reusable.any():
+        return None
+    prev_pts = np.ascontiguousarray(previous.points, np.float64)
+    src, matched_prev, dup = _match_rows(prev_pts.view(np.int64), pts.view(np.int64))
+    if dup:
+        return None
+    changed = np.concatenate([pts[src < 0], prev_pts[~matched_prev]])  # added and removed points
+    cand = np.flatnonzero(src >= 0)
+    cand = cand[previous.reusable[src[cand]]]
+    if len(changed):
+        # a changed point within reach (the neighbour test d2 < r^2 and the count's d2 <= le_r2) spoils reuse
+        reach2 = max(radius * radius, le_r2) * (1 + 1e-9)
+        corder, csijk, cprefix, cdims, clo, ccell, cm = normals_grid(changed, radius)
+        near = _near_any(np.ascontiguousarray(changed[corder]), cprefix, cdims, clo, ccell, cm,
+                         np.ascontiguousarray(pts[cand]), reach2)
+        cand = cand[~near]
+    out = np.full(len(pts), -1, np.int64)
+    out[cand] = src[cand]
+    return out, previous
+
+
+@kernel
+def _match_rows(prev_bits, bits):
+    """Rows of `bits` equal (all three int64 bit patterns) to a row of `prev_bits`: (src (N,) or -1, matched
+    (M,) bool per previous row, whether either array repeats a row). An open-addressing hash of the rows."""
+    m = prev_bits.shape[0]
+    n = bits.shape[0]
+    size = 1
+    while size < 2 * m + 2:
+        size *= 2
+    mask = size - 1
+    table = np.full(size, -1, np.int64)
+    src = np.full(n, -1, np.int64)
+    matched = np.zeros(m, np.bool_)
+    for i in range(m):
+        h = _row_hash(prev_bits[i, 0], prev_bits[i, 1], prev_bits[i, 2]) & mask
+        while table[h] >= 0:
+            t = table[h]
+            if prev_bits[t, 0] == prev_bits[i, 0] and prev_bits[t, 1] == prev_bits[i, 1] \
+                    and prev_bits[t, 2] == prev_bits[i, 2]:
+                return src, matched, True
+            h = (h + 1) & mask
+        table[h] = i
+    for i in range(n):
+        h = _row_hash(bits[i, 0], bits[i, 1], bits[i, 2]) & mask
+        while table[h] >= 0:
+            t = table[h]
+            if prev_bits[t, 0] == bits[i, 0] and prev_bits[t, 1] == bits[i, 1] and prev_bits[t, 2] == bits[i, 2]:
+                if matched[t]:
+                    return src, matched, True  # a repeated row of `bits`
+                matched[t] = True
+                src[i] = t
+                break
+            h = (h + 1) & mask
+    return src, matched, False
+
+
+@kernel
+def _row_hash(a, b, c):
+    """A 64-bit mix of three int64 bit patterns (for :func:`_match_rows`)."""
+    h = np.uint64(a) * np.uint64(0x9E3779B97F4A7C15)
+    h ^= np.uint64(b) + np.uint64(0x632BE59BD9B4E019) + (h << np.uint64(6)) + (h >> np.uint64(2))
+    h *= np.uint64(0xBF58476D1CE4E5B9)
+    h ^= np.uint64(c) + np.uint64(0x94D049BB133111EB) + (h << np.uint64(6)) + (h >> np.uint64(2))
+    h ^= h >> np.uint64(31)
+    return np.int64(h >> np.uint64(1))
+
+
+@parallel_kernel
+def _near_any(spts, prefix, dims, lo, cell, m, q, reach2):
+    """(Q,) bool: some point of the grid (:func:`normals_grid` of `spts`) within squared distance `reach2`
+    (<= (m - 1) cells) of each query."""
+    nq = q.shape[0]
+    out = np.zeros(nq, np.bool_)
+    for o in prange(nq):
+        qx, qy, qz = q[o, 0], q[o, 1], q[o, 2]
+        ci = np.int64(np.floor((qx - lo[0]) / cell)) + m
+        cj = np.int64(np.floor((qy - lo[1]) / cell)) + m
+        ck = np.int64(np.floor((qz - lo[2]) / cell)) + m
+        if ci < 0 or cj < 0 or ck < 0 or ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
+            continue  # more than m cells from every point of the grid
+        k0 = max(ck - m, 0)
+        k1 = min(ck + m, dims[2] - 1)
+        found = False
+        for i in range(max(ci - m, 0), min(ci + m, dims[0] - 1) + 1):
+            for j in range(max(cj - m, 0), min(cj + m, dims[1] - 1) + 1):
+                base = (i * dims[1] + j) * dims[2]
+                for t in range(prefix[base + k0], prefix[base + k1 + 1]):
+                    dx = qx - spts[t, 0]
+                    dy = qy - spts[t, 1]
+                    dz = qz - spts[t, 2]
+                    if dx * dx + dy * dy + dz * dz <= reach2:
+                        found = True
+                        break
+                if found:
+                    break
+            if found:
+                break
+        out[o] = found
+    return out
 
 
 def _tied_normals(pts: np.ndarray, rows: np.ndarray, radius: float) -> np.ndarray:
