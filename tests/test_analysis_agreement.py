@@ -31,12 +31,12 @@ ROWS = [
     (1.0, False, 1, False, False, INF, True, 0.95, None, "float32_contact", "disagree"),
     (0.5, False, 2, False, False, 0.80, True, 0.80, None, "disagree", "disagree"),  # contact model differs
     (1.0, False, 1, False, False, INF, False, 0.95, None, "disagree", "disagree"),  # another object assigned
-    (0.4, False, 0, True, False, 0.35, True, 0.35, (True, False), "pose_rounding", "disagree"),
+    (0.4, False, 0, True, False, 0.35, True, 0.35, (True, False), "frame_dependent", "disagree"),
     (0.4, False, 0, True, False, 0.35, True, 0.35, (True, True), "disagree", "disagree"),  # deep collision
-    (0.4, True, 2, False, False, 0.90, True, 0.90, (True, False), "pose_rounding", "disagree"),
+    (0.4, True, 2, False, False, 0.90, True, 0.90, (True, False), "frame_dependent", "disagree"),
     (0.4, False, 0, True, False, 0.90, True, 0.90, (True, False), "disagree", "disagree"),  # mu differs too
-    (0.4, False, 0, True, False, INF, True, 0.38, (True, False), "pose_rounding", "disagree"),  # lost contact too
-    (0.4, False, 0, False, True, INF, True, INF, (True, False), "pose_rounding", "disagree"),  # empty: no mu
+    (0.4, False, 0, True, False, INF, True, 0.38, (True, False), "frame_dependent", "disagree"),  # lost contact too
+    (0.4, False, 0, False, True, INF, True, INF, (True, False), "frame_dependent", "disagree"),  # empty: no mu
 ]
 
 
@@ -138,3 +138,29 @@ def test_config_checks_the_label_grid_and_the_tolerance():
         MismatchConfig(label_mu_grid=(0.5, 0.2))
     with pytest.raises(ValueError, match="pose_tolerance"):
         MismatchConfig(pose_tolerance=-1e-3)
+
+
+def test_collision_bounds_count_the_workspace_box_of_every_frame():
+    """The evaluator's workspace box is the object's AABB + margin in each frame's camera axes: a point outside
+    it here is counted in other frames, a point within the margin of the object in every frame."""
+    import dataclasses
+
+    from gtg_data.analysis.agreement import _view_independent_points
+
+    grip = dataclasses.replace(load_gripper("evaluator"), workspace_margin=0.005)
+    inner = np.array([[x, y, 0.0] for x in (-0.01, 0.0, 0.01) for y in (-0.012, -0.004, 0.004, 0.012)])
+    far = np.array([[0.0, 0.025, 0.0]])  # in the right finger, 13 mm from the object: outside its box + 5 mm
+    scene = SceneModel([0, 1], [np.eye(4), np.eye(4)], [inner, far], voxel_size=None)
+    grasps = GraspArray.from_components(np.eye(3)[None], np.zeros((1, 3)), 0.04, depths=0.02)
+    k = np.zeros(1, np.int64)
+    col, emp, _ = collision_and_empty(grasps, scene, grip, k)
+    assert not col[0] and not emp[0]  # this frame's workspace box leaves the finger's point out
+    possible, certain = collision_bounds(grasps, scene, grip, k, bad=col | emp, tolerance=1e-5)
+    assert possible[0] and not certain[0]
+    core = _view_independent_points(scene, 0, 0.005)
+    assert len(core.scene_points()[0]) == len(inner)  # the far point is not counted in every frame
+    # with the evaluator's 5 cm margin the point is within reach of the object in every frame: decided
+    grip = load_gripper("evaluator")
+    col, emp, _ = collision_and_empty(grasps, scene, grip, k)
+    possible, certain = collision_bounds(grasps, scene, grip, k, bad=col | emp, tolerance=1e-5)
+    assert col[0] and possible[0] and certain[0]

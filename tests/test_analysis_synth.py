@@ -95,8 +95,8 @@ def test_mismatch_of_a_synthesized_root_is_empty(dense_synth_root, tmp_path):
     assert df.agreement.value_counts().to_dict() == {k: v for k, v in counts.items() if v}
     assert counts["agree"] >= 0.99 * len(df)
     # pose rounding separates frames only: the labels' frame 0 decides every collision exactly as they did
-    assert (df.frame[df.agreement == "pose_rounding"] == 1).all()
-    off = df[df.agreement == "pose_rounding"]
+    assert (df.frame[df.agreement == "frame_dependent"] == 1).all()
+    off = df[df.agreement == "frame_dependent"]
     assert (off.orig_collision != (off.collision | off["empty"])).all()
     _check_float32_rows(root, df[df.agreement == "float32_contact"])
     beyond = df[df.agreement == "beyond_label_grid"]
@@ -104,7 +104,7 @@ def test_mismatch_of_a_synthesized_root_is_empty(dense_synth_root, tmp_path):
     # without the pose tolerance exactly those rows disagree: the class names them, it does not hide others
     strict = run_mismatch(root, ids, tmp_path / "strict", gripper="evaluator", frames=(1,),
                           config=dataclasses.replace(cfg, pose_tolerance=0.0), workers=None)["agreement"]["counts"]
-    assert strict["disagree"] == counts["pose_rounding"] and strict["pose_rounding"] == 0
+    assert strict["disagree"] == counts["frame_dependent"] and strict["frame_dependent"] == 0
 
 
 def _check_float32_rows(root, rows):

@@ -12,10 +12,12 @@ collided or empty (either is -1 in the evaluator), and the exact mu_min. Each ro
   in the object frame (the dense label's own frame: no float32 camera round trip, which moves the contact
   line by about one float32 ulp of the camera-frame coordinates) gives the label's bin. Both answers are the
   contact model's answer for grasps ~1e-8 m apart (a contact search that flips there).
-- `pose_rounding`: the collision verdicts differ, and the verdict is not decided within `pose_tolerance`:
-  growing every gripper box (and the workspace) by that distance and shrinking the inner region gives
-  "collided or empty", shrinking them and growing the inner region gives "clean" (relabel's verdict is
-  one of the two; only the other test is run). GraspNet's annotations
+- `frame_dependent`: the collision verdicts differ, and the verdict depends on what changes between frames
+  of a static scene (collision_bounds): the scene points, within `pose_tolerance`, and the evaluator's
+  workspace box (AABB + margin in each frame's camera axes, which always holds the points within the margin
+  of the object). The gripper boxes grown by the tolerance with every scene point counted, and the inner
+  region shrunk with only the always-counted points in it, give "collided or empty"; the reverse gives
+  "clean" (relabel's verdict is one of the two; only the other test is run). GraspNet's annotations
   round every pose to 4 decimals (graspnet.md §a.4), so scene points and grasps of another frame sit up to
   that far from where the labels saw them. The mu bin must agree too (in either frame), unless the grasp is
   recomputed empty (no mu then).
@@ -33,8 +35,8 @@ import numpy as np
 
 from gtg_data.label_classes import CLASS_FEASIBLE
 
-AGREEMENT_NAMES = ("agree", "beyond_label_grid", "float32_contact", "pose_rounding", "disagree")
-AGREE, BEYOND_GRID, FLOAT32_CONTACT, POSE_ROUNDING, DISAGREE = range(len(AGREEMENT_NAMES))
+AGREEMENT_NAMES = ("agree", "beyond_label_grid", "float32_contact", "frame_dependent", "disagree")
+AGREE, BEYOND_GRID, FLOAT32_CONTACT, FRAME_DEPENDENT, DISAGREE = range(len(AGREEMENT_NAMES))
 MU_ATOL = 1e-6  # label mu values are float32 grid values: equal bins within this
 
 
@@ -52,7 +54,7 @@ def agreement_classes(orig_mu, orig_collision, *, cls, collision, empty, mu_min,
 
     same_object: the relabeller assigned the grasp to the dense label's own object (a float32_contact needs
     it: the object-frame search runs on that object). bad_bounds(idx) -> (possible, certain): the collided-or-
-    empty verdict of rows idx with the gripper grown / shrunk by the pose tolerance (None: no pose_rounding
+    empty verdict of rows idx with the gripper grown / shrunk by the pose tolerance (None: no frame_dependent
     class). object_frame_mu(idx) -> mu_min of rows idx searched in the object frame (None: no float32_contact).
     """
     orig_mu = np.asarray(orig_mu, np.float64)
@@ -79,7 +81,7 @@ def agreement_classes(orig_mu, orig_collision, *, cls, collision, empty, mu_min,
             possible, certain = bad_bounds(idx)
             undecided = np.asarray(possible, bool) & ~np.asarray(certain, bool)
             mu_ok = orig_coll[idx] | np.asarray(empty, bool)[idx] | same_bin[idx] | mu_obj_ok[idx]
-            out[idx[undecided & mu_ok]] = POSE_ROUNDING
+            out[idx[undecided & mu_ok]] = FRAME_DEPENDENT
     return out
 
 
@@ -99,27 +101,70 @@ def resized_gripper(gripper, delta: float, *, inner_delta: float | None = None):
                                workspace_margin=max(gripper.workspace_margin + delta, 0.0))
 
 
+class _PointSet:
+    """Scene points (and their owners) for labels.physics.collision_and_empty under the "reach" rule."""
+
+    def __init__(self, points: np.ndarray, owner: np.ndarray):
+        self._points, self._owner = points, owner
+
+    def __len__(self) -> int:
+        return 1
+
+    def scene_points(self):
+        return self._points, self._owner
+
+    def object_aabbs(self):
+        return np.zeros((1, 2, 3))
+
+
+def _view_independent_points(scene, k: int, margin: float):
+    """The scene points within `margin` (Euclidean) of object k's points: inside object k's workspace box
+    (its AABB grown by margin) whatever the camera's axes, i.e. in every frame of the scene."""
+    from scipy.spatial import cKDTree
+
+    pts, owner = scene.scene_points()
+    dist, _ = cKDTree(scene.object_points[k]).query(pts, k=1, distance_upper_bound=margin)
+    keep = dist < margin
+    return _PointSet(pts[keep], owner[keep])
+
+
 def collision_bounds(grasps, scene, gripper, object_index, *, bad, tolerance: float, empty_points: str = "all",
                      chunk: int = 128) -> tuple[np.ndarray, np.ndarray]:
-    """(possible, certain): "collided or empty" for some / for every placement of the scene points within
-    `tolerance` of where they are, given `bad`, the verdict where they are (relabel's). The evaluator's point
-    test (labels.physics.collision_and_empty) runs once per grasp: for a bad grasp with the boxes and the
-    workspace shrunk and the inner region grown (is it still bad?), for a clean one with the boxes and the
-    workspace grown and the inner region shrunk (can it become bad?). One workspace box serves both rules of
-    a pass, which can only make a verdict look more decided (a row stays `disagree` rather than being excused).
+    """(possible, certain): "collided or empty" in some / in every frame of the static scene, given `bad`,
+    relabel's verdict in this frame. Two things move between frames: the scene points, by up to `tolerance`
+    (GraspNet's rounded poses), and the evaluator's workspace box (object AABB + margin, axis-aligned in each
+    frame's camera), which always holds the points within `margin` of the object and at most all points.
+    The evaluator's point test (labels.physics.collision_and_empty) gives the bound relabel's verdict leaves
+    open: for a bad grasp whether it is still bad with the boxes shrunk and only the always-counted points
+    colliding, the inner region grown and all points counted in it; for a clean grasp the reverse.
     grasps: camera frame, widths clipped as relabel clips them; object_index: the scene index relabel assigned.
     """
     from gtg_data.labels.physics import collision_and_empty
 
     bad = np.asarray(bad, bool)
+    object_index = np.asarray(object_index, np.int64)
     possible, certain = bad.copy(), bad.copy()
-    for sel, delta, out in ((np.nonzero(bad)[0], -tolerance, certain), (np.nonzero(~bad)[0], tolerance, possible)):
-        if len(sel) == 0:
+    aabb = gripper.workspace_rule == "object_aabb"
+    reach = dataclasses.replace(gripper, workspace_rule="reach")
+    for k in np.unique(object_index):
+        if k < 0:
             continue
-        grip = resized_gripper(gripper, delta, inner_delta=-delta)
-        col, emp, _ = collision_and_empty(grasps[sel], scene, grip, np.asarray(object_index)[sel],
-                                          empty_points=empty_points, chunk=chunk)
-        out[sel] = col | emp
+        # within margin - tolerance of the object here: within margin of it in any frame
+        every = (_view_independent_points(scene, int(k), max(gripper.workspace_margin - tolerance, 0.0))
+                 if aabb else scene)
+        for sel, delta, out in ((np.nonzero(bad & (object_index == k))[0], -tolerance, certain),
+                                (np.nonzero(~bad & (object_index == k))[0], tolerance, possible)):
+            if len(sel) == 0:
+                continue
+            grip = resized_gripper(reach, delta, inner_delta=-delta)
+            kk = object_index[sel]
+            # still bad (delta < 0): collisions with the always-counted points only, inner points from all;
+            # can become bad (delta > 0): collisions with all points, inner points from the always-counted
+            col_pts, inner_pts = (every, scene) if delta < 0 else (scene, every)
+            col, _, _ = collision_and_empty(grasps[sel], col_pts, grip, kk, empty_points=empty_points, chunk=chunk)
+            _, emp, _ = collision_and_empty(grasps[sel], inner_pts, grip, kk, empty_points=empty_points,
+                                            chunk=chunk)
+            out[sel] = col | emp
     return possible, certain
 
 

@@ -37,8 +37,8 @@ class MismatchConfig:
     label_mu_grid: tuple[float, ...] = field(default_factory=_label_grid)
     # metres a scene point may sit from where the labels saw it: GraspNet's 4-decimal poses (§a.4) move an
     # object by <= 8.7e-5 m plus 2e-4 rad x lever arm (~0.1 m), for the grasp's object and the point's, in the
-    # labels' frame and in the frame checked: 4 x 1.1e-4 m. Collision verdicts undecided within it are
-    # "pose_rounding" rows (analysis.agreement); 0 switches that class off
+    # labels' frame and in the frame checked: 4 x 1.1e-4 m. Collision verdicts undecided within it (or by the
+    # evaluator's per-view workspace box) are "frame_dependent" rows (analysis.agreement); 0 switches that off
     pose_tolerance: float = 5e-4
 
     def __post_init__(self):

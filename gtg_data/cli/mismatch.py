@@ -44,7 +44,7 @@ def register(subparsers) -> None:
     p.add_argument("--chunk", type=int, default=d.chunk, help="grasps per relabel call")
     p.add_argument("--pose-tolerance", type=float, default=d.pose_tolerance,
                    help="metres within which a collision verdict counts as undecided by GraspNet's 4-decimal poses "
-                        "(agreement class pose_rounding; 0 turns it off)")
+                        "(agreement class frame_dependent; 0 turns it off)")
     p.add_argument("--out", required=True, help="output folder")
     add_fanout_flags(p, policy="raise", no_dask=True)
     p.add_argument("--mcap", default=None,
@@ -84,7 +84,7 @@ def run(args) -> int:
           + f", empty: {ov['empty']}, feasible: {ov['share_feasible'] if ov['share_feasible'] is not None else '-'}")
     ag = s["agreement"]["counts"]
     print(f"labels reproduced: {ag['agree']}, beyond the label grid: {ag['beyond_label_grid']}, numerical "
-          f"boundary (float32 contact {ag['float32_contact']}, pose rounding {ag['pose_rounding']}), "
+          f"boundary (float32 contact {ag['float32_contact']}, frame dependent {ag['frame_dependent']}), "
           f"disagreeing: {ag['disagree']}")
     if ov["colliding_by_part"]:
         print("colliding part: " + ", ".join(f"{k} {v}" for k, v in ov["colliding_by_part"].items()))
