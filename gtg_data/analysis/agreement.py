@@ -19,7 +19,7 @@ collided or empty (either is -1 in the evaluator), and the exact mu_min. Each ro
   region shrunk with only the always-counted points in it, give "collided or empty"; the reverse gives
   "clean" (relabel's verdict is one of the two; only the other test is run). GraspNet's annotations
   round every pose to 4 decimals (graspnet.md §a.4), so scene points and grasps of another frame sit up to
-  that far from where the labels saw them. The mu bin must agree too (in either frame), unless the grasp is
+  that far from where the labels saw them. The mu bin must agree too (camera- or object-frame search), unless the grasp is
   recomputed empty (no mu then).
 - `disagree`: everything else; the only class that is a real difference of the two labellings.
 
