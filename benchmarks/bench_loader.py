@@ -1,7 +1,7 @@
 """Loader throughput: rebalanced dense training batches streamed from a zarr store of >= 500,000 graphs,
 against a PyG DataLoader over the same graphs held in memory as Data objects (a subset, rate extrapolated).
 
-Prints graphs/s of both, their ratio, and peak memory while streaming (tracemalloc of Python allocations
+Prints graphs/s of both (the first epoch with the default readers and with one), their ratio, and peak memory while streaming (tracemalloc of Python allocations
 and the process's max RSS); then the first-epoch cost of the loader's checksum check (on against off, same
 process, alternating runs) and the throughput of `gtg-data verify` over the store. Usage: python benchmarks/bench_loader.py [--graphs 500000] [--epochs 1]
 """
@@ -22,7 +22,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 KEYS = ("graphs", "epoch_graphs", "first_epoch_graphs_s", "cached_epoch_graphs_s", "round_graphs_s",
-        "pyg_graphs_s", "vs_pyg", "peak_alloc_mib", "store_mib", "kernel_load_s")
+        "pyg_graphs_s", "vs_pyg", "peak_alloc_mib", "store_mib", "kernel_load_s", "read_threads",
+        "first_epoch_1_reader_graphs_s")
 
 def bench_stream(store, cfg, epochs: int, trace: bool = False) -> tuple[list[float], int, float]:
     """graphs/s of each epoch (epoch 0 builds the round cache from the store, later epochs of the round read
@@ -125,7 +126,10 @@ def main() -> None:
     add_json_arg(ap)
     args = ap.parse_args()
     torch.set_num_threads(1)
+    import dataclasses
+
     from gtg_data.loader import LoaderConfig
+    from gtg_data.store import open_store
     from gtg_data.testing.graphs import write_random_store
 
     with tempfile.TemporaryDirectory() as d:
@@ -143,12 +147,17 @@ def main() -> None:
         kernel_load = time.perf_counter() - t0
         print(f"batch kernels loaded in {kernel_load:.2f} s (once a process, at the first stream's construction)")
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        from gtg_data.loader.cache import auto_read_threads
+
+        threads = cfg.read_threads or auto_read_threads(store)
         rates, n, _ = bench_stream(store, cfg, args.epochs)
         rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         _, _, peak = bench_stream(store, cfg, min(2, args.epochs), trace=True)  # memory only (tracing is slow)
         rate = float(np.mean(rates[1:])) if len(rates) > 1 else rates[0]
         print(f"GraphStream (zarr, rebalanced set of {n} graphs per epoch, dense batches of {args.batch_size}):")
-        print(f"  epoch 0 (reads the store, builds the round cache): {rates[0]:,.0f} graphs/s")
+        print(f"  epoch 0 (reads the store, builds the round cache, {threads} readers): {rates[0]:,.0f} graphs/s")
+        one, _, _ = bench_stream(open_store(str(Path(d) / "bench.zarr")), dataclasses.replace(cfg, read_threads=1), 1)
+        print(f"  epoch 0 with 1 reader (same process, freshly opened store): {one[0]:,.0f} graphs/s")
         if len(rates) > 1:
             print(f"  epochs 1..{len(rates) - 1} of the round (cache):      {rate:,.0f} graphs/s")
         print(f"  mean over the {len(rates)}-epoch run: {len(rates) / sum(1 / r for r in rates):,.0f} graphs/s; "
@@ -178,7 +187,8 @@ def main() -> None:
             "cached_epoch_graphs_s": rate if len(rates) > 1 else None,
             "round_graphs_s": cfg.resample_every / (1 / rates[0] + (cfg.resample_every - 1) / rate),
             "pyg_graphs_s": pyg, "vs_pyg": rate / pyg, "peak_alloc_mib": peak,
-            "store_mib": store.size_bytes() / 2**20, "kernel_load_s": kernel_load}, KEYS)
+            "store_mib": store.size_bytes() / 2**20, "kernel_load_s": kernel_load, "read_threads": threads,
+            "first_epoch_1_reader_graphs_s": one[0]}, KEYS)
 
 
 if __name__ == "__main__":

@@ -131,3 +131,4 @@ def test_a_damaged_chunk_is_named_by_the_parallel_build(zpath, tmp_path):
 def test_read_threads_is_validated():
     with pytest.raises(ValueError, match="read_threads"):
         LoaderConfig(read_threads=-1)
+

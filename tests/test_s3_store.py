@@ -181,3 +181,24 @@ def test_throttling_and_transient_errors_are_retried(s3, bucket, monkeypatch):
         fs.read_bytes("a.json")
     assert 2 <= s3.counts["GET"] <= 2 * objectstore.CLIENT_RETRIES ** 2  # gave up long before 20 faults
     s3.clear_faults()
+
+
+def test_loader_first_epoch_from_s3_equals_local_disk(s3, bucket, tmp_path):
+    """The round-cache build's concurrent readers (16 on an object store) give the serial local batches."""
+    import torch
+
+    from gtg_data.loader import GraphStream, LoaderConfig
+    from gtg_data.store import StoreLayout
+    from gtg_data.testing.graphs import write_random_store
+
+    layout = StoreLayout(graph_chunk=32, graph_shard=128, node_chunk=1024, node_shard=4096)
+    remote = write_random_store(f"s3://{bucket}/store.zarr", units=2, per_unit=80, layout=layout)
+    local = write_random_store(tmp_path / "s.zarr", units=2, per_unit=80, layout=layout)
+    cfg = dict(num_collision=50, num_low_quality=30, batch_size=16, block_graphs=32, shuffle_buffer=64)
+    s3.reset_counts()
+    got = list(GraphStream(remote, config=LoaderConfig(**cfg), seed=3))
+    assert s3.counts["GET"] > 0
+    ref = list(GraphStream(local, config=LoaderConfig(**cfg, prefetch=False), seed=3))
+    assert len(got) == len(ref) > 1
+    for a, b in zip(got, ref):
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

@@ -298,11 +298,11 @@ def _load_kernels(k: int) -> None:
     """Load the batch path's compiled kernels (numba's on-disk cache; a one-off compile on a new machine) now,
     at construction, for the argument types the epochs use: the store's arrays (writable) in the round-cache
     build, the cache's read-only memory maps in the batches."""
-    from gtg_data.graphs.kernels import gather_graphs_kernel
+    from gtg_data.loader.kernels import gather_into_kernel
 
     xyz, region, nbr, ptr = np.zeros((1, 3), np.float32), np.zeros(1, np.uint8), np.zeros((1, k), np.uint8), \
         np.array([0, 1], np.int64)
-    gather_graphs_kernel(xyz, region, nbr, ptr, np.zeros(1, np.int64))
+    gather_into_kernel(xyz, region, nbr, ptr, np.zeros(1, np.int64), xyz.copy(), region.copy(), nbr.copy())
     dense_rows(xyz, region, nbr, ptr[:1], ptr[1:], max_nodes=1, k=k)
     for a in (xyz, region, nbr):
         a.flags.writeable = False
