@@ -1,10 +1,11 @@
 """Model throughput against the machine's limit, measured in one process:
 
-* float32 matmul roofline (GFLOP/s of torch.mm on square matrices): the machine's FLOP limit;
+* float32 matmul roofline (GFLOP/s of torch.mm on square matrices): the machine's FLOP limit (NumPy's BLAS,
+  which the flat form's matmuls use, measured beside it);
 * ensemble scoring graphs/s of the 5 members, CSR graphs in, scores out (densifying included, as predict
   scores): the three forms of gtg_data.model.scorer (plain Ensemble per member; FusedEnsemble, BN folded
   and members stacked; FlatEnsemble, BN folded, aligned widths, compiled gather/pool kernels on the real
-  nodes) at several batch sizes, and the plan predict takes (choose_plan's first-use measurement, run here
+  nodes; NumPy, no torch) at several batch sizes (the flat form at its own, smaller ones), and the plan predict takes (choose_plan's first-use measurement, run here
   against a temporary cache); achieved GFLOP/s from the architecture's multiply-add count
   (GtGNet.matmul_flops) and the share of the roofline;
 * training graphs/s of the dense gather GtGNet against the same architecture from PyG layers
@@ -30,6 +31,7 @@ KEYS = ("threads", "roofline_gflops", "flops_per_graph_5", "mean_nodes", "score_
         "score_graphs_s_fused", "score_graphs_s_flat", "score_best_batch", "score_gflops_fused",
         "score_predict_form", "score_predict_batch", "score_graphs_s_predict", "score_gflops_predict",
         "score_roofline_share", "score_fused_vs_plain", "score_predict_vs_plain", "score_max_abs_diff",
+        "roofline_gflops_numpy", "score_flat_by_batch", "score_flat_best_batch", "score_flat_roofline_share",
         "train_graphs_s_dense", "train_graphs_s_pyg", "train_dense_vs_pyg", "train_max_abs_diff")
 
 
@@ -50,13 +52,25 @@ def matmul_roofline(n: int = 1024, reps: int = 5) -> float:
     return 2 * n ** 3 / _timed(lambda: torch.mm(a, b), reps) / 1e9
 
 
+def numpy_roofline(n: int = 1024, reps: int = 5) -> float:
+    """The same with np.matmul (NumPy's BLAS: what the flat form's matmuls run on)."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(n, n)).astype(np.float32), rng.normal(size=(n, n)).astype(np.float32)
+    out = np.empty((n, n), np.float32)
+    return 2 * n ** 3 / _timed(lambda: np.matmul(a, b, out=out), reps) / 1e9
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch-size", type=int, default=256, help="training batch (graphs)")
     ap.add_argument("--batches", type=int, default=5, help="timed repetitions per measurement")
     ap.add_argument("--score-graphs", type=int, default=1024, help="graphs scored per timed run")
-    ap.add_argument("--score-batches", type=int, nargs="*", default=[32, 64, 256, 1024],
-                    help="scoring batch sizes tried (the best is reported)")
+    ap.add_argument("--score-batches", type=int, nargs="*", default=[64, 256, 1024],
+                    help="scoring batch sizes tried for the torch forms (the best is reported)")
+    ap.add_argument("--flat-batches", type=int, nargs="*", default=[16, 32, 64, 128],
+                    help="scoring batch sizes tried for the flat form")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--no-train", action="store_true", help="skip the training comparison with PyG")
     from benchjson import add_json_arg, write_json
@@ -64,7 +78,9 @@ def main() -> None:
     add_json_arg(ap)
     args = ap.parse_args()
     if args.threads:
-        torch.set_num_threads(args.threads)
+        from gtg_data.threads import set_threads
+
+        set_threads(args.threads)  # numba, NumPy's BLAS and torch alike
     from gtg_data.loader import densify, to_torch
     from gtg_data.model import Ensemble, GtGNet
     from gtg_data.model import scorer as scorer_mod
@@ -75,7 +91,8 @@ def main() -> None:
     print(f"{os.cpu_count()} CPUs, {fig['threads']} torch threads, load average {os.getloadavg()[0]:.1f} "
           "(figures taken under this load)")
     fig["roofline_gflops"] = roof = matmul_roofline(reps=args.batches)
-    print(f"float32 matmul roofline (1024^3): {roof:.1f} GFLOP/s")
+    fig["roofline_gflops_numpy"] = numpy_roofline(reps=args.batches)
+    print(f"float32 matmul roofline (1024^3): {roof:.1f} GFLOP/s (torch; NumPy's BLAS {fig['roofline_gflops_numpy']:.1f})")
 
     torch.manual_seed(0)
     models = [GtGNet() for _ in range(5)]
@@ -98,9 +115,23 @@ def main() -> None:
     print(f"ensemble scoring, 5 members, {n} graphs of 100-140 nodes ({flops / 1e6:.1f} MFLOP per graph), "
           "graphs/s (CSR in, scores out):")
     best = {f: (0.0, None) for f in scorer_mod.FORMS}
+    from gtg_data.model.flat import FlatEnsemble
+
+    flat = FlatEnsemble(ens)  # the torch-free form, built once as a Predictor builds it from the run's export
+    fig["score_flat_by_batch"] = {}
+    for bs in args.flat_batches:
+        sc = GraphScorer(flat, device="cpu", plan=ScoringPlan(form="flat", batch_size=bs))
+        diff = max(diff, float(abs(sc.score(csr.slice(0, 256)) - ref).max()))
+        fig["score_flat_by_batch"][bs] = r = rate(sc)
+        if r > best["flat"][0]:
+            best["flat"] = (r, bs)
+        print(f"  flat, batch {bs:4d}: {r:6.0f} graphs/s = {r * flops / 1e9:.1f} GFLOP/s = "
+              f"{100 * r * flops / 1e9 / roof:.0f} % of the roofline")
+    fig["score_flat_best_batch"] = best["flat"][1]
+    fig["score_flat_roofline_share"] = best["flat"][0] * flops / 1e9 / roof
     for bs in args.score_batches:
         row = {}
-        for form in scorer_mod.FORMS:
+        for form in ("plain", "fused"):
             sc = GraphScorer(ens, device="cpu", plan=ScoringPlan(form=form, batch_size=bs))
             diff = max(diff, float(abs(sc.score(csr.slice(0, 256)) - ref).max()))
             row[form] = r = rate(sc)

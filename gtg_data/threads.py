@@ -85,3 +85,27 @@ def get_threads() -> int:
     from gtg_data import jit
 
     return jit.set_threads(None)
+
+
+class blas_threads_limited:
+    """Context manager: NumPy's BLAS on `n` threads inside, its count before restored after (the scorer's
+    threads each run whole batches, so each of their matmuls must stay on its own core)."""
+
+    def __init__(self, n: int = 1):
+        self.n = int(n)
+        self.before = None
+
+    def __enter__(self):
+        setters, getter = _blas_functions()
+        if getter is not None:
+            self.before = int(getter())
+            if self.before != self.n:
+                for setter in setters:
+                    setter(self.n)
+        return self
+
+    def __exit__(self, *exc):
+        if self.before is not None and self.before != self.n:
+            for setter in _blas_functions()[0]:
+                setter(self.before)
+        return False

@@ -158,3 +158,15 @@ print(json.dumps({{"rc": rc, "form": p.describe()["form"],
     assert out["heavy"] == [], f"imported {out['heavy']}"
     dump = np.load(tmp_path / "dump" / "scene_0000" / "realsense" / "0000.npy")
     assert len(dump) and np.isfinite(dump[:, 0]).all()
+
+
+def test_batches_spread_over_threads_give_the_same_scores(monkeypatch):
+    weights = ScoringWeights.from_ensemble(Ensemble(_models(2)))
+    csr = random_csr(50, seed=4, min_nodes=10, max_nodes=140)
+    sc = GraphScorer(weights, device="cpu", plan=ScoringPlan(form="flat", batch_size=8))
+    monkeypatch.setattr(GraphScorer, "_threads", lambda self: 1)
+    one = sc.score(csr)
+    monkeypatch.setattr(GraphScorer, "_threads", lambda self: 3)  # 7 batches over 3 threads: bit-equal
+    np.testing.assert_array_equal(sc.score(csr), one)
+    # other batch boundaries: the same to float rounding (the BLAS's blocking follows the matrix sizes)
+    np.testing.assert_allclose(sc.score(csr.slice(5, 30)), one[5:30], rtol=1e-5, atol=1e-7)

@@ -13,7 +13,10 @@ buffers kept between batches, the rest compiled kernels. What makes it fast on a
 * the element-wise block and the global max pooling are one compiled pass (ew_max_pool) over each graph's
   nodes, with the block's biases added there, instead of a padded -inf grid, a scatter and a reduction;
 * members run one after another over the shared graph structure, so each member's node matrices stay
-  small enough for the caches (the batch size is chosen by measurement: gtg_data.model.scorer).
+  small enough for the caches (the batch size is chosen by measurement: gtg_data.model.scorer);
+* the kernels are serial: the scorer spreads whole batches over its threads (each with its own buffers and
+  a one-thread BLAS), so a batch runs start to end on one core without a barrier between its ~20 steps, which
+  keeps the cores busy on a machine shared with other work too.
 The NumPy references of the kernels are kept for the tests.
 """
 
@@ -21,20 +24,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from gtg_data.jit import kernel, parallel_kernel, prange
+from gtg_data.jit import kernel
 
 ALIGN = 8  # hidden widths are padded to a multiple of this
 
 
 # --- kernels and their NumPy references ---------------------------------------------------------------
 
-@parallel_kernel
+@kernel
 def gather_max_cat(h, bias, idx, relu, out):  # pragma: no cover - compiled
     """out[i, :C] = max_j h[idx[i, j]] + bias, out[i, C:] = h[i] + bias (both through ReLU when `relu`);
     h (M, C), bias (C,), out (M, 2C): the previous layer's bias and ReLU, applied while gathering."""
     m, c = h.shape
     k = idx.shape[1]
-    for i in prange(m):
+    for i in range(m):
         r = idx[i, 0]
         for ch in range(c):
             out[i, ch] = h[r, ch]
@@ -62,11 +65,11 @@ def gather_max_cat_reference(h: np.ndarray, bias: np.ndarray, idx: np.ndarray, r
     return np.maximum(out, 0) if relu else out
 
 
-@parallel_kernel
+@kernel
 def bias_act(h, bias, relu):  # pragma: no cover - compiled
     """h += bias in place (then ReLU when `relu`): one pass instead of NumPy's two; h (M, C), bias (C,)."""
     m, c = h.shape
-    for i in prange(m):
+    for i in range(m):
         for ch in range(c):
             v = h[i, ch] + bias[ch]
             if relu and v < 0:
@@ -80,12 +83,12 @@ def bias_act_reference(h: np.ndarray, bias: np.ndarray, relu: bool) -> np.ndarra
     return np.maximum(out, 0) if relu else out
 
 
-@parallel_kernel
+@kernel
 def ew_max_pool(ab, bias, h, ptr, out):  # pragma: no cover - compiled
     """out[g] = max over graph g's nodes of a * h + b, with [a, b] = ab + bias (ab (M, 2C), bias (2C,)); a graph
     without nodes gives 0."""
     c = h.shape[1]
-    for g in prange(len(ptr) - 1):
+    for g in range(len(ptr) - 1):
         lo, hi = ptr[g], ptr[g + 1]
         for ch in range(c):
             if hi <= lo:
@@ -221,6 +224,13 @@ class FlatEnsemble:
             ins = w.shape[1]
         out = (_pad(a["out.w"], ins, 1), np.asarray(a["out.b"], np.float32).copy())
         return enc, convs, ew, pred, out
+
+    def for_thread(self) -> FlatEnsemble:
+        """A copy sharing the weights, with its own work buffers (one per scoring thread)."""
+        twin = object.__new__(FlatEnsemble)
+        twin.__dict__.update(self.__dict__)
+        twin._buffers = {}
+        return twin
 
     def _buf(self, name: str, m: int, c: int) -> np.ndarray:
         """A C-contiguous (m, c) float32 work view, kept (and grown) between batches."""

@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 FORMS = ("plain", "fused", "flat")
 # (form, batch size) pairs tried at first use, per device type (kept few: the first use pays for them; the
 # plain form never won on a CPU in bench_model, so it is not tried there)
-TRIALS = {"cpu": (("flat", 32), ("flat", 64), ("flat", 128)),
+TRIALS = {"cpu": (("flat", 16), ("flat", 32), ("flat", 64)),
           "cuda": (("fused", 1024), ("fused", 4096), ("plain", 1024))}
 DEFAULT_BATCH = {"flat": 32, "fused": 1024, "plain": 1024}  # when a form is forced without a batch size
 PROBE_GRAPHS = 256  # synthetic graphs scored per trial (nodes 100-140, as the paper's 70 + 70 graphs)
@@ -260,8 +260,19 @@ class GraphScorer:
         if self.plan.form == "flat":
             from gtg_data.model.flat import flat_batch
 
-            scores = np.concatenate([self.form(flat_batch(csr.slice(a, a + bs), max_nodes=max_nodes,
-                                                          inside_only=inside_only, k=k)) for a in range(0, n, bs)])
+            starts = range(0, n, bs)
+            threads = min(self._threads(), len(starts))
+
+            def one(a: int, form=self.form) -> np.ndarray:
+                return form(flat_batch(csr.slice(a, a + bs), max_nodes=max_nodes, inside_only=inside_only, k=k))
+
+            from gtg_data.threads import blas_threads_limited
+
+            with blas_threads_limited(1):  # every batch on one core: the scores do not depend on the threads
+                if threads <= 1:
+                    scores = np.concatenate([one(a) for a in starts])
+                else:
+                    scores = np.concatenate(self._spread(one, starts, threads))
             self._check(scores)
             return scores.astype(np.float32, copy=False)
         import torch
@@ -273,6 +284,29 @@ class GraphScorer:
                    for a in range(0, n, bs))
         scores = self.form.score_batches(batches, device=self.device)  # both forms check for non-finite scores
         return scores.numpy().astype(np.float32)
+
+    def _threads(self) -> int:
+        from gtg_data.threads import get_threads
+
+        return get_threads()
+
+    def _spread(self, one, starts, threads: int) -> list:
+        """one(a) of every batch start, whole batches spread over `threads` threads (each with its own buffers;
+        the caller holds the BLAS to one thread; the kernels and matmuls release the GIL)."""
+        import threading
+        from concurrent.futures import ThreadPoolExecutor
+
+        if getattr(self, "_pool", None) is None or self._pool_size != threads:
+            self._pool = ThreadPoolExecutor(threads, thread_name_prefix="gtg-score")
+            self._pool_size, self._local = threads, threading.local()
+
+        def task(a):
+            form = getattr(self._local, "form", None)
+            if form is None:
+                form = self._local.form = self.form.for_thread()
+            return one(a, form)
+
+        return list(self._pool.map(task, starts))
 
     def _check(self, scores: np.ndarray) -> None:
         bad = ~np.isfinite(scores)
