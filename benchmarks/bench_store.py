@@ -1,9 +1,11 @@
-"""Store write and read rates: write MB/s; random-batch reads as whole chunks in shuffled order vs per-graph slices.
+"""Store write and read rates: write MB/s; random-batch reads as whole chunks in shuffled order vs per-graph slices; the unit write's array encoding against zarr's own write.
 
 Writes --units units of --graphs-per-unit random graphs (~100k graphs by default, 40..140 nodes) into a
 fresh local store, then reads (a) every storage chunk (Store.chunk_graphs rows) of every unit in a
 shuffled order and (b) --slices random single graphs with one read_graphs call each (the naive random
-access a loader must avoid). Prints figures and the ratio.
+access a loader must avoid). Prints figures and the ratio. The arrays of one unit are also encoded by the
+writer's encoder (store/format/arrays.encode_arrays) and by zarr's own write into memory (the baseline, the
+same files byte for byte), in the same process.
 
     python benchmarks/bench_store.py [--out /tmp/gtg_bench_store] [--units 50] [--graphs-per-unit 2000]
 """
@@ -26,6 +28,32 @@ from gtg_data.testing.graphs import as_unit, random_unit
 def nbytes(grasps, labels, graphs) -> int:
     return (grasps.array.nbytes + sum(np.asarray(v).nbytes for v in labels.values()) + graphs.node_xyz.nbytes
             + graphs.node_region.nbytes + graphs.nbr.nbytes + graphs.node_ptr.nbytes + graphs.n_inside.nbytes)
+
+
+def encode_vs_zarr(data, layout, repeats: int = 3) -> tuple[float, float]:
+    """Best-of seconds to encode one unit's arrays with encode_arrays and with zarr's write into memory (checked equal)."""
+    import zarr.storage
+
+    from gtg_data.store.format.arrays import encode_arrays, write_arrays
+
+    grasps, _, labels, g = data
+    specs = [(f"u/graphs/{k}", getattr(g, k), layout.node_chunk, layout.node_shard) for k in ("node_xyz", "node_region", "nbr")]
+    specs += [(f"u/graphs/{k}", getattr(g, k), layout.graph_chunk, layout.graph_shard) for k in ("node_ptr", "n_inside")]
+    specs += [("u/candidates/grasp", grasps.array, layout.graph_chunk, layout.graph_shard)]
+    specs += [(f"u/labels/{k}", np.asarray(v), layout.graph_chunk, layout.graph_shard) for k, v in labels.items()]
+    t_enc, t_zarr = np.inf, np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        got = encode_arrays(specs, layout)
+        t_enc = min(t_enc, time.perf_counter() - t0)
+        ms = zarr.storage.MemoryStore()
+        t0 = time.perf_counter()
+        write_arrays(ms, specs, layout)
+        t_zarr = min(t_zarr, time.perf_counter() - t0)
+    ref = {k: v.to_bytes() for k, v in ms._store_dict.items() if k in got}
+    if ref != got:
+        raise SystemExit("encode_arrays and zarr's write differ")
+    return t_enc, t_zarr
 
 
 def main() -> None:
@@ -59,6 +87,9 @@ def main() -> None:
             t0 = time.perf_counter()
             w.write_unit((i // 2, CAMERAS[i % 2], 0), **as_unit(data))
             t_write += time.perf_counter() - t0
+        t_encode, t_zarr = encode_vs_zarr(random_unit(rng, args.graphs_per_unit, min_nodes=40), w.layout)
+        print(f"unit write {t_write / args.units:.3f} s a unit; its arrays encoded {t_encode:.3f} s, zarr's own write "
+              f"{t_zarr:.3f} s (same files; {t_zarr / t_encode:.1f}x)")
         t0 = time.perf_counter()
         w.finalize(show_progress=False)
         t_final = time.perf_counter() - t0
@@ -94,9 +125,12 @@ def main() -> None:
         write_json(args.json, "store", {
             "graphs": s.num_graphs, "raw_mib": raw / 2**20, "disk_mib": disk / 2**20, "compression": raw / disk,
             "write_mb_s": raw / 2**20 / t_write, "finalize_s": t_final, "chunk_read_graphs_s": r_chunks,
-            "slice_read_graphs_s": r_slices, "chunk_vs_slice": r_chunks / r_slices},
+            "slice_read_graphs_s": r_slices, "chunk_vs_slice": r_chunks / r_slices,
+            "write_unit_s": t_write / args.units, "encode_unit_s": t_encode, "zarr_encode_unit_s": t_zarr,
+            "encode_vs_zarr": t_zarr / t_encode},
             ("graphs", "raw_mib", "disk_mib", "compression", "write_mb_s", "finalize_s", "chunk_read_graphs_s",
-             "slice_read_graphs_s", "chunk_vs_slice"))
+             "slice_read_graphs_s", "chunk_vs_slice", "write_unit_s", "encode_unit_s", "zarr_encode_unit_s",
+             "encode_vs_zarr"))
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -55,21 +55,28 @@ def _gripper_frame(p: np.ndarray, t: np.ndarray, R: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def _count_kernel(points, ws_points, cell_start, order, grid_lo, cell, gdims, t, R, bounds, closed, box_lo,
-                  box_hi, ws_lo, ws_hi, use_ws, owner, inner_k, part, n_coll, n_inner):
+def _count_kernel(points, ws_points, cell_start, grid_lo, cell, gdims, t, R, bounds, closed, box_lo,
+                  box_hi, ulo, uhi, ws_lo, ws_hi, use_ws, owner, inner_k, part, n_coll, n_inner):
     """Per grasp g: first box hit, points in the union of boxes, points in the inner region (the last box).
 
-    Points are binned in a uniform grid; a grasp visits the cells its camera-frame box (box_lo, box_hi: the
-    AABB of all its gripper boxes, with a margin over float32 rounding) overlaps, and points outside that box
-    are skipped before the gripper-frame transform. use_ws: only points strictly inside the grasp's workspace box (ws_lo, ws_hi;
-    ws_points, float64) are tested. inner_k[g] >= 0: the inner count takes only points with owner == inner_k[g].
+    Points are binned in a uniform grid and stored cell after cell (points[cell_start[c]:cell_start[c + 1]]
+    are cell c's); a grasp visits the cells its camera-frame box (box_lo, box_hi: the AABB of all its gripper
+    boxes, with a margin over float32 rounding) overlaps, skips a cell whose bounding sphere, moved into the
+    gripper frame, misses the boxes' union (ulo, uhi, gripper frame; lossless: the sphere holds the cell's
+    points and the margin exceeds the float32 rounding of q), and skips points outside the camera-frame box
+    before the gripper-frame transform. use_ws: only points strictly inside the grasp's workspace box (ws_lo,
+    ws_hi; ws_points, float64) are tested. inner_k[g] >= 0: the inner count takes only points with
+    owner == inner_k[g]. The counts and the first box do not depend on the order points are visited in.
     """
     nbox = bounds.shape[1] - 1
     q = np.empty(3, np.float32)
+    qc = np.empty(3)
+    reach = cell * np.sqrt(3.0) / 2.0 * (1.0 + 1e-5) + 1e-5  # the cell's bounding sphere, with the margin
     for g in range(t.shape[0]):
         first = -1
         nc = 0
         ni = 0
+        tg0, tg1, tg2 = np.float64(t[g, 0]), np.float64(t[g, 1]), np.float64(t[g, 2])
         lo0 = int(np.floor((box_lo[g, 0] - grid_lo[0]) / cell))
         lo1 = int(np.floor((box_lo[g, 1] - grid_lo[1]) / cell))
         lo2 = int(np.floor((box_lo[g, 2] - grid_lo[2]) / cell))
@@ -80,8 +87,19 @@ def _count_kernel(points, ws_points, cell_start, order, grid_lo, cell, gdims, t,
             for a1 in range(max(lo1, 0), min(hi1 + 1, gdims[1])):
                 for a2 in range(max(lo2, 0), min(hi2 + 1, gdims[2])):
                     cid = (a0 * gdims[1] + a1) * gdims[2] + a2
-                    for m in range(cell_start[cid], cell_start[cid + 1]):
-                        j = order[m]
+                    if cell_start[cid] == cell_start[cid + 1]:
+                        continue
+                    cx = grid_lo[0] + (a0 + 0.5) * cell - tg0
+                    cy = grid_lo[1] + (a1 + 0.5) * cell - tg1
+                    cz = grid_lo[2] + (a2 + 0.5) * cell - tg2
+                    e2 = 0.0
+                    for k in range(3):
+                        qc[k] = (cx * R[g, 0, k] + cy * R[g, 1, k]) + cz * R[g, 2, k]
+                        e = max(ulo[g, k] - qc[k], qc[k] - uhi[g, k], 0.0)
+                        e2 += e * e
+                    if e2 > reach * reach:
+                        continue
+                    for j in range(cell_start[cid], cell_start[cid + 1]):
                         if (points[j, 0] < box_lo[g, 0] or points[j, 0] > box_hi[g, 0] or points[j, 1] < box_lo[g, 1]
                                 or points[j, 1] > box_hi[g, 1] or points[j, 2] < box_lo[g, 2]
                                 or points[j, 2] > box_hi[g, 2]):
@@ -161,16 +179,17 @@ def count_points_compiled(R, t, w, d, h, points, gripper: Gripper, *, ws_lo=None
     key = np.floor((p32 - grid_lo) / cell).astype(np.int64)
     gdims = key.max(axis=0) + 1
     flat = (key[:, 0] * gdims[1] + key[:, 1]) * gdims[2] + key[:, 2]
-    order = np.argsort(flat, kind="stable")
+    order = np.argsort(flat, kind="stable")  # the points stored cell after cell (contiguous per cell)
     cell_start = np.searchsorted(flat[order], np.arange(int(np.prod(gdims)) + 1))
     use_ws = ws_lo is not None
     if not use_ws:
         ws_lo = ws_hi = np.zeros((G, 3))
-    _count_kernel(p32, ws_points, cell_start, order, grid_lo, cell, gdims,
+    owner = np.zeros(len(p32), np.int64) if owner is None else np.asarray(owner, np.int64)
+    _count_kernel(p32[order], ws_points[order], cell_start, grid_lo, cell, gdims,
                   np.ascontiguousarray(t, np.float32), np.ascontiguousarray(R, np.float32), bounds,
-                  gripper.closed_flags(), box_lo, box_hi,
+                  gripper.closed_flags(), box_lo, box_hi, ulo, uhi,
                   np.ascontiguousarray(ws_lo, np.float64), np.ascontiguousarray(ws_hi, np.float64), use_ws,
-                  np.zeros(len(p32), np.int64) if owner is None else np.ascontiguousarray(owner, np.int64),
+                  owner[order],
                   np.full(G, -1, np.int64) if inner_k is None else np.ascontiguousarray(inner_k, np.int64),
                   part, n_coll, n_inner)
     return PointCounts(part=part, n_collision=n_coll, n_inner=n_inner)

@@ -355,17 +355,16 @@ def find_contacts(field: SdfField, starts: np.ndarray, dirs: np.ndarray, lengths
         idx = np.nonzero(over)[0]
         found[idx], pts[idx] = _find_contacts_dense(field, starts[idx], dirs[idx], lengths[idx], n_samples[idx])
     cand_n = np.where(over, 0, cand_n)
-    # rounds over the candidates' ranks: round r fits the r-th candidate of every line still without a contact
-    # (each fit is independent of the others in its batch, so this equals fitting all candidates at once)
-    todo = np.nonzero(cand_n > 0)[0]
-    for r in range(_MAX_CANDIDATES):
-        todo = todo[cand_n[todo] > r]
-        if len(todo) == 0:
-            break
-        acc, zc = _fit_candidates(field, starts, dirs, lengths, n_samples, todo, cand[todo, r])
-        found[todo[acc]] = True
-        pts[todo[acc]] = zc[acc]
-        todo = todo[~acc]
+    # every candidate of every line fitted in one batch (each fit is independent of the others in its batch,
+    # as in the dense form); a line's contact is its first accepted candidate
+    li, rank = np.nonzero(np.arange(_MAX_CANDIDATES)[None, :] < cand_n[:, None])  # line-major, ranks in order
+    if len(li) == 0:
+        return found, pts
+    acc, zc = _fit_candidates(field, starts, dirs, lengths, n_samples, li, cand[li, rank])
+    li, zc = li[acc], zc[acc]
+    uniq, pos = np.unique(li, return_index=True)
+    found[uniq] = True
+    pts[uniq] = zc[pos]
     return found, pts
 
 
