@@ -35,12 +35,16 @@ from gtg_data.candidates import (
     prepare_cloud,
 )
 from gtg_data.candidates import gpg as gpg_mod
-from gtg_data.candidates.cloud import crop_box, voxel_grid
+from gtg_data.candidates import normals as normals_mod
+from gtg_data.candidates.cloud import crop_box, voxel_grid, voxel_grid_reference
+from gtg_data.candidates.dual import DualCloudConfig, dual_cloud_candidates
 from gtg_data.candidates.gpg import local_frames
+from gtg_data.candidates.inpaint import inpaint_depth
 from gtg_data.candidates.nms import grasp_nms_reference
-from gtg_data.candidates.normals import open3d_normals, radius_normals
+from gtg_data.candidates.normals import open3d_normals, radius_normals, radius_normals_of
 from gtg_data.candidates.raycast import render_depth
 from gtg_data.geometry import voxel_downsample_mean, voxel_downsample_mean_reference
+from gtg_data.timing import StageTimer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchjson import add_json_arg, write_json  # noqa: E402
@@ -49,7 +53,10 @@ KEYS = ("samples", "gpg_hypotheses_s", "gpg_baseline_hypotheses_s", "gpg_speedup
         "gpg_differing", "nms_paper_ms", "nms_grid_vs_bruteforce",
         "gpg_numpy_hypotheses_s", "gpg_numpy_differing", "normals_s", "normals_open3d_s", "normals_differing",
         "real_normals_s", "real_normals_open3d_s", "real_normals_differing",
-        "real_voxel_s", "real_voxel_reference_s", "real_voxel_identical")
+        "real_voxel_s", "real_voxel_reference_s", "real_voxel_identical",
+        "real_voxel_grid_s", "real_voxel_grid_reference_s", "real_voxel_grid_identical",
+        "real_inpainted_normals_s", "real_inpainted_normals_fresh_s", "real_inpainted_normals_differing",
+        "real_inpainted_reused_fraction", "real_cloud_normals_s")
 REPO = Path(__file__).resolve().parent.parent
 K = np.array([[631.55, 0, 638.44], [0, 631.21, 366.50], [0, 0, 1]])
 H, W = 720, 1280
@@ -204,8 +211,57 @@ def real_frame_figures(example: Path, repeats: int) -> dict:
     same = got.tobytes() == ref.tobytes()
     print(f"real frame voxel_downsample_mean ({len(ws)} -> {len(got)} points, 3 mm): kernel {dt_v * 1000:.1f} ms, "
           f"NumPy reference {dt_r * 1000:.0f} ms ({dt_r / dt_v:.0f}x), identical: {same}")
-    return dict(real_normals_s=dt_k, real_normals_open3d_s=dt_o, real_normals_differing=diff,
-                real_voxel_s=dt_v, real_voxel_reference_s=dt_r, real_voxel_identical=same)
+    fig = dict(real_normals_s=dt_k, real_normals_open3d_s=dt_o, real_normals_differing=diff,
+               real_voxel_s=dt_v, real_voxel_reference_s=dt_r, real_voxel_identical=same)
+    fig.update(real_frame_cloud_figures(frame, cfg, repeats))
+    return fig
+
+
+def real_frame_cloud_figures(frame, cfg: CloudConfig, repeats: int) -> dict:
+    """The real frame's two GPG clouds: voxel_grid vs its NumPy reference, the inpainted cloud's normals
+    reusing the raw cloud's estimate vs estimated afresh, and the whole "cloud + normals" stage of
+    dual_cloud_candidates (both clouds: back-projection, crop, voxel grid, normals)."""
+    K, mask = frame.intrinsics, frame.workspace_mask
+    raw_pts = cloud_from_depth(frame.depth, K, mask)
+    raw_pts = raw_pts[crop_box(raw_pts, cfg.workspace_min, cfg.workspace_max)]
+    filled, _ = inpaint_depth(frame.depth, mask)
+    inp_pts = cloud_from_depth(filled, K, mask)
+    inp_pts = inp_pts[crop_box(inp_pts, cfg.workspace_min, cfg.workspace_max)]
+    dt_g = dt_gr = dt_reuse = dt_fresh = dt_stage = np.inf
+    raw_vox = voxel_grid(raw_pts, cfg.voxel_size, cfg.voxel_output)
+    inp_vox = voxel_grid(inp_pts, cfg.voxel_size, cfg.voxel_output)
+    raw_est = radius_normals_of(raw_vox, cfg.normal_radius)
+    for _ in range(repeats):
+        t = time.perf_counter()
+        got = voxel_grid(raw_pts, cfg.voxel_size, cfg.voxel_output)
+        dt_g = min(dt_g, time.perf_counter() - t)
+        t = time.perf_counter()
+        ref = voxel_grid_reference(raw_pts, cfg.voxel_size, cfg.voxel_output)
+        dt_gr = min(dt_gr, time.perf_counter() - t)
+        t = time.perf_counter()
+        reused = radius_normals_of(inp_vox, cfg.normal_radius, previous=raw_est)
+        dt_reuse = min(dt_reuse, time.perf_counter() - t)
+        t = time.perf_counter()
+        fresh = radius_normals_of(inp_vox, cfg.normal_radius)
+        dt_fresh = min(dt_fresh, time.perf_counter() - t)
+        timer = StageTimer()
+        dual_cloud_candidates(frame.depth, K, mask, config=DualCloudConfig(cloud=cfg), seed=0, timer=timer)
+        dt_stage = min(dt_stage, timer.seconds["cloud + normals"])
+    same = got.tobytes() == ref.tobytes()
+    differing = int((reused.normals != fresh.normals).any(axis=1).sum() + (reused.counts != fresh.counts).sum())
+    # the rows the reuse run keeps from the raw cloud instead of estimating them
+    r = cfg.normal_radius
+    share = float(np.mean(normals_mod._reusable_rows(inp_vox, r, normals_mod.sqrt_le_bound(r), raw_est)[0] >= 0))
+    print(f"real frame voxel_grid ({len(raw_pts)} -> {len(got)} points, 3 mm): compiled {dt_g * 1000:.1f} ms, "
+          f"NumPy reference {dt_gr * 1000:.0f} ms ({dt_gr / dt_g:.1f}x), identical: {same}")
+    print(f"real frame inpainted-cloud normals ({len(inp_vox)} points, {share:.0%} kept from the raw cloud): "
+          f"reusing the raw estimate {dt_reuse:.3f} s, afresh {dt_fresh:.3f} s ({dt_fresh / dt_reuse:.1f}x), "
+          f"{differing} differing")
+    print(f"real frame 'cloud + normals' of dual_cloud_candidates (both clouds): {dt_stage:.3f} s")
+    return dict(real_voxel_grid_s=dt_g, real_voxel_grid_reference_s=dt_gr, real_voxel_grid_identical=same,
+                real_inpainted_normals_s=dt_reuse, real_inpainted_normals_fresh_s=dt_fresh,
+                real_inpainted_normals_differing=differing, real_inpainted_reused_fraction=share,
+                real_cloud_normals_s=dt_stage)
 
 
 def main():
@@ -312,12 +368,14 @@ def main():
           f"brute force at {n} extrapolated (n^2): {dt_ref * (n / m) ** 2:.0f} s")
     fig.update(gpg_differing=differing, nms_grid_vs_bruteforce=dt_ref / dt_f)
     write_json(args.json, "candidates", fig, KEYS)
-    normals_diff = fig["normals_differing"] + (fig.get("real_normals_differing") or 0)
-    if differing or np_diff or normals_diff or fig.get("real_voxel_identical") is False:
+    normals_diff = (fig["normals_differing"] + (fig.get("real_normals_differing") or 0)
+                    + (fig.get("real_inpainted_normals_differing") or 0))
+    if differing or np_diff or normals_diff or False in (fig.get("real_voxel_identical"),
+                                                         fig.get("real_voxel_grid_identical")):
         raise SystemExit(f"FAILED: {differing} candidates differ between the batched GPG and the loop baseline "
                          f"(compiled vs NumPy search differ: {bool(np_diff)}; normals not bit-equal to Open3D: "
                          f"{normals_diff}; voxel identical: "
-                         f"{fig.get('real_voxel_identical')})")
+                         f"{fig.get('real_voxel_identical')}, {fig.get('real_voxel_grid_identical')})")
 
 
 if __name__ == "__main__":

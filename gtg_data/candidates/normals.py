@@ -1,9 +1,10 @@
 """Radius-PCA surface normals of a cloud (compiled), equal bit for bit to Open3D's ``estimate_normals``.
 
 GPG estimates one normal per point from the covariance of every point within ``radius`` (3 cm) of it
-(gpg.md §2). The compiled pass buckets the cloud in a uniform grid of cells of side ``radius``, so a
-point's neighbours lie in the 27 cells around its own, and then follows Open3D's radius estimation
-(``KDTreeSearchParamRadius``, fast normal computation) step by step, in float64 without fastmath:
+(gpg.md §2). The compiled pass buckets the cloud in a dense grid of cells of side ``radius / 2``
+(:func:`normals_grid`), reads for each point only the cells its sphere can reach, and then follows Open3D's
+radius estimation (``KDTreeSearchParamRadius``, fast normal computation) step by step, in float64 without
+fastmath:
 
 - the neighbours are the points with squared distance ``((dx^2 + dy^2) + dz^2) < radius^2`` (strict,
   as nanoflann's radius search), the point itself included, in increasing distance (ties: in the grid's order);
