@@ -75,3 +75,30 @@ def test_damaged_shard_index_is_an_error(store):
     shard.write_bytes(bytes(raw))
     with pytest.raises(StoreError, match="checksum"):
         store.read_graphs(u.key)
+
+
+def test_c_blosc_route_equals_numcodecs(store, monkeypatch):
+    from gtg_data.store.engine import shards
+
+    assert shards._c_blosc() is not None  # numcodecs' wheels export c-blosc: the route is really tested
+    paths = list(_paths(store))
+    fast = {p: store._rows(p, None, None) for p in paths}
+    monkeypatch.setattr(shards, "_c_blosc", lambda: None)
+    slow = open_store(store.url)
+    for p in paths:
+        want = slow._rows(p, None, None)
+        assert fast[p].dtype == want.dtype and np.array_equal(fast[p], want), p
+
+
+def test_damaged_chunk_header_is_an_error_without_checksums(store):
+    u = next(u for u in store.units if u.num_graphs)
+    path = f"units/{u.key}/graphs/node_xyz"
+    shard = next((Path(store.fs.root) / path / "c").rglob("*"))
+    while shard.is_dir():
+        shard = next(shard.iterdir())
+    raw = bytearray(shard.read_bytes())
+    raw[4:8] = (10**9).to_bytes(4, "little")  # the first chunk's Blosc header promises 1 GB
+    shard.write_bytes(bytes(raw))
+    with pytest.raises(StoreError, match="does not decode") as err:
+        open_store(store.url, verify=False).read_graphs(u.key)
+    assert u.key in str(err.value) and "node_xyz" in str(err.value)

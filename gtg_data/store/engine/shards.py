@@ -39,8 +39,10 @@ class ShardSliceReader:
         from numcodecs.blosc import decompress
 
         # numcodecs' module-level decompress, not Blosc.decode: the codec's argument checks cost about a fifth
-        # of the decode itself on these small chunks (Blosc frames carry their own typesize and shuffle)
+        # of the decode itself on these small chunks (Blosc frames carry their own typesize and shuffle);
+        # whole chunks go straight to c-blosc where numcodecs exports it (_c_blosc)
         self._decompress, self._crc = decompress, google_crc32c.value
+        self._c = _c_blosc()
 
     @classmethod
     def for_path(cls, root: str, path: str):
@@ -155,6 +157,8 @@ class ShardSliceReader:
         finally:
             os.close(fd)
         cr = self.chunk_rows
+        src_base = None  # addresses for c-blosc, found at the first whole chunk
+        use_c = self._c is not None and out.flags.c_contiguous and out.flags.writeable
         for j, c in enumerate(range(c0, c1)):
             r0, r1 = max(lo, c * cr), min(hi, (c + 1) * cr)
             dst = out[r0 - lo:r1 - lo]
@@ -166,7 +170,12 @@ class ShardSliceReader:
                 continue
             off, n = int(ent[j, 0]) - f0, int(ent[j, 1])
             try:
-                if r1 - r0 == cr:  # whole chunk: decode straight into the output
+                if r1 - r0 == cr and use_c:  # whole chunk: c-blosc decodes straight into the output
+                    if src_base is None:
+                        src_base = np.frombuffer(view, np.uint8).ctypes.data
+                        dst_base, row_bytes = out.ctypes.data, out.strides[0]
+                    _c_decode(self._c, src_base + off, n, dst_base + (r0 - lo) * row_bytes, dst.nbytes)
+                elif r1 - r0 == cr:
                     self._decompress(view[off:off + n], dst)
                 else:
                     chunk = np.frombuffer(self._decompress(view[off:off + n]), self.dtype).reshape(cr, *self.tail)
@@ -174,3 +183,40 @@ class ShardSliceReader:
             except (RuntimeError, ValueError, TypeError) as exc:
                 raise StoreError(f"{damaged}: chunk {c} does not decode ({exc}); store damaged, run `gtg-data verify`") \
                     from None
+
+
+_C_BLOSC = []
+
+
+def _c_blosc():
+    """(blosc_decompress_ctx, blosc_cbuffer_validate) of the c-blosc numcodecs is built with, through ctypes
+    (the call releases the GIL, no per-call argument wrapping), or None where its module does not export them."""
+    if not _C_BLOSC:
+        fns = None
+        try:
+            import ctypes
+
+            import numcodecs.blosc
+
+            lib = ctypes.CDLL(numcodecs.blosc.__file__)
+            dec, val = lib.blosc_decompress_ctx, lib.blosc_cbuffer_validate
+            dec.argtypes, dec.restype = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int], ctypes.c_int
+            val.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_size_t)]
+            val.restype = ctypes.c_int
+            fns = (dec, val, ctypes.c_size_t, ctypes.byref)
+        except (OSError, AttributeError, ImportError):
+            fns = None
+        _C_BLOSC.append(fns)
+    return _C_BLOSC[0]
+
+
+def _c_decode(c, src: int, n: int, dst: int, nbytes: int) -> None:
+    """Decode the Blosc frame of n bytes at address src into the nbytes at dst: its header must promise exactly
+    nbytes and fit in n bytes (checked before c-blosc reads it), and c-blosc must produce them."""
+    dec, val, size_t, byref = c
+    promised = size_t(0)
+    if val(src, n, byref(promised)) != 0 or promised.value != nbytes:
+        raise ValueError(f"Blosc header does not fit its {n} bytes or does not hold {nbytes} bytes")
+    got = dec(src, dst, nbytes, 1)
+    if got != nbytes:
+        raise RuntimeError(f"c-blosc error {got}")
