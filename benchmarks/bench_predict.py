@@ -142,9 +142,13 @@ def score_inprocess(run: Path, frame, reps: int = 2) -> tuple[dict, str, int]:
     pts, _ = backproject(d, K, mask)
     pts = voxel_downsample_mean(pts, float(pcfg.load.cloud_voxel_size))
     csr = build_graphs(pts, cands.grasps, config=pcfg.graph)
+    from gtg_data.predict import Predictor
+
     ens = load_trained_ensemble(run)
-    predict_scorer = GraphScorer(ens, device="cpu")  # the plan predict takes (cached measurement)
-    scorers = {form: GraphScorer(ens, device="cpu", plan=ScoringPlan(form=form, batch_size=64)) for form in FORMS}
+    # the plan predict takes: the Predictor's own scorer (the run's scoring export, the cached plan; no torch)
+    predict_scorer = Predictor(run, device="cpu", recipe=REPO / "pipelines" / "graspnet-gtg2.toml").scorer
+    scorers = {form: GraphScorer(ens, device="cpu", plan=ScoringPlan(form=form, batch_size=32 if form == "flat" else 64))
+               for form in FORMS}
     scorers["predict"] = predict_scorer
     out = {}
     for name, sc in scorers.items():
