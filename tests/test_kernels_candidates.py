@@ -82,16 +82,15 @@ def test_voxel_grid_equals_reference(output):
 
 
 def test_radius_normals_grid_sizes(monkeypatch):
-    """The search grid's cell grows for large extents (a bounded prefix table); the normals do not change."""
+    """Large extents search a sparse key list instead of the dense prefix table; the normals do not change."""
     noisy = _voxel_cloud(5, noise=0.0004)
-    far = np.concatenate([noisy, noisy[::3] + [1.5, -0.7, 0.9]])  # two patches far apart: a sparse grid
+    far = np.concatenate([noisy, noisy[::3] + [1.5, -0.7, 0.9], [[40.0, 3.0, -2.0]]])  # far apart: sparse
     for pts in (noisy, far):
         ref = open3d_normals(pts, 0.03)
         assert radius_normals(pts, 0.03)[0].tobytes() == ref.tobytes()
-        for max_cells in (8000, 800):
+        for max_cells in (8000, 0):
             monkeypatch.setattr(normals_mod, "MAX_GRID_CELLS", max_cells)
-            cell = normals_mod.normals_grid(pts, 0.03, max_cells=max_cells)[5]
-            assert cell > 0.015
+            assert len(normals_mod.normals_grid(pts, 0.03)[3]) > 0  # the sparse key list
             got, counts = radius_normals(pts, 0.03)
             assert got.tobytes() == ref.tobytes()
         monkeypatch.undo()

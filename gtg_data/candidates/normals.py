@@ -36,7 +36,7 @@ _TWO_THIRDS_PI = 2.09439510239319549
 # whole-cloud estimate is used.
 TIE_LIST_MAX = 2000
 TIE_LIST_FRACTION = 0.02
-# Most cells of the dense search grid (its prefix count: 4 bytes a cell); larger clouds get larger cells.
+# Most cells of the dense search grid (its prefix count: 4 bytes a cell); larger extents use a sorted key list.
 MAX_GRID_CELLS = 1 << 23
 
 
@@ -95,11 +95,11 @@ def radius_normals_of(points: np.ndarray, radius: float, *, previous: RadiusNorm
         return RadiusNormals(pts.reshape(0, 3), radius, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, bool))
     if not np.isfinite(pts).all():
         raise ValueError("radius_normals: points must be finite")
-    order, sijk, prefix, dims, lo, cell, m = normals_grid(pts, radius)
+    order, sijk, starts, keys, dims, lo, cell, m = normals_grid(pts, radius)
     spts = np.ascontiguousarray(pts[order])
     margin = 1e-6 * cell + 1e-12 * float(np.abs(pts).max())  # far above the rounding of the cell assignment
     le_r2 = sqrt_le_bound(radius)
-    grid = (sijk, prefix, dims, lo, cell, m, margin, radius * radius, le_r2)
+    grid = (sijk, starts, keys, dims, lo, cell, m, margin, radius * radius, le_r2)
     reused = _reusable_rows(pts, radius, le_r2, previous)
     if reused is None:
         todo = np.arange(n)  # sorted positions to estimate
@@ -142,8 +142,8 @@ def _reusable_rows(pts: np.ndarray, radius: float, le_r2: float, previous: Radiu
     if len(changed):
         # a changed point within reach (the neighbour test d2 < r^2 and the count's d2 <= le_r2) spoils reuse
         reach2 = max(radius * radius, le_r2) * (1 + 1e-9)
-        corder, csijk, cprefix, cdims, clo, ccell, cm = normals_grid(changed, radius)
-        near = _near_any(np.ascontiguousarray(changed[corder]), cprefix, cdims, clo, ccell, cm,
+        corder, _, cstarts, ckeys, cdims, clo, ccell, cm = normals_grid(changed, radius)
+        near = _near_any(np.ascontiguousarray(changed[corder]), cstarts, ckeys, cdims, clo, ccell, cm,
                          np.ascontiguousarray(pts[cand]), reach2)
         cand = cand[~near]
     out = np.full(len(pts), -1, np.int64)
@@ -199,7 +199,7 @@ def _row_hash(a, b, c):
 
 
 @parallel_kernel
-def _near_any(spts, prefix, dims, lo, cell, m, q, reach2):
+def _near_any(spts, starts, keys, dims, lo, cell, m, q, reach2):
     """(Q,) bool: some point of the grid (:func:`normals_grid` of `spts`) within squared distance `reach2`
     (<= (m - 1) cells) of each query."""
     nq = q.shape[0]
@@ -217,7 +217,7 @@ def _near_any(spts, prefix, dims, lo, cell, m, q, reach2):
         for i in range(max(ci - m, 0), min(ci + m, dims[0] - 1) + 1):
             for j in range(max(cj - m, 0), min(cj + m, dims[1] - 1) + 1):
                 base = (i * dims[1] + j) * dims[2]
-                for t in range(prefix[base + k0], prefix[base + k1 + 1]):
+                for t in range(_run_start(starts, keys, base + k0), _run_start(starts, keys, base + k1 + 1)):
                     dx = qx - spts[t, 0]
                     dy = qy - spts[t, 1]
                     dz = qz - spts[t, 2]
@@ -477,35 +477,52 @@ def _normals_of_lists(pts, flat, ptr):
 
 
 def normals_grid(pts: np.ndarray, radius: float, *, max_cells: int | None = None):
-    """The cloud bucketed in a dense grid of cubic cells for the radius search of :func:`_normals_kernel`.
+    """The cloud bucketed in a grid of cubic cells of side radius / 2 for the radius search of :func:`_normals_kernel`.
 
-    Cells of side radius / 2 (doubled until the padded grid has at most `max_cells` cells), padded by
-    `m` = ceil(radius / cell) + 1 empty layers each side, so a point's neighbours lie in the (2m+1)^3 cells
-    around its own. Returns (order, sorted ijk, prefix, dims, lo, cell, m): `order` sorts the points by
-    cell key (i * dims[1] + j) * dims[2] + k, and the points of cells key0..key1 are the sorted positions
-    ``prefix[key0]:prefix[key1 + 1]`` (a dense prefix count: a run of cells costs two lookups).
+    The grid is padded by `m` = ceil(radius / cell) + 1 empty layers each side, so a point's neighbours lie
+    in the (2m+1)^3 cells around its own. Returns (order, sorted ijk, starts, keys, dims, lo, cell, m):
+    `order` sorts the points by cell key (i * dims[1] + j) * dims[2] + k. When the padded grid has at most
+    `max_cells` cells, `starts` is a dense prefix count (the points of cells key0..key1 are the sorted
+    positions ``starts[key0]:starts[key1 + 1]``, two lookups a run) and `keys` is empty; otherwise (a sparse,
+    very large extent) `keys` holds the non-empty cells' keys, `starts` their starts (and the end), and a
+    run costs two binary searches.
     """
     max_cells = MAX_GRID_CELLS if max_cells is None else int(max_cells)
     lo = pts.min(axis=0)
     extent = pts.max(axis=0) - lo
     cell = radius / 2
-    while True:
-        m = int(np.ceil(radius / cell)) + 1
-        dims = np.floor(extent / cell).astype(np.int64) + 1 + 2 * m
-        if float(np.prod(dims.astype(np.float64))) <= max_cells:
-            break
-        cell *= 2
+    m = int(np.ceil(radius / cell)) + 1
+    dims = np.floor(extent / cell).astype(np.int64) + 1 + 2 * m
+    if float(np.prod(dims.astype(np.float64))) >= 2.0**62:
+        raise ValueError(f"radius_normals: the cloud's extent {extent.tolist()} is too large for radius {radius}")
     ijk = np.floor((pts - lo) / cell).astype(np.int64) + m
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     order = np.argsort(key, kind="stable").astype(np.int64)
-    prefix = np.zeros(int(np.prod(dims)) + 1, np.int32 if len(pts) < 2**31 else np.int64)
-    np.cumsum(np.bincount(key, minlength=len(prefix) - 1), out=prefix[1:])
-    return order, np.ascontiguousarray(ijk[order]), prefix, dims, lo, float(cell), m
+    index = np.int32 if len(pts) < 2**31 else np.int64
+    if float(np.prod(dims.astype(np.float64))) <= max_cells:
+        starts = np.zeros(int(np.prod(dims)) + 1, index)
+        np.cumsum(np.bincount(key, minlength=len(starts) - 1), out=starts[1:])
+        keys = np.zeros(0, np.int64)
+    else:
+        sk = key[order]
+        first = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+        keys = np.ascontiguousarray(sk[first])
+        starts = np.r_[first, len(sk)].astype(index)
+    return order, np.ascontiguousarray(ijk[order]), starts, keys, dims, lo, float(cell), m
+
+
+@kernel
+def _run_start(starts, keys, key):
+    """Sorted position of the first point in a cell with key >= `key` (dense prefix or sparse key list)."""
+    if keys.shape[0] == 0:
+        return starts[key]
+    return starts[np.searchsorted(keys, key)]
 
 
 @parallel_kernel
-def _normals_kernel(spts, sel, out_rows, n_out, sijk, prefix, dims, lo, cell, m, margin, r2, le_r2, counts_only):
-    """One normal per point from its radius neighbours, found in the dense cell grid of :func:`normals_grid`.
+def _normals_kernel(spts, sel, out_rows, n_out, sijk, starts, keys, dims, lo, cell, m, margin, r2, le_r2,
+                    counts_only):
+    """One normal per point from its radius neighbours, found in the cell grid of :func:`normals_grid`.
 
     Works on the cloud sorted by cell (`spts`, `sijk`), so a point's candidate neighbours are a few
     contiguous runs of memory: of the (2m+1)^2 cell columns around the point, those whose gap to it (less
@@ -575,8 +592,8 @@ def _normals_kernel(spts, sel, out_rows, n_out, sijk, prefix, dims, lo, cell, m,
                     if k1 < k0:
                         continue
                     base = (i * d1 + j) * d2_
-                    a = prefix[base + k0]
-                    b = prefix[base + k1 + 1]
+                    a = _run_start(starts, keys, base + k0)
+                    b = _run_start(starts, keys, base + k1 + 1)
                     if k + (b - a) > cap:  # grow the buffers (kept for the next points of the chunk)
                         cap = max(k + (b - a), 2 * cap)
                         bx = _grown(bx, k, cap)
