@@ -204,7 +204,7 @@ def estimate_normals(points: np.ndarray, radius: float, camera: np.ndarray, *, m
 
     Returns (normals (N,3), ok (N,) bool); ok is False where fewer than `min_neighbors` points lie within
     the radius (the plane fit is undefined there). The unoriented normals are Open3D's radius estimate,
-    computed by the compiled hash-grid pass of :mod:`gtg_data.candidates.normals` (reusing `previous`, the
+    computed by the compiled grid pass of :mod:`gtg_data.candidates.normals` (reusing `previous`, the
     estimate of a similar cloud, where that is exact).
     """
     est = radius_normals_of(points, radius, previous=previous)
