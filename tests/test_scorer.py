@@ -63,9 +63,12 @@ def test_gather_max_cat_equals_reference(relu):
     h = rng.normal(size=(200, 24)).astype(np.float32)
     bias = rng.normal(size=24).astype(np.float32)
     idx = rng.integers(0, 200, (200, 5)).astype(np.int64)
-    out = np.empty((200, 48), np.float32)
+    h[rng.random(h.shape) < 0.05] = 0.0  # ties between neighbours, zeros through the ReLU
+    out = np.full((200, 48), np.nan, np.float32)  # every element must be written
     gather_max_cat(h, bias, idx, relu, out)
-    np.testing.assert_array_equal(out, gather_max_cat_reference(h, bias, idx, relu))
+    ref = gather_max_cat_reference(h, bias, idx, relu)
+    np.testing.assert_array_equal(out, ref)
+    assert (out.view(np.int32) == ref.view(np.int32)).all()  # the same bits (the scores stay bit-identical)
 
 
 @pytest.mark.parametrize("relu", [False, True])
