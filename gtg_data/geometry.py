@@ -116,6 +116,23 @@ def voxel_bounds(points: np.ndarray):
     return _bounds_kernel(points)
 
 
+def column_bounds(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column (min, max) of a 2-D array with at least one row, in one compiled pass.
+
+    The same values as ``values.min(axis=0)`` and ``values.max(axis=0)`` (a NaN makes its column NaN in
+    both), but NumPy reduces an (N, 3) array along axis 0 with a strided inner loop of 3: about 2 ms for
+    60k points, against ~0.1 ms here. Floats and integers alike (numba compiles one kernel per dtype).
+    """
+    a = np.ascontiguousarray(values)
+    if a.ndim != 2 or len(a) == 0:
+        raise ValueError(f"column_bounds needs a 2-D array with at least one row, got shape {a.shape}")
+    if a.dtype.kind == "f":
+        return _bounds_kernel(a)
+    if a.dtype.kind in "iu":
+        return _int_bounds_kernel(a)
+    raise ValueError(f"column_bounds: unsupported dtype {a.dtype}")
+
+
 def voxel_sums(points: np.ndarray, origin: np.ndarray, voxel: float, dims: np.ndarray):
     """(keys, sums, counts) of the voxels floor((p - origin) / voxel), key (ix * dims[1] + iy) * dims[2] + iz,
     in first-appearance order; each sum runs over its points in input order (compiled hash grid)."""
@@ -124,20 +141,35 @@ def voxel_sums(points: np.ndarray, origin: np.ndarray, voxel: float, dims: np.nd
 
 @kernel
 def _bounds_kernel(points):
-    """Per-axis min and max of (N, 3) points in one pass (any NaN makes that axis NaN)."""
+    """Per-column min and max of a float (N, C) array in one pass (any NaN makes that column NaN)."""
+    c = points.shape[1]
     lo = points[0].copy()
     hi = points[0].copy()
-    for i in range(1, points.shape[0]):
-        for a in range(3):
+    nan = np.zeros(c, np.bool_)
+    for i in range(points.shape[0]):
+        for a in range(c):
             v = points[i, a]
-            if v < lo[a] or v != v:
-                lo[a] = v if v == v else np.nan
-            if v > hi[a] or v != v:
-                hi[a] = v if v == v else np.nan
-    for a in range(3):
-        if np.isnan(lo[a]) or np.isnan(hi[a]):
+            lo[a] = v if v < lo[a] else lo[a]
+            hi[a] = v if v > hi[a] else hi[a]
+            nan[a] |= v != v
+    for a in range(c):
+        if nan[a]:
             lo[a] = np.nan
             hi[a] = np.nan
+    return lo, hi
+
+
+@kernel
+def _int_bounds_kernel(values):
+    """Per-column min and max of an integer (N, C) array in one pass."""
+    c = values.shape[1]
+    lo = values[0].copy()
+    hi = values[0].copy()
+    for i in range(1, values.shape[0]):
+        for a in range(c):
+            v = values[i, a]
+            lo[a] = v if v < lo[a] else lo[a]
+            hi[a] = v if v > hi[a] else hi[a]
     return lo, hi
 
 

@@ -20,7 +20,7 @@ from gtg_data.candidates.cloud import estimate_normals_open3d, voxel_grid, voxel
 from gtg_data.candidates.hand_search import RESULT_KEYS, search_hands
 from gtg_data.candidates.normals import open3d_normals, radius_normals
 from gtg_data.candidates.raycast import render_depth
-from gtg_data.geometry import voxel_downsample_mean, voxel_downsample_mean_reference
+from gtg_data.geometry import column_bounds, voxel_downsample_mean, voxel_downsample_mean_reference
 
 K = np.array([[500.0, 0, 160], [0, 500.0, 120], [0, 0, 1]])
 H, W = 240, 320
@@ -47,6 +47,27 @@ def _voxel_cloud(seed: int, noise: float = 0.0) -> np.ndarray:
     if noise:
         pts = pts + np.random.default_rng(seed).normal(0, noise, pts.shape)
     return voxel_grid(pts, 0.003)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64, np.int32])
+def test_column_bounds_equals_numpy(dtype):
+    """column_bounds (the grids' bounding pass) is numpy's min/max along axis 0, dtype kept."""
+    rng = np.random.default_rng(3)
+    for shape in [(1, 3), (5, 3), (4001, 3), (300, 2)]:
+        a = (rng.normal(size=shape) * 50).astype(dtype)
+        lo, hi = column_bounds(a)
+        assert lo.dtype == a.dtype and hi.dtype == a.dtype
+        np.testing.assert_array_equal(lo, a.min(axis=0))
+        np.testing.assert_array_equal(hi, a.max(axis=0))
+    if np.dtype(dtype).kind == "f":
+        a = rng.normal(size=(100, 3)).astype(dtype)
+        a[0, 0] = np.nan  # a NaN in the first row and one further down: that column is NaN, as in numpy
+        a[57, 2] = np.nan
+        lo, hi = column_bounds(a)
+        np.testing.assert_array_equal(lo, a.min(axis=0))
+        np.testing.assert_array_equal(hi, a.max(axis=0))
+    with pytest.raises(ValueError, match="at least one row"):
+        column_bounds(np.zeros((0, 3), dtype))
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

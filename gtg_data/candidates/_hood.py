@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gtg_data.geometry import column_bounds
+
 # Slack of the conservative float32 box tests, in metres, or 1e-6 of the cloud's extent if larger: far
 # above their rounding error (float32 relative coordinates: ~1e-7 of the extent).
 _BOX_MARGIN = 1e-4
@@ -27,9 +29,9 @@ class CellGrid:
     """The cloud sorted into cubic cells, with each non-empty cell's range and tight bounding box."""
 
     def __init__(self, points: np.ndarray, normals: np.ndarray, cell: float):
-        lo = points.min(axis=0)
+        lo, hi = column_bounds(points)
         ijk = np.floor((points - lo) / cell).astype(np.int64)
-        dims = ijk.max(axis=0) + 1
+        dims = column_bounds(ijk)[1] + 1
         key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
         self.order = np.argsort(key, kind="stable")  # sorted position -> original point index
         self.inverse = np.empty_like(self.order)  # original point index -> sorted position
@@ -48,7 +50,7 @@ class CellGrid:
         self.box_h64 = np.ascontiguousarray((bmax - bmin) / 2)
         # float32 copies for the dense box tests (coordinates relative to the cloud's corner keep them small)
         self.lo = lo
-        self.margin = max(_BOX_MARGIN, 1e-6 * float(np.max(points.max(axis=0) - lo)))
+        self.margin = max(_BOX_MARGIN, 1e-6 * float(np.max(hi - lo)))
         self.box_c32 = np.ascontiguousarray(((bmin + bmax) / 2 - lo).T, dtype=np.float32)
         self.box_h32 = np.ascontiguousarray(((bmax - bmin) / 2).T, dtype=np.float32)
         self.box_r32 = np.linalg.norm(self.box_h32, axis=0)

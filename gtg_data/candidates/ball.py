@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gtg_data.geometry import column_bounds
 from gtg_data.jit import parallel_kernel, prange
 
 
@@ -20,9 +21,9 @@ def cell_grid(pts: np.ndarray, cell: float):
     `order` sorts the points by cell key; the cell ijk carry one empty layer each side (so a neighbour
     cell index never wraps), and the key of (i, j, k) is ``(i * dims[1] + j) * dims[2] + k``.
     """
-    lo = pts.min(axis=0)
+    lo = column_bounds(pts)[0]
     ijk = np.floor((pts - lo) / cell).astype(np.int64)
-    dims = ijk.max(axis=0) + 3
+    dims = column_bounds(ijk)[1] + 3
     ijk += 1
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     order = np.argsort(key, kind="stable")
@@ -40,7 +41,7 @@ def ball_lists(points: np.ndarray, queries: np.ndarray, radius: float) -> tuple[
     if len(pts) == 0 or len(q) == 0:
         return np.zeros(0, np.int64), np.zeros(len(q) + 1, np.int64)
     order, keys, start, _, dims = cell_grid(pts, radius)
-    lo = pts.min(axis=0)
+    lo = column_bounds(pts)[0]
     qijk = np.floor((q - lo) / radius)
     # queries far outside the cloud: clamp into the padded grid (their cells are empty, nothing is found)
     qijk = np.clip(qijk, -1, dims - 2).astype(np.int64) + 1

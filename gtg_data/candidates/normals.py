@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtg_data.geometry import column_bounds
 from gtg_data.jit import kernel, parallel_kernel, prange
 
 _TWO_THIRDS_PI = 2.09439510239319549
@@ -488,8 +489,8 @@ def normals_grid(pts: np.ndarray, radius: float, *, max_cells: int | None = None
     run costs two binary searches.
     """
     max_cells = MAX_GRID_CELLS if max_cells is None else int(max_cells)
-    lo = pts.min(axis=0)
-    extent = pts.max(axis=0) - lo
+    lo, hi = column_bounds(pts)
+    extent = hi - lo
     cell = radius / 2
     m = int(np.ceil(radius / cell)) + 1
     dims = np.floor(extent / cell).astype(np.int64) + 1 + 2 * m

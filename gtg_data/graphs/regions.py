@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from gtg_data.geometry import column_bounds
 from gtg_data.graphs.config import GraphConfig
 from gtg_data.graphs.csr import ragged_arange
 from gtg_data.grasp import GraspArray
@@ -124,10 +125,12 @@ class PointIndex:
         self.planes = [np.append(self.points[:, i], np.float32(np.nan)) for i in range(3)]
         self.cell = float(cell)
         p64 = self.points.astype(np.float64)
-        self.extent = float(np.abs(p64).max(initial=0.0))  # largest coordinate magnitude (rounding slack)
-        base = np.floor(p64.min(0) / self.cell) if npts else np.zeros(3)
+        p_lo, p_hi = column_bounds(p64) if npts else (np.zeros(3), np.zeros(3))
+        # largest coordinate magnitude (rounding slack)
+        self.extent = float(max(np.abs(p_lo).max(), np.abs(p_hi).max(), 0.0))
+        base = np.floor(p_lo / self.cell) if npts else np.zeros(3)
         ijk = np.floor(p64 / self.cell).astype(np.int64) - base.astype(np.int64)
-        dims = ijk.max(0) + 1 if npts else np.ones(3, np.int64)
+        dims = column_bounds(ijk)[1] + 1 if npts else np.ones(3, np.int64)
         key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
         perm = np.argsort(key, kind="stable")  # scene indices grouped by cell, ascending within a cell
         _, first, counts = np.unique(key[perm], return_index=True, return_counts=True)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtg_data.geometry import column_bounds
 from gtg_data.jit import kernel
 from gtg_data.labels.gripper import Gripper
 
@@ -175,9 +176,9 @@ def count_points_compiled(R, t, w, d, h, points, gripper: Gripper, *, ws_lo=None
     box_lo = world.min(axis=1) - margin
     box_hi = world.max(axis=1) + margin
     cell = _CELL
-    grid_lo = p32.min(axis=0).astype(np.float64)
+    grid_lo = column_bounds(p32)[0].astype(np.float64)
     key = np.floor((p32 - grid_lo) / cell).astype(np.int64)
-    gdims = key.max(axis=0) + 1
+    gdims = column_bounds(key)[1] + 1
     flat = (key[:, 0] * gdims[1] + key[:, 1]) * gdims[2] + key[:, 2]
     order = np.argsort(flat, kind="stable")  # the points stored cell after cell (contiguous per cell)
     cell_start = np.searchsorted(flat[order], np.arange(int(np.prod(gdims)) + 1))
