@@ -161,6 +161,18 @@ def test_width_is_clipped_and_config_checked():
     assert not r.collision[0] and r.cls[0] == CLASS_FEASIBLE
 
 
+def test_scene_indices_of_maps_ids_like_index_of():
+    m1, m2 = box_mesh(), box_mesh()
+    p2 = np.eye(4)
+    p2[0, 3] = 0.5
+    scene = SceneModel([7, 3], [np.eye(4), p2], [surface_points(m1), surface_points(m2, seed=1)], meshes=[m1, m2])
+    ids = [3, 7, 5, 3, -1]
+    assert scene.indices_of(ids).tolist() == [1, 0, -1, 1, -1]
+    assert scene.indices_of(ids, missing=-9).tolist() == [1, 0, -9, 1, -9]
+    assert [scene.index_of(i) for i in (3, 7)] == scene.indices_of([3, 7]).tolist()
+    assert scene.indices_of([]).shape == (0,)
+
+
 def test_assignment_is_nearest_point_without_limit():
     m1, m2 = box_mesh(), box_mesh()
     p1, p2 = np.eye(4), np.eye(4)

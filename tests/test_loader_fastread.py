@@ -64,12 +64,17 @@ def test_unknown_layout_falls_back_to_zarr(store, tmp_path):
     assert ShardSliceReader.for_path(store.fs.root, "units/no_such_array") is None
 
 
-def test_damaged_shard_index_is_an_error(store):
+def _first_node_xyz_shard(store):
+    """(unit, path of the first shard file) of the node_xyz array of the store's first non-empty unit."""
     u = next(u for u in store.units if u.num_graphs)
-    path = f"units/{u.key}/graphs/node_xyz"
-    shard = next((Path(store.fs.root) / path / "c").rglob("*"))
+    shard = next((Path(store.fs.root) / f"units/{u.key}/graphs/node_xyz" / "c").rglob("*"))
     while shard.is_dir():
         shard = next(shard.iterdir())
+    return u, shard
+
+
+def test_damaged_shard_index_is_an_error(store):
+    u, shard = _first_node_xyz_shard(store)
     raw = bytearray(shard.read_bytes())
     raw[-5] ^= 0xFF  # flip a byte of the shard index: the crc32c no longer matches
     shard.write_bytes(bytes(raw))
@@ -91,11 +96,7 @@ def test_c_blosc_route_equals_numcodecs(store, monkeypatch):
 
 
 def test_damaged_chunk_header_is_an_error_without_checksums(store):
-    u = next(u for u in store.units if u.num_graphs)
-    path = f"units/{u.key}/graphs/node_xyz"
-    shard = next((Path(store.fs.root) / path / "c").rglob("*"))
-    while shard.is_dir():
-        shard = next(shard.iterdir())
+    u, shard = _first_node_xyz_shard(store)
     raw = bytearray(shard.read_bytes())
     raw[4:8] = (10**9).to_bytes(4, "little")  # the first chunk's Blosc header promises 1 GB
     shard.write_bytes(bytes(raw))

@@ -1,4 +1,5 @@
-"""The loader's compiled batch path equals its NumPy references: densify, the cache's graph gather, batches."""
+"""The loader's compiled batch path equals its NumPy references: densify and batches (the cache's graph gather:
+test_loader_cache_build.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,6 @@ import pytest
 import torch
 
 from gtg_data.graphs.csr import CSRGraphs, dense_rows, densify, densify_reference
-from gtg_data.graphs.kernels import gather_graphs_kernel
 from gtg_data.loader import GraphStream, LoaderConfig
 from gtg_data.testing.graphs import random_csr, random_store
 
@@ -49,16 +49,6 @@ def test_dense_rows_gathers_any_graphs():
     _equal(got, densify_reference(csr.take(rows), max_nodes=140))
     with pytest.raises(ValueError, match="k=4"):
         dense_rows(csr.node_xyz, csr.node_region, csr.nbr, first, csr.node_ptr[rows + 1] - first, max_nodes=140, k=4)
-
-
-def test_gather_kernel_equals_take():
-    csr = random_csr(50, seed=6)
-    for sel in (np.array([4, 4, 0, 49, 17]), np.arange(50)[::-3], np.zeros(0, np.int64)):
-        xyz, region, nbr, counts = gather_graphs_kernel(csr.node_xyz, csr.node_region, csr.nbr, csr.node_ptr,
-                                                        np.asarray(sel, np.int64))
-        want = csr.take(sel)
-        assert np.array_equal(xyz, want.node_xyz) and np.array_equal(region, want.node_region)
-        assert np.array_equal(nbr, want.nbr) and np.array_equal(counts, want.num_nodes)
 
 
 @pytest.mark.parametrize("drop_last", [False, True])

@@ -11,7 +11,7 @@ import torch
 
 from gtg_data.errors import GtgDataError
 from gtg_data.graphs.csr import CSRGraphs, densify
-from gtg_data.model import Ensemble, GtGNet, GtGNetConfig
+from gtg_data.model import Ensemble
 from gtg_data.model import scorer as scorer_mod
 from gtg_data.model.flat import (
     FlatEnsemble,
@@ -27,6 +27,7 @@ from gtg_data.model.flat import (
 from gtg_data.model.net import flat_neighbours
 from gtg_data.model.scorer import GraphScorer, ScoringPlan, choose_plan
 from gtg_data.testing.graphs import random_csr, torch_single_thread
+from gtg_data.testing.models import calibrated_members
 
 
 @pytest.fixture(autouse=True)
@@ -36,14 +37,7 @@ def _one_thread():
 
 
 def _ensemble(members=3, seed=0, **cfg):
-    """Members with non-trivial BatchNorm statistics (one training-mode pass each)."""
-    torch.manual_seed(seed)
-    models = [GtGNet(GtGNetConfig(**cfg)) for _ in range(members)]
-    b = {k: torch.from_numpy(v) for k, v in densify(random_csr(24, seed=9, min_nodes=20, max_nodes=60), max_nodes=140).items()}
-    for m in models:
-        with torch.no_grad():
-            m.train()(b["x"], b["nbr"], b["mask"])
-    return Ensemble(models).eval()
+    return Ensemble(calibrated_members(members, seed=seed, **cfg)).eval()
 
 
 def _with_empty_graph(csr: CSRGraphs) -> CSRGraphs:

@@ -12,16 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from gtg_data.errors import GtgDataError
 from gtg_data.formats import SCORING_WEIGHTS
-from gtg_data.graphs.csr import densify
-from gtg_data.model import Ensemble, GtGNet, GtGNetConfig, save_checkpoint
+from gtg_data.model import Ensemble, save_checkpoint
 from gtg_data.model import export as export_mod
 from gtg_data.model.export import EXPORT_FILE, ScoringWeights, load_scoring_weights, read_export, write_export
 from gtg_data.model.scorer import GraphScorer, ScoringPlan
 from gtg_data.testing.graphs import random_csr, torch_single_thread
+from gtg_data.testing.models import calibrated_members
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -30,17 +29,6 @@ REPO = Path(__file__).resolve().parents[1]
 def _one_thread():
     with torch_single_thread():
         yield
-
-
-def _models(members=3, seed=0, **cfg):
-    """Members with non-trivial BatchNorm statistics (one training-mode pass each)."""
-    torch.manual_seed(seed)
-    models = [GtGNet(GtGNetConfig(**cfg)) for _ in range(members)]
-    b = {k: torch.from_numpy(v) for k, v in densify(random_csr(24, seed=9, min_nodes=20, max_nodes=60), max_nodes=140).items()}
-    for m in models:
-        with torch.no_grad():
-            m.train()(b["x"], b["nbr"], b["mask"])
-    return [m.eval() for m in models]
 
 
 def _run(folder: Path, models) -> Path:
@@ -63,7 +51,7 @@ def _plain(models, csr):
 
 @pytest.mark.parametrize("cfg", [{}, {"hidden": 16, "relu_after_last_conv": True, "num_convs": 2}])
 def test_exported_weights_score_as_the_torch_forms(tmp_path, cfg):
-    models = _models(**cfg)
+    models = calibrated_members(**cfg)
     csr = random_csr(40, seed=3, min_nodes=10, max_nodes=140)
     weights = ScoringWeights.from_ensemble(Ensemble(models))
     write_export(tmp_path / EXPORT_FILE, weights, [{"index": i, "checkpoint": "x", "sha256": "0"} for i in range(3)])
@@ -81,7 +69,7 @@ def test_exported_weights_score_as_the_torch_forms(tmp_path, cfg):
 
 
 def test_export_is_written_once_and_rebuilt_when_stale_or_damaged(tmp_path, monkeypatch, caplog):
-    models = _models(2)
+    models = calibrated_members(2)
     run = _run(tmp_path / "run", models)
     csr = random_csr(12, seed=1, min_nodes=20, max_nodes=100)
     w = load_scoring_weights(run)
@@ -96,7 +84,7 @@ def test_export_is_written_once_and_rebuilt_when_stale_or_damaged(tmp_path, monk
     assert load_scoring_weights(run, members=[1]).indices == [1]
     monkeypatch.undo()
 
-    other = _models(1, seed=5)[0]  # member 1 retrained: its checkpoint's hash changes, the export is stale
+    other = calibrated_members(1, seed=5)[0]  # member 1 retrained: its checkpoint's hash changes, the export is stale
     save_checkpoint(run / "member_1" / "best.pt", other)
     w = load_scoring_weights(run, members=[1])
     got = GraphScorer(w, device="cpu", plan=ScoringPlan(form="flat", batch_size=8)).score(csr)
@@ -110,7 +98,7 @@ def test_export_is_written_once_and_rebuilt_when_stale_or_damaged(tmp_path, monk
 
 
 def test_a_read_only_run_gets_its_export_in_the_user_cache(tmp_path, monkeypatch):
-    run = _run(tmp_path / "run", _models(1))
+    run = _run(tmp_path / "run", calibrated_members(1))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     monkeypatch.setattr(export_mod.os, "access", lambda path, mode: False)  # the run folder is not writable
     load_scoring_weights(run)
@@ -131,7 +119,7 @@ def _box_cloud(seed=0):
 
 
 def test_cpu_predict_with_the_export_imports_no_torch(tmp_path):
-    models = _models(2, hidden=16)
+    models = calibrated_members(2, hidden=16)
     run = _run(tmp_path / "run", models)
     load_scoring_weights(run)  # the export, as `gtg-data train` leaves it
     cloud = tmp_path / "cloud.npy"
@@ -161,7 +149,7 @@ print(json.dumps({{"rc": rc, "form": p.describe()["form"],
 
 
 def test_batches_spread_over_threads_give_the_same_scores(monkeypatch):
-    weights = ScoringWeights.from_ensemble(Ensemble(_models(2)))
+    weights = ScoringWeights.from_ensemble(Ensemble(calibrated_members(2)))
     csr = random_csr(50, seed=4, min_nodes=10, max_nodes=140)
     sc = GraphScorer(weights, device="cpu", plan=ScoringPlan(form="flat", batch_size=8))
     monkeypatch.setattr(GraphScorer, "_threads", lambda self: 1)

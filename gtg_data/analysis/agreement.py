@@ -204,13 +204,11 @@ def classify_rows(base: dict, recomputed: dict, *, grasps_obj, grasps_cam, scene
 
     index = scene.index_of(int(object_id))
     assigned = np.asarray(recomputed["assigned_object"], np.int64)
-    pos = {int(o): i for i, o in enumerate(scene.object_ids)}
-    assigned_index = np.array([pos.get(int(o), -1) for o in assigned], np.int64)
 
     def bounds(idx):
         g = clip_widths(grasps_cam[idx], label_config.max_width)
         bad = np.asarray(recomputed["collision"], bool)[idx] | np.asarray(recomputed["empty"], bool)[idx]
-        return collision_bounds(g, scene, gripper, assigned_index[idx], bad=bad, tolerance=config.pose_tolerance,
+        return collision_bounds(g, scene, gripper, scene.indices_of(assigned[idx]), bad=bad, tolerance=config.pose_tolerance,
                                 empty_points=label_config.empty_points, chunk=label_config.chunk)
 
     def obj_mu(idx):

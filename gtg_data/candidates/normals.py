@@ -426,27 +426,8 @@ def _normal_of_cumulants(sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, k):
 
 
 @kernel
-def _ordered_normal(pts, nb, k):
-    """Open3D's normal of the neighbours pts[nb[:k]] summed in that order (k >= 3)."""
-    sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
-    for u in range(k):
-        t = nb[u]
-        x, y, z = pts[t, 0], pts[t, 1], pts[t, 2]
-        sx += x
-        sy += y
-        sz += z
-        sxx += x * x
-        sxy += x * y
-        sxz += x * z
-        syy += y * y
-        syz += y * z
-        szz += z * z
-    return _normal_of_cumulants(sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, k)
-
-
-@kernel
 def _ordered_normal_xyz(xs, ys, zs, perm, k):
-    """:func:`_ordered_normal` of the points (xs, ys, zs)[perm[:k]], coordinates held in separate buffers."""
+    """Open3D's normal of the neighbours (xs, ys, zs)[perm[:k]] summed in that order (k >= 3)."""
     sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
     for u in range(k):
         t = perm[u]
@@ -468,12 +449,13 @@ def _normals_of_lists(pts, flat, ptr):
     """Normals of given ordered neighbour lists (CSR): the exact path for points with distance ties."""
     n = ptr.shape[0] - 1
     out = np.empty((n, 3))
+    xs, ys, zs = pts[:, 0], pts[:, 1], pts[:, 2]
     for i in prange(n):
         k = ptr[i + 1] - ptr[i]
         if k < 3:
             out[i, 0], out[i, 1], out[i, 2] = _smallest_eigenvector(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
         else:
-            out[i, 0], out[i, 1], out[i, 2] = _ordered_normal(pts, flat[ptr[i]:ptr[i + 1]], k)
+            out[i, 0], out[i, 1], out[i, 2] = _ordered_normal_xyz(xs, ys, zs, flat[ptr[i]:ptr[i + 1]], k)
     return out
 
 

@@ -740,34 +740,3 @@ def densify_kernel(xyz, region, nbr, first, counts, max_nodes, k, x, nb, mask):
                 if fill_nbr:
                     for j in range(k):
                         nb[g, s, j] = s
-
-
-@kernel
-def gather_graphs_kernel(xyz, region, nbr, ptr, sel):
-    """The graphs sel (in that order) of CSR arrays as compact arrays: CSRGraphs.take's node rows, one pass.
-
-    Returns xyz (M', 3), region (M',), nbr (M', k) in the input dtypes and the node counts (len(sel),) int64.
-    """
-    n = sel.shape[0]
-    k = nbr.shape[1]
-    counts = np.empty(n, np.int64)
-    total = 0
-    for i in range(n):
-        c = ptr[sel[i] + 1] - ptr[sel[i]]
-        counts[i] = c
-        total += c
-    out_xyz = np.empty((total, 3), xyz.dtype)
-    out_region = np.empty(total, region.dtype)
-    out_nbr = np.empty((total, k), nbr.dtype)
-    o = 0
-    for i in range(n):
-        a = ptr[sel[i]]
-        for r in range(a, a + counts[i]):
-            out_xyz[o, 0] = xyz[r, 0]
-            out_xyz[o, 1] = xyz[r, 1]
-            out_xyz[o, 2] = xyz[r, 2]
-            out_region[o] = region[r]
-            for j in range(k):
-                out_nbr[o, j] = nbr[r, j]
-            o += 1
-    return out_xyz, out_region, out_nbr, counts

@@ -130,6 +130,19 @@ class SceneModel:
             raise ValueError(f"object id {object_id} is not in this scene ({self.object_ids.tolist()})")
         return int(hits[0])
 
+    def indices_of(self, object_ids, *, missing: int = -1) -> np.ndarray:
+        """Scene index of each object id (first match, as :meth:`index_of`), `missing` for ids not in the scene."""
+        want = np.asarray(object_ids, np.int64).reshape(-1)
+        ids = np.asarray(self.object_ids, np.int64)
+        out = np.full(len(want), missing, np.int64)
+        if len(ids) == 0 or len(want) == 0:
+            return out
+        order = np.argsort(ids, kind="stable")  # stable: the first index of a repeated id comes first
+        at = np.minimum(np.searchsorted(ids[order], want), len(ids) - 1)
+        found = ids[order][at] == want
+        out[found] = order[at[found]]
+        return out
+
     def scene_points(self) -> tuple[np.ndarray, np.ndarray]:
         """All voxelised object points plus the table points (camera frame) and their owner index (-1 table)."""
         parts = [*self.object_points, self.table_points]
