@@ -297,6 +297,8 @@ class GraphScorer:
         from concurrent.futures import ThreadPoolExecutor
 
         if getattr(self, "_pool", None) is None or self._pool_size != threads:
+            if getattr(self, "_pool", None) is not None:
+                self._pool.shutdown(wait=False)  # the thread count changed: the old pool's threads end
             self._pool = ThreadPoolExecutor(threads, thread_name_prefix="gtg-score")
             self._pool_size, self._local = threads, threading.local()
 
