@@ -7,7 +7,11 @@ Prints:
      per-candidate reference loop (build_graphs_reference), on the same frame and candidates;
   3. store write throughput (MB/s of array bytes through StoreWriter.write_unit, and on disk);
   4. random-batch read rate from the store: whole chunk-aligned blocks in random order (the loader's access
-     pattern) against one read per graph in random order (the plain baseline).
+     pattern) against one read per graph in random order (the plain baseline);
+  5. the paper recipe (pipelines/graspnet-gtg2.toml) on 1 worker: worker seconds a unit, stage by stage (the
+     run's own "worker seconds per stage" line divided by its units), on 2 synthesized Kinect units (the
+     issue's protocol: one scene's models loaded once for 2 units) and on 8 (a scene's models shared by 8
+     units, nearer a GraspNet run), with the worker's start-up (imports, compiled kernels) beside them.
 
 Usage: python benchmarks/bench_pipeline.py [--scenes 2] [--samples 60] [--quick]
 The machine load is printed too: on a shared machine the figures move with it.
@@ -30,7 +34,11 @@ from benchjson import add_json_arg, write_json  # noqa: E402
 
 KEYS = ("units_per_min_1_worker", "units_per_min_2_workers", "efficiency_2_workers", "graphs_s_batched",
         "graphs_s_loop", "graphs_speedup", "store_write_mb_s", "store_block_read_graphs_s",
-        "store_single_read_graphs_s")
+        "store_single_read_graphs_s", "recipe_cluster_start_s",
+        *(f"recipe_{n}_units_{what}" for n in (2, 8) for what in
+          ("graphs", "worker_s_per_unit", "load_s_per_unit", "candidates_s_per_unit", "labels_s_per_unit",
+           "graphs_s_per_unit", "write_s_per_unit")))
+RECIPE_STAGES = ("load", "candidates", "labels", "graphs", "write")
 FIG: dict = {}  # figures of this run, filled by the bench_* functions
 
 
@@ -164,11 +172,39 @@ def bench_store(tmp: Path, quick: bool) -> None:
           f"one graph per read (baseline): {r_single:,.0f} graphs/s -> ratio {r_blocks / r_single:.0f}x")
 
 
+def bench_recipe(tmp: Path, frames: int) -> None:
+    """`gtg-data run pipelines/graspnet-gtg2.toml --workers 1 --scenes 0 --cameras kinect --frames 0-N` on a
+    root from `gtg-data synth --scenes 1 --frames N+1 --cameras kinect --seed 0`."""
+    from gtg_data.pipeline import run_pipeline
+    from gtg_data.pipeline.config import load_recipe, with_overrides
+    from gtg_data.synth import synthesize
+
+    root = tmp / f"recipe_root_{frames}"
+    synthesize(root, num_scenes=1, frames=frames, seed=0, cameras=("kinect",))
+    recipe = Path(__file__).resolve().parents[1] / "pipelines" / "graspnet-gtg2.toml"
+    cfg = with_overrides(load_recipe(recipe), root=root, store=tmp / f"recipe_store_{frames}.zarr", scenes="0",
+                         cameras=["kinect"], frames=f"0-{frames - 1}", workers=1)
+    s = run_pipeline(cfg, show_progress=False)
+    assert s.ok and len(s.reports) == frames, s.format()
+    secs = s.stage_seconds()
+    per_unit = {k: secs.get(k, 0.0) / frames for k in RECIPE_STAGES}
+    total = sum(per_unit.values())
+    FIG[f"recipe_{frames}_units_graphs"] = sum(r.num_graphs for r in s.reports)
+    FIG[f"recipe_{frames}_units_worker_s_per_unit"] = total
+    FIG.update({f"recipe_{frames}_units_{k}_s_per_unit": v for k, v in per_unit.items()})
+    FIG.setdefault("recipe_cluster_start_s", s.phases.get("cluster start"))
+    print(f"recipe    {frames} units ({FIG[f'recipe_{frames}_units_graphs']} graphs), 1 worker: {total:.2f} worker s a "
+          f"unit (" + ", ".join(f"{k} {v:.2f}" for k, v in per_unit.items()) + f"); cluster start "
+          f"{s.phases.get('cluster start', 0):.1f} s (the worker's imports and compiled kernels, once)")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenes", type=int, default=3, help="synthetic scenes (x 2 cameras = units)")
     p.add_argument("--samples", type=int, default=60, help="GPG samples per cloud")
     p.add_argument("--quick", action="store_true", help="smaller store and reference runs")
+    p.add_argument("--recipe-units", type=int, nargs="*", default=[2, 8], choices=[2, 8],
+                   help="unit counts of the paper-recipe runs (section 5; none: skip them)")
     add_json_arg(p)
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -178,6 +214,8 @@ def main() -> None:
         root = bench_pipeline(tmp, args.scenes, args.samples)
         bench_graphs(root, args.samples, args.quick)
         bench_store(tmp, args.quick)
+        for frames in args.recipe_units:
+            bench_recipe(tmp, frames)
     write_json(args.json, "pipeline", FIG, KEYS)
 
 

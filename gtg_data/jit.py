@@ -15,6 +15,7 @@ before numba is imported; an explicit ``NUMBA_CACHE_DIR`` always wins.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -105,6 +106,63 @@ def set_threads(n: int | None) -> int:
     return numba.get_num_threads()
 
 
+@contextlib.contextmanager
+def kernel_threads(n: int | None):
+    """Inside the block, parallel kernels called from this thread run on `n` threads (None or 0: as they are);
+    the count before is restored after. numba's count is per calling thread, so concurrent tasks of a
+    thread pool each keep their own. Results do not depend on it (the kernels write each item's output from
+    one thread)."""
+    if not n:
+        yield set_threads(None)
+        return
+    before = set_threads(None)
+    try:
+        yield set_threads(n)
+    finally:
+        set_threads(before)
+
+
 def cache_dir() -> str | None:
     """Where compiled kernels are cached when not next to the source (None: beside the source)."""
     return os.environ.get("NUMBA_CACHE_DIR") or None
+
+
+def load_cached_kernels(module_names) -> int:
+    """Load, from numba's on-disk cache, every compiled overload of the kernels in these modules.
+
+    A process otherwise loads each kernel at its first call (about 0.03 s a kernel, ~0.5 s over the 17 kernels
+    of one pipeline unit). A dask worker calls this once at start-up (``gtg_data.pipeline.stages.warm_up``) so
+    its first unit costs what every later one does. Only overloads whose cache entry matches the current
+    source and machine are loaded (nothing is compiled, unless such a cache file cannot be read); a numba without the cache layout this reads (its
+    internals, which may change between numba versions) loads nothing here and the kernels load at their first
+    call as before. Returns the number of overloads loaded.
+    """
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    loaded = 0
+    for name in module_names:
+        module = importlib.import_module(name)
+        for obj in list(vars(module).values()):
+            if not isinstance(obj, CPUDispatcher) or obj.__module__ != module.__name__:
+                continue
+            loaded += _load_cached_overloads(obj)
+    return loaded
+
+
+def _load_cached_overloads(dispatcher) -> int:
+    try:
+        cache = dispatcher._cache
+        index = cache._cache_file._load_index()
+        codegen = dispatcher.targetctx.codegen()
+        signatures = [key[0] for key in index if key == cache._index_key(key[0], codegen)]
+    except Exception:  # noqa: BLE001 - a numba whose cache internals differ: the kernel loads at first call
+        return 0
+    loaded = 0
+    for signature in signatures:
+        if tuple(signature) in dispatcher.overloads:
+            continue
+        dispatcher.compile(signature)  # the entry matched this source and machine: a cache load, not a compile
+        loaded += 1
+    return loaded

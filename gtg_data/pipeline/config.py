@@ -86,10 +86,14 @@ class RunConfig:
     heartbeat_s: float = 10.0  # how often the store lock's heartbeat is refreshed while running
     stale_lock_s: float = STALE_AFTER_S  # a lock of another host without heartbeat for this long is taken over
     scheduler: str = ""  # tcp://HOST:8786 of an existing cluster; "" = LocalCluster (or DASK_SCHEDULER_ADDRESS)
+    # threads of the compiled kernels (numba's parallel loops) within one unit: 1 = a unit on one core, as the
+    # workers are one process per core and the graph stage runs 1 thread; 0 = numba's default (every core,
+    # which oversubscribes the machine when every core runs a worker)
+    kernel_threads: int = 1
 
     def __post_init__(self):
-        if int(self.workers) < 0 or int(self.retries) < 0 or int(self.allowed_failures) < 0:
-            raise ValueError("run.workers, run.retries and run.allowed_failures must be >= 0")
+        if int(self.workers) < 0 or int(self.retries) < 0 or int(self.allowed_failures) < 0 or int(self.kernel_threads) < 0:
+            raise ValueError("run.workers, run.retries, run.allowed_failures and run.kernel_threads must be >= 0")
         if float(self.heartbeat_s) <= 0 or float(self.stale_lock_s) <= float(self.heartbeat_s):
             raise ValueError("run.heartbeat_s must be > 0 and run.stale_lock_s > run.heartbeat_s")
 

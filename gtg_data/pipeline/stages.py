@@ -101,13 +101,41 @@ class StageFunctions:
 DEFAULT_STAGES = StageFunctions()
 
 
+# What the real stages import on first use (lazily, so that a verb loads only what it uses): a worker takes
+# them at start-up instead, with the stages' compiled kernels (gtg_data.jit.load_cached_kernels)
+_STAGE_LIBRARIES = ("cv2", "open3d", "trimesh")
+_STAGE_KERNEL_MODULES = (
+    "gtg_data.geometry",
+    "gtg_data.candidates.normals",
+    "gtg_data.candidates.ball",
+    "gtg_data.candidates.hand_search",
+    "gtg_data.graspnet.sdf",
+    "gtg_data.labels.collision",
+    "gtg_data.labels.sdf_contacts",
+    "gtg_data.graphs.kernels",
+)
+
+
 def warm_up(stages: StageFunctions) -> None:
-    """Import what the stages and the store writer need (torch, open3d, fcl, zarr) on a worker, once,
-    before units are handed out, so the first unit of each worker does not pay for it."""
+    """Prepare a worker once, before units are handed out, so that its first unit costs what every later one
+    does: import the stage modules and the store, and, where the real stages run, the libraries they import
+    on first use (OpenCV, Open3D, trimesh, pyarrow's pandas shim: ~1.5 s) and their compiled kernels from numba's cache (~0.5 s).
+    The driver reports this under "cluster start"."""
     import dataclasses
     import importlib
 
-    for f in dataclasses.fields(stages):
-        importlib.import_module(getattr(stages, f.name).__module__)
+    modules = {getattr(stages, f.name).__module__ for f in dataclasses.fields(stages)}
+    for name in sorted(modules):
+        importlib.import_module(name)
     for name in ("gtg_data.store", "gtg_data.graspnet", "gtg_data.candidates", "gtg_data.labels", "gtg_data.graphs"):
         importlib.import_module(name)
+    if __name__ not in modules:
+        return  # injected stages only (tests, other implementations): nothing of the real stages to prepare
+    for name in _STAGE_LIBRARIES:
+        importlib.import_module(name)
+    import pyarrow
+
+    pyarrow.array(np.zeros(1))  # pyarrow's first NumPy conversion imports its pandas shim (~0.2 s of the first write)
+    from gtg_data.jit import load_cached_kernels
+
+    load_cached_kernels(_STAGE_KERNEL_MODULES)

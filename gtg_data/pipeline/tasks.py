@@ -105,5 +105,8 @@ def relabel_unit(unit: Unit, job: UnitJob) -> UnitReport:
 
 def run_task(task: tuple, *, job: UnitJob) -> UnitReport:
     """One task of a run: `task` is (unit, build_unit | relabel_unit) (what gtg_data.fanout.run_units maps)."""
+    from gtg_data.jit import kernel_threads
+
     unit, fn = task
-    return fn(unit, job)
+    with kernel_threads(int(getattr(job.cfg.run, "kernel_threads", 1))):
+        return fn(unit, job)
