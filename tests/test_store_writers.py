@@ -61,3 +61,19 @@ def test_relabel_only_summary_writes_no_graphs():
                    class_counts=(2000, 40, 7), seconds={"labels": 1.0})
     text = RunSummary(store="x", units=1, reports=[r]).format()
     assert "graphs written this run: 0; labels rewritten for 2047 stored graphs" in text
+
+
+def test_summary_hints_at_the_unit_flags_when_units_are_not_on_disk():
+    failures = {
+        "s0000_realsense_f0000": "GraspNetFormatError: /r/scenes/scene_0000/realsense: camera folder 'realsense' of "
+                                 "scene 0 not found",
+        "s0001_kinect_f0000": "GraspNetFormatError: /r/scenes/scene_0001: scene 1 not found on disk",
+        "s0000_kinect_f0003": "GraspNetFormatError: /r/scenes/scene_0000/kinect/depth/0003.png: frame 3 of scene 0 "
+                              "kinect not found",
+        "s0000_kinect_f0001": "GraspNetFormatError: /r/scenes/scene_0000/kinect/meta/0001.mat: file is corrupt",
+    }
+    text = RunSummary(store="x", units=5, failures=failures).format()
+    hint = text.splitlines()[-1]
+    assert hint.startswith("hint: 3 of the 4 failed units are not on disk") and "--scenes/--cameras/--frames" in hint
+    corrupt_only = RunSummary(store="x", units=2, failures={"s0000_kinect_f0001": failures["s0000_kinect_f0001"]})
+    assert "hint:" not in corrupt_only.format()  # a damaged file is not a recipe/root mismatch

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from dataclasses import dataclass, field
 
 CLASS_NAMES = ("collision", "low_quality", "feasible")  # label_classes order 0, 1, 2
+# the GraspNet reader's errors for a unit whose scene, camera or frame is not under the root (gtg_data.graspnet.root)
+_NOT_ON_DISK = re.compile(r"scene \d+ not found on disk|camera folder '[^']*' of scene \d+ not found"
+                          r"|frame \d+ of scene \d+ \S+ not found")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,4 +72,10 @@ class RunSummary:
         if self.failures:
             lines.append("failed units:")
             lines.extend(f"  {k}: {v}" for k, v in sorted(self.failures.items()))
+            absent = sum(1 for v in self.failures.values() if _NOT_ON_DISK.search(v))
+            if absent:
+                lines.append(f"hint: {absent} of the {len(self.failures)} failed units are not on disk under the root "
+                             "(their scene, camera or frame folder is missing). To run the part of the recipe the root "
+                             "holds, pass --scenes/--cameras/--frames (e.g. --scenes 0 --cameras kinect --frames 0-1); "
+                             "`gtg-data info ROOT` lists what a root holds.")
         return "\n".join(lines)
