@@ -28,6 +28,46 @@ def _quiet_distributed_logs():
     return lambda: logger.setLevel(old)
 
 
+_DASK_MALLOC_TRIM = 65536  # distributed's default MALLOC_TRIM_THRESHOLD_ for the processes its nannies spawn
+
+
+def worker_environ() -> dict:
+    """The environment LocalCluster workers start with: distributed's `nanny.pre-spawn-environ` (its BLAS and
+    OpenMP pools on one thread: one process per core) less its default ``MALLOC_TRIM_THRESHOLD_=65536``.
+
+    Setting any malloc threshold turns off glibc's dynamic mmap threshold, so every allocation above 128 KiB
+    (each NumPy temporary of a unit) becomes a fresh mmap, page-faulted and unmapped again: 10-15 % of a
+    pipeline unit on the reference machine. Without it the workers allocate as a plain Python process does.
+    A value the user set in their dask config (any other number) is kept.
+    """
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    if str(environ.get("MALLOC_TRIM_THRESHOLD_")) == str(_DASK_MALLOC_TRIM):
+        del environ["MALLOC_TRIM_THRESHOLD_"]
+    return environ
+
+
+_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
+RELAXED_MMAP_THRESHOLD = 32 << 20  # bytes: allocations below come from the heap (reused), above are mmapped
+
+
+def relax_malloc_thresholds() -> bool:
+    """In a process started with ``MALLOC_TRIM_THRESHOLD_`` (workers of an existing dask cluster: distributed
+    sets 65536 for its nannies' processes) and no ``MALLOC_MMAP_THRESHOLD_``, raise glibc's fixed mmap threshold
+    from 128 KiB to 32 MiB (``mallopt``), so a unit's NumPy temporaries reuse heap memory instead of being
+    mmapped and page-faulted one by one: as fast as :func:`worker_environ`'s LocalCluster workers on the
+    reference machine. True when it did; False elsewhere (not set, another C library, not Linux)."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or "MALLOC_MMAP_THRESHOLD_" in os.environ:
+        return False
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, RELAXED_MMAP_THRESHOLD))
+    except (OSError, AttributeError):
+        return False
+
+
 @contextmanager
 def dask_client(*, workers: int = 0, scheduler: str | None = None, memory_limit: str = "auto",
                 allowed_failures: int = 1, connect_timeout_s: float = 30.0):
@@ -45,6 +85,8 @@ def dask_client(*, workers: int = 0, scheduler: str | None = None, memory_limit:
     # it has threads (one unit at a time), so a crashing unit rarely takes a queued, innocent unit with it.
     settings = {"distributed.scheduler.allowed-failures": int(allowed_failures),
                 "distributed.scheduler.worker-saturation": 1.0}
+    if not address:
+        settings["distributed.nanny.pre-spawn-environ"] = worker_environ()
     quiet = _quiet_distributed_logs()
     client = cluster = None
     try:

@@ -109,3 +109,39 @@ def test_pipeline_inline_records_a_failed_unit_and_goes_on(tmp_path):
     assert set(summary.failures) == failed and all("corrupt file" in m for m in summary.failures.values())
     assert {u.key for u in open_store(store).units} == {u.key for u in cfg.load.units()} - failed
     assert all(e["status"] == "failed" and e["error"] for k, e in open_store(store).manifest().items() if k in failed)
+
+
+def test_localcluster_workers_keep_glibcs_dynamic_malloc_thresholds(monkeypatch):
+    """distributed's default MALLOC_TRIM_THRESHOLD_ (fixing glibc's mmap threshold: every NumPy temporary a fresh
+    mmap) is left out of the workers' environment; its one-thread BLAS/OpenMP settings and a user's own value stay."""
+    import os
+
+    import dask
+
+    from gtg_data.cluster import dask_client, worker_environ
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    environ = worker_environ()
+    assert "MALLOC_TRIM_THRESHOLD_" not in environ and str(environ["OMP_NUM_THREADS"]) == "1"
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 1 << 20}):
+        assert worker_environ()["MALLOC_TRIM_THRESHOLD_"] == 1 << 20
+    with dask_client(workers=1) as client:
+        trim = list(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values())
+        omp = list(client.run(os.getenv, "OMP_NUM_THREADS").values())
+    assert trim == [None] and omp == ["1"]
+    assert dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"] == 65536  # restored
+
+
+def test_workers_of_an_existing_cluster_relax_the_fixed_mmap_threshold():
+    import os
+    import subprocess
+    import sys
+
+    code = "from gtg_data.cluster import relax_malloc_thresholds as r; print(r())"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    run = lambda extra: subprocess.run([sys.executable, "-c", code], env={**env, **extra}, capture_output=True,  # noqa: E731
+                                       text=True, timeout=300).stdout.strip()
+    assert run({"MALLOC_TRIM_THRESHOLD_": "65536"}) == ("True" if sys.platform.startswith("linux") else "False")
+    assert run({}) == "False"  # a plain process keeps glibc's dynamic thresholds
+    assert run({"MALLOC_TRIM_THRESHOLD_": "65536", "MALLOC_MMAP_THRESHOLD_": "1048576"}) == "False"  # the user's own

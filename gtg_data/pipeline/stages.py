@@ -124,6 +124,9 @@ def warm_up(stages: StageFunctions) -> None:
     import dataclasses
     import importlib
 
+    from gtg_data.cluster import relax_malloc_thresholds
+
+    relax_malloc_thresholds()  # workers of an existing cluster (LocalCluster's start without the setting)
     modules = {getattr(stages, f.name).__module__ for f in dataclasses.fields(stages)}
     for name in sorted(modules):
         importlib.import_module(name)
