@@ -1,6 +1,7 @@
 """The scoring export (scoring_weights.npz): the torch-free flat form scores as the torch forms, the export is
 written once, found again, rebuilt when stale or damaged, falls back to the user cache for a read-only run,
-and a CPU predict with it imports no torch."""
+and a CPU predict with it imports no torch (nor trimesh, zarr, dask, matplotlib, scipy.spatial, or Open3D's plotly/dash
+viewer)."""
 
 from __future__ import annotations
 
@@ -134,7 +135,8 @@ rc = main(["predict", "--model", {str(run)!r}, "--cloud", {str(cloud)!r}, "--cam
 from gtg_data.predict import Predictor
 p = Predictor({str(run)!r}, device="cpu")
 print(json.dumps({{"rc": rc, "form": p.describe()["form"],
-                  "heavy": [m for m in ("torch", "trimesh", "zarr", "dask", "matplotlib") if m in sys.modules]}}))
+                  "heavy": [m for m in ("torch", "trimesh", "zarr", "dask", "matplotlib", "dash", "plotly", "scipy.spatial")
+                            if m in sys.modules], "open3d": "open3d" in sys.modules}}))
 """
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
            "GTG_DATA_SCORING_CACHE": str(tmp_path / "scoring.json")}
@@ -144,6 +146,7 @@ print(json.dumps({{"rc": rc, "form": p.describe()["form"],
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["rc"] == 0 and out["form"] == "flat", res.stderr[-3000:]
     assert out["heavy"] == [], f"imported {out['heavy']}"
+    assert out["open3d"]  # the graphs' radius search: Open3D without its plotly/dash viewer (gtg_data.open3d_import)
     dump = np.load(tmp_path / "dump" / "scene_0000" / "realsense" / "0000.npy")
     assert len(dump) and np.isfinite(dump[:, 0]).all()
 

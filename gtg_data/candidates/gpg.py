@@ -20,7 +20,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from gtg_data.candidates._hood import CellGrid
 from gtg_data.candidates.ball import ball_lists
@@ -455,6 +454,8 @@ def generate_gpg(cloud: PreparedCloud, config: GPGConfig = GPGConfig(), *, seed=
 
     grid = CellGrid(cloud.points, cloud.normals, config.hood_cell)
     if config.quirk_duplicate_first_neighbor:  # quirk 3 weighs the sample by its uncropped neighbourhood size
+        from scipy.spatial import cKDTree
+
         n_all = cKDTree(cloud.points).query_ball_point(cloud.points[samples], config.hand_radius, return_length=True)
     else:
         n_all = np.zeros(len(samples), np.int64)

@@ -43,7 +43,9 @@ MAX_GRID_CELLS = 1 << 23
 
 def open3d_normals(points: np.ndarray, radius: float) -> np.ndarray:
     """Reference: Open3D's radius normals (unoriented, as ``PointCloud.estimate_normals`` leaves them)."""
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamRadius(radius))
@@ -235,7 +237,9 @@ def _near_any(spts, starts, keys, dims, lo, cell, m, q, reach2):
 
 def _tied_normals(pts: np.ndarray, rows: np.ndarray, radius: float) -> np.ndarray:
     """Normals of `rows` with the neighbour order of Open3D's own KD-tree (ties kept in its order)."""
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     tree = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)))
     lists = [np.asarray(tree.search_radius_vector_3d(pts[i], radius)[1], np.int64) for i in rows]

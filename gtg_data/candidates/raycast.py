@@ -16,7 +16,9 @@ def render_depth(meshes, K: np.ndarray, height: int, width: int, return_ids: boo
     With `return_ids`, also an (H,W) int32 image of the index of the mesh hit (-1 for none); with
     `return_normals`, also the (H,W,3) exact face normals, oriented towards the camera.
     """
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     K = np.asarray(K, np.float64)
     if height < 1 or width < 1:

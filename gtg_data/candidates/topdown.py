@@ -143,7 +143,9 @@ def table_frame_from_plane(points: np.ndarray, *, distance: float = 0.005, itera
                            seed: int = 0) -> np.ndarray:
     """T_table_from_cloud from the dominant plane (RANSAC): z = plane normal towards the cloud origin
     (the camera), origin = the projection of the plane inliers' centroid. For clouds without a known pose."""
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     pts = check_points(points)
     if len(pts) < 3:

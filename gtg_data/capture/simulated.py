@@ -11,11 +11,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 import trimesh
 
 from gtg_data.capture.base import Capture, CaptureSource
 from gtg_data.capture.kinect import KinectV1Config, apply_kinect_noise
+from gtg_data.open3d_import import load_open3d
+
+o3d = load_open3d()
 
 INVALID_ID = o3d.t.geometry.RaycastingScene.INVALID_ID
 

@@ -62,7 +62,9 @@ def _load_cloud(path: Path) -> np.ndarray:
     if path.suffix.lower() == ".npy":
         pts = np.load(path, allow_pickle=False)
     elif path.suffix.lower() == ".ply":
-        import open3d as o3d
+        from gtg_data.open3d_import import load_open3d
+
+        o3d = load_open3d()
 
         pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)
     else:

@@ -7,7 +7,6 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from gtg_data.geometry import column_bounds
 from gtg_data.graphs.config import GraphConfig
@@ -155,12 +154,16 @@ class PointIndex:
         self._radius = None
         self._lock = threading.Lock()  # one search at a time (build_graphs may crop chunks in threads)
         try:
-            import open3d as o3d
+            from gtg_data.open3d_import import load_open3d
+
+            o3d = load_open3d()
 
             self._o3d = o3d
             self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(self.cell_centres.astype(np.float32)))
         except (ImportError, OSError, RuntimeError):  # pragma: no cover - open3d is a dependency
             self._o3d = None
+            from scipy.spatial import cKDTree
+
             self._tree = cKDTree(self.cell_centres)
 
     @property

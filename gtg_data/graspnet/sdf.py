@@ -390,7 +390,9 @@ def sdf_from_mesh(mesh, *, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact
     |value of the nearest band cell| + the distance to it, with the sign of their connected region.
     exact_band=None computes every cell exactly (slow: ~1e6 closest-point queries).
     """
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
     from scipy import ndimage
 
     V = np.asarray(mesh.vertices, np.float64)

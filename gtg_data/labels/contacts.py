@@ -28,7 +28,9 @@ class Contacts:
 
 def cast_jaws(raycaster, centers: np.ndarray, axes: np.ndarray, widths: np.ndarray) -> Contacts:
     """Both jaws of N grasps against one Open3D RaycastingScene, in the scene's (object) frame: 2N rays at once."""
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     c = np.asarray(centers, np.float64)
     a = np.asarray(axes, np.float64)

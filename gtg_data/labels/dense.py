@@ -130,7 +130,9 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
 
         field_ = SdfField(sdf if sdf is not None else mesh_sdf(mesh), config.sdf)
     elif raycaster is None:
-        import open3d as o3d
+        from gtg_data.open3d_import import load_open3d
+
+        o3d = load_open3d()
 
         raycaster = o3d.t.geometry.RaycastingScene()
         raycaster.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from gtg_data.grasp import GraspArray
 from gtg_data.labels.collision import count_points_compiled, count_points_reference
@@ -37,6 +36,8 @@ def assign_objects(translations: np.ndarray, scene: SceneModel) -> np.ndarray:
         return np.full(len(translations), -1, np.int64)
     pts = np.concatenate(scene.object_points)
     owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(scene.object_points)])
+    from scipy.spatial import cKDTree
+
     _, nn = cKDTree(pts).query(np.asarray(translations, np.float64), k=1)
     return owner[nn].astype(np.int64)
 

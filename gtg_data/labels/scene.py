@@ -159,7 +159,9 @@ class SceneModel:
     def raycaster(self, index: int):
         """Open3D RaycastingScene of object `index` (object frame), built once."""
         if index not in self._raycasters:
-            import open3d as o3d
+            from gtg_data.open3d_import import load_open3d
+
+            o3d = load_open3d()
 
             mesh = self.meshes[index]
             if mesh is None:

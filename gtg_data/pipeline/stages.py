@@ -103,7 +103,7 @@ DEFAULT_STAGES = StageFunctions()
 
 # What the real stages import on first use (lazily, so that a verb loads only what it uses): a worker takes
 # them at start-up instead, with the stages' compiled kernels (gtg_data.jit.load_cached_kernels)
-_STAGE_LIBRARIES = ("cv2", "open3d", "trimesh")
+_STAGE_LIBRARIES = ("cv2", "trimesh")  # and Open3D (gtg_data.open3d_import)
 _STAGE_KERNEL_MODULES = (
     "gtg_data.geometry",
     "gtg_data.candidates.normals",
@@ -136,6 +136,9 @@ def warm_up(stages: StageFunctions) -> None:
         return  # injected stages only (tests, other implementations): nothing of the real stages to prepare
     for name in _STAGE_LIBRARIES:
         importlib.import_module(name)
+    from gtg_data.open3d_import import load_open3d
+
+    load_open3d()
     import pyarrow
 
     pyarrow.array(np.zeros(1))  # pyarrow's first NumPy conversion imports its pandas shim (~0.2 s of the first write)

@@ -164,7 +164,9 @@ def load_cloud_file(path) -> np.ndarray:
     if path.suffix == ".npy":
         pts = np.load(path, allow_pickle=False)
     elif path.suffix == ".ply":
-        import open3d as o3d
+        from gtg_data.open3d_import import load_open3d
+
+        o3d = load_open3d()
 
         pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)
     else:

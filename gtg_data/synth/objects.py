@@ -299,7 +299,9 @@ def choose_scale(extent: float, spec: ObjectSpec, config: ObjectsConfig) -> tupl
 def wall_thickness(mesh: trimesh.Trimesh, samples: int = 400) -> float | None:
     """Median wall thickness (m) of a closed mesh: rays from seeded surface samples inwards (against the
     outward face normal) to the opposite surface (Open3D ray casting). None when no ray finds one."""
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     pts, fidx = trimesh.sample.sample_surface(mesh, samples, seed=0)
     n = mesh.face_normals[fidx]

@@ -6,11 +6,13 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import open3d as o3d
 import trimesh
 
 from gtg_data.graspnet.constants import IMAGE_SIZE
+from gtg_data.open3d_import import load_open3d
 from gtg_data.synth.config import SensorConfig, SynthConfig
+
+o3d = load_open3d()
 
 TABLE_RGB = np.array([0.70, 0.58, 0.44])  # light wood
 BACKGROUND_RGB = np.array([0.12, 0.12, 0.14])  # what lies beyond the table

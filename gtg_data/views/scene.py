@@ -46,7 +46,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> tup
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     if len(f) <= max_triangles or len(v) == 0:
         return v, f
-    import open3d as o3d
+    from gtg_data.open3d_import import load_open3d
+
+    o3d = load_open3d()
 
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32)))
     voxel = float(np.ptp(v, axis=0).max()) / 40
