@@ -36,8 +36,8 @@ def worker_environ() -> dict:
     OpenMP pools on one thread: one process per core) less its default ``MALLOC_TRIM_THRESHOLD_=65536``.
 
     Setting any malloc threshold turns off glibc's dynamic mmap threshold, so every allocation above 128 KiB
-    (each NumPy temporary of a unit) becomes a fresh mmap, page-faulted and unmapped again: 10-15 % of a
-    pipeline unit on the reference machine. Without it the workers allocate as a plain Python process does.
+    (each NumPy temporary of a unit) becomes a fresh mmap, page-faulted and unmapped again: about 20 % of
+    a pipeline unit's worker seconds on the reference machine. Without it the workers allocate as a plain Python process does.
     A value the user set in their dask config (any other number) is kept.
     """
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
@@ -52,7 +52,7 @@ RELAXED_MMAP_THRESHOLD = 32 << 20  # bytes: allocations below come from the heap
 
 def relax_malloc_thresholds() -> bool:
     """In a process started with ``MALLOC_TRIM_THRESHOLD_`` (workers of an existing dask cluster: distributed
-    sets 65536 for its nannies' processes) and no ``MALLOC_MMAP_THRESHOLD_``, raise glibc's fixed mmap threshold
+    sets 65536 for its nannies' processes; gtg_data.fanout runs this on every worker before a verb's units) and no ``MALLOC_MMAP_THRESHOLD_``, raise glibc's fixed mmap threshold
     from 128 KiB to 32 MiB (``mallopt``), so a unit's NumPy temporaries reuse heap memory instead of being
     mmapped and page-faulted one by one: as fast as :func:`worker_environ`'s LocalCluster workers on the
     reference machine. True when it did; False elsewhere (not set, another C library, not Linux)."""

@@ -220,11 +220,12 @@ def _run_dask(fn, tasks, *, where: str, workers: int, on_error: str, retries: in
               memory_limit: str, setup, events, finish, phases) -> None:
     from distributed import as_completed, wait
 
-    from gtg_data.cluster import dask_client
+    from gtg_data.cluster import dask_client, relax_malloc_thresholds
 
     t = perf_counter()
     with dask_client(workers=workers, scheduler=None if where == LOCAL else where, memory_limit=memory_limit,
                      allowed_failures=allowed_failures) as client:
+        client.run(relax_malloc_thresholds)  # workers of an existing cluster; LocalCluster's start without it
         if setup is not None:
             client.run(setup)
         phases["cluster start"] = perf_counter() - t

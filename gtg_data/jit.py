@@ -133,9 +133,9 @@ def load_cached_kernels(module_names) -> int:
     A process otherwise loads each kernel at its first call (about 0.03 s a kernel, ~0.5 s over the 17 kernels
     of one pipeline unit). A dask worker calls this once at start-up (``gtg_data.pipeline.stages.warm_up``) so
     its first unit costs what every later one does. Only overloads whose cache entry matches the current
-    source and machine are loaded (nothing is compiled, unless such a cache file cannot be read); a numba without the cache layout this reads (its
-    internals, which may change between numba versions) loads nothing here and the kernels load at their first
-    call as before. Returns the number of overloads loaded.
+    source and machine are loaded (nothing is compiled, unless such a cache file cannot be read). A numba
+    whose cache internals differ from the ones read here (they may change between numba versions) loads
+    nothing here, and the kernels load at their first call as before. Returns the number of overloads loaded.
     """
     import importlib
 

@@ -5,8 +5,8 @@ the 0.9 s the import costs, on every process that needs only Open3D's geometry (
 for points at tied distances, the graphs' radius search). :func:`load_open3d` imports Open3D with that one
 module deferred: its three functions (``get_plotly_fig``, ``draw_plotly``, ``draw_plotly_server``) are bound
 to forwarders that import the real module on their first call, so a user of the plotly viewer in the same
-process gets it as before, at the moment they use it. Where Open3D is already imported, or its layout
-differs (another version), the plain import is used.
+process gets it as before, at the moment they use it. Where Open3D is already imported, that module is
+returned as it is.
 """
 
 from __future__ import annotations
@@ -54,13 +54,8 @@ def load_open3d():
     if "open3d" in sys.modules:
         return sys.modules["open3d"]
     stub = _DeferredModule(_DEFERRED)
-    sys.modules[_DEFERRED] = stub
+    sys.modules[_DEFERRED] = stub  # an Open3D that never imports draw_plotly leaves it unused
     try:
-        import open3d
-    except Exception:  # noqa: BLE001 - another Open3D layout: the plain import (and its own error, if any)
-        sys.modules.pop("open3d", None)
-        if sys.modules.get(_DEFERRED) is stub:
-            del sys.modules[_DEFERRED]
         import open3d
     finally:
         if sys.modules.get(_DEFERRED) is stub:

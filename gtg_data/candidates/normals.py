@@ -30,6 +30,7 @@ import numpy as np
 
 from gtg_data.geometry import column_bounds
 from gtg_data.jit import kernel, parallel_kernel, prange
+from gtg_data.open3d_import import load_open3d
 
 _TWO_THIRDS_PI = 2.09439510239319549
 # Points whose neighbours include two distinct points at exactly the same distance take their order from
@@ -43,8 +44,6 @@ MAX_GRID_CELLS = 1 << 23
 
 def open3d_normals(points: np.ndarray, radius: float) -> np.ndarray:
     """Reference: Open3D's radius normals (unoriented, as ``PointCloud.estimate_normals`` leaves them)."""
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
@@ -237,8 +236,6 @@ def _near_any(spts, starts, keys, dims, lo, cell, m, q, reach2):
 
 def _tied_normals(pts: np.ndarray, rows: np.ndarray, radius: float) -> np.ndarray:
     """Normals of `rows` with the neighbour order of Open3D's own KD-tree (ties kept in its order)."""
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     tree = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)))

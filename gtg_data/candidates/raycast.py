@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gtg_data.open3d_import import load_open3d
+
 
 def render_depth(meshes, K: np.ndarray, height: int, width: int, return_ids: bool = False,
                  return_normals: bool = False):
@@ -16,8 +18,6 @@ def render_depth(meshes, K: np.ndarray, height: int, width: int, return_ids: boo
     With `return_ids`, also an (H,W) int32 image of the index of the mesh hit (-1 for none); with
     `return_normals`, also the (H,W,3) exact face normals, oriented towards the camera.
     """
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     K = np.asarray(K, np.float64)

@@ -18,6 +18,7 @@ import numpy as np
 from gtg_data.candidates.candidate_set import SOURCE_RAW, CandidateSet, empty_provenance
 from gtg_data.candidates.cloud import check_points, validate_box
 from gtg_data.grasp import GraspArray
+from gtg_data.open3d_import import load_open3d
 
 log = logging.getLogger(__name__)
 
@@ -143,8 +144,6 @@ def table_frame_from_plane(points: np.ndarray, *, distance: float = 0.005, itera
                            seed: int = 0) -> np.ndarray:
     """T_table_from_cloud from the dominant plane (RANSAC): z = plane normal towards the cloud origin
     (the camera), origin = the projection of the plane inliers' centroid. For clouds without a known pose."""
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     pts = check_points(points)

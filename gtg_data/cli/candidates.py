@@ -11,6 +11,7 @@ import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.label_classes import CLASS_NAMES
+from gtg_data.open3d_import import load_open3d
 
 log = logging.getLogger(__name__)
 
@@ -62,8 +63,6 @@ def _load_cloud(path: Path) -> np.ndarray:
     if path.suffix.lower() == ".npy":
         pts = np.load(path, allow_pickle=False)
     elif path.suffix.lower() == ".ply":
-        from gtg_data.open3d_import import load_open3d
-
         o3d = load_open3d()
 
         pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)

@@ -12,6 +12,7 @@ from gtg_data.geometry import column_bounds
 from gtg_data.graphs.config import GraphConfig
 from gtg_data.graphs.csr import ragged_arange
 from gtg_data.grasp import GraspArray
+from gtg_data.open3d_import import load_open3d
 
 
 def gripper_axis(px, py, pz, r0, r1, r2, c) -> np.ndarray:
@@ -154,8 +155,6 @@ class PointIndex:
         self._radius = None
         self._lock = threading.Lock()  # one search at a time (build_graphs may crop chunks in threads)
         try:
-            from gtg_data.open3d_import import load_open3d
-
             o3d = load_open3d()
 
             self._o3d = o3d

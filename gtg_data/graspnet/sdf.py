@@ -25,6 +25,7 @@ import numpy as np
 
 from gtg_data.errors import GraspNetFormatError
 from gtg_data.jit import kernel
+from gtg_data.open3d_import import load_open3d
 
 SDF_DIM = 100  # dex-net mesh processor's sdf_dim (cfg: sdf_dim: 100)
 SDF_PADDING = 5  # dex-net mesh processor's sdf_padding (cfg: sdf_padding: 5)
@@ -390,10 +391,9 @@ def sdf_from_mesh(mesh, *, dim: int = SDF_DIM, padding: int = SDF_PADDING, exact
     |value of the nearest band cell| + the distance to it, with the sign of their connected region.
     exact_band=None computes every cell exactly (slow: ~1e6 closest-point queries).
     """
-    from gtg_data.open3d_import import load_open3d
+    from scipy import ndimage
 
     o3d = load_open3d()
-    from scipy import ndimage
 
     V = np.asarray(mesh.vertices, np.float64)
     F = np.asarray(mesh.faces, np.int64)

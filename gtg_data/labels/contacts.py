@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtg_data.open3d_import import load_open3d
+
 
 @dataclass(frozen=True, kw_only=True)
 class Contacts:
@@ -28,8 +30,6 @@ class Contacts:
 
 def cast_jaws(raycaster, centers: np.ndarray, axes: np.ndarray, widths: np.ndarray) -> Contacts:
     """Both jaws of N grasps against one Open3D RaycastingScene, in the scene's (object) frame: 2N rays at once."""
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     c = np.asarray(centers, np.float64)

@@ -43,6 +43,7 @@ from gtg_data.graspnet.approach_views import (
 from gtg_data.labels.contacts import cast_jaws, min_friction, quantize_mu
 from gtg_data.labels.gripper import Gripper, load_gripper
 from gtg_data.labels.sdf_contacts import SdfContactConfig, sdf_jaws
+from gtg_data.open3d_import import load_open3d
 from gtg_data.progress import progress
 
 log = logging.getLogger(__name__)
@@ -130,8 +131,6 @@ def object_dense_labels(mesh: trimesh.Trimesh, model_points: np.ndarray, num_poi
 
         field_ = SdfField(sdf if sdf is not None else mesh_sdf(mesh), config.sdf)
     elif raycaster is None:
-        from gtg_data.open3d_import import load_open3d
-
         o3d = load_open3d()
 
         raycaster = o3d.t.geometry.RaycastingScene()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gtg_data.geometry import invert_transform, transform_points, voxel_downsample_mean
+from gtg_data.open3d_import import load_open3d
 
 log = logging.getLogger(__name__)
 
@@ -159,8 +160,6 @@ class SceneModel:
     def raycaster(self, index: int):
         """Open3D RaycastingScene of object `index` (object frame), built once."""
         if index not in self._raycasters:
-            from gtg_data.open3d_import import load_open3d
-
             o3d = load_open3d()
 
             mesh = self.meshes[index]

@@ -119,14 +119,11 @@ _STAGE_KERNEL_MODULES = (
 def warm_up(stages: StageFunctions) -> None:
     """Prepare a worker once, before units are handed out, so that its first unit costs what every later one
     does: import the stage modules and the store, and, where the real stages run, the libraries they import
-    on first use (OpenCV, Open3D, trimesh, pyarrow's pandas shim: ~1.5 s) and their compiled kernels from numba's cache (~0.5 s).
-    The driver reports this under "cluster start"."""
+    on first use (OpenCV, Open3D, trimesh, pyarrow's pandas shim: ~1.5 s) and their compiled kernels from
+    numba's cache (~0.5 s). The driver reports this under "cluster start"."""
     import dataclasses
     import importlib
 
-    from gtg_data.cluster import relax_malloc_thresholds
-
-    relax_malloc_thresholds()  # workers of an existing cluster (LocalCluster's start without the setting)
     modules = {getattr(stages, f.name).__module__ for f in dataclasses.fields(stages)}
     for name in sorted(modules):
         importlib.import_module(name)

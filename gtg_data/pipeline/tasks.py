@@ -108,5 +108,5 @@ def run_task(task: tuple, *, job: UnitJob) -> UnitReport:
     from gtg_data.jit import kernel_threads
 
     unit, fn = task
-    with kernel_threads(int(getattr(job.cfg.run, "kernel_threads", 1))):
+    with kernel_threads(job.cfg.run.kernel_threads):
         return fn(unit, job)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from gtg_data.grasp import GraspArray
+from gtg_data.open3d_import import load_open3d
 from gtg_data.predict.config import PredictConfig
 from gtg_data.timing import NULL_TIMER
 
@@ -164,8 +165,6 @@ def load_cloud_file(path) -> np.ndarray:
     if path.suffix == ".npy":
         pts = np.load(path, allow_pickle=False)
     elif path.suffix == ".ply":
-        from gtg_data.open3d_import import load_open3d
-
         o3d = load_open3d()
 
         pts = np.asarray(o3d.io.read_point_cloud(str(path)).points)

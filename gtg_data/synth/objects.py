@@ -36,6 +36,7 @@ import trimesh
 
 from gtg_data.errors import GraspNetFormatError, ObjectsError
 from gtg_data.formats import OBJECTS
+from gtg_data.open3d_import import load_open3d
 
 log = logging.getLogger(__name__)
 
@@ -299,8 +300,6 @@ def choose_scale(extent: float, spec: ObjectSpec, config: ObjectsConfig) -> tupl
 def wall_thickness(mesh: trimesh.Trimesh, samples: int = 400) -> float | None:
     """Median wall thickness (m) of a closed mesh: rays from seeded surface samples inwards (against the
     outward face normal) to the opposite surface (Open3D ray casting). None when no ray finds one."""
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     pts, fidx = trimesh.sample.sample_surface(mesh, samples, seed=0)

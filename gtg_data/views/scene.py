@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
+from gtg_data.open3d_import import load_open3d
 from gtg_data.sessions import foxglove as fx
 
 # topics and frames of the inspection MCAPs (docs/inspection.md)
@@ -46,8 +47,6 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> tup
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     if len(f) <= max_triangles or len(v) == 0:
         return v, f
-    from gtg_data.open3d_import import load_open3d
-
     o3d = load_open3d()
 
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32)))
